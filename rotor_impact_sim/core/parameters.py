@@ -60,9 +60,9 @@ _SPECS = (
     ('contact_stiffness', 'k_c', 'N/m', 4e7, 0.0, False, 1e12,
      'linearised Hertz contact stiffness of the stops'),
     ('contact_damping', 'b_c', 'N s/m', 3e3, 0.0, True, 1e9, 'contact damping of the stops'),
-    ('upper_clearance', 'c_1', 'm', 6e-3, 0.0, True, 1.0,
+    ('upper_clearance', 'c_1', 'm', 6e-3, 0.0, False, 1.0,
      'gap between the impact body and the upper stop, from static equilibrium'),
-    ('lower_clearance', 'c_2', 'm', 6e-3, 0.0, True, 1.0,
+    ('lower_clearance', 'c_2', 'm', 6e-3, 0.0, False, 1.0,
      'gap between the impact body and the lower stop, from static equilibrium'),
 )
 

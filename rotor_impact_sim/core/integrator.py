@@ -1,0 +1,265 @@
+"""Compiled Dormand-Prince 5(4) integrator with located contact switches.
+
+The contact modes are held fixed inside a step, so each step integrates a smooth system.
+After every accepted step the switching functions are checked at the step end and at three
+interior points of the dense output (a contact shorter than a step cannot slip through
+between two checks); where one has the wrong sign for its mode the crossing is located on the
+4th-order dense output by bisection to `EVENT_TIME_TOLERANCE`, the step is cut there, the mode
+flips and integration restarts from that point. Output samples come from the dense output at
+the requested times, so sampling never shortens a step.
+
+`integrate` works on caller-owned buffers so it can be advanced in chunks (the node) or run
+whole (analysis) and resumed after an output or event buffer fills up.
+"""
+
+import math
+
+from numba import njit
+import numpy as np
+
+from .model import contact_force, rhs, switching_functions
+
+# Dormand-Prince 5(4) tableau, the error weights and the dense-output polynomial
+# (Hairer, Norsett & Wanner; the same constants as scipy's RK45).
+_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+_A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])
+_B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+_E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+_P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408,
+     701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+])
+
+EVENT_TIME_TOLERANCE = 1e-10  # s, how finely a contact onset or release is located
+DIVERGENCE_LIMIT = 1.0  # m, |Y| or |Y_t| beyond this is a diverged (unphysical) state
+
+# Layout of the integrator's own state array `tstate`.
+T_TIME = 0
+T_STEP = 1
+T_UPPER = 2
+T_LOWER = 3
+T_STEPS = 4
+T_REJECTED = 5
+N_TSTATE = 6
+
+# Status codes returned by `integrate`.
+DONE = 0
+SAMPLES_FULL = 1
+EVENTS_FULL = 2
+DIVERGED = 3
+STEP_UNDERFLOW = 4
+STEP_LIMIT = 5
+
+# Event kinds and stops as recorded.
+ONSET = 1
+RELEASE = 0
+UPPER_STOP = 1
+LOWER_STOP = -1
+
+_INTERIOR_CHECKS = (0.25, 0.5, 0.75)
+
+
+@njit(cache=True)
+def _dense(x0, k, h, theta, out):
+    """Dense-output state at t0 + theta h for the step from x0 with stages k (7, 6)."""
+    t2 = theta * theta
+    t3 = t2 * theta
+    t4 = t3 * theta
+    for j in range(6):
+        acc = 0.0
+        for i in range(7):
+            acc += k[i, j] * (_P[i, 0] * theta + _P[i, 1] * t2 + _P[i, 2] * t3 + _P[i, 3] * t4)
+        out[j] = x0[j] + h * acc
+
+
+@njit(cache=True)
+def _switch_values(x, p):
+    return switching_functions(x[0], x[1], x[2], x[3], p)
+
+
+@njit(cache=True)
+def _wrong_sign(value, active):
+    """True where the mode disagrees with the condition (active iff value > 0)."""
+    return (value > 0.0) != active
+
+
+@njit(cache=True)
+def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
+              rtol, atol, max_step, fixed_step,
+              sample_t, sample_state, sample_force, sample_index,
+              event_t, event_stop, event_kind, event_rate, event_index, max_steps):
+    """Advance x (6,) from tstate[T_TIME] to t_end in place.
+
+    Samples: for each sample_t[i] (ascending) with i >= sample_index that falls inside the
+    integrated span, row i of sample_state (n, 6) and sample_force (n, 2: F_I1, F_I2 in N)
+    is written. Events: each located mode switch is appended at event_index (time, stop
+    UPPER_STOP / LOWER_STOP, kind ONSET / RELEASE, relative velocity dY_t - dY in m/s).
+    fixed_step > 0 disables error control (for convergence studies).
+    Returns (status, next sample index, next event index).
+    """
+    k = np.empty((7, 6))
+    x_new = np.empty(6)
+    x_err = np.empty(6)
+    x_mid = np.empty(6)
+    x_tmp = np.empty(6)
+    t = tstate[T_TIME]
+    upper_active = tstate[T_UPPER] > 0.5
+    lower_active = tstate[T_LOWER] > 0.5
+    h = tstate[T_STEP]
+    if fixed_step > 0.0:
+        h = fixed_step
+    elif h <= 0.0:
+        h = min(max_step, 1e-4)
+    n_samples = sample_t.shape[0]
+    n_event_slots = event_t.shape[0]
+    while sample_index < n_samples and sample_t[sample_index] < t:
+        sample_index += 1
+    rhs(t, x, p, profile_t, profile_omega, profile_theta, upper_active, lower_active, k[0])
+    status = DONE
+    steps_here = 0
+    while t < t_end:
+        if steps_here >= max_steps:
+            status = STEP_LIMIT
+            break
+        if event_index >= n_event_slots:
+            status = EVENTS_FULL
+            break
+        remaining = t_end - t
+        step = min(h, max_step, remaining) if fixed_step <= 0.0 else min(h, remaining)
+        if remaining - step < 1e-12 * max(1.0, abs(t_end)):
+            step = remaining
+        # --- one Dormand-Prince step ---
+        for s in range(1, 6):
+            for j in range(6):
+                acc = 0.0
+                for i in range(s):
+                    acc += _A[s, i] * k[i, j]
+                x_tmp[j] = x[j] + step * acc
+            rhs(t + _C[s] * step, x_tmp, p, profile_t, profile_omega, profile_theta,
+                upper_active, lower_active, k[s])
+        for j in range(6):
+            acc = 0.0
+            for i in range(6):
+                acc += _B[i] * k[i, j]
+            x_new[j] = x[j] + step * acc
+        rhs(t + step, x_new, p, profile_t, profile_omega, profile_theta,
+            upper_active, lower_active, k[6])
+        steps_here += 1
+        if fixed_step <= 0.0:
+            err = 0.0
+            for j in range(6):
+                acc = 0.0
+                for i in range(7):
+                    acc += _E[i] * k[i, j]
+                scale = atol + rtol * max(abs(x[j]), abs(x_new[j]))
+                ratio = step * acc / scale
+                err += ratio * ratio
+            err = math.sqrt(err / 6.0)
+            if not math.isfinite(err):
+                err = 1e10
+            if err > 1.0:
+                h = step * max(0.2, 0.9 * err ** -0.2)
+                tstate[T_REJECTED] += 1
+                if h < 1e-14 * max(1.0, abs(t)):
+                    status = STEP_UNDERFLOW
+                    break
+                continue
+            if err == 0.0:
+                h = step * 10.0
+            else:
+                h = step * min(10.0, max(0.2, 0.9 * err ** -0.2))
+        # --- did a contact condition change inside the accepted step? ---
+        theta_lo = 0.0
+        theta_hi = -1.0
+        for c in range(len(_INTERIOR_CHECKS) + 1):
+            theta = _INTERIOR_CHECKS[c] if c < len(_INTERIOR_CHECKS) else 1.0
+            if theta < 1.0:
+                _dense(x, k, step, theta, x_mid)
+            else:
+                for j in range(6):
+                    x_mid[j] = x_new[j]
+            su, sl = _switch_values(x_mid, p)
+            if _wrong_sign(su, upper_active) or _wrong_sign(sl, lower_active):
+                theta_hi = theta
+                break
+            theta_lo = theta
+        switched_upper = False
+        switched_lower = False
+        if theta_hi > 0.0:
+            # Bisect on the dense output for the earliest wrong sign of either stop.
+            tolerance = EVENT_TIME_TOLERANCE / step
+            while theta_hi - theta_lo > tolerance:
+                theta = 0.5 * (theta_lo + theta_hi)
+                _dense(x, k, step, theta, x_mid)
+                su, sl = _switch_values(x_mid, p)
+                if _wrong_sign(su, upper_active) or _wrong_sign(sl, lower_active):
+                    theta_hi = theta
+                else:
+                    theta_lo = theta
+            _dense(x, k, step, theta_hi, x_new)
+            su, sl = _switch_values(x_new, p)
+            switched_upper = _wrong_sign(su, upper_active)
+            switched_lower = _wrong_sign(sl, lower_active)
+            step = theta_hi * step
+        # --- samples inside (t, t + step] come from this step's dense output ---
+        full_step = step / theta_hi if theta_hi > 0.0 else step
+        t_next = t + step
+        while sample_index < n_samples and sample_t[sample_index] <= t_next:
+            theta = (sample_t[sample_index] - t) / full_step
+            _dense(x, k, full_step, theta, x_mid)
+            for j in range(6):
+                sample_state[sample_index, j] = x_mid[j]
+            f_up, f_low = contact_force(x_mid, p, upper_active, lower_active)
+            sample_force[sample_index, 0] = f_up
+            sample_force[sample_index, 1] = f_low
+            sample_index += 1
+        for j in range(6):
+            x[j] = x_new[j]
+        t = t_next
+        tstate[T_STEPS] += 1
+        if (not math.isfinite(x[0]) or not math.isfinite(x[2]) or abs(x[0]) > DIVERGENCE_LIMIT
+                or abs(x[2]) > DIVERGENCE_LIMIT or not math.isfinite(x[5])):
+            status = DIVERGED
+            break
+        if switched_upper or switched_lower:
+            rel_rate = x[3] - x[1]
+            if switched_upper:
+                upper_active = not upper_active
+                if event_index < n_event_slots:
+                    event_t[event_index] = t
+                    event_stop[event_index] = UPPER_STOP
+                    event_kind[event_index] = ONSET if upper_active else RELEASE
+                    event_rate[event_index] = rel_rate
+                    event_index += 1
+            if switched_lower:
+                lower_active = not lower_active
+                if event_index < n_event_slots:
+                    event_t[event_index] = t
+                    event_stop[event_index] = LOWER_STOP
+                    event_kind[event_index] = ONSET if lower_active else RELEASE
+                    event_rate[event_index] = rel_rate
+                    event_index += 1
+            rhs(t, x, p, profile_t, profile_omega, profile_theta,
+                upper_active, lower_active, k[0])
+        else:
+            for j in range(6):
+                k[0, j] = k[6, j]
+    tstate[T_TIME] = t
+    if fixed_step <= 0.0:
+        tstate[T_STEP] = h
+    tstate[T_UPPER] = 1.0 if upper_active else 0.0
+    tstate[T_LOWER] = 1.0 if lower_active else 0.0
+    return status, sample_index, event_index

@@ -1,0 +1,238 @@
+"""The simulation object: parameters, state and integrator together, advanced in chunks.
+
+`Simulation` is what the simulator node drives (advance to the next tick, change parameters
+live); `simulate` runs one whole trajectory for analysis. Neither knows anything about ROS.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import integrator as _integ
+from .model import baseplate_motion, constant_profile, initial_state, switching_functions
+from .parameters import ModelParameters
+
+DEFAULT_RTOL = 1e-8
+DEFAULT_ATOL = 1e-11
+DEFAULT_MAX_STEP = 1e-3  # s; well under the 31 ms half-period of the fastest excitation studied
+
+STATE_NAMES = ('casing_position', 'casing_velocity', 'impact_body_position',
+               'impact_body_velocity', 'rotor_angle', 'rotor_speed')
+
+
+class SimulationDiverged(RuntimeError):
+    """The state left the physical range (non-finite, or |Y|, |Y_t| > 1 m); nothing was kept."""
+
+
+class IntegrationFailed(RuntimeError):
+    """The integrator could not continue (step size underflow or step budget exhausted)."""
+
+
+@dataclass
+class Trajectory:
+    """Samples and events of one integrated span. Units: s, m, m/s, rad, rad/s, N, N m.
+
+    state columns are STATE_NAMES; contact_force columns are F_I1 (upper stop) and F_I2 (lower
+    stop), the forces on the impact body (the casing feels the opposite); baseplate columns are
+    y_z and dy_z/dt. Events: time, stop (+1 upper, -1 lower), kind (1 onset, 0 release) and the
+    relative velocity dY_t/dt - dY/dt at that instant.
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    contact_force: np.ndarray
+    baseplate: np.ndarray
+    motor_torque: np.ndarray
+    event_time: np.ndarray
+    event_stop: np.ndarray
+    event_kind: np.ndarray
+    event_rate: np.ndarray
+
+    @property
+    def onset_times(self):
+        """Times of contact onsets (impacts) [s]."""
+        return self.event_time[self.event_kind == _integ.ONSET]
+
+
+class Simulation:
+    """The 3-DOF model with its state, integrated with located contact switches.
+
+    rtol, atol: error tolerances of the adaptive steps; max_step [s] caps a step;
+    fixed_step [s] > 0 turns error control off (for convergence studies only).
+    """
+
+    def __init__(self, params=None, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL,
+                 max_step=DEFAULT_MAX_STEP, fixed_step=0.0):
+        if not (0.0 < rtol < 1.0) or not (atol > 0.0):
+            raise ValueError(f'need 0 < rtol < 1 and atol > 0, got rtol={rtol}, atol={atol}')
+        if not (max_step > 0.0):
+            raise ValueError(f'max_step must be > 0 s, got {max_step}')
+        self.rtol = float(rtol)
+        self.atol = float(atol)
+        self.max_step = float(max_step)
+        self.fixed_step = float(fixed_step)
+        self._event_capacity = 4096
+        self.reset(params if params is not None else ModelParameters())
+
+    # --- state -------------------------------------------------------------------------
+    def reset(self, params=None):
+        """Start again at t = 0 from rest at equilibrium (optionally with new parameters)."""
+        if params is not None:
+            self._set_params(params)
+        self.x = initial_state(self.params)
+        self.tstate = np.zeros(_integ.N_TSTATE)
+        self.profile = constant_profile(self.params.excitation_frequency)
+        self._update_modes()
+        self.impact_count = 0
+
+    @property
+    def t(self):
+        """Simulated time [s]."""
+        return float(self.tstate[_integ.T_TIME])
+
+    @property
+    def state(self):
+        """Copy of the state [Y, dY, Y_t, dY_t, Phi, dPhi] (SI)."""
+        return self.x.copy()
+
+    @property
+    def contact_modes(self):
+        """(upper, lower): which stops are in contact now."""
+        return bool(self.tstate[_integ.T_UPPER]), bool(self.tstate[_integ.T_LOWER])
+
+    @property
+    def steps(self):
+        """Accepted steps since the last reset."""
+        return int(self.tstate[_integ.T_STEPS])
+
+    def _set_params(self, params):
+        if not isinstance(params, ModelParameters):
+            raise TypeError(f'expected ModelParameters, got {type(params).__name__}')
+        self.params = params
+        self.p = params.to_array()
+
+    def _update_modes(self):
+        upper, lower = switching_functions(self.x[0], self.x[1], self.x[2], self.x[3], self.p)
+        self.tstate[_integ.T_UPPER] = 1.0 if upper > 0.0 else 0.0
+        self.tstate[_integ.T_LOWER] = 1.0 if lower > 0.0 else 0.0
+
+    def set_parameters(self, params):
+        """Change parameters from now on; the excitation phase stays continuous.
+
+        A change of gravity_reference moves the origin of the coordinates, so it takes effect
+        only through reset(); here it is an error.
+        """
+        if params.gravity_reference != self.params.gravity_reference:
+            raise ValueError('gravity_reference changes the coordinates: use reset(params)')
+        if params.excitation_frequency != self.params.excitation_frequency:
+            self.set_excitation_profile(*constant_profile(
+                params.excitation_frequency, self.t, self.excitation_phase()))
+        self._set_params(params)
+        self._update_modes()
+
+    def set_clearances(self, upper, lower):
+        """Change the clearances c_1, c_2 [m] from now on (validated)."""
+        self.set_parameters(self.params.replace(upper_clearance=upper, lower_clearance=lower))
+
+    def set_excitation_profile(self, times, omegas, thetas):
+        """Use a piecewise-linear omega(t) (see model.piecewise_linear_profile) from now on."""
+        self.profile = (np.ascontiguousarray(times, dtype=float),
+                        np.ascontiguousarray(omegas, dtype=float),
+                        np.ascontiguousarray(thetas, dtype=float))
+
+    def excitation_phase(self, t=None):
+        """Phase theta [rad] of the baseplate motion at t (default now)."""
+        from .model import excitation_phase
+        return excitation_phase(self.t if t is None else t, *self.profile)[0]
+
+    def excitation_frequency_now(self, t=None):
+        """omega [rad/s] in force at t (default now)."""
+        from .model import excitation_phase
+        return excitation_phase(self.t if t is None else t, *self.profile)[1]
+
+    # --- integration -------------------------------------------------------------------
+    def advance(self, t_end, sample_times=None, max_steps=10_000_000):
+        """Integrate to t_end [s] and return the Trajectory sampled at sample_times.
+
+        sample_times (ascending, within (t, t_end]) default to just t_end. On divergence the
+        state is left at the last good point and SimulationDiverged is raised.
+        """
+        t_end = float(t_end)
+        if not t_end >= self.t:
+            raise ValueError(f't_end {t_end} lies before the current time {self.t}')
+        if sample_times is None:
+            sample_times = np.array([t_end])
+        sample_times = np.ascontiguousarray(sample_times, dtype=float)
+        n = sample_times.shape[0]
+        sample_state = np.full((n, 6), np.nan)
+        sample_force = np.zeros((n, 2))
+        events = [np.empty(0)] * 4
+        x_before = self.x.copy()
+        tstate_before = self.tstate.copy()
+        sample_index = 0
+        while True:
+            cap = self._event_capacity
+            ev_t = np.empty(cap)
+            ev_stop = np.empty(cap, dtype=np.int8)
+            ev_kind = np.empty(cap, dtype=np.int8)
+            ev_rate = np.empty(cap)
+            status, sample_index, n_events = _integ.integrate(
+                t_end, self.x, self.tstate, self.p, *self.profile,
+                self.rtol, self.atol, self.max_step, self.fixed_step,
+                sample_times, sample_state, sample_force, sample_index,
+                ev_t, ev_stop, ev_kind, ev_rate, 0, max_steps)
+            chunk = (ev_t[:n_events], ev_stop[:n_events], ev_kind[:n_events], ev_rate[:n_events])
+            events = [np.concatenate((a, b)) for a, b in zip(events, chunk)]
+            if status == _integ.EVENTS_FULL:
+                continue
+            break
+        if status == _integ.DIVERGED:
+            self.x[:] = x_before
+            self.tstate[:] = tstate_before
+            raise SimulationDiverged(
+                f'state diverged near t = {self.t:.6f} s (|Y| or |Y_t| > '
+                f'{_integ.DIVERGENCE_LIMIT} m or not finite); check the parameters')
+        if status != _integ.DONE:
+            raise IntegrationFailed(
+                {_integ.STEP_UNDERFLOW: 'step size underflow',
+                 _integ.STEP_LIMIT: f'more than {max_steps} steps'}.get(status, str(status))
+                + f' at t = {self.t:.6f} s')
+        event_stop = events[1].astype(np.int8)
+        event_kind = events[2].astype(np.int8)
+        self.impact_count += int(np.count_nonzero(event_kind == _integ.ONSET))
+        return self._trajectory(sample_times, sample_state, sample_force,
+                                events[0], event_stop, event_kind, events[3])
+
+    def _trajectory(self, t, state, force, ev_t, ev_stop, ev_kind, ev_rate):
+        base = np.empty((t.shape[0], 2))
+        for i, ti in enumerate(t):
+            base[i] = baseplate_motion(ti, self.p, *self.profile)
+        torque = self.params.motor_torque - self.params.motor_slope * state[:, 5]
+        return Trajectory(t, state, force, base, torque, ev_t, ev_stop, ev_kind, ev_rate)
+
+    def sample(self):
+        """The current instant as a one-row Trajectory (no events)."""
+        from .model import contact_force
+        upper, lower = self.contact_modes
+        force = np.array([contact_force(self.x, self.p, upper, lower)])
+        empty = np.empty(0)
+        return self._trajectory(np.array([self.t]), self.x[None, :].copy(), force,
+                                empty, empty.astype(np.int8), empty.astype(np.int8), empty)
+
+
+def simulate(params=None, t_end=10.0, sample_times=None, output_step=1e-4, **options):
+    """Integrate from rest to t_end [s]; samples at sample_times or every output_step [s]."""
+    sim = Simulation(params, **options)
+    if sample_times is None:
+        sample_times = np.arange(1, int(round(t_end / output_step)) + 1) * output_step
+    return sim.advance(t_end, sample_times)
+
+
+def peak_to_peak(trajectory, window=(8.0, 10.0), column=0):
+    """max - min of a state column over the window [s] (MODEL.md's definition)."""
+    lo, hi = window
+    mask = (trajectory.t >= lo) & (trajectory.t <= hi)
+    if not np.any(mask):
+        raise ValueError(f'no samples in the window {window}')
+    values = trajectory.state[mask, column]
+    return float(values.max() - values.min())
