@@ -86,6 +86,36 @@ def _dense(x0, k, h, theta, out):
 
 
 @njit(cache=True)
+def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_theta,
+             upper_active, lower_active):
+    """One Dormand-Prince step of size step from (t, x); k[0] must hold f(t, x).
+
+    Fills the stages k[1..6] (k[6] = f at the new point) and x_new.
+    """
+    for s in range(1, 6):
+        for j in range(6):
+            acc = 0.0
+            for i in range(s):
+                acc += _A[s, i] * k[i, j]
+            x_tmp[j] = x[j] + step * acc
+        rhs(t + _C[s] * step, x_tmp, p, profile_t, profile_omega, profile_theta,
+            upper_active, lower_active, k[s])
+    for j in range(6):
+        acc = 0.0
+        for i in range(6):
+            acc += _B[i] * k[i, j]
+        x_new[j] = x[j] + step * acc
+    rhs(t + step, x_new, p, profile_t, profile_omega, profile_theta,
+        upper_active, lower_active, k[6])
+
+
+@njit(cache=True)
+def _switch_value(x, p, upper):
+    su, sl = switching_functions(x[0], x[1], x[2], x[3], p)
+    return su if upper else sl
+
+
+@njit(cache=True)
 def _switch_values(x, p):
     return switching_functions(x[0], x[1], x[2], x[3], p)
 
@@ -111,6 +141,7 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
     Returns (status, next sample index, next event index).
     """
     k = np.empty((7, 6))
+    k_event = np.empty((7, 6))
     x_new = np.empty(6)
     x_err = np.empty(6)
     x_mid = np.empty(6)
@@ -141,22 +172,8 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
         step = min(h, max_step, remaining) if fixed_step <= 0.0 else min(h, remaining)
         if remaining - step < 1e-12 * max(1.0, abs(t_end)):
             step = remaining
-        # --- one Dormand-Prince step ---
-        for s in range(1, 6):
-            for j in range(6):
-                acc = 0.0
-                for i in range(s):
-                    acc += _A[s, i] * k[i, j]
-                x_tmp[j] = x[j] + step * acc
-            rhs(t + _C[s] * step, x_tmp, p, profile_t, profile_omega, profile_theta,
-                upper_active, lower_active, k[s])
-        for j in range(6):
-            acc = 0.0
-            for i in range(6):
-                acc += _B[i] * k[i, j]
-            x_new[j] = x[j] + step * acc
-        rhs(t + step, x_new, p, profile_t, profile_omega, profile_theta,
-            upper_active, lower_active, k[6])
+        _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_theta,
+                 upper_active, lower_active)
         steps_here += 1
         if fixed_step <= 0.0:
             err = 0.0
@@ -199,7 +216,7 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
         switched_upper = False
         switched_lower = False
         if theta_hi > 0.0:
-            # Bisect on the dense output for the earliest wrong sign of either stop.
+            # Bracket the earliest wrong sign on the dense output by bisection ...
             tolerance = EVENT_TIME_TOLERANCE / step
             while theta_hi - theta_lo > tolerance:
                 theta = 0.5 * (theta_lo + theta_hi)
@@ -209,17 +226,45 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
                     theta_hi = theta
                 else:
                     theta_lo = theta
-            _dense(x, k, step, theta_hi, x_new)
+            _dense(x, k, step, theta_hi, x_mid)
+            su, sl = _switch_values(x_mid, p)
+            on_upper = _wrong_sign(su, upper_active)
+            # ... then, since the 4th-order interpolant is less accurate than a step, refine
+            # the crossing with Newton iterations on real steps (slope from the interpolant).
+            _dense(x, k, step, theta_hi - 1e-3, x_tmp)
+            slope = (_switch_value(x_mid, p, on_upper) - _switch_value(x_tmp, p, on_upper)) / (
+                1e-3 * step)
+            for j in range(6):
+                k_event[0, j] = k[0, j]
+            cut = theta_hi * step
+            for _ in range(4):
+                _dp_step(t, x, cut, k_event, x_new, x_tmp, p, profile_t, profile_omega,
+                         profile_theta, upper_active, lower_active)
+                value = _switch_value(x_new, p, on_upper)
+                if slope == 0.0 or not math.isfinite(slope):
+                    break
+                correction = value / slope
+                if not (0.0 < cut - correction <= step):
+                    break
+                cut -= correction
+                if abs(correction) < 1e-14 * max(1.0, abs(t)):
+                    break
+            _dp_step(t, x, cut, k_event, x_new, x_tmp, p, profile_t, profile_omega,
+                     profile_theta, upper_active, lower_active)
+            for i in range(7):
+                for j in range(6):
+                    k[i, j] = k_event[i, j]
+            step = cut
             su, sl = _switch_values(x_new, p)
-            switched_upper = _wrong_sign(su, upper_active)
-            switched_lower = _wrong_sign(sl, lower_active)
-            step = theta_hi * step
+            switched_upper = on_upper
+            switched_lower = not on_upper
+            if on_upper and _wrong_sign(sl, lower_active):
+                switched_lower = True
         # --- samples inside (t, t + step] come from this step's dense output ---
-        full_step = step / theta_hi if theta_hi > 0.0 else step
         t_next = t + step
         while sample_index < n_samples and sample_t[sample_index] <= t_next:
-            theta = (sample_t[sample_index] - t) / full_step
-            _dense(x, k, full_step, theta, x_mid)
+            theta = (sample_t[sample_index] - t) / step
+            _dense(x, k, step, theta, x_mid)
             for j in range(6):
                 sample_state[sample_index, j] = x_mid[j]
             f_up, f_low = contact_force(x_mid, p, upper_active, lower_active)

@@ -96,6 +96,16 @@ def baseplate_motion(t, p, profile_t, profile_omega, profile_theta):
 
 
 @njit(cache=True)
+def baseplate_series(times, p, profile_t, profile_omega, profile_theta):
+    """Return an (n, 2) array of baseplate displacement and velocity at each of times."""
+    out = np.empty((times.shape[0], 2))
+    for i in range(times.shape[0]):
+        out[i, 0], out[i, 1] = baseplate_motion(times[i], p, profile_t, profile_omega,
+                                                profile_theta)
+    return out
+
+
+@njit(cache=True)
 def contact_force(x, p, upper_active, lower_active):
     """Return (F_I1, F_I2) [N], the forces of the upper and lower stop on the impact body.
 

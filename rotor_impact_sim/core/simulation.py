@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import integrator as _integ
-from .model import baseplate_motion, constant_profile, initial_state, switching_functions
+from .model import baseplate_series, constant_profile, initial_state, switching_functions
 from .parameters import ModelParameters
 
 DEFAULT_RTOL = 1e-8
@@ -104,6 +104,16 @@ class Simulation:
     def steps(self):
         """Accepted steps since the last reset."""
         return int(self.tstate[_integ.T_STEPS])
+
+    def set_state(self, x, t=None):
+        """Replace the state [Y, dY, Y_t, dY_t, Phi, dPhi] (and optionally the time t [s])."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (6,) or not np.all(np.isfinite(x)):
+            raise ValueError(f'state must be 6 finite numbers, got {x!r}')
+        self.x[:] = x
+        if t is not None:
+            self.tstate[_integ.T_TIME] = float(t)
+        self._update_modes()
 
     def _set_params(self, params):
         if not isinstance(params, ModelParameters):
@@ -204,9 +214,7 @@ class Simulation:
                                 events[0], event_stop, event_kind, events[3])
 
     def _trajectory(self, t, state, force, ev_t, ev_stop, ev_kind, ev_rate):
-        base = np.empty((t.shape[0], 2))
-        for i, ti in enumerate(t):
-            base[i] = baseplate_motion(ti, self.p, *self.profile)
+        base = baseplate_series(t, self.p, *self.profile)
         torque = self.params.motor_torque - self.params.motor_slope * state[:, 5]
         return Trajectory(t, state, force, base, torque, ev_t, ev_stop, ev_kind, ev_rate)
 

@@ -1,0 +1,67 @@
+"""The parameter object: MODEL.md's defaults, and errors that name the bad value."""
+
+import math
+
+import numpy as np
+import pytest
+
+from rotor_impact_sim.core import ModelParameters, ParameterError, PARAMETER_SPECS
+from rotor_impact_sim.core.parameters import I_ABSOLUTE_GRAVITY, INDEX
+
+
+def test_defaults_are_model_md_table_1_with_corrected_k1():
+    p = ModelParameters()
+    assert p.casing_mass == 100.0 and p.rotor_mass == 40.0 and p.impact_mass == 25.0
+    assert p.suspension_stiffness == 1.5e6  # Table 1's 1.5e5 is the typo MODEL.md corrects
+    assert p.rotor_inertia == 5.0 and p.suspension_damping == 1.5e3
+    assert p.coupling_stiffness == 8e4 and p.coupling_damping == 0.0
+    assert p.eccentricity == 2e-3 and p.motor_torque == 100.0 and p.motor_slope == 8.0
+    assert p.excitation_rise_rate == 1.0 and p.excitation_frequency == 100.0
+    assert p.excitation_amplitude == 1e-3
+    assert p.contact_stiffness == 4e7 and p.contact_damping == 3e3
+    assert p.upper_clearance == p.lower_clearance == 6e-3
+    assert p.gravity_reference == 'equilibrium'
+    # The corrected k_1 puts the primary resonance of the 140 kg suspended mass at 103.5 rad/s.
+    assert math.sqrt(p.suspension_stiffness / p.suspended_mass) == pytest.approx(103.5, abs=0.1)
+
+
+@pytest.mark.parametrize('name, value, fragment', [
+    ('impact_mass', -1.0, 'impact_mass (m_t) must be > 0'),
+    ('casing_mass', 0.0, 'casing_mass (m) must be > 0'),
+    ('suspension_stiffness', float('nan'), 'suspension_stiffness (k_1) must be finite'),
+    ('contact_stiffness', float('inf'), 'contact_stiffness (k_c) must be finite'),
+    ('upper_clearance', -1e-3, 'upper_clearance (c_1) must be > 0'),
+    ('lower_clearance', 0.0, 'lower_clearance (c_2) must be > 0'),
+    ('coupling_damping', -5.0, 'coupling_damping (b_t) must be >= 0'),
+    ('excitation_amplitude', 2.0, 'excitation_amplitude (A) must be <= 1'),
+    ('rotor_inertia', 'heavy', 'rotor_inertia (J_RT) must be a number'),
+    ('eccentricity', True, 'eccentricity (e_T) must be a number'),
+])
+def test_invalid_value_names_parameter_and_value(name, value, fragment):
+    with pytest.raises(ParameterError) as info:
+        ModelParameters().replace(**{name: value})
+    assert fragment in str(info.value)
+    assert repr(value) in str(info.value)
+
+
+def test_unknown_parameter_and_bad_gravity_reference_are_named():
+    with pytest.raises(ParameterError, match='unknown model parameter.*impact_mas'):
+        ModelParameters.from_mapping({'impact_mas': 3.0})
+    with pytest.raises(ParameterError, match="gravity_reference.*'sideways'"):
+        ModelParameters(gravity_reference='sideways')
+
+
+def test_array_layout_matches_names_and_gravity_flag():
+    p = ModelParameters(impact_mass=8.0, upper_clearance=0.018, gravity_reference='absolute')
+    packed = p.to_array()
+    assert packed[INDEX['impact_mass']] == 8.0
+    assert packed[INDEX['upper_clearance']] == 0.018
+    assert packed[I_ABSOLUTE_GRAVITY] == 1.0
+    assert ModelParameters().to_array()[I_ABSOLUTE_GRAVITY] == 0.0
+    assert packed.dtype == np.float64
+
+
+def test_every_parameter_has_symbol_unit_and_description():
+    for name, spec in PARAMETER_SPECS.items():
+        assert spec.symbol and spec.unit and len(spec.description) > 10, name
+    assert '1.5e5' in PARAMETER_SPECS['suspension_stiffness'].description
