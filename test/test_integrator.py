@@ -116,12 +116,13 @@ def test_chunked_advance_matches_one_whole_run():
     """Advancing tick by tick (the node's way) gives the same trajectory as one call."""
     p = ModelParameters(excitation_frequency=115.0, upper_clearance=4e-3, lower_clearance=4e-3)
     ticks = np.arange(1, 2001) * 1e-3
-    whole = simulate(p, 2.0, sample_times=ticks)
-    sim = Simulation(p)
+    tight = dict(rtol=1e-10, atol=1e-13)
+    whole = simulate(p, 2.0, sample_times=ticks, **tight)
+    sim = Simulation(p, **tight)
     chunked = np.array([sim.advance(t).state[0] for t in ticks])
-    # Both runs are within tolerance of the truth but cut steps differently; the impacts
-    # amplify that, so agreement is 1e-4 of the 1 mm amplitude, not 1e-8.
-    assert np.max(np.abs(chunked[:, 0] - whole.state[:, 0])) < 1e-7
+    # Both runs are within tolerance of the truth but cut steps differently, and ~40 impacts
+    # amplify that: agreement to 1e-5 of the 1 mm amplitude.
+    assert np.max(np.abs(chunked[:, 0] - whole.state[:, 0])) < 1e-8
     assert sim.impact_count == whole.onset_times.size
 
 

@@ -17,7 +17,7 @@ import math
 from numba import njit
 import numpy as np
 
-from .model import contact_force, rhs, switching_functions
+from .model import contact_force, I_KC, I_MT, rhs, switching_functions
 
 # Dormand-Prince 5(4) tableau, the error weights and the dense-output polynomial
 # (Hairer, Norsett & Wanner; the same constants as scipy's RK45).
@@ -72,7 +72,7 @@ LOWER_STOP = -1
 _INTERIOR_CHECKS = (0.25, 0.5, 0.75)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dense(x0, k, h, theta, out):
     """Dense-output state at t0 + theta h for the step from x0 with stages k (7, 6)."""
     t2 = theta * theta
@@ -85,7 +85,7 @@ def _dense(x0, k, h, theta, out):
         out[j] = x0[j] + h * acc
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_theta,
              upper_active, lower_active):
     """One Dormand-Prince step of size step from (t, x); k[0] must hold f(t, x).
@@ -109,24 +109,24 @@ def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_t
         upper_active, lower_active, k[6])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _switch_value(x, p, upper):
     su, sl = switching_functions(x[0], x[1], x[2], x[3], p)
     return su if upper else sl
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _switch_values(x, p):
     return switching_functions(x[0], x[1], x[2], x[3], p)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _wrong_sign(value, active):
     """True where the mode disagrees with the condition (active iff value > 0)."""
     return (value > 0.0) != active
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
               rtol, atol, max_step, fixed_step,
               sample_t, sample_state, sample_force, sample_index,
@@ -154,6 +154,7 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
         h = fixed_step
     elif h <= 0.0:
         h = min(max_step, 1e-4)
+    contact_time_scale = 0.1 * math.sqrt(p[I_MT] / p[I_KC])
     n_samples = sample_t.shape[0]
     n_event_slots = event_t.shape[0]
     while sample_index < n_samples and sample_t[sample_index] < t:
@@ -299,6 +300,10 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
                     event_index += 1
             rhs(t, x, p, profile_t, profile_omega, profile_theta,
                 upper_active, lower_active, k[0])
+            if (upper_active or lower_active) and fixed_step <= 0.0:
+                # The step proposed in free flight is far too long for a contact lasting
+                # ~pi/sqrt(k_c/m_t); starting at a tenth of its time scale saves rejections.
+                h = min(h, contact_time_scale)
         else:
             for j in range(6):
                 k[0, j] = k[6, j]

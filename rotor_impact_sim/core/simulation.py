@@ -12,9 +12,9 @@ from . import integrator as _integ
 from .model import baseplate_series, constant_profile, initial_state, switching_functions
 from .parameters import ModelParameters
 
-DEFAULT_RTOL = 1e-8
-DEFAULT_ATOL = 1e-11
-DEFAULT_MAX_STEP = 1e-3  # s; well under the 31 ms half-period of the fastest excitation studied
+DEFAULT_RTOL = 1e-7
+DEFAULT_ATOL = 1e-10
+DEFAULT_MAX_STEP = 2e-3  # s; the switch checks inside a step then lie <= 0.5 ms apart
 
 STATE_NAMES = ('casing_position', 'casing_velocity', 'impact_body_position',
                'impact_body_velocity', 'rotor_angle', 'rotor_speed')
@@ -244,3 +244,22 @@ def peak_to_peak(trajectory, window=(8.0, 10.0), column=0):
         raise ValueError(f'no samples in the window {window}')
     values = trajectory.state[mask, column]
     return float(values.max() - values.min())
+
+
+def state_based_rhs(params):
+    """f(t, x) for scipy's solve_ivp: the compiled model with the contact conditions (3), (5)
+    evaluated at every call, as the paper does, instead of located switches.
+
+    The baseline the benchmarks compare against; constant omega only.
+    """
+    from .model import rhs
+    p = params.to_array()
+    profile = constant_profile(params.excitation_frequency)
+
+    def f(t, x):
+        upper, lower = switching_functions(x[0], x[1], x[2], x[3], p)
+        dx = np.empty(6)
+        rhs(t, x, p, *profile, upper > 0.0, lower > 0.0, dx)
+        return dx
+
+    return f
