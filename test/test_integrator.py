@@ -9,7 +9,7 @@ from rotor_impact_sim.core.integrator import ONSET, RELEASE, UPPER_STOP
 from rotor_impact_sim.core.model import (baseplate_motion, initial_state,
                                          piecewise_linear_profile, switching_functions)
 
-from reference_model import reference_rhs
+from rotor_impact_sim.core.reference import reference_rhs
 
 
 def test_fitted_convergence_order_is_five():

@@ -9,7 +9,7 @@ import pytest
 from rotor_impact_sim.core import ModelParameters, peak_to_peak, simulate, Simulation
 from rotor_impact_sim.core.model import energy, initial_state
 
-from reference_model import reference_solution
+from rotor_impact_sim.core.reference import reference_solution
 
 NO_STOPS = dict(upper_clearance=0.5, lower_clearance=0.5)  # far beyond any swing: no contact
 

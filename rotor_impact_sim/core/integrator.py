@@ -44,6 +44,7 @@ _P = np.array([
 ])
 
 EVENT_TIME_TOLERANCE = 1e-10  # s, how finely a contact onset or release is located
+SWITCH_TOLERANCE = 1e-14  # m, |switching function| at a located switch (~1e-13 s of travel)
 DIVERGENCE_LIMIT = 1.0  # m, |Y| or |Y_t| beyond this is a diverged (unphysical) state
 
 # Layout of the integrator's own state array `tstate`.
@@ -73,16 +74,24 @@ _INTERIOR_CHECKS = (0.25, 0.5, 0.75)
 
 
 @njit(cache=True, error_model="numpy")
-def _dense(x0, k, h, theta, out):
-    """Dense-output state at t0 + theta h for the step from x0 with stages k (7, 6)."""
+def _dense(x0, k, h, theta, out, n_components=6):
+    """Dense-output state at t0 + theta h for the step from x0 with stages k (7, 6).
+
+    Only the first n_components are computed (the switch checks need Y, dY, Y_t, dY_t).
+    """
     t2 = theta * theta
     t3 = t2 * theta
     t4 = t3 * theta
-    for j in range(6):
-        acc = 0.0
-        for i in range(7):
-            acc += k[i, j] * (_P[i, 0] * theta + _P[i, 1] * t2 + _P[i, 2] * t3 + _P[i, 3] * t4)
-        out[j] = x0[j] + h * acc
+    # Row 1 of P is zero (the second stage does not enter the dense output).
+    w0 = h * (_P[0, 0] * theta + _P[0, 1] * t2 + _P[0, 2] * t3 + _P[0, 3] * t4)
+    w2 = h * (_P[2, 1] * t2 + _P[2, 2] * t3 + _P[2, 3] * t4)
+    w3 = h * (_P[3, 1] * t2 + _P[3, 2] * t3 + _P[3, 3] * t4)
+    w4 = h * (_P[4, 1] * t2 + _P[4, 2] * t3 + _P[4, 3] * t4)
+    w5 = h * (_P[5, 1] * t2 + _P[5, 2] * t3 + _P[5, 3] * t4)
+    w6 = h * (_P[6, 1] * t2 + _P[6, 2] * t3 + _P[6, 3] * t4)
+    for j in range(n_components):
+        out[j] = (x0[j] + w0 * k[0, j] + w2 * k[2, j] + w3 * k[3, j] + w4 * k[4, j]
+                  + w5 * k[5, j] + w6 * k[6, j])
 
 
 @njit(cache=True, error_model="numpy")
@@ -92,19 +101,44 @@ def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_t
 
     Fills the stages k[1..6] (k[6] = f at the new point) and x_new.
     """
-    for s in range(1, 6):
-        for j in range(6):
-            acc = 0.0
-            for i in range(s):
-                acc += _A[s, i] * k[i, j]
-            x_tmp[j] = x[j] + step * acc
-        rhs(t + _C[s] * step, x_tmp, p, profile_t, profile_omega, profile_theta,
-            upper_active, lower_active, k[s])
+    # Unrolled: numba does not unroll loops over the tableau, and this runs ~10^4 times/s.
+    a10 = 1 / 5
+    a20, a21 = 3 / 40, 9 / 40
+    a30, a31, a32 = 44 / 45, -56 / 15, 32 / 9
+    a40, a41, a42, a43 = 19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729
+    a50, a51, a52, a53, a54 = (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176,
+                               -5103 / 18656)
+    b0, b2, b3, b4, b5 = 35 / 384, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84
+    k0 = k[0]
+    k1 = k[1]
+    k2 = k[2]
+    k3 = k[3]
+    k4 = k[4]
+    k5 = k[5]
     for j in range(6):
-        acc = 0.0
-        for i in range(6):
-            acc += _B[i] * k[i, j]
-        x_new[j] = x[j] + step * acc
+        x_tmp[j] = x[j] + step * a10 * k0[j]
+    rhs(t + 0.2 * step, x_tmp, p, profile_t, profile_omega, profile_theta,
+        upper_active, lower_active, k1)
+    for j in range(6):
+        x_tmp[j] = x[j] + step * (a20 * k0[j] + a21 * k1[j])
+    rhs(t + 0.3 * step, x_tmp, p, profile_t, profile_omega, profile_theta,
+        upper_active, lower_active, k2)
+    for j in range(6):
+        x_tmp[j] = x[j] + step * (a30 * k0[j] + a31 * k1[j] + a32 * k2[j])
+    rhs(t + 0.8 * step, x_tmp, p, profile_t, profile_omega, profile_theta,
+        upper_active, lower_active, k3)
+    for j in range(6):
+        x_tmp[j] = x[j] + step * (a40 * k0[j] + a41 * k1[j] + a42 * k2[j] + a43 * k3[j])
+    rhs(t + 8 / 9 * step, x_tmp, p, profile_t, profile_omega, profile_theta,
+        upper_active, lower_active, k4)
+    for j in range(6):
+        x_tmp[j] = x[j] + step * (a50 * k0[j] + a51 * k1[j] + a52 * k2[j] + a53 * k3[j]
+                                  + a54 * k4[j])
+    rhs(t + step, x_tmp, p, profile_t, profile_omega, profile_theta,
+        upper_active, lower_active, k5)
+    for j in range(6):
+        x_new[j] = x[j] + step * (b0 * k0[j] + b2 * k2[j] + b3 * k3[j] + b4 * k4[j]
+                                  + b5 * k5[j])
     rhs(t + step, x_new, p, profile_t, profile_omega, profile_theta,
         upper_active, lower_active, k[6])
 
@@ -178,10 +212,10 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
         steps_here += 1
         if fixed_step <= 0.0:
             err = 0.0
+            e0, e2, e3, e4, e5, e6 = _E[0], _E[2], _E[3], _E[4], _E[5], _E[6]
             for j in range(6):
-                acc = 0.0
-                for i in range(7):
-                    acc += _E[i] * k[i, j]
+                acc = (e0 * k[0, j] + e2 * k[2, j] + e3 * k[3, j] + e4 * k[4, j]
+                       + e5 * k[5, j] + e6 * k[6, j])
                 scale = atol + rtol * max(abs(x[j]), abs(x_new[j]))
                 ratio = step * acc / scale
                 err += ratio * ratio
@@ -205,7 +239,7 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
         for c in range(len(_INTERIOR_CHECKS) + 1):
             theta = _INTERIOR_CHECKS[c] if c < len(_INTERIOR_CHECKS) else 1.0
             if theta < 1.0:
-                _dense(x, k, step, theta, x_mid)
+                _dense(x, k, step, theta, x_mid, 4)
             else:
                 for j in range(6):
                     x_mid[j] = x_new[j]
@@ -221,7 +255,7 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
             tolerance = EVENT_TIME_TOLERANCE / step
             while theta_hi - theta_lo > tolerance:
                 theta = 0.5 * (theta_lo + theta_hi)
-                _dense(x, k, step, theta, x_mid)
+                _dense(x, k, step, theta, x_mid, 4)
                 su, sl = _switch_values(x_mid, p)
                 if _wrong_sign(su, upper_active) or _wrong_sign(sl, lower_active):
                     theta_hi = theta
@@ -238,20 +272,21 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
             for j in range(6):
                 k_event[0, j] = k[0, j]
             cut = theta_hi * step
+            computed = -1.0
             for _ in range(4):
                 _dp_step(t, x, cut, k_event, x_new, x_tmp, p, profile_t, profile_omega,
                          profile_theta, upper_active, lower_active)
+                computed = cut
                 value = _switch_value(x_new, p, on_upper)
-                if slope == 0.0 or not math.isfinite(slope):
+                if abs(value) <= SWITCH_TOLERANCE or slope == 0.0 or not math.isfinite(slope):
                     break
                 correction = value / slope
                 if not (0.0 < cut - correction <= step):
                     break
                 cut -= correction
-                if abs(correction) < 1e-14 * max(1.0, abs(t)):
-                    break
-            _dp_step(t, x, cut, k_event, x_new, x_tmp, p, profile_t, profile_omega,
-                     profile_theta, upper_active, lower_active)
+            if computed != cut:
+                _dp_step(t, x, cut, k_event, x_new, x_tmp, p, profile_t, profile_omega,
+                         profile_theta, upper_active, lower_active)
             for i in range(7):
                 for j in range(6):
                     k[i, j] = k_event[i, j]

@@ -1,6 +1,6 @@
-"""An independent plain-Python transcription of the paper's equations (1)-(6), for the tests.
+"""An independent plain-Python transcription of the paper's equations (1)-(6): tests, baselines.
 
-Written straight from the paper and MODEL.md, sharing no code with rotor_impact_sim.core, so
+Written straight from the paper and MODEL.md, sharing no code with the compiled model, so
 that agreement between the two is evidence that the compiled model says what the paper says.
 The contact forces are evaluated from conditions (3) and (5) at every call, as the equations
 state them, with no modes and no event location.

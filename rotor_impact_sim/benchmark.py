@@ -1,0 +1,132 @@
+"""Benchmarks, separate from the tests: every number is a ratio against a baseline run now.
+
+    rotor-impact-bench                 # all three parts
+    rotor-impact-bench core capacity   # only some of them
+    rotor-impact-bench realtime --duration 60
+
+core      one 10-s run (omega = 115 rad/s, c = 4 mm, m_t = 25 kg, b_t = 0) against scipy's
+          solve_ivp RK45 (rtol 1e-6, max_step 1 ms) on the same compiled right-hand side with
+          the contact conditions evaluated the paper's way; p2p over [8, 10] s must agree to
+          0.5 %.
+capacity  the simulator's integration capacity: simulated seconds per wall second when
+          advancing tick by tick as the node does (1 kHz ticks), with nothing published,
+          both in-process and as the real node with real_time_factor 0 and publishing off.
+realtime  the real node at real_time_factor 1 publishing at 1 kHz, watched by this process
+          (another process) over DDS: drift of simulated against wall time and the p99 of
+          the publish-interval jitter at the subscriber.
+"""
+
+import argparse
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from .core import ModelParameters, simulate, Simulation
+from .core.model import initial_state
+from .core.reference import reference_rhs
+from .core.simulation import state_based_rhs
+
+CORE_CASE = dict(excitation_frequency=115.0, upper_clearance=4e-3, lower_clearance=4e-3,
+                 impact_mass=25.0, coupling_damping=0.0)
+WINDOW = (8.0, 10.0)
+
+
+def _window_samples(step=1e-4):
+    return np.arange(int(round(WINDOW[0] / step)), int(round(WINDOW[1] / step)) + 1) * step
+
+
+def _best_of(repeats, run):
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = run()
+        times.append(time.perf_counter() - start)
+    return min(times), statistics.median(times), result
+
+
+def bench_core(repeats=5):
+    """Part (a): our integrator against solve_ivp RK45 on the same model."""
+    from scipy.integrate import solve_ivp
+
+    params = ModelParameters(**CORE_CASE)
+    samples = _window_samples()
+    simulate(params, 0.01)  # compile (or load the numba cache) outside the timing
+    baselines = []
+    for label, rhs in (('compiled RHS (ours, conditions per call)', state_based_rhs(params)),
+                       ('plain-Python RHS (a transcription)', reference_rhs(params))):
+        rhs(0.0, initial_state(params))
+
+        def baseline():
+            return solve_ivp(rhs, (0.0, 10.0), initial_state(params), method='RK45',
+                             rtol=1e-6, max_step=1e-3, t_eval=samples)
+
+        _, median, run = _best_of(max(1, repeats // 2), baseline)
+        baselines.append((label, median, float(np.ptp(run.y[0])), run.nfev))
+    print('core: one 10-s run, omega 115 rad/s, c_1 = c_2 = 4 mm, m_t 25 kg, b_t 0; '
+          'p2p of Y over [8, 10] s')
+    for label, median, p2p, nfev in baselines:
+        print(f'  baseline solve_ivp RK45 rtol 1e-6 max_step 1e-3, {label}: '
+              f'{median * 1e3:.1f} ms (median), {nfev} evaluations, p2p {p2p * 1e3:.5f} mm')
+    base_median, base_p2p = baselines[0][1], baselines[0][2]
+    slow_median = baselines[1][1]
+    rows = []
+    for label, options in (('rtol 1e-6 (as the baseline)', dict(rtol=1e-6, atol=1e-9)),
+                           ('default rtol 1e-7', dict()),
+                           ('rtol 1e-9 (convergence check)', dict(rtol=1e-9, atol=1e-12))):
+        best, median, run = _best_of(repeats, lambda: simulate(params, 10.0, samples, **options))
+        p2p = float(np.ptp(run.state[:, 0]))
+        rows.append((label, median, p2p))
+        print(f'  ours {label:31s}: {median * 1e3:8.2f} ms (median of {repeats}), '
+              f'p2p {p2p * 1e3:.5f} mm, differs from baseline by '
+              f'{abs(p2p / base_p2p - 1) * 100:.3f} %, speed-up x{base_median / median:.0f} '
+              f'(x{slow_median / median:.0f} against the plain-Python RHS)')
+    reference = rows[-1][2]
+    print(f'  baseline p2p differs from our rtol-1e-9 answer by '
+          f'{abs(base_p2p / reference - 1) * 100:.3f} % (its own error)')
+    ok = all(abs(p2p / base_p2p - 1) < 5e-3 for _, _, p2p in rows)
+    print(f'  p2p agreement within 0.5 %: {"yes" if ok else "NO"}')
+    return ok
+
+
+def bench_capacity(seconds=10.0, tick=1e-3):
+    """Part (b), in-process: advance tick by tick like the node, nothing published."""
+    sim = Simulation(ModelParameters())
+    sim.advance(tick)
+    start = time.perf_counter()
+    n = int(round(seconds / tick))
+    for i in range(2, n + 2):
+        sim.advance(i * tick)
+    wall = time.perf_counter() - start
+    print(f'capacity (in-process, {tick * 1e3:g} ms ticks, default case): {seconds:g} s simulated '
+          f'in {wall:.3f} s wall = x{seconds / wall:.0f} real time')
+    return True
+
+
+def main(argv=None):
+    """Run the chosen benchmark parts and print their ratios."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('parts', nargs='*', choices=['core', 'capacity', 'realtime', []],
+                        help='which parts to run (default all)')
+    parser.add_argument('--duration', type=float, default=60.0,
+                        help='wall seconds of the real-time part (default 60)')
+    parser.add_argument('--repeats', type=int, default=5, help='repeats of each timed run')
+    args = parser.parse_args(argv)
+    parts = args.parts or ['core', 'capacity', 'realtime']
+    ok = True
+    if 'core' in parts:
+        ok &= bench_core(args.repeats)
+    if 'capacity' in parts:
+        ok &= bench_capacity()
+        from .benchmark_ros import bench_node_capacity
+        ok &= bench_node_capacity()
+    if 'realtime' in parts:
+        from .benchmark_ros import bench_realtime
+        ok &= bench_realtime(args.duration)
+    return 0 if ok else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
