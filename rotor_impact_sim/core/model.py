@@ -171,6 +171,23 @@ def rhs(t, x, p, profile_t, profile_omega, profile_theta, upper_active, lower_ac
     dx[5] = (m11 * torque - m12 * force_y) / det
 
 
+@njit(cache=True, error_model="numpy")
+def initial_state_packed(p):
+    """initial_state() for a packed parameter array (the form compiled sweeps use)."""
+    x = np.zeros(6)
+    x[4] = -0.5 * math.pi
+    if p[I_ABSOLUTE_GRAVITY] > 0.5:
+        m_t = p[I_MT]
+        x[0] = -(p[I_M] + p[I_MR] + m_t) * GRAVITY / p[I_K1]
+        sag = m_t * GRAVITY / p[I_KT]
+        if sag <= p[I_C2]:
+            rel = -sag
+        else:
+            rel = -(m_t * GRAVITY + p[I_KC] * p[I_C2]) / (p[I_KT] + p[I_KC])
+        x[2] = x[0] + rel
+    return x
+
+
 def initial_state(params):
     """Return the state at rest at static equilibrium, unbalance hanging down (MODEL.md).
 
@@ -178,20 +195,7 @@ def initial_state(params):
     reading the springs carry the weights: the casing sits at -(m + m_R + m_t) g / k_1 and the
     impact body below it by m_t g / k_t, or resting on the lower stop if that sag exceeds c_2.
     """
-    x = np.zeros(6)
-    x[4] = -0.5 * math.pi
-    if params.gravity_reference == 'absolute':
-        total = params.casing_mass + params.rotor_mass + params.impact_mass
-        x[0] = -total * GRAVITY / params.suspension_stiffness
-        sag = params.impact_mass * GRAVITY / params.coupling_stiffness
-        if sag <= params.lower_clearance:
-            rel = -sag
-        else:
-            k_c = params.contact_stiffness
-            rel = -(params.impact_mass * GRAVITY + k_c * params.lower_clearance) / (
-                params.coupling_stiffness + k_c)
-        x[2] = x[0] + rel
-    return x
+    return initial_state_packed(params.to_array())
 
 
 def energy(x, params):

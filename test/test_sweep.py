@@ -1,0 +1,39 @@
+"""The compiled parallel sweep gives exactly what single runs give."""
+
+import numpy as np
+import pytest
+
+from rotor_impact_sim.core import ModelParameters, peak_to_peak, simulate
+from rotor_impact_sim.core.integrator import DONE
+from rotor_impact_sim.core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_STATUS,
+                                         METRIC_WINDOW_IMPACTS, pack, run_rows)
+
+
+def test_sweep_rows_equal_single_runs():
+    cases = [ModelParameters(),
+             ModelParameters(impact_mass=8.0, upper_clearance=0.02, lower_clearance=0.02),
+             ModelParameters(gravity_reference='absolute', lower_clearance=2e-3,
+                             excitation_frequency=130.0, coupling_damping=500.0)]
+    metrics, _ = run_rows(pack(cases))
+    for row, p in zip(metrics, cases):
+        run = simulate(p, 10.0)
+        assert row[METRIC_STATUS] == DONE
+        assert row[METRIC_CASING_P2P] == pytest.approx(peak_to_peak(run), rel=1e-9)
+        assert row[METRIC_BODY_P2P] == pytest.approx(peak_to_peak(run, column=2), rel=1e-9)
+        onsets = run.onset_times
+        assert row[METRIC_WINDOW_IMPACTS] == np.count_nonzero(onsets >= 8.0)
+    assert metrics[1, METRIC_WINDOW_IMPACTS] == 0  # the tuned inertia damper never hits
+
+
+def test_poincare_section_of_a_damped_linear_run_is_one_point():
+    """No contact, b_t = 500, no unbalance: the steady state is 1T-periodic."""
+    p = ModelParameters(eccentricity=0.0, coupling_damping=500.0, excitation_rise_rate=20.0,
+                        upper_clearance=0.5, lower_clearance=0.5)
+    _, section = run_rows(pack([p]), n_poincare=20)
+    assert section.shape == (1, 20)
+    assert np.ptp(section[0]) < 1e-6 * np.max(np.abs(section[0])) + 1e-12
+
+
+def test_window_must_end_at_t_end():
+    with pytest.raises(ValueError, match='must end at t_end'):
+        run_rows(pack([ModelParameters()]), t_end=10.0, window=(8.0, 9.0))
