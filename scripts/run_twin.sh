@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Set everything up on a fresh machine (see setup_env.sh) and run the digital twin.
+#
+#   ./scripts/run_twin.sh                    # the paper's case for 10 s of simulated time
+#   ./scripts/run_twin.sh --duration 60      # any arguments go to rotor-impact-twin instead
+set -euo pipefail
+
+here=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
+# shellcheck source=scripts/setup_env.sh
+source "$here/setup_env.sh"
+
+if [ "$#" -eq 0 ]; then
+    set -- --duration 10
+fi
+exec rotor-impact-twin "$@"
