@@ -22,11 +22,28 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <!-- launch/twin.launch.py and `ros2 launch` -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
+  <!-- The lint tests run plain flake8 with ament_flake8's plugins and pydocstyle (see setup.cfg);
+       test/test_packaging.py builds the package with colcon and checks package.xml with
+       catkin_pkg. -->
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
+  <test_depend>python3-flake8</test_depend>
+  <test_depend>python3-flake8-blind-except</test_depend>
+  <test_depend>python3-flake8-builtins</test_depend>
+  <test_depend>python3-flake8-class-newline</test_depend>
+  <test_depend>python3-flake8-comprehensions</test_depend>
+  <test_depend>python3-flake8-deprecated</test_depend>
+  <test_depend>python3-flake8-import-order</test_depend>
+  <test_depend>python3-flake8-quotes</test_depend>
+  <test_depend>python3-pydocstyle</test_depend>
+  <test_depend>python3-catkin-pkg</test_depend>
+  <test_depend>python3-colcon-common-extensions</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

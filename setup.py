@@ -20,12 +20,32 @@ setup(
     # from the ROS installation, on a pip-only machine from requirements-ros.txt (see README).
     install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.58', 'PyYAML>=6'],
     extras_require={
-        'test': ['pytest>=7', 'flake8>=6', 'pydocstyle>=6'],
+        # Everything the tests under test/ use. The linters are ament_lint's flake8 plugin set
+        # (ament_flake8 / ament_pep257 themselves are not on the registry), in version ranges
+        # that keep a new release from silently changing what the lint tests check.
+        # colcon builds the package the ROS way in test/test_packaging.py.
+        'test': [
+            'pytest>=7',
+            'pytest-timeout>=2.1',
+            'flake8>=7.0,<8',
+            'flake8-blind-except>=0.2.1,<0.3',
+            'flake8-builtins>=2.5,<4',
+            'flake8-class-newline>=1.6,<2',
+            'flake8-comprehensions>=3.14,<4',
+            'flake8-deprecated>=2.2,<3',
+            'flake8-import-order>=0.18.2,<0.20',
+            'flake8-quotes>=3.4,<4',
+            'pydocstyle>=6.3,<7',
+            'catkin_pkg>=1.0',
+            'colcon-common-extensions>=0.3',
+            'colcon-ros>=0.5',
+        ],
     },
     zip_safe=True,
     maintainer='rotor_impact_sim maintainers',
     maintainer_email='maintainers@rotor-impact-sim.org',
-    description='Digital twin of an unbalanced rotor on a vibrating baseplate with an impact damper.',
+    description=('Digital twin of an unbalanced rotor on a vibrating baseplate'
+                 ' with an impact damper.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
