@@ -263,26 +263,33 @@ def test_ros2_run_simulator_starts_a_node(colcon_ws):
     name = f'packaging_check_{os.getpid()}'
     exe = str(colcon_ws.prefix / 'lib' / PKG / 'simulator')
     env = dict(colcon_ws.env, EXE=exe)
-    with tempfile.TemporaryFile('w+') as out:
+    with tempfile.TemporaryFile('w+') as out, tempfile.TemporaryFile('w+') as probe_out:
         node = subprocess.Popen(
             ['bash', '-c', f'source "{colcon_ws.install}/setup.bash" && exec "$EXE" --ros-args '
              f'-r __node:={name} -p duration:=0.0 -p real_time_factor:=1.0'],
             env=env, stdout=out, stderr=subprocess.STDOUT, cwd=colcon_ws.ws)
+        probe = subprocess.Popen([sys.executable, '-c', PROBE, name, '60'], env=colcon_ws.env,
+                                 stdout=probe_out, stderr=subprocess.STDOUT)
         try:
-            probe = run([sys.executable, '-c', PROBE, name, '60'], env=colcon_ws.env,
-                        timeout=120)
-            still_running = node.poll() is None
-            node.send_signal(signal.SIGINT)
-            code = node.wait(timeout=30)
+            while probe.poll() is None and node.poll() is None:
+                time.sleep(0.1)
+            exited_early = node.poll() is not None
+            if not exited_early:
+                probe.wait(timeout=90)
+                node.send_signal(signal.SIGINT)
+                node.wait(timeout=30)
         finally:
-            if node.poll() is None:
-                node.kill()
-                node.wait()
+            for process in (probe, node):
+                if process.poll() is None:
+                    process.kill()
+                    process.wait()
         out.seek(0)
-        log = out.read()[-6000:]
-    assert probe.stdout.strip() == 'seen', f'{describe(probe)}\n--- simulator\n{log}'
-    assert still_running, f'with duration 0 the simulator must run until stopped\n{log}'
-    assert code == 0, f'exit code {code} after SIGINT\n{log}'
+        probe_out.seek(0)
+        log, seen = out.read()[-6000:], probe_out.read()
+    assert not exited_early, (f'with duration 0 the simulator must run until stopped; it exited '
+                              f'with {node.returncode}:\n{log}')
+    assert seen.strip() == 'seen', f'probe: {seen}\n--- simulator\n{log}'
+    assert node.returncode == 0, f'exit code {node.returncode} after SIGINT\n{log}'
 
 
 # --------------------------------------------------------------------------------------------
