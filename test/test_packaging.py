@@ -298,6 +298,8 @@ def test_ros2_run_simulator_starts_a_node(colcon_ws):
 @pytest.fixture(scope='module')
 def pip_venv():
     """Build a wheel from a clean copy and install it with requirements-ros.txt in a new venv."""
+    if sys.version_info[:2] != (3, 11):
+        pytest.skip('the pip-only path needs CPython 3.11: the ROS 2 Kilted wheels are cp311')
     tmp = Path(tempfile.mkdtemp(prefix='rotor_pip_venv.'))
     try:
         src = stage_source(tmp / 'src')
