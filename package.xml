@@ -22,6 +22,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <!-- launch/twin.launch.py and `ros2 launch` -->
   <exec_depend>launch</exec_depend>
@@ -32,6 +33,8 @@
        test/test_packaging.py builds the package with colcon and checks package.xml with
        catkin_pkg. -->
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-dask</test_depend>
+  <test_depend>python3-distributed</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-flake8</test_depend>
   <test_depend>python3-flake8-blind-except</test_depend>

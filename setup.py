@@ -18,8 +18,11 @@ setup(
     ],
     # rclpy and the message packages are deliberately not listed: on a ROS machine they come
     # from the ROS installation, on a pip-only machine from requirements-ros.txt (see README).
-    install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.58', 'PyYAML>=6'],
+    install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.58', 'PyYAML>=6',
+                      'matplotlib>=3.6'],
     extras_require={
+        # Sending analysis runs to a cluster (analyze ... --scheduler ADDRESS).
+        'dask': ['dask[distributed]>=2023.1'],
         # Everything the tests under test/ use. The linters are ament_lint's flake8 plugin set
         # (ament_flake8 / ament_pep257 themselves are not on the registry), in version ranges
         # that keep a new release from silently changing what the lint tests check.
@@ -39,6 +42,7 @@ setup(
             'catkin_pkg>=1.0',
             'colcon-common-extensions>=0.3',
             'colcon-ros>=0.5',
+            'dask[distributed]>=2023.1',
         ],
     },
     zip_safe=True,
@@ -52,6 +56,7 @@ setup(
             'simulator = rotor_impact_sim.simulator_node:main',
             'rotor-impact-twin = rotor_impact_sim.twin:main',
             'rotor-impact-bench = rotor_impact_sim.benchmark:main',
+            'analyze = rotor_impact_sim.analysis.cli:main',
         ],
     },
 )

@@ -7,7 +7,7 @@
     casing_mass: 100.0            # m     [kg]
     rotor_mass: 40.0              # m_R   [kg]
     impact_mass: 25.0             # m_t   [kg]
-    suspension_stiffness: 1.5e6   # k_1   [N/m]  (Table 1's 1.5e5 is a typo, see README)
+    suspension_stiffness: 1.5e+6  # k_1   [N/m]  (Table 1's 1.5e5 is a typo, see README)
     rotor_inertia: 5.0            # J_RT  [kg m^2]
     suspension_damping: 1500.0    # b     [N s/m]
     coupling_stiffness: 80000.0   # k_t   [N/m]
@@ -18,7 +18,7 @@
     excitation_rise_rate: 1.0     # alpha [1/s]
     excitation_frequency: 100.0   # omega [rad/s]
     excitation_amplitude: 0.001   # A     [m]
-    contact_stiffness: 4.0e7      # k_c   [N/m]
+    contact_stiffness: 4.0e+7     # k_c   [N/m]
     contact_damping: 3000.0       # b_c   [N s/m]
     upper_clearance: 0.006        # c_1   [m]
     lower_clearance: 0.006        # c_2   [m]

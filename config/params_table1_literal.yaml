@@ -2,4 +2,4 @@
 # sqrt(1.5e5 / 140) = 32.7 rad/s instead of the paper's 102 rad/s. Not a recommended setting.
 /**:
   ros__parameters:
-    suspension_stiffness: 1.5e5   # k_1 [N/m], the value as printed in Table 1
+    suspension_stiffness: 1.5e+5  # k_1 [N/m], the value as printed in Table 1

@@ -28,8 +28,8 @@ from .core.model import initial_state
 from .core.reference import reference_rhs
 from .core.simulation import state_based_rhs
 
-CORE_CASE = dict(excitation_frequency=115.0, upper_clearance=4e-3, lower_clearance=4e-3,
-                 impact_mass=25.0, coupling_damping=0.0)
+CORE_CASE = {'excitation_frequency': 115.0, 'upper_clearance': 4e-3, 'lower_clearance': 4e-3,
+             'impact_mass': 25.0, 'coupling_damping': 0.0}
 WINDOW = (8.0, 10.0)
 
 
@@ -72,9 +72,9 @@ def bench_core(repeats=5):
     base_median, base_p2p = baselines[0][1], baselines[0][2]
     slow_median = baselines[1][1]
     rows = []
-    for label, options in (('rtol 1e-6 (as the baseline)', dict(rtol=1e-6, atol=1e-9)),
-                           ('default rtol 1e-7', dict()),
-                           ('rtol 1e-9 (convergence check)', dict(rtol=1e-9, atol=1e-12))):
+    for label, options in (('rtol 1e-6 (as the baseline)', {'rtol': 1e-6, 'atol': 1e-9}),
+                           ('default rtol 1e-7', {}),
+                           ('rtol 1e-9 (convergence check)', {'rtol': 1e-9, 'atol': 1e-12})):
         best, median, run = _best_of(repeats, lambda: simulate(params, 10.0, samples, **options))
         p2p = float(np.ptp(run.state[:, 0]))
         rows.append((label, median, p2p))

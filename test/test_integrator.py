@@ -116,7 +116,7 @@ def test_chunked_advance_matches_one_whole_run():
     """Advancing tick by tick (the node's way) gives the same trajectory as one call."""
     p = ModelParameters(excitation_frequency=115.0, upper_clearance=4e-3, lower_clearance=4e-3)
     ticks = np.arange(1, 2001) * 1e-3
-    tight = dict(rtol=1e-10, atol=1e-13)
+    tight = {'rtol': 1e-10, 'atol': 1e-13}
     whole = simulate(p, 2.0, sample_times=ticks, **tight)
     sim = Simulation(p, **tight)
     chunked = np.array([sim.advance(t).state[0] for t in ticks])

@@ -11,7 +11,7 @@ from rotor_impact_sim.core.model import energy, initial_state
 
 from rotor_impact_sim.core.reference import reference_solution
 
-NO_STOPS = dict(upper_clearance=0.5, lower_clearance=0.5)  # far beyond any swing: no contact
+NO_STOPS = {'upper_clearance': 0.5, 'lower_clearance': 0.5}  # far beyond any swing: no contact
 
 
 def linear_steady_amplitudes(p, omega):
@@ -77,11 +77,11 @@ def test_default_unbalance_leaves_the_linear_response_at_omega():
 
 
 @pytest.mark.parametrize('changes', [
-    dict(),  # the paper's impact regime at omega = 100 rad/s, c = 6 mm, m_t = 25 kg
-    dict(excitation_frequency=115.0, upper_clearance=4e-3, lower_clearance=4e-3,
-         coupling_damping=500.0),
-    dict(excitation_frequency=120.0, upper_clearance=5e-3, lower_clearance=5e-3,
-         gravity_reference='absolute', impact_mass=22.0, coupling_damping=500.0),
+    {},  # the paper's impact regime at omega = 100 rad/s, c = 6 mm, m_t = 25 kg
+    {'excitation_frequency': 115.0, 'upper_clearance': 4e-3, 'lower_clearance': 4e-3,
+     'coupling_damping': 500.0},
+    {'excitation_frequency': 120.0, 'upper_clearance': 5e-3, 'lower_clearance': 5e-3,
+     'gravity_reference': 'absolute', 'impact_mass': 22.0, 'coupling_damping': 500.0},
     dict(impact_mass=8.0, **NO_STOPS),
 ])
 def test_p2p_agrees_with_solve_ivp_on_independent_transcription(changes):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rotor_impact_sim.core import ModelParameters, ParameterError, PARAMETER_SPECS
+from rotor_impact_sim.core import ModelParameters, PARAMETER_SPECS, ParameterError
 from rotor_impact_sim.core.parameters import I_ABSOLUTE_GRAVITY, INDEX
 
 

@@ -73,7 +73,7 @@ LOWER_STOP = -1
 _INTERIOR_CHECKS = (0.25, 0.5, 0.75)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _dense(x0, k, h, theta, out, n_components=6):
     """Dense-output state at t0 + theta h for the step from x0 with stages k (7, 6).
 
@@ -94,7 +94,7 @@ def _dense(x0, k, h, theta, out, n_components=6):
                   + w5 * k[5, j] + w6 * k[6, j])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_theta,
              upper_active, lower_active):
     """One Dormand-Prince step of size step from (t, x); k[0] must hold f(t, x).
@@ -143,24 +143,24 @@ def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_t
         upper_active, lower_active, k[6])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _switch_value(x, p, upper):
     su, sl = switching_functions(x[0], x[1], x[2], x[3], p)
     return su if upper else sl
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _switch_values(x, p):
     return switching_functions(x[0], x[1], x[2], x[3], p)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _wrong_sign(value, active):
-    """True where the mode disagrees with the condition (active iff value > 0)."""
+    """Tell whether the mode disagrees with the condition (active iff value > 0)."""
     return (value > 0.0) != active
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
               rtol, atol, max_step, fixed_step,
               sample_t, sample_state, sample_force, sample_index,
@@ -177,7 +177,6 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
     k = np.empty((7, 6))
     k_event = np.empty((7, 6))
     x_new = np.empty(6)
-    x_err = np.empty(6)
     x_mid = np.empty(6)
     x_tmp = np.empty(6)
     t = tstate[T_TIME]

@@ -60,7 +60,7 @@ def piecewise_linear_profile(times, omegas, t_ref=0.0, theta_ref=0.0):
     return times, omegas, thetas
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def excitation_phase(t, profile_t, profile_omega, profile_theta):
     """Return (theta, omega) at time t for the piecewise-linear omega profile."""
     n = profile_t.shape[0]
@@ -83,7 +83,7 @@ def excitation_phase(t, profile_t, profile_omega, profile_theta):
             profile_omega[lo] + slope * dt)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def baseplate_motion(t, p, profile_t, profile_omega, profile_theta):
     """Return the baseplate displacement y_z [m] and velocity [m/s] at time t, equation (6)."""
     theta, omega = excitation_phase(t, profile_t, profile_omega, profile_theta)
@@ -95,7 +95,7 @@ def baseplate_motion(t, p, profile_t, profile_omega, profile_theta):
     return y_z, dy_z
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def baseplate_series(times, p, profile_t, profile_omega, profile_theta):
     """Return an (n, 2) array of baseplate displacement and velocity at each of times."""
     out = np.empty((times.shape[0], 2))
@@ -105,7 +105,7 @@ def baseplate_series(times, p, profile_t, profile_omega, profile_theta):
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def contact_force(x, p, upper_active, lower_active):
     """Return (F_I1, F_I2) [N], the forces of the upper and lower stop on the impact body.
 
@@ -123,7 +123,7 @@ def contact_force(x, p, upper_active, lower_active):
     return upper, lower
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def switching_functions(y, dy, y_t, dy_t, p):
     """Continuous functions of the state, > 0 exactly when condition (3) / (5) holds [m].
 
@@ -138,7 +138,7 @@ def switching_functions(y, dy, y_t, dy_t, p):
     return min(upper, upper + lag * rel_rate), min(lower, lower - lag * rel_rate)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def rhs(t, x, p, profile_t, profile_omega, profile_theta, upper_active, lower_active, dx):
     """Write dx/dt into dx, for the contact modes given."""
     y_z, dy_z = baseplate_motion(t, p, profile_t, profile_omega, profile_theta)
@@ -171,7 +171,7 @@ def rhs(t, x, p, profile_t, profile_omega, profile_theta, upper_active, lower_ac
     dx[5] = (m11 * torque - m12 * force_y) / det
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def initial_state_packed(p):
     """initial_state() for a packed parameter array (the form compiled sweeps use)."""
     x = np.zeros(6)
@@ -219,5 +219,6 @@ def energy(x, params):
                  + 0.5 * p.contact_stiffness * (upper ** 2 + lower ** 2)
                  + p.rotor_mass * GRAVITY * p.eccentricity * np.sin(phi))
     if p.gravity_reference == 'absolute':
-        potential = potential + GRAVITY * ((p.casing_mass + p.rotor_mass) * y + p.impact_mass * y_t)
+        potential = potential + GRAVITY * \
+            ((p.casing_mass + p.rotor_mass) * y + p.impact_mass * y_t)
     return kinetic + potential

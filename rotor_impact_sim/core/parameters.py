@@ -4,7 +4,7 @@ Symbols follow the paper (Table 1) and ../shared/MODEL.md. Every quantity is in 
 kg, m, s, rad, N, N m. The names double as the simulator node's ROS parameter names.
 """
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 import math
 
 import numpy as np
@@ -34,7 +34,7 @@ _SPECS = (
     ('rotor_mass', 'm_R', 'kg', 40.0, 0.0, False, 1e6, 'mass of the rotor'),
     ('impact_mass', 'm_t', 'kg', 25.0, 0.0, False, 1e6, 'mass of the impact body'),
     ('suspension_stiffness', 'k_1', 'N/m', 1.5e6, 0.0, False, 1e12,
-     'stiffness of the casing suspension; Table 1 prints 1.5e5, a typo: the paper\'s own '
+     "stiffness of the casing suspension; Table 1 prints 1.5e5, a typo: the paper's own "
      'results (resonance at 102 rad/s, 18-19 mm no-impact clearances, transmissibility < 1 '
      'above ~146 rad/s) need 1.5e6'),
     ('rotor_inertia', 'J_RT', 'kg m^2', 5.0, 0.0, False, 1e6,

@@ -8,7 +8,6 @@ state them, with no modes and no event location.
 
 import math
 
-import numpy as np
 from scipy.integrate import solve_ivp
 
 G = 9.81

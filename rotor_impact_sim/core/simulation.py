@@ -156,7 +156,7 @@ class Simulation:
         return excitation_phase(self.t if t is None else t, *self.profile)[0]
 
     def excitation_frequency_now(self, t=None):
-        """omega [rad/s] in force at t (default now)."""
+        """Return the excitation frequency omega [rad/s] in force at t (default now)."""
         from .model import excitation_phase
         return excitation_phase(self.t if t is None else t, *self.profile)[1]
 
@@ -219,7 +219,7 @@ class Simulation:
         return Trajectory(t, state, force, base, torque, ev_t, ev_stop, ev_kind, ev_rate)
 
     def sample(self):
-        """The current instant as a one-row Trajectory (no events)."""
+        """Return the current instant as a one-row Trajectory (no events)."""
         from .model import contact_force
         upper, lower = self.contact_modes
         force = np.array([contact_force(self.x, self.p, upper, lower)])
@@ -237,7 +237,7 @@ def simulate(params=None, t_end=10.0, sample_times=None, output_step=1e-4, **opt
 
 
 def peak_to_peak(trajectory, window=(8.0, 10.0), column=0):
-    """max - min of a state column over the window [s] (MODEL.md's definition)."""
+    """Return max - min of a state column over the window [s] (MODEL.md's definition)."""
     lo, hi = window
     mask = (trajectory.t >= lo) & (trajectory.t <= hi)
     if not np.any(mask):
@@ -247,8 +247,10 @@ def peak_to_peak(trajectory, window=(8.0, 10.0), column=0):
 
 
 def state_based_rhs(params):
-    """f(t, x) for scipy's solve_ivp: the compiled model with the contact conditions (3), (5)
-    evaluated at every call, as the paper does, instead of located switches.
+    """Return f(t, x) for scipy's solve_ivp, contact conditions evaluated at every call.
+
+    The compiled model with conditions (3), (5) checked inside the right-hand side, as the
+    paper does, instead of located switches.
 
     The baseline the benchmarks compare against; constant omega only.
     """

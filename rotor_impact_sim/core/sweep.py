@@ -29,7 +29,7 @@ N_METRICS = 5
 _I_OMEGA = INDEX['excitation_frequency']
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model='numpy')
 def _one_run(p, t_end, window_start, sample_step, n_poincare, rtol, atol, max_step,
              metrics, poincare):
     omega = p[_I_OMEGA]

@@ -1,0 +1,373 @@
+"""`analyze`: the paper's computational procedure on the command line.
+
+    analyze map --omega 100                       # Figs. 4-6: p2p over clearance x mass
+    analyze response --omegas 60:190:1 --masses 7,8,9
+    analyze optimal --omegas 60:190:2             # Figs. 11/12, writes a schedule file
+    analyze bifurcation --omegas 60:190:0.5 --clearance optimal
+    analyze portrait --omega 185 --clearance 0.001
+    analyze reproduce                             # docs/REPRODUCTION.md and its figures
+
+Every model parameter is an option (--impact-mass 22 ...), defaults from config/params.yaml.
+Ranges are START:STOP:STEP (inclusive) or comma lists, in SI units (m, kg, rad/s).
+Each command writes a PNG, the numbers (.npz and .csv) and summary.json into --out.
+"""
+
+import argparse
+import json
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+import yaml
+
+from . import figures, studies
+from .runner import Interrupted, Runner, RunSettings
+from ..core.config import load_model_parameters
+from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
+
+
+def parse_range(text, name):
+    """'a:b:step' (inclusive of b) or 'a,b,c' -> sorted float array; errors name the option."""
+    try:
+        if ':' in text:
+            parts = [float(v) for v in text.split(':')]
+            if len(parts) != 3:
+                raise ValueError
+            start, stop, step = parts
+            if not step > 0:
+                raise argparse.ArgumentTypeError(f'{name}: step must be > 0 in {text!r}')
+            if stop < start:
+                raise argparse.ArgumentTypeError(
+                    f'{name}: reversed range {text!r} (stop {stop:g} < start {start:g})')
+            count = int(np.floor((stop - start) / step + 1e-9)) + 1
+            values = start + step * np.arange(count)
+        else:
+            values = np.array([float(v) for v in text.split(',') if v.strip()])
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f'{name}: {text!r} is not START:STOP:STEP or a comma list of numbers') from None
+    if values.size == 0:
+        raise argparse.ArgumentTypeError(f'{name}: empty range {text!r}')
+    if not np.all(np.isfinite(values)):
+        raise argparse.ArgumentTypeError(f'{name}: non-finite value in {text!r}')
+    return values
+
+
+def _range_type(name):
+    return lambda text: parse_range(text, name)
+
+
+def _add_common(parser):
+    model = parser.add_argument_group('model parameters (SI; default config/params.yaml)')
+    model.add_argument('--params', type=Path, help='a ROS parameters YAML file to start from')
+    for name, spec in PARAMETER_SPECS.items():
+        model.add_argument('--' + name.replace('_', '-'), dest=name, type=float,
+                           metavar=spec.unit.replace(' ', ''),
+                           help=f'{spec.symbol} [{spec.unit}]: {spec.description}')
+    model.add_argument('--gravity-reference', dest='gravity_reference',
+                       choices=['equilibrium', 'absolute'])
+    run = parser.add_argument_group('runs')
+    run.add_argument('--t-end', type=float, default=10.0, help='simulated time [s] (10)')
+    run.add_argument('--window-start', type=float, default=8.0,
+                     help='p2p is read over [window start, t_end] [s] (8)')
+    run.add_argument('--rtol', type=float, default=1e-6, help='relative tolerance (1e-6)')
+    run.add_argument('--atol', type=float, default=1e-9, help='absolute tolerance (1e-9)')
+    run.add_argument('--out', type=Path, help='output folder (default results/<command>)')
+    run.add_argument('--scheduler', metavar='ADDRESS',
+                     help='send the runs to this Dask scheduler instead of local cores')
+    run.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+
+def build_parser():
+    """Build the argument parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog='analyze', description=__doc__.split('\n\n')[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    sub = parser.add_subparsers(dest='command', required=True)
+
+    p = sub.add_parser('map', help='p2p and impact occurrence over clearance x impact mass')
+    p.add_argument('--omega', type=float, default=None, help='excitation frequency [rad/s]')
+    p.add_argument('--clearances', type=_range_type('--clearances'),
+                   default=parse_range('0.001:0.020:0.001', 'clearances'), help='[m]')
+    p.add_argument('--masses', type=_range_type('--masses'),
+                   default=parse_range('1:40:1', 'masses'), help='[kg]')
+    p.add_argument('--no-check', action='store_true',
+                   help='skip the convergence check (tolerances tightened tenfold)')
+
+    p = sub.add_parser('response', help='p2p against omega for several settings')
+    p.add_argument('--omegas', type=_range_type('--omegas'),
+                   default=parse_range('60:190:1', 'omegas'), help='[rad/s]')
+    p.add_argument('--masses', type=_range_type('--masses'), help='impact masses [kg]')
+    p.add_argument('--clearances', type=_range_type('--clearances'),
+                   help='clearances c_1 = c_2 [m] (default: the parameter value)')
+    p.add_argument('--coupling-dampings', type=_range_type('--coupling-dampings'),
+                   help='b_t values [N s/m]')
+    p.add_argument('--no-stops', action='store_true',
+                   help='also the impact body without stops (unlimited movement)')
+
+    p = sub.add_parser('optimal', help='the clearance of least casing p2p against omega')
+    p.add_argument('--omegas', type=_range_type('--omegas'),
+                   default=parse_range('60:190:2', 'omegas'), help='[rad/s]')
+    p.add_argument('--clearances', type=_range_type('--clearances'),
+                   default=parse_range('0.001:0.020:0.001', 'clearances'), help='[m]')
+    p.add_argument('--schedule', type=Path,
+                   help='write the schedule YAML here (default <out>/schedule.yaml)')
+
+    p = sub.add_parser('bifurcation', help='Y - Y_t once per period against omega')
+    p.add_argument('--omegas', type=_range_type('--omegas'),
+                   default=parse_range('60:190:1', 'omegas'), help='[rad/s]')
+    p.add_argument('--clearance', default='optimal',
+                   help="c_1 = c_2 [m], or 'optimal' (from --schedule, else computed)")
+    p.add_argument('--schedule', type=Path, help='schedule YAML for --clearance optimal')
+    p.add_argument('--periods', type=int, default=40, help='stroboscopic points per omega')
+
+    p = sub.add_parser('portrait', help='phase portrait, spectrum and the motion character')
+    p.add_argument('--omega', type=float, help='excitation frequency [rad/s]')
+    p.add_argument('--clearance', type=float, help='c_1 = c_2 [m]')
+    p.add_argument('--transient', type=float, default=5.0,
+                   help='seconds left out before the portrait (5)')
+
+    p = sub.add_parser('reproduce', help='regenerate docs/REPRODUCTION.md and its figures')
+    p.add_argument('--docs', type=Path, default=Path('docs'), help='docs folder (docs)')
+    for p in sub.choices.values():
+        _add_common(p)
+    return parser
+
+
+def base_parameters(args, **fixed):
+    """Model parameters from --params, the per-parameter options and fixed values."""
+    overrides = {name: getattr(args, name) for name in PARAMETER_SPECS
+                 if getattr(args, name, None) is not None}
+    if getattr(args, 'gravity_reference', None):
+        overrides['gravity_reference'] = args.gravity_reference
+    overrides.update({k: v for k, v in fixed.items() if v is not None})
+    return load_model_parameters(args.params, **overrides)
+
+
+def settings_from(args, n_poincare=0):
+    """Return the RunSettings the run options ask for."""
+    return RunSettings(t_end=args.t_end, window_start=args.window_start, rtol=args.rtol,
+                       atol=args.atol, n_poincare=n_poincare)
+
+
+def _check_values(name, values, low, high, unit):
+    bad = values[(values < low) | (values > high)]
+    if bad.size:
+        raise ValueError(f'{name}: {bad[0]:g} {unit} is outside [{low:g}, {high:g}] {unit}')
+
+
+def _validate_axes(args):
+    """Refuse bad sweep axes before any work starts (the parameters validate themselves)."""
+    for name, key in (('--clearances', 'upper_clearance'), ('--masses', 'impact_mass'),
+                      ('--omegas', 'excitation_frequency')):
+        values = getattr(args, name[2:].replace('-', '_'), None)
+        if values is not None:
+            spec = PARAMETER_SPECS[key]
+            low = np.nextafter(spec.minimum, 1) if not spec.minimum_inclusive else spec.minimum
+            _check_values(name, values, low, spec.maximum, spec.unit)
+
+
+def _write_table(path, header, columns):
+    np.savetxt(path, np.column_stack(columns), delimiter=',', header=','.join(header),
+               comments='')
+
+
+def _summary(out, payload):
+    with open(out / 'summary.json', 'w', encoding='utf-8') as stream:
+        json.dump(payload, stream, indent=2, default=float)
+    print(json.dumps(payload, indent=2, default=float))
+
+
+def run_map(args, runner, out):
+    base = base_parameters(args, excitation_frequency=args.omega)
+    settings = settings_from(args)
+    start = time.perf_counter()
+    result = studies.clearance_mass_map(runner, base, args.clearances, args.masses, settings,
+                                        check=not args.no_check)
+    wall = time.perf_counter() - start
+    np.savez(out / 'map.npz', **result)
+    cc, mm = np.meshgrid(result['clearance'], result['impact_mass'], indexing='ij')
+    columns = [cc.ravel(), mm.ravel(), result['casing_p2p'].ravel(),
+               result['body_p2p'].ravel(), result['window_impacts'].ravel()]
+    header = ['clearance_m', 'impact_mass_kg', 'casing_p2p_m', 'body_p2p_m', 'window_impacts']
+    if 'relative_change' in result:
+        columns.append(result['relative_change'].ravel())
+        header.append('p2p_change_tightened')
+    _write_table(out / 'map.csv', header, columns)
+    figures.map_figure(result, base.excitation_frequency, out / 'map.png')
+    p2p = result['casing_p2p']
+    best = np.unravel_index(np.nanargmin(p2p), p2p.shape)
+    free = result['window_impacts'] == 0
+    payload = {'omega': base.excitation_frequency, 'runs': int(p2p.size), 'wall_time_s': wall,
+               'window': [settings.window_start, settings.t_end],
+               'best': {'clearance': result['clearance'][best[0]],
+                        'impact_mass': result['impact_mass'][best[1]], 'casing_p2p': p2p[best],
+                        'impacts': int(result['window_impacts'][best])}}
+    if np.any(free):
+        fbest = np.unravel_index(np.nanargmin(np.where(free, p2p, np.inf)), p2p.shape)
+        payload['best_without_impacts'] = {
+            'clearance': result['clearance'][fbest[0]],
+            'impact_mass': result['impact_mass'][fbest[1]], 'casing_p2p': p2p[fbest]}
+    if 'relative_change' in result:
+        change = result['relative_change']
+        payload['convergence'] = {
+            'limit': studies.CONVERGENCE_LIMIT,
+            'converged_fraction': float(np.mean(change < 5e-3)),
+            'max_relative_change': float(np.nanmax(change)),
+            'not_converged': [{'clearance': float(result['clearance'][i]),
+                               'impact_mass': float(result['impact_mass'][j]),
+                               'relative_change': float(change[i, j])}
+                              for i, j in zip(*np.nonzero(~(change < 5e-3)))][:50]}
+    _summary(out, payload)
+
+
+def _series(args, base):
+    masses = args.masses if args.masses is not None else [base.impact_mass]
+    clearances = args.clearances if args.clearances is not None else [base.upper_clearance]
+    dampings = (args.coupling_dampings if args.coupling_dampings is not None
+                else [base.coupling_damping])
+    series = []
+    for m in masses:
+        for b in dampings:
+            stops = [(f'c = {c * 1e3:g} mm', c) for c in clearances]
+            if args.no_stops:
+                stops.append(('no stops', studies.NO_STOPS))
+            for text, c in stops:
+                series.append((f'm_t = {m:g} kg, b_t = {b:g}, {text}',
+                               {'impact_mass': m, 'coupling_damping': b, 'upper_clearance': c,
+                                'lower_clearance': c}))
+    return series
+
+
+def run_response(args, runner, out):
+    base = base_parameters(args)
+    series = _series(args, base)
+    result = studies.frequency_response(runner, base, args.omegas, series, settings_from(args))
+    np.savez(out / 'response.npz', **{k: v for k, v in result.items() if k != 'labels'},
+             labels=np.array(result['labels']))
+    header = ['omega_rad_s'] + [f'{kind} [{label}]' for label in result['labels']
+                                for kind in ('casing_p2p_m', 'body_p2p_m', 'impacts')]
+    columns = [result['omega']]
+    for i in range(len(series)):
+        columns += [result['casing_p2p'][i], result['body_p2p'][i], result['window_impacts'][i]]
+    _write_table(out / 'response.csv', header, columns)
+    figures.response_figure(result, out / 'response.png', 'p2p against omega')
+    payload = {'series': [{'label': label, 'min_casing_p2p': float(np.nanmin(row)),
+                           'at_omega': float(result['omega'][np.nanargmin(row)])}
+                          for label, row in zip(result['labels'], result['casing_p2p'])]}
+    _summary(out, payload)
+
+
+def run_optimal(args, runner, out):
+    base = base_parameters(args)
+    settings = settings_from(args)
+    result = studies.optimal_clearance(runner, base, args.omegas, args.clearances, settings)
+    np.savez(out / 'optimal.npz', **result)
+    _write_table(out / 'optimal.csv',
+                 ['omega_rad_s', 'best_clearance_m', 'best_casing_p2p_m', 'impacts',
+                  'no_stop_casing_p2p_m'],
+                 [result['omega'], result['best_clearance'], result['best_p2p'],
+                  result['best_impacts'], result['no_stop_p2p']])
+    figures.optimal_figure(result, out / 'optimal.png',
+                           f'm_t = {base.impact_mass:g} kg, b_t = {base.coupling_damping:g}')
+    schedule = args.schedule or out / 'schedule.yaml'
+    with open(schedule, 'w', encoding='utf-8') as stream:
+        yaml.safe_dump(studies.schedule_document(result, base, settings), stream,
+                       sort_keys=False)
+    below = result['omega'][result['no_stop_p2p'] < 2 * base.excitation_amplitude]
+    _summary(out, {'schedule': str(schedule),
+                   'no_stops_below_ground_from_omega': float(below.min()) if below.size
+                   else None,
+                   'entries': len(result['omega'])})
+
+
+def load_schedule(path):
+    """(omegas, clearances) of a schedule YAML written by `analyze optimal`."""
+    with open(path, encoding='utf-8') as stream:
+        document = yaml.safe_load(stream)
+    try:
+        entries = document['schedule']
+        omegas = np.array([float(e['omega']) for e in entries])
+        clearances = np.array([float(e['clearance']) for e in entries])
+    except (TypeError, KeyError, ValueError) as error:
+        raise ValueError(f'{path}: not a clearance schedule ({error})') from None
+    if omegas.size == 0 or np.any(np.diff(omegas) <= 0) or np.any(clearances <= 0):
+        raise ValueError(f'{path}: omegas must increase and clearances be > 0')
+    return omegas, clearances
+
+
+def run_bifurcation(args, runner, out):
+    base = base_parameters(args)
+    settings = settings_from(args, n_poincare=args.periods)
+    if args.clearance == 'optimal':
+        if args.schedule:
+            sched_w, sched_c = load_schedule(args.schedule)
+            clearances = np.interp(args.omegas, sched_w, sched_c)
+        else:
+            opt = studies.optimal_clearance(runner, base, args.omegas,
+                                            parse_range('0.001:0.020:0.001', 'c'), settings)
+            clearances = opt['best_clearance']
+    else:
+        try:
+            clearances = np.full(args.omegas.shape, float(args.clearance))
+        except ValueError:
+            raise ValueError(f'--clearance: {args.clearance!r} is neither a number [m] '
+                             'nor "optimal"') from None
+    result = studies.bifurcation(runner, base, args.omegas, clearances, settings)
+    np.savez(out / 'bifurcation.npz', **result)
+    figures.bifurcation_figure(result, out / 'bifurcation.png',
+                               f'm_t = {base.impact_mass:g} kg, b_t = {base.coupling_damping:g}')
+    counts = {str(k): int(np.sum(result['periodicity'] == k))
+              for k in np.unique(result['periodicity'])}
+    _summary(out, {'periodicity_counts': counts, 'note': '0 = no period up to 12T'})
+
+
+def run_portrait(args, runner, out):
+    base = base_parameters(args, excitation_frequency=args.omega,
+                           upper_clearance=args.clearance, lower_clearance=args.clearance)
+    result = studies.motion_character(base, t_end=args.t_end, transient=args.transient)
+    np.savez(out / 'portrait.npz', **result)
+    figures.portrait_figure(result, out / 'portrait.png',
+                            f'omega = {base.excitation_frequency:g} rad/s, c = '
+                            f'{base.upper_clearance * 1e3:g} mm')
+    _summary(out, {'verdict': result['verdict'], 'period_count': result['period_count'],
+                   'poincare_spread_m': result['section_spread'],
+                   'lyapunov_per_s': result['lyapunov'],
+                   'impacts_per_second': result['impacts_per_second'],
+                   'casing_p2p_m': result['casing_p2p']})
+
+
+def main(argv=None):
+    """Entry point of `analyze` (console script and `ros2 run rotor_impact_sim analyze`)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    out = args.out or Path('results') / args.command
+    try:
+        _validate_axes(args)
+        if args.command == 'reproduce':
+            from .reproduce import reproduce
+            runner = Runner(cache_dir=Path('results') / '.cache', scheduler=args.scheduler,
+                            progress=False if args.no_progress else None)
+            reproduce(args.docs, runner)
+            return 0
+        out.mkdir(parents=True, exist_ok=True)
+        runner = Runner(cache_dir=out / '.cache', scheduler=args.scheduler,
+                        progress=False if args.no_progress else None)
+        {'map': run_map, 'response': run_response, 'optimal': run_optimal,
+         'bifurcation': run_bifurcation, 'portrait': run_portrait}[args.command](
+            args, runner, out)
+    except Interrupted as stop:
+        print(f'\n{stop}', file=sys.stderr)
+        return 130
+    except (ParameterError, ValueError, MemoryError, FileNotFoundError) as error:
+        print(f'analyze {args.command}: error: {error}', file=sys.stderr)
+        return 2
+    print(f'wrote {out}/', file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
+
+__all__ = ['main', 'ModelParameters']

@@ -1,0 +1,99 @@
+"""Figures of the studies (matplotlib, no display needed). Millimetres on the axes."""
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+import numpy as np  # noqa: E402
+
+MM = 1e3
+
+
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def map_figure(result, omega, path):
+    """Casing p2p over clearance x impact mass, with impact occurrence (Figs. 4-6)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    c = result['clearance'] * MM
+    m = result['impact_mass']
+    p2p = result['casing_p2p'] * MM
+    image = left.pcolormesh(m, c, np.log10(p2p), shading='nearest', cmap='viridis')
+    fig.colorbar(image, ax=left, label='log10 casing p2p [mm]')
+    left.contour(m, c, p2p, levels=[0.5, 1.0, 2.0], colors='w', linewidths=0.8)
+    left.set(xlabel='impact mass m_t [kg]', ylabel='clearance c_1 = c_2 [mm]',
+             title=f'casing p2p, omega = {omega:g} rad/s')
+    hits = result['window_impacts'] > 0
+    mm_grid, cc_grid = np.meshgrid(m, c)
+    right.scatter(mm_grid[hits], cc_grid[hits], marker='s', c='tab:red', s=14,
+                  label='impacts')
+    right.scatter(mm_grid[~hits], cc_grid[~hits], marker='.', c='tab:green', s=14,
+                  label='no impacts')
+    right.set(xlabel='impact mass m_t [kg]', ylabel='clearance c_1 = c_2 [mm]',
+              title='impact occurrence in the window')
+    right.legend(loc='upper right', fontsize=8)
+    return _save(fig, path)
+
+
+def response_figure(result, path, title, body=True):
+    """p2p against omega for each series; dashed: the impact body (Figs. 7-10)."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for i, label in enumerate(result['labels']):
+        line, = ax.plot(result['omega'], result['casing_p2p'][i] * MM, label=f'casing, {label}')
+        if body:
+            ax.plot(result['omega'], result['body_p2p'][i] * MM, '--', color=line.get_color(),
+                    alpha=0.6, label=f'impact body, {label}')
+    ax.axhline(2.0, color='k', lw=0.7, ls=':', label='ground p2p (2 mm)')
+    ax.set(xlabel='omega [rad/s]', ylabel='p2p [mm]', yscale='log', title=title)
+    ax.legend(fontsize=7, ncol=2)
+    return _save(fig, path)
+
+
+def optimal_figure(result, path, title):
+    """Best clearance and its p2p against omega, with the no-stop p2p (Figs. 9-12)."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    w = result['omega']
+    top.plot(w, result['no_stop_p2p'] * MM, 'k', label='no stops (inertia damper)')
+    top.plot(w, result['best_p2p'] * MM, 'r', label='stops at the optimal clearance')
+    top.axhline(2.0, color='k', lw=0.7, ls=':', label='ground p2p (2 mm)')
+    top.set(ylabel='casing p2p [mm]', yscale='log', title=title)
+    top.legend(fontsize=8)
+    impact = result['best_impacts'] > 0
+    bottom.plot(w, result['best_clearance'] * MM, 'r.-', lw=0.8)
+    bottom.plot(w[~impact], result['best_clearance'][~impact] * MM, 'o', mfc='none',
+                color='tab:green', label='no impacts at the optimum')
+    bottom.set(xlabel='omega [rad/s]', ylabel='optimal c_1 = c_2 [mm]')
+    bottom.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def bifurcation_figure(result, path, title):
+    """(Y - Y_t) / c sampled once per period against omega (Figs. 13, 14)."""
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    section = result['normalised']
+    omega = np.repeat(result['omega'], section.shape[1])
+    ax.plot(omega, section.ravel(), ',', color='k', alpha=0.7)
+    ax.plot(omega, section.ravel(), '.', color='k', ms=1.2)
+    ax.set(xlabel='omega [rad/s]', ylabel='(Y - Y_t) / c at t = kT', title=title)
+    return _save(fig, path)
+
+
+def portrait_figure(result, path, title):
+    """Phase portrait of Y - Y_t with Poincare points, and its spectrum (Figs. 15-18)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    left.plot(result['relative'] * MM, result['relative_rate'], lw=0.4, color='tab:blue')
+    left.plot(result['section'] * MM, result['section_rate'], 'r.', ms=4,
+              label='once per period')
+    left.set(xlabel='Y - Y_t [mm]', ylabel='d(Y - Y_t)/dt [m/s]', title=title)
+    left.legend(fontsize=8)
+    keep = result['frequency'] <= 8 * result['omega']
+    right.semilogy(result['frequency'][keep], result['amplitude'][keep] * MM, lw=0.7)
+    for k in range(1, 9):
+        right.axvline(k * result['omega'], color='k', lw=0.4, ls=':')
+    right.set(xlabel='angular frequency [rad/s]', ylabel='amplitude of Y - Y_t [mm]',
+              title=f'{result["verdict"]}; Lyapunov {result["lyapunov"]:.2f} 1/s')
+    return _save(fig, path)

@@ -1,0 +1,251 @@
+"""The paper's studies as functions of model parameters.
+
+Maps, responses, optimal clearance, bifurcation diagrams and the character of one motion.
+No ROS, no files, no figures here.
+
+Every study returns plain numpy arrays in SI units inside a dict, so the command line, the
+reproduction report and the tests all read the same numbers.
+"""
+
+import math
+
+import numpy as np
+
+from .runner import RunSettings
+from ..core.parameters import ModelParameters
+from ..core.simulation import Simulation
+from ..core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_STATUS,
+                          METRIC_WINDOW_IMPACTS)
+
+NO_STOPS = 1.0  # m: the largest clearance allowed; the paper's "unlimited movement"
+CONVERGENCE_LIMIT = 5e-3  # relative change of p2p allowed when tolerances tighten tenfold
+
+
+def rows_for(base, changes):
+    """Packed rows for base parameters with each dict of changes (validated)."""
+    return np.array([base.replace(**c).to_array() for c in changes])
+
+
+def _unpack(metrics):
+    return {'casing_p2p': metrics[:, METRIC_CASING_P2P], 'body_p2p': metrics[:, METRIC_BODY_P2P],
+            'window_impacts': metrics[:, METRIC_WINDOW_IMPACTS].astype(int),
+            'status': metrics[:, METRIC_STATUS].astype(int)}
+
+
+def convergence(runner, rows, settings, metrics, label='convergence check'):
+    """Relative change of casing p2p per run when both tolerances are divided by 10.
+
+    Runs whose change exceeds CONVERGENCE_LIMIT are sensitive to the last digits of the
+    integration: chaotic motion, where p2p over a finite window is itself a fluctuating
+    quantity, or a graze of a stop. They are reported, not hidden.
+    """
+    tight, _ = runner.run(rows, settings.tightened(10.0), label=label)
+    p2p = metrics[:, METRIC_CASING_P2P]
+    change = np.abs(tight[:, METRIC_CASING_P2P] - p2p) / np.maximum(np.abs(p2p), 1e-12)
+    return {'relative_change': change, 'converged': change < CONVERGENCE_LIMIT,
+            'tight_casing_p2p': tight[:, METRIC_CASING_P2P]}
+
+
+def clearance_mass_map(runner, base, clearances, masses, settings, check=True):
+    """Casing p2p and impact occurrence over clearance c_1 = c_2 x impact mass (Figs. 4-6)."""
+    changes = [{'upper_clearance': c, 'lower_clearance': c, 'impact_mass': m}
+               for c in clearances for m in masses]
+    rows = rows_for(base, changes)
+    metrics, _ = runner.run(rows, settings, label='map')
+    shape = (len(clearances), len(masses))
+    out = {k: v.reshape(shape) for k, v in _unpack(metrics).items()}
+    out.update(clearance=np.asarray(clearances, float), impact_mass=np.asarray(masses, float))
+    if check:
+        conv = convergence(runner, rows, settings, metrics)
+        out['relative_change'] = conv['relative_change'].reshape(shape)
+    return out
+
+
+def frequency_response(runner, base, omegas, series, settings):
+    """p2p of casing and impact body against omega for each labelled dict of changes.
+
+    series: [(label, changes), ...]; e.g. ('no stops', dict(upper_clearance=1.0, ...)).
+    """
+    labels = [label for label, _ in series]
+    changes = [dict(changes, excitation_frequency=w) for _, changes in series for w in omegas]
+    metrics, _ = runner.run(rows_for(base, changes), settings, label='response')
+    shape = (len(series), len(omegas))
+    out = {k: v.reshape(shape) for k, v in _unpack(metrics).items()}
+    out.update(omega=np.asarray(omegas, float), labels=labels)
+    return out
+
+
+def optimal_clearance(runner, base, omegas, clearances, settings):
+    """For each omega the clearance c_1 = c_2 of least casing p2p, and the no-stop p2p.
+
+    Returns per omega: the best clearance, its p2p and impacts, and the p2p without stops
+    (the impact body as an inertia damper); 'regime' says which of the two is better.
+    """
+    grid = [{'excitation_frequency': w, 'upper_clearance': c, 'lower_clearance': c}
+            for w in omegas for c in list(clearances) + [NO_STOPS]]
+    metrics, _ = runner.run(rows_for(base, grid), settings, label='optimal clearance')
+    shape = (len(omegas), len(clearances) + 1)
+    res = {k: v.reshape(shape) for k, v in _unpack(metrics).items()}
+    with_stops = np.where(np.isfinite(res['casing_p2p'][:, :-1]), res['casing_p2p'][:, :-1],
+                          np.inf)
+    best = np.argmin(with_stops, axis=1)
+    idx = np.arange(len(omegas))
+    out = {'omega': np.asarray(omegas, float), 'clearance': np.asarray(clearances, float),
+           'p2p': res['casing_p2p'][:, :-1], 'body_p2p': res['body_p2p'][:, :-1],
+           'impacts': res['window_impacts'][:, :-1],
+           'best_clearance': np.asarray(clearances, float)[best],
+           'best_p2p': with_stops[idx, best], 'best_impacts': res['window_impacts'][idx, best],
+           'no_stop_p2p': res['casing_p2p'][:, -1], 'no_stop_body_p2p': res['body_p2p'][:, -1]}
+    out['regime'] = np.where(out['best_impacts'] > 0, 'impact', 'inertia')
+    return out
+
+
+def schedule_document(result, base, settings):
+    """Return the optimal-clearance result as the schedule the controller loads (a dict)."""
+    entries = []
+    for w, c, p2p, impacts, free in zip(result['omega'], result['best_clearance'],
+                                        result['best_p2p'], result['best_impacts'],
+                                        result['no_stop_p2p']):
+        entries.append({'omega': float(w), 'clearance': float(c), 'casing_p2p': float(p2p),
+                        'impacts_in_window': int(impacts), 'no_stop_casing_p2p': float(free)})
+    return {
+        'description': 'Clearance c_1 = c_2 [m] of least casing p2p [m] for each excitation '
+        'frequency omega [rad/s]; p2p over the window below, from rest.',
+        'units': {'omega': 'rad/s', 'clearance': 'm', 'casing_p2p': 'm'},
+        'parameters': base.as_dict(),
+        'settings': {'t_end': settings.t_end, 'window': [settings.window_start, settings.t_end],
+                     'rtol': settings.rtol, 'atol': settings.atol},
+        'clearances_tried': [float(c) for c in result['clearance']],
+        'schedule': entries}
+
+
+def bifurcation(runner, base, omegas, clearances, settings):
+    """Stroboscopic samples of Y - Y_t (once per excitation period) against omega.
+
+    clearances: one value per omega (c_1 = c_2), e.g. the optimal clearance of each omega as
+    in the paper's Figs. 13/14. Returns the samples and the same divided by the clearance.
+    """
+    if settings.n_poincare < 1:
+        raise ValueError('a bifurcation diagram needs n_poincare >= 1')
+    clearances = np.broadcast_to(np.asarray(clearances, float), np.shape(omegas))
+    changes = [{'excitation_frequency': w, 'upper_clearance': c, 'lower_clearance': c}
+               for w, c in zip(omegas, clearances)]
+    metrics, sections = runner.run(rows_for(base, changes), settings, label='bifurcation')
+    out = _unpack(metrics)
+    out.update(omega=np.asarray(omegas, float), clearance=np.array(clearances),
+               section=sections, normalised=sections / clearances[:, None],
+               periodicity=np.array([poincare_period(s)[0] for s in sections]))
+    return out
+
+
+def poincare_period(points, relative_tolerance=1e-2):
+    """(k, spread): the smallest k such that the section repeats every k points.
+
+    Points repeat to within relative_tolerance of their range (the unbalance's small
+    12.5 rad/s modulation must not count as a new period). k = 0 if no period up to 12 fits.
+    """
+    points = np.asarray(points, float)
+    points = points[np.isfinite(points)]
+    if points.size < 4:
+        return 0, math.inf
+    scale = max(np.ptp(points), 1e-12)
+    tolerance = relative_tolerance * max(scale, np.max(np.abs(points)))
+    for k in range(1, min(13, points.size // 2 + 1)):
+        spread = np.max(np.abs(points[k:] - points[:-k]))
+        if spread <= tolerance:
+            return k, float(spread)
+    return 0, float(np.max(np.abs(points[1:] - points[:-1])))
+
+
+def motion_character(base, t_end=40.0, transient=20.0, output_step=2e-5, lyapunov_delta=1e-9,
+                     rtol=1e-9, atol=1e-12):
+    """Phase portrait, spectrum, Poincare section and a verdict for one parameter set.
+
+    The verdict (periodic kT / quasi-periodic / chaotic) rests on two pieces of evidence:
+    the Poincare section (a kT-periodic motion repeats every k points) and the largest
+    Lyapunov exponent estimated from a twin run started lyapunov_delta [m] away and
+    renormalised every 10 periods (positive: nearby motions part exponentially: chaos).
+    """
+    omega = base.excitation_frequency
+    if omega <= 0:
+        raise ValueError('the character of the motion needs an excitation frequency > 0')
+    if not 0 < transient < t_end:
+        raise ValueError(f'need 0 < transient < t_end, got {transient}, {t_end}')
+    period = 2 * math.pi / omega
+    sim = Simulation(base, rtol=rtol, atol=atol)
+    sim.advance(transient)
+    samples = transient + np.arange(1, int((t_end - transient) / output_step) + 1) * output_step
+    strobe_count = int((t_end - transient) / period)
+    strobes = t_end - period * np.arange(strobe_count)[::-1]
+    strobes = strobes[strobes > transient]
+    all_times = np.union1d(samples, strobes)
+    twin = Simulation(base, rtol=rtol, atol=atol)
+    twin.set_state(sim.state + np.array([0, 0, lyapunov_delta, 0, 0, 0]), t=sim.t)
+    # Lyapunov estimate: both advance in blocks of 10 periods; the twin is pulled back to
+    # distance delta along the separation after each block (Benettin's method).
+    # Distances in metres: velocities divided by omega; the rotor (angle, speed) is left out.
+    scale = np.array([1.0, 1 / omega, 1.0, 1 / omega, 0.0, 0.0])
+    used = scale > 0
+    log_growth = 0.0
+    run_parts = []
+    block = 10 * period
+    t = sim.t
+    while t < t_end - 1e-12:
+        t_next = min(t + block, t_end)
+        inside = all_times[(all_times > t) & (all_times <= t_next)]
+        run_parts.append(sim.advance(t_next, inside))
+        twin.advance(t_next)
+        separation = (twin.state - sim.state) * scale
+        distance = float(np.linalg.norm(separation))
+        if distance > 0:
+            log_growth += math.log(distance / lyapunov_delta)
+            offset = np.zeros(6)
+            offset[used] = separation[used] / distance * lyapunov_delta / scale[used]
+            twin.set_state(sim.state + offset, t=sim.t)
+        t = t_next
+    lyapunov = log_growth / (t_end - transient)
+    times = np.concatenate([r.t for r in run_parts])
+    states = np.concatenate([r.state for r in run_parts])
+    onsets = np.concatenate([r.onset_times for r in run_parts])
+    strobe_mask = np.isin(times, strobes)
+    rel = states[:, 0] - states[:, 2]
+    rel_rate = states[:, 1] - states[:, 3]
+    fine = np.isin(times, samples)
+    section = rel[strobe_mask]
+    k, spread = poincare_period(section)
+    frequency, amplitude = spectrum(times[fine], rel[fine])
+    if k > 0:
+        verdict = f'{k}T periodic'
+    elif lyapunov > 0.1 * omega / (2 * math.pi):
+        verdict = 'chaotic'
+    else:
+        verdict = 'quasi-periodic'
+    return {'t': times[fine], 'relative': rel[fine], 'relative_rate': rel_rate[fine],
+            'casing': states[fine, 0], 'section': section, 'section_rate': rel_rate[strobe_mask],
+            'period_count': k, 'section_spread': spread, 'lyapunov': lyapunov,
+            'frequency': frequency, 'amplitude': amplitude, 'verdict': verdict,
+            'impacts_per_second': onsets.size / (t_end - transient),
+            'casing_p2p': float(np.ptp(states[fine, 0])), 'omega': omega}
+
+
+def spectrum(t, signal):
+    """Return the one-sided amplitude spectrum, Hann-windowed, of a uniformly sampled signal.
+
+    Returns angular frequency [rad/s] and amplitude in the signal's unit.
+    """
+    signal = np.asarray(signal, float) - np.mean(signal)
+    window = np.hanning(signal.size)
+    step = float(t[1] - t[0])
+    amplitude = 2 * np.abs(np.fft.rfft(signal * window)) / window.sum()
+    frequency = 2 * math.pi * np.fft.rfftfreq(signal.size, step)
+    return frequency, amplitude
+
+
+def default_settings(**changes):
+    """Return the paper's reading: 10 s from rest, p2p over [8, 10] s, every 0.1 ms."""
+    return RunSettings(**changes)
+
+
+__all__ = ['bifurcation', 'clearance_mass_map', 'convergence', 'default_settings',
+           'frequency_response', 'motion_character', 'ModelParameters', 'optimal_clearance',
+           'poincare_period', 'schedule_document', 'spectrum']
