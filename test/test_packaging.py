@@ -381,6 +381,8 @@ PYTHON_DEPS = {
     'pydocstyle': ('python3-pydocstyle', 'pydocstyle'),
     'matplotlib': ('python3-matplotlib', 'matplotlib'),
     'psutil': ('python3-psutil', 'psutil'),
+    'dask': ('python3-dask', 'dask'),
+    'distributed': ('python3-distributed', 'distributed'),
 }
 # ROS packages whose Python module has the package's name, besides *_msgs / *_srvs / ...
 ROS_PACKAGES = {'rclpy', 'launch', 'launch_ros', 'ament_index_python', 'rosidl_runtime_py',
@@ -465,12 +467,31 @@ def test_issue_exec_depends_declared(package):
     assert REQUIRED_EXEC_DEPENDS <= declared, sorted(REQUIRED_EXEC_DEPENDS - declared)
 
 
+def test_dependency_mapping_sorts_imports():
+    """Negative control for the cross-checks below: stdlib and local skipped, others mapped."""
+    keys, unknown = dependency_keys({'os': ['a'], 'numpy': ['a'], 'foo_msgs': ['b'],
+                                     'helper': ['c'], 'mystery': ['d']}, local={'helper'})
+    assert set(keys) == {'python3-numpy', 'foo_msgs'}
+    assert unknown == ['mystery (in d)']
+
+
+def optional_python_projects():
+    """Return the PyPI projects of setup.py's optional extras (all but 'test')."""
+    extras = read_setup_py()['extras_require']
+    return {requirement_name(r) for name, reqs in extras.items() if name != 'test' for r in reqs}
+
+
 def test_every_runtime_import_is_an_exec_depend(package):
+    """Each import is an exec_depend; an optional extra's only needs to be declared at all."""
     keys, unknown = dependency_keys(imported_modules(runtime_sources()), local={PKG})
     assert not unknown, (f'imports of unknown packages: {unknown}; add an exec_depend to '
                          'package.xml and the module to PYTHON_DEPS / ROS_PACKAGES here')
     declared = {d.name for d in package.exec_depends}
-    missing = {key: files for key, files in keys.items() if key not in declared}
+    declared_any = declared | {d.name for d in package.test_depends}
+    optional_keys = {key for key, project in PYTHON_DEPS.values()
+                     if project in optional_python_projects()}
+    missing = {key: files for key, files in keys.items()
+               if key not in declared and not (key in optional_keys and key in declared_any)}
     assert not missing, f'exec_depend missing in package.xml: {missing}'
 
 
@@ -488,7 +509,8 @@ def test_setup_py_requires_the_python_dependencies():
     setup = read_setup_py()
     runtime = {requirement_name(r) for r in setup['install_requires']}
     testing = runtime | {requirement_name(r) for r in setup['extras_require']['test']}
-    for files, wanted, label in ((runtime_sources(), runtime, 'install_requires'),
+    for files, wanted, label in ((runtime_sources(), runtime | optional_python_projects(),
+                                  'install_requires or an optional extra'),
                                  (sources_of_tests(), testing, "extras_require['test']")):
         modules = imported_modules(files)
         missing = sorted(PYTHON_DEPS[m][1] for m in modules
