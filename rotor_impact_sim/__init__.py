@@ -1,1 +1,1 @@
-"""rotor_impact_sim: digital twin of an unbalanced rotor on a vibrating floor with an impact damper."""
+"""rotor_impact_sim: digital twin of an unbalanced rotor on a vibrating floor, impact damper."""

@@ -82,11 +82,13 @@ def _add_common(parser):
 def build_parser():
     """Build the argument parser with every subcommand."""
     parser = argparse.ArgumentParser(
-        prog='analyze', description=__doc__.split('\n\n')[0],
+        prog='analyze', description=__doc__.split('\n\n')[0], allow_abbrev=False,
         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     sub = parser.add_subparsers(dest='command', required=True)
 
-    p = sub.add_parser('map', help='p2p and impact occurrence over clearance x impact mass')
+    p = sub.add_parser(
+        'map', allow_abbrev=False,
+        help='p2p and impact occurrence over clearance x impact mass')
     p.add_argument('--omega', type=float, default=None, help='excitation frequency [rad/s]')
     p.add_argument('--clearances', type=_range_type('--clearances'),
                    default=parse_range('0.001:0.020:0.001', 'clearances'), help='[m]')
@@ -95,7 +97,9 @@ def build_parser():
     p.add_argument('--no-check', action='store_true',
                    help='skip the convergence check (tolerances tightened tenfold)')
 
-    p = sub.add_parser('response', help='p2p against omega for several settings')
+    p = sub.add_parser(
+        'response', allow_abbrev=False,
+        help='p2p against omega for several settings')
     p.add_argument('--omegas', type=_range_type('--omegas'),
                    default=parse_range('60:190:1', 'omegas'), help='[rad/s]')
     p.add_argument('--masses', type=_range_type('--masses'), help='impact masses [kg]')
@@ -106,7 +110,9 @@ def build_parser():
     p.add_argument('--no-stops', action='store_true',
                    help='also the impact body without stops (unlimited movement)')
 
-    p = sub.add_parser('optimal', help='the clearance of least casing p2p against omega')
+    p = sub.add_parser(
+        'optimal', allow_abbrev=False,
+        help='the clearance of least casing p2p against omega')
     p.add_argument('--omegas', type=_range_type('--omegas'),
                    default=parse_range('60:190:2', 'omegas'), help='[rad/s]')
     p.add_argument('--clearances', type=_range_type('--clearances'),
@@ -114,7 +120,9 @@ def build_parser():
     p.add_argument('--schedule', type=Path,
                    help='write the schedule YAML here (default <out>/schedule.yaml)')
 
-    p = sub.add_parser('bifurcation', help='Y - Y_t once per period against omega')
+    p = sub.add_parser(
+        'bifurcation', allow_abbrev=False,
+        help='Y - Y_t once per period against omega')
     p.add_argument('--omegas', type=_range_type('--omegas'),
                    default=parse_range('60:190:1', 'omegas'), help='[rad/s]')
     p.add_argument('--clearance', default='optimal',
@@ -122,13 +130,17 @@ def build_parser():
     p.add_argument('--schedule', type=Path, help='schedule YAML for --clearance optimal')
     p.add_argument('--periods', type=int, default=40, help='stroboscopic points per omega')
 
-    p = sub.add_parser('portrait', help='phase portrait, spectrum and the motion character')
+    p = sub.add_parser(
+        'portrait', allow_abbrev=False,
+        help='phase portrait, spectrum and the motion character')
     p.add_argument('--omega', type=float, help='excitation frequency [rad/s]')
     p.add_argument('--clearance', type=float, help='c_1 = c_2 [m]')
     p.add_argument('--transient', type=float, default=5.0,
                    help='seconds left out before the portrait (5)')
 
-    p = sub.add_parser('reproduce', help='regenerate docs/REPRODUCTION.md and its figures')
+    p = sub.add_parser(
+        'reproduce', allow_abbrev=False,
+        help='regenerate docs/REPRODUCTION.md and its figures')
     p.add_argument('--docs', type=Path, default=Path('docs'), help='docs folder (docs)')
     for p in sub.choices.values():
         _add_common(p)

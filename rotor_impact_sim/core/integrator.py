@@ -164,14 +164,17 @@ def _wrong_sign(value, active):
 def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
               rtol, atol, max_step, fixed_step,
               sample_t, sample_state, sample_force, sample_index,
-              event_t, event_stop, event_kind, event_rate, event_index, max_steps):
+              event_t, event_stop, event_kind, event_rate, event_index, max_steps,
+              locate_switches=True):
     """Advance x (6,) from tstate[T_TIME] to t_end in place.
 
     Samples: for each sample_t[i] (ascending) with i >= sample_index that falls inside the
     integrated span, row i of sample_state (n, 6) and sample_force (n, 2: F_I1, F_I2 in N)
     is written. Events: each located mode switch is appended at event_index (time, stop
     UPPER_STOP / LOWER_STOP, kind ONSET / RELEASE, relative velocity dY_t - dY in m/s).
-    fixed_step > 0 disables error control (for convergence studies).
+    fixed_step > 0 disables error control (for convergence studies). locate_switches=False is
+    the paper's method, for comparison only: the conditions are checked after each step and a
+    mode changes from the next step on, wherever inside the step the condition changed.
     Returns (status, next sample index, next event index).
     """
     k = np.empty((7, 6))
@@ -235,7 +238,8 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
         # --- did a contact condition change inside the accepted step? ---
         theta_lo = 0.0
         theta_hi = -1.0
-        for c in range(len(_INTERIOR_CHECKS) + 1):
+        n_checks = len(_INTERIOR_CHECKS) + 1 if locate_switches else 0
+        for c in range(n_checks):
             theta = _INTERIOR_CHECKS[c] if c < len(_INTERIOR_CHECKS) else 1.0
             if theta < 1.0:
                 _dense(x, k, step, theta, x_mid, 4)
@@ -249,7 +253,11 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
             theta_lo = theta
         switched_upper = False
         switched_lower = False
-        if theta_hi > 0.0:
+        if not locate_switches:
+            su, sl = _switch_values(x_new, p)
+            switched_upper = _wrong_sign(su, upper_active)
+            switched_lower = _wrong_sign(sl, lower_active)
+        elif theta_hi > 0.0:
             # Bracket the earliest wrong sign on the dense output by bisection ...
             tolerance = EVENT_TIME_TOLERANCE / step
             while theta_hi - theta_lo > tolerance:

@@ -58,11 +58,13 @@ class Simulation:
     """The 3-DOF model with its state, integrated with located contact switches.
 
     rtol, atol: error tolerances of the adaptive steps; max_step [s] caps a step;
-    fixed_step [s] > 0 turns error control off (for convergence studies only).
+    fixed_step [s] > 0 turns error control off (for convergence studies only);
+    locate_switches=False switches contact modes only at step ends, as the paper's solver did
+    (for comparison only: the switch times are then wrong by up to a step).
     """
 
     def __init__(self, params=None, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL,
-                 max_step=DEFAULT_MAX_STEP, fixed_step=0.0):
+                 max_step=DEFAULT_MAX_STEP, fixed_step=0.0, locate_switches=True):
         if not (0.0 < rtol < 1.0) or not (atol > 0.0):
             raise ValueError(f'need 0 < rtol < 1 and atol > 0, got rtol={rtol}, atol={atol}')
         if not (max_step > 0.0):
@@ -71,6 +73,7 @@ class Simulation:
         self.atol = float(atol)
         self.max_step = float(max_step)
         self.fixed_step = float(fixed_step)
+        self.locate_switches = bool(locate_switches)
         self._event_capacity = 4096
         self.reset(params if params is not None else ModelParameters())
 
@@ -190,7 +193,7 @@ class Simulation:
                 t_end, self.x, self.tstate, self.p, *self.profile,
                 self.rtol, self.atol, self.max_step, self.fixed_step,
                 sample_times, sample_state, sample_force, sample_index,
-                ev_t, ev_stop, ev_kind, ev_rate, 0, max_steps)
+                ev_t, ev_stop, ev_kind, ev_rate, 0, max_steps, self.locate_switches)
             chunk = (ev_t[:n_events], ev_stop[:n_events], ev_kind[:n_events], ev_rate[:n_events])
             events = [np.concatenate((a, b)) for a, b in zip(events, chunk)]
             if status == _integ.EVENTS_FULL:
