@@ -146,8 +146,9 @@ def test_dask_cluster_gives_the_same_numbers(tmp_path):
     local, _ = Runner(progress=False).run(rows, RunSettings())
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
-        remote, _ = Runner(scheduler=cluster.scheduler_address, batch_size=1,
-                           progress=False).run(rows, RunSettings())
+        with Runner(scheduler=cluster.scheduler_address, batch_size=1,
+                    progress=False) as runner:
+            remote, _ = runner.run(rows, RunSettings())
     assert np.array_equal(local, remote)
 
 

@@ -361,14 +361,16 @@ def main(argv=None):
             from .reproduce import reproduce
             runner = Runner(cache_dir=Path('results') / '.cache', scheduler=args.scheduler,
                             progress=False if args.no_progress else None)
-            reproduce(args.docs, runner)
+            with runner:
+                reproduce(args.docs, runner)
             return 0
         out.mkdir(parents=True, exist_ok=True)
         runner = Runner(cache_dir=out / '.cache', scheduler=args.scheduler,
                         progress=False if args.no_progress else None)
-        {'map': run_map, 'response': run_response, 'optimal': run_optimal,
-         'bifurcation': run_bifurcation, 'portrait': run_portrait}[args.command](
-            args, runner, out)
+        with runner:
+            {'map': run_map, 'response': run_response, 'optimal': run_optimal,
+             'bifurcation': run_bifurcation, 'portrait': run_portrait}[args.command](
+                args, runner, out)
     except Interrupted as stop:
         print(f'\n{stop}', file=sys.stderr)
         return 130

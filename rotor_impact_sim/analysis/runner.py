@@ -97,6 +97,18 @@ class Runner:
         self.progress = progress
         self._client = None
 
+    def close(self):
+        """Close the Dask client, if one was opened."""
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
     def _batch_size(self):
         if self.batch_size:
             return self.batch_size
