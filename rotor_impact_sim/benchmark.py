@@ -11,12 +11,15 @@ core      one 10-s run (omega = 115 rad/s, c = 4 mm, m_t = 25 kg, b_t = 0) again
 capacity  the simulator's integration capacity: simulated seconds per wall second when
           advancing tick by tick as the node does (1 kHz ticks), with nothing published,
           both in-process and as the real node with real_time_factor 0 and publishing off.
+map       the Fig. 4 map through the analysis tool, with its convergence check, and the
+          per-run ratio against one solve_ivp run measured alongside.
 realtime  the real node at real_time_factor 1 publishing at 1 kHz, watched by this process
           (another process) over DDS: drift of simulated against wall time and the p99 of
           the publish-interval jitter at the subscriber.
 """
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -90,6 +93,40 @@ def bench_core(repeats=5):
     return ok
 
 
+def bench_map():
+    """The Fig. 4 map (20 clearances x 40 masses at 100 rad/s, 10 s each) with its check."""
+    from scipy.integrate import solve_ivp
+
+    from .analysis import studies
+    from .analysis.runner import Runner, RunSettings
+
+    base = ModelParameters()
+    clearances = np.arange(1, 21) * 1e-3
+    masses = np.arange(1, 41) * 1.0
+    settings = RunSettings()
+    runner = Runner(progress=False)
+    studies.clearance_mass_map(runner, base, clearances[:1], masses[:2], settings, check=False)
+    start = time.perf_counter()
+    result = studies.clearance_mass_map(runner, base, clearances, masses, settings, check=True)
+    wall = time.perf_counter() - start
+    change = result['relative_change']
+    per_run = wall / (2 * change.size)  # each run is integrated twice (the check)
+    params = base.replace(upper_clearance=6e-3, lower_clearance=6e-3)
+    rhs = state_based_rhs(params)
+    begin = time.perf_counter()
+    solve_ivp(rhs, (0.0, 10.0), initial_state(params), method='RK45', rtol=1e-6, max_step=1e-3,
+              t_eval=_window_samples())
+    ivp = time.perf_counter() - begin
+    print(f'map: Fig. 4, 20 x 40 runs of 10 s at 100 rad/s, each run again with tolerances / 10 '
+          f'(the convergence check): {wall:.1f} s wall on {os.cpu_count()} cores')
+    print(f'  p2p converged (< 0.5 % change) at {np.mean(change < 5e-3) * 100:.1f} % of the grid;'
+          f' the rest are sensitive motions (see docs/REPRODUCTION.md)')
+    print(f'  per run: {per_run * 1e3:.1f} ms wall; one solve_ivp RK45 run (rtol 1e-6, max_step '
+          f'1 ms, c = 6 mm, m_t = 25 kg): {ivp * 1e3:.0f} ms: ratio x{ivp / per_run:.0f}; '
+          f'the paper: 120 core-hours for the map, ratio x{120 * 3600 / wall:.0f} in wall time')
+    return True
+
+
 def bench_capacity(seconds=10.0, tick=1e-3):
     """Part (b), in-process: advance tick by tick like the node, nothing published."""
     sim = Simulation(ModelParameters())
@@ -108,16 +145,18 @@ def main(argv=None):
     """Run the chosen benchmark parts and print their ratios."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('parts', nargs='*', choices=['core', 'capacity', 'realtime', []],
+    parser.add_argument('parts', nargs='*', choices=['core', 'map', 'capacity', 'realtime', []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
     parser.add_argument('--repeats', type=int, default=5, help='repeats of each timed run')
     args = parser.parse_args(argv)
-    parts = args.parts or ['core', 'capacity', 'realtime']
+    parts = args.parts or ['core', 'map', 'capacity', 'realtime']
     ok = True
     if 'core' in parts:
         ok &= bench_core(args.repeats)
+    if 'map' in parts:
+        ok &= bench_map()
     if 'capacity' in parts:
         ok &= bench_capacity()
         from .benchmark_ros import bench_node_capacity
