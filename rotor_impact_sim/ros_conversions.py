@@ -1,0 +1,133 @@
+"""Conversions between the model core's numbers and ROS messages, and command validation.
+
+Nothing here integrates or decides policy; it only translates. Units are SI throughout:
+s, m, m/s, rad, rad/s, N, N m.
+
+Meaning of the JointState fields the simulator publishes (one joint per message):
+
+=============  ===============  ===============  ==============================================
+joint          position         velocity         effort
+=============  ===============  ===============  ==============================================
+casing         Y [m]            dY/dt [m/s]      contact force of the stops on the casing,
+                                                 -(F_I1 + F_I2) [N]
+impact_body    Y_t [m]          dY_t/dt [m/s]    contact force of the stops on the impact body,
+                                                 F_I1 + F_I2 [N]
+rotor          Phi [rad],       dPhi/dt [rad/s]  motor torque M_Z - k_M dPhi/dt [N m]
+               not wrapped
+baseplate      y_z [m]          dy_z/dt [m/s]    force the suspension transmits to the
+                                                 baseplate, k_1 (Y - y_z) + b (dY - dy_z) [N]
+=============  ===============  ===============  ==============================================
+
+Positive is up (REP 103 z). Displacements are measured from static equilibrium unless the
+simulator runs with gravity_reference 'absolute' (then from the unstretched springs).
+"""
+
+import math
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import KeyValue
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+CASING = 'casing'
+IMPACT_BODY = 'impact_body'
+ROTOR = 'rotor'
+BASEPLATE = 'baseplate'
+JOINT_NAMES = (CASING, IMPACT_BODY, ROTOR, BASEPLATE)
+
+_NANOSECONDS_PER_SECOND = 1_000_000_000
+
+
+def stamp_from_seconds(seconds):
+    """Return a builtin_interfaces/Time for a non-negative time in seconds (rounded to 1 ns)."""
+    nanoseconds = int(round(seconds * 1e9))
+    sec, nanosec = divmod(nanoseconds, _NANOSECONDS_PER_SECOND)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def seconds_from_stamp(stamp):
+    """Return the time of a builtin_interfaces/Time in seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def joint_state(name, stamp, position, velocity, effort):
+    """One-joint sensor_msgs/JointState."""
+    message = JointState()
+    message.header.stamp = stamp
+    message.name = [name]
+    message.position = [float(position)]
+    message.velocity = [float(velocity)]
+    message.effort = [float(effort)]
+    return message
+
+
+def body_states(t, state, contact_force, baseplate, motor_torque, params):
+    """Return {joint name: JointState} for one sample of the model.
+
+    t: simulation time [s]; state: [Y, dY, Y_t, dY_t, Phi, dPhi]; contact_force: (F_I1, F_I2),
+    the forces of the upper and lower stop on the impact body [N]; baseplate: (y_z, dy_z);
+    motor_torque [N m]; params: the ModelParameters in force (for the suspension force).
+    """
+    stamp = stamp_from_seconds(t)
+    y, dy, y_t, dy_t, phi, dphi = (float(v) for v in state)
+    impact_force = float(contact_force[0]) + float(contact_force[1])
+    y_z, dy_z = float(baseplate[0]), float(baseplate[1])
+    suspension_force = (params.suspension_stiffness * (y - y_z)
+                        + params.suspension_damping * (dy - dy_z))
+    return {
+        CASING: joint_state(CASING, stamp, y, dy, -impact_force),
+        IMPACT_BODY: joint_state(IMPACT_BODY, stamp, y_t, dy_t, impact_force),
+        ROTOR: joint_state(ROTOR, stamp, phi, dphi, motor_torque),
+        BASEPLATE: joint_state(BASEPLATE, stamp, y_z, dy_z, suspension_force),
+    }
+
+
+def clearance_message(upper, lower):
+    """std_msgs/Float64MultiArray [c_1, c_2] in m, with a labelled layout."""
+    message = Float64MultiArray()
+    message.layout.dim = [MultiArrayDimension(label='upper_lower_clearance', size=2, stride=2)]
+    message.data = [float(upper), float(lower)]
+    return message
+
+
+class ClearanceCommandError(ValueError):
+    """A clearance command was refused; the message says why."""
+
+
+def parse_clearance_command(values, max_clearance):
+    """Return (c_1, c_2) [m] from a command's data: [c_1, c_2], or [c] for both stops.
+
+    Raises ClearanceCommandError naming the problem when the command has the wrong length or a
+    value is not finite, not positive, or above max_clearance [m].
+    """
+    try:
+        numbers = [float(v) for v in values]
+    except (TypeError, ValueError) as error:
+        raise ClearanceCommandError(f'clearance command is not a list of numbers: {error}')
+    if len(numbers) not in (1, 2):
+        raise ClearanceCommandError(
+            f'clearance command needs 1 value (both stops) or 2 values [c_1, c_2] in m, '
+            f'got {len(numbers)}')
+    for label, value in zip(('c_1', 'c_2') if len(numbers) == 2 else ('c',), numbers):
+        if not math.isfinite(value):
+            raise ClearanceCommandError(f'clearance {label} must be finite, got {value!r}')
+        if value <= 0.0:
+            raise ClearanceCommandError(f'clearance {label} must be > 0 m, got {value!r}')
+        if value > max_clearance:
+            raise ClearanceCommandError(
+                f'clearance {label} = {value!r} m exceeds max_clearance = {max_clearance!r} m')
+    if len(numbers) == 1:
+        return numbers[0], numbers[0]
+    return numbers[0], numbers[1]
+
+
+def key_values(values):
+    """diagnostic_msgs/KeyValue list from a dict; floats in %.6g, the rest with str()."""
+    pairs = []
+    for key, value in values.items():
+        if isinstance(value, float):
+            text = f'{value:.6g}'
+        else:
+            text = str(value)
+        pairs.append(KeyValue(key=key, value=text))
+    return pairs
