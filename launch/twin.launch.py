@@ -1,0 +1,34 @@
+"""Launch the rotor impact-damper digital twin (today: the simulator node).
+
+    ros2 launch rotor_impact_sim twin.launch.py
+    ros2 launch rotor_impact_sim twin.launch.py params_file:=/path/to/params.yaml namespace:=rig1
+
+The parameters come from the package's config/params.yaml unless params_file says otherwise.
+The controller and recorder nodes will be added to the list below; on machines without
+ros2 launch, `rotor-impact-twin` starts the same set of nodes.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+PACKAGE = 'rotor_impact_sim'
+
+
+def generate_launch_description():
+    """Start the simulator with config/params.yaml (or params_file), in a namespace if given."""
+    default_params = os.path.join(get_package_share_directory(PACKAGE), 'config', 'params.yaml')
+    params_file = LaunchConfiguration('params_file')
+    namespace = LaunchConfiguration('namespace')
+    return LaunchDescription([
+        DeclareLaunchArgument('params_file', default_value=default_params,
+                              description='ROS parameter file for the nodes of the twin'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace for all nodes of the twin'),
+        Node(package=PACKAGE, executable='simulator', name='simulator', namespace=namespace,
+             parameters=[params_file], output='screen', emulate_tty=True),
+    ])
