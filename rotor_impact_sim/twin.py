@@ -1,0 +1,329 @@
+"""`rotor-impact-twin`: start the whole digital twin with one command, without ros2 launch.
+
+For machines with only the pip-installed ROS 2 wheels (no ros2cli, no launch). It starts every
+node of the twin as a child process (see NODE_PROCESSES; today the simulator, later also the
+controller and the recorder), watches the simulator's topics itself and prints a one-line
+summary once a second (one line, wrapped here):
+
+    t = 3.00 s | RTF 1.00 | casing p2p 0.910 mm (last 1 s) | impacts 30.0/s
+    | c_1 6.00 mm, c_2 6.00 mm
+
+(simulated time, achieved real-time factor, peak-to-peak casing displacement over the last
+simulated second, contact onsets per simulated second, clearances in force).
+
+It ends when the simulator reaches --duration (exit code 0), on Ctrl-C or SIGTERM (children are
+stopped with SIGINT, then killed if they do not end within STOP_TIMEOUT; exit code 0 if they
+all ended cleanly), or when any child fails (the others are stopped; exit code non-zero).
+"""
+
+import argparse
+from collections import deque
+from dataclasses import dataclass
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from . import ros_conversions as conv
+from . import simulator_node
+
+PACKAGE = 'rotor_impact_sim'
+STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
+SUMMARY_PERIOD = 1.0  # s of wall clock between summary lines
+P2P_WINDOW = 1.0  # s of simulated time the casing peak-to-peak is taken over
+
+
+@dataclass(frozen=True)
+class NodeProcess:
+    """One node of the twin, run as `python -m <module> --ros-args ...`."""
+
+    name: str
+    module: str
+    takes_parameters: bool = True
+
+
+# The nodes of the twin, in start order (stopped in reverse order).
+NODE_PROCESSES = (
+    NodeProcess('simulator', 'rotor_impact_sim.simulator_node'),
+)
+
+
+def default_params_file():
+    """config/params.yaml: of the source checkout this module runs from, else the installed one."""
+    source_tree = Path(__file__).resolve().parent.parent / 'config' / 'params.yaml'
+    if source_tree.is_file():
+        return str(source_tree)
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        installed = Path(get_package_share_directory(PACKAGE)) / 'config' / 'params.yaml'
+        if installed.is_file():
+            return str(installed)
+    except (ImportError, LookupError, ValueError):
+        pass
+    pip_installed = Path(sys.prefix) / 'share' / PACKAGE / 'config' / 'params.yaml'
+    if pip_installed.is_file():
+        return str(pip_installed)
+    return None
+
+
+def ros_parameter_argument(assignment):
+    """Turn 'name=value' into the ROS argument 'name:=value' typed like the parameter.
+
+    ROS parameters are strictly typed: '20' would be an integer and refused by a double
+    parameter, so numbers are written as floats. Raises ValueError naming the problem.
+    """
+    name, separator, text = assignment.partition('=')
+    name, text = name.strip(), text.strip()
+    if not separator or not name:
+        raise ValueError(f'--set needs name=value, got {assignment!r}')
+    defaults = simulator_node.default_parameter_values()
+    if name not in defaults:
+        raise ValueError(f'unknown parameter {name!r}; known: {", ".join(sorted(defaults))}')
+    default = defaults[name]
+    if isinstance(default, bool):
+        lowered = text.lower()
+        if lowered not in ('true', 'false'):
+            raise ValueError(f'{name} needs true or false, got {text!r}')
+        return f'{name}:={lowered}'
+    if isinstance(default, float):
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f'{name} needs a number, got {text!r}') from None
+        if not math.isfinite(value):
+            raise ValueError(f'{name} needs a finite number, got {text!r}')
+        return f'{name}:={value!r}'
+    return f'{name}:={text}'
+
+
+def node_commands(options):
+    """Return [(NodeProcess, argv)] for every node of the twin, from the parsed options."""
+    parameter_arguments = []
+    if options.params:
+        parameter_arguments += ['--params-file', options.params]
+    overrides = list(options.set or [])
+    if any(item.partition('=')[0].strip() == 'duration' for item in overrides):
+        raise ValueError('set the duration with --duration, not --set duration=...')
+    overrides.append(f'duration={options.duration}')
+    if options.real_time_factor is not None:
+        overrides.append(f'real_time_factor={options.real_time_factor}')
+    for assignment in overrides:
+        parameter_arguments += ['-p', ros_parameter_argument(assignment)]
+    commands = []
+    for node in NODE_PROCESSES:
+        argv = [sys.executable, '-m', node.module, '--ros-args']
+        if options.namespace:
+            argv += ['-r', f'__ns:={options.namespace}']
+        if node.takes_parameters:
+            argv += parameter_arguments
+        commands.append((node, argv))
+    return commands
+
+
+def child_environment():
+    """Return the environment for the children: ours, with this package surely importable."""
+    environment = dict(os.environ)
+    package_parent = str(Path(__file__).resolve().parent.parent)
+    paths = [p for p in environment.get('PYTHONPATH', '').split(os.pathsep) if p]
+    if package_parent not in paths:
+        environment['PYTHONPATH'] = os.pathsep.join([package_parent] + paths)
+    return environment
+
+
+class TwinMonitor(Node):
+    """Subscribes to the simulator's topics and condenses them into a summary line."""
+
+    def __init__(self, namespace=''):
+        super().__init__('twin_monitor', namespace=namespace or '')
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.create_subscription(JointState, simulator_node.STATE_TOPICS[conv.CASING],
+                                 self._on_casing, 100)
+        self.create_subscription(Float64MultiArray, simulator_node.CLEARANCE_STATE_TOPIC,
+                                 self._on_clearance, latched)
+        self.create_subscription(DiagnosticArray, simulator_node.DIAGNOSTICS_TOPIC,
+                                 self._on_diagnostics, 10)
+        self.casing = deque()  # (simulated time [s], Y [m])
+        self.clearances = None
+        self.diagnostics = {}
+        self.first_receipt = None  # (wall clock, simulated time) of the first casing message
+
+    def _on_casing(self, message):
+        t = conv.seconds_from_stamp(message.header.stamp)
+        if self.casing and t < self.casing[-1][0]:
+            self.casing.clear()  # the simulator was reset
+            self.first_receipt = None
+        if self.first_receipt is None:
+            self.first_receipt = (time.monotonic(), t)
+        self.casing.append((t, message.position[0]))
+        while self.casing and self.casing[0][0] < t - P2P_WINDOW:
+            self.casing.popleft()
+
+    def _on_clearance(self, message):
+        if len(message.data) == 2:
+            self.clearances = (message.data[0], message.data[1])
+
+    def _on_diagnostics(self, message):
+        for status in message.status:
+            if status.name.startswith(simulator_node.NODE_NAME):
+                self.diagnostics = {kv.key: kv.value for kv in status.values}
+                self.diagnostics['message'] = status.message
+
+    def summary(self):
+        """One line: sim time, achieved RTF, casing p2p, impacts/s, clearances."""
+        parts = []
+        if self.casing:
+            t = self.casing[-1][0]
+            positions = [y for _, y in self.casing]
+            parts.append(f't = {t:7.2f} s')
+            rtf = self.diagnostics.get('real_time_factor_achieved')
+            if rtf is None and self.first_receipt is not None:
+                wall = time.monotonic() - self.first_receipt[0]
+                rtf = f'{(t - self.first_receipt[1]) / wall:.2f}' if wall > 0 else '-'
+            parts.append(f'RTF {_number(rtf, "{:.2f}")}')
+            parts.append(f'casing p2p {(max(positions) - min(positions)) * 1e3:.3f} mm '
+                         f'(last {P2P_WINDOW:g} s)')
+        else:
+            parts.append(f'waiting for {simulator_node.STATE_TOPICS[conv.CASING]}')
+        impacts = self.diagnostics.get('impacts_per_second')
+        if impacts is not None:
+            parts.append(f'impacts {_number(impacts, "{:.1f}")}/s')
+        if self.clearances is not None:
+            parts.append(f'c_1 {self.clearances[0] * 1e3:.2f} mm, '
+                         f'c_2 {self.clearances[1] * 1e3:.2f} mm')
+        state = self.diagnostics.get('state')
+        if state and state != 'running':
+            parts.append(f'{state}: {self.diagnostics.get("message", "")}')
+        return ' | '.join(parts)
+
+
+def _number(text, style):
+    try:
+        return style.format(float(text))
+    except (TypeError, ValueError):
+        return str(text)
+
+
+class _StopRequest:
+    """Set by SIGINT / SIGTERM; the main loop then stops the children."""
+
+    def __init__(self):
+        self.signal = None
+
+    def __call__(self, signum, frame):
+        self.signal = signum
+
+
+def _stop_children(children):
+    """SIGINT every running child (last started first), kill those that do not end in time."""
+    for _, process in reversed(children):
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + STOP_TIMEOUT
+    for node, process in reversed(children):
+        try:
+            process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            print(f'[twin] {node.name} did not stop within {STOP_TIMEOUT:g} s: killing it',
+                  file=sys.stderr, flush=True)
+            process.kill()
+            process.wait()
+
+
+def parse_arguments(argv=None):
+    """Command-line options of rotor-impact-twin."""
+    parser = argparse.ArgumentParser(
+        prog='rotor-impact-twin',
+        description='Start the rotor impact-damper digital twin and print a live summary.')
+    parser.add_argument('--duration', type=float, default=10.0,
+                        help='simulated seconds to run, 0 = until Ctrl-C (default 10)')
+    parser.add_argument('--params', metavar='FILE', default=None,
+                        help="ROS parameter file (default: the package's config/params.yaml)")
+    parser.add_argument('--set', action='append', metavar='NAME=VALUE',
+                        help='override one parameter, e.g. --set impact_mass=22 (repeatable)')
+    parser.add_argument('--real-time-factor', type=float, default=None,
+                        help='simulated seconds per wall-clock second, 0 = as fast as possible')
+    parser.add_argument('--namespace', default='',
+                        help='ROS namespace for all nodes of the twin (default: none)')
+    options = parser.parse_args(argv)
+    if not (math.isfinite(options.duration) and options.duration >= 0.0):
+        parser.error(f'--duration must be >= 0 s, got {options.duration}')
+    if options.params is None:
+        options.params = default_params_file()
+    elif not Path(options.params).is_file():
+        parser.error(f'--params: no such file {options.params!r}')
+    if options.namespace and not options.namespace.startswith('/'):
+        options.namespace = '/' + options.namespace
+    try:
+        options.commands = node_commands(options)
+    except ValueError as error:
+        parser.error(str(error))
+    return options
+
+
+def main(argv=None):
+    """Run the twin; return 0 after a clean end, non-zero if a node failed."""
+    options = parse_arguments(argv)
+    stop = _StopRequest()
+    previous_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    monitor = TwinMonitor(options.namespace)
+    executor = SingleThreadedExecutor()
+    executor.add_node(monitor)
+    children = []
+    exit_code = 0
+    try:
+        print(f'[twin] parameters: {options.params or "built-in defaults"}; duration '
+              f'{options.duration:g} s (0 = until Ctrl-C)', flush=True)
+        for node, argv_ in options.commands:
+            children.append((node, subprocess.Popen(argv_, env=child_environment(),
+                                                    start_new_session=True)))
+        next_summary = time.monotonic() + SUMMARY_PERIOD
+        while stop.signal is None:
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() >= next_summary:
+                next_summary += SUMMARY_PERIOD
+                print(monitor.summary(), flush=True)
+            ended = [(node, process.returncode) for node, process in children
+                     if process.poll() is not None]
+            if ended:
+                failed = [(node, code) for node, code in ended if code != 0]
+                for node, code in failed:
+                    print(f'[twin] {node.name} failed with exit code {code}',
+                          file=sys.stderr, flush=True)
+                    exit_code = code if code > 0 else 1
+                if not failed:
+                    print(f'[twin] {ended[0][0].name} finished', flush=True)
+                break
+        if stop.signal is not None:
+            print(f'[twin] {signal.Signals(stop.signal).name}: stopping', flush=True)
+    finally:
+        _stop_children(children)
+        for node, process in children:
+            if exit_code == 0 and process.returncode != 0:
+                print(f'[twin] {node.name} ended with exit code {process.returncode}',
+                      file=sys.stderr, flush=True)
+                exit_code = process.returncode if process.returncode > 0 else 1
+        executor.spin_once(timeout_sec=0.0)
+        print(monitor.summary(), flush=True)
+        monitor.destroy_node()
+        rclpy.try_shutdown()
+        for signum, handler in previous_handlers.items():
+            signal.signal(signum, handler)
+    return exit_code
+
+
+if __name__ == '__main__':
+    sys.exit(main())
