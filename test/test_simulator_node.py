@@ -1,0 +1,634 @@
+"""Tests of the simulator node with real rclpy and real DDS between separate processes.
+
+The node under test runs as a child process (`python -m rotor_impact_sim.simulator_node`);
+this process talks to it through a probe node: topics, the node's parameter services, ~/reset
+and ~/pause, and signals. conftest.py gives the session its own ROS domain id.
+"""
+
+import math
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+import pytest
+from rcl_interfaces.srv import GetParameters, SetParameters
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter, parameter_value_to_python
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as ClockMessage
+from rotor_impact_sim import ros_conversions as conv
+from rotor_impact_sim.core import PARAMETER_SPECS
+from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_clearance_command
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+import yaml
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+PUBLISH_RATE = 250.0  # Hz for the shared node: enough to check, light for the Python probe
+START_TIMEOUT = 60.0  # s; the first start may compile the core with numba
+A = 1e-3  # m, default baseplate amplitude
+ALPHA = 1.0  # 1/s, default rise rate
+K_1 = 1.5e6  # N/m
+B = 1.5e3  # N s/m
+
+pytestmark = pytest.mark.ros
+
+
+# --- helpers --------------------------------------------------------------------------------
+def node_environment():
+    """Environment for a node process: ours (with the test domain) + the source tree."""
+    environment = dict(os.environ)
+    paths = [str(REPOSITORY)] + [p for p in environment.get('PYTHONPATH', '').split(os.pathsep)
+                                 if p]
+    environment['PYTHONPATH'] = os.pathsep.join(paths)
+    return environment
+
+
+def start_simulator(log_path, parameters=(), namespace=None):
+    """Start the simulator node as a child process logging to log_path."""
+    argv = [sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args']
+    if namespace:
+        argv += ['-r', f'__ns:={namespace}']
+    for name, value in parameters:
+        argv += ['-p', f'{name}:={value}']
+    log = open(log_path, 'w')
+    process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=node_environment())
+    log.close()
+    return process
+
+
+def stop_process(process, signum=signal.SIGINT, timeout=10.0):
+    """Signal a process and wait for it; kill it if it does not end; return its exit code."""
+    if process.poll() is None:
+        process.send_signal(signum)
+        try:
+            process.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+    return process.returncode
+
+
+def wait_for(predicate, timeout, interval=0.02):
+    """Poll predicate until it is true or timeout [s] passes; return its last value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value or time.monotonic() > deadline:
+            return value
+        time.sleep(interval)
+
+
+def wait_for_log(log_path, pattern, timeout):
+    """Wait until the log file contains the regular expression; return the match or None."""
+    def search():
+        return re.search(pattern, Path(log_path).read_text(errors='replace'))
+    return wait_for(search, timeout, interval=0.1)
+
+
+class Probe:
+    """A node in this process that records what the simulator publishes and calls its services.
+
+    Message lists are appended by the executor thread; read them through snapshot().
+    """
+
+    def __init__(self, namespace='/'):
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('test_probe', namespace=namespace, context=self.context)
+        self.lock = threading.Lock()
+        self.states = {joint: [] for joint in conv.JOINT_NAMES}
+        self.clearances = []  # (receipt time, [c_1, c_2])
+        self.diagnostics = []  # (receipt time, DiagnosticStatus)
+        self.clock = []  # simulated seconds
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        for joint in conv.JOINT_NAMES:
+            self.node.create_subscription(JointState, f'{joint}/state',
+                                          self._recorder(self.states[joint]), 100)
+        self.node.create_subscription(
+            Float64MultiArray, 'clearance/state',
+            lambda m: self._append(self.clearances, (time.monotonic(), list(m.data))), latched)
+        self.node.create_subscription(
+            DiagnosticArray, 'diagnostics',
+            lambda m: self._append(self.diagnostics, (time.monotonic(), m.status[0])), 10)
+        self.node.create_subscription(
+            ClockMessage, '/clock',
+            lambda m: self._append(self.clock, conv.seconds_from_stamp(m.clock)), 100)
+        self.command = self.node.create_publisher(Float64MultiArray, 'clearance/command', 10)
+        self.set_parameters_client = self.node.create_client(
+            SetParameters, 'simulator/set_parameters')
+        self.get_parameters_client = self.node.create_client(
+            GetParameters, 'simulator/get_parameters')
+        self.reset_client = self.node.create_client(Trigger, 'simulator/reset')
+        self.pause_client = self.node.create_client(SetBool, 'simulator/pause')
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._running = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self):
+        while self._running and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def _append(self, target, item):
+        with self.lock:
+            target.append(item)
+
+    def _recorder(self, target):
+        def record(message):
+            self._append(target, (time.monotonic(), message))
+        return record
+
+    def snapshot(self, joint):
+        """Arrays (receipt time, stamp [s], position, velocity, effort) received for a joint."""
+        with self.lock:
+            messages = list(self.states[joint])
+        rows = [(received, conv.seconds_from_stamp(m.header.stamp), m.position[0],
+                 m.velocity[0], m.effort[0]) for received, m in messages]
+        return np.array(rows).reshape(-1, 5)
+
+    def latest_stamp(self, joint='casing'):
+        """Stamp [s] of the newest message of a joint, or None."""
+        with self.lock:
+            if not self.states[joint]:
+                return None
+            return conv.seconds_from_stamp(self.states[joint][-1][1].header.stamp)
+
+    def latest_clearances(self):
+        """Return the newest clearance/state data, or None."""
+        with self.lock:
+            return self.clearances[-1][1] if self.clearances else None
+
+    def latest_diagnostics(self, after=0.0):
+        """(level, message, values) of the newest diagnostics received after `after`, or None."""
+        with self.lock:
+            if not self.diagnostics or self.diagnostics[-1][0] < after:
+                return None
+            status = self.diagnostics[-1][1]
+        return status.level, status.message, {kv.key: kv.value for kv in status.values}
+
+    def call(self, client, request, timeout=10.0):
+        """Call a service and return the response (fails the test on a timeout)."""
+        assert client.wait_for_service(timeout_sec=timeout), f'{client.srv_name} not available'
+        future = client.call_async(request)
+        assert wait_for(future.done, timeout), f'{client.srv_name} did not answer'
+        return future.result()
+
+    def set_parameter(self, name, value):
+        """Set one parameter of the simulator through its service; return SetParametersResult."""
+        message = Parameter(name, value=value).to_parameter_msg()
+        request = SetParameters.Request(parameters=[message])
+        return self.call(self.set_parameters_client, request).results[0]
+
+    def get_parameter(self, name):
+        """Value of one simulator parameter, through its service."""
+        response = self.call(self.get_parameters_client, GetParameters.Request(names=[name]))
+        return parameter_value_to_python(response.values[0])
+
+    def send_clearance_command(self, values):
+        """Publish one clearance/command once the simulator subscribes to it."""
+        assert wait_for(lambda: self.command.get_subscription_count() > 0, 10.0)
+        message = Float64MultiArray()
+        message.data = [float(v) for v in values]
+        self.command.publish(message)
+
+    def close(self):
+        """Stop spinning and shut the probe's context down."""
+        self._running = False
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def wait_for_stamp(probe, stamp, timeout, joint='casing'):
+    """Wait until a message of the joint with a stamp >= stamp [s] arrived."""
+    return wait_for(lambda: (probe.latest_stamp(joint) or -1.0) >= stamp, timeout)
+
+
+def baseplate_formula(t, omega=100.0):
+    """y_z and dy_z/dt of equation (6) for a constant omega [rad/s] from t = 0."""
+    rise = 1.0 - np.exp(-ALPHA * t)
+    y = A * rise * np.sin(omega * t)
+    dy = A * (ALPHA * np.exp(-ALPHA * t) * np.sin(omega * t) + rise * omega * np.cos(omega * t))
+    return y, dy
+
+
+# --- fixtures -------------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def probe():
+    probe = Probe()
+    yield probe
+    probe.close()
+
+
+@pytest.fixture(scope='module')
+def simulator(tmp_path_factory, probe):
+    """One simulator process shared by the tests below, at 250 Hz and real time."""
+    log_path = tmp_path_factory.mktemp('simulator') / 'simulator.log'
+    process = start_simulator(log_path, [('publish_rate', PUBLISH_RATE)])
+    try:
+        started = wait_for(lambda: all(probe.latest_stamp(j) is not None
+                                       for j in conv.JOINT_NAMES) or process.poll() is not None,
+                           START_TIMEOUT)
+        assert started and process.poll() is None, (
+            f'simulator did not start publishing:\n{log_path.read_text()}')
+        process.log_path = log_path
+        yield process
+    finally:
+        stop_process(process)
+
+
+# --- pure conversions -----------------------------------------------------------------------
+@pytest.mark.parametrize('data, expected', [
+    ([0.004, 0.005], (0.004, 0.005)),
+    ([0.003], (0.003, 0.003)),
+    ([0.05], (0.05, 0.05)),
+])
+def test_clearance_command_accepts_one_or_two_values(data, expected):
+    assert parse_clearance_command(data, max_clearance=0.05) == expected
+
+
+@pytest.mark.parametrize('data, problem', [
+    ([], 'got 0'),
+    ([0.001, 0.002, 0.003], 'got 3'),
+    ([math.nan], 'finite'),
+    ([0.004, math.inf], 'finite'),
+    ([0.0], '> 0'),
+    ([-0.002, 0.004], '> 0'),
+    ([0.051], 'max_clearance'),
+])
+def test_clearance_command_refusals_name_the_problem(data, problem):
+    with pytest.raises(ClearanceCommandError, match=re.escape(problem)):
+        parse_clearance_command(data, max_clearance=0.05)
+
+
+def test_stamps_round_trip_to_the_nanosecond():
+    for seconds in (0.0, 0.001, 1.5, 12.345678901, 1e5 + 0.25):
+        stamp = conv.stamp_from_seconds(seconds)
+        assert 0 <= stamp.nanosec < 1_000_000_000
+        assert abs(conv.seconds_from_stamp(stamp) - seconds) < 1e-9 * max(1.0, seconds / 1e5)
+    assert conv.stamp_from_seconds(0.001).nanosec == 1_000_000
+
+
+# --- parameters and defaults (node built in this process, not spun) --------------------------
+class _Yaml12Loader(yaml.SafeLoader):
+    """PyYAML with YAML 1.2 floats: '1.5e6' is a number, as ROS's own parser reads it."""
+
+
+_Yaml12Loader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?$'),
+    list('-+0123456789.'))
+
+
+def test_declared_defaults_equal_config_params_yaml():
+    from rotor_impact_sim.simulator_node import ALL_PARAMETER_NAMES, SimulatorNode
+    params_file = REPOSITORY / 'config' / 'params.yaml'
+    with open(params_file) as stream:
+        configured = yaml.load(stream, Loader=_Yaml12Loader)['/**']['ros__parameters']
+    assert set(configured) == set(ALL_PARAMETER_NAMES)
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        built_in = SimulatorNode(context=context, namespace='/defaults_check')
+        # The same file read by ROS itself (rcl's YAML parser), as `ros2 launch` would pass it.
+        from_file = SimulatorNode(context=context, namespace='/file_check',
+                                  cli_args=['--ros-args', '--params-file', str(params_file)])
+        for name in ALL_PARAMETER_NAMES:
+            default = built_in.get_parameter(name).value
+            assert default == configured[name] and type(default) is type(configured[name]), name
+            assert from_file.get_parameter(name).value == default, name
+            assert type(from_file.get_parameter(name).value) is type(default), name
+        for name, spec in PARAMETER_SPECS.items():
+            descriptor = built_in.describe_parameter(name)
+            assert spec.symbol in descriptor.description and spec.unit in descriptor.description
+            assert descriptor.floating_point_range, name
+        built_in.destroy_node()
+        from_file.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+# --- the running node -----------------------------------------------------------------------
+def test_publishes_four_joint_states_stamped_with_simulation_time(probe, simulator):
+    # Discovery can take a few seconds on a loaded machine, so wait for 2.6 s of data.
+    with probe.lock:
+        first_stamp = conv.seconds_from_stamp(probe.states['baseplate'][0][1].header.stamp)
+    assert wait_for_stamp(probe, max(3.0, first_stamp + 2.6), 30.0, 'baseplate')
+    data = {joint: probe.snapshot(joint) for joint in conv.JOINT_NAMES}
+    with probe.lock:
+        first = {joint: probe.states[joint][0][1] for joint in conv.JOINT_NAMES}
+    for joint, message in first.items():
+        assert list(message.name) == [joint]
+        assert len(message.position) == len(message.velocity) == len(message.effort) == 1
+    period = 1.0 / PUBLISH_RATE
+    for joint, rows in data.items():
+        steps = np.diff(rows[:, 1])
+        assert np.all(steps > 0), f'{joint} stamps not increasing'
+        ticks = np.round(steps / period)
+        assert np.all(ticks >= 1) and np.allclose(steps, ticks * period, atol=1e-9), joint
+        assert np.mean(ticks == 1) > 0.9, f'{joint}: too many missed ticks'
+
+    # Simulated time runs with the wall clock (real_time_factor 1): the offset between receipt
+    # and stamp stays put (medians, so that a scheduling hiccup of this process does not count).
+    base = data['baseplate']
+    steady = base[base[:, 1] > max(0.5, first_stamp + 0.3)]
+    offset = steady[:, 0] - steady[:, 1]
+    span = steady[-1, 1] - steady[0, 1]
+    drift = np.median(offset[-100:]) - np.median(offset[:100])
+    assert span > 2.0 and abs(drift) < 0.02 * span, (drift, span)
+
+    # The baseplate is exactly equation (6) at the stamped time: stamps are simulation time.
+    y, dy = baseplate_formula(base[:, 1])
+    np.testing.assert_allclose(base[:, 2], y, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(base[:, 3], dy, rtol=0, atol=1e-10)
+    late = base[base[:, 1] > base[-1, 1] - 0.2]
+    assert 0.9e-3 < np.max(np.abs(late[:, 2])) <= 1.0e-3  # ~1 mm once the rise is over
+
+    # Efforts: the contact force acts on casing and impact body with opposite signs; the
+    # baseplate carries the suspension force; the rotor the motor torque M_Z - k_M dPhi/dt.
+    by_stamp = {joint: {round(row[1] * 1e9): row for row in rows} for joint, rows in data.items()}
+    common = set.intersection(*(set(s) for s in by_stamp.values()))
+    assert len(common) > 100
+    for key in common:
+        casing, impact = by_stamp['casing'][key], by_stamp['impact_body'][key]
+        rotor, plate = by_stamp['rotor'][key], by_stamp['baseplate'][key]
+        assert casing[4] == -impact[4]
+        suspension = K_1 * (casing[2] - plate[2]) + B * (casing[3] - plate[3])
+        assert plate[4] == pytest.approx(suspension, rel=1e-9, abs=1e-9)
+        assert rotor[4] == pytest.approx(100.0 - 8.0 * rotor[3], rel=1e-12, abs=1e-12)
+        assert 0.0 < rotor[3] < 13.0  # runs up towards M_Z / k_M = 12.5 rad/s
+        assert abs(casing[2]) < 0.05 and abs(impact[2]) < 0.05
+    assert np.any(data['impact_body'][:, 4] != 0.0), 'no contact force seen in 3 s'
+
+
+def test_clearance_state_is_latched_for_late_joiners(probe, simulator):
+    received = []
+    late_node = rclpy.create_node('late_joiner', context=probe.context)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    late_node.create_subscription(Float64MultiArray, 'clearance/state',
+                                  lambda m: received.append(list(m.data)), latched)
+    probe.executor.add_node(late_node)
+    try:
+        assert wait_for(lambda: received, 5.0)
+        assert received[0] == [0.006, 0.006]
+    finally:
+        probe.executor.remove_node(late_node)
+        late_node.destroy_node()
+
+
+def test_refuses_bad_clearance_commands_and_keeps_running(probe, simulator):
+    bad_commands = [[math.nan, 0.006], [math.inf], [-0.001], [0.0], [0.004, 0.004, 0.004], [],
+                    [0.06], [0.004, 0.07]]
+    received_before = len(probe.clearances)
+    for command in bad_commands:
+        probe.send_clearance_command(command)
+        time.sleep(0.05)
+    sent = time.monotonic()
+
+    def all_refused():
+        report = probe.latest_diagnostics(after=sent)
+        return report and int(report[2]['refused_clearance_commands']) >= len(bad_commands)
+    assert wait_for(all_refused, 3.0), probe.latest_diagnostics()
+    assert simulator.poll() is None
+    with probe.lock:
+        since = [data for _, data in probe.clearances[received_before:]]
+    assert all(data == [0.006, 0.006] for data in since), since
+    assert probe.latest_clearances() == [0.006, 0.006]
+    stamp = probe.latest_stamp()
+    assert wait_for_stamp(probe, stamp + 0.1, 2.0), 'states stopped after bad commands'
+    log = simulator.log_path.read_text()
+    assert 'refused clearance command' in log and 'must be finite' in log
+
+
+def test_good_clearance_command_takes_effect(probe, simulator):
+    probe.send_clearance_command([0.004, 0.005])
+    assert wait_for(lambda: probe.latest_clearances() == [0.004, 0.005], 3.0)
+    assert probe.get_parameter('upper_clearance') == 0.004
+    assert probe.get_parameter('lower_clearance') == 0.005
+    probe.send_clearance_command([0.006])
+    assert wait_for(lambda: probe.latest_clearances() == [0.006, 0.006], 3.0)
+    report_after = time.monotonic()
+    assert wait_for(lambda: probe.latest_diagnostics(after=report_after), 2.5)
+    assert float(probe.latest_diagnostics()[2]['upper_clearance_m']) == 0.006
+
+
+def test_valid_parameter_change_takes_effect_continuously(probe, simulator):
+    result = probe.set_parameter('excitation_frequency', 120.0)
+    assert result.successful, result.reason
+    changed_at = probe.latest_stamp('baseplate')
+    assert wait_for_stamp(probe, changed_at + 0.5, 3.0, 'baseplate')
+    base = probe.snapshot('baseplate')
+    after = base[base[:, 1] > changed_at + 0.05]
+    # y_z = A r sin(theta), dy_z = A (alpha (1 - r) sin(theta) + r omega cos(theta)), r = rise:
+    # with omega = 120 rad/s sin^2 + cos^2 is 1 at every sample whatever the phase.
+    t, y, dy = after[:, 1], after[:, 2], after[:, 3]
+    rise = 1.0 - np.exp(-ALPHA * t)
+    sine = y / (A * rise)
+    cosine = (dy - A * ALPHA * (1.0 - rise) * sine) / (A * rise * 120.0)
+    np.testing.assert_allclose(sine ** 2 + cosine ** 2, 1.0, atol=1e-9)
+    # The excitation stays continuous through the change: no step between samples.
+    around = base[(base[:, 1] > changed_at - 0.2) & (base[:, 1] < changed_at + 0.2)]
+    step_bound = A * 120.0 * np.diff(around[:, 1]) * 1.05
+    assert np.all(np.abs(np.diff(around[:, 2])) <= step_bound)
+
+    result = probe.set_parameter('real_time_factor', 2.0)
+    assert result.successful, result.reason
+    time.sleep(0.2)
+    start_wall, start_stamp = time.monotonic(), probe.latest_stamp()
+    time.sleep(1.0)
+    rate = (probe.latest_stamp() - start_stamp) / (time.monotonic() - start_wall)
+    assert rate == pytest.approx(2.0, rel=0.1)
+
+    result = probe.set_parameter('publish_clock', True)
+    assert result.successful, result.reason
+    assert wait_for(lambda: len(probe.clock) > 20, 3.0), 'no /clock'
+    with probe.lock:
+        clock = list(probe.clock)
+    assert np.all(np.diff(clock) > 0)
+    assert abs(clock[-1] - probe.latest_stamp()) < 0.1
+    for name, value in (('publish_clock', False), ('real_time_factor', 1.0),
+                        ('excitation_frequency', 100.0)):
+        assert probe.set_parameter(name, value).successful
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('impact_mass', -1.0, 'impact_mass'),
+    ('impact_mass', 0.0, 'impact_mass (m_t) must be > 0 kg'),
+    ('impact_mass', 20, 'type'),
+    ('suspension_stiffness', math.nan, 'suspension_stiffness'),
+    ('upper_clearance', 0.06, 'max_clearance'),
+    ('max_clearance', 0.004, 'exceeds max_clearance'),
+    ('gravity_reference', 'sideways', 'gravity_reference'),
+    ('real_time_factor', -1.0, 'real_time_factor'),
+])
+def test_invalid_parameter_is_refused_with_a_reason(probe, simulator, name, value, reason):
+    before = probe.get_parameter(name)
+    result = probe.set_parameter(name, value)
+    assert not result.successful
+    assert reason in result.reason
+    assert probe.get_parameter(name) == before
+    assert simulator.poll() is None
+
+
+def test_gravity_reference_change_waits_for_reset(probe, simulator):
+    assert probe.set_parameter('gravity_reference', 'absolute').successful
+    asked = time.monotonic()
+    assert wait_for(lambda: probe.latest_diagnostics(after=asked), 2.5)
+    values = probe.latest_diagnostics()[2]
+    assert values['gravity_reference'] == 'equilibrium'
+    assert values['gravity_reference_pending'] == 'absolute'
+    try:
+        response = probe.call(probe.reset_client, Trigger.Request())
+        assert response.success, response.message
+        assert wait_for(lambda: (probe.latest_stamp() or 1.0) < 0.5, 3.0)
+        # From the unstretched springs the casing starts at -(m + m_R + m_t) g / k_1.
+        casing = probe.snapshot('casing')
+        restart = np.nonzero(np.diff(casing[:, 1]) < 0)[0][-1] + 1
+        first = casing[restart]
+        assert first[1] < 0.1
+        assert first[2] == pytest.approx(-(100.0 + 40.0 + 25.0) * 9.81 / K_1, rel=1e-3)
+    finally:
+        assert probe.set_parameter('gravity_reference', 'equilibrium').successful
+        assert probe.call(probe.reset_client, Trigger.Request()).success
+
+
+def test_reset_restarts_simulation_time(probe, simulator):
+    assert wait_for_stamp(probe, 0.5, 3.0)
+    response = probe.call(probe.reset_client, Trigger.Request())
+    assert response.success, response.message
+    answered = time.monotonic()
+    assert wait_for(lambda: (probe.latest_stamp() or 1.0) < 0.3, 2.0)
+    assert wait_for_stamp(probe, 0.3, 2.0)
+    casing = probe.snapshot('casing')
+    after = casing[casing[:, 0] > answered]
+    restart = np.nonzero(np.diff(after[:, 1]) < 0)[0]
+    after = after[restart[-1] + 1:] if len(restart) else after  # a tick in flight may precede
+    assert after[0, 1] < 0.1
+    assert np.all(np.diff(after[:, 1]) > 0)
+    assert abs(after[0, 2]) < 1e-4  # from rest at equilibrium
+
+
+def test_pause_stops_time_and_resume_continues(probe, simulator):
+    response = probe.call(probe.pause_client, SetBool.Request(data=True))
+    assert response.success, response.message
+    time.sleep(0.3)
+    paused_stamp = probe.latest_stamp()
+    asked = time.monotonic()
+    time.sleep(1.1)
+    assert probe.latest_stamp() == paused_stamp, 'stamps kept advancing while paused'
+    level, message, values = probe.latest_diagnostics(after=asked)
+    assert values['state'] == 'paused' and level == DiagnosticStatus.OK
+    response = probe.call(probe.pause_client, SetBool.Request(data=False))
+    assert response.success, response.message
+    resumed_at = time.monotonic()
+    assert wait_for_stamp(probe, paused_stamp + 0.2, 2.0)
+    casing = probe.snapshot('casing')
+    resumed = casing[casing[:, 0] > resumed_at]
+    assert resumed[0, 1] - paused_stamp < 0.05  # continues where it stopped, no jump
+
+
+def test_divergence_is_never_published_and_reset_recovers(probe, simulator):
+    for name, value in (('upper_clearance', 0.05), ('lower_clearance', 0.05),
+                        ('excitation_frequency', 103.5), ('excitation_amplitude', 0.9)):
+        assert probe.set_parameter(name, value).successful
+    try:
+        def diverged():
+            report = probe.latest_diagnostics()
+            return report and report[2]['state'] == 'diverged'
+        assert wait_for(diverged, 10.0), probe.latest_diagnostics()
+        level, message, _ = probe.latest_diagnostics()
+        assert level == DiagnosticStatus.ERROR and 'diverged' in message
+        stopped_stamp = probe.latest_stamp()
+        time.sleep(0.5)
+        assert probe.latest_stamp() == stopped_stamp
+        for joint in ('casing', 'impact_body'):
+            positions = probe.snapshot(joint)[:, 2]
+            assert np.all(np.isfinite(positions)) and np.all(np.abs(positions) <= 1.0)
+        assert not probe.call(probe.pause_client, SetBool.Request(data=False)).success
+        assert 'simulation stopped' in simulator.log_path.read_text()
+    finally:
+        for name, value in (('excitation_amplitude', 0.001), ('excitation_frequency', 100.0),
+                            ('upper_clearance', 0.006), ('lower_clearance', 0.006)):
+            assert probe.set_parameter(name, value).successful
+    response = probe.call(probe.reset_client, Trigger.Request())
+    assert response.success and 'running' in response.message
+    assert wait_for(lambda: (probe.latest_stamp() or 1.0) < 0.3, 2.0)
+    assert wait_for_stamp(probe, 0.3, 2.0)
+
+
+def test_sigterm_ends_the_node_with_exit_code_0(simulator):
+    simulator.send_signal(signal.SIGTERM)
+    try:
+        code = simulator.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        pytest.fail('simulator did not end within 5 s of SIGTERM')
+    log = simulator.log_path.read_text()
+    assert code == 0, log
+    assert 'Traceback' not in log, log
+
+
+# --- separate processes ---------------------------------------------------------------------
+def test_ctrl_c_and_duration_end_the_node_with_exit_code_0(tmp_path):
+    runs = {
+        'sigint': start_simulator(tmp_path / 'sigint.log', [('publish_rate', 50.0)],
+                                  namespace='/sigint_case'),
+        'paced': start_simulator(tmp_path / 'paced.log', [('duration', 1.5)],
+                                 namespace='/paced_case'),
+        'fast': start_simulator(tmp_path / 'fast.log',
+                                [('real_time_factor', 0.0), ('duration', 20.0),
+                                 ('publish_rate', 100.0), ('publish_clock', True)],
+                                namespace='/fast_case'),
+    }
+    logs = {name: tmp_path / f'{name}.log' for name in runs}
+    try:
+        assert wait_for_log(logs['sigint'], r'running:', START_TIMEOUT), logs['sigint'].read_text()
+        runs['sigint'].send_signal(signal.SIGINT)
+        for name, process in runs.items():
+            process.wait(timeout=30.0)
+    finally:
+        for process in runs.values():
+            stop_process(process, signal.SIGKILL)
+    texts = {name: path.read_text() for name, path in logs.items()}
+    for name, process in runs.items():
+        assert process.returncode == 0, f'{name}:\n{texts[name]}'
+        assert 'Traceback' not in texts[name], texts[name]
+
+    def log_time(text, pattern):
+        return float(re.search(r'\[(\d+\.\d+)\] \[[^\]]*simulator\]: ' + pattern, text).group(1))
+    paced = log_time(texts['paced'], 'duration reached') - log_time(texts['paced'], 'running')
+    assert 1.5 <= paced < 2.0  # real time
+    assert 'duration reached at t = 20.000000 s' in texts['fast']
+    fast = log_time(texts['fast'], 'duration reached') - log_time(texts['fast'], 'running')
+    assert fast < 10.0  # 20 s of simulated time, as fast as possible
+
+
+@pytest.mark.parametrize('parameter, problem', [
+    (('impact_mass', '-1.0'), 'impact_mass'),
+    (('impact_mass', '25'), 'impact_mass'),
+    (('upper_clearance', '0.08'), 'max_clearance'),
+])
+def test_invalid_configuration_exits_with_code_2(tmp_path, parameter, problem):
+    log_path = tmp_path / 'bad.log'
+    process = start_simulator(log_path, [parameter], namespace='/bad_case')
+    try:
+        code = process.wait(timeout=START_TIMEOUT)
+    finally:
+        stop_process(process, signal.SIGKILL)
+    text = log_path.read_text()
+    assert code == 2, text
+    assert 'invalid configuration' in text and problem in text, text
+    assert 'Traceback' not in text, text

@@ -1,0 +1,180 @@
+"""Tests of the ways to start the twin: `rotor-impact-twin` and the launch file.
+
+The twin command runs for real (child processes, DDS); the launch file cannot run here (there
+is no ros2 launch on the registry), so it is compiled and its structure checked.
+"""
+
+import ast
+import os
+from pathlib import Path
+import py_compile
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from rotor_impact_sim.twin import node_commands, parse_arguments, ros_parameter_argument
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+LAUNCH_FILE = REPOSITORY / 'launch' / 'twin.launch.py'
+SUMMARY_LINE = re.compile(
+    r'^t = +(\d+\.\d+) s \| RTF (\d+\.\d+) \| casing p2p (\d+\.\d+) mm \(last 1 s\)'
+    r' \| impacts (\d+\.\d+)/s \| c_1 (\d+\.\d+) mm, c_2 (\d+\.\d+) mm$')
+TWIN_TIMEOUT = 90.0  # s; includes a possible first numba compilation
+
+
+def twin_environment():
+    """Environment for the twin: ours (with the test's ROS domain) + the source tree."""
+    environment = dict(os.environ)
+    paths = [str(REPOSITORY)] + [p for p in environment.get('PYTHONPATH', '').split(os.pathsep)
+                                 if p]
+    environment['PYTHONPATH'] = os.pathsep.join(paths)
+    return environment
+
+
+def start_twin(*arguments):
+    """Start `python -m rotor_impact_sim.twin` with its output collected line by line."""
+    process = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.twin', *arguments],
+                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                               env=twin_environment())
+    process.lines = []
+
+    def collect():
+        for line in process.stdout:
+            process.lines.append(line.rstrip('\n'))
+    process.reader = threading.Thread(target=collect, daemon=True)
+    process.reader.start()
+    return process
+
+
+def finish(process, timeout):
+    """Wait for the twin; kill it if it does not end; return (exit code, output lines)."""
+    try:
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+        pytest.fail('twin did not end in time:\n' + '\n'.join(process.lines))
+    process.reader.join(timeout=5.0)
+    return process.returncode, process.lines
+
+
+def children_of(pid):
+    """Process ids whose parent is pid (from /proc)."""
+    children = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            children.append(int(stat.parent.name))
+    return children
+
+
+def test_launch_file_is_a_standard_launch_description(tmp_path):
+    py_compile.compile(str(LAUNCH_FILE), doraise=True, cfile=str(tmp_path / 'launch.pyc'))
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    functions = {node.name: node for node in tree.body if isinstance(node, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions
+    assert not functions['generate_launch_description'].args.args
+    imported = {(node.module, alias.name) for node in ast.walk(tree)
+                if isinstance(node, ast.ImportFrom) for alias in node.names}
+    assert ('ament_index_python.packages', 'get_package_share_directory') in imported
+    assert ('launch', 'LaunchDescription') in imported
+    assert ('launch_ros.actions', 'Node') in imported
+    source = LAUNCH_FILE.read_text()
+    assert "executable='simulator'" in source and "'params.yaml'" in source
+
+
+def test_launch_file_runs_where_launch_is_installed():
+    pytest.importorskip('launch_ros', reason='launch_ros is not installed (not on the registry)')
+    namespace = {}
+    exec(compile(LAUNCH_FILE.read_text(), str(LAUNCH_FILE), 'exec'), namespace)
+    description = namespace['generate_launch_description']()
+    assert description.entities
+
+
+def test_set_values_become_typed_ros_arguments():
+    assert ros_parameter_argument('impact_mass=20') == 'impact_mass:=20.0'
+    assert ros_parameter_argument(' upper_clearance = 4e-3 ') == 'upper_clearance:=0.004'
+    assert ros_parameter_argument('publish_clock=True') == 'publish_clock:=true'
+    assert ros_parameter_argument('gravity_reference=absolute') == 'gravity_reference:=absolute'
+    for bad, problem in (('impact_mas=20', 'unknown parameter'), ('impact_mass', 'name=value'),
+                         ('impact_mass=heavy', 'number'), ('impact_mass=nan', 'finite'),
+                         ('publish_clock=2', 'true or false')):
+        with pytest.raises(ValueError, match=problem):
+            ros_parameter_argument(bad)
+
+
+def test_command_lines_pass_the_params_file_and_overrides():
+    options = parse_arguments(['--duration', '2.5', '--set', 'impact_mass=22',
+                               '--real-time-factor', '0', '--namespace', 'rig'])
+    (node, argv), = node_commands(options)
+    assert node.name == 'simulator'
+    assert argv[:4] == [sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args']
+    assert argv[argv.index('--params-file') + 1] == str(REPOSITORY / 'config' / 'params.yaml')
+    assert '__ns:=/rig' in argv
+    for assignment in ('impact_mass:=22.0', 'duration:=2.5', 'real_time_factor:=0.0'):
+        assert assignment in argv
+    with pytest.raises(SystemExit):
+        parse_arguments(['--set', 'duration=3'])
+
+
+@pytest.mark.ros
+def test_twin_prints_a_live_summary_and_exits_0():
+    started = time.monotonic()
+    # 4 s of wall clock: room for a DDS discovery that takes a few seconds on a loaded machine.
+    process = start_twin('--duration', '8', '--real-time-factor', '2',
+                         '--namespace', '/twin_summary', '--set', 'upper_clearance=0.005')
+    code, lines = finish(process, TWIN_TIMEOUT)
+    output = '\n'.join(lines)
+    assert code == 0, output
+    summaries = [SUMMARY_LINE.match(line) for line in lines]
+    summaries = [match for match in summaries if match]
+    assert len(summaries) >= 2, output
+    last = summaries[-1]
+    assert float(last.group(1)) == pytest.approx(8.0, abs=0.02)  # ran to --duration
+    assert float(last.group(2)) == pytest.approx(2.0, rel=0.1)  # at --real-time-factor
+    assert 0.0 < float(last.group(3)) < 20.0  # casing p2p [mm]
+    assert (last.group(5), last.group(6)) == ('5.00', '6.00')  # --set reached the node
+    assert 'simulator finished' in output
+    assert time.monotonic() - started < TWIN_TIMEOUT
+
+
+@pytest.mark.ros
+def test_twin_stops_its_nodes_on_sigterm_with_exit_code_0():
+    process = start_twin('--duration', '0', '--namespace', '/twin_sigterm')
+    try:
+        deadline = time.monotonic() + TWIN_TIMEOUT
+        while not any(SUMMARY_LINE.match(line) for line in process.lines):
+            assert process.poll() is None, '\n'.join(process.lines)
+            assert time.monotonic() < deadline, '\n'.join(process.lines)
+            time.sleep(0.1)
+        children = children_of(process.pid)
+        assert children, 'the twin has no child processes'
+        process.send_signal(signal.SIGTERM)
+        code, lines = finish(process, 15.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    output = '\n'.join(lines)
+    assert code == 0, output
+    assert 'SIGTERM: stopping' in output
+    assert 'Traceback' not in output, output
+    for pid in children:
+        assert not Path(f'/proc/{pid}').exists() or 'Z' in Path(f'/proc/{pid}/stat').read_text()
+
+
+@pytest.mark.ros
+def test_twin_exits_non_zero_when_a_node_fails():
+    process = start_twin('--duration', '2', '--namespace', '/twin_failure',
+                         '--set', 'impact_mass=-1')
+    code, lines = finish(process, TWIN_TIMEOUT)
+    output = '\n'.join(lines)
+    assert code != 0, output
+    assert 'simulator failed with exit code 2' in output
+    assert 'impact_mass' in output
