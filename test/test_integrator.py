@@ -149,6 +149,20 @@ def test_piecewise_linear_ramp_phase_is_the_integral_of_omega():
     assert sim.excitation_phase(1.0) == pytest.approx(95.0)
 
 
+def test_step_in_omega_keeps_the_phase_continuous():
+    times, omegas, thetas = piecewise_linear_profile([0.0, 1.0, 1.0], [100.0, 100.0, 120.0])
+    sim = Simulation(ModelParameters())
+    sim.set_excitation_profile(times, omegas, thetas)
+    assert sim.excitation_phase(1.0 - 1e-9) == pytest.approx(100.0, abs=1e-6)
+    assert sim.excitation_phase(1.0 + 1e-9) == pytest.approx(100.0, abs=1e-6)
+    assert sim.excitation_frequency_now(1.5) == 120.0
+    assert sim.excitation_phase(1.5) == pytest.approx(160.0)
+    with pytest.raises(ValueError, match='must not decrease'):
+        piecewise_linear_profile([1.0, 0.5], [100.0, 110.0])
+    with pytest.raises(ValueError, match='>= 0 rad/s'):
+        piecewise_linear_profile([0.0], [-1.0])
+
+
 def test_divergence_raises_and_keeps_the_last_good_state():
     """A 1 m ground motion near resonance throws the casing past 1 m: refused, state kept."""
     p = ModelParameters(excitation_amplitude=1.0, excitation_rise_rate=100.0,

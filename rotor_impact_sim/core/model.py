@@ -50,9 +50,20 @@ def piecewise_linear_profile(times, omegas, t_ref=0.0, theta_ref=0.0):
     """Profile arrays for omega linear between (times[k], omegas[k]); theta(t_ref) = theta_ref.
 
     t_ref must lie at or before times[0]; omega is omegas[0] before the first breakpoint.
+    Two breakpoints at the same time make a step in omega (the phase stays continuous).
     """
     times = np.asarray(times, dtype=float)
     omegas = np.asarray(omegas, dtype=float)
+    if times.ndim != 1 or times.shape != omegas.shape or times.size == 0:
+        raise ValueError(f'need equally long, non-empty lists of times and omegas, got '
+                         f'{times.size} times and {omegas.size} omegas')
+    if not (np.all(np.isfinite(times)) and np.all(np.isfinite(omegas))):
+        raise ValueError('excitation profile: times and omegas must be finite')
+    if np.any(np.diff(times) < 0) or times[0] < t_ref:
+        raise ValueError(f'excitation profile: times must not decrease nor start before '
+                         f'{t_ref} s, got {times.tolist()}')
+    if np.any(omegas < 0):
+        raise ValueError(f'excitation profile: omegas must be >= 0 rad/s, got {omegas.tolist()}')
     thetas = np.empty_like(times)
     thetas[0] = theta_ref + omegas[0] * (times[0] - t_ref)
     for k in range(1, len(times)):
