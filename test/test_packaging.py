@@ -313,7 +313,9 @@ def pip_venv():
         python = venv / 'bin' / 'python'
         env = {k: v for k, v in os.environ.items()
                if k not in ('VIRTUAL_ENV', 'PYTHONPATH', 'AMENT_PREFIX_PATH', 'PYTHONHOME')}
-        installed = run([str(python), '-m', 'pip', 'install', '--no-input',
+        # --no-compile: byte-compiling all of scipy, matplotlib, dask, ... would be most of the
+        # time spent; what runs is compiled on import anyway.
+        installed = run([str(python), '-m', 'pip', 'install', '--no-input', '--no-compile',
                          '--disable-pip-version-check', '-r', str(ROOT / 'requirements-ros.txt'),
                          str(wheel)], env=env, timeout=600)
         assert installed.returncode == 0, describe(installed)
