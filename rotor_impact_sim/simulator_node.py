@@ -20,12 +20,14 @@ time, then sleeps until the deadline (the last SPIN_MARGIN of it busy-waiting, f
 and publishes. The anchor (t0, s0) is moved only on start, resume, reset and a change of
 real_time_factor or publish_rate, so each of those continues seamlessly from where it is.
 
-Falling behind: a tick whose deadline has already passed is never published late as part of a
-burst; the loop jumps to the next tick still in the future (integrating the whole missed span
-in one go, so simulated time keeps up) and counts every skipped tick as an overrun. If the
-integration itself cannot keep up, so that a state comes out more than LAG_LIMIT after its
-deadline, the time base is re-anchored at the present (a "slip": simulated time falls behind
-the wall clock by that much, for good) and the slip is counted and summed in diagnostics.
+Falling behind: ticks whose deadlines have passed are skipped, never sent late in a burst. The
+loop moves on to the next tick still in the future, integrates the whole missed span in one go
+(so simulated time keeps up with the wall clock) and counts each skipped tick as an overrun. A
+state that is ready only after its deadline is published at once, alone; how late it was is
+the `lag` in diagnostics. If integration cannot keep up, so that a state is ready more than
+LAG_LIMIT after its deadline, the time base is re-anchored at the present (a "slip": simulated
+time falls behind the wall clock by that much, for good); slips are counted and summed in
+diagnostics, and the achieved real-time factor shows what the machine sustains.
 
 As fast as possible (real_time_factor = 0)
 ------------------------------------------
@@ -44,6 +46,13 @@ error log and an ERROR diagnostic and is never published; ~/reset recovers. Ctrl
 SIGTERM end the node cleanly with exit code 0; `duration` > 0 ends it with exit code 0 once
 that much simulated time has run. An invalid start-up configuration exits with code 2.
 
+Services
+--------
+~/reset (std_srvs/Trigger) starts again at t = 0 from rest with the parameters in force
+(including a pending gravity_reference) and clears a divergence; a paused node stays paused.
+~/pause (std_srvs/SetBool) pauses (data = true: no states, no /clock, diagnostics go on) or
+resumes (false) where it stopped, without a jump in simulated time.
+
 Parameter changes at run time
 -----------------------------
 Every change is validated by building a complete new ModelParameters (and checking the run
@@ -51,7 +60,9 @@ parameters); a refused change returns the reason and changes nothing. Model para
 effect at the current simulated time (the excitation phase stays continuous). A change of
 gravity_reference moves the origin of the coordinates, so it is accepted but takes effect at the
 next ~/reset (diagnostics shows it as pending until then). Clearances may not exceed
-max_clearance, whether they come from a parameter or from clearance/command.
+max_clearance, whether they come from a parameter or from clearance/command. real_time_factor
+and publish_rate continue from the current tick; a duration at or below the current simulated
+time ends the run.
 """
 
 import math
@@ -65,7 +76,7 @@ from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, Paramet
                                 SetParametersResult)
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -84,6 +95,8 @@ NODE_NAME = 'simulator'
 SPIN_MARGIN = 2e-4  # s of busy-waiting before a deadline; a plain sleep wakes ~0.1 ms late
 LAG_LIMIT = 0.1  # s; a state later than this behind its deadline re-anchors the time base
 UNPUBLISHED_CHUNK = 0.01  # s of simulated time per integration chunk when publish_rate = 0
+MAX_LOCKED_SPAN = 0.05  # s of simulated time integrated per hold of the lock, so that services
+# and parameter changes never wait long, even when a big span is caught up after a hiccup
 DIAGNOSTICS_PERIOD = 1.0  # s (wall clock), also the period of clearance/state repeats
 GIL_SWITCH_INTERVAL = 2e-4  # s; Python's 5 ms default would let the executor delay a tick
 WARNING_THROTTLE = 2.0  # s between repeated warnings about refused commands
@@ -505,7 +518,10 @@ class SimulatorNode(Node):
         self._stop.set()
         self._wake.set()
         if self._thread is not None:
-            self._thread.join(timeout=5.0)
+            try:
+                self._thread.join(timeout=5.0)
+            except RuntimeError:
+                pass  # a signal interrupted start(): the thread never ran, or sees _stop
 
     def _duration_reached(self, t):
         duration = self._run_values['duration']
@@ -592,35 +608,20 @@ class SimulatorNode(Node):
         """Integrate to target [s]; publish at deadline (wall clock, None = at once).
 
         Returns how late [s] the state was ready after its deadline, or None if nothing came
-        out (diverged, or reset in the meantime).
+        out (diverged, paused or reset in the meantime).
         """
-        with self._lock:
-            if generation != self._generation or self._mode != RUNNING:
-                return None
-            started = time.perf_counter()
-            t_before = self._sim.t
-            try:
-                if target > t_before:
-                    trajectory = self._sim.advance(target)
-                else:
-                    trajectory = self._sim.sample()
-            except (SimulationDiverged, IntegrationFailed) as error:
-                self._mode = DIVERGED
-                self._mode_reason = str(error)
-                self.get_logger().error(f'simulation stopped: {error}; call ~/reset')
-                return None
-            finished = time.perf_counter()
-            self._counters.integration_wall += finished - started
-            self._counters.simulated += self._sim.t - t_before
-            self._counters.impacts += int(trajectory.onset_times.shape[0])
-            sample = (float(trajectory.t[-1]), trajectory.state[-1], trajectory.contact_force[-1],
-                      trajectory.baseplate[-1], float(trajectory.motor_torque[-1]))
-            params = self._sim.params
-            if not all(math.isfinite(v) for v in sample[1]):
-                self._mode = DIVERGED
-                self._mode_reason = f'non-finite state at t = {sample[0]:.6f} s'
-                self.get_logger().error(f'simulation stopped: {self._mode_reason}; call ~/reset')
-                return None
+        while True:
+            with self._lock:
+                if generation != self._generation or self._mode != RUNNING:
+                    return None
+                piece_end = min(target, self._sim.t + MAX_LOCKED_SPAN)
+                result = self._integrate_locked(piece_end)
+                if result is None:
+                    return None
+                if piece_end >= target:
+                    sample, params = result
+                    break
+        finished = time.perf_counter()
         late = 0.0
         if deadline is not None:
             late = finished - deadline
@@ -643,6 +644,36 @@ class SimulatorNode(Node):
                     counters.lag = max(lateness, 0.0)
                     counters.lag_max = max(counters.lag_max, counters.lag)
         return late
+
+    def _integrate_locked(self, target):
+        """Advance the simulation to target [s] (lock held); return (sample, params) or None.
+
+        None means the state diverged (or turned non-finite): the node stops integrating and
+        nothing of it is published.
+        """
+        started = time.perf_counter()
+        t_before = self._sim.t
+        try:
+            trajectory = (self._sim.advance(target) if target > t_before
+                          else self._sim.sample())
+        except (SimulationDiverged, IntegrationFailed) as error:
+            self._stop_diverged(str(error))
+            return None
+        counters = self._counters
+        counters.integration_wall += time.perf_counter() - started
+        counters.simulated += self._sim.t - t_before
+        counters.impacts += int(trajectory.onset_times.shape[0])
+        sample = (float(trajectory.t[-1]), trajectory.state[-1], trajectory.contact_force[-1],
+                  trajectory.baseplate[-1], float(trajectory.motor_torque[-1]))
+        if not all(math.isfinite(v) for v in sample[1]):
+            self._stop_diverged(f'non-finite state at t = {sample[0]:.6f} s')
+            return None
+        return sample, self._sim.params
+
+    def _stop_diverged(self, reason):
+        self._mode = DIVERGED
+        self._mode_reason = reason
+        self.get_logger().error(f'simulation stopped: {reason}; call ~/reset')
 
     def _sleep_until(self, deadline):
         # Long waits in interruptible slices (so stop() is prompt), then a plain sleep to just
@@ -691,11 +722,22 @@ def main(args=None):
         except (ValueError, ParameterException) as error:
             if not rclpy.ok():
                 return 0  # a signal arrived during start-up; the error is a consequence
-            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {error}')
+            hint = ''
+            if isinstance(error, InvalidParameterTypeException):
+                hint = ' (ROS parameters are typed: write numbers with a decimal point, e.g. 25.0)'
+            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {error}{hint}')
             return 2
-        node.warm_up()
+        # The executor exists before the long warm-up, so that a signal during it ends in
+        # ExternalShutdownException below rather than in a half-built executor.
         executor = SingleThreadedExecutor()
         executor.add_node(node)
+        node.get_logger().info('loading the compiled model (the first start after an install '
+                               'compiles it, which can take a while; later starts are quick)')
+        started = time.perf_counter()
+        node.warm_up()
+        if not rclpy.ok():
+            return 0  # Ctrl-C or SIGTERM during the warm-up
+        node.get_logger().info(f'model ready in {time.perf_counter() - started:.1f} s')
         node.get_logger().info(node.describe_run())
         node.start()
         while rclpy.ok() and not node.finished:
