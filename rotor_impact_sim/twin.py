@@ -18,6 +18,7 @@ all ended cleanly), or when any child fails (the others are stopped; exit code n
 
 import argparse
 from collections import deque
+import ctypes
 from dataclasses import dataclass
 import math
 import os
@@ -43,6 +44,7 @@ PACKAGE = 'rotor_impact_sim'
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
 SUMMARY_PERIOD = 1.0  # s of wall clock between summary lines
 P2P_WINDOW = 1.0  # s of simulated time the casing peak-to-peak is taken over
+PR_SET_PDEATHSIG = 1  # Linux prctl option: signal a process when its parent dies
 
 
 @dataclass(frozen=True)
@@ -273,23 +275,43 @@ def parse_arguments(argv=None):
     return options
 
 
+def _die_with_parent():
+    """Run in each child before exec: SIGTERM it if the twin dies, so no node is orphaned."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass  # not Linux: the children are still stopped on a normal end
+
+
+def start_children(commands):
+    """Start every node process; return [(NodeProcess, Popen)].
+
+    Called before rclpy starts any thread: preexec_fn is only safe in a single-threaded parent.
+    Each child gets a session of its own so that a Ctrl-C in the terminal reaches the twin
+    only, which then stops the children in order.
+    """
+    linux = sys.platform.startswith('linux')
+    return [(node, subprocess.Popen(argv, env=child_environment(), start_new_session=True,
+                                    preexec_fn=_die_with_parent if linux else None))
+            for node, argv in commands]
+
+
 def main(argv=None):
     """Run the twin; return 0 after a clean end, non-zero if a node failed."""
     options = parse_arguments(argv)
     stop = _StopRequest()
     previous_handlers = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
-    monitor = TwinMonitor(options.namespace)
-    executor = SingleThreadedExecutor()
-    executor.add_node(monitor)
-    children = []
+    print(f'[twin] parameters: {options.params or "built-in defaults"}; duration '
+          f'{options.duration:g} s (0 = until Ctrl-C)', flush=True)
+    children = start_children(options.commands)
     exit_code = 0
+    monitor = None
     try:
-        print(f'[twin] parameters: {options.params or "built-in defaults"}; duration '
-              f'{options.duration:g} s (0 = until Ctrl-C)', flush=True)
-        for node, argv_ in options.commands:
-            children.append((node, subprocess.Popen(argv_, env=child_environment(),
-                                                    start_new_session=True)))
+        rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+        monitor = TwinMonitor(options.namespace)
+        executor = SingleThreadedExecutor()
+        executor.add_node(monitor)
         next_summary = time.monotonic() + SUMMARY_PERIOD
         while stop.signal is None:
             executor.spin_once(timeout_sec=0.05)
@@ -309,6 +331,7 @@ def main(argv=None):
                 break
         if stop.signal is not None:
             print(f'[twin] {signal.Signals(stop.signal).name}: stopping', flush=True)
+        executor.spin_once(timeout_sec=0.0)
     finally:
         _stop_children(children)
         for node, process in children:
@@ -316,9 +339,9 @@ def main(argv=None):
                 print(f'[twin] {node.name} ended with exit code {process.returncode}',
                       file=sys.stderr, flush=True)
                 exit_code = process.returncode if process.returncode > 0 else 1
-        executor.spin_once(timeout_sec=0.0)
-        print(monitor.summary(), flush=True)
-        monitor.destroy_node()
+        if monitor is not None:
+            print(monitor.summary(), flush=True)
+            monitor.destroy_node()
         rclpy.try_shutdown()
         for signum, handler in previous_handlers.items():
             signal.signal(signum, handler)
