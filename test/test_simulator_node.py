@@ -339,7 +339,9 @@ def test_publishes_four_joint_states_stamped_with_simulation_time(probe, simulat
         assert np.all(steps > 0), f'{joint} stamps not increasing'
         ticks = np.round(steps / period)
         assert np.all(ticks >= 1) and np.allclose(steps, ticks * period, atol=1e-9), joint
-        assert np.mean(ticks == 1) > 0.9, f'{joint}: too many missed ticks'
+        # Gaps are skipped ticks (overruns) or messages this process was too busy to take;
+        # a loaded 2-core machine shows ~10 %, so only a systematic loss fails.
+        assert np.mean(ticks == 1) > 0.7, f'{joint}: too many missed ticks'
 
     # Simulated time runs with the wall clock (real_time_factor 1): the offset between receipt
     # and stamp stays put (medians, so that a scheduling hiccup of this process does not count).
@@ -539,6 +541,31 @@ def test_pause_stops_time_and_resume_continues(probe, simulator):
     casing = probe.snapshot('casing')
     resumed = casing[casing[:, 0] > resumed_at]
     assert resumed[0, 1] - paused_stamp < 0.05  # continues where it stopped, no jump
+
+
+def test_falling_behind_skips_ticks_without_bursts_and_reports_slips(probe, simulator):
+    # 1000 x real time is more than any machine integrates: 4 s of simulated time per tick.
+    assert probe.set_parameter('real_time_factor', 1000.0).successful
+    asked = time.monotonic()
+    try:
+        def slipping():
+            report = probe.latest_diagnostics(after=asked + 1.0)
+            return report and int(report[2]['slips_total']) > 0
+        assert wait_for(slipping, 5.0), probe.latest_diagnostics()
+        level, message, values = probe.latest_diagnostics()
+        assert level == DiagnosticStatus.WARN and 'running behind' in message, message
+        assert int(values['overruns_total']) > 0
+        assert 0.0 < float(values['real_time_factor_achieved']) < 1000.0
+        assert simulator.poll() is None
+    finally:
+        assert probe.set_parameter('real_time_factor', 1.0).successful
+    casing = probe.snapshot('casing')
+    behind = casing[casing[:, 0] > asked]
+    # Never a burst of stale states: at most about one per tick period in any 0.1 s.
+    per_window = np.bincount(((behind[:, 0] - asked) / 0.1).astype(int))
+    assert per_window.max() <= 1.5 * 0.1 * PUBLISH_RATE
+    assert probe.call(probe.reset_client, Trigger.Request()).success
+    assert wait_for(lambda: (probe.latest_stamp() or 1.0) < 0.3, 2.0)
 
 
 def test_divergence_is_never_published_and_reset_recovers(probe, simulator):

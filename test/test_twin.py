@@ -178,3 +178,24 @@ def test_twin_exits_non_zero_when_a_node_fails():
     assert code != 0, output
     assert 'simulator failed with exit code 2' in output
     assert 'impact_mass' in output
+
+
+@pytest.mark.ros
+def test_nodes_do_not_outlive_a_killed_twin():
+    process = start_twin('--duration', '0', '--namespace', '/twin_killed')
+    try:
+        deadline = time.monotonic() + TWIN_TIMEOUT
+        while not children_of(process.pid) or not process.lines:
+            assert process.poll() is None and time.monotonic() < deadline, process.lines
+            time.sleep(0.1)
+        children = children_of(process.pid)
+        time.sleep(1.0)
+        process.kill()  # no chance to clean up: the children must notice by themselves
+        process.wait()
+        deadline = time.monotonic() + 10.0
+        while any(Path(f'/proc/{pid}').exists() for pid in children):
+            assert time.monotonic() < deadline, f'orphaned nodes still running: {children}'
+            time.sleep(0.1)
+    finally:
+        if process.poll() is None:
+            process.kill()
