@@ -106,6 +106,7 @@ STATE_TOPICS = {conv.CASING: 'casing/state', conv.IMPACT_BODY: 'impact_body/stat
 CLEARANCE_STATE_TOPIC = 'clearance/state'
 CLEARANCE_COMMAND_TOPIC = 'clearance/command'
 DIAGNOSTICS_TOPIC = 'diagnostics'
+DIAGNOSTICS_TASK = 'simulation'  # status name '<node name>: simulation'
 CLOCK_TOPIC = '/clock'
 
 MODEL_PARAMETER_NAMES = tuple(PARAMETER_SPECS) + ('gravity_reference',)
@@ -463,7 +464,8 @@ class SimulatorNode(Node):
             'refused_clearance_commands': self._refused_commands,
             'last_refusal': self._last_refusal,
         }
-        status = DiagnosticStatus(name=f'{NODE_NAME}: simulation', hardware_id='rotor_impact_sim')
+        status = DiagnosticStatus(name=f'{self.get_name()}: {DIAGNOSTICS_TASK}',
+                                  hardware_id='rotor_impact_sim')
         if mode in (DIVERGED, FAILED):
             status.level = DiagnosticStatus.ERROR
             status.message = f'{mode}: {reason}'

@@ -179,7 +179,7 @@ class TwinMonitor(Node):
 
     def _on_diagnostics(self, message):
         for status in message.status:
-            if status.name.startswith(simulator_node.NODE_NAME):
+            if status.name.endswith(f': {simulator_node.DIAGNOSTICS_TASK}'):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.diagnostics['message'] = status.message
 
