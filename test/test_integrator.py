@@ -169,11 +169,20 @@ def test_divergence_raises_and_keeps_the_last_good_state():
                         upper_clearance=0.9, lower_clearance=0.9)
     sim = Simulation(p)
     sim.advance(0.01)
-    t_before, x_before = sim.t, sim.state
-    with pytest.raises(SimulationDiverged, match='diverged'):
+    t_before = sim.t
+    with pytest.raises(SimulationDiverged, match='diverged') as info:
         sim.advance(5.0)
-    assert sim.t == t_before
-    assert np.array_equal(sim.state, x_before)
+    assert t_before < sim.t < 5.0  # stopped at the last good step, not at the call's start
+    assert f'{sim.t:.6f}' in str(info.value)
+    assert np.all(np.isfinite(sim.state)) and abs(sim.state[0]) <= 1.0
+
+
+def test_a_zero_length_advance_returns_the_current_state():
+    sim = Simulation(ModelParameters())
+    sim.advance(0.01)
+    now = sim.advance(sim.t)
+    assert np.array_equal(now.state[0], sim.state)
+    assert now.t[0] == sim.t
 
 
 def test_reset_returns_to_rest_at_equilibrium():

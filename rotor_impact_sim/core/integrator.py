@@ -195,6 +195,14 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
     n_event_slots = event_t.shape[0]
     while sample_index < n_samples and sample_t[sample_index] < t:
         sample_index += 1
+    while sample_index < n_samples and sample_t[sample_index] == t:
+        # A sample at the start of the span is the current state itself.
+        for j in range(6):
+            sample_state[sample_index, j] = x[j]
+        f_up, f_low = contact_force(x, p, upper_active, lower_active)
+        sample_force[sample_index, 0] = f_up
+        sample_force[sample_index, 1] = f_low
+        sample_index += 1
     rhs(t, x, p, profile_t, profile_omega, profile_theta, upper_active, lower_active, k[0])
     status = DONE
     steps_here = 0
@@ -303,6 +311,11 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
             switched_lower = not on_upper
             if on_upper and _wrong_sign(sl, lower_active):
                 switched_lower = True
+        if (not math.isfinite(x_new[0]) or not math.isfinite(x_new[2])
+                or abs(x_new[0]) > DIVERGENCE_LIMIT or abs(x_new[2]) > DIVERGENCE_LIMIT
+                or not math.isfinite(x_new[5])):
+            status = DIVERGED  # x and t stay at the last good point
+            break
         # --- samples inside (t, t + step] come from this step's dense output ---
         t_next = t + step
         while sample_index < n_samples and sample_t[sample_index] <= t_next:
@@ -318,10 +331,6 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
             x[j] = x_new[j]
         t = t_next
         tstate[T_STEPS] += 1
-        if (not math.isfinite(x[0]) or not math.isfinite(x[2]) or abs(x[0]) > DIVERGENCE_LIMIT
-                or abs(x[2]) > DIVERGENCE_LIMIT or not math.isfinite(x[5])):
-            status = DIVERGED
-            break
         if switched_upper or switched_lower:
             rel_rate = x[3] - x[1]
             if switched_upper:

@@ -167,8 +167,9 @@ class Simulation:
     def advance(self, t_end, sample_times=None, max_steps=10_000_000):
         """Integrate to t_end [s] and return the Trajectory sampled at sample_times.
 
-        sample_times (ascending, within (t, t_end]) default to just t_end. On divergence the
-        state is left at the last good point and SimulationDiverged is raised.
+        sample_times (ascending, within [t, t_end]) default to just t_end. On divergence the
+        state is left at the last good step and SimulationDiverged is raised; samples past it
+        are NaN.
         """
         t_end = float(t_end)
         if not t_end >= self.t:
@@ -180,8 +181,6 @@ class Simulation:
         sample_state = np.full((n, 6), np.nan)
         sample_force = np.zeros((n, 2))
         events = [np.empty(0)] * 4
-        x_before = self.x.copy()
-        tstate_before = self.tstate.copy()
         sample_index = 0
         while True:
             cap = self._event_capacity
@@ -200,8 +199,6 @@ class Simulation:
                 continue
             break
         if status == _integ.DIVERGED:
-            self.x[:] = x_before
-            self.tstate[:] = tstate_before
             raise SimulationDiverged(
                 f'state diverged near t = {self.t:.6f} s (|Y| or |Y_t| > '
                 f'{_integ.DIVERGENCE_LIMIT} m or not finite); check the parameters')
