@@ -94,7 +94,7 @@ def bench_core(repeats=5):
 
 
 def bench_map():
-    """The Fig. 4 map (20 clearances x 40 masses at 100 rad/s, 10 s each) with its check."""
+    """Time the Fig. 4 map (20 clearances x 40 masses at 100 rad/s, 10 s each) and its check."""
     from scipy.integrate import solve_ivp
 
     from .analysis import studies
@@ -136,8 +136,8 @@ def bench_capacity(seconds=10.0, tick=1e-3):
     for i in range(2, n + 2):
         sim.advance(i * tick)
     wall = time.perf_counter() - start
-    print(f'capacity (in-process, {tick * 1e3:g} ms ticks, default case): {seconds:g} s simulated '
-          f'in {wall:.3f} s wall = x{seconds / wall:.0f} real time')
+    print(f'capacity (in-process, {tick * 1e3:g} ms ticks as at 1 kHz publishing, default case): '
+          f'{seconds:g} s simulated in {wall:.3f} s wall = x{seconds / wall:.0f} real time')
     return True
 
 

@@ -1,0 +1,151 @@
+"""The benchmark parts that need the real node and DDS (see benchmark.py for the overview).
+
+The simulator runs as its own process (`python -m rotor_impact_sim.simulator_node`); this
+process is the other side: a subscriber, or a reader of the node's diagnostics. Unless the
+environment says otherwise, DDS is kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE
+LOCALHOST) in a domain of this run's own.
+"""
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def _environment():
+    env = dict(os.environ)
+    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    env.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    return env
+
+
+def _start_simulator(parameters):
+    argv = [sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args']
+    for name, value in parameters.items():
+        argv += ['-p', f'{name}:={value}']
+    return subprocess.Popen(argv, env=_environment(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _stop(process):
+    if process.poll() is None:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def _diagnostic_values(message):
+    values = {}
+    for status in message.status:
+        for item in status.values:
+            values[item.key] = item.value
+    return values
+
+
+def _spin_until(node, executor, predicate, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end and not predicate():
+        executor.spin_once(timeout_sec=0.05)
+    return predicate()
+
+
+def bench_node_capacity(simulated=600.0):
+    """Part (b): the node's integration capacity, real_time_factor 0 and nothing published.
+
+    Measured from the node's own log: the wall time between its 'running' line and its
+    'duration reached' line, for `simulated` seconds of the default case.
+    """
+    import re
+
+    from .core import ModelParameters, Simulation
+    from .simulator_node import UNPUBLISHED_CHUNK
+
+    process = _start_simulator({'real_time_factor': 0.0, 'publish_rate': 0.0,
+                                'duration': simulated})
+    try:
+        _, log = process.communicate(timeout=600)
+    finally:
+        _stop(process)
+    stamps = {}
+    for line in log.splitlines():
+        found = re.search(r'\[(\d+\.\d+)\].*?: (running|duration reached)', line)
+        if found:
+            stamps[found.group(2)] = float(found.group(1))
+    if len(stamps) != 2 or process.returncode != 0:
+        print(f'capacity (node): could not time the run (exit {process.returncode})')
+        return False
+    node_capacity = simulated / (stamps['duration reached'] - stamps['running'])
+    sim = Simulation(ModelParameters())
+    sim.advance(UNPUBLISHED_CHUNK)
+    chunks = int(round(60.0 / UNPUBLISHED_CHUNK))
+    start = time.perf_counter()
+    for i in range(2, chunks + 2):
+        sim.advance(i * UNPUBLISHED_CHUNK)
+    in_process = 60.0 / (time.perf_counter() - start)
+    print(f'capacity (node, real_time_factor 0, publish_rate 0, default case, {simulated:g} s): '
+          f'x{node_capacity:.0f} real time; the same chunks ({UNPUBLISHED_CHUNK * 1e3:g} ms) '
+          f'in-process: x{in_process:.0f}; node / in-process {node_capacity / in_process:.2f}')
+    return True
+
+
+def bench_realtime(duration=60.0, rate=1000.0):
+    """Part (c): drift and subscriber-side jitter at real_time_factor 1, 1 kHz, for duration."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    process = _start_simulator({'real_time_factor': 1.0, 'publish_rate': rate})
+    rclpy.init()
+    node = rclpy.create_node('realtime_probe')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    stamps, received, callback_times = [], [], []
+
+    def on_state(message, info):
+        callback_times.append(time.monotonic())
+        stamps.append(message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec)
+        received.append(1e-9 * info['received_timestamp'])
+
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(JointState, 'casing/state', on_state, qos)
+    try:
+        if not _spin_until(node, executor, lambda: len(stamps) > 0, 120):
+            print('realtime: no states received within 120 s')
+            return False
+        first = len(stamps)
+        end = time.monotonic() + duration
+        while time.monotonic() < end and process.poll() is None:
+            executor.spin_once(timeout_sec=0.01)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+        _stop(process)
+    stamp = np.array(stamps[first:])
+    arrival = np.array(received[first:])
+    callback = np.array(callback_times[first:])
+    period = 1.0 / rate
+    drift = (stamp[-1] - stamp[0]) / (arrival[-1] - arrival[0]) - 1.0
+    jitter = np.abs(np.diff(arrival) - period)
+    callback_jitter = np.abs(np.diff(callback) - period)
+    gaps = np.count_nonzero(np.diff(stamp) > 1.5 * period)
+    print(f'realtime: real_time_factor 1, {rate:g} Hz, {duration:g} s watched from another '
+          f'process: {stamp.size} states')
+    print(f'  drift of simulated against wall time: {drift * 100:+.4f} % (target within 0.1 %)')
+    p50, p99 = np.percentile(jitter, [50, 99]) * 1e3
+    print(f'  publish-interval jitter at the subscriber (DDS receive time): p50 {p50:.3f} ms, '
+          f'p99 {p99:.3f} ms, max {jitter.max() * 1e3:.2f} ms (target p99 <= 1 ms)')
+    print(f'  the same at the Python callback: p99 {np.percentile(callback_jitter, 99) * 1e3:.3f}'
+          f' ms; states skipped (gaps in stamps): {gaps}')
+    load = os.getloadavg()[0]
+    print(f'  load average during the run: {load:.2f} on {os.cpu_count()} cores')
+    return True
