@@ -268,6 +268,8 @@ def test_ros2_run_simulator_starts_a_node(colcon_ws):
             ['bash', '-c', f'source "{colcon_ws.install}/setup.bash" && exec "$EXE" --ros-args '
              f'-r __node:={name} -p duration:=0.0 -p real_time_factor:=1.0'],
             env=env, stdout=out, stderr=subprocess.STDOUT, cwd=colcon_ws.ws)
+        # The probe prints the line 'seen'; Fast DDS may add (harmless) transport errors to the
+        # output, e.g. when a shared-memory port file is held by another process.
         probe = subprocess.Popen([sys.executable, '-c', PROBE, name, '60'], env=colcon_ws.env,
                                  stdout=probe_out, stderr=subprocess.STDOUT)
         try:
@@ -288,7 +290,7 @@ def test_ros2_run_simulator_starts_a_node(colcon_ws):
         log, seen = out.read()[-6000:], probe_out.read()
     assert not exited_early, (f'with duration 0 the simulator must run until stopped; it exited '
                               f'with {node.returncode}:\n{log}')
-    assert seen.strip() == 'seen', f'probe: {seen}\n--- simulator\n{log}'
+    assert 'seen' in seen.splitlines(), f'probe: {seen}\n--- simulator\n{log}'
     assert node.returncode == 0, f'exit code {node.returncode} after SIGINT\n{log}'
 
 
