@@ -16,7 +16,7 @@
     motor_torque: 100.0           # M_Z   [N m]
     motor_slope: 8.0              # k_M   [N m s/rad]
     excitation_rise_rate: 1.0     # alpha [1/s]
-    excitation_frequency: 100.0   # omega [rad/s]
+    excitation_frequency: 100.0   # omega [rad/s], while excitation_profile is 'constant'
     excitation_amplitude: 0.001   # A     [m]
     contact_stiffness: 4.0e+7     # k_c   [N/m]
     contact_damping: 3000.0       # b_c   [N s/m]
@@ -28,3 +28,6 @@
     publish_clock: false
     duration: 0.0                 # [s] of simulated time, 0 = until stopped
     max_clearance: 0.05           # [m] largest clearance a command may ask for
+    excitation_profile: constant  # or ramp, step, points (README: simulator parameters)
+    excitation_profile_times: [0.0, 60.0]          # [s] from when the profile takes effect
+    excitation_profile_frequencies: [90.0, 160.0]  # [rad/s]; this pair: a 60-s ramp 90 -> 160

@@ -36,6 +36,7 @@ BASEPLATE = 'baseplate'
 JOINT_NAMES = (CASING, IMPACT_BODY, ROTOR, BASEPLATE)
 
 _NANOSECONDS_PER_SECOND = 1_000_000_000
+ANSWERS_STAMP_LABEL = 'answers_state_stamp'  # see clearance_message
 
 
 def stamp_from_seconds(seconds):
@@ -82,12 +83,29 @@ def body_states(t, state, contact_force, baseplate, motor_torque, params):
     }
 
 
-def clearance_message(upper, lower):
-    """std_msgs/Float64MultiArray [c_1, c_2] in m, with a labelled layout."""
+def clearance_message(upper, lower, answers_stamp=None):
+    """std_msgs/Float64MultiArray [c_1, c_2] in m, with a labelled layout.
+
+    answers_stamp (a builtin_interfaces/Time, optional): the stamp of the state this command
+    answers, carried as a second layout dimension labelled ANSWERS_STAMP_LABEL with size =
+    sec and stride = nanosec. Readers of `data` are unaffected; the simulator uses it to
+    measure the latency from a state to the command that answers it taking effect.
+    """
     message = Float64MultiArray()
     message.layout.dim = [MultiArrayDimension(label='upper_lower_clearance', size=2, stride=2)]
+    if answers_stamp is not None:
+        message.layout.dim.append(MultiArrayDimension(
+            label=ANSWERS_STAMP_LABEL, size=answers_stamp.sec, stride=answers_stamp.nanosec))
     message.data = [float(upper), float(lower)]
     return message
+
+
+def answered_stamp_nanoseconds(message):
+    """Return the stamp [ns] of the state a clearance command answers, or None if untagged."""
+    for dimension in message.layout.dim:
+        if dimension.label == ANSWERS_STAMP_LABEL:
+            return dimension.size * _NANOSECONDS_PER_SECOND + dimension.stride
+    return None
 
 
 class ClearanceCommandError(ValueError):

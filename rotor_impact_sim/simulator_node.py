@@ -53,6 +53,27 @@ Services
 ~/pause (std_srvs/SetBool) pauses (data = true: no states, no /clock, diagnostics go on) or
 resumes (false) where it stopped, without a jump in simulated time.
 
+Excitation profile
+------------------
+omega(t) follows `excitation_profile`, phase-continuous (theta = integral of omega dt) through
+every change; the times in excitation_profile_times [s] count from the moment the profile takes
+effect (start-up, the accepted change, or ~/reset, which restarts it with simulated time at 0):
+
+- constant: omega = excitation_frequency (the arrays are not used);
+- ramp: times [t_a, t_b] (t_b > t_a), frequencies [omega_a, omega_b]: omega_a until t_a,
+  linear to omega_b at t_b, then held;
+- step: times [t_1 < ... < t_n], frequencies [omega_0, omega_1, ..., omega_n]: omega jumps from
+  omega_{k-1} to omega_k at t_k (a staircase);
+- points: equally long lists of (time, omega); linear in between, held before the first and
+  after the last point; two equal consecutive times make a step.
+
+Frequencies in excitation_profile_frequencies are in rad/s. A bad profile is refused with the
+reason. While the profile is not 'constant', a change of excitation_frequency alone is refused
+(it would be ignored); set excitation_profile to 'constant' with it. The arrays are checked
+against each other only when used, so with `ros2 param set` (one parameter at a time) switch to
+'constant', set the arrays, then the kind; or set all three atomically. Diagnostics show the
+kind and the omega in force.
+
 Parameter changes at run time
 -----------------------------
 Every change is validated by building a complete new ModelParameters (and checking the run
@@ -63,8 +84,18 @@ next ~/reset (diagnostics shows it as pending until then). Clearances may not ex
 max_clearance, whether they come from a parameter or from clearance/command. real_time_factor
 and publish_rate continue from the current tick; a duration at or below the current simulated
 time ends the run.
+
+Command latency
+---------------
+A clearance command may name the state it answers (ros_conversions.clearance_message,
+`answers_state_stamp`). For each such command diagnostics measure, from that state's tick
+deadline (real_time_factor > 0; else its publish time) to the moment the new clearances are in
+the Simulation, the wall-clock latency (command_latency_*), and in simulated time how much
+later than the state's stamp the new clearances start acting (command_effect_delay_*): the
+loop integrates one tick ahead, so that is at least one tick.
 """
 
+from collections import deque
 import math
 import sys
 import threading
@@ -89,6 +120,7 @@ from std_srvs.srv import SetBool, Trigger
 from . import ros_conversions as conv
 from .core import (IntegrationFailed, ModelParameters, PARAMETER_SPECS, ParameterError,
                    Simulation, SimulationDiverged)
+from .core.model import constant_profile, piecewise_linear_profile
 
 NODE_NAME = 'simulator'
 
@@ -100,6 +132,7 @@ MAX_LOCKED_SPAN = 0.05  # s of simulated time integrated per hold of the lock, s
 DIAGNOSTICS_PERIOD = 1.0  # s (wall clock), also the period of clearance/state repeats
 GIL_SWITCH_INTERVAL = 2e-4  # s; Python's 5 ms default would let the executor delay a tick
 WARNING_THROTTLE = 2.0  # s between repeated warnings about refused commands
+STAMP_MEMORY = 4096  # published ticks remembered for matching a command to the state it answers
 
 STATE_TOPICS = {conv.CASING: 'casing/state', conv.IMPACT_BODY: 'impact_body/state',
                 conv.ROTOR: 'rotor/state', conv.BASEPLATE: 'baseplate/state'}
@@ -127,7 +160,23 @@ RUN_PARAMETERS = {
     'max_clearance': (
         0.05, 0.0, 1.0, '[m] largest clearance c_1 or c_2 a parameter or command may set'),
 }
-ALL_PARAMETER_NAMES = MODEL_PARAMETER_NAMES + tuple(RUN_PARAMETERS)
+PROFILE_KINDS = ('constant', 'ramp', 'step', 'points')
+MAX_PROFILE_POINTS = 10000
+# Excitation-profile parameters: name -> (default, type, description). The default arrays are
+# the controller's ramp scenario, used only once excitation_profile is 'ramp'.
+PROFILE_PARAMETERS = {
+    'excitation_profile': (
+        'constant', ParameterType.PARAMETER_STRING,
+        "omega(t): 'constant' (excitation_frequency), 'ramp', 'step' or 'points' (see the "
+        'node documentation); phase-continuous'),
+    'excitation_profile_times': (
+        [0.0, 60.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
+        '[s] breakpoint times, counted from the moment the profile takes effect'),
+    'excitation_profile_frequencies': (
+        [90.0, 160.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
+        '[rad/s] omega at the breakpoints (step: one more than times, the first before t_1)'),
+}
+ALL_PARAMETER_NAMES = MODEL_PARAMETER_NAMES + tuple(RUN_PARAMETERS) + tuple(PROFILE_PARAMETERS)
 
 # Simulation-thread modes, also reported in diagnostics.
 RUNNING = 'running'
@@ -178,7 +227,74 @@ def default_parameter_values():
     """Built-in defaults of every node parameter: the paper's case (= config/params.yaml)."""
     values = ModelParameters().as_dict()
     values.update({name: spec[0] for name, spec in RUN_PARAMETERS.items()})
+    values.update({name: spec[0] for name, spec in PROFILE_PARAMETERS.items()})
     return values
+
+
+def excitation_breakpoints(kind, times, frequencies):
+    """Return (times [s], omegas [rad/s]) of a profile's breakpoints, or None for 'constant'.
+
+    Times count from the moment the profile takes effect. Raises ValueError naming the problem.
+    """
+    if kind not in PROFILE_KINDS:
+        raise ValueError(f'excitation_profile must be one of {", ".join(PROFILE_KINDS)}, '
+                         f'got {kind!r}')
+    if kind == 'constant':
+        return None
+    times = [float(t) for t in times]
+    frequencies = [float(w) for w in frequencies]
+    spec = PARAMETER_SPECS['excitation_frequency']
+    if not all(math.isfinite(t) and t >= 0.0 for t in times):
+        raise ValueError(f'excitation_profile_times must be finite and >= 0 s, got {times}')
+    if not all(math.isfinite(w) and spec.minimum <= w <= spec.maximum for w in frequencies):
+        raise ValueError(f'excitation_profile_frequencies must lie in [{spec.minimum:g}, '
+                         f'{spec.maximum:g}] rad/s, got {frequencies}')
+    if len(times) > MAX_PROFILE_POINTS or len(frequencies) > MAX_PROFILE_POINTS + 1:
+        raise ValueError(f'excitation profile: at most {MAX_PROFILE_POINTS} points')
+    counts = f'got {len(times)} times and {len(frequencies)} frequencies'
+    if kind == 'ramp':
+        if len(times) != 2 or len(frequencies) != 2:
+            raise ValueError(f"excitation_profile 'ramp' needs times [t_a, t_b] and "
+                             f'frequencies [omega_a, omega_b], {counts}')
+        if not times[1] > times[0]:
+            raise ValueError(f"excitation_profile 'ramp' needs t_b > t_a, got {times}")
+        return times, frequencies
+    if kind == 'step':
+        if not times or len(frequencies) != len(times) + 1:
+            raise ValueError(f"excitation_profile 'step' needs n >= 1 step times and n + 1 "
+                             f'frequencies (the first before t_1), {counts}')
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise ValueError(f"excitation_profile 'step' needs increasing times, got {times}")
+        return ([t for t in times for _ in (0, 1)],
+                [frequencies[0]] + [w for w in frequencies[1:-1] for _ in (0, 1)]
+                + [frequencies[-1]])
+    if not times or len(frequencies) != len(times):
+        raise ValueError(f"excitation_profile 'points' needs equally long, non-empty lists of "
+                         f'times and frequencies, {counts}')
+    if any(b < a for a, b in zip(times, times[1:])):
+        raise ValueError(f"excitation_profile 'points' needs non-decreasing times, got {times}")
+    if any(a == b == c for a, b, c in zip(times, times[1:], times[2:])):
+        raise ValueError("excitation_profile 'points': at most two equal consecutive times "
+                         f'(a step), got {times}')
+    return times, frequencies
+
+
+def check_excitation_change(values, previous):
+    """Raise ValueError if the profile in values is bad, or omega alone changes under one."""
+    excitation_breakpoints(values['excitation_profile'], values['excitation_profile_times'],
+                           values['excitation_profile_frequencies'])
+    if (values['excitation_profile'] != 'constant'
+            and values['excitation_frequency'] != previous['excitation_frequency']):
+        raise ValueError(
+            f"excitation_frequency applies only while excitation_profile is 'constant' (now "
+            f"{values['excitation_profile']!r}); set excitation_profile to 'constant' with it")
+
+
+def _percentile(values, fraction):
+    """Return the fraction-quantile of a sorted list (the sample at or above it), 0 if empty."""
+    if not values:
+        return 0.0
+    return values[min(len(values) - 1, int(fraction * len(values)))]
 
 
 def check_run_settings(values):
@@ -213,6 +329,9 @@ class _Counters:
         self.lag = 0.0  # s the last state came out after its deadline (0 if on time)
         self.lag_max = 0.0  # s, largest lag since the last diagnostics
         self.lateness = []  # s, publish time - deadline of each tick since the last diagnostics
+        self.command_latency = []  # s (wall), state deadline -> command in force, this period
+        self.command_effect_delay = []  # s (simulated), state stamp -> command acts, this period
+        self.unmatched_commands = 0  # tagged commands whose state is not remembered (total)
 
 
 class SimulatorNode(Node):
@@ -224,10 +343,15 @@ class SimulatorNode(Node):
         values = self._parameter_values()
         params = model_parameters_from(values)  # ParameterError on a bad configuration
         check_run_settings(values)
+        check_excitation_change(values, values)
         self._run_values = {name: values[name] for name in RUN_PARAMETERS}
 
         self._lock = threading.Lock()
         self._sim = Simulation(params)
+        self._profile_kind = 'constant'
+        self._apply_excitation_profile(values)
+        self._published_stamps = deque(maxlen=STAMP_MEMORY)  # (stamp [ns], deadline [s])
+        self._last_applied = None  # (wall clock [s], simulated time [s]) of the last change
         self._mode = RUNNING
         self._mode_reason = ''
         self._generation = 0  # incremented by every reset, to drop a state from before it
@@ -280,6 +404,28 @@ class SimulatorNode(Node):
             self.declare_parameter(name, defaults[name], model_parameter_descriptor(name))
         for name in RUN_PARAMETERS:
             self.declare_parameter(name, defaults[name], run_parameter_descriptor(name))
+        for name, (default, kind, description) in PROFILE_PARAMETERS.items():
+            constraints = ("one of 'constant', 'ramp', 'step', 'points'"
+                           if kind == ParameterType.PARAMETER_STRING else
+                           'checked with the other excitation_profile parameters when used')
+            self.declare_parameter(name, defaults[name], ParameterDescriptor(
+                name=name, type=kind, description=description,
+                additional_constraints=constraints))
+
+    def _apply_excitation_profile(self, values):
+        """Put the profile in values into force from the current simulated time (lock held)."""
+        breakpoints = excitation_breakpoints(values['excitation_profile'],
+                                             values['excitation_profile_times'],
+                                             values['excitation_profile_frequencies'])
+        t_now, theta_now = self._sim.t, self._sim.excitation_phase()
+        if breakpoints is None:
+            profile = constant_profile(values['excitation_frequency'], t_now, theta_now)
+        else:
+            times, omegas = breakpoints
+            profile = piecewise_linear_profile([t_now + t for t in times], omegas, t_now,
+                                               theta_now)
+        self._sim.set_excitation_profile(*profile)
+        self._profile_kind = values['excitation_profile']
 
     def _parameter_values(self, changes=()):
         values = {name: self.get_parameter(name).value for name in ALL_PARAMETER_NAMES}
@@ -293,6 +439,7 @@ class SimulatorNode(Node):
             values = self._parameter_values(changes)
             model_parameters_from(values)
             check_run_settings(values)
+            check_excitation_change(values, self._parameter_values())
         except (ParameterError, ValueError, TypeError) as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
@@ -315,6 +462,9 @@ class SimulatorNode(Node):
                 params = params.replace(gravity_reference=running_reference)
             if params != self._sim.params:
                 self._sim.set_parameters(params)
+            if names & (set(PROFILE_PARAMETERS) | {'excitation_frequency'}):
+                self._apply_excitation_profile(values)
+            self._last_applied = (time.perf_counter(), self._sim.t)
             previous = self._run_values
             self._run_values = {name: values[name] for name in RUN_PARAMETERS}
             if (previous['real_time_factor'] != self._run_values['real_time_factor']
@@ -342,6 +492,9 @@ class SimulatorNode(Node):
                 Parameter('lower_clearance', Parameter.Type.DOUBLE, lower)])
             if not results.successful:
                 raise conv.ClearanceCommandError(results.reason)
+            answered = conv.answered_stamp_nanoseconds(message)
+            if answered is not None:
+                self._measure_command_latency(answered)
         except Exception as error:  # no input may take the node down
             self._refused_commands += 1
             self._last_refusal = str(error)
@@ -351,12 +504,33 @@ class SimulatorNode(Node):
                 f'c_2 = {self._sim.params.lower_clearance!r} m',
                 throttle_duration_sec=WARNING_THROTTLE)
 
+    def _measure_command_latency(self, answered):
+        """Record how long after the state stamped `answered` [ns] the command took effect.
+
+        Called right after the command's parameter change went into force (_put_in_force set
+        _last_applied); a command equal to the clearances in force counts as in force then.
+        """
+        with self._lock:
+            applied, self._last_applied = self._last_applied, None
+            if applied is None:
+                return
+            deadline = next((wall for stamp, wall in reversed(self._published_stamps)
+                             if stamp == answered), None)
+            if deadline is None:
+                self._counters.unmatched_commands += 1
+                return
+            applied_wall, applied_sim = applied
+            self._counters.command_latency.append(applied_wall - deadline)
+            self._counters.command_effect_delay.append(applied_sim - answered * 1e-9)
+
     def _on_reset(self, request, response):
         """Start again at t = 0 from rest with the parameters in force (~/reset)."""
         try:
             params = model_parameters_from(self._parameter_values())
             with self._lock:
                 self._sim.reset(params)
+                self._apply_excitation_profile(self._parameter_values())
+                self._published_stamps.clear()
                 self._generation += 1
                 self._reanchor = 'now'
                 if self._mode in (DIVERGED, FAILED):
@@ -420,6 +594,12 @@ class SimulatorNode(Node):
                         'integration_wall': c.integration_wall, 'simulated': c.simulated,
                         'impacts': c.impacts}
             lateness = sorted(c.lateness)
+            command_latency = sorted(c.command_latency)
+            effect_delay = sorted(c.command_effect_delay)
+            unmatched = c.unmatched_commands
+            c.command_latency = []
+            c.command_effect_delay = []
+            profile_kind = self._profile_kind
             lag_max = c.lag_max
             lag = c.lag
             c.lateness = []
@@ -459,10 +639,17 @@ class SimulatorNode(Node):
             'upper_clearance_m': params.upper_clearance,
             'lower_clearance_m': params.lower_clearance,
             'excitation_frequency_rad_s': excitation_frequency,
+            'excitation_profile': profile_kind,
             'gravity_reference': params.gravity_reference,
             'gravity_reference_pending': self.get_parameter('gravity_reference').value,
             'refused_clearance_commands': self._refused_commands,
             'last_refusal': self._last_refusal,
+            'command_latency_count': len(command_latency),
+            'command_latency_p50_s': _percentile(command_latency, 0.5),
+            'command_latency_p99_s': _percentile(command_latency, 0.99),
+            'command_latency_max_s': command_latency[-1] if command_latency else 0.0,
+            'command_effect_delay_p99_s': _percentile(effect_delay, 0.99),
+            'command_latency_unmatched_total': unmatched,
         }
         status = DiagnosticStatus(name=f'{self.get_name()}: {DIAGNOSTICS_TASK}',
                                   hardware_id='rotor_impact_sim')
@@ -638,6 +825,8 @@ class SimulatorNode(Node):
                     return None
                 self._publish_sample(sample, params)
                 published = time.perf_counter()
+                self._published_stamps.append(
+                    (round(sample[0] * 1e9), deadline if deadline is not None else published))
                 counters = self._counters
                 counters.published_ticks += 1
                 if deadline is not None:
