@@ -197,3 +197,14 @@ def test_reset_returns_to_rest_at_equilibrium():
     rest = sim.advance(0.05, np.array([0.05])).state[0]
     assert rest[2] - rest[0] == pytest.approx(initial_state(p)[2] - initial_state(p)[0],
                                               abs=1e-6)
+
+
+def test_a_full_event_buffer_resumes_without_losing_events():
+    p = ModelParameters()
+    whole = simulate(p, 3.0, sample_times=np.array([3.0]))
+    sim = Simulation(p)
+    sim._event_capacity = 3  # forces many refills: at least two slots per step are needed
+    refilled = sim.advance(3.0)
+    assert whole.event_time.size > 20
+    assert np.array_equal(refilled.event_time, whole.event_time)
+    assert np.array_equal(refilled.event_kind, whole.event_kind)

@@ -144,6 +144,16 @@ def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_t
 
 
 @njit(cache=True, error_model='numpy')
+def _record_event(event_t, event_stop, event_kind, event_rate, index, t, stop, now_active,
+                  rel_rate):
+    event_t[index] = t
+    event_stop[index] = stop
+    event_kind[index] = ONSET if now_active else RELEASE
+    event_rate[index] = rel_rate
+    return index + 1
+
+
+@njit(cache=True, error_model='numpy')
 def _switch_value(x, p, upper):
     su, sl = switching_functions(x[0], x[1], x[2], x[3], p)
     return su if upper else sl
@@ -210,7 +220,7 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
         if steps_here >= max_steps:
             status = STEP_LIMIT
             break
-        if event_index >= n_event_slots:
+        if event_index + 2 > n_event_slots:  # room for both stops switching in one step
             status = EVENTS_FULL
             break
         remaining = t_end - t
@@ -335,20 +345,12 @@ def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
             rel_rate = x[3] - x[1]
             if switched_upper:
                 upper_active = not upper_active
-                if event_index < n_event_slots:
-                    event_t[event_index] = t
-                    event_stop[event_index] = UPPER_STOP
-                    event_kind[event_index] = ONSET if upper_active else RELEASE
-                    event_rate[event_index] = rel_rate
-                    event_index += 1
+                event_index = _record_event(event_t, event_stop, event_kind, event_rate,
+                                            event_index, t, UPPER_STOP, upper_active, rel_rate)
             if switched_lower:
                 lower_active = not lower_active
-                if event_index < n_event_slots:
-                    event_t[event_index] = t
-                    event_stop[event_index] = LOWER_STOP
-                    event_kind[event_index] = ONSET if lower_active else RELEASE
-                    event_rate[event_index] = rel_rate
-                    event_index += 1
+                event_index = _record_event(event_t, event_stop, event_kind, event_rate,
+                                            event_index, t, LOWER_STOP, lower_active, rel_rate)
             rhs(t, x, p, profile_t, profile_omega, profile_theta,
                 upper_active, lower_active, k[0])
             if (upper_active or lower_active) and fixed_step <= 0.0:
