@@ -6,6 +6,7 @@
     analyze bifurcation --omegas 60:190:0.5 --clearance optimal
     analyze portrait --omega 185 --clearance 0.001
     analyze reproduce                             # docs/REPRODUCTION.md and its figures
+    analyze control                               # closed-loop scenarios -> docs/control.md
 
 Every model parameter is an option (--impact-mass 22 ...), defaults from config/params.yaml.
 Ranges are START:STOP:STEP (inclusive) or comma lists, in SI units (m, kg, rad/s).
@@ -23,6 +24,7 @@ import yaml
 
 from . import figures, studies
 from .runner import Interrupted, Runner, RunSettings
+from ..control import cli as control_cli
 from ..core.config import load_model_parameters
 from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
 
@@ -142,6 +144,7 @@ def build_parser():
         'reproduce', allow_abbrev=False,
         help='regenerate docs/REPRODUCTION.md and its figures')
     p.add_argument('--docs', type=Path, default=Path('docs'), help='docs folder (docs)')
+    control_cli.add_parser(sub)
     for p in sub.choices.values():
         _add_common(p)
     return parser
@@ -357,6 +360,8 @@ def main(argv=None):
     out = args.out or Path('results') / args.command
     try:
         _validate_axes(args)
+        if args.command == 'control':
+            return control_cli.run(args, base_parameters(args))
         if args.command == 'reproduce':
             from .reproduce import reproduce
             runner = Runner(cache_dir=Path('results') / '.cache', scheduler=args.scheduler,

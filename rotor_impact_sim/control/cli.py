@@ -1,0 +1,66 @@
+"""`analyze control`: the closed-loop scenarios, written to docs/control.md and docs/figures/.
+
+Kept here rather than in analysis/cli.py, which only registers the subcommand (add_parser)
+and hands over (run). The model options common to every `analyze` subcommand set the model
+(the scenario then fixes m_t = 25 kg and b_t = 0); the run options --t-end, --window-start,
+--rtol, --atol and --scheduler do not apply: the scenarios have their own spans and use the
+node's integrator settings, on the local cores.
+"""
+
+from pathlib import Path
+import time
+
+from .controller import ControllerSettings
+from .scenario import run_scenarios, scenario_parameters, SCENARIOS, write_numbers
+
+
+def add_parser(subparsers):
+    """Register `control` on the `analyze` subparsers; return the parser."""
+    parser = subparsers.add_parser(
+        'control', allow_abbrev=False,
+        help='closed-loop scenarios: schedule, extremum seeking, fixed, inertia -> docs/')
+    parser.add_argument('--scenarios', default=','.join(SCENARIOS),
+                        help=f'comma list of {", ".join(SCENARIOS)} (default all)')
+    parser.add_argument('--docs', type=Path, default=Path('docs'),
+                        help='where control.md and figures/control_*.png go (docs)')
+    parser.add_argument('--processes', type=int, default=None,
+                        help='worker processes (default: one per core)')
+    parser.add_argument('--schedule', type=Path, default=None,
+                        help='schedule YAML (default the shipped config/clearance_schedule.yaml)')
+    return parser
+
+
+def run(args, params):
+    """Run the scenarios the options ask for and write the report; return the exit code."""
+    from .report import write_report
+    names = [name.strip() for name in args.scenarios.split(',') if name.strip()]
+    unknown = [name for name in names if name not in SCENARIOS]
+    if unknown or not names:
+        raise ValueError(f'--scenarios: unknown {", ".join(unknown) or "(empty)"}; known: '
+                         f'{", ".join(SCENARIOS)}')
+    if args.scheduler:
+        raise ValueError('--scheduler: the control scenarios run on the local cores only')
+    if args.processes is not None and args.processes < 1:
+        raise ValueError(f'--processes must be >= 1, got {args.processes}')
+    out = args.out or Path('results') / 'control'
+    settings = ControllerSettings()
+    started = time.perf_counter()
+    results = run_scenarios(names, params, settings, args.schedule, args.processes)
+    write_numbers(results, out)
+    table, verdicts, tracking = write_report(results, args.docs, scenario_parameters(params),
+                                             settings, out)
+    print(f'{sum(len(r) for r in results.values())} runs in '
+          f'{time.perf_counter() - started:.0f} s; wrote {args.docs / "control.md"}')
+    for name, rows in table.items():
+        print(f'{name}:')
+        for label in ('schedule', 'schedule, linear interpolation', 'extremum_seeking',
+                      'inertia', verdicts.get('best_fixed_mean')):
+            if label in rows:
+                print(f'  {label:32s} mean {rows[label]["mean"] * 1e3:7.3f} mm, worst '
+                      f'{rows[label]["worst"] * 1e3:7.3f} mm')
+    for name, steps in tracking.items():
+        for step in steps:
+            print(f'{name}: omega estimate within 1 % {step["settling_time_s"]:.3f} s after the '
+                  f'step at {step["step_time_s"]:g} s')
+    print(' '.join(f'{k}: {v}' for k, v in verdicts.items()))
+    return 0

@@ -1,0 +1,429 @@
+"""The clearance controller: modes, actuator realism and the watchdog, without ROS.
+
+The controller node and the offline scenario runner drive the same ClearanceController:
+
+    controller = ClearanceController(ControllerSettings(...), schedule)
+    controller.start(position)          # where the actuator is [m], if known
+    controller.observe(t, baseplate=y_z, casing=y)   # every sample, t = its stamp [s]
+    command = controller.control(t)     # the clearance c_1 = c_2 [m] to command, or None
+    command = controller.fail_safe(dt)  # while the watchdog says 'safe', dt [s] wall clock
+
+Times: the samples' stamps (simulated time) drive estimation, control instants and the rate
+limit, so the controller behaves the same whether the twin runs in real time or as fast as
+possible. The watchdog runs on the wall clock (class Watchdog): when states stop arriving,
+simulated time stops with them.
+
+Modes (settings.mode, changeable at any time):
+
+- schedule: the clearance of ClearanceSchedule at the estimated omega; the omega used moves
+  only when the estimate has moved more than omega_hysteresis [rad/s] from it, so that an
+  estimate sitting at a step of the schedule cannot make the command chatter; without an
+  estimate the target is held;
+- extremum_seeking: ExtremumSeeker on the casing p2p over extremum_seeking.window [s];
+- fixed: fixed_clearance; inertia: inertia_clearance (large enough that the impact body never
+  reaches a stop, i.e. the damper works as a plain tuned mass).
+
+Every target then passes the actuator model (CommandShaper): limits [min_clearance,
+max_clearance], a deadband (a new target is taken up only if it differs from the one being
+approached by more than `deadband` [m], so a wandering target cannot make the stops chatter)
+and a maximum rate of change max_rate [m/s].
+"""
+
+from dataclasses import dataclass, replace
+import math
+
+from .extremum import ExtremumSeeker
+from .signals import FrequencyEstimator, SlidingPeakToPeak
+
+MODES = ('schedule', 'extremum_seeking', 'fixed', 'inertia')
+SCHEDULE_POLICIES = ('cliff_aware', 'linear')
+
+# Watchdog states, also the controller's reported activity when not running.
+WAITING = 'waiting'  # no state received yet
+RUNNING = 'running'
+HOLDING = 'holding'  # states stopped arriving: the last command is held
+SAFE = 'safe'  # states stopped for longer than the timeout: the safe clearance is commanded
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One tunable: ROS parameter name, default, range (or choices), unit and meaning."""
+
+    name: str
+    default: object
+    low: float = None
+    high: float = None
+    unit: str = ''
+    description: str = ''
+    choices: tuple = ()
+
+
+SETTINGS = (
+    Setting('mode', 'schedule', description='schedule, extremum_seeking, fixed or inertia',
+            choices=MODES),
+    Setting('fixed_clearance', 0.006, 1e-4, 1.0, 'm', "clearance c_1 = c_2 in mode 'fixed'"),
+    Setting('inertia_clearance', 0.05, 1e-4, 1.0, 'm',
+            "clearance in mode 'inertia': large enough that the impact body never reaches a "
+            'stop'),
+    Setting('safe_clearance', 0.02, 1e-4, 1.0, 'm',
+            'commanded once states have stopped arriving for watchdog.timeout'),
+    Setting('min_clearance', 0.001, 1e-4, 1.0, 'm', 'smallest clearance the actuator may set'),
+    Setting('max_clearance', 0.05, 1e-4, 1.0, 'm',
+            "largest clearance the actuator may set (keep <= the simulator's max_clearance)"),
+    Setting('max_rate', 0.02, 1e-6, 10.0, 'm/s', 'largest rate of change of the clearance'),
+    Setting('deadband', 2e-4, 0.0, 0.1, 'm',
+            'a new target is taken up only if it differs by more than this from the current '
+            'one (hysteresis: no chatter)'),
+    Setting('control_period', 0.01, 1e-4, 1.0, 's',
+            'simulated time between two control updates (each answers the state that ends it)'),
+    Setting('omega_hysteresis', 0.5, 0.0, 100.0, 'rad/s',
+            'schedule mode: the omega used moves only when the estimate is this far from it'),
+    Setting('schedule_policy', 'cliff_aware',
+            description="how to read between schedule entries: 'cliff_aware' (optima: the "
+            'smaller neighbour; entries without impacts: a lower bound, the clearance in force '
+            "kept if larger) or 'linear' (interpolation)",
+            choices=SCHEDULE_POLICIES),
+    Setting('feedback_window', 1.0, 1e-3, 60.0, 's',
+            'window of the casing p2p the controller reports'),
+    Setting('estimator.half_periods', 4, 2, 1000, '',
+            'zero-crossing half-periods averaged by the frequency estimator (even)'),
+    Setting('estimator.hysteresis', 0.1, 0.0, 0.99, '',
+            'fraction of the baseplate amplitude a zero crossing must pass to count'),
+    Setting('estimator.min_amplitude', 1e-5, 1e-12, 1.0, 'm',
+            'baseplate amplitude below which there is no estimate'),
+    Setting('extremum_seeking.initial_clearance', 0.006, 1e-4, 1.0, 'm',
+            'center of the perturbation at start-up (switching to extremum_seeking later '
+            'starts from the clearance in force)'),
+    Setting('extremum_seeking.amplitude', 5e-4, 1e-6, 0.5, 'm',
+            'perturbation: the clearance alternates between center +/- this'),
+    Setting('extremum_seeking.half_period', 1.0, 1e-3, 600.0, 's',
+            'time at each side of the perturbation; > window + mechanical transient'),
+    Setting('extremum_seeking.window', 0.5, 1e-3, 600.0, 's',
+            'window of the casing p2p read at the end of each half period'),
+    Setting('extremum_seeking.step', 1e-3, 0.0, 0.5, 'm',
+            'largest move of the center per half period (x relative p2p difference)'),
+    Setting('watchdog.hold_after', 0.1, 1e-3, 3600.0, 's',
+            'wall-clock silence of the states after which the controller reports holding'),
+    Setting('watchdog.timeout', 1.0, 1e-3, 3600.0, 's',
+            'wall-clock silence after which safe_clearance is commanded'),
+)
+SETTINGS_BY_NAME = {setting.name: setting for setting in SETTINGS}
+
+
+def _attribute(name):
+    return name.replace('.', '_')
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Validated settings; field names are the ROS parameter names with '.' -> '_'."""
+
+    mode: str = 'schedule'
+    fixed_clearance: float = 0.006
+    inertia_clearance: float = 0.05
+    safe_clearance: float = 0.02
+    min_clearance: float = 0.001
+    max_clearance: float = 0.05
+    max_rate: float = 0.02
+    deadband: float = 2e-4
+    control_period: float = 0.01
+    omega_hysteresis: float = 0.5
+    schedule_policy: str = 'cliff_aware'
+    feedback_window: float = 1.0
+    estimator_half_periods: int = 4
+    estimator_hysteresis: float = 0.1
+    estimator_min_amplitude: float = 1e-5
+    extremum_seeking_initial_clearance: float = 0.006
+    extremum_seeking_amplitude: float = 5e-4
+    extremum_seeking_half_period: float = 1.0
+    extremum_seeking_window: float = 0.5
+    extremum_seeking_step: float = 1e-3
+    watchdog_hold_after: float = 0.1
+    watchdog_timeout: float = 1.0
+
+    def __post_init__(self):
+        for setting in SETTINGS:
+            value = getattr(self, _attribute(setting.name))
+            if setting.choices:
+                if value not in setting.choices:
+                    raise ValueError(f'{setting.name} must be one of '
+                                     f'{", ".join(setting.choices)}, got {value!r}')
+                continue
+            if isinstance(setting.default, int) and (isinstance(value, bool)
+                                                     or not isinstance(value, int)):
+                raise ValueError(f'{setting.name} must be an integer, got {value!r}')
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f'{setting.name} must be a number, got {value!r}')
+            if not (math.isfinite(value) and setting.low <= value <= setting.high):
+                raise ValueError(f'{setting.name} must lie in [{setting.low:g}, '
+                                 f'{setting.high:g}] {setting.unit}'.rstrip()
+                                 + f', got {value!r}')
+        if self.estimator_half_periods % 2:
+            raise ValueError(f'estimator.half_periods must be even, got '
+                             f'{self.estimator_half_periods}')
+        if not self.min_clearance < self.max_clearance:
+            raise ValueError(f'min_clearance {self.min_clearance!r} m must be below '
+                             f'max_clearance {self.max_clearance!r} m')
+        for name in ('fixed_clearance', 'inertia_clearance', 'safe_clearance',
+                     'extremum_seeking.initial_clearance'):
+            value = getattr(self, _attribute(name))
+            if not self.min_clearance <= value <= self.max_clearance:
+                raise ValueError(f'{name} = {value!r} m lies outside [min_clearance, '
+                                 f'max_clearance] = [{self.min_clearance!r}, '
+                                 f'{self.max_clearance!r}] m')
+        if not 2.0 * self.extremum_seeking_amplitude < self.max_clearance - self.min_clearance:
+            raise ValueError('extremum_seeking.amplitude must be below half of max_clearance - '
+                             'min_clearance')
+        if not self.extremum_seeking_window < self.extremum_seeking_half_period:
+            raise ValueError(f'extremum_seeking.window ({self.extremum_seeking_window!r} s) '
+                             f'must be shorter than extremum_seeking.half_period '
+                             f'({self.extremum_seeking_half_period!r} s)')
+        if not self.watchdog_hold_after <= self.watchdog_timeout:
+            raise ValueError('watchdog.hold_after must not exceed watchdog.timeout')
+
+    @classmethod
+    def from_parameters(cls, values):
+        """Build from {ROS parameter name: value}; unknown names are an error."""
+        unknown = set(values) - set(SETTINGS_BY_NAME)
+        if unknown:
+            raise ValueError(f'unknown controller settings: {", ".join(sorted(unknown))}')
+        return cls(**{_attribute(name): value for name, value in values.items()})
+
+    def as_parameters(self):
+        """Return {ROS parameter name: value}."""
+        return {setting.name: getattr(self, _attribute(setting.name)) for setting in SETTINGS}
+
+    def replace(self, **changes):
+        """Return a validated copy with some fields (attribute names) changed."""
+        return replace(self, **changes)
+
+
+class CommandShaper:
+    """The actuator model: limits, deadband (hysteresis) and a maximum rate of change."""
+
+    def __init__(self, lower, upper, max_rate, deadband, position=None):
+        self.lower = float(lower)
+        self.upper = float(upper)
+        self.max_rate = float(max_rate)
+        self.deadband = float(deadband)
+        self.reset(position)
+
+    def reset(self, position=None):
+        """Put the actuator at position [m] (None: unknown, the first target is taken as is)."""
+        self.position = None if position is None else self.clamp(position)
+        self.goal = self.position
+
+    def clamp(self, value):
+        """Return value limited to [lower, upper]."""
+        return min(max(float(value), self.lower), self.upper)
+
+    def update(self, target, dt):
+        """Move toward target [m] for dt [s]; return the new position [m]."""
+        target = self.clamp(target)
+        if self.position is None:
+            self.position = self.goal = target
+            return self.position
+        if abs(target - self.goal) > self.deadband:
+            self.goal = target
+        largest = self.max_rate * max(dt, 0.0)
+        remaining = self.goal - self.position
+        if abs(remaining) <= largest:
+            self.position = self.goal  # exactly, not within rounding
+        else:
+            self.position += math.copysign(largest, remaining)
+        return self.position
+
+
+class Watchdog:
+    """Wall-clock supervision of the incoming states: waiting, running, holding, safe.
+
+    hold_after, timeout [s]: silence after which it reports holding (the last command is
+    kept) and safe (the safe clearance is commanded). feed() after holding or safe resumes.
+    """
+
+    def __init__(self, hold_after, timeout):
+        self.hold_after = float(hold_after)
+        self.timeout = float(timeout)
+        self.last_arrival = None
+        self.state = WAITING
+
+    def feed(self, wall):
+        """Note a state arriving at wall time [s]; return True if that ends a silence (resume)."""
+        resumed = self.state in (HOLDING, SAFE)
+        self.last_arrival = wall
+        self.state = RUNNING
+        return resumed
+
+    def check(self, wall):
+        """Return the state at wall time [s] (moves to holding / safe as the silence grows)."""
+        if self.last_arrival is None:
+            return self.state
+        silence = wall - self.last_arrival
+        if silence >= self.timeout:
+            self.state = SAFE
+        elif silence >= self.hold_after:
+            self.state = HOLDING
+        return self.state
+
+
+class ClearanceController:
+    """Turns baseplate and casing samples into clearance commands; see the module docstring."""
+
+    def __init__(self, settings=None, schedule=None):
+        self.settings = settings or ControllerSettings()
+        self.schedule = schedule
+        if self.settings.mode == 'schedule' and schedule is None:
+            raise ValueError("mode 'schedule' needs a schedule")
+        s = self.settings
+        self.shaper = CommandShaper(s.min_clearance, s.max_clearance, s.max_rate, s.deadband)
+        self.seeker = ExtremumSeeker(s.extremum_seeking_initial_clearance,
+                                     s.extremum_seeking_amplitude,
+                                     s.extremum_seeking_half_period, s.extremum_seeking_step,
+                                     s.min_clearance, s.max_clearance)
+        self._new_measurements()
+        self.omega_used = None
+        self.target = None
+        self.last_time = None
+        self._last_control = None
+        self._next_control = None
+        self.activity = WAITING
+        self.restarts = 0  # times the time base went backwards (simulator reset / restart)
+
+    def _new_measurements(self):
+        s = self.settings
+        self.estimator = FrequencyEstimator(s.estimator_half_periods, s.estimator_hysteresis,
+                                            s.estimator_min_amplitude)
+        self.feedback = SlidingPeakToPeak(s.feedback_window)
+        self.seeker_window = SlidingPeakToPeak(s.extremum_seeking_window)
+
+    # --- configuration -----------------------------------------------------------------
+    def configure(self, settings, schedule=None):
+        """Change settings (and schedule) at run time; the command continues from where it is.
+
+        Measurements restart if their settings changed; the extremum seeker restarts from the
+        current clearance when the mode is switched to it or its settings changed (its
+        initial_clearance applies at start-up only).
+        """
+        schedule = schedule if schedule is not None else self.schedule
+        if settings.mode == 'schedule' and schedule is None:
+            raise ValueError("mode 'schedule' needs a schedule")
+        old = self.settings
+        self.settings, self.schedule = settings, schedule
+        position = self.shaper.position
+        self.shaper = CommandShaper(settings.min_clearance, settings.max_clearance,
+                                    settings.max_rate, settings.deadband, position)
+        seeker_fields = [f for f in settings.__dataclass_fields__
+                         if f.startswith('extremum_seeking_')
+                         or f in ('min_clearance', 'max_clearance')]
+        if ((settings.mode == 'extremum_seeking' and old.mode != 'extremum_seeking')
+                or any(getattr(old, f) != getattr(settings, f) for f in seeker_fields)):
+            self.seeker = ExtremumSeeker(
+                settings.extremum_seeking_initial_clearance if position is None else position,
+                settings.extremum_seeking_amplitude, settings.extremum_seeking_half_period,
+                settings.extremum_seeking_step, settings.min_clearance, settings.max_clearance)
+        measurement_fields = [f for f in settings.__dataclass_fields__
+                              if f.startswith('estimator_')
+                              or f in ('feedback_window', 'extremum_seeking_window')]
+        if any(getattr(old, f) != getattr(settings, f) for f in measurement_fields):
+            self._new_measurements()
+        if settings.mode != 'schedule' or settings.schedule_policy != old.schedule_policy:
+            self.omega_used = None
+
+    def start(self, position):
+        """Start from the actuator at position [m] (e.g. from clearance/state)."""
+        self.shaper.reset(position)
+
+    # --- samples -----------------------------------------------------------------------
+    def observe(self, t, baseplate=None, casing=None):
+        """Take the samples of one instant t [s]: baseplate y_z [m], casing Y [m] (or None)."""
+        if self.last_time is not None and t < self.last_time - 1e-9:
+            self._restart_time_base()
+        self.last_time = t
+        if baseplate is not None:
+            self.estimator.update(t, baseplate)
+        if casing is not None:
+            self.feedback.add(t, casing)
+            self.seeker_window.add(t, casing)
+
+    def _restart_time_base(self):
+        """Measure afresh: simulated time went backwards (~/reset, or a new simulator)."""
+        self.restarts += 1
+        self._new_measurements()
+        self._last_control = None
+        self._next_control = None
+        self.seeker.restart()
+
+    def resume(self):
+        """Continue after a silence of the states: the old measurements are stale."""
+        self._new_measurements()
+        self._last_control = None
+        self._next_control = None
+        self.seeker.restart()
+        self.activity = RUNNING
+
+    def omega_estimate(self):
+        """Return the excitation frequency estimate [rad/s] at the last sample, or None."""
+        return self.estimator.estimate()
+
+    def casing_p2p(self):
+        """Return the casing p2p [m] over the feedback window, or None while it fills."""
+        return self.feedback.value()
+
+    # --- control -----------------------------------------------------------------------
+    def control(self, t):
+        """Run the control update due at t [s], if any; return the command [m] or None."""
+        period = self.settings.control_period
+        if self._next_control is not None and t < self._next_control - 1e-9:
+            return None
+        self._next_control = (math.floor(t / period + 1e-9) + 1) * period
+        dt = 0.0 if self._last_control is None else t - self._last_control
+        self._last_control = t
+        target = self._target(t)
+        if target is None:
+            if self.shaper.position is None:
+                self.activity = 'no_estimate'
+                return None
+            target = self.shaper.goal
+        self.target = target
+        return self.shaper.update(target, dt)
+
+    def _target(self, t):
+        s = self.settings
+        self.activity = RUNNING
+        if s.mode == 'fixed':
+            return s.fixed_clearance
+        if s.mode == 'inertia':
+            return s.inertia_clearance
+        if s.mode == 'extremum_seeking':
+            return self.seeker.update(t, self.seeker_window.value())
+        omega = self.estimator.estimate(t)
+        if omega is None:
+            self.activity = 'no_estimate'
+            self.omega_used = None
+            return None
+        if self.omega_used is None or abs(omega - self.omega_used) > s.omega_hysteresis:
+            self.omega_used = omega
+        return self.schedule.clearance(self.omega_used, self.shaper.goal)
+
+    def fail_safe(self, dt):
+        """States have stopped for the watchdog timeout: move toward safe_clearance for dt [s]."""
+        self.activity = SAFE
+        self.target = self.settings.safe_clearance
+        return self.shaper.update(self.target, dt)
+
+    def status(self):
+        """Return a dict of what the controller does now (SI units), for diagnostics."""
+        estimate = self.estimator.estimate()
+        p2p = self.feedback.value()
+        return {
+            'mode': self.settings.mode,
+            'activity': self.activity,
+            'omega_estimate_rad_s': math.nan if estimate is None else estimate,
+            'omega_used_rad_s': math.nan if self.omega_used is None else self.omega_used,
+            'target_m': math.nan if self.target is None else self.target,
+            'command_m': math.nan if self.shaper.position is None else self.shaper.position,
+            'casing_p2p_m': math.nan if p2p is None else p2p,
+            'es_center_m': self.seeker.center,
+            'es_estimates': self.seeker.estimates,
+            'time_base_restarts': self.restarts,
+        }

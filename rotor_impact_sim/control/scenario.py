@@ -1,0 +1,278 @@
+"""Closed-loop scenarios without ROS: the controller core against the Simulation, tick by tick.
+
+The same ClearanceController the node runs is fed the baseplate and casing samples at the
+node's tick rate (1 kHz, the simulator's default publish_rate); its command takes effect one
+tick later, as in the node, whose simulation thread has always integrated one tick ahead when
+a command arrives (see the simulator's "Command latency"). Fixed clearances (and the inertia
+regime) need no controller and run in one go, sampled at the same ticks.
+
+Each configuration is scored by the casing p2p over a sliding window (1 s, moved in steps of
+10 ms) over the scenario's evaluation span: its mean and its worst window.
+
+    analyze control                     # every scenario -> docs/control.md, docs/figures/
+    analyze control --scenarios ramp,step --docs /tmp/docs
+"""
+
+from dataclasses import dataclass
+import math
+from multiprocessing import get_context
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .controller import ClearanceController, ControllerSettings
+from .schedule import ClearanceSchedule
+from ..core.config import share_file
+from ..core.model import piecewise_linear_profile
+from ..core.simulation import Simulation
+
+TICK = 1e-3  # s: the simulator node's default publish period
+P2P_WINDOW = 1.0  # s
+P2P_STRIDE = 0.01  # s between the ends of two scored windows
+FIXED_CLEARANCES = tuple(round(1e-3 * k, 6) for k in range(1, 21))  # m: 1-20 mm
+STEP_TOLERANCE = 0.01  # relative error of the omega estimate counted as tracking
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """omega(t) through (time [s], omega [rad/s]) points, scored over evaluate = (from, to)."""
+
+    name: str
+    times: tuple
+    omegas: tuple
+    evaluate: tuple
+    description: str
+
+    @property
+    def t_end(self):
+        """End of the run [s]."""
+        return float(self.evaluate[1])
+
+
+SCENARIOS = {
+    'ramp': Scenario(
+        'ramp', (10.0, 70.0), (90.0, 160.0), (10.0, 70.0),
+        'omega held at 90 rad/s for 10 s (start-up from rest, not scored), then ramping '
+        'linearly to 160 rad/s over 60 s; scored over the ramp, t = 10-70 s'),
+    'step': Scenario(
+        'step', (20.0, 20.0, 40.0, 40.0), (105.0, 135.0, 135.0, 105.0), (10.0, 60.0),
+        'omega 105 rad/s, a step to 135 rad/s at t = 20 s and back to 105 rad/s at t = 40 s; '
+        'scored over t = 10-60 s'),
+    'ramp_down': Scenario(
+        'ramp_down', (10.0, 70.0), (160.0, 90.0), (10.0, 70.0),
+        'the ramp the other way: 160 rad/s for 10 s, then down to 90 rad/s over 60 s; scored '
+        'over t = 10-70 s'),
+}
+
+
+@dataclass
+class Run:
+    """Samples of one run at the ticks (SI units): time, casing Y, omega and what was set."""
+
+    label: str
+    t: np.ndarray
+    casing: np.ndarray
+    omega: np.ndarray
+    clearance: np.ndarray
+    estimate: np.ndarray
+    impacts: int
+
+
+def scenario_parameters(base=None):
+    """Return the scenarios' model: base (default config/params.yaml), m_t = 25 kg, b_t = 0."""
+    from ..core.config import load_model_parameters
+    base = base if base is not None else load_model_parameters()
+    return base.replace(impact_mass=25.0, coupling_damping=0.0)
+
+
+def _simulation(params, scenario, clearance):
+    sim = Simulation(params.replace(upper_clearance=clearance, lower_clearance=clearance))
+    sim.set_excitation_profile(*piecewise_linear_profile(scenario.times, scenario.omegas))
+    return sim
+
+
+def run_fixed(params, scenario, clearance, label=None, tick=TICK):
+    """Run the scenario with c_1 = c_2 = clearance [m] throughout; return a Run."""
+    sim = _simulation(params, scenario, clearance)
+    ticks = tick * np.arange(1, int(round(scenario.t_end / tick)) + 1)
+    trajectory = sim.advance(scenario.t_end, ticks)
+    omega = np.array([sim.excitation_frequency_now(t) for t in ticks])
+    return Run(label or f'fixed {clearance * 1e3:g} mm', ticks, trajectory.state[:, 0], omega,
+               np.full(ticks.shape, clearance), np.full(ticks.shape, math.nan),
+               int(trajectory.onset_times.size))
+
+
+def run_controlled(params, scenario, settings, schedule=None, label=None, tick=TICK,
+                   initial_clearance=None):
+    """Run the scenario closed loop, the controller updated at every tick; return a Run.
+
+    The simulator starts at initial_clearance [m] (default: the model parameters' c_1), the
+    controller is told so (as the node learns it from clearance/state), and each command
+    takes effect one tick after the state it answers.
+    """
+    initial = params.upper_clearance if initial_clearance is None else initial_clearance
+    sim = _simulation(params, scenario, initial)
+    controller = ClearanceController(settings, schedule)
+    controller.start(initial)
+    count = int(round(scenario.t_end / tick))
+    t = np.empty(count)
+    casing = np.empty(count)
+    omega = np.empty(count)
+    clearance = np.empty(count)
+    estimate = np.full(count, math.nan)
+    in_force = initial
+    pending = None
+    impacts = 0
+    for k in range(count):
+        t_k = (k + 1) * tick
+        trajectory = sim.advance(t_k)
+        impacts += int(trajectory.onset_times.size)
+        if pending is not None and pending != in_force:
+            sim.set_clearances(pending, pending)
+            in_force = pending
+        y = float(trajectory.state[-1, 0])
+        controller.observe(t_k, baseplate=float(trajectory.baseplate[-1, 0]), casing=y)
+        command = controller.control(t_k)
+        if command is not None:
+            pending = command
+        value = controller.estimator.estimate(t_k)
+        t[k], casing[k], clearance[k] = t_k, y, in_force
+        omega[k] = sim.excitation_frequency_now(t_k)
+        if value is not None:
+            estimate[k] = value
+    return Run(label or settings.mode, t, casing, omega, clearance, estimate, impacts)
+
+
+def sliding_p2p(t, y, window=P2P_WINDOW, stride=P2P_STRIDE, span=None):
+    """Return (window end times [s], max - min of y over each window) within span."""
+    lo, hi = span if span is not None else (t[0], t[-1])
+    ends = np.arange(lo + window, hi + 1e-9, stride)
+    values = np.empty(ends.size)
+    left = np.searchsorted(t, ends - window - 1e-12, side='left')
+    right = np.searchsorted(t, ends + 1e-12, side='right')
+    for i, (a, b) in enumerate(zip(left, right)):
+        values[i] = y[a:b].max() - y[a:b].min()
+    return ends, values
+
+
+def score(run, scenario):
+    """Return (mean, worst) casing p2p [m] over the sliding windows of the scenario's span."""
+    _, values = sliding_p2p(run.t, run.casing, span=scenario.evaluate)
+    return float(values.mean()), float(values.max())
+
+
+def tracking_after_steps(run, scenario, tolerance=STEP_TOLERANCE):
+    """Return, for each step of omega, how well the estimate followed it.
+
+    Per step: the seconds until the estimate stays within tolerance (relative), and the
+    largest relative error from 2 s after the step to the next step (or the end).
+    """
+    times = np.asarray(scenario.times)
+    steps = [float(a) for a, b in zip(times, times[1:]) if a == b]
+    results = []
+    for index, t_step in enumerate(steps):
+        until = steps[index + 1] if index + 1 < len(steps) else run.t[-1]
+        after = (run.t > t_step) & (run.t < until)
+        error = np.abs(run.estimate[after] - run.omega[after]) / run.omega[after]
+        bad = ~(error <= tolerance)  # NaN (no estimate) counts as not tracking
+        settle = (run.t[after][np.nonzero(bad)[0][-1]] - t_step) if bad.any() else 0.0
+        later = run.t[after] >= t_step + 2.0
+        results.append({'step_time_s': t_step, 'settling_time_s': float(settle),
+                        'worst_error_after_2s': float(np.nanmax(error[later]))
+                        if np.any(later) else math.nan})
+    return results
+
+
+def default_schedule(settings, path=None):
+    """Read config/clearance_schedule.yaml (or path) with the settings' policy."""
+    path = path or share_file(os.path.join('config', 'clearance_schedule.yaml'))
+    return ClearanceSchedule.from_file(path, policy=settings.schedule_policy)
+
+
+def configurations(settings=None):
+    """Return the compared configurations: [(label, kind 'controller' or 'fixed', argument)]."""
+    settings = settings or ControllerSettings()
+    entries = [
+        ('schedule', 'controller', settings.replace(mode='schedule')),
+        ('schedule, linear interpolation', 'controller',
+         settings.replace(mode='schedule', schedule_policy='linear')),
+        ('extremum_seeking', 'controller', settings.replace(mode='extremum_seeking')),
+        ('inertia', 'fixed', settings.inertia_clearance),
+    ]
+    entries += [(f'fixed {c * 1e3:g} mm', 'fixed', c) for c in FIXED_CLEARANCES]
+    return entries
+
+
+def _run_one(job):
+    params, scenario, label, kind, argument, schedule_path = job
+    if kind == 'fixed':
+        return run_fixed(params, scenario, argument, label)
+    schedule = default_schedule(argument, schedule_path) if argument.mode == 'schedule' else None
+    return run_controlled(params, scenario, argument, schedule, label)
+
+
+def run_scenarios(names=tuple(SCENARIOS), params=None, settings=None, schedule_path=None,
+                  processes=None):
+    """Run every configuration on every named scenario; return {name: [Run, ...]}."""
+    params = scenario_parameters(params)
+    jobs = [(params, SCENARIOS[name], label, kind, argument, schedule_path)
+            for name in names for label, kind, argument in configurations(settings)]
+    processes = processes or os.cpu_count() or 1
+    if processes > 1:
+        with get_context('spawn').Pool(processes) as pool:
+            runs = pool.map(_run_one, jobs, chunksize=1)
+    else:
+        runs = [_run_one(job) for job in jobs]
+    results = {name: [] for name in names}
+    for job, run in zip(jobs, runs):
+        results[job[1].name].append(run)
+    return results
+
+
+def summary(results):
+    """Return {scenario: {label: {'mean': m, 'worst': m, 'impacts': n}}} and the verdicts."""
+    table = {}
+    for name, runs in results.items():
+        scenario = SCENARIOS[name]
+        table[name] = {}
+        for run in runs:
+            mean, worst = score(run, scenario)
+            table[name][run.label] = {'mean': mean, 'worst': worst, 'impacts': run.impacts}
+    verdicts = {}
+    if 'ramp' in table:
+        ramp = table['ramp']
+        fixed = {k: v for k, v in ramp.items() if k.startswith('fixed')}
+        best_mean = min(fixed, key=lambda k: fixed[k]['mean'])
+        best_worst = min(fixed, key=lambda k: fixed[k]['worst'])
+        # Strictly: below the best fixed mean and below the best fixed worst window, which may
+        # belong to two different clearances. Against one clearance: below the mean and the
+        # worst window of the fixed clearance with the best mean.
+        verdicts['schedule_beats_best_fixed'] = bool(
+            ramp['schedule']['mean'] < fixed[best_mean]['mean']
+            and ramp['schedule']['worst'] < fixed[best_worst]['worst'])
+        verdicts['schedule_beats_fixed_of_best_mean'] = bool(
+            ramp['schedule']['mean'] < fixed[best_mean]['mean']
+            and ramp['schedule']['worst'] < fixed[best_mean]['worst'])
+        schedule = ramp['schedule']
+        verdicts['fixed_not_dominated_by_schedule'] = [
+            k for k, v in fixed.items()
+            if not (schedule['mean'] < v['mean'] and schedule['worst'] < v['worst'])]
+        verdicts['best_fixed_mean'] = best_mean
+        verdicts['best_fixed_worst'] = best_worst
+        verdicts['extremum_seeking_beats_inertia'] = bool(
+            ramp['extremum_seeking']['mean'] < ramp['inertia']['mean']
+            and ramp['extremum_seeking']['worst'] < ramp['inertia']['worst'])
+    return table, verdicts
+
+
+def write_numbers(results, out):
+    """Write each run's samples (.npz) into out."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, runs in results.items():
+        np.savez_compressed(
+            out / f'{name}.npz', labels=np.array([r.label for r in runs]),
+            t=runs[0].t, omega=runs[0].omega, casing=np.array([r.casing for r in runs]),
+            clearance=np.array([r.clearance for r in runs]),
+            estimate=np.array([r.estimate for r in runs]))

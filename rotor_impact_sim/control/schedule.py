@@ -1,0 +1,155 @@
+"""The clearance schedule: omega [rad/s] -> clearance c_1 = c_2 [m], from `analyze optimal`.
+
+The file is the YAML `analyze optimal --schedule FILE` writes (keys description, units,
+parameters, settings, clearances_tried, schedule: a list of {omega, clearance, casing_p2p,
+impacts_in_window, no_stop_casing_p2p}); config/clearance_schedule.yaml is the one for the
+default parameters. Only `schedule` with omega and clearance is required; `units`, if given,
+must say rad/s and m. Every problem is a ScheduleError that names the file and the entry.
+
+Two ways to read between the entries (`policy`):
+
+- 'linear': linear interpolation of the clearances, held at the end values outside the range;
+- 'cliff_aware' (the controller's default), which reads the two kinds of entry differently:
+
+  * an entry whose best run had impacts is an optimum, and just above it is a cliff: the
+    casing p2p against clearance rises gently below the optimal clearance and jumps (the
+    impact regime is lost) just above it. Between two such entries the smaller clearance is
+    the safe side;
+  * an entry whose best run had no impacts is only a lower bound: the stops were not touched
+    (from rest) at that clearance or any larger one, all with the same p2p, and the file holds
+    the smallest of that tie. Smaller clearances can start a violent impact regime (at
+    92-96 rad/s for the default parameters, 15-20 mm against 6-8 mm without impacts). So
+    there the clearance in force is kept if it is larger, never closed onto a body that swings
+    freely nor opened to release one that is impacting (which causes a transient). Between
+    two such entries the larger bound counts; between one of each kind, the optimum.
+
+  Outside the entries' range the end entry applies.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+POLICIES = ('cliff_aware', 'linear')
+MAX_CLEARANCE = 1.0  # m; a schedule value above this is surely not in metres
+
+
+class ScheduleError(ValueError):
+    """A schedule file could not be used; the message names the file and the problem."""
+
+
+class ClearanceSchedule:
+    """Clearance [m] as a function of omega [rad/s], read between entries by `policy`."""
+
+    def __init__(self, omegas, clearances, impacts=None, source='schedule',
+                 policy='cliff_aware'):
+        omegas = np.asarray(omegas, dtype=float)
+        clearances = np.asarray(clearances, dtype=float)
+        if omegas.ndim != 1 or omegas.shape != clearances.shape or omegas.size == 0:
+            raise ScheduleError(f'{source}: needs equally many omegas and clearances (>= 1)')
+        if not (np.all(np.isfinite(omegas)) and np.all(np.isfinite(clearances))):
+            raise ScheduleError(f'{source}: omegas and clearances must be finite')
+        if np.any(np.diff(omegas) <= 0.0):
+            index = int(np.nonzero(np.diff(omegas) <= 0.0)[0][0]) + 1
+            raise ScheduleError(f'{source}: omega must increase from entry to entry; entry '
+                                f'{index} has {omegas[index]:g} rad/s after '
+                                f'{omegas[index - 1]:g} rad/s')
+        bad = np.nonzero((clearances <= 0.0) | (clearances > MAX_CLEARANCE))[0]
+        if bad.size:
+            raise ScheduleError(f'{source}: entry {int(bad[0])} has clearance '
+                                f'{clearances[bad[0]]:g}; clearances are in m, > 0 and <= '
+                                f'{MAX_CLEARANCE:g} m')
+        if policy not in POLICIES:
+            raise ValueError(f'policy must be one of {", ".join(POLICIES)}, got {policy!r}')
+        self.omegas = omegas
+        self.clearances = clearances
+        # Without impact counts every entry counts as an optimum.
+        self.with_impacts = (np.ones(omegas.shape, dtype=bool) if impacts is None
+                             else np.asarray(impacts, dtype=int) > 0)
+        if self.with_impacts.shape != omegas.shape:
+            raise ScheduleError(f'{source}: needs one impact count per entry')
+        self.source = str(source)
+        self.policy = policy
+
+    @classmethod
+    def from_file(cls, path, policy='cliff_aware'):
+        """Read a schedule YAML; raise ScheduleError naming the file and the problem."""
+        path = Path(path)
+        try:
+            with open(path, encoding='utf-8') as stream:
+                document = yaml.safe_load(stream)
+        except OSError as error:
+            raise ScheduleError(f'{path}: cannot read the schedule file: '
+                                f'{error.strerror or error}') from None
+        except yaml.YAMLError as error:
+            raise ScheduleError(f'{path}: not valid YAML: {error}') from None
+        if not isinstance(document, dict) or 'schedule' not in document:
+            raise ScheduleError(f'{path}: not a clearance schedule (expected a mapping with a '
+                                "'schedule' list, as `analyze optimal` writes)")
+        units = document.get('units')
+        if units is not None:
+            if not isinstance(units, dict):
+                raise ScheduleError(f'{path}: units must be a mapping, got {units!r}')
+            for key, unit in (('omega', 'rad/s'), ('clearance', 'm')):
+                if key in units and units[key] != unit:
+                    raise ScheduleError(f'{path}: {key} must be in {unit}, the file says '
+                                        f'{units[key]!r}')
+        entries = document['schedule']
+        if not isinstance(entries, list) or not entries:
+            raise ScheduleError(f'{path}: schedule must be a non-empty list of entries')
+        omegas, clearances, impacts = [], [], []
+        for index, entry in enumerate(entries):
+            if not isinstance(entry, dict):
+                raise ScheduleError(f'{path}: schedule entry {index} is not a mapping: '
+                                    f'{entry!r}')
+            for key in ('omega', 'clearance'):
+                if key not in entry:
+                    raise ScheduleError(f'{path}: schedule entry {index} has no {key!r}')
+            try:
+                omegas.append(_number(entry['omega']))
+                clearances.append(_number(entry['clearance']))
+                if impacts is not None and 'impacts_in_window' in entry:
+                    impacts.append(int(entry['impacts_in_window']))
+                else:
+                    impacts = None
+            except (TypeError, ValueError):
+                raise ScheduleError(f'{path}: schedule entry {index} has a value that is not a '
+                                    f'number: {entry!r}') from None
+        return cls(omegas, clearances, impacts, source=str(path), policy=policy)
+
+    @property
+    def omega_range(self):
+        """(lowest, highest) omega [rad/s] of the entries."""
+        return float(self.omegas[0]), float(self.omegas[-1])
+
+    def clearance(self, omega, current=None):
+        """Return the clearance [m] for omega [rad/s], given the one in force (current, m).
+
+        current matters only for 'cliff_aware' entries without impacts (see the module).
+        """
+        omegas, clearances = self.omegas, self.clearances
+        if self.policy == 'linear':
+            return float(np.interp(omega, omegas, clearances))
+        index = int(np.searchsorted(omegas, omega, side='left'))
+        if index < omegas.size and omegas[index] == omega:
+            around = [index]
+        elif index == 0 or index == omegas.size:
+            around = [min(index, omegas.size - 1)]
+        else:
+            around = [index - 1, index]
+        optima = [clearances[i] for i in around if self.with_impacts[i]]
+        if optima:
+            return float(min(optima))
+        bound = max(clearances[i] for i in around)
+        return float(bound if current is None else max(bound, current))
+
+
+def _number(value):
+    if isinstance(value, bool):
+        raise ValueError(value)
+    number = float(value)  # YAML 1.1 reads '1.5e6' as a string; float() reads it as ROS does
+    if not math.isfinite(number):
+        raise ValueError(value)
+    return number

@@ -1,0 +1,371 @@
+"""The ROS-free control core on exact signals, steps and ramps.
+
+Estimator, sliding p2p, schedule, actuator model, extremum seeking, watchdog, the controller
+that ties them, and a short closed-loop run of the scenario runner.
+"""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rotor_impact_sim.control import (ClearanceController, ClearanceSchedule, CommandShaper,
+                                      ControllerSettings, ExtremumSeeker, FrequencyEstimator,
+                                      ScheduleError, SETTINGS, SlidingPeakToPeak, Watchdog)
+from rotor_impact_sim.control.controller import HOLDING, RUNNING, SAFE, WAITING
+from rotor_impact_sim.control.scenario import run_controlled, run_fixed, Scenario, sliding_p2p
+from rotor_impact_sim.core import ModelParameters
+from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
+import yaml
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+SCHEDULE = REPOSITORY / 'config' / 'clearance_schedule.yaml'
+TICK = 1e-3  # s, the node's publish period
+A = 1e-3  # m
+
+
+def baseplate(times, omegas, t_end, tick=TICK, amplitude=A, rise=1.0, offset=0.0):
+    """(t, y_z) of equation (6) for a piecewise-linear omega profile, sampled every tick."""
+    profile = piecewise_linear_profile(times, omegas)
+    t = tick * np.arange(1, int(round(t_end / tick)) + 1)
+    theta = np.array([excitation_phase(v, *profile)[0] for v in t])
+    omega = np.array([excitation_phase(v, *profile)[1] for v in t])
+    return t, amplitude * (1 - np.exp(-rise * t)) * np.sin(theta) + offset, omega
+
+
+def estimates(t, y, estimator=None):
+    estimator = estimator or FrequencyEstimator()
+    out = np.full(t.shape, np.nan)
+    for i, (a, b) in enumerate(zip(t, y)):
+        estimator.update(a, b)
+        value = estimator.estimate(a)
+        if value is not None:
+            out[i] = value
+    return out
+
+
+# --- frequency estimator --------------------------------------------------------------------
+@pytest.mark.parametrize('omega', [60.0, 100.0, 160.0, 190.0])
+def test_estimator_on_a_constant_omega(omega):
+    t, y, _ = baseplate([0.0], [omega], 2.0)
+    found = estimates(t, y)
+    half = math.pi / omega
+    assert np.all(np.isnan(found[t < 1.9 * half]))  # needs two half-periods
+    steady = found[t > 2.5 * 2 * half + 0.01]
+    assert np.all(np.abs(steady / omega - 1) < 2e-4)
+
+
+def test_estimator_follows_a_step_within_1_percent_well_inside_2_s():
+    t, y, omega = baseplate([1.0, 1.0], [100.0, 130.0], 4.0)
+    found = estimates(t, y)
+    error = np.abs(found / omega - 1)
+    after = t > 1.0
+    bad = after & ~(error < 0.01)
+    settle = t[np.nonzero(bad)[0][-1]] - 1.0
+    assert settle < 0.2  # 3 periods of 130 rad/s = 0.15 s; the issue asks for 2 s
+    assert np.all(error[t > 3.0] < 2e-4)
+    down_t, down_y, down_omega = baseplate([1.0, 1.0], [160.0, 90.0], 4.0)
+    error = np.abs(estimates(down_t, down_y) / down_omega - 1)
+    assert np.all(error[down_t > 1.3] < 0.01)
+
+
+def test_estimator_follows_the_scenario_ramp():
+    t, y, omega = baseplate([1.0, 61.0], [90.0, 160.0], 61.0)
+    error = np.abs(estimates(t, y) / omega - 1)
+    assert np.nanmax(error[t > 0.2]) < 2e-3  # lags about one period of a slow ramp
+    assert not np.any(np.isnan(error[t > 0.2]))
+
+
+def test_estimator_ignores_an_offset_and_noise_around_zero():
+    t, y, omega = baseplate([0.0], [120.0], 3.0, rise=50.0, offset=0.3 * A)
+    error = np.abs(estimates(t, y) / omega - 1)
+    assert np.all(error[t > 1.0] < 1e-3)  # alternate half-periods unequal, the pair is not
+    generator = np.random.default_rng(4)
+    t, y, omega = baseplate([0.0], [120.0], 3.0)
+    noisy = y + generator.normal(0.0, 0.02 * A, y.shape)
+    error = np.abs(estimates(t, noisy) / omega - 1)
+    assert np.all(error[t > 1.0] < 0.01)
+    # Noise of 5 % of the amplitude: without hysteresis it adds crossings and the estimate is
+    # far off; with the default one it stays within 2 %.
+    noisy = y + generator.normal(0.0, 0.05 * A, y.shape)
+    error = np.abs(estimates(t, noisy, FrequencyEstimator(hysteresis=0.0)) / omega - 1)
+    assert np.nanmax(error[t > 1.0]) > 0.5
+    error = np.abs(estimates(t, noisy) / omega - 1)
+    assert np.all(error[t > 1.0] < 0.02)
+
+
+def test_estimator_reports_none_when_the_signal_stops_and_restarts_cleanly():
+    t, y, _ = baseplate([0.0], [100.0], 1.0)
+    estimator = FrequencyEstimator()
+    estimates(t, y, estimator)
+    assert estimator.estimate() == pytest.approx(100.0, rel=2e-4)
+    quiet = 1.0 + TICK * np.arange(1, 200)
+    for a in quiet:
+        estimator.update(a, 0.0)
+    assert estimator.estimate() is None
+    assert estimator.estimate(1.0 + 3.5 * math.pi / 100.0) is None
+    estimator.reset()
+    assert estimator.estimate() is None
+    with pytest.raises(ValueError, match='even'):
+        FrequencyEstimator(half_periods=3)
+    with pytest.raises(ValueError, match='hysteresis'):
+        FrequencyEstimator(hysteresis=1.5)
+
+
+# --- sliding p2p ----------------------------------------------------------------------------
+def test_sliding_p2p_equals_brute_force_and_waits_for_a_full_window():
+    generator = np.random.default_rng(1)
+    t = np.cumsum(generator.uniform(0.5e-3, 1.5e-3, 3000))
+    y = np.cumsum(generator.normal(size=t.size))
+    window = SlidingPeakToPeak(0.2)
+    for a, b in zip(t, y):
+        window.add(a, b)
+        inside = y[(t >= a - 0.2) & (t <= a)]
+        if a - t[0] < 0.2:
+            assert window.value() is None
+        else:
+            assert window.value() == pytest.approx(inside.max() - inside.min(), abs=1e-12)
+    ends, values = sliding_p2p(t, y, window=0.2, stride=0.05)
+    for end, value in zip(ends, values):
+        inside = y[(t >= end - 0.2 - 1e-12) & (t <= end + 1e-12)]
+        assert value == pytest.approx(inside.max() - inside.min())
+
+
+# --- schedule -------------------------------------------------------------------------------
+def test_shipped_schedule_loads():
+    schedule = ClearanceSchedule.from_file(SCHEDULE)
+    document = yaml.safe_load(SCHEDULE.read_text())
+    assert schedule.omega_range == (60.0, 190.0)
+    assert len(schedule.omegas) == len(document['schedule'])
+    for entry in document['schedule']:
+        assert schedule.clearance(entry['omega'], current=0.0) == entry['clearance']
+    assert ClearanceSchedule.from_file(SCHEDULE).clearance(1000.0) == \
+        document['schedule'][-1]['clearance']
+
+
+def test_linear_policy_interpolates_and_holds_the_ends():
+    schedule = ClearanceSchedule([100.0, 110.0, 120.0], [0.006, 0.004, 0.002], policy='linear')
+    assert schedule.clearance(105.0) == pytest.approx(0.005)
+    assert schedule.clearance(50.0) == 0.006 and schedule.clearance(500.0) == 0.002
+
+
+def test_cliff_aware_policy_reads_optima_and_lower_bounds():
+    # Entries: 90 and 95 without impacts (lower bounds), 100-110 optima, 115 without impacts.
+    schedule = ClearanceSchedule([90.0, 95.0, 100.0, 105.0, 110.0, 115.0],
+                                 [0.005, 0.007, 0.006, 0.004, 0.001, 0.001],
+                                 impacts=[0, 0, 60, 70, 80, 0])
+    assert schedule.clearance(102.0) == 0.004  # between optima: the smaller
+    assert schedule.clearance(105.0) == 0.004  # on an entry: its value
+    assert schedule.clearance(92.0, current=0.006) == 0.007  # bounds: the larger
+    assert schedule.clearance(92.0, current=0.05) == 0.05  # ... or the one in force
+    assert schedule.clearance(97.0, current=0.05) == 0.006  # bound and optimum: the optimum
+    assert schedule.clearance(112.0, current=0.001) == 0.001
+    assert schedule.clearance(120.0, current=0.001) == 0.001  # not opened above the range
+    assert schedule.clearance(80.0, current=0.002) == 0.005  # raised to the bound
+
+
+@pytest.mark.parametrize('content, problem', [
+    (None, 'cannot read the schedule file'),
+    ('schedule: [omega: 1', 'not valid YAML'),
+    ('- 1\n- 2\n', "expected a mapping with a 'schedule' list"),
+    ('description: x\n', "expected a mapping with a 'schedule' list"),
+    ('schedule: []\n', 'non-empty list'),
+    ('schedule:\n- {omega: 100.0}\n', "entry 0 has no 'clearance'"),
+    ('schedule:\n- {omega: 100.0, clearance: wide}\n', 'not a number'),
+    ('schedule:\n- {omega: 100.0, clearance: .nan}\n', 'not a number'),
+    ('schedule:\n- {omega: 100.0, clearance: 0.004}\n- {omega: 90.0, clearance: 0.004}\n',
+     'entry 1 has 90 rad/s after 100 rad/s'),
+    ('schedule:\n- {omega: 100.0, clearance: 4.0}\n', 'clearances are in m'),
+    ('schedule:\n- {omega: 100.0, clearance: -0.001}\n', 'entry 0 has clearance -0.001'),
+    ('units: {omega: rad/s, clearance: mm}\nschedule:\n- {omega: 100.0, clearance: 4.0}\n',
+     "clearance must be in m, the file says 'mm'"),
+])
+def test_bad_schedule_files_are_refused_with_file_and_reason(tmp_path, content, problem):
+    path = tmp_path / 'schedule.yaml'
+    if content is not None:
+        path.write_text(content)
+    with pytest.raises(ScheduleError) as error:
+        ClearanceSchedule.from_file(path)
+    assert str(path) in str(error.value) and problem in str(error.value)
+
+
+# --- actuator model, watchdog ---------------------------------------------------------------
+def test_shaper_limits_rate_and_deadband():
+    shaper = CommandShaper(0.001, 0.05, max_rate=0.02, deadband=2e-4, position=0.006)
+    assert shaper.update(0.010, 0.1) == pytest.approx(0.008)  # 20 mm/s for 0.1 s
+    assert shaper.update(0.010, 0.5) == pytest.approx(0.010)
+    assert shaper.update(0.0101, 0.1) == pytest.approx(0.010)  # inside the deadband: held
+    assert shaper.update(0.0099, 0.1) == pytest.approx(0.010)
+    assert shaper.update(0.0103, 0.1) == pytest.approx(0.0103)  # beyond it: taken up
+    assert shaper.update(1.0, 10.0) == 0.05 and shaper.update(0.0, 10.0) == 0.001
+    fresh = CommandShaper(0.001, 0.05, 0.02, 2e-4)
+    assert fresh.update(0.03, 0.0) == 0.03  # position unknown: the first target as is
+
+
+def test_shaper_does_not_chatter_on_a_wandering_target():
+    shaper = CommandShaper(0.001, 0.05, 0.02, 2e-4, position=0.005)
+    generator = np.random.default_rng(2)
+    positions = [shaper.update(0.005 + generator.uniform(-1.5e-4, 1.5e-4), 0.01)
+                 for _ in range(1000)]
+    assert np.ptp(positions) == 0.0
+
+
+def test_watchdog_holds_goes_safe_and_resumes():
+    watchdog = Watchdog(hold_after=0.1, timeout=1.0)
+    assert watchdog.check(0.0) == WAITING
+    assert not watchdog.feed(0.0)
+    assert watchdog.check(0.05) == RUNNING
+    assert watchdog.check(0.2) == HOLDING
+    assert watchdog.check(1.0) == SAFE
+    assert watchdog.feed(1.5) and watchdog.check(1.55) == RUNNING
+
+
+# --- extremum seeking -----------------------------------------------------------------------
+def seek(cost, seeker, duration, dt=0.01):
+    """Run the seeker against cost(c, t) (read at each half's end); return the centers."""
+    centers = []
+    for k in range(int(round(duration / dt))):
+        t = k * dt
+        target = seeker.update(t, cost(seeker.target, t))
+        centers.append(seeker.center)
+        assert seeker.lower - seeker.amplitude <= target <= seeker.upper + seeker.amplitude
+    return np.array(centers)
+
+
+@pytest.mark.parametrize('scale', [1e-3, 1.0, 1e3])
+def test_extremum_seeker_finds_a_minimum_whatever_the_cost_scale(scale):
+    def cost(c, t):
+        return scale * (1e-3 + ((c - 0.004) / 0.001) ** 2)
+    seeker = ExtremumSeeker(0.012, 5e-4, 1.0, 1e-3, 0.001, 0.05)
+    centers = seek(cost, seeker, 80.0)
+    assert abs(centers[-1] - 0.004) < 1e-3
+    assert seeker.estimates > 50
+
+
+def test_extremum_seeker_stays_below_a_cliff_and_ignores_a_drift():
+    def cost(c, t):  # gentle below 6 mm, a jump above, and a drift of the whole cost
+        return (1.0 + 0.3 * (0.006 - c) / 0.001 if c <= 0.006 else 8.0) * (1.0 + 0.01 * t)
+    seeker = ExtremumSeeker(0.003, 5e-4, 1.0, 1e-3, 0.001, 0.05)
+    centers = seek(cost, seeker, 100.0)
+    assert 0.0045 < np.median(centers[-3000:]) < 0.0062
+
+
+# --- the controller -------------------------------------------------------------------------
+def drive(controller, t, y, casing=None):
+    commands = []
+    for i, (a, b) in enumerate(zip(t, y)):
+        controller.observe(a, baseplate=b, casing=None if casing is None else casing[i])
+        command = controller.control(a)
+        commands.append(math.nan if command is None else command)
+    return np.array(commands)
+
+
+def test_settings_table_matches_the_dataclass_and_refuses_bad_values():
+    assert ControllerSettings().as_parameters() == {s.name: s.default for s in SETTINGS}
+    assert ControllerSettings.from_parameters({'mode': 'fixed'}).mode == 'fixed'
+    for values, problem in (({'mode': 'auto'}, 'mode must be one of'),
+                            ({'max_rate': -1.0}, 'max_rate must lie in'),
+                            ({'max_rate': math.nan}, 'max_rate must lie in'),
+                            ({'estimator.half_periods': 3}, 'must be even'),
+                            ({'estimator.half_periods': 4.0}, 'must be an integer'),
+                            ({'fixed_clearance': 0.08}, 'outside [min_clearance'),
+                            ({'min_clearance': 0.02, 'max_clearance': 0.01}, 'must be below'),
+                            ({'extremum_seeking.window': 2.0}, 'must be shorter'),
+                            ({'watchdog.hold_after': 5.0}, 'must not exceed'),
+                            ({'gain': 1.0}, 'unknown controller settings: gain')):
+        with pytest.raises(ValueError, match=problem.replace('[', r'\[')):
+            ControllerSettings.from_parameters(values)
+
+
+def test_fixed_and_inertia_modes_move_at_the_rate_limit_then_hold():
+    controller = ClearanceController(ControllerSettings(mode='fixed', fixed_clearance=0.010))
+    controller.start(0.006)
+    t = TICK * np.arange(1, 2001)
+    commands = drive(controller, t, np.zeros(t.size))
+    updates = commands[~np.isnan(commands)]
+    assert updates.size == 201  # at the first sample, then every control_period = 10 ms
+    assert np.max(np.diff(updates)) <= 0.02 * 0.01 + 1e-12
+    assert updates[-1] == pytest.approx(0.010)
+    controller.configure(controller.settings.replace(mode='inertia'))
+    commands = drive(controller, t + 2.0, np.zeros(t.size))
+    assert commands[-1] == pytest.approx(0.010 + 0.02 * 2.0)  # bumpless, rate-limited
+
+
+def test_schedule_mode_commands_the_schedule_at_the_estimated_omega():
+    schedule = ClearanceSchedule([100.0, 120.0, 140.0], [0.006, 0.004, 0.001],
+                                 impacts=[10, 10, 10])
+    controller = ClearanceController(ControllerSettings(), schedule)
+    controller.start(0.006)
+    t, y, omega = baseplate([2.0, 2.0], [110.0, 130.0], 4.0)
+    commands = drive(controller, t, y)
+    assert controller.omega_estimate() == pytest.approx(130.0, rel=2e-4)
+    assert commands[np.searchsorted(t, 1.99)] == pytest.approx(0.004)
+    assert commands[-1] == pytest.approx(0.001)
+    assert controller.status()['activity'] == RUNNING
+    # Until the estimate exists there is no target: the position is held.
+    fresh = ClearanceController(ControllerSettings(), schedule)
+    fresh.start(0.008)
+    assert fresh.control(0.001) == 0.008
+
+
+def test_schedule_mode_does_not_chatter_at_a_step_of_the_schedule():
+    schedule = ClearanceSchedule([100.0, 110.0, 120.0], [0.006, 0.004, 0.001],
+                                 impacts=[10, 10, 10])
+    controller = ClearanceController(ControllerSettings(), schedule)
+    controller.start(0.004)
+    # omega wobbling +-0.2 rad/s around the entry at 110 rad/s (below omega_hysteresis).
+    wobble = [109.8, 110.2, 109.8, 110.2, 109.8, 110.2]
+    t, y, _ = baseplate([0.0, 1.0, 2.0, 3.0, 4.0, 5.0], wobble, 5.0)
+    commands = drive(controller, t, y)
+    changes = np.count_nonzero(np.diff(commands[~np.isnan(commands)]) != 0)
+    assert changes <= 1
+
+
+def test_time_base_restart_and_fail_safe():
+    schedule = ClearanceSchedule([100.0, 120.0], [0.006, 0.004], impacts=[10, 10])
+    controller = ClearanceController(ControllerSettings(), schedule)
+    controller.start(0.006)
+    t, y, _ = baseplate([0.0], [120.0], 1.0)
+    drive(controller, t, y)
+    assert controller.omega_estimate() is not None
+    controller.observe(0.001, baseplate=0.0)  # a simulator reset: time goes back
+    assert controller.restarts == 1 and controller.omega_estimate() is None
+    before = controller.shaper.position
+    command = controller.fail_safe(0.1)
+    assert command == pytest.approx(before + 0.02 * 0.1)  # toward 20 mm at 20 mm/s
+    for _ in range(20):
+        command = controller.fail_safe(0.1)
+    assert command == pytest.approx(0.02)
+    assert controller.status()['activity'] == SAFE
+    controller.resume()
+    assert controller.status()['activity'] == RUNNING
+
+
+def test_extremum_seeking_mode_perturbs_by_the_amplitude():
+    controller = ClearanceController(ControllerSettings(mode='extremum_seeking'))
+    controller.start(0.006)
+    t = TICK * np.arange(1, 5001)
+    casing = 1e-3 * np.sin(100.0 * t)
+    commands = drive(controller, t, np.zeros(t.size), casing)
+    values = commands[~np.isnan(commands)]
+    assert values.max() - values.min() == pytest.approx(2 * 5e-4, rel=0.05)
+
+
+# --- the scenario runner (short) ------------------------------------------------------------
+def test_runner_closes_the_loop_with_one_tick_of_delay():
+    scenario = Scenario('short', (0.0,), (120.0,), (1.0, 2.0), 'short')
+    params = ModelParameters(excitation_frequency=120.0)
+    fixed = run_fixed(params, scenario, 0.004)
+    controlled = run_controlled(params, scenario, ControllerSettings(mode='fixed',
+                                                                     fixed_clearance=0.004),
+                                initial_clearance=0.004)
+    # Equal up to the integrator's tolerance (the tick-by-tick run takes other steps).
+    np.testing.assert_allclose(controlled.casing, fixed.casing, rtol=0, atol=1e-8)
+    moving = run_controlled(params, scenario, ControllerSettings(mode='fixed',
+                                                                 fixed_clearance=0.005),
+                            initial_clearance=0.004)
+    first = np.nonzero(moving.clearance != 0.004)[0][0]
+    # The first move is commanded at the control instant t = 10 ms (rate-limited: the update
+    # at 1 ms has dt = 0) and is in force one tick later.
+    assert moving.t[first] == pytest.approx(0.010 + TICK)
+    assert moving.clearance[-1] == pytest.approx(0.005)
