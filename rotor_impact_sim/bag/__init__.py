@@ -1,0 +1,21 @@
+"""rosbag2-compatible MCAP bags without ROS: writing, reading, repair, JointState arrays.
+
+The recorder and replay nodes use this package; analysis code can read bags with it on a
+machine without ROS:
+
+    from rotor_impact_sim.bag import read_joint_states
+    casing = read_joint_states('my_bag')['/casing/state'].joint('casing')
+
+See docs/recorder.md for the bag layout and the commands.
+"""
+
+from rotor_impact_sim.bag.bag_writer import BagPathError, BagWriter, validate_output_directory
+from rotor_impact_sim.bag.joint_states import (JointSeries, JointStateSeries,
+                                               read_joint_states)
+from rotor_impact_sim.bag.mcap_writer import BagWriteError
+from rotor_impact_sim.bag.qos import QosProfile
+from rotor_impact_sim.bag.reader import BagMessage, BagReader
+
+__all__ = ['BagMessage', 'BagPathError', 'BagReader', 'BagWriteError', 'BagWriter',
+           'JointSeries', 'JointStateSeries', 'QosProfile', 'read_joint_states',
+           'validate_output_directory']

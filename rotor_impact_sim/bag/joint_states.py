@@ -1,0 +1,179 @@
+"""Recorded sensor_msgs/JointState topics as numpy arrays, for the analysis tools (no ROS).
+
+    from rotor_impact_sim.bag import read_joint_states
+    states = read_joint_states('run_2026_01_01')           # {topic: JointStateSeries}
+    casing = states['/casing/state'].joint('casing')       # JointSeries
+    casing.t, casing.position, casing.velocity, casing.effort   # 1-D float64 arrays
+
+t is the header stamp in seconds (for the simulator: simulated time); log_time the receive time
+in ns. A field a message leaves empty (JointState allows that) is NaN in its row. Messages are
+decoded straight from their CDR bytes (plain CDR, XCDR1, as ROS 2 middlewares write it, in
+either byte order).
+"""
+
+from dataclasses import dataclass
+import struct
+
+import numpy as np
+
+from rotor_impact_sim.bag.reader import BagReader
+
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+
+# Encapsulation identifiers (first two bytes) of plain CDR -> little endian? XCDR2 lays out
+# strings and sequences differently and is refused rather than misread.
+_ENCAPSULATIONS = {0x0000: False, 0x0001: True}
+
+
+class CdrError(ValueError):
+    """Bytes that are not a CDR-encoded message of the expected type."""
+
+
+_U32 = {True: struct.Struct('<I'), False: struct.Struct('>I')}
+_DOUBLES = {True: '<%dd', False: '>%dd'}
+
+
+def decode_joint_state(data):
+    """(stamp_ns, frame_id, names, position, velocity, effort) of a serialized JointState.
+
+    position, velocity and effort are tuples of floats (empty for an empty field). Raises
+    CdrError for bytes that are not a plain-CDR JointState.
+    """
+    size = len(data)
+    if size < 4:
+        raise CdrError('message shorter than its encapsulation header')
+    little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
+    if little is None:
+        raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
+    u32 = _U32[little].unpack_from
+    try:
+        sec, nanosec = struct.unpack_from('<iI' if little else '>iI', data, 4)
+        position = 12  # offsets below are absolute; CDR alignment counts from byte 4
+        length = u32(data, position)[0]
+        if length == 0 or position + 4 + length > size:
+            raise CdrError('bad frame_id length')
+        frame_id = bytes(data[position + 4:position + 3 + length]).decode('utf-8', 'replace')
+        position += 4 + length
+        position += -(position - 4) % 4
+        count = u32(data, position)[0]
+        position += 4
+        if count > size:
+            raise CdrError('bad name count')
+        names = []
+        for _ in range(count):
+            position += -(position - 4) % 4
+            length = u32(data, position)[0]
+            if length == 0 or position + 4 + length > size:
+                raise CdrError('bad name length')
+            text = bytes(data[position + 4:position + 3 + length])
+            names.append(text.decode('utf-8', 'replace'))
+            position += 4 + length
+        fields = []
+        for _ in range(3):
+            position += -(position - 4) % 4
+            count = u32(data, position)[0]
+            position += 4
+            if count:
+                position += -(position - 4) % 8
+                if position + 8 * count > size:
+                    raise CdrError('sequence runs past the message')
+                fields.append(struct.unpack_from(_DOUBLES[little] % count, data, position))
+                position += 8 * count
+            else:
+                fields.append(())
+    except struct.error as error:
+        raise CdrError(f'message ends early ({error})') from None
+    return (sec * 1_000_000_000 + nanosec, frame_id, tuple(names), fields[0], fields[1],
+            fields[2])
+
+
+@dataclass
+class JointSeries:
+    """One joint over time; arrays of equal length."""
+
+    topic: str
+    name: str
+    t: np.ndarray  # header stamp [s]
+    log_time: np.ndarray  # receive time [ns since the epoch], int64
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+@dataclass
+class JointStateSeries:
+    """A JointState topic over time: rows = messages, columns = joints (joint_names)."""
+
+    topic: str
+    joint_names: tuple
+    t: np.ndarray  # header stamp [s]
+    log_time: np.ndarray  # receive time [ns], int64
+    position: np.ndarray  # shape (messages, joints), NaN where a message has no value
+    velocity: np.ndarray
+    effort: np.ndarray
+    undecodable: int = 0  # messages skipped because their bytes were not a JointState
+
+    def joint(self, name):
+        """Return one joint's series (KeyError naming the joints if it is not there)."""
+        try:
+            column = self.joint_names.index(name)
+        except ValueError:
+            raise KeyError(f'{self.topic} has no joint {name!r}; joints: '
+                           f'{", ".join(self.joint_names)}') from None
+        return JointSeries(self.topic, name, self.t, self.log_time, self.position[:, column],
+                           self.velocity[:, column], self.effort[:, column])
+
+
+def read_joint_states(path, topics=None):
+    """{topic: JointStateSeries} of the sensor_msgs/JointState topics in a bag.
+
+    path: a bag directory or a single .mcap file (finalised or not). topics: names to read
+    (default: every JointState topic). Raises ValueError for a topic that is not a JointState.
+    """
+    with BagReader(path) as bag:
+        joint_topics = [name for name, info in bag.topics.items()
+                        if info.type_name == JOINT_STATE_TYPE]
+        if topics is not None:
+            for name in topics:
+                if name not in bag.topics:
+                    raise ValueError(f'{path}: no topic {name!r}')
+                if bag.topics[name].type_name != JOINT_STATE_TYPE:
+                    raise ValueError(f'{name} is a {bag.topics[name].type_name}, not a JointState')
+            joint_topics = list(topics)
+        rows = {name: [] for name in joint_topics}
+        undecodable = dict.fromkeys(joint_topics, 0)
+        for message in bag.messages(joint_topics):
+            try:
+                rows[message.topic].append((message.log_time, decode_joint_state(message.data)))
+            except CdrError:
+                undecodable[message.topic] += 1
+    return {name: _series(name, rows[name], undecodable[name]) for name in joint_topics}
+
+
+def _series(topic, rows, undecodable):
+    columns = {}
+    for _, (_, _, names, *_) in rows:
+        for name in names:
+            columns.setdefault(name, len(columns))
+    shape = (len(rows), len(columns))
+    stamps = np.fromiter((stamp for _, (stamp, *_) in rows), dtype=np.int64, count=len(rows))
+    log_times = np.fromiter((t for t, _ in rows), dtype=np.int64, count=len(rows))
+    all_names = tuple(columns)
+    width = len(all_names)
+    if all(names == all_names and len(p) == len(v) == len(e) == width
+           for _, (_, _, names, p, v, e) in rows):
+        # Every message has every joint and every field (the simulator's case): one array
+        # per field straight from the decoded tuples.
+        fields = [np.array([row[1][3 + k] for row in rows], dtype=np.float64).reshape(shape)
+                  for k in range(3)]
+    else:
+        fields = [np.full(shape, np.nan) for _ in range(3)]
+        for row, (_, (_, _, names, *values)) in enumerate(rows):
+            indices = [columns[name] for name in names]
+            for array, value in zip(fields, values):
+                count = min(len(value), len(indices))
+                if count:
+                    array[row, indices[:count]] = value[:count]
+    return JointStateSeries(topic=topic, joint_names=all_names, t=stamps * 1e-9,
+                            log_time=log_times, position=fields[0], velocity=fields[1],
+                            effort=fields[2], undecodable=undecodable)

@@ -1,0 +1,128 @@
+"""Complete message definitions for MCAP schemas, built exactly as rosbag2 builds them.
+
+rosbag2 (rosbag2_cpp LocalMessageDefinitionSource) stores for a type `pkg/msg/Type` the text of
+its .msg file, then for each dependency, depth first in sorted order and each only once: a
+newline, a line of 80 '=', a line `MSG: <dependency as written in the field, e.g.
+std_msgs/Header>` and that dependency's text. Dependencies are found with rosbag2's regular
+expression on field types, so this module finds the same ones (including its quirks). A type
+without a .msg file falls back to its .idl file (encoding `ros2idl`, every definition preceded by
+the delimiter and `IDL: pkg/msg/Type`); a type name that is not understood gives encoding
+`unknown` and an empty text, as in rosbag2.
+
+The .msg files are found through the ament index (share/<pkg>/msg under the prefixes in
+AMENT_PREFIX_PATH), so no ROS Python package is needed.
+"""
+
+import functools
+import os
+from pathlib import Path
+import re
+
+DELIMITER = '=' * 80 + '\n'
+
+_TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/|srv/)?([a-zA-Z0-9_]+)$')
+# rosbag2's MSG_FIELD_TYPE_REGEX and IDL_FIELD_TYPE_REGEX, unchanged.
+_MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_IDL_INCLUDE = re.compile(r'(?:^|\n)#include\s+(?:"|<)([a-zA-Z0-9_/]+)\.idl(?:"|>)')
+PRIMITIVE_TYPES = frozenset((
+    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
+    'uint32', 'int64', 'uint64', 'string'))
+MAX_DEPTH = 50  # rosbag2's ROSBAG2_CPP_LOCAL_MESSAGE_DEFINITION_SOURCE_MAX_RECURSION_DEPTH
+
+
+class DefinitionNotFound(LookupError):
+    """No .msg/.idl file for a type under any prefix of the ament index."""
+
+
+def ament_prefixes():
+    """Return the install prefixes in AMENT_PREFIX_PATH, in order."""
+    return [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+
+
+def package_share_directory(package, prefixes=None):
+    """Return share/<package> of the first prefix whose ament index lists it, or None."""
+    for prefix in ament_prefixes() if prefixes is None else prefixes:
+        marker = Path(prefix, 'share', 'ament_index', 'resource_index', 'packages', package)
+        if marker.is_file():
+            return Path(prefix, 'share', package)
+    return None
+
+
+def msg_dependencies(text, package):
+    """Return the dependency type names of a .msg text as rosbag2 finds them, sorted."""
+    dependencies = set()
+    for match in _MSG_FIELD_TYPE.finditer(text):
+        field_type = match.group(1)
+        if field_type in PRIMITIVE_TYPES:
+            continue
+        dependencies.add(field_type if '/' in field_type else f'{package}/{field_type}')
+    return sorted(dependencies)
+
+
+def idl_dependencies(text):
+    return sorted({match.group(1) for match in _IDL_INCLUDE.finditer(text)})
+
+
+class DefinitionSource:
+    """Loads and caches definition files; see full_text()."""
+
+    def __init__(self, prefixes=None):
+        self._prefixes = prefixes
+        self._files = {}
+
+    def _load(self, type_name, extension):
+        key = (type_name, extension)
+        if key not in self._files:
+            match = _TYPE_NAME.match(type_name)
+            if not match:
+                raise ValueError(f'type name {type_name!r} not understood')
+            package, name = match.groups()
+            share = package_share_directory(package, self._prefixes)
+            path = None if share is None else share / 'msg' / f'{name}.{extension}'
+            if path is None or not path.is_file():
+                raise DefinitionNotFound(f'{type_name}: no {extension} file')
+            text = path.read_text(encoding='utf-8')
+            dependencies = (msg_dependencies(text, package) if extension == 'msg'
+                            else idl_dependencies(text))
+            self._files[key] = (text, dependencies)
+        return self._files[key]
+
+    def full_text(self, type_name):
+        """Return (encoding, text): the complete definition of a message type.
+
+        encoding is 'ros2msg', 'ros2idl' or 'unknown' (then text is ''), as in rosbag2.
+        Raises DefinitionNotFound if neither a .msg nor an .idl file can be found.
+        """
+        if '/srv/' in type_name or '/action/' in type_name:
+            return 'unknown', ''  # services and actions are not recorded as topics here
+        try:
+            return 'ros2msg', self._append('msg', type_name, set(), MAX_DEPTH, 'MSG')
+        except DefinitionNotFound:
+            seen = set()
+            text = self._append('idl', type_name, seen, MAX_DEPTH, 'IDL')
+            return 'ros2idl', f'{DELIMITER}IDL: {type_name}\n{text}'
+        except ValueError:
+            return 'unknown', ''
+
+    def _append(self, extension, type_name, seen, depth, label):
+        if depth <= 0:
+            raise DefinitionNotFound(f'reached the maximum depth resolving {type_name}')
+        text, dependencies = self._load(type_name, extension)
+        parts = [text]
+        for dependency in dependencies:
+            if dependency in seen:
+                continue
+            seen.add(dependency)
+            parts.append(f'\n{DELIMITER}{label}: {dependency}\n')
+            parts.append(self._append(extension, dependency, seen, depth - 1, label))
+        return ''.join(parts)
+
+
+@functools.lru_cache(maxsize=256)
+def _cached_full_text(type_name, prefixes):
+    return DefinitionSource(list(prefixes)).full_text(type_name)
+
+
+def full_text(type_name):
+    """Return (encoding, text) of a type's complete definition (via AMENT_PREFIX_PATH)."""
+    return _cached_full_text(type_name, tuple(ament_prefixes()))

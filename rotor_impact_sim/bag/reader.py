@@ -1,0 +1,390 @@
+"""Read rosbag2 MCAP bags without ROS: a bag directory, a single .mcap, finalised or not.
+
+BagReader gives the topics (type, offered QoS, type hash, message count) and the messages in
+receive-time (log time) order across all files, as raw CDR bytes. A finalised file is read
+through its summary (chunk indexes); a file without a valid summary (a killed recorder) is
+scanned record by record up to its last complete chunk, and what was cut off is reported in
+`problems`. Only chunks that hold wanted messages are decompressed, one at a time as the
+merge reaches them.
+"""
+
+from dataclasses import dataclass
+import heapq
+import mmap
+import os
+from pathlib import Path
+import re
+import struct
+import zlib
+
+from rotor_impact_sim.bag import mcap_records as rec
+from rotor_impact_sim.bag import metadata as bag_metadata
+from rotor_impact_sim.bag.qos import profiles_from_yaml
+
+_MESSAGE_FIELDS = struct.Struct('<HIQQ')
+
+
+@dataclass(frozen=True)
+class BagMessage:
+    topic: str
+    log_time: int  # ns since the epoch: when the recorder received it
+    publish_time: int  # ns: the publisher's source timestamp
+    sequence: int  # the publisher's sequence number (uint32, 0 if unknown)
+    data: bytes  # the serialized message (CDR with its 4-byte encapsulation header)
+
+
+@dataclass
+class _ChunkRef:
+    content_start: int
+    content_end: int
+    message_start_time: int
+    message_end_time: int
+    index: rec.ChunkIndex = None  # as in the summary, or rebuilt by a scan
+
+
+class McapFile:
+    """The index of one MCAP file: schemas, channels, chunks, statistics, problems."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        self.schemas = {}
+        self.channels = {}
+        self.chunks = []
+        self.statistics = rec.Statistics()
+        self.metadata = {}  # name -> mapping, of the metadata records
+        self.finalised = False
+        self.problems = []  # what made a scan stop early, if anything
+        self.end_of_valid_data = 0  # byte offset after the last complete record kept
+        # How a scan ended: None (data end or end of file), 'truncated' (the last record runs
+        # past the end of the file: a write cut short) or 'damaged' (a complete record whose
+        # content is not valid); stop_offset is where that record starts.
+        self.stop_kind = None
+        self.stop_offset = None
+        self.metadata_records = []  # [MetadataIndex] of the metadata records (scan only)
+        self.data = _map(self.path)  # the file's bytes (read-only memory map)
+        if self.data[:len(rec.MAGIC)] != rec.MAGIC:
+            raise ValueError(f'{self.path}: not an MCAP file (no magic)')
+        try:
+            self._read_summary()
+            self.finalised = True
+        except rec.McapFormatError:
+            self.schemas, self.channels, self.chunks = {}, {}, []
+            self.statistics = rec.Statistics()
+            self._scan()
+
+    def close(self):
+        if isinstance(self.data, mmap.mmap):
+            self.data.close()
+
+    # --- finalised files ----------------------------------------------------------------
+    def _read_summary(self):
+        data = self.data
+        if len(data) < len(rec.MAGIC) * 2 + rec.FOOTER_LENGTH:
+            raise rec.McapFormatError('too short for a footer')
+        footer_start = len(data) - rec.FOOTER_LENGTH
+        summary_start, _, summary_crc = rec.parse_footer(data[footer_start:])
+        if not len(rec.MAGIC) < summary_start <= footer_start:
+            raise rec.McapFormatError('no summary section')
+        if summary_crc:
+            crc = zlib.crc32(data[summary_start:footer_start + rec.RECORD_PREFIX.size + 16])
+            if crc != summary_crc:
+                raise rec.McapFormatError('summary CRC mismatch')
+        have_statistics = False
+        for opcode, start, end in rec.iter_records(data, summary_start, footer_start):
+            content = data[start:end]
+            if opcode == rec.OP_SCHEMA:
+                schema = rec.parse_schema(content)
+                self.schemas[schema.schema_id] = schema
+            elif opcode == rec.OP_CHANNEL:
+                channel = rec.parse_channel(content)
+                self.channels[channel.channel_id] = channel
+            elif opcode == rec.OP_CHUNK_INDEX:
+                index = rec.parse_chunk_index(content)
+                content_start = index.chunk_start_offset + rec.RECORD_PREFIX.size
+                self.chunks.append(_ChunkRef(
+                    content_start, index.chunk_start_offset + index.chunk_length,
+                    index.message_start_time, index.message_end_time, index))
+            elif opcode == rec.OP_STATISTICS:
+                self.statistics = rec.parse_statistics(content)
+                have_statistics = True
+            elif opcode == rec.OP_METADATA_INDEX:
+                offset, length = struct.unpack_from('<QQ', content)
+                self._read_metadata_record(offset, length)
+        if not have_statistics:
+            raise rec.McapFormatError('summary has no statistics')
+        for chunk in self.chunks:
+            if chunk.content_end > summary_start or data[chunk.content_start - 9] != rec.OP_CHUNK:
+                raise rec.McapFormatError('chunk index points outside the data section')
+        self.end_of_valid_data = len(data)
+
+    def _read_metadata_record(self, offset, length):
+        data = self.data
+        opcode, size = rec.RECORD_PREFIX.unpack_from(data, offset)
+        if opcode != rec.OP_METADATA or rec.RECORD_PREFIX.size + size != length:
+            raise rec.McapFormatError('metadata index does not point at a metadata record')
+        start = offset + rec.RECORD_PREFIX.size
+        name, mapping = rec.parse_metadata(data[start:start + size])
+        self.metadata[name] = mapping
+
+    # --- files without a (valid) summary ------------------------------------------------
+    def _scan(self):
+        """Index the data section record by record; stop at the first incomplete record."""
+        data = self.data
+        position = len(rec.MAGIC)
+        counts = self.statistics.channel_message_counts
+        first_record = True
+        last_chunk = None  # the ChunkIndex whose message indexes follow
+        try:
+            for opcode, start, end in rec.iter_records(data, position):
+                record_start = start - rec.RECORD_PREFIX.size
+                if first_record and opcode != rec.OP_HEADER:
+                    raise rec.McapFormatError('the first record is not a header')
+                first_record = False
+                if opcode == rec.OP_CHUNK:
+                    header, records = rec.chunk_records(data[start:end])
+                    self._scan_chunk_records(records, counts)
+                    last_chunk = rec.ChunkIndex(
+                        header.message_start_time, header.message_end_time, record_start,
+                        end - record_start, {}, 0, header.compression, header.records_size,
+                        header.uncompressed_size)
+                    self.chunks.append(_ChunkRef(start, end, header.message_start_time,
+                                                 header.message_end_time, last_chunk))
+                    self.statistics.chunk_count += 1
+                elif opcode == rec.OP_MESSAGE_INDEX:
+                    channel_id = rec.Cursor(data[start:end]).u16()
+                    if last_chunk is None:
+                        raise rec.McapFormatError('message index before any chunk')
+                    last_chunk.message_index_offsets[channel_id] = record_start
+                    last_chunk.message_index_length = end - (last_chunk.chunk_start_offset
+                                                             + last_chunk.chunk_length)
+                elif opcode in (rec.OP_SCHEMA, rec.OP_CHANNEL):
+                    self._scan_record(opcode, data, start, end, counts, chunk=False)
+                elif opcode == rec.OP_METADATA:
+                    name, mapping = rec.parse_metadata(data[start:end])
+                    self.metadata[name] = mapping
+                    self.metadata_records.append(
+                        rec.MetadataIndex(record_start, end - record_start, name))
+                elif opcode == rec.OP_DATA_END:
+                    position = end
+                    break
+                elif opcode not in (rec.OP_HEADER, rec.OP_ATTACHMENT):
+                    # Messages outside chunks, summary records or unknown opcodes (a tail of
+                    # zeros after a crash reads as opcode 0) are not what a recorder writes.
+                    raise rec.McapFormatError(f'unexpected record 0x{opcode:02x}')
+                if opcode != rec.OP_MESSAGE_INDEX:
+                    last_chunk = last_chunk if opcode == rec.OP_CHUNK else None
+                position = end
+            else:
+                position = len(data)
+        except rec.McapFormatError as error:
+            self.stop_offset = position
+            self.stop_kind = 'truncated' if _runs_past_end(data, position) else 'damaged'
+            self.problems.append(f'{self.path.name}: data after byte {position} is '
+                                 f'{"incomplete" if self.stop_kind == "truncated" else "damaged"}'
+                                 f' ({error}); read up to there')
+        self.end_of_valid_data = position
+        stats = self.statistics
+        stats.message_count = sum(counts.values())
+        times = [(c.message_start_time, c.message_end_time) for c in self.chunks]
+        if times:
+            stats.message_start_time = min(t for t, _ in times)
+            stats.message_end_time = max(t for _, t in times)
+        stats.schema_count = len(self.schemas)
+        stats.channel_count = len(self.channels)
+        stats.metadata_count = len(self.metadata_records)
+
+    def _scan_chunk_records(self, records, counts):
+        for opcode, start, end in rec.iter_records(records):
+            self._scan_record(opcode, records, start, end, counts, chunk=True)
+
+    def _scan_record(self, opcode, data, start, end, counts, chunk):
+        if opcode == rec.OP_SCHEMA:
+            schema = rec.parse_schema(data[start:end])
+            self.schemas[schema.schema_id] = schema
+        elif opcode == rec.OP_CHANNEL:
+            channel = rec.parse_channel(data[start:end])
+            self.channels[channel.channel_id] = channel
+        elif opcode == rec.OP_MESSAGE and chunk:
+            channel_id = rec.parse_message_header(data, start)[0]
+            counts[channel_id] = counts.get(channel_id, 0) + 1
+
+    # --- messages -----------------------------------------------------------------------
+    def chunk_messages(self, chunk, channel_topics):
+        """Return [(log time, position, BagMessage)] of a chunk's wanted channels, sorted."""
+        _, records = rec.chunk_records(self.data[chunk.content_start:chunk.content_end])
+        messages = []
+        unpack = _MESSAGE_FIELDS.unpack_from
+        for opcode, start, end in rec.iter_records(records):
+            if opcode != rec.OP_MESSAGE:
+                continue
+            channel_id, sequence, log_time, publish_time = unpack(records, start)
+            topic = channel_topics.get(channel_id)
+            if topic is not None:
+                messages.append((log_time, start, BagMessage(
+                    topic, log_time, publish_time, sequence,
+                    records[start + rec.MESSAGE_FIXED:end])))
+        messages.sort(key=lambda item: item[:2])
+        return messages
+
+    def topic_of_channels(self):
+        """{channel id: topic name}."""
+        return {c.channel_id: c.topic for c in self.channels.values()}
+
+    def type_of_channel(self, channel):
+        schema = self.schemas.get(channel.schema_id)
+        return schema.name if schema is not None else ''
+
+
+def _runs_past_end(data, position):
+    """Tell whether the record at position runs past the end of the file (a cut write)."""
+    if len(data) - position < rec.RECORD_PREFIX.size:
+        return True
+    _, length = rec.RECORD_PREFIX.unpack_from(data, position)
+    return position + rec.RECORD_PREFIX.size + length > len(data)
+
+
+def _map(path):
+    with open(path, 'rb') as stream:
+        size = os.fstat(stream.fileno()).st_size
+        if size == 0:
+            return b''
+        return mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
+
+
+_FILE_NUMBER = re.compile(r'_(\d+)\.mcap$')
+
+
+def bag_files(directory):
+    """List the .mcap files of a bag directory in recording order (by their _<i> number)."""
+    files = [p for p in Path(directory).iterdir() if p.suffix == '.mcap' and p.is_file()]
+
+    def order(path):
+        match = _FILE_NUMBER.search(path.name)
+        return (int(match.group(1)) if match else -1, path.name)
+    return sorted(files, key=order)
+
+
+class BagReader:
+    """A bag (directory with metadata.yaml and .mcap files, or one .mcap file) to read."""
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise FileNotFoundError(f'{self.path}: no such bag directory or file')
+        self.info = None  # BagInfo from metadata.yaml, if the bag has one
+        if self.path.is_dir():
+            metadata_path = self.path / bag_metadata.METADATA_FILE
+            if metadata_path.is_file():
+                self.info = bag_metadata.read_metadata(self.path)
+                paths = [self.path / Path(f.path).name for f in self.info.files]
+                missing = [str(p) for p in paths if not p.is_file()]
+                if missing:
+                    raise ValueError(f'{self.path}: files in metadata.yaml are missing: '
+                                     f'{", ".join(missing)}')
+            else:
+                paths = bag_files(self.path)
+            if not paths:
+                raise ValueError(f'{self.path}: no .mcap files in this directory')
+        else:
+            paths = [self.path]
+        self.files = [McapFile(p) for p in paths]
+        self.topics = self._topics()
+
+    def close(self):
+        for mcap_file in self.files:
+            mcap_file.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exception):
+        self.close()
+
+    @property
+    def problems(self):
+        return [problem for f in self.files for problem in f.problems]
+
+    @property
+    def finalised(self):
+        """Tell whether every file has a valid summary (the recorder closed it)."""
+        return all(f.finalised for f in self.files)
+
+    @property
+    def message_count(self):
+        return sum(f.statistics.message_count for f in self.files)
+
+    def _topics(self):
+        """Map name -> TopicInfo, counts from the files (metadata.yaml for the rest)."""
+        known = {t.name: t for t in self.info.topics} if self.info else {}
+        topics = {}
+        for mcap_file in self.files:
+            counts = mcap_file.statistics.channel_message_counts
+            for channel in mcap_file.channels.values():
+                topic = topics.get(channel.topic)
+                if topic is None:
+                    recorded = known.get(channel.topic)
+                    if recorded is not None:
+                        qos, type_hash = (recorded.offered_qos_profiles,
+                                          recorded.type_description_hash)
+                    else:
+                        qos = channel_qos(channel)
+                        type_hash = channel.metadata.get('topic_type_hash', '')
+                    topic = topics[channel.topic] = bag_metadata.TopicInfo(
+                        name=channel.topic, type_name=mcap_file.type_of_channel(channel),
+                        offered_qos_profiles=qos, type_description_hash=type_hash,
+                        serialization_format=channel.message_encoding, message_count=0)
+                topic.message_count += counts.get(channel.channel_id, 0)
+        for name, recorded in known.items():  # topics that never got a message in any file
+            if name not in topics:
+                topics[name] = bag_metadata.TopicInfo(
+                    recorded.name, recorded.type_name, recorded.offered_qos_profiles,
+                    recorded.type_description_hash, recorded.serialization_format, 0)
+        return topics
+
+    @property
+    def start_time(self):
+        starts = [f.statistics.message_start_time for f in self.files
+                  if f.statistics.message_count]
+        return min(starts) if starts else None
+
+    @property
+    def end_time(self):
+        ends = [f.statistics.message_end_time for f in self.files if f.statistics.message_count]
+        return max(ends) if ends else None
+
+    def messages(self, topics=None):
+        """Iterate BagMessage in log-time order (ties: recording order); topics: names or None.
+
+        Chunks are merged lazily: each chunk is decompressed when the merge reaches its start
+        time, so memory holds only the chunks that overlap in time.
+        """
+        wanted = None if topics is None else set(topics)
+        sources = []
+        for file_number, mcap_file in enumerate(self.files):
+            channel_topics = {channel_id: topic
+                              for channel_id, topic in mcap_file.topic_of_channels().items()
+                              if wanted is None or topic in wanted}
+            if not channel_topics:
+                continue
+            for chunk_number, chunk in enumerate(mcap_file.chunks):
+                sources.append(_chunk_source(mcap_file, chunk, channel_topics, file_number,
+                                             chunk_number))
+        for *_, message in heapq.merge(*sources):
+            if message is not None:
+                yield message
+
+
+def _chunk_source(mcap_file, chunk, channel_topics, file_number, chunk_number):
+    # The first item (the chunk's start time, no message) lets heapq.merge order the chunks
+    # without decompressing any of them until its turn comes.
+    yield chunk.message_start_time, file_number, chunk_number, -1, None
+    for log_time, position, message in mcap_file.chunk_messages(chunk, channel_topics):
+        yield log_time, file_number, chunk_number, position, message
+
+
+def channel_qos(channel):
+    """Parse an MCAP channel's offered_qos_profiles metadata ([] if unreadable)."""
+    try:
+        return profiles_from_yaml(channel.metadata.get('offered_qos_profiles', ''))
+    except ValueError:
+        return []
