@@ -239,10 +239,14 @@ def _optimal(report, runner, base, settings, clearances, fig_dir, config_dir):
 def _bifurcations(report, runner, base, optimal, fig_dir):
     """Figs. 13, 14: stroboscopic Y - Y_t against omega at the optimal clearance."""
     settings = RunSettings(n_poincare=40)
-    omegas = optimal[0.0]['omega']
+    coarse = optimal[0.0]['omega']
+    omegas = _rng(coarse[0], coarse[-1], 0.5)
+    nearest = np.abs(omegas[:, None] - coarse[None, :]).argmin(axis=1)
     for b_t, fig in ((500.0, 13), (0.0, 14)):
+        # The optimal clearance of the nearest omega of the (2 rad/s) optimal-clearance grid.
+        clearance = optimal[b_t]['best_clearance'][nearest]
         result = studies.bifurcation(runner, base.replace(coupling_damping=b_t), omegas,
-                                     optimal[b_t]['best_clearance'], settings)
+                                     clearance, settings)
         path = figures.bifurcation_figure(result, fig_dir / f'fig{fig}_bifurcation_bt{b_t:g}.png',
                                           f'Fig. {fig}: m_t = 25 kg, b_t = {b_t:g} N s/m')
         report.figure(path, f'Fig. {fig}: (Y - Y_t)/c once per period over [7.5, 10] s at the '
