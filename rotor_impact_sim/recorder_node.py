@@ -1,0 +1,571 @@
+"""The `recorder` node: records topics into MCAP bags that rosbag2, Foxglove and rosbags open.
+
+    ros2 run rotor_impact_sim recorder --ros-args -p output:=runs/today
+    recorder --ros-args -p output:=runs/today -p "include:=['^/casing/']" -p compression:=lz4
+
+What it records: every topic in the graph by default (hidden topics only with include_hidden),
+or the names in `topics`, narrowed by the regular expressions in `include` (a topic must match
+one, re.search as in rosbag2's --regex) and `exclude` (it must match none). The graph is polled
+every discovery_period, so topics that appear later are recorded from then on. A topic needs a
+publisher to be recorded (its QoS decides the subscription's); a topic with several types is
+skipped with a warning.
+
+How: messages are taken as serialized CDR (raw subscriptions: no decoding), stamped with the
+middleware's receive time (MCAP log time) and the publisher's source time (publish time), and
+written by rotor_impact_sim.bag (ROS-free). Each topic's channel carries the QoS every publisher
+offered when recording started (offered_qos_profiles) and the type hash (topic_type_hash); the
+subscription asks for what all of them can serve (reliable / transient_local only if all offer
+it, as rosbag2 does) with a deep queue (queue_depth) so a busy moment does not drop data.
+
+The recording loop does not use the executor's per-message callbacks (about 100 us each in
+rclpy): it waits on the subscriptions in a wait set and drains each ready one with
+take_message, in batches (BATCH_PERIOD), which costs about 12 us a message. The node's own
+services are still served by an executor, spun between batches.
+
+Durability: the bag is flushed every flush_period (whole chunks handed to the OS), so SIGKILL
+loses at most about that much (default 0.5 s); `rotor-impact-bag-repair BAG` finalises such a
+bag. SIGINT and SIGTERM: the node stops subscribing, drains what the middleware has already
+received, finalises the bag (summary, metadata.yaml) and exits 0. Exit code 1: the recording
+failed (a full disk: the file is cut back to its last complete chunk and closed, metadata.yaml
+written, the error says so; a disk with less than min_free_space left is treated as full before
+it is). Exit code 2: invalid parameters or output path (nothing is created); an existing
+output is never overwritten or added to.
+"""
+
+from dataclasses import dataclass, field
+import errno
+import functools
+import importlib
+import math
+import re
+import signal
+import sys
+import time
+
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.exceptions import (InvalidParameterTypeException, ParameterUninitializedException)
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.expand_topic_name import expand_topic_name
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+
+from rotor_impact_sim.bag import message_definitions
+from rotor_impact_sim.bag.bag_writer import BagPathError, BagWriter
+from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
+from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
+
+NODE_NAME = 'recorder'
+DEFAULT_OUTPUT_PREFIX = 'rotor_impact_sim'
+
+EXIT_OK = 0
+EXIT_RECORDING_FAILED = 1
+EXIT_CONFIGURATION = 2
+
+BATCH_PERIOD = 0.005  # s between drains: lets messages queue so each wake-up takes a batch
+SERVICE_PERIOD = 0.1  # s between spins of the executor for the node's own services
+MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
+DRAIN_QUIET = 0.05  # s without a new message that ends the drain after a stop request
+DRAIN_LIMIT = 2.0  # s at most spent draining after a stop request
+DRAIN_BATCH = 5000  # messages taken from one subscription before the others get a turn
+UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
+
+# name -> (default, description); a default of [] declares a string array.
+PARAMETERS = {
+    'output': ('', 'bag directory to create; it must not exist (default: '
+               f'{DEFAULT_OUTPUT_PREFIX}_YYYY_MM_DD-HH_MM_SS in the working directory)'),
+    'topics': ([], "topics to record (default: all); relative names resolve in the node's "
+               'namespace'),
+    'include': ([], 'regular expressions: record only topics matching one of them'),
+    'exclude': ([], 'regular expressions: never record topics matching one of them'),
+    'include_hidden': (False, 'also record hidden topics (a name part starting with _)'),
+    'compression': ('zstd', 'MCAP chunk compression: none, zstd or lz4'),
+    'chunk_size': (DEFAULT_CHUNK_SIZE, '[bytes] uncompressed size at which a chunk is written'),
+    'max_bag_size': (0, '[bytes] start a new file when the current one reaches this; 0 = never'),
+    'max_bag_duration': (0.0, '[s] start a new file when the current one spans this much '
+                         'receive time; 0 = never'),
+    'flush_period': (0.5, '[s] how often buffered messages go to disk: at most this much is '
+                     'lost on SIGKILL'),
+    'discovery_period': (0.5, '[s] how often the graph is polled for new topics and publishers'),
+    'queue_depth': (1000, 'subscription queue depth (KEEP_LAST) per topic'),
+    'min_free_space': (16 * 1024 * 1024, '[bytes] stop (exit code 1, bag finalised) when the '
+                       'disk has less than this left'),
+    'duration': (0.0, '[s] of wall-clock time after which the recorder stops by itself; '
+                 '0 = until SIGINT/SIGTERM'),
+}
+
+
+class ConfigurationError(ValueError):
+    """Invalid parameters; the message says which and why."""
+
+
+@dataclass
+class Configuration:
+    output: str
+    topics: list
+    include: list  # compiled patterns
+    exclude: list
+    include_hidden: bool
+    compression: str
+    chunk_size: int
+    max_bag_size: int
+    max_bag_duration: float
+    flush_period: float
+    discovery_period: float
+    queue_depth: int
+    min_free_space: int
+    duration: float
+
+
+def default_output():
+    """Return the default bag directory: a time-stamped name in the working directory."""
+    return time.strftime(f'{DEFAULT_OUTPUT_PREFIX}_%Y_%m_%d-%H_%M_%S')
+
+
+def _compile(patterns, name):
+    compiled = []
+    for pattern in patterns:
+        try:
+            compiled.append(re.compile(pattern))
+        except re.error as error:
+            raise ConfigurationError(f'{name}: invalid regular expression {pattern!r}: '
+                                     f'{error}') from None
+    return compiled
+
+
+def check_configuration(values, node_name=NODE_NAME, namespace='/'):
+    """Validate raw parameter values into a Configuration (ConfigurationError: why not)."""
+    compression = str(values['compression']).strip().lower()
+    if compression not in ('none', 'zstd', 'lz4'):
+        raise ConfigurationError(f'compression must be none, zstd or lz4, got '
+                                 f'{values["compression"]!r}')
+    for name in ('flush_period', 'discovery_period'):
+        value = values[name]
+        if not (math.isfinite(value) and 0.0 < value <= 60.0):
+            raise ConfigurationError(f'{name} must be > 0 s and <= 60 s, got {value!r}')
+    for name in ('max_bag_duration', 'duration'):
+        if not (math.isfinite(values[name]) and values[name] >= 0.0):
+            raise ConfigurationError(f'{name} must be >= 0 s (0 = no limit), got '
+                                     f'{values[name]!r}')
+    for name, low in (('chunk_size', 1), ('max_bag_size', 0), ('queue_depth', 1),
+                      ('min_free_space', 0)):
+        if values[name] < low:
+            raise ConfigurationError(f'{name} must be >= {low}, got {values[name]!r}')
+    topics = []
+    for topic in values['topics']:
+        try:
+            topics.append(expand_topic_name(topic, node_name, namespace))
+        except (ValueError, RuntimeError) as error:
+            raise ConfigurationError(f'topics: invalid topic name {topic!r}: {error}') from None
+    return Configuration(
+        output=values['output'].strip() or default_output(), topics=topics,
+        include=_compile(values['include'], 'include'),
+        exclude=_compile(values['exclude'], 'exclude'),
+        include_hidden=bool(values['include_hidden']), compression=compression,
+        chunk_size=int(values['chunk_size']), max_bag_size=int(values['max_bag_size']),
+        max_bag_duration=float(values['max_bag_duration']),
+        flush_period=float(values['flush_period']),
+        discovery_period=float(values['discovery_period']),
+        queue_depth=int(values['queue_depth']), min_free_space=int(values['min_free_space']),
+        duration=float(values['duration']))
+
+
+def selected(config, name):
+    """Tell whether the configuration records the fully qualified topic name."""
+    if config.topics and name not in config.topics:
+        return False
+    if not config.topics and not config.include_hidden and topic_or_service_is_hidden(name):
+        return False
+    if config.include and not any(p.search(name) for p in config.include):
+        return False
+    return not any(p.search(name) for p in config.exclude)
+
+
+def import_message_type(type_name):
+    """Return the Python class of a message type 'pkg/msg/Type' (ImportError if missing)."""
+    parts = type_name.split('/')
+    if len(parts) != 3 or not all(parts):
+        raise ImportError(f'type name {type_name!r} is not pkg/msg/Type')
+    module = importlib.import_module(f'{parts[0]}.{parts[1]}')
+    try:
+        return getattr(module, parts[2])
+    except AttributeError:
+        raise ImportError(f'{parts[0]}.{parts[1]} has no type {parts[2]}') from None
+
+
+def qos_from_rclpy(profile):
+    """Convert an rclpy QoSProfile a publisher offers into rosbag2's stored form."""
+    return QosProfile(
+        history=profile.history.name.lower(), depth=int(profile.depth),
+        reliability=profile.reliability.name.lower(),
+        durability=profile.durability.name.lower(),
+        deadline=duration_from_nanoseconds(profile.deadline.nanoseconds),
+        lifespan=duration_from_nanoseconds(profile.lifespan.nanoseconds),
+        liveliness=profile.liveliness.name.lower(),
+        liveliness_lease_duration=duration_from_nanoseconds(
+            profile.liveliness_lease_duration.nanoseconds),
+        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
+
+
+@dataclass
+class RecordedTopic:
+    name: str
+    type_name: str
+    msg_type: type
+    channel_id: int
+    subscription: object
+    reliability: str
+    durability: str
+    publishers: set = field(default_factory=set)  # endpoint GIDs seen
+    messages: int = 0
+
+
+class StopRequest:
+    """Set by SIGINT / SIGTERM (installed before rclpy starts, so none is missed)."""
+
+    def __init__(self):
+        self.signal = None
+
+    def __call__(self, signum, frame):
+        if self.signal is not None:
+            print(f'[{NODE_NAME}] {signal.Signals(signum).name} again: still finalising the '
+                  'bag, please wait', file=sys.stderr, flush=True)
+        self.signal = signum
+
+    def install(self):
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self)
+
+
+class RecorderNode(Node):
+    """ROS side of the recorder: parameters, graph discovery, subscriptions; see the module."""
+
+    def __init__(self, **node_options):
+        super().__init__(NODE_NAME, **node_options)
+        self.config = check_configuration(self._declare_parameters(), self.get_name(),
+                                          self.get_namespace())
+        try:
+            self.bag = BagWriter(
+                self.config.output, compression=self.config.compression,
+                chunk_size=self.config.chunk_size, max_file_size=self.config.max_bag_size,
+                max_file_duration=int(round(self.config.max_bag_duration * 1e9)))
+        except (BagPathError, ValueError, OSError) as error:
+            raise ConfigurationError(f'output: {error}') from None
+        self.topics = {}  # name -> RecordedTopic
+        self._ignored = set()  # topics not selected, or not recordable (warned once)
+        self._warned = set()
+        self._wait_set = None
+        self._take_ready = self._take_with_wait_set if _wait_set_available() else None
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self)
+        self.failure = None
+        self.get_logger().info(
+            f'recording to {self.bag.directory} (compression {self.config.compression}, '
+            f'flush every {self.config.flush_period:g} s'
+            + (f', split at {self.config.max_bag_size} bytes' if self.config.max_bag_size
+               else '')
+            + (f', split every {self.config.max_bag_duration:g} s'
+               if self.config.max_bag_duration else '')
+            + f'); topics: {self._selection_text()}')
+
+    def _declare_parameters(self):
+        values = {}
+        for name, (default, description) in PARAMETERS.items():
+            descriptor = ParameterDescriptor(description=description)
+            try:
+                if default == []:
+                    self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
+                    try:
+                        values[name] = list(self.get_parameter(name).value)
+                    except ParameterUninitializedException:
+                        values[name] = []
+                else:
+                    self.declare_parameter(name, default, descriptor)
+                    values[name] = self.get_parameter(name).value
+            except InvalidParameterTypeException as error:
+                raise ConfigurationError(f'{name}: {error}') from None
+        return values
+
+    def _selection_text(self):
+        parts = [', '.join(self.config.topics) if self.config.topics else 'all']
+        if self.config.include:
+            parts.append('include ' + ' | '.join(p.pattern for p in self.config.include))
+        if self.config.exclude:
+            parts.append('exclude ' + ' | '.join(p.pattern for p in self.config.exclude))
+        return '; '.join(parts)
+
+    def _warn_once(self, key, text):
+        if key not in self._warned:
+            self._warned.add(key)
+            self.get_logger().warning(text)
+
+    # --- discovery ----------------------------------------------------------------------
+    def discover(self):
+        """Start recording selected topics that have publishers; check new publishers."""
+        for name, types in self.get_topic_names_and_types():
+            topic = self.topics.get(name)
+            if topic is not None:
+                self._check_publishers(topic)
+                continue
+            if name in self._ignored:
+                continue
+            if not selected(self.config, name):
+                self._ignored.add(name)
+                continue
+            if len(types) != 1:
+                self._warn_once(('types', name), f'not recording {name}: it has several types '
+                                f'({", ".join(types)})')
+                continue
+            publishers = self.get_publishers_info_by_topic(name)
+            if publishers:
+                self._start_topic(name, types[0], publishers)
+
+    def _start_topic(self, name, type_name, publishers):
+        try:
+            msg_type = import_message_type(type_name)
+        except ImportError as error:
+            self._ignored.add(name)
+            self.get_logger().warning(f'not recording {name}: cannot load its type '
+                                      f'{type_name} ({error})')
+            return
+        offered = [qos_from_rclpy(p.qos_profile) for p in publishers]
+        reliability, durability = subscription_policies(offered)
+        type_hash = getattr(publishers[0], 'topic_type_hash', '')
+        try:
+            definition = message_definitions.full_text(type_name)
+        except message_definitions.DefinitionNotFound as error:
+            definition = ('unknown', '')
+            self.get_logger().warning(f'{name}: no message definition for {type_name} '
+                                      f'({error}); recording it without one')
+        channel_id = self.bag.add_topic(name, type_name, offered, str(type_hash or ''),
+                                        definition)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=self.config.queue_depth,
+            reliability=(ReliabilityPolicy.RELIABLE if reliability == 'reliable'
+                         else ReliabilityPolicy.BEST_EFFORT),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if durability == 'transient_local'
+                        else DurabilityPolicy.VOLATILE))
+        topic = RecordedTopic(name, type_name, msg_type, channel_id, None, reliability,
+                              durability, {bytes(p.endpoint_gid) for p in publishers})
+        topic.subscription = self.create_subscription(
+            msg_type, name, functools.partial(self._record, topic), qos, raw=True)
+        self.topics[name] = topic
+        self._wait_set = None  # rebuilt with the new subscription
+        self.get_logger().info(f'recording {name} [{type_name}] from {len(publishers)} '
+                               f'publisher(s), subscribed {reliability}/{durability}')
+
+    def _check_publishers(self, topic):
+        for publisher in self.get_publishers_info_by_topic(topic.name):
+            gid = bytes(publisher.endpoint_gid)
+            if gid in topic.publishers:
+                continue
+            topic.publishers.add(gid)
+            offered = qos_from_rclpy(publisher.qos_profile)
+            problems = []
+            if topic.reliability == 'reliable' and offered.reliability != 'reliable':
+                problems.append(f'offers {offered.reliability}, the recorder subscribed '
+                                'reliable')
+            if topic.durability == 'transient_local' and offered.durability != 'transient_local':
+                problems.append(f'offers {offered.durability}, the recorder subscribed '
+                                'transient_local')
+            if problems:
+                self.get_logger().warning(
+                    f'{topic.name}: a new publisher ({publisher.node_namespace.rstrip("/")}/'
+                    f'{publisher.node_name}) {" and ".join(problems)}: its messages cannot be '
+                    'recorded by this subscription; restart the recorder to include it')
+
+    # --- taking messages ------------------------------------------------------------------
+    def _record(self, topic, data, info):
+        """Write one message (used by both the wait-set loop and the executor)."""
+        log_time = info['received_timestamp'] or time.time_ns()
+        sequence = info.get('publication_sequence_number') or 0
+        self.bag.write(topic.channel_id, log_time, info['source_timestamp'] or log_time, data,
+                       sequence & 0xFFFFFFFF if sequence < UNSUPPORTED_SEQUENCE else 0)
+        topic.messages += 1
+
+    def _drain(self, topic):
+        """Take every message waiting on one subscription (up to DRAIN_BATCH)."""
+        take = topic.subscription.handle.take_message
+        msg_type = topic.msg_type
+        write = self.bag.write
+        channel_id = topic.channel_id
+        taken = 0
+        while taken < DRAIN_BATCH:
+            result = take(msg_type, True)
+            if result is None:
+                break
+            data, info = result
+            log_time = info['received_timestamp'] or time.time_ns()
+            sequence = info.get('publication_sequence_number') or 0
+            write(channel_id, log_time, info['source_timestamp'] or log_time, data,
+                  sequence & 0xFFFFFFFF if sequence < UNSUPPORTED_SEQUENCE else 0)
+            taken += 1
+        topic.messages += taken
+        return taken
+
+    def _take_with_wait_set(self, timeout):
+        """Wait up to timeout [s] for messages and drain the ready subscriptions."""
+        topics = list(self.topics.values())
+        if not topics:
+            time.sleep(timeout)
+            return 0
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        if self._wait_set is None:
+            self._wait_set = _rclpy.WaitSet(len(topics), 0, 0, 0, 0, 0, self.context.handle)
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for topic in topics:
+            wait_set.add_subscription(topic.subscription.handle)
+        wait_set.wait(int(timeout * 1e9))
+        ready = wait_set.get_ready_entities('subscription')
+        taken = 0
+        for topic in topics:
+            if topic.subscription.handle.pointer in ready:
+                taken += self._drain(topic)
+        return taken
+
+    def _take_with_executor(self, timeout):
+        before = self.bag.message_count
+        self._executor.spin_once(timeout_sec=timeout)
+        return self.bag.message_count - before
+
+    def take(self, timeout):
+        """Take what has arrived (waiting up to timeout [s]); returns the number taken."""
+        if self._take_ready is not None:
+            return self._take_ready(timeout)
+        return self._take_with_executor(timeout)
+
+    def serve(self):
+        """Let the executor serve the node's own services (and maybe one message)."""
+        self._executor.spin_once(timeout_sec=0.0)
+
+    # --- the loop -----------------------------------------------------------------------
+    def run(self, stop):
+        """Record until stop.signal is set, duration passes or writing fails; exit code."""
+        config = self.config
+        started = time.monotonic()
+        deadline = started + config.duration if config.duration > 0 else math.inf
+        next_discovery = started
+        next_flush = started + config.flush_period
+        next_service = started
+        try:
+            while stop.signal is None:
+                now = time.monotonic()
+                if now >= deadline:
+                    self.get_logger().info(f'duration {config.duration:g} s reached')
+                    break
+                if now >= next_discovery:
+                    self.discover()
+                    next_discovery = now + config.discovery_period
+                if now >= next_flush:
+                    self.bag.flush()
+                    self._check_free_space()
+                    next_flush = max(next_flush + config.flush_period, now)
+                if now >= next_service:
+                    self.serve()
+                    next_service = now + SERVICE_PERIOD
+                round_start = time.monotonic()
+                wait = min(next_discovery, next_flush, next_service, deadline) - round_start
+                if self.take(min(MAX_WAIT, max(0.0, wait))):
+                    pause = BATCH_PERIOD - (time.monotonic() - round_start)
+                    if pause > 0:
+                        time.sleep(pause)
+            if stop.signal is not None:
+                self.get_logger().info(f'{signal.Signals(stop.signal).name}: finalising the bag')
+            self._drain_all()
+        except BagWriteError as error:
+            self.failure = error
+            self.get_logger().error(f'recording stopped: {error}')
+        return self._finish()
+
+    def _check_free_space(self):
+        free = self.bag.free_space()
+        if free < self.config.min_free_space:
+            raise BagWriteError(
+                errno.ENOSPC, f'disk nearly full: {free} bytes free on the file system of '
+                f'{self.bag.directory}, less than min_free_space = {self.config.min_free_space}')
+
+    def _drain_all(self):
+        """After a stop request: take what the middleware already received, then stop."""
+        deadline = time.monotonic() + DRAIN_LIMIT
+        quiet_since = time.monotonic()
+        while time.monotonic() < deadline:
+            if self.take(DRAIN_QUIET / 2):
+                quiet_since = time.monotonic()
+            elif time.monotonic() - quiet_since >= DRAIN_QUIET:
+                break
+        for topic in self.topics.values():
+            self.destroy_subscription(topic.subscription)
+
+    def _finish(self):
+        """Finalise the bag and report; returns the exit code."""
+        code = EXIT_OK if self.failure is None else EXIT_RECORDING_FAILED
+        try:
+            info = self.bag.close()
+        except BagWriteError as error:
+            info = self.bag.info()
+            if self.failure is None:
+                self.get_logger().error(f'finalising the bag failed: {error}')
+            code = EXIT_RECORDING_FAILED
+        lost = self.bag.lost_messages
+        finalised = all(_is_finalised(path) for path in self.bag.file_paths)
+        received = sum(t.messages for t in self.topics.values())
+        summary = (f'bag {self.bag.directory}: {info.message_count} messages on '
+                   f'{len(info.topics)} topics in {len(info.files)} file(s)')
+        if code == EXIT_OK:
+            self.get_logger().info(summary)
+        else:
+            self.get_logger().error(
+                f'{summary}; {received} received, {lost} lost in the failed write; '
+                + ('the files are finalised' if finalised else
+                   f'not finalised: run rotor-impact-bag-repair {self.bag.directory} once '
+                   'there is space'))
+        return code
+
+
+def _is_finalised(path):
+    from rotor_impact_sim.bag.reader import McapFile
+    try:
+        mcap_file = McapFile(path)
+    except (OSError, ValueError):
+        return False
+    try:
+        return mcap_file.finalised
+    finally:
+        mcap_file.close()
+
+
+def _wait_set_available():
+    """Tell whether this rclpy has the wait-set API its own wait_for_message uses."""
+    try:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+    except ImportError:
+        return False
+    return hasattr(_rclpy, 'WaitSet')
+
+
+def main(args=None):
+    """Run the recorder; returns the exit code (0 ok, 1 recording failed, 2 configuration)."""
+    stop = StopRequest()
+    stop.install()
+    rclpy.init(args=sys.argv if args is None else args,
+               signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        try:
+            node = RecorderNode()
+        except ConfigurationError as error:
+            print(f'[{NODE_NAME}] invalid configuration: {error}', file=sys.stderr, flush=True)
+            return EXIT_CONFIGURATION
+        return node.run(stop)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
