@@ -1,0 +1,182 @@
+"""The replay executable, as a separate process, heard by a subscriber node in this process.
+
+The bags are written here with rotor_impact_sim.bag from messages serialized by `rosbags` (an
+encoder independent of rclpy), with known receive times, so the replayed bytes and their
+spacing can be checked exactly.
+"""
+
+import signal
+import statistics
+import threading
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from rotor_impact_sim.bag import BagWriter, QosProfile
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from test_bag_support import run, start, stop, wait_for
+
+pytestmark = pytest.mark.ros
+
+REPLAY = 'rotor_impact_sim.replay_node'
+SPACING = 10_000_000  # ns between recorded messages of a topic
+COUNT = 60
+T0 = 1_750_000_000_000_000_000  # ns, receive time of the first recorded message
+
+
+def on_the_wire(data):
+    """CDR bytes as DDS delivers them: RTPS pads a serialized payload to 4 bytes."""
+    return data + bytes(-len(data) % 4)
+
+
+def cdr_messages():
+    """(JointState, String) CDR bytes lists from rosbags' serializer."""
+    from rosbags.typesys import get_typestore, Stores
+    store = get_typestore(Stores.ROS2_KILTED)
+    types = store.types
+    joints, texts = [], []
+    for k in range(COUNT):
+        message = types['sensor_msgs/msg/JointState'](
+            header=types['std_msgs/msg/Header'](
+                stamp=types['builtin_interfaces/msg/Time'](sec=k, nanosec=k * 1000),
+                frame_id='f' * (k % 3)),
+            name=['casing'], position=np.array([k * 0.5]), velocity=np.array([-k * 1.0]),
+            effort=np.array([], dtype=np.float64))
+        joints.append(bytes(store.serialize_cdr(message, 'sensor_msgs/msg/JointState')))
+        texts.append(bytes(store.serialize_cdr(types['std_msgs/msg/String'](data=f'text {k}'),
+                                               'std_msgs/msg/String')))
+    return joints, texts
+
+
+@pytest.fixture(scope='module')
+def recorded_bag(tmp_path_factory):
+    """Write a bag with /replay/joint and /replay/text, COUNT messages each, SPACING apart."""
+    directory = tmp_path_factory.mktemp('replay') / 'bag'
+    joints, texts = cdr_messages()
+    bag = BagWriter(directory)
+    joint = bag.add_topic('/replay/joint', 'sensor_msgs/msg/JointState', [QosProfile()])
+    text = bag.add_topic('/replay/text', 'std_msgs/msg/String',
+                         [QosProfile(reliability='best_effort')])
+    for k in range(COUNT):
+        bag.write(joint, T0 + k * SPACING, T0 + k * SPACING, joints[k])
+        bag.write(text, T0 + k * SPACING + SPACING // 2, T0, texts[k])
+    bag.close()
+    return directory, {'/replay/joint': joints, '/replay/text': texts}
+
+
+class Listener:
+    """Raw subscriptions to the replayed topics and /clock, spun in a thread."""
+
+    def __init__(self):
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node('replay_listener', context=self.context)
+        self.lock = threading.Lock()
+        self.messages = {'/replay/joint': [], '/replay/text': []}
+        self.clock = []
+        # The text topic was recorded from a best-effort publisher, so it is replayed so.
+        for topic, cls, reliability in (
+                ('/replay/joint', JointState, ReliabilityPolicy.RELIABLE),
+                ('/replay/text', String, ReliabilityPolicy.BEST_EFFORT)):
+            self.node.create_subscription(cls, topic, self._keeper(topic),
+                                          QoSProfile(depth=1000, reliability=reliability),
+                                          raw=True)
+        self.node.create_subscription(Clock, '/clock', self._on_clock, 100)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _keeper(self, topic):
+        def keep(data, info):
+            with self.lock:
+                self.messages[topic].append((data, info['source_timestamp']))
+        return keep
+
+    def _on_clock(self, message):
+        with self.lock:
+            self.clock.append(message.clock.sec * 10**9 + message.clock.nanosec)
+
+    def _spin(self):
+        while self.running:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def count(self, topic):
+        with self.lock:
+            return len(self.messages[topic])
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=5)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def listener():
+    node = Listener()
+    yield node
+    node.close()
+
+
+def test_replays_every_message_with_its_timing_rate_and_clock(recorded_bag, listener,
+                                                              tmp_path):
+    directory, sent = recorded_bag
+    process = start(REPLAY, [str(directory), '--rate', '2', '--clock', '50',
+                             '--wait-for-subscribers'], tmp_path / 'replay.log')
+    process.wait(timeout=60)
+    output = (tmp_path / 'replay.log').read_text()
+    assert process.returncode == 0, output
+    assert wait_for(lambda: listener.count('/replay/text') == COUNT, 5.0), output
+    with listener.lock:
+        received = {t: list(v) for t, v in listener.messages.items()}
+        clock = list(listener.clock)
+    for topic, items in sent.items():
+        # The recorded bytes, unchanged (but for the middleware's padding).
+        assert [data for data, _ in received[topic]] == [on_the_wire(d) for d in items], topic
+        # Spacing: the recorded 10 ms at rate 2, measured at the replay's publication times.
+        gaps = np.diff([stamp for _, stamp in received[topic]]) * 1e-9
+        assert 0.6 * 0.005 < statistics.median(gaps) < 1.5 * 0.005, (topic, gaps)
+    # /clock went through the bag's time span, never backwards.
+    assert len(clock) >= 5 and clock == sorted(clock)
+    end = T0 + (COUNT - 1) * SPACING + SPACING // 2
+    assert T0 <= clock[0] < T0 + 10 * SPACING and clock[-1] == end
+    assert 'replayed 120 messages' in output
+
+
+def test_loops_a_single_file_and_filters_topics(recorded_bag, listener, tmp_path):
+    directory, sent = recorded_bag
+    process = start(REPLAY, [str(directory / 'bag_0.mcap'), '--loop', '--rate', '5',
+                             '--topics', '/replay/joint', '--wait-for-subscribers'],
+                    tmp_path / 'replay.log')
+    try:
+        assert wait_for(lambda: listener.count('/replay/joint') >= 2 * COUNT + 5, 60.0), (
+            tmp_path / 'replay.log').read_text()
+        graph = dict(listener.node.get_topic_names_and_types())
+        publishers = listener.node.get_publishers_info_by_topic('/replay/text')
+    finally:
+        code = stop(process, signal.SIGINT)
+    assert code == 0
+    with listener.lock:
+        joints = [data for data, _ in listener.messages['/replay/joint']]
+        texts = list(listener.messages['/replay/text'])
+    expected = [on_the_wire(d) for d in sent['/replay/joint']]
+    assert joints[:COUNT] == expected and joints[COUNT:2 * COUNT] == expected
+    assert texts == [] and not [p for p in publishers if p.node_name == 'replay']
+    assert '/replay/joint' in graph
+
+
+def test_refuses_a_missing_bag_or_topic(recorded_bag, tmp_path):
+    directory, _ = recorded_bag
+    missing = run(REPLAY, [str(tmp_path / 'nothing')])
+    assert missing.returncode == 2 and 'cannot read' in missing.stderr
+    unknown = run(REPLAY, [str(directory), '--topics', '/not/there'])
+    assert unknown.returncode == 2 and 'not in the bag: /not/there' in unknown.stderr
+    bad_rate = run(REPLAY, [str(directory), '--rate', '0'])
+    assert bad_rate.returncode == 2 and '--rate' in bad_rate.stderr
