@@ -19,8 +19,9 @@ it, as rosbag2 does) with a deep queue (queue_depth) so a busy moment does not d
 
 The recording loop does not use the executor's per-message callbacks (about 100 us each in
 rclpy): it waits on the subscriptions in a wait set and drains each ready one with
-take_message, in batches (BATCH_PERIOD), which costs about 12 us a message. The node's own
-services are still served by an executor, spun between batches.
+take_message, in batches (BATCH_PERIOD), about 15 us a message all told, DDS threads
+included (rotor_impact_sim.bag.benchmark measures it). The node's own services are still
+served by an executor, spun between batches.
 
 Durability: the bag is flushed every flush_period (whole chunks handed to the OS), so SIGKILL
 loses at most about that much (default 0.5 s); `rotor-impact-bag-repair BAG` finalises such a
@@ -65,7 +66,7 @@ EXIT_OK = 0
 EXIT_RECORDING_FAILED = 1
 EXIT_CONFIGURATION = 2
 
-BATCH_PERIOD = 0.005  # s between drains: lets messages queue so each wake-up takes a batch
+BATCH_PERIOD = 0.010  # s between drains: lets messages queue so each wake-up takes a batch
 SERVICE_PERIOD = 0.1  # s between spins of the executor for the node's own services
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 DRAIN_QUIET = 0.05  # s without a new message that ends the drain after a stop request

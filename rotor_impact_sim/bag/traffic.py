@@ -185,6 +185,7 @@ def main(argv=None):
         log.write(_LOG_MAGIC + json.dumps({'topics': [[n, k] for n, k, _ in publishers]})
                   .encode() + b'\n')
     published = {name: 0 for name, _, _ in publishers}
+    print(json.dumps({'started': True, 'matched': matched()}), flush=True)
     start_wall = time.time_ns()
     start = time.perf_counter()
     period = 1.0 / options.rate if options.rate > 0 else 0.0
