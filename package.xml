@@ -22,6 +22,9 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- MCAP chunk compression of the recorder's bags (rotor_impact_sim.bag) -->
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <!-- launch/twin.launch.py and `ros2 launch` -->
@@ -47,6 +50,11 @@
   <test_depend>python3-pydocstyle</test_depend>
   <test_depend>python3-catkin-pkg</test_depend>
   <test_depend>python3-colcon-common-extensions</test_depend>
+  <!-- The bag tests read bags back with two readers independent of ours. These have no rosdep
+       keys: the names are the pip packages (setup.py extras_require['test']). -->
+  <test_depend>mcap</test_depend>
+  <test_depend>mcap-ros2-support</test_depend>
+  <test_depend>rosbags</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

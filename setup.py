@@ -19,7 +19,9 @@ setup(
     # rclpy and the message packages are deliberately not listed: on a ROS machine they come
     # from the ROS installation, on a pip-only machine from requirements-ros.txt (see README).
     install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.58', 'PyYAML>=6',
-                      'matplotlib>=3.6'],
+                      'matplotlib>=3.6',
+                      # MCAP chunk compression of the recorder's bags (rotor_impact_sim.bag).
+                      'zstandard>=0.19', 'lz4>=4.0'],
     extras_require={
         # Sending analysis runs to a cluster (analyze ... --scheduler ADDRESS).
         'dask': ['dask[distributed]>=2023.1'],
@@ -43,6 +45,10 @@ setup(
             'colcon-common-extensions>=0.3',
             'colcon-ros>=0.5',
             'dask[distributed]>=2023.1',
+            # The bag tests read every bag back with two readers independent of ours.
+            'mcap>=1.1',
+            'mcap-ros2-support>=0.5',
+            'rosbags>=0.10',
         ],
     },
     zip_safe=True,
@@ -57,6 +63,9 @@ setup(
             'rotor-impact-twin = rotor_impact_sim.twin:main',
             'rotor-impact-bench = rotor_impact_sim.benchmark:main',
             'analyze = rotor_impact_sim.analysis.cli:main',
+            'recorder = rotor_impact_sim.recorder_node:main',
+            'replay = rotor_impact_sim.replay_node:main',
+            'rotor-impact-bag-repair = rotor_impact_sim.bag.repair:main',
         ],
     },
 )
