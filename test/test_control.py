@@ -24,20 +24,32 @@ TICK = 1e-3  # s, the node's publish period
 A = 1e-3  # m
 
 
-def baseplate(times, omegas, t_end, tick=TICK, amplitude=A, rise=1.0, offset=0.0):
-    """(t, y_z) of equation (6) for a piecewise-linear omega profile, sampled every tick."""
+def baseplate(times, omegas, t_end, tick=TICK, amplitude=A, rise=1.0, offset=0.0,
+              rates=False):
+    """(t, y_z, omega) of equation (6) for a piecewise-linear omega, sampled every tick.
+
+    rates=True returns (t, (y_z, dy_z/dt), omega).
+    """
     profile = piecewise_linear_profile(times, omegas)
     t = tick * np.arange(1, int(round(t_end / tick)) + 1)
     theta = np.array([excitation_phase(v, *profile)[0] for v in t])
     omega = np.array([excitation_phase(v, *profile)[1] for v in t])
-    return t, amplitude * (1 - np.exp(-rise * t)) * np.sin(theta) + offset, omega
+    envelope = amplitude * (1 - np.exp(-rise * t))
+    y = envelope * np.sin(theta) + offset
+    if not rates:
+        return t, y, omega
+    rate = (amplitude * rise * np.exp(-rise * t) * np.sin(theta)
+            + envelope * omega * np.cos(theta))
+    return t, (y, rate), omega
 
 
 def estimates(t, y, estimator=None):
+    """Estimates at every sample of y, or of (y, dy/dt) if y is a pair."""
     estimator = estimator or FrequencyEstimator()
     out = np.full(t.shape, np.nan)
-    for i, (a, b) in enumerate(zip(t, y)):
-        estimator.update(a, b)
+    y, rate = y if isinstance(y, tuple) else (y, [None] * len(t))
+    for i, (a, b, c) in enumerate(zip(t, y, rate)):
+        estimator.update(a, b, c)
         value = estimator.estimate(a)
         if value is not None:
             out[i] = value
@@ -49,9 +61,9 @@ def estimates(t, y, estimator=None):
 def test_estimator_on_a_constant_omega(omega):
     t, y, _ = baseplate([0.0], [omega], 2.0)
     found = estimates(t, y)
-    half = math.pi / omega
-    assert np.all(np.isnan(found[t < 1.9 * half]))  # needs two half-periods
-    steady = found[t > 2.5 * 2 * half + 0.01]
+    period = 2 * math.pi / omega
+    assert np.all(np.isnan(found[t < 1.9 * period]))  # needs two agreeing periods
+    steady = found[t > 3.5 * period]
     assert np.all(np.abs(steady / omega - 1) < 2e-4)
 
 
@@ -85,13 +97,52 @@ def test_estimator_ignores_an_offset_and_noise_around_zero():
     noisy = y + generator.normal(0.0, 0.02 * A, y.shape)
     error = np.abs(estimates(t, noisy) / omega - 1)
     assert np.all(error[t > 1.0] < 0.01)
-    # Noise of 5 % of the amplitude: without hysteresis it adds crossings and the estimate is
-    # far off; with the default one it stays within 2 %.
+    # Noise of 5 % of the amplitude: with the default hysteresis the estimate is there all
+    # the time and within 2 %; without it the noise adds crossings, which the checks catch:
+    # the estimate is then missing half of the time, but still not wrong.
     noisy = y + generator.normal(0.0, 0.05 * A, y.shape)
-    error = np.abs(estimates(t, noisy, FrequencyEstimator(hysteresis=0.0)) / omega - 1)
-    assert np.nanmax(error[t > 1.0]) > 0.5
-    error = np.abs(estimates(t, noisy) / omega - 1)
-    assert np.all(error[t > 1.0] < 0.02)
+    late = t > 1.0
+    found = estimates(t, noisy)
+    assert np.all(np.abs(found[late] / omega[late] - 1) < 0.02)
+    found = estimates(t, noisy, FrequencyEstimator(hysteresis=0.0))
+    assert np.mean(np.isnan(found[late])) > 0.3
+    assert np.nanmax(np.abs(found[late] / omega[late] - 1)) < 0.02
+
+
+@pytest.mark.parametrize('with_rates, drops, valid_fraction', [
+    (False, 30, 0.95), (True, 30, 0.95), (False, 150, 0.4), (True, 150, 0.6)])
+def test_estimator_is_none_rather_than_wrong_when_samples_go_missing(with_rates, drops,
+                                                                     valid_fraction):
+    # 250 Hz states with gaps of 1-6 missing ticks now and then (30 gaps: about 7 % of the
+    # states, what a loaded machine was seen to drop; 150: a third): a crossing inside a gap
+    # must not be guessed, nor two half-periods taken for one. With the rates (the node has
+    # the baseplate velocity) crossings are located across longer gaps.
+    t, samples, omega = baseplate([0.0], [125.0], 6.0, tick=4e-3, rates=True)
+    generator = np.random.default_rng(3)
+    keep = np.ones(t.size, dtype=bool)
+    for start in generator.choice(t.size, drops, replace=False):
+        keep[start:start + generator.integers(1, 7)] = False
+    kept = (samples[0][keep], samples[1][keep]) if with_rates else samples[0][keep]
+    estimator = FrequencyEstimator()
+    found = estimates(t[keep], kept, estimator)
+    late = t[keep] > 0.5
+    valid = ~np.isnan(found) & late
+    assert np.all(np.abs(found[valid] / omega[keep][valid] - 1) < 0.01)
+    assert np.mean(valid[late]) > valid_fraction and estimator.bridged > 0
+    # The same without the checks shows what they prevent.
+    careless = FrequencyEstimator(max_phase_step=1e9, phase_tolerance=0.49, max_skip=1000)
+    found = estimates(t[keep], kept, careless)
+    assert np.nanmax(np.abs(found[late] / omega[keep][late] - 1)) > 0.02
+
+
+def test_crossings_from_rates_are_exact_to_a_fraction_of_the_tick():
+    # 190 rad/s sampled every 8 ms (1.5 rad per sample): linear interpolation is off, the
+    # cubic through values and rates is not.
+    t, samples, omega = baseplate([0.0], [190.0], 3.0, tick=8e-3, rise=50.0, rates=True)
+    cubic = estimates(t, samples)
+    linear = estimates(t, samples[0], FrequencyEstimator(max_phase_step=2.0))
+    assert np.nanmax(np.abs(cubic[t > 0.5] / 190.0 - 1)) < 5e-4
+    assert np.nanmax(np.abs(linear[t > 0.5] / 190.0 - 1)) > 2e-3
 
 
 def test_estimator_reports_none_when_the_signal_stops_and_restarts_cleanly():

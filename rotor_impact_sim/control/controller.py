@@ -334,13 +334,19 @@ class ClearanceController:
         self.shaper.reset(position)
 
     # --- samples -----------------------------------------------------------------------
-    def observe(self, t, baseplate=None, casing=None):
-        """Take the samples of one instant t [s]: baseplate y_z [m], casing Y [m] (or None)."""
-        if self.last_time is not None and t < self.last_time - 1e-9:
-            self._restart_time_base()
-        self.last_time = t
+    def observe(self, t, baseplate=None, casing=None, baseplate_rate=None):
+        """Take the samples of one instant t [s]: baseplate y_z [m], casing Y [m] (or None).
+
+        baseplate_rate, dy_z/dt [m/s] if known, locates zero crossings more exactly.
+
+        The two may come separately and slightly out of step (two topics); a baseplate sample
+        older than the last one means the time base restarted.
+        """
         if baseplate is not None:
-            self.estimator.update(t, baseplate)
+            if self.last_time is not None and t < self.last_time - 1e-9:
+                self._restart_time_base()
+            self.last_time = t
+            self.estimator.update(t, baseplate, baseplate_rate)
         if casing is not None:
             self.feedback.add(t, casing)
             self.seeker_window.add(t, casing)
@@ -425,5 +431,6 @@ class ClearanceController:
             'casing_p2p_m': math.nan if p2p is None else p2p,
             'es_center_m': self.seeker.center,
             'es_estimates': self.seeker.estimates,
+            'estimator_breaks': self.estimator.breaks,
             'time_base_restarts': self.restarts,
         }

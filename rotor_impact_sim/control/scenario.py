@@ -132,7 +132,8 @@ def run_controlled(params, scenario, settings, schedule=None, label=None, tick=T
             sim.set_clearances(pending, pending)
             in_force = pending
         y = float(trajectory.state[-1, 0])
-        controller.observe(t_k, baseplate=float(trajectory.baseplate[-1, 0]), casing=y)
+        controller.observe(t_k, baseplate=float(trajectory.baseplate[-1, 0]), casing=y,
+                           baseplate_rate=float(trajectory.baseplate[-1, 1]))
         command = controller.control(t_k)
         if command is not None:
             pending = command

@@ -11,81 +11,237 @@ import math
 class FrequencyEstimator:
     """Excitation frequency [rad/s] from the zero crossings of the baseplate displacement.
 
-    A zero crossing is located by linear interpolation between the two samples around it. It
-    counts only once the signal has gone on to beyond +/- hysteresis x its recent amplitude
-    (a Schmitt trigger: noise around zero cannot add crossings); the amplitude is the peak of
-    |value| decaying with envelope_time [s]. The estimate is pi x n / (time spanned by n
-    half-periods) over the last `half_periods` accepted crossings (n even, so that an offset
-    which makes alternate half-periods unequal cancels). It is None before two half-periods,
-    while the amplitude is below min_amplitude, and once no crossing has come for three times
-    the last half-period; then the crossings are forgotten, so that a fresh estimate
-    does not average across the gap. On exact signals a step in omega is fully seen after
-    half_periods / 2 + 1 periods.
+    A zero crossing is located between the two samples around it: by the cubic through both
+    values and rates when the rates are given (the baseplate's velocity is published with its
+    displacement; 0.01 rad of error across a gap of 2 rad of phase), else linearly (0.017 rad
+    of error at 1 rad). It counts only once the signal has gone on to beyond +/- hysteresis x
+    its recent amplitude (a Schmitt trigger: noise around zero cannot add crossings); the
+    amplitude is the peak of |value| decaying with envelope_time [s].
+
+    Each accepted crossing gets a half-period index k. The estimate is pi x (k_last - k_first)
+    / (t_last - t_first) over the last `half_periods` half-periods (an even count where it can
+    be, so that an offset which makes alternate half-periods unequal cancels).
+
+    Missing samples (a busy machine drops states) must neither fake a crossing nor lose the
+    count. A crossing between two samples further apart than max_phase_step [rad] of the
+    estimate (default 2 with rates, 1 without) is not located at all. The next crossing then
+    gets the index that the estimate predicts, with the parity its direction demands, if the
+    prediction is within phase_tolerance half-periods and at most max_skip half-periods ahead
+    (before the history is trusted, a sample pair more than 1.5 nominal sample periods apart
+    is not used for a crossing);
+    otherwise (crossings missed for too long, noise, a big step of omega) the history starts
+    afresh (a "break"). A history gives an estimate (is trusted) once it spans two periods with
+    every crossing within 5 % of a half-period of the line through the ends of the crossings
+    in its direction. The estimate is
+    also None while the amplitude is below min_amplitude and once no crossing has come for
+    three half-periods (then the history is forgotten).
+
+    On exact signals a step of omega by less than about 30 % is fully seen after
+    half_periods / 2 + 1 periods; a larger one breaks the history, and two periods later the
+    estimate is back.
     """
 
-    def __init__(self, half_periods=4, hysteresis=0.1, min_amplitude=1e-5, envelope_time=1.0):
+    def __init__(self, half_periods=4, hysteresis=0.1, min_amplitude=1e-5, envelope_time=1.0,
+                 max_phase_step=None, phase_tolerance=0.25, max_skip=8):
         if not (isinstance(half_periods, int) and half_periods >= 2 and half_periods % 2 == 0):
             raise ValueError(f'half_periods must be an even integer >= 2, got {half_periods!r}')
         if not 0.0 <= hysteresis < 1.0:
             raise ValueError(f'hysteresis must be in [0, 1), got {hysteresis!r}')
         if not (min_amplitude > 0.0 and envelope_time > 0.0):
             raise ValueError('min_amplitude and envelope_time must be > 0')
+        if not ((max_phase_step is None or max_phase_step > 0.0) and 0.0 < phase_tolerance < 0.5
+                and max_skip >= 1):
+            raise ValueError('need max_phase_step > 0, 0 < phase_tolerance < 0.5, max_skip >= 1')
         self.half_periods = half_periods
         self.hysteresis = hysteresis
         self.min_amplitude = min_amplitude
         self.envelope_time = envelope_time
+        self.max_phase_step = max_phase_step
+        self.phase_tolerance = phase_tolerance
+        self.max_skip = max_skip
         self.reset()
 
     def reset(self):
         """Forget everything (e.g. after the time base restarted)."""
-        self._crossings = deque(maxlen=self.half_periods + 1)
-        self._previous = None  # (t, value)
+        self._history = deque()  # (crossing time [s], half-period index, direction +1 / -1)
+        self._trusted = False
+        self._previous = None  # (t, value, rate or None)
         self._side = 0  # +1 / -1: the side of the last threshold passed; 0 = none yet
         self._candidate = {1: None, -1: None}  # latest zero crossing upward / downward [s]
+        self._nominal_dt = math.inf  # smallest sample spacing seen [s]
         self.envelope = 0.0
         self.last_time = None
+        self.breaks = 0  # histories started afresh
+        self.bridged = 0  # crossings placed across missed ones
 
-    def update(self, t, value):
-        """Take one sample; return True if it completed a crossing."""
+    def update(self, t, value, rate=None):
+        """Take one sample (value, and its rate of change if known); True if a crossing ended."""
         accepted = False
         if self._previous is not None:
-            t_previous, previous = self._previous
+            t_previous, previous, previous_rate = self._previous
             dt = t - t_previous
             if dt <= 0.0:
                 return False  # a repeated or older sample adds nothing
+            self._nominal_dt = min(self._nominal_dt, dt)
             self.envelope *= math.exp(-dt / self.envelope_time)
             if previous < 0.0 <= value or previous > 0.0 >= value:
                 direction = 1 if value > previous else -1
-                self._candidate[direction] = t_previous + dt * previous / (previous - value)
+                current = self._current()
+                with_rates = rate is not None and previous_rate is not None
+                largest = self.max_phase_step or (2.0 if with_rates else 1.0)
+                if (current * dt > largest if current is not None
+                        else dt > 1.5 * self._nominal_dt):
+                    self._candidate[direction] = None  # its time is unknown: skip it
+                elif with_rates:
+                    self._candidate[direction] = t_previous + dt * hermite_root(
+                        previous, previous_rate * dt, value, rate * dt)
+                else:
+                    self._candidate[direction] = (t_previous
+                                                  + dt * previous / (previous - value))
         self.envelope = max(self.envelope, abs(value))
         threshold = self.hysteresis * self.envelope
         for side in (1, -1):
             if side * value > threshold and self._side != side:
                 crossing = self._candidate[side]
                 if crossing is not None and self.envelope >= self.min_amplitude:
-                    self._crossings.append(crossing)
+                    self._accept(crossing, side)
                     accepted = True
                 self._candidate = {1: None, -1: None}
                 self._side = side
-        self._previous = (t, value)
+        self._previous = (t, value, rate)
         self.last_time = t
         return accepted
+
+    def _accept(self, crossing, direction):
+        history = self._history
+        if history:
+            t_last, k_last, direction_last = history[-1]
+            step = None
+            omega = self._provisional()
+            if history[-1][1] - history[0][1] < 2:
+                # No full period yet (a single half-period is biased by an offset): the next
+                # crossing in the other direction is the next half-period, by definition.
+                if direction != direction_last:
+                    step = 1
+            else:
+                # Predicted from the last crossing in the same direction where there is one:
+                # an offset shifts upward and downward crossings apart, not a whole period.
+                same = [(t, k) for t, k, d in history if d == direction]
+                t_ref, k_ref = same[-1] if same else (t_last, k_last)
+                ahead = (crossing - t_ref) * omega / math.pi
+                step = int(round(ahead))
+                if step % 2 != (0 if same else 1):
+                    step += 1 if ahead > step else -1  # the parity the direction demands
+                step -= k_last - k_ref
+                if not (1 <= step <= self.max_skip
+                        and abs(ahead - (step + k_last - k_ref)) <= self.phase_tolerance):
+                    step = None
+            if step is None:
+                self.breaks += 1
+                history.clear()
+                self._trusted = False
+            else:
+                self.bridged += step > 1
+                history.append((crossing, k_last + step, direction))
+                while history[-1][1] - history[0][1] > self.half_periods:
+                    history.popleft()
+        if not history:
+            history.append((crossing, 0, direction))
+        if not self._trusted:
+            self._trusted = self._straight()
+
+    def _straight(self):
+        """Tell whether the history is two periods long and regular.
+
+        Regular: each crossing lies within 5 % of a half-period on the line through the ends
+        of its direction's crossings, the two lines have the same slope to 5 %, and they are
+        less than 0.4 half-periods out of step (an offset of the signal moves the upward and
+        the downward crossings apart by 2 asin(offset / amplitude) / omega).
+        """
+        history = self._history
+        if history[-1][1] - history[0][1] < 4:
+            return False
+        lines = []
+        for direction in (1, -1):
+            own = [(t, k) for t, k, d in history if d == direction]
+            if len(own) < 2:
+                return False
+            (t_first, k_first), (t_last, k_last) = own[0], own[-1]
+            if t_last <= t_first:
+                return False
+            half = (t_last - t_first) / (k_last - k_first)
+            if any(abs(t - t_first - (k - k_first) * half) > 0.05 * half for t, k in own):
+                return False
+            lines.append((t_first, k_first, half))
+        (t_up, k_up, half_up), (t_down, k_down, half_down) = lines
+        if abs(half_up / half_down - 1.0) > 0.05:
+            return False
+        out_of_step = t_down - (t_up + (k_down - k_up) * half_up)
+        return abs(out_of_step) < 0.4 * half_up
+
+    def _current(self):
+        """Return the estimate of a trusted history (no staleness check), or None."""
+        return self._provisional() if self._trusted else None
+
+    def _provisional(self):
+        """Return the estimate from the history so far, trusted or not, or None."""
+        history = self._history
+        if len(history) < 2:
+            return None
+        t_last, k_last, _ = history[-1]
+        first = None
+        for t, k, _ in history:  # oldest first: the longest even span, else the longest
+            span = k_last - k
+            if span >= 2 and span % 2 == 0:
+                first = (t, k)
+                break
+        if first is None:
+            first = history[0][:2]
+        if k_last == first[1] or t_last <= first[0]:
+            return None
+        return math.pi * (k_last - first[1]) / (t_last - first[0])
 
     def estimate(self, t=None):
         """Return omega [rad/s] at time t (default: the last sample), or None (see class)."""
         if t is None:
             t = self.last_time
-        crossings = self._crossings
-        if len(crossings) < 3 or self.envelope < self.min_amplitude:
+        if not self._trusted or self.envelope < self.min_amplitude:
             return None
-        if t - crossings[-1] > 3.0 * (crossings[-1] - crossings[-2]):
-            self._crossings.clear()
+        omega = self._provisional()
+        if omega is None or t - self._history[-1][0] > 3.0 * math.pi / omega:
+            self._history.clear()
+            self._trusted = False
             return None
-        count = len(crossings) - 1
-        if count % 2:
-            count -= 1
-        span = crossings[-1] - crossings[-1 - count]
-        return math.pi * count / span if span > 0.0 else None
+        return omega
+
+
+def hermite_root(y0, slope0, y1, slope1, iterations=20):
+    """Return s in [0, 1] where the cubic Hermite through (0, y0), (1, y1) crosses zero.
+
+    slope0, slope1: the derivatives with respect to s (rate x interval). y0 and y1 must not
+    have the same sign. Newton steps from the linear guess, kept inside a shrinking bracket.
+    """
+    lo, hi = 0.0, 1.0
+    f_lo = y0
+    s = y0 / (y0 - y1) if y0 != y1 else 0.5
+    for _ in range(iterations):
+        s2 = s * s
+        s3 = s2 * s
+        f = ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * slope0
+             + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * slope1)
+        if f == 0.0:
+            return s
+        if (f < 0.0) == (f_lo < 0.0):
+            lo, f_lo = s, f
+        else:
+            hi = s
+        derivative = ((6 * s2 - 6 * s) * y0 + (3 * s2 - 4 * s + 1) * slope0
+                      + (-6 * s2 + 6 * s) * y1 + (3 * s2 - 2 * s) * slope1)
+        step = s - f / derivative if derivative != 0.0 else 0.5 * (lo + hi)
+        s = step if lo < step < hi else 0.5 * (lo + hi)
+        if hi - lo < 1e-12:
+            break
+    return s
 
 
 class SlidingPeakToPeak:
