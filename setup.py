@@ -60,6 +60,7 @@ setup(
     entry_points={
         'console_scripts': [
             'simulator = rotor_impact_sim.simulator_node:main',
+            'controller = rotor_impact_sim.controller_node:main',
             'rotor-impact-twin = rotor_impact_sim.twin:main',
             'rotor-impact-bench = rotor_impact_sim.benchmark:main',
             'analyze = rotor_impact_sim.analysis.cli:main',

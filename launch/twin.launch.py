@@ -1,11 +1,13 @@
-"""Launch the rotor impact-damper digital twin (today: the simulator node).
+"""Launch the rotor impact-damper digital twin: the simulator and the controller.
 
     ros2 launch rotor_impact_sim twin.launch.py
     ros2 launch rotor_impact_sim twin.launch.py params_file:=/path/to/params.yaml namespace:=rig1
+    ros2 launch rotor_impact_sim twin.launch.py controller_params_file:=/path/to/controller.yaml
 
-The parameters come from the package's config/params.yaml unless params_file says otherwise.
-The controller and recorder nodes will be added to the list below; on machines without
-ros2 launch, `rotor-impact-twin` starts the same set of nodes.
+The simulator's parameters come from the package's config/params.yaml and the controller's
+from config/controller.yaml unless params_file / controller_params_file say otherwise. The
+recorder node will be added to the list below; on machines without ros2 launch,
+`rotor-impact-twin` starts the same set of nodes.
 """
 
 import os
@@ -20,15 +22,22 @@ PACKAGE = 'rotor_impact_sim'
 
 
 def generate_launch_description():
-    """Start the simulator with config/params.yaml (or params_file), in a namespace if given."""
+    """Start the simulator and the controller with their parameter files, in a namespace."""
     default_params = os.path.join(get_package_share_directory(PACKAGE), 'config', 'params.yaml')
+    default_controller_params = os.path.join(get_package_share_directory(PACKAGE), 'config',
+                                             'controller.yaml')
     params_file = LaunchConfiguration('params_file')
+    controller_params_file = LaunchConfiguration('controller_params_file')
     namespace = LaunchConfiguration('namespace')
     return LaunchDescription([
         DeclareLaunchArgument('params_file', default_value=default_params,
                               description='ROS parameter file for the nodes of the twin'),
+        DeclareLaunchArgument('controller_params_file', default_value=default_controller_params,
+                              description='ROS parameter file for the controller'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace for all nodes of the twin'),
         Node(package=PACKAGE, executable='simulator', name='simulator', namespace=namespace,
              parameters=[params_file], output='screen', emulate_tty=True),
+        Node(package=PACKAGE, executable='controller', name='controller', namespace=namespace,
+             parameters=[controller_params_file], output='screen', emulate_tty=True),
     ])

@@ -1,8 +1,8 @@
 """`rotor-impact-twin`: start the whole digital twin with one command, without ros2 launch.
 
 For machines with only the pip-installed ROS 2 wheels (no ros2cli, no launch). It starts every
-node of the twin as a child process (see NODE_PROCESSES; today the simulator, later also the
-controller and the recorder), watches the simulator's topics itself and prints a one-line
+node of the twin as a child process (see NODE_PROCESSES; the simulator and the controller,
+later also the recorder), watches the simulator's topics itself and prints a one-line
 summary once a second (one line, wrapped here):
 
     t = 3.00 s | RTF 1.00 | casing p2p 0.910 mm (last 1 s) | impacts 30.0/s
@@ -59,6 +59,9 @@ class NodeProcess:
 # The nodes of the twin, in start order (stopped in reverse order).
 NODE_PROCESSES = (
     NodeProcess('simulator', 'rotor_impact_sim.simulator_node'),
+    # The controller runs with its built-in defaults (= config/controller.yaml); --params and
+    # --set are the simulator's.
+    NodeProcess('controller', 'rotor_impact_sim.controller_node', takes_parameters=False),
 )
 
 

@@ -113,8 +113,10 @@ def test_set_values_become_typed_ros_arguments():
 def test_command_lines_pass_the_params_file_and_overrides():
     options = parse_arguments(['--duration', '2.5', '--set', 'impact_mass=22',
                                '--real-time-factor', '0', '--namespace', 'rig'])
-    (node, argv), = node_commands(options)
-    assert node.name == 'simulator'
+    (node, argv), (controller, controller_argv) = node_commands(options)
+    assert node.name == 'simulator' and controller.name == 'controller'
+    assert controller_argv == [sys.executable, '-m', 'rotor_impact_sim.controller_node',
+                               '--ros-args', '-r', '__ns:=/rig']  # its defaults, no --set
     assert argv[:4] == [sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args']
     assert argv[argv.index('--params-file') + 1] == str(REPOSITORY / 'config' / 'params.yaml')
     assert '__ns:=/rig' in argv
@@ -128,8 +130,9 @@ def test_command_lines_pass_the_params_file_and_overrides():
 def test_twin_prints_a_live_summary_and_exits_0():
     started = time.monotonic()
     # 4 s of wall clock: room for a DDS discovery that takes a few seconds on a loaded machine.
+    # The twin's controller sets the clearance from its schedule: 1 mm at 140 rad/s.
     process = start_twin('--duration', '8', '--real-time-factor', '2',
-                         '--namespace', '/twin_summary', '--set', 'upper_clearance=0.005')
+                         '--namespace', '/twin_summary', '--set', 'excitation_frequency=140')
     code, lines = finish(process, TWIN_TIMEOUT)
     output = '\n'.join(lines)
     assert code == 0, output
@@ -140,7 +143,7 @@ def test_twin_prints_a_live_summary_and_exits_0():
     assert float(last.group(1)) == pytest.approx(8.0, abs=0.02)  # ran to --duration
     assert float(last.group(2)) == pytest.approx(2.0, rel=0.1)  # at --real-time-factor
     assert 0.0 < float(last.group(3)) < 20.0  # casing p2p [mm]
-    assert (last.group(5), last.group(6)) == ('5.00', '6.00')  # --set reached the node
+    assert (last.group(5), last.group(6)) == ('1.00', '1.00')  # --set reached the simulator
     assert 'simulator finished' in output
     assert time.monotonic() - started < TWIN_TIMEOUT
 

@@ -1,0 +1,32 @@
+# Defaults of the controller node (rotor_impact_sim/controller_node.py), SI units. The node's
+# built-in defaults are the same values (a test checks it). '/**' applies to the node under any
+# name or namespace; the launch file and rotor-impact-twin give the controller this file.
+/**:
+  ros__parameters:
+    mode: schedule                # schedule | extremum_seeking | fixed | inertia
+    schedule_file: ''             # '' = the shipped config/clearance_schedule.yaml
+    schedule_policy: cliff_aware  # or linear (README: controller)
+    fixed_clearance: 0.006        # [m] in mode fixed
+    inertia_clearance: 0.05       # [m] in mode inertia: the body never reaches a stop
+    safe_clearance: 0.02          # [m] commanded after watchdog.timeout without states
+    min_clearance: 0.001          # [m] actuator limits
+    max_clearance: 0.05           # [m] (keep <= the simulator's max_clearance)
+    max_rate: 0.02                # [m/s] largest rate of change of the clearance
+    deadband: 0.0002              # [m] hysteresis: smaller target changes are not taken up
+    control_period: 0.01          # [s] of simulated time between control updates
+    omega_hysteresis: 0.5         # [rad/s] schedule mode: omega used moves only this far off
+    feedback_window: 1.0          # [s] window of the casing p2p in diagnostics
+    command_repeat_period: 1.0    # [s] wall clock between repeats of an unchanged command
+    estimator:
+      half_periods: 4             # zero-crossing half-periods averaged (even)
+      hysteresis: 0.1             # fraction of the amplitude a crossing must pass
+      min_amplitude: 1.0e-5       # [m] no estimate below this baseplate amplitude
+    extremum_seeking:
+      initial_clearance: 0.006    # [m] center at start-up
+      amplitude: 0.0005           # [m] perturbation: center +/- this
+      half_period: 1.0            # [s] at each side of the perturbation
+      window: 0.5                 # [s] casing p2p window read at the end of each half
+      step: 0.001                 # [m] largest move of the center per half period
+    watchdog:
+      hold_after: 0.1             # [s] wall clock without states: holding
+      timeout: 1.0                # [s] wall clock without states: safe_clearance

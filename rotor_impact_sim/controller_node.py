@@ -1,0 +1,459 @@
+"""The `controller` node: active control of the impact damper's clearance on the twin.
+
+The node is thin: ROS parameters, topics, the watchdog timer and message conversion. All
+decisions are made by `rotor_impact_sim.control.ClearanceController` (modes, estimation,
+actuator model), the same object the offline scenarios (`analyze control`) drive. SI units
+throughout.
+
+Topics (relative names, so a namespace moves the whole twin)
+-----------------------------------------------------------
+- subscribes `baseplate/state` (sensor_msgs/JointState): the sensor a real machine would
+  have; its position and velocity (y_z, dy_z/dt) are the only input of the frequency
+  estimate (nothing is read from the simulator's parameters);
+- subscribes `casing/state` (JointState): its position (Y) is the feedback of extremum
+  seeking and the p2p the node reports;
+- subscribes `clearance/state` (std_msgs/Float64MultiArray, latched): where the actuator is
+  at start-up, so that the first command moves from there at the rate limit;
+- publishes `clearance/command` (Float64MultiArray [c_1, c_2], c_1 = c_2, m) when the command
+  changes, again every command_repeat_period [s] (so that a restarted simulator is set again)
+  and at once when states come back after the safe timeout. Each command that a state
+  produced names that state (ros_conversions.clearance_message), so that the simulator can
+  measure the latency;
+- publishes `controller/excitation_frequency` (std_msgs/Float64, rad/s): the estimate, at
+  every control update that has one;
+- publishes `diagnostics` (diagnostic_msgs/DiagnosticArray, status '<node name>: control'):
+  mode, activity, estimate, target, command, casing p2p, watchdog; once a second and at once
+  when the activity changes. Level OK while running, WARN while waiting, without estimate or
+  holding, ERROR in safe.
+
+Timing
+------
+The control core runs on the states' stamps (simulated time): a control update at every
+control_period of stamps, answering the baseplate state that completes it. The watchdog runs
+on the steady wall clock (WATCHDOG_PERIOD): when states stop arriving, simulated time stops
+with them. After watchdog.hold_after [s] of silence it reports holding (the last command
+stays); after watchdog.timeout [s] it moves the command toward safe_clearance at max_rate
+(wall clock) and repeats it; when states arrive again it measures afresh and resumes on its
+own. A paused simulator therefore also gets the safe clearance.
+
+Parameters
+----------
+Every setting of control.controller.SETTINGS (mode, clearances, limits, rate, deadband,
+estimator.*, extremum_seeking.*, watchdog.*), plus schedule_file (default '': the shipped
+config/clearance_schedule.yaml) and command_repeat_period. All are validated together; a
+refused change returns the reason and changes nothing; an accepted one applies from the next
+update, the command continuing from where it is (bumpless, rate-limited). A bad schedule file
+is refused at run time and is fatal at start-up (exit code 2), whatever the mode.
+
+Exit codes: 0 after Ctrl-C or SIGTERM; 2 for an invalid start-up configuration.
+"""
+
+import math
+import os
+import sys
+import time
+import traceback
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+
+from . import ros_conversions as conv
+from .control import (ClearanceController, ClearanceSchedule, ControllerSettings,
+                      ScheduleError, SETTINGS, Watchdog)
+from .control.controller import HOLDING, RUNNING, SAFE, WAITING
+from .core.config import share_file
+
+NODE_NAME = 'controller'
+BASEPLATE_TOPIC = 'baseplate/state'
+CASING_TOPIC = 'casing/state'
+CLEARANCE_STATE_TOPIC = 'clearance/state'
+CLEARANCE_COMMAND_TOPIC = 'clearance/command'
+ESTIMATE_TOPIC = 'controller/excitation_frequency'
+DIAGNOSTICS_TOPIC = 'diagnostics'
+DIAGNOSTICS_TASK = 'control'  # status name '<node name>: control'
+DEFAULT_SCHEDULE = os.path.join('config', 'clearance_schedule.yaml')
+
+WATCHDOG_PERIOD = 0.05  # s (steady clock) between watchdog checks
+DIAGNOSTICS_PERIOD = 1.0  # s (steady clock)
+POSITION_WAIT = 1.0  # s (wall) to wait for clearance/state before commanding without it
+COMMAND_RESOLUTION = 1e-9  # m; smaller changes of the command are not published
+STATE_QUEUE = 100  # states queued per topic while a callback runs
+WARNING_THROTTLE = 5.0  # s between repeated log lines about short gaps in the states
+
+# Node-only parameters: name -> (default, minimum, maximum, description).
+NODE_PARAMETERS = {
+    'schedule_file': ('', None, None,
+                      "clearance schedule YAML (from `analyze optimal`); '' = the shipped "
+                      'config/clearance_schedule.yaml'),
+    'command_repeat_period': (1.0, 0.01, 3600.0,
+                              '[s] (wall clock) between repeats of an unchanged command'),
+}
+
+LEVELS = {RUNNING: DiagnosticStatus.OK, WAITING: DiagnosticStatus.WARN,
+          'no_estimate': DiagnosticStatus.WARN, HOLDING: DiagnosticStatus.WARN,
+          SAFE: DiagnosticStatus.ERROR}
+
+
+def setting_descriptor(setting):
+    """Return the ParameterDescriptor of one controller setting."""
+    unit = f' [{setting.unit}]' if setting.unit else ''
+    descriptor = ParameterDescriptor(name=setting.name, description=setting.description + unit)
+    if setting.choices:
+        descriptor.type = ParameterType.PARAMETER_STRING
+        descriptor.additional_constraints = 'one of ' + ', '.join(setting.choices)
+    elif isinstance(setting.default, int):
+        descriptor.type = ParameterType.PARAMETER_INTEGER
+        descriptor.integer_range = [IntegerRange(from_value=int(setting.low),
+                                                 to_value=int(setting.high), step=0)]
+        descriptor.additional_constraints = 'even' if 'half_periods' in setting.name else ''
+    else:
+        descriptor.type = ParameterType.PARAMETER_DOUBLE
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=float(setting.low), to_value=float(setting.high), step=0.0)]
+        descriptor.additional_constraints = (
+            f'>= {setting.low:g}, <= {setting.high:g} {setting.unit}'.rstrip())
+    return descriptor
+
+
+def default_parameter_values():
+    """Built-in defaults of every parameter of the node (= config/controller.yaml)."""
+    values = ControllerSettings().as_parameters()
+    values.update({name: spec[0] for name, spec in NODE_PARAMETERS.items()})
+    return values
+
+
+def resolve_schedule_path(value):
+    """Return the schedule file to read for the parameter value ('' = the shipped one)."""
+    if value:
+        return os.path.expanduser(value)
+    return str(share_file(DEFAULT_SCHEDULE))
+
+
+def load_schedule(path_value, settings):
+    """Read the schedule file with the settings' policy; ScheduleError names the problem."""
+    try:
+        path = resolve_schedule_path(path_value)
+    except FileNotFoundError as error:
+        raise ScheduleError(f'the shipped schedule is missing: {error}') from None
+    return ClearanceSchedule.from_file(path, policy=settings.schedule_policy)
+
+
+def check_node_values(values):
+    """Raise ValueError naming the problem if a node-only parameter is bad."""
+    period = values['command_repeat_period']
+    low, high = NODE_PARAMETERS['command_repeat_period'][1:3]
+    if not (math.isfinite(period) and low <= period <= high):
+        raise ValueError(f'command_repeat_period must lie in [{low:g}, {high:g}] s, got '
+                         f'{period!r}')
+
+
+class ControllerNode(Node):
+    """ROS 2 front end of the ClearanceController; see the module docstring."""
+
+    def __init__(self, **node_options):
+        super().__init__(NODE_NAME, **node_options)
+        self._declare_parameters()
+        values = self._parameter_values()
+        settings = ControllerSettings.from_parameters(self._setting_values(values))
+        check_node_values(values)
+        try:
+            schedule = load_schedule(values['schedule_file'], settings)
+        except ScheduleError as error:
+            raise ValueError(f'schedule_file: {error}') from None
+        self._controller = ClearanceController(settings, schedule)
+        self._repeat_period = values['command_repeat_period']
+        self._pending = None  # (settings, schedule) validated, waiting for the post callback
+        self._watchdog = Watchdog(settings.watchdog_hold_after, settings.watchdog_timeout)
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._position_known = False
+        self._first_state_wall = None
+        self._last_published = None
+        self._last_publish_wall = None
+        self._last_watchdog_wall = None
+        self._reported_activity = None
+        self._commands_published = 0
+        self._time_base_restarts = 0
+
+        state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STATE_QUEUE,
+                               reliability=ReliabilityPolicy.RELIABLE,
+                               durability=DurabilityPolicy.VOLATILE)
+        command_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                                 reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.VOLATILE)
+        latched_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                 reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._command_publisher = self.create_publisher(
+            Float64MultiArray, CLEARANCE_COMMAND_TOPIC, command_qos)
+        self._estimate_publisher = self.create_publisher(Float64, ESTIMATE_TOPIC, command_qos)
+        self._diagnostics_publisher = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, command_qos)
+        self.create_subscription(JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos)
+        self.create_subscription(JointState, CASING_TOPIC, self._on_casing, state_qos)
+        self.create_subscription(Float64MultiArray, CLEARANCE_STATE_TOPIC,
+                                 self._on_clearance_state, latched_qos)
+        self.add_on_set_parameters_callback(self._validate_parameter_change)
+        self.add_post_set_parameters_callback(self._apply_parameter_change)
+        # Steady clock: the watchdog must run when simulated time (/clock) has stopped.
+        self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer, clock=self._steady_clock)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
+                          clock=self._steady_clock)
+        self.get_logger().info(
+            f"mode '{settings.mode}', schedule {schedule.source} ({len(schedule.omegas)} "
+            f'entries, {schedule.omega_range[0]:g}-{schedule.omega_range[1]:g} rad/s, policy '
+            f"'{settings.schedule_policy}')")
+
+    # --- parameters -------------------------------------------------------------------
+    def _declare_parameters(self):
+        for setting in SETTINGS:
+            self.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
+        for name, (default, low, high, description) in NODE_PARAMETERS.items():
+            if isinstance(default, str):
+                descriptor = ParameterDescriptor(
+                    name=name, type=ParameterType.PARAMETER_STRING, description=description)
+            else:
+                descriptor = ParameterDescriptor(
+                    name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
+                    floating_point_range=[FloatingPointRange(from_value=low, to_value=high,
+                                                             step=0.0)])
+            self.declare_parameter(name, default, descriptor)
+
+    def _parameter_values(self, changes=()):
+        names = [setting.name for setting in SETTINGS] + list(NODE_PARAMETERS)
+        values = {name: self.get_parameter(name).value for name in names}
+        for parameter in changes:
+            values[parameter.name] = parameter.value
+        return values
+
+    @staticmethod
+    def _setting_values(values):
+        return {setting.name: values[setting.name] for setting in SETTINGS}
+
+    def _validate_parameter_change(self, changes):
+        """Refuse (with the reason) any change that would give an invalid configuration."""
+        try:
+            values = self._parameter_values(changes)
+            settings = ControllerSettings.from_parameters(self._setting_values(values))
+            check_node_values(values)
+            names = {parameter.name for parameter in changes}
+            schedule = None
+            if names & {'schedule_file', 'schedule_policy'}:
+                schedule = load_schedule(values['schedule_file'], settings)
+        except (ValueError, TypeError) as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        self._pending = (settings, schedule)
+        return SetParametersResult(successful=True)
+
+    def _apply_parameter_change(self, changes):
+        """Put an accepted change into force (after the node stored the new values)."""
+        try:
+            if self._pending is None:
+                return
+            settings, schedule = self._pending
+            self._pending = None
+            old_mode = self._controller.settings.mode
+            self._controller.configure(settings, schedule)
+            self._watchdog.hold_after = settings.watchdog_hold_after
+            self._watchdog.timeout = settings.watchdog_timeout
+            self._repeat_period = self.get_parameter('command_repeat_period').value
+            if settings.mode != old_mode:
+                self.get_logger().info(f"mode '{old_mode}' -> '{settings.mode}'")
+            if schedule is not None:
+                self.get_logger().info(f'schedule {schedule.source} ({len(schedule.omegas)} '
+                                       f"entries, policy '{settings.schedule_policy}')")
+        except Exception:  # validated already; if this still fails, say so but keep running
+            self.get_logger().error('could not apply a parameter change:\n'
+                                    + traceback.format_exc())
+
+    # --- states -----------------------------------------------------------------------
+    def _wall(self):
+        return time.monotonic()
+
+    def _state_arrived(self):
+        """Feed the watchdog; after the safe timeout, measure afresh and re-send the command."""
+        now = self._wall()
+        if self._first_state_wall is None:
+            self._first_state_wall = now
+        was = self._watchdog.state
+        self._watchdog.feed(now)
+        if was == SAFE:
+            self._controller.resume()
+            self.get_logger().info('states are back: resuming control')
+            self._republish()
+        elif was == HOLDING:
+            self.get_logger().debug('states are back after a short gap: continuing')
+
+    def _on_clearance_state(self, message):
+        if not self._position_known and len(message.data) >= 1:
+            self._controller.start(float(message.data[0]))
+            self._position_known = True
+
+    def _on_casing(self, message):
+        try:
+            self._state_arrived()
+            self._controller.observe(conv.seconds_from_stamp(message.header.stamp),
+                                     casing=float(message.position[0]))
+        except Exception:  # no input may take the node down
+            self.get_logger().error('casing state not usable:\n' + traceback.format_exc(),
+                                    throttle_duration_sec=5.0)
+
+    def _on_baseplate(self, message):
+        try:
+            self._state_arrived()
+            t = conv.seconds_from_stamp(message.header.stamp)
+            restarts = self._controller.restarts
+            rate = float(message.velocity[0]) if message.velocity else None
+            self._controller.observe(t, baseplate=float(message.position[0]),
+                                     baseplate_rate=rate)
+            if self._controller.restarts != restarts:
+                self.get_logger().info(f'simulated time went back to {t:.3f} s (simulator '
+                                       'reset or restarted): measuring afresh')
+            if not self._position_known:
+                if self._wall() - self._first_state_wall < POSITION_WAIT:
+                    return  # the latched clearance/state is probably on its way
+                self._position_known = True  # start from the first target instead
+            command = self._controller.control(t)
+            if command is not None:
+                self._publish_command(command, message.header.stamp)
+                estimate = self._controller.omega_estimate()
+                if estimate is not None:
+                    self._estimate_publisher.publish(Float64(data=estimate))
+            self._report_activity_change()
+        except Exception:  # no input may take the node down
+            self.get_logger().error('baseplate state not usable:\n' + traceback.format_exc(),
+                                    throttle_duration_sec=5.0)
+
+    # --- commands ---------------------------------------------------------------------
+    def _publish_command(self, value, answers_stamp=None, force=False):
+        now = self._wall()
+        changed = (self._last_published is None
+                   or abs(value - self._last_published) > COMMAND_RESOLUTION)
+        due = (self._last_publish_wall is None
+               or now - self._last_publish_wall >= self._repeat_period)
+        if not (changed or due or force):
+            return
+        self._command_publisher.publish(conv.clearance_message(value, value, answers_stamp))
+        self._last_published = value
+        self._last_publish_wall = now
+        self._commands_published += 1
+
+    def _republish(self):
+        position = self._controller.shaper.position
+        if position is not None:
+            self._publish_command(position, force=True)
+
+    def _on_watchdog_timer(self):
+        try:
+            now = self._wall()
+            dt = 0.0 if self._last_watchdog_wall is None else now - self._last_watchdog_wall
+            self._last_watchdog_wall = now
+            was = self._watchdog.state
+            state = self._watchdog.check(now)
+            if state != was and state == HOLDING:
+                self.get_logger().info(
+                    f'no states for {self._watchdog.hold_after:g} s: holding the last command',
+                    throttle_duration_sec=WARNING_THROTTLE)
+            if state != was and state == SAFE:
+                self.get_logger().error(
+                    f'no states for {self._watchdog.timeout:g} s: commanding the safe '
+                    f'clearance {self._controller.settings.safe_clearance:g} m')
+            if state == SAFE:
+                self._publish_command(self._controller.fail_safe(dt))
+            elif state in (RUNNING, HOLDING) and self._controller.shaper.position is not None:
+                self._publish_command(self._controller.shaper.position)  # repeats only
+            if state == HOLDING:
+                self._controller.activity = HOLDING
+            self._report_activity_change()
+        except Exception:
+            self.get_logger().error('watchdog failed:\n' + traceback.format_exc(),
+                                    throttle_duration_sec=5.0)
+
+    # --- diagnostics ------------------------------------------------------------------
+    def _report_activity_change(self):
+        activity = self._activity()
+        if activity != self._reported_activity:
+            self._reported_activity = activity
+            self._publish_diagnostics()
+
+    def _activity(self):
+        state = self._watchdog.state
+        if state in (WAITING, HOLDING, SAFE):
+            return state
+        return self._controller.activity
+
+    def _publish_diagnostics(self):
+        try:
+            self._diagnostics_publisher.publish(self._diagnostics())
+        except Exception:  # reporting must not stop the control
+            self.get_logger().error('diagnostics failed:\n' + traceback.format_exc(),
+                                    throttle_duration_sec=10.0)
+
+    def _diagnostics(self):
+        values = dict(self._controller.status())
+        activity = self._activity()
+        values['activity'] = activity
+        last = self._watchdog.last_arrival
+        values['silence_s'] = math.nan if last is None else self._wall() - last
+        values['commands_published'] = self._commands_published
+        values['last_command_m'] = (math.nan if self._last_published is None
+                                    else self._last_published)
+        values['schedule_file'] = self._controller.schedule.source
+        values['schedule_policy'] = self._controller.settings.schedule_policy
+        status = DiagnosticStatus(name=f'{self.get_name()}: {DIAGNOSTICS_TASK}',
+                                  hardware_id='rotor_impact_sim')
+        status.level = LEVELS.get(activity, DiagnosticStatus.WARN)
+        status.message = f'{values["mode"]}: {activity}'
+        status.values = conv.key_values(values)
+        report = DiagnosticArray(status=[status])
+        report.header.stamp = self.get_clock().now().to_msg()
+        return report
+
+
+def main(args=None):
+    """Run the controller node until Ctrl-C or SIGTERM; return the exit code.
+
+    Exit codes: 0 after Ctrl-C or SIGTERM; 2 for an invalid configuration (including a bad
+    schedule file).
+    """
+    node = None
+    try:
+        rclpy.init(args=args)
+        try:
+            node = ControllerNode()
+        except (ValueError, ParameterException) as error:
+            if not rclpy.ok():
+                return 0  # a signal arrived during start-up; the error is a consequence
+            hint = ''
+            if isinstance(error, InvalidParameterTypeException):
+                hint = (' (ROS parameters are typed: write numbers with a decimal point, '
+                        'e.g. 0.006)')
+            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {error}{hint}')
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # Ctrl-C or SIGTERM: a normal way to end
+    except Exception:
+        # As in the simulator: a signal during start-up can surface as RCLError ("context is
+        # not valid") instead of ExternalShutdownException. That is a normal end.
+        if rclpy.ok():
+            raise
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,274 @@
+"""Tests of the controller node with real rclpy and DDS, the twin's nodes as separate processes.
+
+The simulator and the controller run as child processes; this process watches them through a
+probe node (test_simulator_node.Probe plus the controller's topics). conftest.py gives the
+session its own ROS domain id. The closed-loop reference (the same ramp at a fixed clearance)
+comes from the model core in this process.
+"""
+
+import math
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from rotor_impact_sim.control.scenario import run_fixed, Scenario
+from rotor_impact_sim.core import ModelParameters
+from std_msgs.msg import Float64, Float64MultiArray
+from test_simulator_node import (node_environment, Probe, start_simulator, START_TIMEOUT,
+                                 stop_process, wait_for, wait_for_log, wait_for_stamp)
+import yaml
+
+REPOSITORY = Path(__file__).resolve().parent.parent
+
+pytestmark = pytest.mark.ros
+
+
+def start_controller(log_path, parameters=(), namespace=None):
+    """Start the controller node as a child process logging to log_path."""
+    argv = [sys.executable, '-m', 'rotor_impact_sim.controller_node', '--ros-args']
+    if namespace:
+        argv += ['-r', f'__ns:={namespace}']
+    for name, value in parameters:
+        argv += ['-p', f'{name}:={value}']
+    log = open(log_path, 'w')
+    process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=node_environment())
+    log.close()
+    return process
+
+
+class ControllerProbe(Probe):
+    """The simulator probe plus what the controller publishes, with receipt times."""
+
+    def __init__(self, namespace):
+        super().__init__(namespace=namespace)
+        self.commands = []  # (receipt time, c_1)
+        self.estimates = []  # (receipt time, omega [rad/s])
+        self.controller_status = []  # (receipt time, {key: value})
+        self.node.create_subscription(
+            Float64MultiArray, 'clearance/command',
+            lambda m: self._append(self.commands, (time.monotonic(), m.data[0])), 100)
+        self.node.create_subscription(
+            Float64, 'controller/excitation_frequency',
+            lambda m: self._append(self.estimates, (time.monotonic(), m.data)), 100)
+        self.node.create_subscription(DiagnosticArray, 'diagnostics', self._on_diagnostics, 50)
+
+    def _on_diagnostics(self, message):
+        for status in message.status:
+            if status.name.endswith(': control'):
+                values = {kv.key: kv.value for kv in status.values}
+                self._append(self.controller_status, (time.monotonic(), values))
+
+    def activity(self):
+        """Return the controller's latest reported activity, or None."""
+        with self.lock:
+            return self.controller_status[-1][1]['activity'] if self.controller_status else None
+
+    def series(self, name):
+        """Return a copy of a recorded list."""
+        with self.lock:
+            return list(getattr(self, name))
+
+
+# --- in this process: parameters (node built, not spun) -------------------------------------
+def test_declared_defaults_equal_config_controller_yaml():
+    from rotor_impact_sim.controller_node import ControllerNode, default_parameter_values
+    params_file = REPOSITORY / 'config' / 'controller.yaml'
+    with open(params_file) as stream:
+        configured = yaml.safe_load(stream)['/**']['ros__parameters']
+
+    def flatten(mapping, prefix=''):
+        for key, value in mapping.items():
+            if isinstance(value, dict):
+                yield from flatten(value, f'{prefix}{key}.')
+            else:
+                yield f'{prefix}{key}', value
+    configured = dict(flatten(configured))
+    defaults = default_parameter_values()
+    assert set(configured) == set(defaults)
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        built_in = ControllerNode(context=context, namespace='/defaults_check')
+        from_file = ControllerNode(context=context, namespace='/file_check',
+                                   cli_args=['--ros-args', '--params-file', str(params_file)])
+        for name, default in defaults.items():
+            value = built_in.get_parameter(name).value
+            assert value == default and type(value) is type(default), name
+            assert float(configured[name]) == default if not isinstance(default, str) \
+                else configured[name] == default, name
+            assert from_file.get_parameter(name).value == default, name
+            assert type(from_file.get_parameter(name).value) is type(default), name
+        assert built_in.describe_parameter('max_rate').floating_point_range
+        built_in.destroy_node()
+        from_file.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_parameter_changes_are_validated_with_a_reason(tmp_path):
+    from rotor_impact_sim.controller_node import ControllerNode
+    bad_schedule = tmp_path / 'mm.yaml'
+    bad_schedule.write_text('schedule:\n- {omega: 100.0, clearance: 6.0}\n')
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = ControllerNode(context=context, namespace='/parameters_check')
+        for name, value, reason in (
+                ('mode', 'auto', 'mode must be one of schedule, extremum_seeking'),
+                ('fixed_clearance', 0.08, 'outside [min_clearance, max_clearance]'),
+                ('schedule_file', str(bad_schedule), 'clearances are in m'),
+                ('schedule_file', str(tmp_path / 'none.yaml'), 'cannot read'),
+                ('extremum_seeking.window', 5.0, 'must be shorter'),
+                ('schedule_policy', 'spline', 'schedule_policy must be one of')):
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert not result.successful and reason in result.reason, (name, result.reason)
+        assert node.get_parameter('mode').value == 'schedule'
+        for name, value in (('mode', 'extremum_seeking'), ('mode', 'fixed'),
+                            ('fixed_clearance', 0.004), ('schedule_policy', 'linear')):
+            result = node.set_parameters([Parameter(name, value=value)])[0]
+            assert result.successful, (name, result.reason)
+        assert node._controller.settings.mode == 'fixed'
+        assert node._controller.settings.fixed_clearance == 0.004
+        assert node._controller.schedule.policy == 'linear'
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+# --- separate processes ---------------------------------------------------------------------
+def test_bad_schedule_file_at_start_up_exits_with_code_2(tmp_path):
+    bad = tmp_path / 'decreasing.yaml'
+    bad.write_text('schedule:\n- {omega: 100.0, clearance: 0.004}\n'
+                   '- {omega: 90.0, clearance: 0.004}\n')
+    runs = {'decreasing': (bad, 'omega must increase'),
+            'missing': (tmp_path / 'missing.yaml', 'cannot read the schedule file')}
+    processes = {name: start_controller(tmp_path / f'{name}.log',
+                                        [('schedule_file', str(path))], f'/bad_{name}')
+                 for name, (path, _) in runs.items()}
+    try:
+        codes = {name: process.wait(timeout=START_TIMEOUT)
+                 for name, process in processes.items()}
+    finally:
+        for process in processes.values():
+            stop_process(process, signal.SIGKILL)
+    for name, (path, problem) in runs.items():
+        text = (tmp_path / f'{name}.log').read_text()
+        assert codes[name] == 2, text
+        assert 'invalid configuration: schedule_file' in text and str(path) in text, text
+        assert problem in text and 'Traceback' not in text, text
+
+
+RAMP = Scenario('test ramp', (3.0, 9.0), (100.0, 125.0), (10.5, 12.0), 'short ramp')
+
+
+def test_controller_tracks_a_ramp_and_lowers_the_casing_p2p(tmp_path):
+    # Twice real time, 500 states per wall second (one per 4 ms of simulated time): light
+    # enough for this machine, and the controller sees the twin as it would in real time.
+    namespace = '/ramp_case'
+    probe = ControllerProbe(namespace)
+    # The controller first, so that it sees the ramp from its start.
+    controller = start_controller(tmp_path / 'controller.log', namespace=namespace)
+    simulator = None
+    try:
+        assert wait_for_log(tmp_path / 'controller.log', 'mode .schedule.', START_TIMEOUT), \
+            (tmp_path / 'controller.log').read_text()
+        simulator = start_simulator(
+            tmp_path / 'simulator.log',
+            [('real_time_factor', 2.0), ('publish_rate', 500.0), ('duration', RAMP.t_end),
+             ('excitation_profile', 'ramp'),
+             ('excitation_profile_times', str(list(RAMP.times))),
+             ('excitation_profile_frequencies', str(list(RAMP.omegas)))], namespace)
+        simulator.wait(timeout=START_TIMEOUT + 30.0)
+        assert simulator.returncode == 0, (tmp_path / 'simulator.log').read_text()
+        time.sleep(0.3)
+    finally:
+        if simulator is not None:
+            stop_process(simulator)
+        controller_code = stop_process(controller, signal.SIGTERM)
+        probe_data = (probe.snapshot('baseplate'), probe.snapshot('casing'),
+                      probe.series('estimates'), probe.latest_clearances())
+        probe.close()
+    log = (tmp_path / 'controller.log').read_text()
+    assert controller_code == 0 and 'Traceback' not in log, log
+    baseplate, casing, estimates, clearances = probe_data
+
+    # Tracking: each estimate against omega at the stamp of the state received just before.
+    received = np.array([r for r, _ in estimates])
+    values = np.array([v for _, v in estimates])
+    stamps = np.interp(received, baseplate[:, 0], baseplate[:, 1])
+    truth = np.interp(stamps, RAMP.times, RAMP.omegas)
+    error = np.abs(values / truth - 1)[stamps > 1.0]
+    assert error.size > 500
+    assert np.mean(error < 0.01) > 0.95 and error.max() < 0.03, np.sort(error)[-10:]
+
+    # Against the simulator's own clearance (6 mm) held fixed, on the same ramp (in-process):
+    # at 125 rad/s the schedule's 2 mm leaves well under half of the casing motion.
+    fixed = run_fixed(ModelParameters(), RAMP, 0.006)
+    window = (casing[:, 1] >= RAMP.evaluate[0]) & (casing[:, 1] <= RAMP.evaluate[1])
+    assert np.count_nonzero(window) > 0.5 * (RAMP.evaluate[1] - RAMP.evaluate[0]) / 4e-3
+    controlled_p2p = np.ptp(casing[window, 2])
+    span = (fixed.t >= RAMP.evaluate[0]) & (fixed.t <= RAMP.evaluate[1])
+    fixed_p2p = np.ptp(fixed.casing[span])
+    assert controlled_p2p < 0.5 * fixed_p2p, (controlled_p2p, fixed_p2p)
+    assert clearances == [pytest.approx(0.002)] * 2  # the schedule's value at 125 rad/s
+
+
+def test_controller_holds_goes_safe_and_resumes_when_the_simulator_dies(tmp_path):
+    namespace = '/fault_case'
+    probe = ControllerProbe(namespace)
+    simulator = start_simulator(tmp_path / 'simulator.log', [('publish_rate', 250.0)],
+                                namespace)
+    controller = start_controller(tmp_path / 'controller.log',
+                                  [('mode', 'fixed'), ('fixed_clearance', 0.004)], namespace)
+    replacement = None
+    try:
+        assert wait_for(lambda: probe.latest_clearances() == [0.004, 0.004]
+                        or simulator.poll() is not None or controller.poll() is not None,
+                        START_TIMEOUT), (tmp_path / 'controller.log').read_text()
+        assert probe.latest_clearances() == [0.004, 0.004]
+        assert wait_for(lambda: probe.activity() == 'running', 5.0)
+        simulator.send_signal(signal.SIGKILL)  # no goodbye: the states just stop
+        killed = time.monotonic()
+        simulator.wait(timeout=5.0)
+        assert wait_for(lambda: probe.activity() == 'holding', 2.0)
+        assert wait_for(lambda: probe.activity() == 'safe', 3.0)
+        assert wait_for(lambda: any(abs(c - 0.02) < 1e-12 for r, c in
+                                    probe.series('commands') if r > killed), 4.0)
+        commands = [(r - killed, c) for r, c in probe.series('commands') if r > killed]
+        held = [c for r, c in commands if r < 0.9]
+        assert all(c == pytest.approx(0.004) for c in held), commands
+        moving = [(r, c) for r, c in commands if c > 0.004 + 1e-9]
+        assert moving[0][0] > 0.9  # the safe clearance only after the 1-s timeout
+        rising = [c for _, c in moving]
+        assert rising == sorted(rising) and rising[-1] == pytest.approx(0.02)
+        steps = np.diff([0.004] + rising)
+        assert steps.max() <= 0.02 * 0.1 + 1e-9  # the rate limit, 20 mm/s at 20 Hz checks
+
+        # A new simulator (from rest, its own 6 mm) is picked up without any help.
+        replacement = start_simulator(tmp_path / 'replacement.log', [('publish_rate', 250.0)],
+                                      namespace)
+        assert wait_for(lambda: probe.activity() == 'running', START_TIMEOUT), \
+            (tmp_path / 'controller.log').read_text()
+        restarted = probe.latest_stamp()
+        assert restarted is not None and restarted < 5.0
+        assert wait_for(lambda: probe.latest_clearances() == [0.004, 0.004], 10.0), \
+            probe.latest_clearances()
+        assert wait_for_stamp(probe, restarted + 0.2, 5.0)
+    finally:
+        for process in (simulator, replacement):
+            if process is not None:
+                stop_process(process)
+        controller_code = stop_process(controller)
+        probe.close()
+    log = (tmp_path / 'controller.log').read_text()
+    assert controller_code == 0 and 'Traceback' not in log, log
+    assert 'commanding the safe clearance 0.02 m' in log and 'resuming control' in log, log
+    assert math.isfinite(killed)
