@@ -14,6 +14,12 @@ numbers are checked for gaps), and the recorder's CPU time over the publishing w
 /proc/<pid>/stat (utime + stime of all its threads, DDS threads included) as a percentage of
 one core. The publisher runs on the same 2-core machine, so a burst's achieved rate is limited
 by it as well; the report shows the achieved rate next to the requested one.
+
+What limits bursts is the publishers' history depth, not the recorder: a reliable publisher
+can resend a sample the transport dropped (when the receiving process was descheduled for a
+few ms) only while the sample is still in its history. With the simulator's depth of 10, that
+is 2.5 ms at 4 kHz per topic, and on a shared machine bursts above ~20k msg/s lose a few
+samples now and then; with --burst-depth 1000 the recorder takes 40k msg/s without loss.
 """
 
 import argparse
