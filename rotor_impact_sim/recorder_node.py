@@ -459,14 +459,14 @@ class RecorderNode(Node):
                     self.get_logger().info(f'duration {config.duration:g} s reached')
                     break
                 if now >= next_discovery:
-                    self.discover()
+                    self._guarded('discovering topics', self.discover)
                     next_discovery = now + config.discovery_period
                 if now >= next_flush:
                     self.bag.flush()
                     self._check_free_space()
                     next_flush = max(next_flush + config.flush_period, now)
                 if now >= next_service:
-                    self.serve()
+                    self._guarded('serving the node', self.serve)
                     next_service = now + SERVICE_PERIOD
                 round_start = time.monotonic()
                 wait = min(next_discovery, next_flush, next_service, deadline) - round_start
@@ -481,6 +481,16 @@ class RecorderNode(Node):
             self.failure = error
             self.get_logger().error(f'recording stopped: {error}')
         return self._finish()
+
+    def _guarded(self, what, action):
+        """Run a periodic chore; an error in it is logged, not fatal (it runs again soon)."""
+        try:
+            action()
+        except BagWriteError:
+            raise
+        except Exception as error:  # e.g. a node leaving the graph mid-query
+            self.get_logger().warning(f'{what} failed ({type(error).__name__}: {error}); '
+                                      'trying again', throttle_duration_sec=10.0)
 
     def _check_free_space(self):
         free = self.bag.free_space()

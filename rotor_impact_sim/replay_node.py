@@ -238,7 +238,8 @@ def main(argv=None):
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(NODE_NAME)
     try:
-        for problem in bag.problems:
+        reported = list(bag.problems)
+        for problem in reported:
             node.get_logger().warning(problem)
         player = Player(node, bag, names, options, stop)
         node.get_logger().info(
@@ -255,6 +256,8 @@ def main(argv=None):
             pass
         if stop.signal is None:
             player.finish()
+        for problem in bag.problems[len(reported):]:
+            node.get_logger().warning(problem)
         node.get_logger().info(f'replayed {player.published} messages in '
                                f'{time.monotonic() - started:.2f} s')
         return EXIT_OK

@@ -505,3 +505,19 @@ def test_read_joint_states_as_arrays(tmp_path):
     single = read_joint_states(copy / 'js_0.mcap', topics=['/casing/state'])
     np.testing.assert_array_equal(single['/casing/state'].position[:, 0], values[:, 0])
     assert Path(copy / 'js_0.mcap').is_file()
+
+
+def test_reader_skips_a_damaged_chunk_of_a_finalised_file_and_says_so(tmp_path):
+    write_random_bag(tmp_path / 'bag', count=900, flush_every=100, compression='none')
+    path = tmp_path / 'bag' / 'bag_0.mcap'
+    from mcap.reader import make_reader
+    with open(path, 'rb') as stream:
+        chunks = sorted(make_reader(stream).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    data = bytearray(path.read_bytes())
+    data[chunks[4].chunk_start_offset + 80] ^= 0xFF  # the chunk's CRC no longer matches
+    path.write_bytes(bytes(data))
+    with BagReader(tmp_path / 'bag') as bag:
+        assert bag.finalised
+        assert sum(1 for _ in bag.messages()) == 800
+        assert any('skipped' in problem for problem in bag.problems)

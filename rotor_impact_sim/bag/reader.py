@@ -378,7 +378,15 @@ def _chunk_source(mcap_file, chunk, channel_topics, file_number, chunk_number):
     # The first item (the chunk's start time, no message) lets heapq.merge order the chunks
     # without decompressing any of them until its turn comes.
     yield chunk.message_start_time, file_number, chunk_number, -1, None
-    for log_time, position, message in mcap_file.chunk_messages(chunk, channel_topics):
+    try:
+        messages = mcap_file.chunk_messages(chunk, channel_topics)
+    except rec.McapFormatError as error:
+        # A damaged chunk in an otherwise readable file: skip it, say so, read on.
+        mcap_file.problems.append(f'{mcap_file.path.name}: chunk at byte '
+                                  f'{chunk.content_start - rec.RECORD_PREFIX.size} skipped '
+                                  f'({error})')
+        return
+    for log_time, position, message in messages:
         yield log_time, file_number, chunk_number, position, message
 
 
