@@ -387,6 +387,11 @@ PYTHON_DEPS = {
     'psutil': ('python3-psutil', 'psutil'),
     'dask': ('python3-dask', 'dask'),
     'distributed': ('python3-distributed', 'distributed'),
+    'zstandard': ('python3-zstandard', 'zstandard'),
+    'lz4': ('python3-lz4', 'lz4'),
+    'mcap': ('mcap', 'mcap'),
+    'mcap_ros2': ('mcap-ros2-support', 'mcap-ros2-support'),
+    'rosbags': ('rosbags', 'rosbags'),
 }
 # ROS packages whose Python module has the package's name, besides *_msgs / *_srvs / ...
 ROS_PACKAGES = {'rclpy', 'launch', 'launch_ros', 'ament_index_python', 'rosidl_runtime_py',
