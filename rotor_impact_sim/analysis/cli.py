@@ -5,6 +5,7 @@
     analyze optimal --omegas 60:190:2             # Figs. 11/12, writes a schedule file
     analyze bifurcation --omegas 60:190:0.5 --clearance optimal
     analyze portrait --omega 185 --clearance 0.001
+    analyze bag runs/today                        # a recorded run: p2p over time, spectrum
     analyze reproduce                             # docs/REPRODUCTION.md and its figures
     analyze control                               # closed-loop scenarios -> docs/control.md
 
@@ -139,6 +140,15 @@ def build_parser():
     p.add_argument('--clearance', type=float, help='c_1 = c_2 [m]')
     p.add_argument('--transient', type=float, default=5.0,
                    help='seconds left out before the portrait (5)')
+
+    p = sub.add_parser(
+        'bag', allow_abbrev=False,
+        help='casing p2p over time, portrait and spectrum of a recorded run (rosbag2 MCAP)')
+    p.add_argument('bag', type=Path, help='bag directory or .mcap file written by the recorder')
+    p.add_argument('--namespace', default='', help="the twin's namespace, if any")
+    p.add_argument('--window', type=float, default=1.0, help='p2p window [s] (1)')
+    p.add_argument('--last', type=float, default=2.0,
+                   help='seconds at the end for portrait, spectrum and section (2)')
 
     p = sub.add_parser(
         'reproduce', allow_abbrev=False,
@@ -353,6 +363,23 @@ def run_portrait(args, runner, out):
                    'casing_p2p_m': result['casing_p2p']})
 
 
+def run_bag(args, runner, out):
+    from ..bag import read_joint_states
+    if not args.bag.exists():
+        raise FileNotFoundError(f'no bag at {args.bag}')
+    result = studies.recorded_motion(read_joint_states(args.bag), args.namespace,
+                                     window=args.window, last=args.last)
+    np.savez(out / 'bag.npz', **result)
+    _write_table(out / 'casing_p2p.csv', ['window_end_s', 'casing_p2p_m'],
+                 [result['window_end'], result['casing_p2p']])
+    figures.recorded_figure(result, out / 'bag.png', f'recorded run: {args.bag}')
+    _summary(out, {'bag': str(args.bag), 'states': result['states'],
+                   'omega_from_baseplate': result['omega'],
+                   'casing_p2p_last_window_m': float(result['casing_p2p'][-1]),
+                   'casing_p2p_max_m': float(np.max(result['casing_p2p'])),
+                   'verdict': result['verdict'], 'period_count': result['period_count']})
+
+
 def main(argv=None):
     """Entry point of `analyze` (console script and `ros2 run rotor_impact_sim analyze`)."""
     parser = build_parser()
@@ -374,7 +401,8 @@ def main(argv=None):
                         progress=False if args.no_progress else None)
         with runner:
             {'map': run_map, 'response': run_response, 'optimal': run_optimal,
-             'bifurcation': run_bifurcation, 'portrait': run_portrait}[args.command](
+             'bifurcation': run_bifurcation, 'portrait': run_portrait,
+             'bag': run_bag}[args.command](
                 args, runner, out)
     except Interrupted as stop:
         print(f'\n{stop}', file=sys.stderr)

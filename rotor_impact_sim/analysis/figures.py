@@ -82,9 +82,17 @@ def bifurcation_figure(result, path, title):
     return _save(fig, path)
 
 
-def portrait_figure(result, path, title):
-    """Phase portrait of Y - Y_t with Poincare points, and its spectrum (Figs. 15-18)."""
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+def recorded_figure(result, path, title):
+    """Plot a recorded run: casing p2p over time, and the portrait and spectrum of its end."""
+    fig = plt.figure(figsize=(11, 7.5))
+    top = fig.add_subplot(2, 1, 1)
+    top.plot(result['window_end'], result['casing_p2p'] * MM)
+    top.set(xlabel='time (stamp) [s]', ylabel='casing p2p over the last 1 s [mm]', title=title)
+    _portrait_axes(result, fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4), 'end of the run')
+    return _save(fig, path)
+
+
+def _portrait_axes(result, left, right, title):
     left.plot(result['relative'] * MM, result['relative_rate'], lw=0.4, color='tab:blue')
     left.plot(result['section'] * MM, result['section_rate'], 'r.', ms=4,
               label='once per period')
@@ -96,4 +104,10 @@ def portrait_figure(result, path, title):
         right.axvline(k * result['omega'], color='k', lw=0.4, ls=':')
     right.set(xlabel='angular frequency [rad/s]', ylabel='amplitude of Y - Y_t [mm]',
               title=f'{result["verdict"]}; Lyapunov {result["lyapunov"]:.2f} 1/s')
+
+
+def portrait_figure(result, path, title):
+    """Phase portrait of Y - Y_t with Poincare points, and its spectrum (Figs. 15-18)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    _portrait_axes(result, left, right, title)
     return _save(fig, path)

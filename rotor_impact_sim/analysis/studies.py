@@ -241,11 +241,77 @@ def spectrum(t, signal):
     return frequency, amplitude
 
 
+def sliding_p2p(t, values, window=1.0, step=0.1):
+    """(window ends [s], max - min over each window [s] ending there) of a sampled signal."""
+    t = np.asarray(t, float)
+    values = np.asarray(values, float)
+    if t.size < 2 or t[-1] - t[0] < window:
+        raise ValueError(f'need at least {window:g} s of samples, got '
+                         f'{(t[-1] - t[0]) if t.size else 0:g} s')
+    ends = np.arange(t[0] + window, t[-1] + 1e-12, step)
+    p2p = np.empty(ends.size)
+    for i, end in enumerate(ends):
+        inside = values[(t > end - window) & (t <= end)]
+        p2p[i] = np.ptp(inside)
+    return ends, p2p
+
+
+def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0):
+    """Read a recorded run offline: p2p over time, portrait, spectrum and section.
+
+    series_by_topic: {topic: JointStateSeries} as bag.read_joint_states returns it, with the
+    simulator's casing/state, impact_body/state and baseplate/state. omega is read off the
+    baseplate's spectrum; the portrait, spectrum and section use the last `last` seconds.
+    """
+    prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
+
+    def joint(topic, name):
+        key = prefix + topic
+        if key not in series_by_topic:
+            raise ValueError(f'the bag has no {key} (JointState topics: '
+                             f'{", ".join(sorted(series_by_topic)) or "none"})')
+        return series_by_topic[key].joint(name)
+
+    casing = joint('casing/state', 'casing')
+    body = joint('impact_body/state', 'impact_body')
+    base = joint('baseplate/state', 'baseplate')
+    t, ci, bi = np.intersect1d(casing.t, body.t, return_indices=True)
+    if t.size < 16:
+        raise ValueError(f'only {t.size} casing and impact-body states share a stamp')
+    rel = casing.position[ci] - body.position[bi]
+    rel_rate = casing.velocity[ci] - body.velocity[bi]
+    ends, p2p = sliding_p2p(t, casing.position[ci], window, max(window / 10, np.median(
+        np.diff(t))))
+    tail = t >= t[-1] - last
+    if np.ptp(np.diff(t[tail])) > 1e-6 * np.median(np.diff(t[tail])) + 1e-9:
+        # Gaps (dropped states): resample the tail uniformly for the spectrum.
+        uniform = np.linspace(t[tail][0], t[tail][-1], tail.sum())
+        frequency, amplitude = spectrum(uniform, np.interp(uniform, t[tail], rel[tail]))
+    else:
+        frequency, amplitude = spectrum(t[tail], rel[tail])
+    base_tail = base.t >= base.t[-1] - last
+    base_freq, base_amp = spectrum(np.linspace(base.t[base_tail][0], base.t[base_tail][-1],
+                                               base_tail.sum()), base.position[base_tail])
+    omega = float(base_freq[1:][np.argmax(base_amp[1:])])
+    period = 2 * math.pi / omega if omega > 0 else math.inf
+    strobes = t[-1] - period * np.arange(int(last / period))[::-1] if omega > 0 else t[:0]
+    section = np.interp(strobes, t, rel)
+    section_rate = np.interp(strobes, t, rel_rate)
+    k, spread = poincare_period(section)
+    return {'t': t[tail], 'relative': rel[tail], 'relative_rate': rel_rate[tail],
+            'window_end': ends, 'casing_p2p': p2p, 'frequency': frequency,
+            'amplitude': amplitude, 'omega': omega, 'section': section,
+            'section_rate': section_rate, 'period_count': k, 'section_spread': spread,
+            'verdict': f'{k}T periodic' if k else 'not periodic (no period up to 12T)',
+            'lyapunov': math.nan, 'states': int(t.size)}
+
+
 def default_settings(**changes):
     """Return the paper's reading: 10 s from rest, p2p over [8, 10] s, every 0.1 ms."""
     return RunSettings(**changes)
 
 
 __all__ = ['bifurcation', 'clearance_mass_map', 'convergence', 'default_settings',
+           'recorded_motion', 'sliding_p2p',
            'frequency_response', 'motion_character', 'ModelParameters', 'optimal_clearance',
            'poincare_period', 'schedule_document', 'spectrum']
