@@ -1,4 +1,4 @@
-"""Launch the rotor impact-damper digital twin: the simulator and the controller.
+"""Launch the rotor impact-damper digital twin: recorder, simulator and controller.
 
     ros2 launch rotor_impact_sim twin.launch.py
     ros2 launch rotor_impact_sim twin.launch.py params_file:=/path/to/params.yaml namespace:=rig1
@@ -6,8 +6,8 @@
 
 The simulator's parameters come from the package's config/params.yaml and the controller's
 from config/controller.yaml unless params_file / controller_params_file say otherwise. The
-recorder node will be added to the list below; on machines without ros2 launch,
-`rotor-impact-twin` starts the same set of nodes.
+recorder writes the run into a bag (record:=false turns it off, bag:=DIR names it); on machines
+without ros2 launch, `rotor-impact-twin` starts the same set of nodes.
 """
 
 import os
@@ -15,6 +15,7 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
@@ -36,6 +37,15 @@ def generate_launch_description():
                               description='ROS parameter file for the controller'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace for all nodes of the twin'),
+        DeclareLaunchArgument('record', default_value='true',
+                              description='record the run into a bag'),
+        DeclareLaunchArgument('bag', default_value='',
+                              description='bag directory to create '
+                                          '(default: rotor_impact_sim_<date>-<time>)'),
+        Node(package=PACKAGE, executable='recorder', name='recorder', namespace=namespace,
+             parameters=[{'output': LaunchConfiguration('bag')}],
+             condition=IfCondition(LaunchConfiguration('record')), output='screen',
+             emulate_tty=True),
         Node(package=PACKAGE, executable='simulator', name='simulator', namespace=namespace,
              parameters=[params_file], output='screen', emulate_tty=True),
         Node(package=PACKAGE, executable='controller', name='controller', namespace=namespace,

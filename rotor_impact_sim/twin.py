@@ -56,8 +56,10 @@ class NodeProcess:
     takes_parameters: bool = True
 
 
-# The nodes of the twin, in start order (stopped in reverse order).
+# The nodes of the twin, in start order (stopped in reverse order: the recorder last, so the
+# bag holds everything the others published).
 NODE_PROCESSES = (
+    NodeProcess('recorder', 'rotor_impact_sim.recorder_node', takes_parameters=False),
     NodeProcess('simulator', 'rotor_impact_sim.simulator_node'),
     # The controller runs with its built-in defaults (= config/controller.yaml); --params and
     # --set are the simulator's.
@@ -126,13 +128,17 @@ def node_commands(options):
         overrides.append(f'real_time_factor={options.real_time_factor}')
     for assignment in overrides:
         parameter_arguments += ['-p', ros_parameter_argument(assignment)]
+    own_arguments = {'recorder': ['-p', f'output:={options.bag}']}
     commands = []
     for node in NODE_PROCESSES:
+        if node.name == 'recorder' and options.bag is None:
+            continue  # --no-record
         argv = [sys.executable, '-m', node.module, '--ros-args']
         if options.namespace:
             argv += ['-r', f'__ns:={options.namespace}']
         if node.takes_parameters:
             argv += parameter_arguments
+        argv += own_arguments.get(node.name, [])
         commands.append((node, argv))
     return commands
 
@@ -262,7 +268,21 @@ def parse_arguments(argv=None):
                         help='simulated seconds per wall-clock second, 0 = as fast as possible')
     parser.add_argument('--namespace', default='',
                         help='ROS namespace for all nodes of the twin (default: none)')
+    parser.add_argument('--bag', metavar='DIR', default=None,
+                        help='bag directory to record into, must not exist (default: '
+                             'rotor_impact_sim_<date>-<time> in the working directory)')
+    parser.add_argument('--no-record', action='store_true', help='do not record a bag')
     options = parser.parse_args(argv)
+    if options.no_record:
+        options.bag = None
+    else:
+        from .bag import BagPathError, validate_output_directory
+        if options.bag is None:
+            options.bag = time.strftime('rotor_impact_sim_%Y_%m_%d-%H_%M_%S')
+        try:
+            options.bag = str(validate_output_directory(options.bag))
+        except BagPathError as error:
+            parser.error(f'--bag: {error}')
     if not (math.isfinite(options.duration) and options.duration >= 0.0):
         parser.error(f'--duration must be >= 0 s, got {options.duration}')
     if options.params is None:
@@ -345,6 +365,10 @@ def main(argv=None):
         if monitor is not None:
             print(monitor.summary(), flush=True)
             monitor.destroy_node()
+        if options.bag is not None and Path(options.bag).is_dir():
+            print(f'[twin] bag: {options.bag} (replay {options.bag}; analyze bag '
+                  f'{options.bag}; after a crash: rotor-impact-bag-repair {options.bag})',
+                  flush=True)
         rclpy.try_shutdown()
         for signum, handler in previous_handlers.items():
             signal.signal(signum, handler)

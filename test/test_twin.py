@@ -12,6 +12,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -36,10 +37,15 @@ def twin_environment():
 
 
 def start_twin(*arguments):
-    """Start `python -m rotor_impact_sim.twin` with its output collected line by line."""
+    """Start `python -m rotor_impact_sim.twin` with its output collected line by line.
+
+    It runs in a fresh temporary directory, where its default bag goes (process.cwd).
+    """
+    cwd = tempfile.mkdtemp(prefix='twin_')
     process = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.twin', *arguments],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                               env=twin_environment())
+                               env=twin_environment(), cwd=cwd)
+    process.cwd = Path(cwd)
     process.lines = []
 
     def collect():
@@ -112,7 +118,7 @@ def test_set_values_become_typed_ros_arguments():
 
 def test_command_lines_pass_the_params_file_and_overrides():
     options = parse_arguments(['--duration', '2.5', '--set', 'impact_mass=22',
-                               '--real-time-factor', '0', '--namespace', 'rig'])
+                               '--real-time-factor', '0', '--namespace', 'rig', '--no-record'])
     (node, argv), (controller, controller_argv) = node_commands(options)
     assert node.name == 'simulator' and controller.name == 'controller'
     assert controller_argv == [sys.executable, '-m', 'rotor_impact_sim.controller_node',
@@ -124,6 +130,16 @@ def test_command_lines_pass_the_params_file_and_overrides():
         assert assignment in argv
     with pytest.raises(SystemExit):
         parse_arguments(['--set', 'duration=3'])
+
+
+def test_the_recorder_starts_first_with_the_bag_directory(tmp_path):
+    options = parse_arguments(['--bag', str(tmp_path / 'run1')])
+    (recorder, argv), *_ = node_commands(options)
+    assert recorder.name == 'recorder'
+    assert argv[-2:] == ['-p', f'output:={tmp_path / "run1"}']
+    (tmp_path / 'taken').mkdir()
+    with pytest.raises(SystemExit):  # a bag is never overwritten: refused before any start
+        parse_arguments(['--bag', str(tmp_path / 'taken')])
 
 
 @pytest.mark.ros
@@ -146,6 +162,9 @@ def test_twin_prints_a_live_summary_and_exits_0():
     assert (last.group(5), last.group(6)) == ('1.00', '1.00')  # --set reached the simulator
     assert 'simulator finished' in output
     assert time.monotonic() - started < TWIN_TIMEOUT
+    bags = list(process.cwd.glob('rotor_impact_sim_*/metadata.yaml'))
+    assert len(bags) == 1, output  # the recorder's bag, finalised, where the twin said
+    assert f'[twin] bag: {bags[0].parent}' in output
 
 
 @pytest.mark.ros
