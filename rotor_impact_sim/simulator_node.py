@@ -90,9 +90,10 @@ Command latency
 A clearance command may name the state it answers (ros_conversions.clearance_message,
 `answers_state_stamp`). For each such command diagnostics measure, from that state's tick
 deadline (real_time_factor > 0; else its publish time) to the moment the new clearances are in
-the Simulation, the wall-clock latency (command_latency_*), and in simulated time how much
-later than the state's stamp the new clearances start acting (command_effect_delay_*): the
-loop integrates one tick ahead, so that is at least one tick.
+the Simulation, the wall-clock latency (command_latency_*: count, p50, p99 and max of the last
+period; *_total: count, p99 to the next 50 us above, and max over the whole run), and in
+simulated time how much later than the state's stamp the new clearances start acting
+(command_effect_delay_*): the loop integrates one tick ahead, so that is at least one tick.
 """
 
 from collections import deque
@@ -133,6 +134,8 @@ DIAGNOSTICS_PERIOD = 1.0  # s (wall clock), also the period of clearance/state r
 GIL_SWITCH_INTERVAL = 2e-4  # s; Python's 5 ms default would let the executor delay a tick
 WARNING_THROTTLE = 2.0  # s between repeated warnings about refused commands
 STAMP_MEMORY = 4096  # published ticks remembered for matching a command to the state it answers
+LATENCY_BIN = 5e-5  # s: the run's command latencies are counted in bins this wide ...
+LATENCY_BINS = 2000  # ... up to 0.1 s, for an exact-to-a-bin p99 over the whole run
 
 STATE_TOPICS = {conv.CASING: 'casing/state', conv.IMPACT_BODY: 'impact_body/state',
                 conv.ROTOR: 'rotor/state', conv.BASEPLATE: 'baseplate/state'}
@@ -290,6 +293,23 @@ def check_excitation_change(values, previous):
             f"{values['excitation_profile']!r}); set excitation_profile to 'constant' with it")
 
 
+def _histogram_quantile(histogram, fraction, largest):
+    """Return the upper edge [s] of the LATENCY_BIN bin holding the fraction-quantile.
+
+    0 if the histogram is empty; `largest` if the quantile lies beyond the last bin.
+    """
+    total = sum(histogram)
+    if total == 0:
+        return 0.0
+    needed = fraction * total
+    running = 0
+    for index, count in enumerate(histogram[:-1]):
+        running += count
+        if running >= needed:
+            return (index + 1) * LATENCY_BIN
+    return largest
+
+
 def _percentile(values, fraction):
     """Return the fraction-quantile of a sorted list (the sample at or above it), 0 if empty."""
     if not values:
@@ -332,6 +352,8 @@ class _Counters:
         self.command_latency = []  # s (wall), state deadline -> command in force, this period
         self.command_effect_delay = []  # s (simulated), state stamp -> command acts, this period
         self.unmatched_commands = 0  # tagged commands whose state is not remembered (total)
+        self.latency_histogram = [0] * (LATENCY_BINS + 1)  # whole run; the last bin: beyond
+        self.latency_max = 0.0  # s, whole run
 
 
 class SimulatorNode(Node):
@@ -436,10 +458,11 @@ class SimulatorNode(Node):
     def _validate_parameter_change(self, changes):
         """Refuse (with the reason) any change that would give an invalid configuration."""
         try:
-            values = self._parameter_values(changes)
+            current = self._parameter_values()
+            values = dict(current, **{parameter.name: parameter.value for parameter in changes})
             model_parameters_from(values)
             check_run_settings(values)
-            check_excitation_change(values, self._parameter_values())
+            check_excitation_change(values, current)
         except (ParameterError, ValueError, TypeError) as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
@@ -520,8 +543,13 @@ class SimulatorNode(Node):
                 self._counters.unmatched_commands += 1
                 return
             applied_wall, applied_sim = applied
-            self._counters.command_latency.append(applied_wall - deadline)
-            self._counters.command_effect_delay.append(applied_sim - answered * 1e-9)
+            latency = applied_wall - deadline
+            counters = self._counters
+            counters.command_latency.append(latency)
+            counters.command_effect_delay.append(applied_sim - answered * 1e-9)
+            counters.latency_histogram[min(max(int(latency / LATENCY_BIN), 0),
+                                           LATENCY_BINS)] += 1
+            counters.latency_max = max(counters.latency_max, latency)
 
     def _on_reset(self, request, response):
         """Start again at t = 0 from rest with the parameters in force (~/reset)."""
@@ -597,6 +625,8 @@ class SimulatorNode(Node):
             command_latency = sorted(c.command_latency)
             effect_delay = sorted(c.command_effect_delay)
             unmatched = c.unmatched_commands
+            histogram = list(c.latency_histogram)
+            latency_max = c.latency_max
             c.command_latency = []
             c.command_effect_delay = []
             profile_kind = self._profile_kind
@@ -650,6 +680,9 @@ class SimulatorNode(Node):
             'command_latency_max_s': command_latency[-1] if command_latency else 0.0,
             'command_effect_delay_p99_s': _percentile(effect_delay, 0.99),
             'command_latency_unmatched_total': unmatched,
+            'command_latency_count_total': sum(histogram),
+            'command_latency_p99_total_s': _histogram_quantile(histogram, 0.99, latency_max),
+            'command_latency_max_total_s': latency_max,
         }
         status = DiagnosticStatus(name=f'{self.get_name()}: {DIAGNOSTICS_TASK}',
                                   hardware_id='rotor_impact_sim')
