@@ -17,6 +17,7 @@
     omega_hysteresis: 0.5         # [rad/s] schedule mode: omega used moves only this far off
     feedback_window: 1.0          # [s] window of the casing p2p in diagnostics
     command_repeat_period: 1.0    # [s] wall clock between repeats of an unchanged command
+    command_every_update: false   # true: a command at every control update (latency benchmark)
     estimator:
       half_periods: 4             # zero-crossing half-periods averaged (even)
       hysteresis: 0.1             # fraction of the amplitude a crossing must pass

@@ -26,6 +26,16 @@ Topics (relative names, so a namespace moves the whole twin)
   when the activity changes. Level OK while running, WARN while waiting, without estimate or
   holding, ERROR in safe.
 
+Threads
+-------
+One thread. The states are not taken through the executor's callbacks (about 0.2 ms each in
+rclpy, half a core at 2 x 1000 states per second): spin() waits on the two state
+subscriptions in a wait set, takes everything queued (serialized: only stamp, position and
+velocity are read, ros_conversions.joint_state_sample) and hands it to the control core, so a
+command goes out as soon as the state that completes a control period is in. Every
+SERVICE_PERIOD the executor runs the rest: timers (watchdog, diagnostics), parameter services
+and clearance/state. Where rclpy lacks the wait-set API, the executor does everything.
+
 Timing
 ------
 The control core runs on the states' stamps (simulated time): a control update at every
@@ -40,7 +50,8 @@ Parameters
 ----------
 Every setting of control.controller.SETTINGS (mode, clearances, limits, rate, deadband,
 estimator.*, extremum_seeking.*, watchdog.*), plus schedule_file (default '': the shipped
-config/clearance_schedule.yaml) and command_repeat_period. All are validated together; a
+config/clearance_schedule.yaml), command_repeat_period and command_every_update (publish at
+every control update, changed or not: for the latency benchmark). All are validated together; a
 refused change returns the reason and changes nothing; an accepted one applies from the next
 update, the command continuing from where it is (bumpless, rate-limited). A bad schedule file
 is refused at run time and is fatal at start-up (exit code 2), whatever the mode.
@@ -54,6 +65,7 @@ import sys
 import time
 import traceback
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
@@ -87,7 +99,11 @@ DIAGNOSTICS_PERIOD = 1.0  # s (steady clock)
 POSITION_WAIT = 1.0  # s (wall) to wait for clearance/state before commanding without it
 COMMAND_RESOLUTION = 1e-9  # m; smaller changes of the command are not published
 STATE_QUEUE = 100  # states queued per topic while a callback runs
+NANOSECONDS_PER_SECOND = 1_000_000_000
 WARNING_THROTTLE = 5.0  # s between repeated log lines about short gaps in the states
+SERVICE_PERIOD = 0.01  # s (wall) between turns of the executor in the state loop
+SERVICE_CALLBACKS = 5  # callbacks (timers, parameters, clearance/state) the executor may run
+# per turn
 
 # Node-only parameters: name -> (default, minimum, maximum, description).
 NODE_PARAMETERS = {
@@ -96,6 +112,9 @@ NODE_PARAMETERS = {
                       'config/clearance_schedule.yaml'),
     'command_repeat_period': (1.0, 0.01, 3600.0,
                               '[s] (wall clock) between repeats of an unchanged command'),
+    'command_every_update': (False, None, None,
+                             'publish a command at every control update, changed or not '
+                             '(for latency measurements: control.latency)'),
 }
 
 LEVELS = {RUNNING: DiagnosticStatus.OK, WAITING: DiagnosticStatus.WARN,
@@ -149,6 +168,8 @@ def load_schedule(path_value, settings):
 
 def check_node_values(values):
     """Raise ValueError naming the problem if a node-only parameter is bad."""
+    if not isinstance(values['command_every_update'], bool):
+        raise ValueError('command_every_update must be true or false')
     period = values['command_repeat_period']
     low, high = NODE_PARAMETERS['command_repeat_period'][1:3]
     if not (math.isfinite(period) and low <= period <= high):
@@ -171,6 +192,7 @@ class ControllerNode(Node):
             raise ValueError(f'schedule_file: {error}') from None
         self._controller = ClearanceController(settings, schedule)
         self._repeat_period = values['command_repeat_period']
+        self._every_update = values['command_every_update']
         self._pending = None  # (settings, schedule) validated, waiting for the post callback
         self._watchdog = Watchdog(settings.watchdog_hold_after, settings.watchdog_timeout)
         self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
@@ -197,8 +219,12 @@ class ControllerNode(Node):
         self._estimate_publisher = self.create_publisher(Float64, ESTIMATE_TOPIC, command_qos)
         self._diagnostics_publisher = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, command_qos)
-        self.create_subscription(JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos)
-        self.create_subscription(JointState, CASING_TOPIC, self._on_casing, state_qos)
+        # Raw (serialized) states, of which only stamp, position and velocity are read: about
+        # 40 % less CPU than rclpy's full decoding at 2 x 1000 states per second.
+        self._baseplate_subscription = self.create_subscription(
+            JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos, raw=True)
+        self._casing_subscription = self.create_subscription(
+            JointState, CASING_TOPIC, self._on_casing, state_qos, raw=True)
         self.create_subscription(Float64MultiArray, CLEARANCE_STATE_TOPIC,
                                  self._on_clearance_state, latched_qos)
         self.add_on_set_parameters_callback(self._validate_parameter_change)
@@ -220,6 +246,9 @@ class ControllerNode(Node):
             if isinstance(default, str):
                 descriptor = ParameterDescriptor(
                     name=name, type=ParameterType.PARAMETER_STRING, description=description)
+            elif isinstance(default, bool):
+                descriptor = ParameterDescriptor(
+                    name=name, type=ParameterType.PARAMETER_BOOL, description=description)
             else:
                 descriptor = ParameterDescriptor(
                     name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
@@ -265,6 +294,7 @@ class ControllerNode(Node):
             self._watchdog.hold_after = settings.watchdog_hold_after
             self._watchdog.timeout = settings.watchdog_timeout
             self._repeat_period = self.get_parameter('command_repeat_period').value
+            self._every_update = self.get_parameter('command_every_update').value
             if settings.mode != old_mode:
                 self.get_logger().info(f"mode '{old_mode}' -> '{settings.mode}'")
             if schedule is not None:
@@ -297,23 +327,22 @@ class ControllerNode(Node):
             self._controller.start(float(message.data[0]))
             self._position_known = True
 
-    def _on_casing(self, message):
+    def _on_casing(self, data):
         try:
             self._state_arrived()
-            self._controller.observe(conv.seconds_from_stamp(message.header.stamp),
-                                     casing=float(message.position[0]))
+            stamp, position, _ = conv.joint_state_sample(data)
+            self._controller.observe(stamp * 1e-9, casing=position)
         except Exception:  # no input may take the node down
             self.get_logger().error('casing state not usable:\n' + traceback.format_exc(),
                                     throttle_duration_sec=5.0)
 
-    def _on_baseplate(self, message):
+    def _on_baseplate(self, data):
         try:
             self._state_arrived()
-            t = conv.seconds_from_stamp(message.header.stamp)
+            stamp, position, rate = conv.joint_state_sample(data)
+            t = stamp * 1e-9
             restarts = self._controller.restarts
-            rate = float(message.velocity[0]) if message.velocity else None
-            self._controller.observe(t, baseplate=float(message.position[0]),
-                                     baseplate_rate=rate)
+            self._controller.observe(t, baseplate=position, baseplate_rate=rate)
             if self._controller.restarts != restarts:
                 self.get_logger().info(f'simulated time went back to {t:.3f} s (simulator '
                                        'reset or restarted): measuring afresh')
@@ -323,7 +352,9 @@ class ControllerNode(Node):
                 self._position_known = True  # start from the first target instead
             command = self._controller.control(t)
             if command is not None:
-                self._publish_command(command, message.header.stamp)
+                answered = Time(sec=stamp // NANOSECONDS_PER_SECOND,
+                                nanosec=stamp % NANOSECONDS_PER_SECOND)
+                self._publish_command(command, answered, force=self._every_update)
                 estimate = self._controller.omega_estimate()
                 if estimate is not None:
                     self._estimate_publisher.publish(Float64(data=estimate))
@@ -331,6 +362,40 @@ class ControllerNode(Node):
         except Exception:  # no input may take the node down
             self.get_logger().error('baseplate state not usable:\n' + traceback.format_exc(),
                                     throttle_duration_sec=5.0)
+
+    def spin(self, executor):
+        """Serve the node until shutdown (see "Threads" in the module docstring)."""
+        try:
+            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+            wait_set = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, self.context.handle)
+        except (ImportError, AttributeError, TypeError):
+            self.get_logger().info('no wait-set API in this rclpy: states through the executor')
+            executor.spin()
+            return
+        # The casing first: the baseplate state of the same tick then sees it.
+        drains = ((self._casing_subscription, self._on_casing),
+                  (self._baseplate_subscription, self._on_baseplate))
+        next_service = 0.0
+        while rclpy.ok(context=self.context):
+            wait_set.clear_entities()
+            for subscription, _ in drains:
+                wait_set.add_subscription(subscription.handle)
+            wait_set.wait(int(SERVICE_PERIOD * 1e9))
+            ready = wait_set.get_ready_entities('subscription')
+            for subscription, handler in drains:
+                if subscription.handle.pointer not in ready:
+                    continue
+                take = subscription.handle.take_message
+                for _ in range(STATE_QUEUE):
+                    taken = take(JointState, True)
+                    if taken is None:
+                        break
+                    handler(taken[0])
+            now = time.monotonic()
+            if now >= next_service:
+                next_service = now + SERVICE_PERIOD
+                for _ in range(SERVICE_CALLBACKS):
+                    executor.spin_once(timeout_sec=0.0)
 
     # --- commands ---------------------------------------------------------------------
     def _publish_command(self, value, answers_stamp=None, force=False):
@@ -440,7 +505,7 @@ def main(args=None):
             return 2
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        executor.spin()
+        node.spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # Ctrl-C or SIGTERM: a normal way to end
     except Exception:

@@ -52,6 +52,7 @@ class ControllerProbe(Probe):
         self.commands = []  # (receipt time, c_1)
         self.estimates = []  # (receipt time, omega [rad/s])
         self.controller_status = []  # (receipt time, {key: value})
+        self.simulator_status = []  # (receipt time, {key: value})
         self.node.create_subscription(
             Float64MultiArray, 'clearance/command',
             lambda m: self._append(self.commands, (time.monotonic(), m.data[0])), 100)
@@ -62,9 +63,11 @@ class ControllerProbe(Probe):
 
     def _on_diagnostics(self, message):
         for status in message.status:
+            values = {kv.key: kv.value for kv in status.values}
             if status.name.endswith(': control'):
-                values = {kv.key: kv.value for kv in status.values}
                 self._append(self.controller_status, (time.monotonic(), values))
+            elif status.name.endswith(': simulation'):
+                self._append(self.simulator_status, (time.monotonic(), values))
 
     def activity(self):
         """Return the controller's latest reported activity, or None."""
@@ -75,6 +78,27 @@ class ControllerProbe(Probe):
         """Return a copy of a recorded list."""
         with self.lock:
             return list(getattr(self, name))
+
+
+# --- in this process -------------------------------------------------------------------------
+@pytest.mark.parametrize('frame, names, position, velocity', [
+    ('', ['baseplate'], [1e-3], [0.25]),
+    ('odd frame', ['a', 'bb', 'ccc'], [1.5, 2.0, 3.0], []),
+    ('x' * 7, [], [-2.5], [7.0, 8.0]),
+])
+def test_joint_state_sample_reads_what_rclpy_serializes(frame, names, position, velocity):
+    from rclpy.serialization import serialize_message
+    from rotor_impact_sim.ros_conversions import joint_state_sample
+    from sensor_msgs.msg import JointState
+    message = JointState(name=names, position=position, velocity=velocity, effort=[1.0])
+    message.header.stamp.sec, message.header.stamp.nanosec = 12, 345678901
+    message.header.frame_id = frame
+    assert joint_state_sample(serialize_message(message)) == (
+        12_345_678_901, position[0], velocity[0] if velocity else None)
+    with pytest.raises(ValueError, match='without a position'):
+        joint_state_sample(serialize_message(JointState()))
+    with pytest.raises(ValueError, match='truncated'):
+        joint_state_sample(serialize_message(message)[:20])
 
 
 # --- in this process: parameters (node built, not spun) -------------------------------------
@@ -194,11 +218,12 @@ def test_controller_tracks_a_ramp_and_lowers_the_casing_p2p(tmp_path):
             stop_process(simulator)
         controller_code = stop_process(controller, signal.SIGTERM)
         probe_data = (probe.snapshot('baseplate'), probe.snapshot('casing'),
-                      probe.series('estimates'), probe.latest_clearances())
+                      probe.series('estimates'), probe.latest_clearances(),
+                      probe.series('simulator_status'))
         probe.close()
     log = (tmp_path / 'controller.log').read_text()
     assert controller_code == 0 and 'Traceback' not in log, log
-    baseplate, casing, estimates, clearances = probe_data
+    baseplate, casing, estimates, clearances, simulator_status = probe_data
 
     # Tracking: each estimate against omega at the stamp of the state received just before.
     received = np.array([r for r, _ in estimates])
@@ -219,6 +244,12 @@ def test_controller_tracks_a_ramp_and_lowers_the_casing_p2p(tmp_path):
     fixed_p2p = np.ptp(fixed.casing[span])
     assert controlled_p2p < 0.5 * fixed_p2p, (controlled_p2p, fixed_p2p)
     assert clearances == [pytest.approx(0.002)] * 2  # the schedule's value at 125 rad/s
+
+    # Every command named the state it answered, and the simulator matched and timed it.
+    last = simulator_status[-1][1]
+    assert int(last['command_latency_count_total']) > 10
+    assert int(last['command_latency_unmatched_total']) == 0
+    assert 0.0 < float(last['command_latency_p99_total_s']) < 1.0
 
 
 def test_controller_holds_goes_safe_and_resumes_when_the_simulator_dies(tmp_path):
