@@ -16,6 +16,9 @@ map       the Fig. 4 map through the analysis tool, with its convergence check, 
 realtime  the real node at real_time_factor 1 publishing at 1 kHz, watched by this process
           (another process) over DDS: drift of simulated against wall time and the p99 of
           the publish-interval jitter at the subscriber.
+latency   simulator + controller over DDS: from a state's stamp to the command it produced in
+          force in the simulator, p99 against the 5 ms target (control/latency.py; not in the
+          default set: `rotor-impact-bench latency --duration 30`).
 """
 
 import argparse
@@ -145,7 +148,8 @@ def main(argv=None):
     """Run the chosen benchmark parts and print their ratios."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('parts', nargs='*', choices=['core', 'map', 'capacity', 'realtime', []],
+    parser.add_argument('parts', nargs='*',
+                        choices=['core', 'map', 'capacity', 'realtime', 'latency', []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
@@ -164,6 +168,9 @@ def main(argv=None):
     if 'realtime' in parts:
         from .benchmark_ros import bench_realtime
         ok &= bench_realtime(args.duration)
+    if 'latency' in parts:
+        from .control.latency import measure, report
+        ok &= report(measure(args.duration))
     return 0 if ok else 1
 
 

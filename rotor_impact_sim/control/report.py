@@ -6,6 +6,7 @@ writes it (numbers in mm, windows of 1 s), apart from the fixed explanations.
 
 import json
 from pathlib import Path
+import textwrap
 
 import matplotlib
 
@@ -39,7 +40,8 @@ def scenario_figure(name, runs, table, path):
     top.plot(schedule.t, schedule.omega, 'k-', lw=1.2, label='omega (simulator)')
     top.plot(schedule.t, schedule.estimate, 'tab:blue', lw=0.8, ls='--',
              label='estimate (controller, schedule mode)')
-    top.set(ylabel='omega [rad/s]', title=f'{name}: {scenario.description}')
+    top.set(ylabel='omega [rad/s]')
+    top.set_title(textwrap.fill(f'{name}: {scenario.description}', 110), fontsize=9)
     top.legend(fontsize=8, loc='best')
     styles = {'schedule': 'tab:blue', 'schedule, linear interpolation': 'tab:cyan',
               'extremum_seeking': 'tab:orange', best_mean: 'tab:green', 'inertia': 'tab:gray'}
