@@ -110,6 +110,40 @@ def _settings_markdown(settings):
                      for s in SETTINGS)
 
 
+def _shortcomings(ramp):
+    best_mean, best_worst = _best_fixed(ramp)
+    return [
+        '## Where the controllers fall short, and what was tried', '',
+        f'- The worst window of the schedule on the ramp ({ramp["schedule"]["worst"] * MM:.2f}'
+        f' mm) is the passage of the resonance at 96-99 rad/s: the schedule holds 7 mm there'
+        ' (the optimum from rest at 98 rad/s), the body starts impacting at about 97.5 rad/s'
+        f' and the onset kicks the casing. {best_worst.capitalize()} lets the impacts start'
+        ' later, at about'
+        f' 99 rad/s, with a smaller kick ({ramp[best_worst]["worst"] * MM:.2f} mm), but its'
+        f' mean is {ramp[best_worst]["mean"] * MM:.2f} mm. So against the best worst window'
+        ' of any fixed clearance the acceptance is missed; against any single fixed clearance'
+        ' the schedule is better in both numbers except that one.',
+        '- Tried (once, not rerun by this command): a finer schedule, omega every 0.5 rad/s'
+        ' and clearances every 0.5 mm over 88-112 rad/s (`analyze optimal --omegas'
+        ' 88:112:0.5 --clearances 0.0005:0.020:0.0005`) spliced into the shipped one. The ramp'
+        ' then gave 2.12 / 12.34 mm (cliff_aware) and 2.73 / 18.61 mm (linear): no better. The'
+        ' onset transient is not in a map of steady states from rest, whatever its resolution.',
+        f'- From about 133 to 158 rad/s on the ramp {best_mean} (the best fixed mean) leaves'
+        " 0.4-1.1 mm, the schedule's 1 mm 0.7-2.0 mm: once impacting, the 2-mm impact"
+        ' regime goes on as omega rises, while from rest at 2 mm the body does not reach the stops'
+        ' there, so the schedule (every run from rest) cannot know it. A schedule computed by'
+        ' continuation (each omega started from the state of the previous one) could; that is'
+        ' a change to `analyze optimal`, not made here.',
+        '- extremum_seeking: its worst windows are at 94-97 rad/s (about 15 mm): perturbing'
+        ' +/-0.5 mm around 6 mm it slips into the violent impact regime below 96 rad/s before'
+        ' the measured p2p can lead it out; elsewhere the perturbation costs short bumps of'
+        ' p2p every half period (1 s). It needs no model and still beats the inertia regime.',
+        '- step: after the step down (135 -> 105 rad/s) the estimate needs about 0.15 s (the'
+        ' history breaks on a 22 % jump) and the clearance 0.25 s (1 -> 6 mm at 20 mm/s):'
+        " that transient is the schedule's worst window there.",
+        '']
+
+
 def write_report(results, docs, params, settings=None, out=None):
     """Write docs/control.md, docs/figures/control_*.png (and out/summary.json); return table."""
     settings = settings or ControllerSettings()
@@ -154,15 +188,17 @@ def write_report(results, docs, params, settings=None, out=None):
     text += ['## Summary', '', '![summary](figures/control_summary.png)', '']
     if tracking:
         text += ['## Frequency estimate after a step', '',
-                 'Zero crossings of the baseplate displacement, interpolated, with hysteresis;'
-                 ' the mean over the last 4 half-periods (schedule-mode run).', '',
+                 'Zero crossings of the baseplate displacement, located by the cubic through'
+                 ' displacement and velocity, counted by half-period index, with hysteresis;'
+                 ' the mean over the last 4 half-periods (control/signals.py; schedule-mode'
+                 ' run). The issue asks for 1 % within 2 s.', '',
                  '| scenario | step at [s] | within 1 % after [s] | worst error 2 s after'
                  ' the step, until the next |', '|---|---:|---:|---:|']
         for name, steps in tracking.items():
             for step in steps:
                 text.append(f'| {name} | {step["step_time_s"]:g} | '
                             f'{step["settling_time_s"]:.3f} | '
-                            f'{step["worst_error_after_2s"] * 100:.4f} % |')
+                            f'{step["worst_error_after_2s"] * 100:.2g} % |')
         text.append('')
     if 'ramp' in table:
         ramp = table['ramp']
@@ -201,6 +237,8 @@ def write_report(results, docs, params, settings=None, out=None):
         ' (the "ramp_down" scenario). An earlier version that replaced every no-impact entry'
         ' by the inertia clearance was dropped: above 155 rad/s it opened the stops under a'
         ' body still impacting at 1 mm, and the release cost a 5 mm transient.', '']
+    if 'ramp' in table:
+        text += _shortcomings(table['ramp'])
     (docs / 'control.md').write_text('\n'.join(text), encoding='utf-8')
     if out is not None:
         out = Path(out)
