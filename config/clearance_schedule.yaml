@@ -1,3 +1,4 @@
+# Written by `analyze reproduce` (analyze optimal) for the default parameters.
 description: Clearance c_1 = c_2 [m] of least casing p2p [m] for each excitation frequency
   omega [rad/s]; p2p over the window below, from rest.
 units:
