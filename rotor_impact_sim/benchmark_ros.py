@@ -1,45 +1,25 @@
 """The benchmark parts that need the real node and DDS (see benchmark.py for the overview).
 
-The simulator runs as its own process (`python -m rotor_impact_sim.simulator_node`); this
-process is the other side: a subscriber, or a reader of the node's diagnostics. Unless the
-environment says otherwise, DDS is kept on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE
-LOCALHOST) in a domain of this run's own.
+The simulator runs as its own process (`python -m rotor_impact_sim.simulator_node`, DDS kept
+on this machine: see processes.py); this process is the other side: a subscriber, or a reader
+of the node's diagnostics.
 """
 
 import os
-import random
 import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
 
-
-def _environment():
-    env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
-    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
-    return env
+from .processes import start_node, stop_node
 
 
 def _start_simulator(parameters):
-    argv = [sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args']
-    for name, value in parameters.items():
-        argv += ['-p', f'{name}:={value}']
-    return subprocess.Popen(argv, env=_environment(), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+    return start_node('rotor_impact_sim.simulator_node', parameters)
 
 
 def _stop(process):
-    if process.poll() is None:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+    stop_node(process, signal.SIGTERM)
 
 
 def _diagnostic_values(message):

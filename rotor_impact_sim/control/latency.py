@@ -26,43 +26,14 @@ times a second). The path measured is the same either way.
 
 import argparse
 import os
-import random
-import signal
 import statistics
-import subprocess
 import sys
 import time
 
+from ..processes import isolated_environment, start_node, stop_node
+
 TARGET_P99 = 5e-3  # s, issue 4
 START_TIMEOUT = 60.0  # s; a first start may compile the model
-
-
-def _environment():
-    environment = dict(os.environ)
-    environment.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    environment.setdefault('ROS_DOMAIN_ID', str(random.randint(1, 100)))
-    for name in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID'):
-        os.environ[name] = environment[name]
-    return environment
-
-
-def _start(module, parameters, namespace, environment):
-    argv = [sys.executable, '-m', module, '--ros-args', '-r', f'__ns:={namespace}']
-    for name, value in parameters.items():
-        argv += ['-p', f'{name}:={value}']
-    return subprocess.Popen(argv, env=environment, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
-
-
-def _stop(process):
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=15.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-    return process.returncode
 
 
 def measure(duration=30.0, rate=1000.0, every_update=True, mode='extremum_seeking'):
@@ -76,13 +47,13 @@ def measure(duration=30.0, rate=1000.0, every_update=True, mode='extremum_seekin
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.executors import SingleThreadedExecutor
 
-    environment = _environment()
+    environment = isolated_environment()
     namespace = f'/latency_{os.getpid()}'
-    controller = _start('rotor_impact_sim.controller_node',
-                        {'mode': mode, 'command_every_update': str(every_update).lower()},
-                        namespace, environment)
-    simulator = _start('rotor_impact_sim.simulator_node',
-                       {'publish_rate': rate, 'real_time_factor': 1.0}, namespace, environment)
+    controller = start_node('rotor_impact_sim.controller_node',
+                            {'mode': mode, 'command_every_update': str(every_update).lower()},
+                            namespace, environment)
+    simulator = start_node('rotor_impact_sim.simulator_node',
+                           {'publish_rate': rate, 'real_time_factor': 1.0}, namespace, environment)
     reports = []
     controller_status = {}
     rclpy.init()
@@ -118,7 +89,7 @@ def measure(duration=30.0, rate=1000.0, every_update=True, mode='extremum_seekin
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
-        codes = {'controller': _stop(controller), 'simulator': _stop(simulator)}
+        codes = {'controller': stop_node(controller), 'simulator': stop_node(simulator)}
     measured = [r for r in reports if int(r.get('command_latency_count', 0)) > 0]
     if not measured:
         raise RuntimeError('no command latency was reported')
