@@ -44,7 +44,8 @@ def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
     out = tmp_path / 'analysis'
     assert main(['bag', str(bag), '--out', str(out), '--no-progress']) == 0
     summary = json.loads((out / 'summary.json').read_text())
-    assert summary['omega_from_baseplate'] == pytest.approx(100.0, rel=0.02)
+    assert summary['omega_from_baseplate'] == pytest.approx(100.0, rel=1e-3)
+    assert summary['verdict'] == '1T periodic'  # the paper's Fig. 15 case, c = 6 mm
     data = np.load(out / 'bag.npz')
     assert data['casing_p2p'].size > 10 and np.all(data['casing_p2p'] > 0)
     assert (out / 'bag.png').stat().st_size > 0

@@ -256,12 +256,29 @@ def sliding_p2p(t, values, window=1.0, step=0.1):
     return ends, p2p
 
 
+def _frequency_from_crossings(t, y, last):
+    """Return omega [rad/s] from the zero crossings of y over its last `last` seconds.
+
+    A spectral peak over a 2-s record is only good to 2 pi / 2 s = 3 rad/s; counting half
+    periods between the first and last crossing (located by linear interpolation) is good to
+    a small fraction of a sample interval over the whole span.
+    """
+    keep = t >= t[-1] - last
+    t, y = t[keep], y[keep] - np.mean(y[keep])
+    sign_change = np.nonzero(np.signbit(y[:-1]) != np.signbit(y[1:]))[0]
+    if sign_change.size < 3:
+        raise ValueError('the baseplate record has too few zero crossings to read omega')
+    i = sign_change
+    crossings = t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
+    return float(math.pi * (crossings.size - 1) / (crossings[-1] - crossings[0]))
+
+
 def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0):
     """Read a recorded run offline: p2p over time, portrait, spectrum and section.
 
     series_by_topic: {topic: JointStateSeries} as bag.read_joint_states returns it, with the
     simulator's casing/state, impact_body/state and baseplate/state. omega is read off the
-    baseplate's spectrum; the portrait, spectrum and section use the last `last` seconds.
+    baseplate's zero crossings; the portrait, spectrum and section use the last `last` seconds.
     """
     prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
 
@@ -289,10 +306,7 @@ def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0):
         frequency, amplitude = spectrum(uniform, np.interp(uniform, t[tail], rel[tail]))
     else:
         frequency, amplitude = spectrum(t[tail], rel[tail])
-    base_tail = base.t >= base.t[-1] - last
-    base_freq, base_amp = spectrum(np.linspace(base.t[base_tail][0], base.t[base_tail][-1],
-                                               base_tail.sum()), base.position[base_tail])
-    omega = float(base_freq[1:][np.argmax(base_amp[1:])])
+    omega = _frequency_from_crossings(base.t, base.position, last)
     period = 2 * math.pi / omega if omega > 0 else math.inf
     strobes = t[-1] - period * np.arange(int(last / period))[::-1] if omega > 0 else t[:0]
     section = np.interp(strobes, t, rel)
