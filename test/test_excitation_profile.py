@@ -139,8 +139,15 @@ def test_node_runs_profiles_changes_them_live_and_restarts_them_on_reset(tmp_pat
         assert at_120.size > 10 and at_140.size > 50
         assert np.all(np.isclose(omega, 100.0 + 0.3 * t, rtol=1e-6)
                       | np.isin(t, at_120) | np.isin(t, at_140))
+        # The step to 140 rad/s comes 0.3 s after the one to 120. Each step lies between the
+        # last state before it and the first after it; a loaded machine may skip ticks there
+        # (the simulator's policy), so the check brackets 0.3 s with the states received.
         tick = 1.0 / 250.0
-        assert at_140.min() - at_120.min() == pytest.approx(0.3, abs=1.5 * tick)
+        before_120 = t[t < at_120.min()].max()
+        shortest = at_120.max() - at_120.min()
+        longest = at_140.min() - before_120
+        assert shortest - 0.5 * tick <= 0.3 <= longest + 0.5 * tick, (shortest, longest)
+        assert longest - shortest < 0.1  # the bracket is tight enough to mean something
         # The displacement never jumps: |dy_z| <= A omega between consecutive samples.
         speeds = np.abs(np.diff(rows[:, 2])) / np.diff(rows[:, 1])
         assert np.all(speeds <= A * 140.0 * 1.05)
