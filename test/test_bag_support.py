@@ -131,14 +131,8 @@ def run(module, arguments, timeout=60.0):
 
 def stop(process, signum=signal.SIGINT, timeout=20.0):
     """Signal a process and wait for it (killing it after timeout); returns its exit code."""
-    if process.poll() is None:
-        process.send_signal(signum)
-        try:
-            process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-    return process.returncode
+    from rotor_impact_sim.processes import stop_node
+    return stop_node(process, signum, timeout)
 
 
 def wait_for(predicate, timeout, interval=0.05):

@@ -9,8 +9,6 @@ comes from the model core in this process.
 import math
 from pathlib import Path
 import signal
-import subprocess
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,7 +20,7 @@ from rclpy.parameter import Parameter
 from rotor_impact_sim.control.scenario import run_fixed, Scenario
 from rotor_impact_sim.core import ModelParameters
 from std_msgs.msg import Float64, Float64MultiArray
-from test_simulator_node import (node_environment, Probe, start_simulator, START_TIMEOUT,
+from test_simulator_node import (Probe, start_node_logged, start_simulator, START_TIMEOUT,
                                  stop_process, wait_for, wait_for_log, wait_for_stamp)
 import yaml
 
@@ -33,15 +31,8 @@ pytestmark = pytest.mark.ros
 
 def start_controller(log_path, parameters=(), namespace=None):
     """Start the controller node as a child process logging to log_path."""
-    argv = [sys.executable, '-m', 'rotor_impact_sim.controller_node', '--ros-args']
-    if namespace:
-        argv += ['-r', f'__ns:={namespace}']
-    for name, value in parameters:
-        argv += ['-p', f'{name}:={value}']
-    log = open(log_path, 'w')
-    process = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=node_environment())
-    log.close()
-    return process
+    return start_node_logged('rotor_impact_sim.controller_node', log_path, parameters,
+                             namespace)
 
 
 class ControllerProbe(Probe):

@@ -27,6 +27,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMessage
 from rotor_impact_sim import ros_conversions as conv
 from rotor_impact_sim.core import PARAMETER_SPECS
+from rotor_impact_sim.processes import stop_node
 from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_clearance_command
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -54,9 +55,9 @@ def node_environment():
     return environment
 
 
-def start_simulator(log_path, parameters=(), namespace=None):
-    """Start the simulator node as a child process logging to log_path."""
-    argv = [sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args']
+def start_node_logged(module, log_path, parameters=(), namespace=None):
+    """Start `python -m module --ros-args ...` as a child process logging to log_path."""
+    argv = [sys.executable, '-m', module, '--ros-args']
     if namespace:
         argv += ['-r', f'__ns:={namespace}']
     for name, value in parameters:
@@ -67,16 +68,14 @@ def start_simulator(log_path, parameters=(), namespace=None):
     return process
 
 
+def start_simulator(log_path, parameters=(), namespace=None):
+    """Start the simulator node as a child process logging to log_path."""
+    return start_node_logged('rotor_impact_sim.simulator_node', log_path, parameters, namespace)
+
+
 def stop_process(process, signum=signal.SIGINT, timeout=10.0):
     """Signal a process and wait for it; kill it if it does not end; return its exit code."""
-    if process.poll() is None:
-        process.send_signal(signum)
-        try:
-            process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-    return process.returncode
+    return stop_node(process, signum, timeout)
 
 
 def wait_for(predicate, timeout, interval=0.02):
