@@ -24,6 +24,7 @@ import numpy as np
 import yaml
 
 from . import figures, studies
+from .clearance_path import DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD
 from .runner import Interrupted, Runner, RunSettings
 from ..control import cli as control_cli
 from ..core.config import load_model_parameters
@@ -122,6 +123,15 @@ def build_parser():
                    default=parse_range('0.001:0.020:0.001', 'clearances'), help='[m]')
     p.add_argument('--schedule', type=Path,
                    help='write the schedule YAML here (default <out>/schedule.yaml)')
+    p.add_argument('--independent-stops', action='store_true',
+                   help='search c_1 x c_2 (the paper: c_1 = c_2) and write a schedule of '
+                   'robust pairs (config/clearance_schedule.yaml is one)')
+    p.add_argument('--neighbourhood', type=int, default=DEFAULT_NEIGHBOURHOOD,
+                   help='with --independent-stops: score each pair by the worst p2p within '
+                   'this many grid steps of it')
+    p.add_argument('--change-penalty', type=float, default=DEFAULT_CHANGE_PENALTY,
+                   help='with --independent-stops: m of p2p per m of clearance moved between '
+                   'two omegas')
 
     p = sub.add_parser(
         'bifurcation', allow_abbrev=False,
@@ -285,6 +295,8 @@ def run_response(args, runner, out):
 
 
 def run_optimal(args, runner, out):
+    if args.independent_stops:
+        return run_optimal_pairs(args, runner, out)
     base = base_parameters(args)
     settings = settings_from(args)
     result = studies.optimal_clearance(runner, base, args.omegas, args.clearances, settings)
@@ -305,6 +317,42 @@ def run_optimal(args, runner, out):
                    'no_stops_below_ground_from_omega': float(below.min()) if below.size
                    else None,
                    'entries': len(result['omega'])})
+
+
+def run_optimal_pairs(args, runner, out):
+    base = base_parameters(args)
+    settings = settings_from(args)
+    if args.neighbourhood < 0:
+        raise ValueError(f'--neighbourhood must be >= 0 grid steps, got {args.neighbourhood}')
+    if not args.change_penalty >= 0.0:
+        raise ValueError(f'--change-penalty must be >= 0, got {args.change_penalty}')
+    result = studies.optimal_clearance_pairs(runner, base, args.omegas, args.clearances,
+                                             settings, args.neighbourhood,
+                                             args.change_penalty)
+    np.savez(out / 'optimal_pairs.npz', **result)
+    _write_table(out / 'optimal_pairs.csv',
+                 ['omega_rad_s', 'upper_clearance_m', 'lower_clearance_m', 'casing_p2p_m',
+                  'neighbourhood_worst_casing_p2p_m', 'impacts', 'no_stop_casing_p2p_m'],
+                 [result['omega'], result['best_upper_clearance'],
+                  result['best_lower_clearance'], result['best_p2p'],
+                  result['best_neighbourhood_worst_p2p'], result['best_impacts'],
+                  result['no_stop_p2p']])
+    figures.optimal_pairs_figure(result, out / 'optimal_pairs.png',
+                                 f'm_t = {base.impact_mass:g} kg, b_t = '
+                                 f'{base.coupling_damping:g}')
+    schedule = args.schedule or out / 'schedule.yaml'
+    with open(schedule, 'w', encoding='utf-8') as stream:
+        stream.write(f'# Written by `analyze optimal --independent-stops` for omega '
+                     f'{args.omegas[0]:g}-{args.omegas[-1]:g} rad/s and '
+                     f'{args.clearances.size} clearances per stop, '
+                     f'{args.clearances[0]:g}-{args.clearances[-1]:g} m.\n')
+        yaml.safe_dump(studies.pair_schedule_document(result, base, settings), stream,
+                       sort_keys=False)
+    _summary(out, {'schedule': str(schedule), 'entries': len(result['omega']),
+                   'mean_casing_p2p_m': float(np.mean(result['best_p2p'])),
+                   'one_sided_entries': int(np.sum(
+                       np.abs(result['best_upper_clearance'] - result['best_lower_clearance'])
+                       > 0.0))})
 
 
 def load_schedule(path):

@@ -71,6 +71,28 @@ def optimal_figure(result, path, title):
     return _save(fig, path)
 
 
+def optimal_pairs_figure(result, path, title):
+    """Plot the chosen (c_1, c_2) against omega and their p2p, beside c_1 = c_2's best."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    w = result['omega']
+    finite = np.where(np.isfinite(result['p2p']), result['p2p'], np.inf)
+    diagonal = np.einsum('kii->ki', finite)
+    top.plot(w, result['no_stop_p2p'] * MM, 'k', label='no stops (inertia damper)')
+    top.plot(w, diagonal.min(axis=1) * MM, color='tab:blue', lw=0.8,
+             label='best c_1 = c_2 (from rest)')
+    top.plot(w, result['best_p2p'] * MM, 'r', label='chosen pair (from rest)')
+    top.plot(w, result['best_neighbourhood_worst_p2p'] * MM, 'r:', lw=0.8,
+             label='worst of its neighbourhood')
+    top.axhline(2.0, color='k', lw=0.7, ls=':', label='ground p2p (2 mm)')
+    top.set(ylabel='casing p2p [mm]', yscale='log', title=title)
+    top.legend(fontsize=8)
+    bottom.plot(w, result['best_upper_clearance'] * MM, 'r.-', lw=0.8, label='c_1 (upper)')
+    bottom.plot(w, result['best_lower_clearance'] * MM, 'b.-', lw=0.8, label='c_2 (lower)')
+    bottom.set(xlabel='omega [rad/s]', ylabel='clearance [mm]')
+    bottom.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def bifurcation_figure(result, path, title):
     """(Y - Y_t) / c sampled once per period against omega (Figs. 13, 14)."""
     fig, ax = plt.subplots(figsize=(8, 4.5))

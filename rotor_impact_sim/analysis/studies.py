@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from .clearance_path import (DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD,
+                             neighbourhood_worst, smooth_path)
 from .runner import RunSettings
 from ..core.parameters import ModelParameters
 from ..core.simulation import Simulation
@@ -100,6 +102,77 @@ def optimal_clearance(runner, base, omegas, clearances, settings):
     return out
 
 
+def optimal_clearance_pairs(runner, base, omegas, clearances, settings,
+                            neighbourhood=DEFAULT_NEIGHBOURHOOD,
+                            change_penalty=DEFAULT_CHANGE_PENALTY):
+    """For each omega a pair (c_1, c_2) from independent stops, chosen to be robust.
+
+    Runs every omega x c_1 x c_2 of the grid from rest (and the no-stop reference), then
+    picks per omega the pair of clearance_path: the worst p2p of each cell's neighbourhood,
+    joined over omega by the smooth path (see that module). The paper fixes c_1 = c_2 "for
+    simplicity"; a controller that sets each stop can do better, most of all below the
+    resonance, where one stop alone damps and two make the motion violent.
+    """
+    clearances = np.asarray(clearances, float)
+    n = clearances.size
+    grid = [{'excitation_frequency': w, 'upper_clearance': a, 'lower_clearance': b}
+            for w in omegas for a in clearances for b in clearances]
+    grid += [{'excitation_frequency': w, 'upper_clearance': NO_STOPS,
+              'lower_clearance': NO_STOPS} for w in omegas]
+    metrics, _ = runner.run(rows_for(base, grid), settings, label='optimal clearance pairs')
+    k = len(omegas)
+    res = _unpack(metrics)
+    p2p = res['casing_p2p'][:k * n * n].reshape(k, n, n)
+    impacts = res['window_impacts'][:k * n * n].reshape(k, n, n)
+    robust = neighbourhood_worst(p2p, neighbourhood)
+    upper, lower = smooth_path(robust, clearances, clearances, change_penalty)
+    idx = np.arange(k)
+    return {'omega': np.asarray(omegas, float), 'clearance': clearances, 'p2p': p2p,
+            'impacts': impacts, 'neighbourhood_worst_p2p': robust,
+            'best_upper_clearance': clearances[upper],
+            'best_lower_clearance': clearances[lower],
+            'best_p2p': p2p[idx, upper, lower],
+            'best_neighbourhood_worst_p2p': robust[idx, upper, lower],
+            'best_impacts': impacts[idx, upper, lower],
+            'no_stop_p2p': res['casing_p2p'][k * n * n:],
+            'neighbourhood': int(neighbourhood), 'change_penalty': float(change_penalty)}
+
+
+def _settings_entry(settings):
+    return {'t_end': settings.t_end, 'window': [settings.window_start, settings.t_end],
+            'rtol': settings.rtol, 'atol': settings.atol}
+
+
+def pair_schedule_document(result, base, settings):
+    """Return the optimal_clearance_pairs result as the schedule the controller loads."""
+    entries = []
+    for k, w in enumerate(result['omega']):
+        entries.append({'omega': float(w),
+                        'upper_clearance': float(result['best_upper_clearance'][k]),
+                        'lower_clearance': float(result['best_lower_clearance'][k]),
+                        'casing_p2p': float(result['best_p2p'][k]),
+                        'neighbourhood_worst_casing_p2p':
+                            float(result['best_neighbourhood_worst_p2p'][k]),
+                        'impacts_in_window': int(result['best_impacts'][k]),
+                        'no_stop_casing_p2p': float(result['no_stop_p2p'][k])})
+    return {
+        'description': 'Clearances c_1 (upper) and c_2 (lower) [m] for each excitation '
+        'frequency omega [rad/s], the stops set independently: per omega the pair whose '
+        'neighbourhood (+/- neighbourhood grid steps in c_1 and c_2) has the least worst '
+        'casing p2p, joined over omega by the path of least p2p + change_penalty x clearance '
+        'moved; p2p over the window below, from rest.',
+        'units': {'omega': 'rad/s', 'upper_clearance': 'm', 'lower_clearance': 'm',
+                  'casing_p2p': 'm', 'change_penalty': 'm p2p per m moved'},
+        'parameters': base.as_dict(),
+        'settings': _settings_entry(settings),
+        # Robust entries joined by a smooth path are meant to be interpolated.
+        'policy': 'linear',
+        'selection': {'neighbourhood': result['neighbourhood'],
+                      'change_penalty': result['change_penalty']},
+        'clearances_tried': [float(c) for c in result['clearance']],
+        'schedule': entries}
+
+
 def schedule_document(result, base, settings):
     """Return the optimal-clearance result as the schedule the controller loads (a dict)."""
     entries = []
@@ -113,8 +186,9 @@ def schedule_document(result, base, settings):
         'frequency omega [rad/s]; p2p over the window below, from rest.',
         'units': {'omega': 'rad/s', 'clearance': 'm', 'casing_p2p': 'm'},
         'parameters': base.as_dict(),
-        'settings': {'t_end': settings.t_end, 'window': [settings.window_start, settings.t_end],
-                     'rtol': settings.rtol, 'atol': settings.atol},
+        'settings': _settings_entry(settings),
+        # Per-omega optima from rest: cliffs lie just above them (control/schedule.py).
+        'policy': 'cliff_aware',
         'clearances_tried': [float(c) for c in result['clearance']],
         'schedule': entries}
 
@@ -328,4 +402,5 @@ def default_settings(**changes):
 __all__ = ['bifurcation', 'clearance_mass_map', 'convergence', 'default_settings',
            'recorded_motion', 'sliding_p2p',
            'frequency_response', 'motion_character', 'ModelParameters', 'optimal_clearance',
-           'poincare_period', 'schedule_document', 'spectrum']
+           'optimal_clearance_pairs', 'pair_schedule_document', 'poincare_period',
+           'schedule_document', 'spectrum']
