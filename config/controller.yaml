@@ -5,7 +5,7 @@
   ros__parameters:
     mode: schedule                # schedule | extremum_seeking | fixed | inertia
     schedule_file: ''             # '' = the shipped config/clearance_schedule.yaml
-    schedule_policy: cliff_aware  # or linear (README: controller)
+    schedule_policy: file         # the schedule file's own 'policy'; or cliff_aware | linear
     fixed_clearance: 0.006        # [m] in mode fixed
     inertia_clearance: 0.05       # [m] in mode inertia: the body never reaches a stop
     safe_clearance: 0.02          # [m] commanded after watchdog.timeout without states

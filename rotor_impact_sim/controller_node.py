@@ -14,7 +14,7 @@ Topics (relative names, so a namespace moves the whole twin)
   seeking and the p2p the node reports;
 - subscribes `clearance/state` (std_msgs/Float64MultiArray, latched): where the actuator is
   at start-up, so that the first command moves from there at the rate limit;
-- publishes `clearance/command` (Float64MultiArray [c_1, c_2], c_1 = c_2, m) when the command
+- publishes `clearance/command` (Float64MultiArray [c_1, c_2], m) when the command
   changes, again every command_repeat_period [s] (so that a restarted simulator is set again)
   and at once when states come back after the safe timeout. Each command that a state
   produced names that state (ros_conversions.clearance_message), so that the simulator can
@@ -236,7 +236,7 @@ class ControllerNode(Node):
         self.get_logger().info(
             f"mode '{settings.mode}', schedule {schedule.source} ({len(schedule.omegas)} "
             f'entries, {schedule.omega_range[0]:g}-{schedule.omega_range[1]:g} rad/s, policy '
-            f"'{settings.schedule_policy}')")
+            f"'{schedule.policy}')")
 
     # --- parameters -------------------------------------------------------------------
     def _declare_parameters(self):
@@ -299,7 +299,7 @@ class ControllerNode(Node):
                 self.get_logger().info(f"mode '{old_mode}' -> '{settings.mode}'")
             if schedule is not None:
                 self.get_logger().info(f'schedule {schedule.source} ({len(schedule.omegas)} '
-                                       f"entries, policy '{settings.schedule_policy}')")
+                                       f"entries, policy '{schedule.policy}')")
         except Exception:  # validated already; if this still fails, say so but keep running
             self.get_logger().error('could not apply a parameter change:\n'
                                     + traceback.format_exc())
@@ -324,7 +324,8 @@ class ControllerNode(Node):
 
     def _on_clearance_state(self, message):
         if not self._position_known and len(message.data) >= 1:
-            self._controller.start(float(message.data[0]))
+            data = [float(value) for value in message.data]
+            self._controller.start((data[0], data[1]) if len(data) >= 2 else data[0])
             self._position_known = True
 
     def _on_casing(self, data):
@@ -399,20 +400,22 @@ class ControllerNode(Node):
 
     # --- commands ---------------------------------------------------------------------
     def _publish_command(self, value, answers_stamp=None, force=False):
+        """Publish the command value = (c_1, c_2) [m] if it changed, is due or forced."""
         now = self._wall()
         changed = (self._last_published is None
-                   or abs(value - self._last_published) > COMMAND_RESOLUTION)
+                   or max(abs(a - b) for a, b in zip(value, self._last_published))
+                   > COMMAND_RESOLUTION)
         due = (self._last_publish_wall is None
                or now - self._last_publish_wall >= self._repeat_period)
         if not (changed or due or force):
             return
-        self._command_publisher.publish(conv.clearance_message(value, value, answers_stamp))
+        self._command_publisher.publish(conv.clearance_message(*value, answers_stamp))
         self._last_published = value
         self._last_publish_wall = now
         self._commands_published += 1
 
     def _republish(self):
-        position = self._controller.shaper.position
+        position = self._controller.position
         if position is not None:
             self._publish_command(position, force=True)
 
@@ -433,8 +436,8 @@ class ControllerNode(Node):
                     f'clearance {self._controller.settings.safe_clearance:g} m')
             if state == SAFE:
                 self._publish_command(self._controller.fail_safe(dt))
-            elif state in (RUNNING, HOLDING) and self._controller.shaper.position is not None:
-                self._publish_command(self._controller.shaper.position)  # repeats only
+            elif state in (RUNNING, HOLDING) and self._controller.position is not None:
+                self._publish_command(self._controller.position)  # repeats only
             if state == HOLDING:
                 self._controller.activity = HOLDING
             self._report_activity_change()
@@ -469,10 +472,11 @@ class ControllerNode(Node):
         last = self._watchdog.last_arrival
         values['silence_s'] = math.nan if last is None else self._wall() - last
         values['commands_published'] = self._commands_published
-        values['last_command_m'] = (math.nan if self._last_published is None
-                                    else self._last_published)
+        published = ((math.nan, math.nan) if self._last_published is None
+                     else self._last_published)
+        values['last_command_upper_m'], values['last_command_lower_m'] = published
         values['schedule_file'] = self._controller.schedule.source
-        values['schedule_policy'] = self._controller.settings.schedule_policy
+        values['schedule_policy'] = self._controller.schedule.policy
         status = DiagnosticStatus(name=f'{self.get_name()}: {DIAGNOSTICS_TASK}',
                                   hardware_id='rotor_impact_sim')
         status.level = LEVELS.get(activity, DiagnosticStatus.WARN)

@@ -183,21 +183,33 @@ def test_sliding_p2p_equals_brute_force_and_waits_for_a_full_window():
 
 
 # --- schedule -------------------------------------------------------------------------------
-def test_shipped_schedule_loads():
-    schedule = ClearanceSchedule.from_file(SCHEDULE)
-    document = yaml.safe_load(SCHEDULE.read_text())
+@pytest.mark.parametrize('name, policy, independent', [
+    ('clearance_schedule.yaml', 'linear', True),
+    ('clearance_schedule_symmetric.yaml', 'cliff_aware', False)])
+def test_shipped_schedules_load_with_their_own_policy(name, policy, independent):
+    path = SCHEDULE.parent / name
+    schedule = ClearanceSchedule.from_file(path)
+    document = yaml.safe_load(path.read_text())
+    assert schedule.policy == policy and schedule.independent_stops == independent
     assert schedule.omega_range == (60.0, 190.0)
     assert len(schedule.omegas) == len(document['schedule'])
     for entry in document['schedule']:
-        assert schedule.clearance(entry['omega'], current=0.0) == entry['clearance']
-    assert ClearanceSchedule.from_file(SCHEDULE).clearance(1000.0) == \
-        document['schedule'][-1]['clearance']
+        expected = ((entry['upper_clearance'], entry['lower_clearance']) if independent
+                    else (entry['clearance'], entry['clearance']))
+        assert schedule.clearances(entry['omega'], current=(0.0, 0.0)) == expected
+    last = document['schedule'][-1]
+    assert schedule.clearances(1000.0)[0] == last.get('upper_clearance', last.get('clearance'))
+    assert ClearanceSchedule.from_file(path, policy='cliff_aware').policy == 'cliff_aware'
 
 
-def test_linear_policy_interpolates_and_holds_the_ends():
-    schedule = ClearanceSchedule([100.0, 110.0, 120.0], [0.006, 0.004, 0.002], policy='linear')
-    assert schedule.clearance(105.0) == pytest.approx(0.005)
-    assert schedule.clearance(50.0) == 0.006 and schedule.clearance(500.0) == 0.002
+def test_linear_policy_interpolates_each_stop_and_holds_the_ends():
+    schedule = ClearanceSchedule([100.0, 110.0, 120.0], [0.006, 0.004, 0.002],
+                                 [0.014, 0.014, 0.002], policy='linear')
+    assert schedule.clearances(105.0) == pytest.approx((0.005, 0.014))
+    assert schedule.clearances(115.0) == pytest.approx((0.003, 0.008))
+    assert schedule.clearances(50.0) == (0.006, 0.014)
+    assert schedule.clearances(500.0) == (0.002, 0.002)
+    assert ClearanceSchedule([100.0], [0.003]).clearances(100.0) == (0.003, 0.003)
 
 
 def test_cliff_aware_policy_reads_optima_and_lower_bounds():
@@ -205,14 +217,30 @@ def test_cliff_aware_policy_reads_optima_and_lower_bounds():
     schedule = ClearanceSchedule([90.0, 95.0, 100.0, 105.0, 110.0, 115.0],
                                  [0.005, 0.007, 0.006, 0.004, 0.001, 0.001],
                                  impacts=[0, 0, 60, 70, 80, 0])
-    assert schedule.clearance(102.0) == 0.004  # between optima: the smaller
-    assert schedule.clearance(105.0) == 0.004  # on an entry: its value
-    assert schedule.clearance(92.0, current=0.006) == 0.007  # bounds: the larger
-    assert schedule.clearance(92.0, current=0.05) == 0.05  # ... or the one in force
-    assert schedule.clearance(97.0, current=0.05) == 0.006  # bound and optimum: the optimum
-    assert schedule.clearance(112.0, current=0.001) == 0.001
-    assert schedule.clearance(120.0, current=0.001) == 0.001  # not opened above the range
-    assert schedule.clearance(80.0, current=0.002) == 0.005  # raised to the bound
+
+    def clearance(omega, current=None):
+        upper, lower = schedule.clearances(omega, None if current is None
+                                           else (current, current))
+        assert upper == lower  # a c_1 = c_2 schedule reads both stops alike
+        return upper
+    assert clearance(102.0) == 0.004  # between optima: the smaller
+    assert clearance(105.0) == 0.004  # on an entry: its value
+    assert clearance(92.0, current=0.006) == 0.007  # bounds: the larger
+    assert clearance(92.0, current=0.05) == 0.05  # ... or the one in force
+    assert clearance(97.0, current=0.05) == 0.006  # bound and optimum: the optimum
+    assert clearance(112.0, current=0.001) == 0.001
+    assert clearance(120.0, current=0.001) == 0.001  # not opened above the range
+    assert clearance(80.0, current=0.002) == 0.005  # raised to the bound
+
+
+def test_file_policy_key_and_pair_entries(tmp_path):
+    path = tmp_path / 'pairs.yaml'
+    path.write_text('policy: linear\nunits: {omega: rad/s, upper_clearance: m}\nschedule:\n'
+                    '- {omega: 100.0, upper_clearance: 0.002, lower_clearance: 0.014}\n'
+                    '- {omega: 110.0, upper_clearance: 0.004, lower_clearance: 0.004}\n')
+    schedule = ClearanceSchedule.from_file(path)
+    assert schedule.policy == 'linear' and schedule.independent_stops
+    assert schedule.clearances(105.0) == pytest.approx((0.003, 0.009))
 
 
 @pytest.mark.parametrize('content, problem', [
@@ -221,7 +249,15 @@ def test_cliff_aware_policy_reads_optima_and_lower_bounds():
     ('- 1\n- 2\n', "expected a mapping with a 'schedule' list"),
     ('description: x\n', "expected a mapping with a 'schedule' list"),
     ('schedule: []\n', 'non-empty list'),
-    ('schedule:\n- {omega: 100.0}\n', "entry 0 has no 'clearance'"),
+    ('schedule:\n- {omega: 100.0}\n', "entry 0 needs 'clearance' or both"),
+    ('schedule:\n- {omega: 100.0, upper_clearance: 0.004}\n', "entry 0 needs 'clearance'"),
+    ('schedule:\n- {clearance: 0.004}\n', "entry 0 has no 'omega'"),
+    ('schedule:\n- {omega: 100.0, upper_clearance: 0.004, lower_clearance: 0.0}\n',
+     'entry 0 has lower clearance 0'),
+    ('policy: spline\nschedule:\n- {omega: 100.0, clearance: 0.004}\n',
+     "policy must be one of cliff_aware, linear, the file says 'spline'"),
+    ('units: {upper_clearance: mm}\nschedule:\n- {omega: 100.0, clearance: 0.004}\n',
+     "upper_clearance must be in m, the file says 'mm'"),
     ('schedule:\n- {omega: 100.0, clearance: wide}\n', 'not a number'),
     ('schedule:\n- {omega: 100.0, clearance: .nan}\n', 'not a number'),
     ('schedule:\n- {omega: 100.0, clearance: 0.004}\n- {omega: 90.0, clearance: 0.004}\n',
@@ -307,8 +343,8 @@ def drive(controller, t, y, casing=None):
     for i, (a, b) in enumerate(zip(t, y)):
         controller.observe(a, baseplate=b, casing=None if casing is None else casing[i])
         command = controller.control(a)
-        commands.append(math.nan if command is None else command)
-    return np.array(commands)
+        commands.append((math.nan, math.nan) if command is None else command)
+    return np.array(commands)  # (samples, 2): c_1, c_2; NaN where no update was due
 
 
 def test_settings_table_matches_the_dataclass_and_refuses_bad_values():
@@ -333,13 +369,14 @@ def test_fixed_and_inertia_modes_move_at_the_rate_limit_then_hold():
     controller.start(0.006)
     t = TICK * np.arange(1, 2001)
     commands = drive(controller, t, np.zeros(t.size))
-    updates = commands[~np.isnan(commands)]
-    assert updates.size == 201  # at the first sample, then every control_period = 10 ms
-    assert np.max(np.diff(updates)) <= 0.02 * 0.01 + 1e-12
-    assert updates[-1] == pytest.approx(0.010)
+    updates = commands[~np.isnan(commands[:, 0])]
+    assert updates.shape == (201, 2)  # at the first sample, then every control_period = 10 ms
+    assert np.all(updates[:, 0] == updates[:, 1])
+    assert np.max(np.diff(updates[:, 0])) <= 0.02 * 0.01 + 1e-12
+    assert updates[-1, 0] == pytest.approx(0.010)
     controller.configure(controller.settings.replace(mode='inertia'))
     commands = drive(controller, t + 2.0, np.zeros(t.size))
-    assert commands[-1] == pytest.approx(0.010 + 0.02 * 2.0)  # bumpless, rate-limited
+    assert commands[-1] == pytest.approx([0.010 + 0.02 * 2.0] * 2)  # bumpless, rate-limited
 
 
 def test_schedule_mode_commands_the_schedule_at_the_estimated_omega():
@@ -350,13 +387,29 @@ def test_schedule_mode_commands_the_schedule_at_the_estimated_omega():
     t, y, omega = baseplate([2.0, 2.0], [110.0, 130.0], 4.0)
     commands = drive(controller, t, y)
     assert controller.omega_estimate() == pytest.approx(130.0, rel=2e-4)
-    assert commands[np.searchsorted(t, 1.99)] == pytest.approx(0.004)
-    assert commands[-1] == pytest.approx(0.001)
+    assert commands[np.searchsorted(t, 1.99)] == pytest.approx([0.004, 0.004])
+    assert commands[-1] == pytest.approx([0.001, 0.001])
     assert controller.status()['activity'] == RUNNING
     # Until the estimate exists there is no target: the position is held.
     fresh = ClearanceController(ControllerSettings(), schedule)
-    fresh.start(0.008)
-    assert fresh.control(0.001) == 0.008
+    fresh.start((0.008, 0.012))
+    assert fresh.control(0.001) == (0.008, 0.012)
+
+
+def test_schedule_mode_sets_each_stop_at_its_own_rate_limit():
+    schedule = ClearanceSchedule([100.0, 140.0], [0.002, 0.002], [0.014, 0.014],
+                                 policy='linear')
+    controller = ClearanceController(ControllerSettings(), schedule)
+    controller.start(0.006)
+    t, y, _ = baseplate([0.0], [120.0], 1.5)
+    commands = drive(controller, t, y)
+    updates = commands[~np.isnan(commands[:, 0])]
+    steps = np.abs(np.diff(updates, axis=0))
+    assert np.max(steps) <= 0.02 * 0.01 + 1e-12  # each stop: 20 mm/s, 10 ms apart
+    assert commands[-1] == pytest.approx([0.002, 0.014])
+    status = controller.status()
+    assert (status['command_upper_m'], status['command_lower_m']) == pytest.approx(
+        (0.002, 0.014))
 
 
 def test_schedule_mode_does_not_chatter_at_a_step_of_the_schedule():
@@ -368,7 +421,7 @@ def test_schedule_mode_does_not_chatter_at_a_step_of_the_schedule():
     wobble = [109.8, 110.2, 109.8, 110.2, 109.8, 110.2]
     t, y, _ = baseplate([0.0, 1.0, 2.0, 3.0, 4.0, 5.0], wobble, 5.0)
     commands = drive(controller, t, y)
-    changes = np.count_nonzero(np.diff(commands[~np.isnan(commands)]) != 0)
+    changes = np.count_nonzero(np.diff(commands[~np.isnan(commands[:, 0]), 0]) != 0)
     assert changes <= 1
 
 
@@ -381,12 +434,12 @@ def test_time_base_restart_and_fail_safe():
     assert controller.omega_estimate() is not None
     controller.observe(0.001, baseplate=0.0)  # a simulator reset: time goes back
     assert controller.restarts == 1 and controller.omega_estimate() is None
-    before = controller.shaper.position
+    before = controller.position
     command = controller.fail_safe(0.1)
-    assert command == pytest.approx(before + 0.02 * 0.1)  # toward 20 mm at 20 mm/s
+    assert command == pytest.approx([c + 0.02 * 0.1 for c in before])  # at 20 mm/s
     for _ in range(20):
         command = controller.fail_safe(0.1)
-    assert command == pytest.approx(0.02)
+    assert command == pytest.approx([0.02, 0.02])
     assert controller.status()['activity'] == SAFE
     controller.resume()
     assert controller.status()['activity'] == RUNNING
@@ -398,8 +451,9 @@ def test_extremum_seeking_mode_perturbs_by_the_amplitude():
     t = TICK * np.arange(1, 5001)
     casing = 1e-3 * np.sin(100.0 * t)
     commands = drive(controller, t, np.zeros(t.size), casing)
-    values = commands[~np.isnan(commands)]
-    assert values.max() - values.min() == pytest.approx(2 * 5e-4, rel=0.05)
+    values = commands[~np.isnan(commands[:, 0])]
+    assert np.all(values[:, 0] == values[:, 1])
+    assert np.ptp(values[:, 0]) == pytest.approx(2 * 5e-4, rel=0.05)
 
 
 # --- the scenario runner (short) ------------------------------------------------------------
@@ -415,8 +469,8 @@ def test_runner_closes_the_loop_with_one_tick_of_delay():
     moving = run_controlled(params, scenario, ControllerSettings(mode='fixed',
                                                                  fixed_clearance=0.005),
                             initial_clearance=0.004)
-    first = np.nonzero(moving.clearance != 0.004)[0][0]
+    first = np.nonzero(moving.clearance[:, 0] != 0.004)[0][0]
     # The first move is commanded at the control instant t = 10 ms (rate-limited: the update
     # at 1 ms has dt = 0) and is in force one tick later.
     assert moving.t[first] == pytest.approx(0.010 + TICK)
-    assert moving.clearance[-1] == pytest.approx(0.005)
+    assert moving.clearance[-1] == pytest.approx([0.005, 0.005])

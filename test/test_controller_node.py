@@ -17,6 +17,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
+from rotor_impact_sim.control import ClearanceSchedule
 from rotor_impact_sim.control.scenario import run_fixed, Scenario
 from rotor_impact_sim.core import ModelParameters
 from std_msgs.msg import Float64, Float64MultiArray
@@ -226,7 +227,7 @@ def test_controller_tracks_a_ramp_and_lowers_the_casing_p2p(tmp_path):
     assert np.mean(error < 0.01) > 0.95 and error.max() < 0.03, np.sort(error)[-10:]
 
     # Against the simulator's own clearance (6 mm) held fixed, on the same ramp (in-process):
-    # at 125 rad/s the schedule's 2 mm leaves well under half of the casing motion.
+    # at 122-125 rad/s the schedule's 1-3 mm leave well under half of the casing motion.
     fixed = run_fixed(ModelParameters(), RAMP, 0.006)
     window = (casing[:, 1] >= RAMP.evaluate[0]) & (casing[:, 1] <= RAMP.evaluate[1])
     assert np.count_nonzero(window) > 0.5 * (RAMP.evaluate[1] - RAMP.evaluate[0]) / 4e-3
@@ -234,7 +235,12 @@ def test_controller_tracks_a_ramp_and_lowers_the_casing_p2p(tmp_path):
     span = (fixed.t >= RAMP.evaluate[0]) & (fixed.t <= RAMP.evaluate[1])
     fixed_p2p = np.ptp(fixed.casing[span])
     assert controlled_p2p < 0.5 * fixed_p2p, (controlled_p2p, fixed_p2p)
-    assert clearances == [pytest.approx(0.002)] * 2  # the schedule's value at 125 rad/s
+    # The shipped schedule's pair at the omega the controller last used (within its
+    # omega_hysteresis, 0.5 rad/s, of the final 125 rad/s), up to the deadband (0.2 mm).
+    schedule = ClearanceSchedule.from_file(REPOSITORY / 'config' / 'clearance_schedule.yaml')
+    misses = [np.abs(np.subtract(schedule.clearances(w), clearances)).max()
+              for w in np.linspace(124.5, 125.0, 501)]
+    assert min(misses) <= 2e-4 + 1e-9, (clearances, min(misses))
 
     # Every command named the state it answered, and the simulator matched and timed it.
     last = simulator_status[-1][1]

@@ -53,8 +53,11 @@ def run(args, params):
           f'{time.perf_counter() - started:.0f} s; wrote {args.docs / "control.md"}')
     for name, rows in table.items():
         print(f'{name}:')
-        for label in ('schedule', 'schedule, linear interpolation', 'extremum_seeking',
-                      'inertia', verdicts.get('best_fixed_mean')):
+        labels = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
+                  'extremum_seeking', 'inertia', verdicts.get('best_fixed_mean'),
+                  verdicts.get('best_fixed_worst'), verdicts.get('best_fixed_pair_mean'),
+                  verdicts.get('best_fixed_pair_worst'))
+        for label in dict.fromkeys(labels):
             if label in rows:
                 print(f'  {label:32s} mean {rows[label]["mean"] * 1e3:7.3f} mm, worst '
                       f'{rows[label]["worst"] * 1e3:7.3f} mm')

@@ -3,9 +3,9 @@
 The controller node and the offline scenario runner drive the same ClearanceController:
 
     controller = ClearanceController(ControllerSettings(...), schedule)
-    controller.start(position)          # where the actuator is [m], if known
+    controller.start(position)          # where the stops are: (c_1, c_2) or one value [m]
     controller.observe(t, baseplate=y_z, casing=y)   # every sample, t = its stamp [s]
-    command = controller.control(t)     # the clearance c_1 = c_2 [m] to command, or None
+    command = controller.control(t)     # the clearances (c_1, c_2) [m] to command, or None
     command = controller.fail_safe(dt)  # while the watchdog says 'safe', dt [s] wall clock
 
 Times: the samples' stamps (simulated time) drive estimation, control instants and the rate
@@ -15,18 +15,20 @@ simulated time stops with them.
 
 Modes (settings.mode, changeable at any time):
 
-- schedule: the clearance of ClearanceSchedule at the estimated omega; the omega used moves
-  only when the estimate has moved more than omega_hysteresis [rad/s] from it, so that an
-  estimate sitting at a step of the schedule cannot make the command chatter; without an
-  estimate the target is held;
-- extremum_seeking: ExtremumSeeker on the casing p2p over extremum_seeking.window [s];
+- schedule: the clearances (c_1, c_2) of ClearanceSchedule at the estimated omega (the
+  shipped schedule sets the two stops independently); the omega used moves only when the
+  estimate has moved more than omega_hysteresis [rad/s] from it, so that an estimate sitting
+  at a step of the schedule cannot make the command chatter; without an estimate the target
+  is held;
+- extremum_seeking: ExtremumSeeker on the casing p2p over extremum_seeking.window [s], with
+  c_1 = c_2;
 - fixed: fixed_clearance; inertia: inertia_clearance (large enough that the impact body never
-  reaches a stop, i.e. the damper works as a plain tuned mass).
+  reaches a stop, i.e. the damper works as a plain tuned mass); both stops alike.
 
-Every target then passes the actuator model (CommandShaper): limits [min_clearance,
-max_clearance], a deadband (a new target is taken up only if it differs from the one being
-approached by more than `deadband` [m], so a wandering target cannot make the stops chatter)
-and a maximum rate of change max_rate [m/s].
+Each stop has its own actuator, and every target passes its model (CommandShaper): limits
+[min_clearance, max_clearance], a deadband (a new target is taken up only if it differs from
+the one being approached by more than `deadband` [m], so a wandering target cannot make the
+stops chatter) and a maximum rate of change max_rate [m/s].
 """
 
 from dataclasses import dataclass, replace
@@ -36,7 +38,7 @@ from .extremum import ExtremumSeeker
 from .signals import FrequencyEstimator, SlidingPeakToPeak
 
 MODES = ('schedule', 'extremum_seeking', 'fixed', 'inertia')
-SCHEDULE_POLICIES = ('cliff_aware', 'linear')
+SCHEDULE_POLICIES = ('file', 'cliff_aware', 'linear')
 
 # Watchdog states, also the controller's reported activity when not running.
 WAITING = 'waiting'  # no state received yet
@@ -78,10 +80,11 @@ SETTINGS = (
             'simulated time between two control updates (each answers the state that ends it)'),
     Setting('omega_hysteresis', 0.5, 0.0, 100.0, 'rad/s',
             'schedule mode: the omega used moves only when the estimate is this far from it'),
-    Setting('schedule_policy', 'cliff_aware',
-            description="how to read between schedule entries: 'cliff_aware' (optima: the "
-            'smaller neighbour; entries without impacts: a lower bound, the clearance in force '
-            "kept if larger) or 'linear' (interpolation)",
+    Setting('schedule_policy', 'file',
+            description="how to read between schedule entries: 'file' (as the schedule file's "
+            "'policy' says, else cliff_aware), 'cliff_aware' (optima: the smaller neighbour; "
+            'entries without impacts: a lower bound, the clearance in force kept if larger) '
+            "or 'linear' (interpolation)",
             choices=SCHEDULE_POLICIES),
     Setting('feedback_window', 1.0, 1e-3, 60.0, 's',
             'window of the casing p2p the controller reports'),
@@ -128,7 +131,7 @@ class ControllerSettings:
     deadband: float = 2e-4
     control_period: float = 0.01
     omega_hysteresis: float = 0.5
-    schedule_policy: str = 'cliff_aware'
+    schedule_policy: str = 'file'
     feedback_window: float = 1.0
     estimator_half_periods: int = 4
     estimator_hysteresis: float = 0.1
@@ -275,7 +278,7 @@ class ClearanceController:
         if self.settings.mode == 'schedule' and schedule is None:
             raise ValueError("mode 'schedule' needs a schedule")
         s = self.settings
-        self.shaper = CommandShaper(s.min_clearance, s.max_clearance, s.max_rate, s.deadband)
+        self.shapers = self._shapers(s)
         self.seeker = ExtremumSeeker(s.extremum_seeking_initial_clearance,
                                      s.extremum_seeking_amplitude,
                                      s.extremum_seeking_half_period, s.extremum_seeking_step,
@@ -309,16 +312,16 @@ class ClearanceController:
             raise ValueError("mode 'schedule' needs a schedule")
         old = self.settings
         self.settings, self.schedule = settings, schedule
-        position = self.shaper.position
-        self.shaper = CommandShaper(settings.min_clearance, settings.max_clearance,
-                                    settings.max_rate, settings.deadband, position)
+        position = self.position
+        self.shapers = self._shapers(settings, position)
         seeker_fields = [f for f in settings.__dataclass_fields__
                          if f.startswith('extremum_seeking_')
                          or f in ('min_clearance', 'max_clearance')]
         if ((settings.mode == 'extremum_seeking' and old.mode != 'extremum_seeking')
                 or any(getattr(old, f) != getattr(settings, f) for f in seeker_fields)):
             self.seeker = ExtremumSeeker(
-                settings.extremum_seeking_initial_clearance if position is None else position,
+                settings.extremum_seeking_initial_clearance if position is None
+                else 0.5 * (position[0] + position[1]),
                 settings.extremum_seeking_amplitude, settings.extremum_seeking_half_period,
                 settings.extremum_seeking_step, settings.min_clearance, settings.max_clearance)
         measurement_fields = [f for f in settings.__dataclass_fields__
@@ -329,9 +332,32 @@ class ClearanceController:
         if settings.mode != 'schedule' or settings.schedule_policy != old.schedule_policy:
             self.omega_used = None
 
+    @staticmethod
+    def _shapers(settings, position=None):
+        position = (None, None) if position is None else position
+        return tuple(CommandShaper(settings.min_clearance, settings.max_clearance,
+                                   settings.max_rate, settings.deadband, p) for p in position)
+
+    @property
+    def position(self):
+        """Return the clearances (c_1, c_2) [m] last commanded, or None before the first."""
+        upper, lower = (shaper.position for shaper in self.shapers)
+        return None if upper is None or lower is None else (upper, lower)
+
+    @property
+    def goal(self):
+        """Return the clearances (c_1, c_2) [m] being approached, or None before the first."""
+        upper, lower = (shaper.goal for shaper in self.shapers)
+        return None if upper is None or lower is None else (upper, lower)
+
     def start(self, position):
-        """Start from the actuator at position [m] (e.g. from clearance/state)."""
-        self.shaper.reset(position)
+        """Start from the stops at position: (c_1, c_2) or one value for both [m].
+
+        E.g. from clearance/state.
+        """
+        pair = (None, None) if position is None else _pair(position)
+        for shaper, value in zip(self.shapers, pair):
+            shaper.reset(value)
 
     # --- samples -----------------------------------------------------------------------
     def observe(self, t, baseplate=None, casing=None, baseplate_rate=None):
@@ -377,7 +403,7 @@ class ClearanceController:
 
     # --- control -----------------------------------------------------------------------
     def control(self, t):
-        """Run the control update due at t [s], if any; return the command [m] or None."""
+        """Run the control update due at t [s], if any; return (c_1, c_2) [m] or None."""
         period = self.settings.control_period
         if self._next_control is not None and t < self._next_control - 1e-9:
             return None
@@ -386,12 +412,15 @@ class ClearanceController:
         self._last_control = t
         target = self._target(t)
         if target is None:
-            if self.shaper.position is None:
+            if self.position is None:
                 self.activity = 'no_estimate'
                 return None
-            target = self.shaper.goal
-        self.target = target
-        return self.shaper.update(target, dt)
+            target = self.goal
+        self.target = _pair(target)
+        return self._move(self.target, dt)
+
+    def _move(self, target, dt):
+        return tuple(shaper.update(value, dt) for shaper, value in zip(self.shapers, target))
 
     def _target(self, t):
         s = self.settings
@@ -409,13 +438,16 @@ class ClearanceController:
             return None
         if self.omega_used is None or abs(omega - self.omega_used) > s.omega_hysteresis:
             self.omega_used = omega
-        return self.schedule.clearance(self.omega_used, self.shaper.goal)
+        return self.schedule.clearances(self.omega_used, self.goal)
 
     def fail_safe(self, dt):
-        """States have stopped for the watchdog timeout: move toward safe_clearance for dt [s]."""
+        """States have stopped for the watchdog timeout: move toward safe_clearance for dt [s].
+
+        Returns the command (c_1, c_2) [m].
+        """
         self.activity = SAFE
-        self.target = self.settings.safe_clearance
-        return self.shaper.update(self.target, dt)
+        self.target = _pair(self.settings.safe_clearance)
+        return self._move(self.target, dt)
 
     def status(self):
         """Return a dict of what the controller does now (SI units), for diagnostics."""
@@ -426,11 +458,21 @@ class ClearanceController:
             'activity': self.activity,
             'omega_estimate_rad_s': math.nan if estimate is None else estimate,
             'omega_used_rad_s': math.nan if self.omega_used is None else self.omega_used,
-            'target_m': math.nan if self.target is None else self.target,
-            'command_m': math.nan if self.shaper.position is None else self.shaper.position,
+            'target_upper_m': math.nan if self.target is None else self.target[0],
+            'target_lower_m': math.nan if self.target is None else self.target[1],
+            'command_upper_m': math.nan if self.position is None else self.position[0],
+            'command_lower_m': math.nan if self.position is None else self.position[1],
             'casing_p2p_m': math.nan if p2p is None else p2p,
             'es_center_m': self.seeker.center,
             'es_estimates': self.seeker.estimates,
             'estimator_breaks': self.estimator.breaks,
             'time_base_restarts': self.restarts,
         }
+
+
+def _pair(value):
+    """Return (c_1, c_2) from a pair or from one value for both stops [m]."""
+    if isinstance(value, (tuple, list)):
+        upper, lower = value
+        return float(upper), float(lower)
+    return float(value), float(value)

@@ -14,19 +14,20 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 from .controller import ControllerSettings, SETTINGS  # noqa: E402
-from .scenario import (P2P_STRIDE, P2P_WINDOW, SCENARIOS, sliding_p2p, summary,  # noqa: E402
-                       TICK, tracking_after_steps)
+from .scenario import (fixed_rows, P2P_STRIDE, P2P_WINDOW, SCENARIOS,  # noqa: E402
+                       sliding_p2p, summary, TICK, tracking_after_steps)
 
 MM = 1e3
-CONTROLLERS = ('schedule', 'schedule, linear interpolation', 'extremum_seeking')
+CONTROLLERS = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
+               'extremum_seeking')
 
 
 def _by_label(runs):
     return {run.label: run for run in runs}
 
 
-def _best_fixed(table):
-    fixed = {k: v for k, v in table.items() if k.startswith('fixed')}
+def _best_fixed(table, pairs=False):
+    fixed = fixed_rows(table, pairs)
     return min(fixed, key=lambda k: fixed[k]['mean']), min(fixed, key=lambda k: fixed[k]['worst'])
 
 
@@ -43,16 +44,18 @@ def scenario_figure(name, runs, table, path):
     top.set(ylabel='omega [rad/s]')
     top.set_title(textwrap.fill(f'{name}: {scenario.description}', 110), fontsize=9)
     top.legend(fontsize=8, loc='best')
-    styles = {'schedule': 'tab:blue', 'schedule, linear interpolation': 'tab:cyan',
+    styles = {'schedule': 'tab:blue', 'schedule, c_1 = c_2': 'tab:purple',
               'extremum_seeking': 'tab:orange', best_mean: 'tab:green', 'inertia': 'tab:gray'}
     for label, colour in styles.items():
         run = runs[label]
-        middle.plot(run.t, run.clearance * MM, color=colour, lw=1.0, label=label)
+        middle.plot(run.t, run.clearance[:, 0] * MM, color=colour, lw=1.0, label=label)
+        if (run.clearance[:, 0] != run.clearance[:, 1]).any():
+            middle.plot(run.t, run.clearance[:, 1] * MM, color=colour, lw=1.0, ls='--')
         ends, values = sliding_p2p(run.t, run.casing, span=(0.0, scenario.t_end))
         bottom.plot(ends, values * MM, color=colour, lw=1.0,
                     label=f'{label}: mean {table[label]["mean"] * MM:.2f}, worst '
                     f'{table[label]["worst"] * MM:.2f} mm')
-    middle.set(ylabel='clearance c_1 = c_2 [mm]', yscale='log')
+    middle.set(ylabel='c_1 (solid), c_2 (dashed) [mm]', yscale='log')
     middle.legend(fontsize=8, loc='best')
     bottom.set(xlabel='simulated time t [s]',
                ylabel=f'casing p2p over the last {P2P_WINDOW:g} s [mm]')
@@ -70,12 +73,20 @@ def summary_figure(table, path):
     fig, axes = plt.subplots(1, len(names), figsize=(5.2 * len(names), 4.2), squeeze=False)
     for axis, name in zip(axes[0], names):
         rows = table[name]
-        fixed = sorted((float(k.split()[1]), v) for k, v in rows.items() if k.startswith('fixed'))
+        fixed = sorted((float(k.split()[1]), v) for k, v in fixed_rows(rows).items())
         c = [f[0] for f in fixed]
-        axis.plot(c, [f[1]['mean'] * MM for f in fixed], 'ko-', ms=3, label='fixed: mean')
-        axis.plot(c, [f[1]['worst'] * MM for f in fixed], 'k^--', ms=3, label='fixed: worst')
-        for label, colour in (('schedule', 'tab:blue'), ('extremum_seeking', 'tab:orange'),
-                              ('inertia', 'tab:gray')):
+        axis.plot(c, [f[1]['mean'] * MM for f in fixed], 'ko-', ms=3,
+                  label='fixed c_1 = c_2: mean')
+        axis.plot(c, [f[1]['worst'] * MM for f in fixed], 'k^--', ms=3,
+                  label='fixed c_1 = c_2: worst')
+        pairs = fixed_rows(rows, pairs=True)
+        if pairs:
+            axis.axhline(min(v['mean'] for v in pairs.values()) * MM, color='tab:green',
+                         lw=1.0, label='best fixed pair: mean')
+            axis.axhline(min(v['worst'] for v in pairs.values()) * MM, color='tab:green',
+                         lw=1.0, ls='--', label='best fixed pair: worst')
+        for label, colour in (('schedule', 'tab:blue'), ('schedule, c_1 = c_2', 'tab:purple'),
+                              ('extremum_seeking', 'tab:orange'), ('inertia', 'tab:gray')):
             axis.axhline(rows[label]['mean'] * MM, color=colour, lw=1.2, label=f'{label}: mean')
             axis.axhline(rows[label]['worst'] * MM, color=colour, lw=1.2, ls='--',
                          label=f'{label}: worst')
@@ -89,18 +100,28 @@ def summary_figure(table, path):
 
 def _table_markdown(rows):
     best_mean, best_worst = _best_fixed(rows)
-    lines = ['| configuration | mean p2p [mm] | worst 1-s window [mm] | impacts |',
-             '|---|---:|---:|---:|']
-    order = list(CONTROLLERS) + ['inertia'] + [k for k in rows if k.startswith('fixed')]
+    lines = ['| configuration | mean p2p [mm] | worst 1-s window [mm] | it ends at t [s] (omega'
+             ' [rad/s]) | impacts |', '|---|---:|---:|---:|---:|']
+    order = [k for k in CONTROLLERS if k in rows] + ['inertia'] + list(fixed_rows(rows))
+    pairs = fixed_rows(rows, pairs=True)
+    best_pair_mean = best_pair_worst = None
+    if pairs:
+        best_pair_mean, best_pair_worst = _best_fixed(rows, pairs=True)
+        order += list(dict.fromkeys([best_pair_mean, best_pair_worst]))
     for label in order:
         row = rows[label]
         mean = f'{row["mean"] * MM:.3f}'
         worst = f'{row["worst"] * MM:.3f}'
-        if label == best_mean:
-            mean = f'**{mean}** (best fixed)'
-        if label == best_worst:
-            worst = f'**{worst}** (best fixed)'
-        lines.append(f'| {label} | {mean} | {worst} | {row["impacts"]} |')
+        if label in (best_mean, best_pair_mean):
+            mean = f'**{mean}** (best fixed{" pair" if label == best_pair_mean else ""})'
+        if label in (best_worst, best_pair_worst):
+            worst = f'**{worst}** (best fixed{" pair" if label == best_pair_worst else ""})'
+        where = f'{row["worst_end_s"]:.2f} ({row["worst_end_omega_rad_s"]:.1f})'
+        lines.append(f'| {label} | {mean} | {worst} | {where} | {row["impacts"]} |')
+    if pairs:
+        lines += ['', f'Fixed pairs: every (c_1, c_2) of 1-20 mm with c_1 != c_2 ({len(pairs)}'
+                  ' runs, written c_1/c_2); the rows above are the best by mean and by worst'
+                  ' window.']
     return '\n'.join(lines)
 
 
@@ -110,38 +131,114 @@ def _settings_markdown(settings):
                      for s in SETTINGS)
 
 
-def _shortcomings(ramp):
-    best_mean, best_worst = _best_fixed(ramp)
+def _names(labels, limit=6):
+    labels = list(labels)
+    if not labels:
+        return 'none'
+    shown = ', '.join(labels[:limit])
+    return shown + (f' and {len(labels) - limit} more' if len(labels) > limit else '')
+
+
+def _acceptance(ramp, verdicts):
+    yes = {True: 'yes', False: 'NO'}
+    schedule = ramp['schedule']
+    lines = ['## Acceptance (ramp)', '']
+    for key, what in (('', 'fixed clearance c_1 = c_2 (1-20 mm)'),
+                      ('_pair', 'fixed pair c_1 != c_2 (1-20 mm each; the stricter test)')):
+        best_mean = verdicts[f'best_fixed{key}_mean']
+        best_worst = verdicts[f'best_fixed{key}_worst']
+        lines.append(
+            f'- schedule ({schedule["mean"] * MM:.3f} / {schedule["worst"] * MM:.3f} mm) better'
+            f' than the best {what}: best mean {best_mean} ({ramp[best_mean]["mean"] * MM:.3f}'
+            f' mm), best worst window {best_worst} ({ramp[best_worst]["worst"] * MM:.3f} mm):'
+            f' {yes[verdicts[f"schedule_beats_best_fixed{key}"]]}; settings the schedule does'
+            f' not beat in both numbers:'
+            f' {_names(verdicts[f"fixed{key}_not_dominated_by_schedule"])}')
+    es, inertia = ramp['extremum_seeking'], ramp['inertia']
+    lines += [f'- extremum_seeking better than the inertia regime, mean and worst:'
+              f' {yes[verdicts["extremum_seeking_beats_inertia"]]} (extremum_seeking'
+              f' {es["mean"] * MM:.3f} / {es["worst"] * MM:.3f} mm; inertia'
+              f' {inertia["mean"] * MM:.3f} / {inertia["worst"] * MM:.3f} mm)', '']
+    return lines
+
+
+def _schedule_explained(table):
+    ramp = table.get('ramp', {})
+
+    def row(label):
+        if label not in ramp:
+            return 'not run'
+        return f'{ramp[label]["mean"] * MM:.2f} / {ramp[label]["worst"] * MM:.2f} mm'
+
     return [
-        '## Where the controllers fall short, and what was tried', '',
-        f'- The worst window of the schedule on the ramp ({ramp["schedule"]["worst"] * MM:.2f}'
-        f' mm) is the passage of the resonance at 96-99 rad/s: the schedule holds 7 mm there'
-        ' (the optimum from rest at 98 rad/s), the body starts impacting at about 97.5 rad/s'
-        f' and the onset kicks the casing. {best_worst.capitalize()} lets the impacts start'
-        ' later, at about'
-        f' 99 rad/s, with a smaller kick ({ramp[best_worst]["worst"] * MM:.2f} mm), but its'
-        f' mean is {ramp[best_worst]["mean"] * MM:.2f} mm. So against the best worst window'
-        ' of any fixed clearance the acceptance is missed; against any single fixed clearance'
-        ' the schedule is better in both numbers except that one.',
-        '- Tried (once, not rerun by this command): a finer schedule, omega every 0.5 rad/s'
-        ' and clearances every 0.5 mm over 88-112 rad/s (`analyze optimal --omegas'
-        ' 88:112:0.5 --clearances 0.0005:0.020:0.0005`) spliced into the shipped one. The ramp'
-        ' then gave 2.12 / 12.34 mm (cliff_aware) and 2.73 / 18.61 mm (linear): no better. The'
-        ' onset transient is not in a map of steady states from rest, whatever its resolution.',
-        f'- From about 133 to 158 rad/s on the ramp {best_mean} (the best fixed mean) leaves'
-        " 0.4-1.1 mm, the schedule's 1 mm 0.7-2.0 mm: once impacting, the 2-mm impact"
-        ' regime goes on as omega rises, while from rest at 2 mm the body does not reach the stops'
-        ' there, so the schedule (every run from rest) cannot know it. A schedule computed by'
-        ' continuation (each omega started from the state of the previous one) could; that is'
-        ' a change to `analyze optimal`, not made here.',
-        '- extremum_seeking: its worst windows are at 94-97 rad/s (about 15 mm): perturbing'
-        ' +/-0.5 mm around 6 mm it slips into the violent impact regime below 96 rad/s before'
-        ' the measured p2p can lead it out; elsewhere the perturbation costs short bumps of'
-        ' p2p every half period (1 s). It needs no model and still beats the inertia regime.',
-        '- step: after the step down (135 -> 105 rad/s) the estimate needs about 0.15 s (the'
-        ' history breaks on a 22 % jump) and the clearance 0.25 s (1 -> 6 mm at 20 mm/s):'
-        " that transient is the schedule's worst window there.",
+        '## The schedule: two stops set independently', '',
+        'The paper fixes c_1 = c_2 "for simplicity"; the actuator here sets each stop, and the'
+        ' shipped config/clearance_schedule.yaml uses that (`analyze optimal'
+        ' --independent-stops`, figure below). It runs every omega (60-190 rad/s, every 2) x'
+        ' c_1 x c_2 (1-20 mm each) from rest and picks per omega a pair by two rules:',
+        '',
+        '- robust, not best: each pair is scored by the worst casing p2p of its neighbourhood'
+        ' (c_1 and c_2 each +/- 1 mm), because the best cell of a map from rest often lies'
+        ' next to a cliff (the impact regime lost, or a violent one started) that a ramp, a'
+        ' step or a command 1 mm off falls over;',
+        '- smooth: the pairs are joined over omega by the path of least total score plus 1 mm'
+        ' of p2p per mm of clearance moved (dynamic programming over all 400 pairs, the same'
+        ' path whichever way omega is swept).',
+        '',
+        'The result is one-sided at 94-108 rad/s, through the resonance: one stop at 1-3 mm,'
+        ' the other at 14-15 mm, damps the casing to 1.2-3.2 mm from rest, while at 92-96'
+        ' rad/s any c_1 = c_2 that lets the body impact is violent (15-20 mm) and the best'
+        ' c_1 = c_2 is the free motion (6.5-8.3 mm). At 100-130 rad/s the robust pairs give up'
+        ' some steady p2p against the best c_1 = c_2 from rest (1.2-2.9 mm against 0.5-2.2'
+        ' mm), the price of standing on a plateau. The penalty was chosen from a sweep of the'
+        ' path on the ramp, the ramp down, the step and ramps of 30 s and 120 s, open loop'
+        ' (omega known, the stops rate-limited): 0.6-2.0 mm per mm gave worst windows of'
+        ' 6.7-7.7 mm in every one of them; 0.1, 0.3 and 3.0 gave 9-12 mm in some. That sweep'
+        ' is not rerun by this command.',
+        '',
+        '![optimal pairs](figures/optimal_pairs.png)',
+        '',
+        "How the entries are read: the file says `policy: linear` (the controller's"
+        " schedule_policy 'file' follows it): robust entries joined by a smooth path are meant"
+        ' to be interpolated. The row "schedule, cliff_aware reading" reads the same file with'
+        f' the c_1 = c_2 rule of control/schedule.py ({row("schedule, cliff_aware reading")}'
+        f' on the ramp against {row("schedule")}): between an entry without impacts and one'
+        ' with, it takes the latter at once, so on the way up it closes a stop to the next'
+        " entry's optimum up to 2 rad/s before that optimum holds (see where its worst window"
+        ' ends). The row "schedule, c_1 = c_2" is the paper\'s kind of'
+        ' schedule (config/clearance_schedule_symmetric.yaml, from `analyze reproduce`, read'
+        f' cliff_aware): {row("schedule, c_1 = c_2")} on the ramp. Its worst window is the'
+        ' passage of the resonance at 96-99 rad/s, where the body starts impacting from a large'
+        ' free motion and the onset kicks the casing; a finer c_1 = c_2 schedule and one by'
+        ' continuation from slow ramps were tried and did not remove that kick.',
         '']
+
+
+def _shortcomings(table):
+    lines = ['## Where the controllers fall short', '']
+    step = table.get('step')
+    if step is not None:
+        best_mean, best_worst = _best_fixed(step)
+        lines.append(
+            f'- step: the schedule\'s worst window ({step["schedule"]["worst"] * MM:.2f} mm) is'
+            f' above that of the best fixed c_1 = c_2 there ({best_worst},'
+            f' {step[best_worst]["worst"] * MM:.2f} mm), though its mean'
+            f' ({step["schedule"]["mean"] * MM:.2f} mm) is the lower. After a step the estimate'
+            ' needs 0.1-0.2 s and the stops move at 20 mm/s toward the new entry; the motion'
+            ' passes through what lies between (the figure). The issue sets no acceptance on'
+            ' the step.')
+    ramp = table.get('ramp')
+    if ramp is not None:
+        lines.append(
+            f'- extremum_seeking ({ramp["extremum_seeking"]["mean"] * MM:.2f} /'
+            f' {ramp["extremum_seeking"]["worst"] * MM:.2f} mm on the ramp) keeps c_1 = c_2 and'
+            ' perturbs it by +/-0.5 mm every second; below 96 rad/s it slips into the violent'
+            ' impact regime before the measured p2p can lead it out. It needs no model and beats'
+            ' the inertia regime, not the schedule.')
+    lines.append(
+        '- Every schedule here comes from runs from rest at constant omega; a transient that'
+        ' only a moving omega produces is seen in these scenarios, not designed against.')
+    return lines + ['']
 
 
 def write_report(results, docs, params, settings=None, out=None):
@@ -201,44 +298,9 @@ def write_report(results, docs, params, settings=None, out=None):
                             f'{step["worst_error_after_2s"] * 100:.2g} % |')
         text.append('')
     if 'ramp' in table:
-        ramp = table['ramp']
-        best_mean, best_worst = _best_fixed(ramp)
-        yes = {True: 'yes', False: 'NO'}
-        undominated = ', '.join(verdicts['fixed_not_dominated_by_schedule'])
-        text += [
-            '## Acceptance (ramp)', '',
-            f'- schedule better than the fixed clearance with the best mean ({best_mean}: '
-            f'{ramp[best_mean]["mean"] * MM:.3f} / {ramp[best_mean]["worst"] * MM:.3f} mm),'
-            f' mean and worst: {yes[verdicts["schedule_beats_fixed_of_best_mean"]]} (schedule'
-            f' {ramp["schedule"]["mean"] * MM:.3f} / {ramp["schedule"]["worst"] * MM:.3f} mm)',
-            f'- schedule better than the best fixed mean and, separately, the best fixed worst'
-            f' window ({best_worst}: {ramp[best_worst]["worst"] * MM:.3f} mm):'
-            f' {yes[verdicts["schedule_beats_best_fixed"]]}; fixed clearances the schedule does'
-            f' not beat in both: {undominated or "none"}',
-            f'- extremum_seeking better than the inertia regime, mean and worst:'
-            f' {yes[verdicts["extremum_seeking_beats_inertia"]]} (extremum_seeking'
-            f' {ramp["extremum_seeking"]["mean"] * MM:.3f} /'
-            f' {ramp["extremum_seeking"]["worst"] * MM:.3f} mm; inertia'
-            f' {ramp["inertia"]["mean"] * MM:.3f} / {ramp["inertia"]["worst"] * MM:.3f} mm)',
-            '']
-    text += [
-        '## How the schedule is read between its entries, and why', '',
-        '`schedule_policy: cliff_aware` (the default) against plain linear interpolation'
-        ' (the row "schedule, linear interpolation"). The optimal-clearance data show two'
-        ' kinds of entry. Where the best run had impacts, the p2p rises gently below the'
-        ' optimal clearance and jumps just above it (the impact regime is lost), and the'
-        ' optimum falls as omega rises: between two such entries the smaller clearance is the'
-        ' safe side. Where the best run had no impacts, the entry is only the smallest of a tie'
-        ' (every larger clearance gave the same p2p, the stops untouched from rest), while a'
-        ' smaller one can start a violent impact regime (92-96 rad/s: 15-20 mm against 6-8 mm);'
-        ' there the controller keeps the clearance in force if it is larger. Read linearly,'
-        ' the entries put the clearance between an optimum and the cliff above it whenever the'
-        ' optimum moves, which costs little on the way up in omega but a lot on the way down'
-        ' (the "ramp_down" scenario). An earlier version that replaced every no-impact entry'
-        ' by the inertia clearance was dropped: above 155 rad/s it opened the stops under a'
-        ' body still impacting at 1 mm, and the release cost a 5 mm transient.', '']
-    if 'ramp' in table:
-        text += _shortcomings(table['ramp'])
+        text += _acceptance(table['ramp'], verdicts)
+    text += _schedule_explained(table)
+    text += _shortcomings(table)
     (docs / 'control.md').write_text('\n'.join(text), encoding='utf-8')
     if out is not None:
         out = Path(out)

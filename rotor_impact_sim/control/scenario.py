@@ -24,13 +24,17 @@ import numpy as np
 from .controller import ClearanceController, ControllerSettings
 from .schedule import ClearanceSchedule
 from ..core.config import share_file
-from ..core.model import piecewise_linear_profile
+from ..core.model import excitation_phase, piecewise_linear_profile
 from ..core.simulation import Simulation
 
 TICK = 1e-3  # s: the simulator node's default publish period
 P2P_WINDOW = 1.0  # s
 P2P_STRIDE = 0.01  # s between the ends of two scored windows
 FIXED_CLEARANCES = tuple(round(1e-3 * k, 6) for k in range(1, 21))  # m: 1-20 mm
+# Every (c_1, c_2) of FIXED_CLEARANCES with c_1 != c_2: the fixed settings a schedule that
+# sets the stops independently must also beat.
+FIXED_PAIRS = tuple((a, b) for a in FIXED_CLEARANCES for b in FIXED_CLEARANCES if a != b)
+SYMMETRIC_SCHEDULE = os.path.join('config', 'clearance_schedule_symmetric.yaml')
 STEP_TOLERANCE = 0.01  # relative error of the omega estimate counted as tracking
 
 
@@ -68,7 +72,10 @@ SCENARIOS = {
 
 @dataclass
 class Run:
-    """Samples of one run at the ticks (SI units): time, casing Y, omega and what was set."""
+    """Samples of one run at the ticks (SI units): time, casing Y, omega and what was set.
+
+    clearance: (ticks, 2), c_1 and c_2 in force.
+    """
 
     label: str
     t: np.ndarray
@@ -76,6 +83,17 @@ class Run:
     omega: np.ndarray
     clearance: np.ndarray
     estimate: np.ndarray
+    impacts: int
+
+
+@dataclass(frozen=True)
+class Scored:
+    """Only the scores of a run (casing p2p [m]: mean and worst window) and its impacts."""
+
+    label: str
+    mean: float
+    worst: float
+    worst_end: float
     impacts: int
 
 
@@ -87,19 +105,20 @@ def scenario_parameters(base=None):
 
 
 def _simulation(params, scenario, clearance):
-    sim = Simulation(params.replace(upper_clearance=clearance, lower_clearance=clearance))
+    upper, lower = clearance if isinstance(clearance, tuple) else (clearance, clearance)
+    sim = Simulation(params.replace(upper_clearance=upper, lower_clearance=lower))
     sim.set_excitation_profile(*piecewise_linear_profile(scenario.times, scenario.omegas))
     return sim
 
 
 def run_fixed(params, scenario, clearance, label=None, tick=TICK):
-    """Run the scenario with c_1 = c_2 = clearance [m] throughout; return a Run."""
+    """Run the scenario with clearance [m] (c_1 = c_2, or a pair) throughout; return a Run."""
     sim = _simulation(params, scenario, clearance)
     ticks = tick * np.arange(1, int(round(scenario.t_end / tick)) + 1)
     trajectory = sim.advance(scenario.t_end, ticks)
     omega = np.array([sim.excitation_frequency_now(t) for t in ticks])
-    return Run(label or f'fixed {clearance * 1e3:g} mm', ticks, trajectory.state[:, 0], omega,
-               np.full(ticks.shape, clearance), np.full(ticks.shape, math.nan),
+    return Run(label or fixed_label(clearance), ticks, trajectory.state[:, 0], omega,
+               np.full((ticks.size, 2), clearance), np.full(ticks.shape, math.nan),
                int(trajectory.onset_times.size))
 
 
@@ -115,13 +134,13 @@ def run_controlled(params, scenario, settings, schedule=None, label=None, tick=T
     sim = _simulation(params, scenario, initial)
     controller = ClearanceController(settings, schedule)
     controller.start(initial)
+    in_force = (initial, initial)
     count = int(round(scenario.t_end / tick))
     t = np.empty(count)
     casing = np.empty(count)
     omega = np.empty(count)
-    clearance = np.empty(count)
+    clearance = np.empty((count, 2))
     estimate = np.full(count, math.nan)
-    in_force = initial
     pending = None
     impacts = 0
     for k in range(count):
@@ -129,7 +148,7 @@ def run_controlled(params, scenario, settings, schedule=None, label=None, tick=T
         trajectory = sim.advance(t_k)
         impacts += int(trajectory.onset_times.size)
         if pending is not None and pending != in_force:
-            sim.set_clearances(pending, pending)
+            sim.set_clearances(*pending)
             in_force = pending
         y = float(trajectory.state[-1, 0])
         controller.observe(t_k, baseplate=float(trajectory.baseplate[-1, 0]), casing=y,
@@ -158,9 +177,13 @@ def sliding_p2p(t, y, window=P2P_WINDOW, stride=P2P_STRIDE, span=None):
 
 
 def score(run, scenario):
-    """Return (mean, worst) casing p2p [m] over the sliding windows of the scenario's span."""
-    _, values = sliding_p2p(run.t, run.casing, span=scenario.evaluate)
-    return float(values.mean()), float(values.max())
+    """Return (mean, worst, end of the worst window) over the scenario's sliding windows.
+
+    mean, worst: casing p2p [m]; the end of the worst window: t [s].
+    """
+    ends, values = sliding_p2p(run.t, run.casing, span=scenario.evaluate)
+    worst = int(np.argmax(values))
+    return float(values.mean()), float(values[worst]), float(ends[worst])
 
 
 def tracking_after_steps(run, scenario, tolerance=STEP_TOLERANCE):
@@ -185,6 +208,25 @@ def tracking_after_steps(run, scenario, tolerance=STEP_TOLERANCE):
     return results
 
 
+def scenario_omega(scenario, t):
+    """Return the scenario's omega [rad/s] at t [s], as the model has it."""
+    return float(excitation_phase(t, *piecewise_linear_profile(scenario.times,
+                                                               scenario.omegas))[1])
+
+
+def fixed_rows(rows, pairs=False):
+    """Return the rows of fixed c_1 = c_2 (or, pairs=True, of fixed c_1 != c_2) settings."""
+    return {k: v for k, v in rows.items()
+            if k.startswith('fixed ') and ('/' in k) == bool(pairs)}
+
+
+def fixed_label(clearance):
+    """Return 'fixed 6 mm' for c_1 = c_2, 'fixed 3/15 mm' for (c_1, c_2)."""
+    if isinstance(clearance, tuple):
+        return f'fixed {clearance[0] * 1e3:g}/{clearance[1] * 1e3:g} mm'
+    return f'fixed {clearance * 1e3:g} mm'
+
+
 def default_schedule(settings, path=None):
     """Read config/clearance_schedule.yaml (or path) with the settings' policy."""
     path = path or share_file(os.path.join('config', 'clearance_schedule.yaml'))
@@ -192,16 +234,23 @@ def default_schedule(settings, path=None):
 
 
 def configurations(settings=None):
-    """Return the compared configurations: [(label, kind 'controller' or 'fixed', argument)]."""
+    """Return the compared configurations: [(label, kind, argument)].
+
+    kind 'controller' (argument: settings and a schedule file, None = the default), 'fixed'
+    (c_1 = c_2 [m]) or 'fixed_pair' ((c_1, c_2) [m], kept as scores only: there are 380).
+    """
     settings = settings or ControllerSettings()
     entries = [
-        ('schedule', 'controller', settings.replace(mode='schedule')),
-        ('schedule, linear interpolation', 'controller',
-         settings.replace(mode='schedule', schedule_policy='linear')),
-        ('extremum_seeking', 'controller', settings.replace(mode='extremum_seeking')),
+        ('schedule', 'controller', (settings.replace(mode='schedule'), None)),
+        ('schedule, cliff_aware reading', 'controller',
+         (settings.replace(mode='schedule', schedule_policy='cliff_aware'), None)),
+        ('schedule, c_1 = c_2', 'controller',
+         (settings.replace(mode='schedule'), SYMMETRIC_SCHEDULE)),
+        ('extremum_seeking', 'controller', (settings.replace(mode='extremum_seeking'), None)),
         ('inertia', 'fixed', settings.inertia_clearance),
     ]
-    entries += [(f'fixed {c * 1e3:g} mm', 'fixed', c) for c in FIXED_CLEARANCES]
+    entries += [(fixed_label(c), 'fixed', c) for c in FIXED_CLEARANCES]
+    entries += [(fixed_label(c), 'fixed_pair', c) for c in FIXED_PAIRS]
     return entries
 
 
@@ -209,8 +258,15 @@ def _run_one(job):
     params, scenario, label, kind, argument, schedule_path = job
     if kind == 'fixed':
         return run_fixed(params, scenario, argument, label)
-    schedule = default_schedule(argument, schedule_path) if argument.mode == 'schedule' else None
-    return run_controlled(params, scenario, argument, schedule, label)
+    if kind == 'fixed_pair':
+        run = run_fixed(params, scenario, argument, label)
+        return Scored(run.label, *score(run, scenario), run.impacts)
+    settings, own_schedule = argument
+    schedule = None
+    if settings.mode == 'schedule':
+        path = share_file(own_schedule) if own_schedule is not None else schedule_path
+        schedule = default_schedule(settings, path)
+    return run_controlled(params, scenario, settings, schedule, label)
 
 
 def run_scenarios(names=tuple(SCENARIOS), params=None, settings=None, schedule_path=None,
@@ -238,29 +294,32 @@ def summary(results):
         scenario = SCENARIOS[name]
         table[name] = {}
         for run in runs:
-            mean, worst = score(run, scenario)
-            table[name][run.label] = {'mean': mean, 'worst': worst, 'impacts': run.impacts}
+            mean, worst, worst_end = ((run.mean, run.worst, run.worst_end)
+                                      if isinstance(run, Scored) else score(run, scenario))
+            table[name][run.label] = {
+                'mean': mean, 'worst': worst, 'impacts': run.impacts, 'worst_end_s': worst_end,
+                'worst_end_omega_rad_s': scenario_omega(scenario, worst_end)}
     verdicts = {}
     if 'ramp' in table:
         ramp = table['ramp']
-        fixed = {k: v for k, v in ramp.items() if k.startswith('fixed')}
-        best_mean = min(fixed, key=lambda k: fixed[k]['mean'])
-        best_worst = min(fixed, key=lambda k: fixed[k]['worst'])
-        # Strictly: below the best fixed mean and below the best fixed worst window, which may
-        # belong to two different clearances. Against one clearance: below the mean and the
-        # worst window of the fixed clearance with the best mean.
-        verdicts['schedule_beats_best_fixed'] = bool(
-            ramp['schedule']['mean'] < fixed[best_mean]['mean']
-            and ramp['schedule']['worst'] < fixed[best_worst]['worst'])
-        verdicts['schedule_beats_fixed_of_best_mean'] = bool(
-            ramp['schedule']['mean'] < fixed[best_mean]['mean']
-            and ramp['schedule']['worst'] < fixed[best_mean]['worst'])
         schedule = ramp['schedule']
-        verdicts['fixed_not_dominated_by_schedule'] = [
-            k for k, v in fixed.items()
-            if not (schedule['mean'] < v['mean'] and schedule['worst'] < v['worst'])]
-        verdicts['best_fixed_mean'] = best_mean
-        verdicts['best_fixed_worst'] = best_worst
+
+        def beats(row):
+            return schedule['mean'] < row['mean'] and schedule['worst'] < row['worst']
+
+        for key in ('', '_pair'):
+            fixed = fixed_rows(ramp, pairs=bool(key))
+            best_mean = min(fixed, key=lambda k: fixed[k]['mean'])
+            best_worst = min(fixed, key=lambda k: fixed[k]['worst'])
+            verdicts[f'best_fixed{key}_mean'] = best_mean
+            verdicts[f'best_fixed{key}_worst'] = best_worst
+            # Strictly: below the best fixed mean and below the best fixed worst window, which
+            # may belong to two different settings; then, every fixed setting beaten in both.
+            verdicts[f'schedule_beats_best_fixed{key}'] = bool(
+                schedule['mean'] < fixed[best_mean]['mean']
+                and schedule['worst'] < fixed[best_worst]['worst'])
+            verdicts[f'fixed{key}_not_dominated_by_schedule'] = [
+                k for k, v in fixed.items() if not beats(v)]
         verdicts['extremum_seeking_beats_inertia'] = bool(
             ramp['extremum_seeking']['mean'] < ramp['inertia']['mean']
             and ramp['extremum_seeking']['worst'] < ramp['inertia']['worst'])
@@ -268,10 +327,11 @@ def summary(results):
 
 
 def write_numbers(results, out):
-    """Write each run's samples (.npz) into out."""
+    """Write each run's samples (.npz) into out (the fixed pairs have their scores only)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for name, runs in results.items():
+        runs = [run for run in runs if isinstance(run, Run)]  # Scored: in summary.json
         np.savez_compressed(
             out / f'{name}.npz', labels=np.array([r.label for r in runs]),
             t=runs[0].t, omega=runs[0].omega, casing=np.array([r.casing for r in runs]),

@@ -1,15 +1,25 @@
-"""The clearance schedule: omega [rad/s] -> clearance c_1 = c_2 [m], from `analyze optimal`.
+"""The clearance schedule: omega [rad/s] -> clearances (c_1, c_2) [m], from `analyze optimal`.
 
-The file is the YAML `analyze optimal --schedule FILE` writes (keys description, units,
-parameters, settings, clearances_tried, schedule: a list of {omega, clearance, casing_p2p,
-impacts_in_window, no_stop_casing_p2p}); config/clearance_schedule.yaml is the one for the
-default parameters. Only `schedule` with omega and clearance is required; `units`, if given,
-must say rad/s and m. Every problem is a ScheduleError that names the file and the entry.
+Two kinds of file, both YAML written by `analyze optimal --schedule FILE` (keys description,
+units, parameters, settings, policy, clearances_tried, schedule: a list of entries):
 
-Two ways to read between the entries (`policy`):
+- c_1 = c_2, as in the paper: entries {omega, clearance, casing_p2p, impacts_in_window,
+  no_stop_casing_p2p}, the per-omega optima from rest; config/clearance_schedule_symmetric.yaml
+  for the default parameters;
+- independent stops (`--independent-stops`): entries {omega, upper_clearance,
+  lower_clearance, ...}, robust pairs joined by a smooth path (analysis/clearance_path.py);
+  config/clearance_schedule.yaml, the controller's default.
 
-- 'linear': linear interpolation of the clearances, held at the end values outside the range;
-- 'cliff_aware' (the controller's default), which reads the two kinds of entry differently:
+Only `schedule` with omega and either clearance or both upper_clearance and lower_clearance
+is required; `units`, if given, must say rad/s and m; `policy`, if given, says how the file is
+meant to be read (below), which the reader follows unless told otherwise. Every problem is a
+ScheduleError that names the file and the entry.
+
+Two ways to read between the entries, each stop on its own:
+
+- 'linear': linear interpolation of the clearances, held at the end values outside the range
+  (what the independent-stops files ask for: their entries are robust already);
+- 'cliff_aware' (what the c_1 = c_2 files ask for), which reads two kinds of entry differently:
 
   * an entry whose best run had impacts is an optimum, and just above it is a cliff: the
     casing p2p against clearance rises gently below the optimal clearance and jumps (the
@@ -33,6 +43,7 @@ import numpy as np
 import yaml
 
 POLICIES = ('cliff_aware', 'linear')
+FILE_POLICY = 'file'  # read the policy from the file's 'policy' key (default cliff_aware)
 MAX_CLEARANCE = 1.0  # m; a schedule value above this is surely not in metres
 
 
@@ -41,30 +52,39 @@ class ScheduleError(ValueError):
 
 
 class ClearanceSchedule:
-    """Clearance [m] as a function of omega [rad/s], read between entries by `policy`."""
+    """Clearances (c_1, c_2) [m] as a function of omega [rad/s], read between entries by `policy`.
 
-    def __init__(self, omegas, clearances, impacts=None, source='schedule',
+    upper, lower: c_1 and c_2 of each entry; a file with one `clearance` per entry (c_1 = c_2,
+    as in the paper) gives both the same values.
+    """
+
+    def __init__(self, omegas, upper, lower=None, impacts=None, source='schedule',
                  policy='cliff_aware'):
         omegas = np.asarray(omegas, dtype=float)
-        clearances = np.asarray(clearances, dtype=float)
-        if omegas.ndim != 1 or omegas.shape != clearances.shape or omegas.size == 0:
+        upper = np.asarray(upper, dtype=float)
+        lower = upper.copy() if lower is None else np.asarray(lower, dtype=float)
+        if (omegas.ndim != 1 or omegas.shape != upper.shape or omegas.shape != lower.shape
+                or omegas.size == 0):
             raise ScheduleError(f'{source}: needs equally many omegas and clearances (>= 1)')
-        if not (np.all(np.isfinite(omegas)) and np.all(np.isfinite(clearances))):
+        if not (np.all(np.isfinite(omegas)) and np.all(np.isfinite(upper))
+                and np.all(np.isfinite(lower))):
             raise ScheduleError(f'{source}: omegas and clearances must be finite')
         if np.any(np.diff(omegas) <= 0.0):
             index = int(np.nonzero(np.diff(omegas) <= 0.0)[0][0]) + 1
             raise ScheduleError(f'{source}: omega must increase from entry to entry; entry '
                                 f'{index} has {omegas[index]:g} rad/s after '
                                 f'{omegas[index - 1]:g} rad/s')
-        bad = np.nonzero((clearances <= 0.0) | (clearances > MAX_CLEARANCE))[0]
-        if bad.size:
-            raise ScheduleError(f'{source}: entry {int(bad[0])} has clearance '
-                                f'{clearances[bad[0]]:g}; clearances are in m, > 0 and <= '
-                                f'{MAX_CLEARANCE:g} m')
+        for name, values in (('clearance', upper), ('lower clearance', lower)):
+            bad = np.nonzero((values <= 0.0) | (values > MAX_CLEARANCE))[0]
+            if bad.size:
+                raise ScheduleError(f'{source}: entry {int(bad[0])} has {name} '
+                                    f'{values[bad[0]]:g}; clearances are in m, > 0 and <= '
+                                    f'{MAX_CLEARANCE:g} m')
         if policy not in POLICIES:
             raise ValueError(f'policy must be one of {", ".join(POLICIES)}, got {policy!r}')
         self.omegas = omegas
-        self.clearances = clearances
+        self.upper = upper
+        self.lower = lower
         # Without impact counts every entry counts as an optimum.
         self.with_impacts = (np.ones(omegas.shape, dtype=bool) if impacts is None
                              else np.asarray(impacts, dtype=int) > 0)
@@ -73,9 +93,18 @@ class ClearanceSchedule:
         self.source = str(source)
         self.policy = policy
 
+    @property
+    def independent_stops(self):
+        """True if some entry sets c_1 and c_2 differently."""
+        return bool(np.any(self.upper != self.lower))
+
     @classmethod
-    def from_file(cls, path, policy='cliff_aware'):
-        """Read a schedule YAML; raise ScheduleError naming the file and the problem."""
+    def from_file(cls, path, policy=FILE_POLICY):
+        """Read a schedule YAML; raise ScheduleError naming the file and the problem.
+
+        policy: one of POLICIES, or FILE_POLICY for the file's own 'policy' key (written by
+        `analyze optimal`), cliff_aware where the file has none.
+        """
         path = Path(path)
         try:
             with open(path, encoding='utf-8') as stream:
@@ -92,24 +121,34 @@ class ClearanceSchedule:
         if units is not None:
             if not isinstance(units, dict):
                 raise ScheduleError(f'{path}: units must be a mapping, got {units!r}')
-            for key, unit in (('omega', 'rad/s'), ('clearance', 'm')):
+            for key, unit in (('omega', 'rad/s'), ('clearance', 'm'),
+                              ('upper_clearance', 'm'), ('lower_clearance', 'm')):
                 if key in units and units[key] != unit:
                     raise ScheduleError(f'{path}: {key} must be in {unit}, the file says '
                                         f'{units[key]!r}')
+        if policy == FILE_POLICY:
+            policy = document.get('policy', 'cliff_aware')
+            if policy not in POLICIES:
+                raise ScheduleError(f'{path}: policy must be one of {", ".join(POLICIES)}, the '
+                                    f'file says {policy!r}')
         entries = document['schedule']
         if not isinstance(entries, list) or not entries:
             raise ScheduleError(f'{path}: schedule must be a non-empty list of entries')
-        omegas, clearances, impacts = [], [], []
+        omegas, upper, lower, impacts = [], [], [], []
         for index, entry in enumerate(entries):
             if not isinstance(entry, dict):
                 raise ScheduleError(f'{path}: schedule entry {index} is not a mapping: '
                                     f'{entry!r}')
-            for key in ('omega', 'clearance'):
-                if key not in entry:
-                    raise ScheduleError(f'{path}: schedule entry {index} has no {key!r}')
+            keys = _clearance_keys(entry)
+            if keys is None:
+                raise ScheduleError(f"{path}: schedule entry {index} needs 'clearance' or "
+                                    "both 'upper_clearance' and 'lower_clearance'")
+            if 'omega' not in entry:
+                raise ScheduleError(f"{path}: schedule entry {index} has no 'omega'")
             try:
                 omegas.append(_number(entry['omega']))
-                clearances.append(_number(entry['clearance']))
+                upper.append(_number(entry[keys[0]]))
+                lower.append(_number(entry[keys[1]]))
                 if impacts is not None and 'impacts_in_window' in entry:
                     impacts.append(int(entry['impacts_in_window']))
                 else:
@@ -117,21 +156,27 @@ class ClearanceSchedule:
             except (TypeError, ValueError):
                 raise ScheduleError(f'{path}: schedule entry {index} has a value that is not a '
                                     f'number: {entry!r}') from None
-        return cls(omegas, clearances, impacts, source=str(path), policy=policy)
+        return cls(omegas, upper, lower, impacts, source=str(path), policy=policy)
 
     @property
     def omega_range(self):
         """(lowest, highest) omega [rad/s] of the entries."""
         return float(self.omegas[0]), float(self.omegas[-1])
 
-    def clearance(self, omega, current=None):
-        """Return the clearance [m] for omega [rad/s], given the one in force (current, m).
+    def clearances(self, omega, current=None):
+        """Return (c_1, c_2) [m] for omega [rad/s], given the pair in force (current, m).
 
-        current matters only for 'cliff_aware' entries without impacts (see the module).
+        current matters only for 'cliff_aware' entries without impacts (see the module);
+        each stop is read on its own.
         """
-        omegas, clearances = self.omegas, self.clearances
+        current = (None, None) if current is None else current
+        return (self._read(self.upper, omega, current[0]),
+                self._read(self.lower, omega, current[1]))
+
+    def _read(self, values, omega, current):
+        omegas = self.omegas
         if self.policy == 'linear':
-            return float(np.interp(omega, omegas, clearances))
+            return float(np.interp(omega, omegas, values))
         index = int(np.searchsorted(omegas, omega, side='left'))
         if index < omegas.size and omegas[index] == omega:
             around = [index]
@@ -139,11 +184,19 @@ class ClearanceSchedule:
             around = [min(index, omegas.size - 1)]
         else:
             around = [index - 1, index]
-        optima = [clearances[i] for i in around if self.with_impacts[i]]
+        optima = [values[i] for i in around if self.with_impacts[i]]
         if optima:
             return float(min(optima))
-        bound = max(clearances[i] for i in around)
+        bound = max(values[i] for i in around)
         return float(bound if current is None else max(bound, current))
+
+
+def _clearance_keys(entry):
+    if 'upper_clearance' in entry and 'lower_clearance' in entry:
+        return 'upper_clearance', 'lower_clearance'
+    if 'clearance' in entry:
+        return 'clearance', 'clearance'
+    return None
 
 
 def _number(value):
