@@ -1,10 +1,15 @@
-# Written by `analyze reproduce` (analyze optimal) for the default parameters.
-description: Clearance c_1 = c_2 [m] of least casing p2p [m] for each excitation frequency
-  omega [rad/s]; p2p over the window below, from rest.
+# Written by `analyze optimal --independent-stops` for omega 60-190 rad/s and 20 clearances per stop, 0.001-0.02 m.
+description: 'Clearances c_1 (upper) and c_2 (lower) [m] for each excitation frequency
+  omega [rad/s], the stops set independently: per omega the pair whose neighbourhood
+  (+/- neighbourhood grid steps in c_1 and c_2) has the least worst casing p2p, joined
+  over omega by the path of least p2p + change_penalty x clearance moved; p2p over
+  the window below, from rest.'
 units:
   omega: rad/s
-  clearance: m
+  upper_clearance: m
+  lower_clearance: m
   casing_p2p: m
+  change_penalty: m p2p per m moved
 parameters:
   casing_mass: 100.0
   rotor_mass: 40.0
@@ -32,6 +37,10 @@ settings:
   - 10.0
   rtol: 1.0e-06
   atol: 1.0e-09
+policy: linear
+selection:
+  neighbourhood: 1
+  change_penalty: 1.0
 clearances_tried:
 - 0.001
 - 0.002
@@ -55,332 +64,464 @@ clearances_tried:
 - 0.02
 schedule:
 - omega: 60.0
-  clearance: 0.009000000000000001
+  upper_clearance: 0.010000000000000002
+  lower_clearance: 0.015
   casing_p2p: 0.001811140991478961
+  neighbourhood_worst_casing_p2p: 0.001811140991478961
   impacts_in_window: 0
   no_stop_casing_p2p: 0.001811140991478961
 - omega: 62.0
-  clearance: 0.007
+  upper_clearance: 0.008
+  lower_clearance: 0.015
   casing_p2p: 0.0021242163046378045
+  neighbourhood_worst_casing_p2p: 0.0021242163046378045
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0021242163046378045
 - omega: 64.0
-  clearance: 0.006
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.002349736313074154
+  neighbourhood_worst_casing_p2p: 0.002349736313074154
   impacts_in_window: 0
   no_stop_casing_p2p: 0.002349736313074154
 - omega: 66.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.0025347753171503715
+  neighbourhood_worst_casing_p2p: 0.0025347753171503715
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0025347753171503715
 - omega: 68.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.002713114250525113
+  neighbourhood_worst_casing_p2p: 0.002713114250525113
   impacts_in_window: 0
   no_stop_casing_p2p: 0.002713114250525113
 - omega: 70.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.002886173111995978
+  neighbourhood_worst_casing_p2p: 0.002886173111995978
   impacts_in_window: 0
   no_stop_casing_p2p: 0.002886173111995978
 - omega: 72.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.0030607535884887562
+  neighbourhood_worst_casing_p2p: 0.0030607535884887562
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0030607535884887562
 - omega: 74.0
-  clearance: 0.004
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.003245510510068499
+  neighbourhood_worst_casing_p2p: 0.003245510510068499
   impacts_in_window: 0
   no_stop_casing_p2p: 0.003245510510068499
 - omega: 76.0
-  clearance: 0.004
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.0034450056012037
+  neighbourhood_worst_casing_p2p: 0.0034450056012037
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0034450056012037
 - omega: 78.0
-  clearance: 0.004
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.003664331761880101
+  neighbourhood_worst_casing_p2p: 0.003664331761880101
   impacts_in_window: 0
   no_stop_casing_p2p: 0.003664331761880101
 - omega: 80.0
-  clearance: 0.004
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.003909307028572517
+  neighbourhood_worst_casing_p2p: 0.003909307028572517
   impacts_in_window: 0
   no_stop_casing_p2p: 0.003909307028572517
 - omega: 82.0
-  clearance: 0.004
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.0041872378302923825
+  neighbourhood_worst_casing_p2p: 0.0041872378302923825
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0041872378302923825
 - omega: 84.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.004506842634014589
+  neighbourhood_worst_casing_p2p: 0.004506842634014589
   impacts_in_window: 0
   no_stop_casing_p2p: 0.004506842634014589
 - omega: 86.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.004880330463286007
+  neighbourhood_worst_casing_p2p: 0.004880330463286007
   impacts_in_window: 0
   no_stop_casing_p2p: 0.004880330463286007
 - omega: 88.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.005321335698099376
+  neighbourhood_worst_casing_p2p: 0.005321335698099376
   impacts_in_window: 0
   no_stop_casing_p2p: 0.005321335698099376
 - omega: 90.0
-  clearance: 0.005
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.00585140521875252
+  neighbourhood_worst_casing_p2p: 0.00585140521875252
   impacts_in_window: 0
   no_stop_casing_p2p: 0.00585140521875252
 - omega: 92.0
-  clearance: 0.006
+  upper_clearance: 0.007
+  lower_clearance: 0.015
   casing_p2p: 0.006500116243689251
+  neighbourhood_worst_casing_p2p: 0.006500116243689251
   impacts_in_window: 0
   no_stop_casing_p2p: 0.006500116243689251
 - omega: 94.0
-  clearance: 0.006
-  casing_p2p: 0.007309108063898043
-  impacts_in_window: 0
+  upper_clearance: 0.003
+  lower_clearance: 0.015
+  casing_p2p: 0.001908243711874879
+  neighbourhood_worst_casing_p2p: 0.004121574610237937
+  impacts_in_window: 30
   no_stop_casing_p2p: 0.007309108063898043
 - omega: 96.0
-  clearance: 0.007
-  casing_p2p: 0.00833756311711898
-  impacts_in_window: 0
+  upper_clearance: 0.003
+  lower_clearance: 0.015
+  casing_p2p: 0.0013295619958975254
+  neighbourhood_worst_casing_p2p: 0.002762013862181664
+  impacts_in_window: 31
   no_stop_casing_p2p: 0.00833756311711898
 - omega: 98.0
-  clearance: 0.007
-  casing_p2p: 0.0014365018216460775
-  impacts_in_window: 62
+  upper_clearance: 0.001
+  lower_clearance: 0.014000000000000002
+  casing_p2p: 0.0031598623043428403
+  neighbourhood_worst_casing_p2p: 0.0031598623043428403
+  impacts_in_window: 31
   no_stop_casing_p2p: 0.00967157635554515
 - omega: 100.0
-  clearance: 0.006
-  casing_p2p: 0.0022217118866843955
-  impacts_in_window: 63
+  upper_clearance: 0.001
+  lower_clearance: 0.014000000000000002
+  casing_p2p: 0.0022782740567431244
+  neighbourhood_worst_casing_p2p: 0.0022782740567431244
+  impacts_in_window: 32
   no_stop_casing_p2p: 0.01142177247158217
 - omega: 102.0
-  clearance: 0.006
-  casing_p2p: 0.0011416322662377658
-  impacts_in_window: 65
+  upper_clearance: 0.001
+  lower_clearance: 0.014000000000000002
+  casing_p2p: 0.0016488994232654857
+  neighbourhood_worst_casing_p2p: 0.0016488994232654857
+  impacts_in_window: 32
   no_stop_casing_p2p: 0.013682646367158494
 - omega: 104.0
-  clearance: 0.006
-  casing_p2p: 0.0006698537756266994
-  impacts_in_window: 66
+  upper_clearance: 0.001
+  lower_clearance: 0.014000000000000002
+  casing_p2p: 0.001202026939339258
+  neighbourhood_worst_casing_p2p: 0.001779675189925849
+  impacts_in_window: 33
   no_stop_casing_p2p: 0.016321941975385175
 - omega: 106.0
-  clearance: 0.006
-  casing_p2p: 0.00048275654672763553
-  impacts_in_window: 67
+  upper_clearance: 0.001
+  lower_clearance: 0.014000000000000002
+  casing_p2p: 0.0012164233941114417
+  neighbourhood_worst_casing_p2p: 0.0021769263030730806
+  impacts_in_window: 33
   no_stop_casing_p2p: 0.01844724309037757
 - omega: 108.0
-  clearance: 0.005
-  casing_p2p: 0.0011086872747534103
-  impacts_in_window: 69
+  upper_clearance: 0.001
+  lower_clearance: 0.014000000000000002
+  casing_p2p: 0.001477706185438858
+  neighbourhood_worst_casing_p2p: 0.002624427893342578
+  impacts_in_window: 35
   no_stop_casing_p2p: 0.018461130958893367
 - omega: 110.0
-  clearance: 0.005
-  casing_p2p: 0.0008378939151169752
+  upper_clearance: 0.003
+  lower_clearance: 0.005
+  casing_p2p: 0.0017930412006934198
+  neighbourhood_worst_casing_p2p: 0.0030197960440238383
   impacts_in_window: 70
   no_stop_casing_p2p: 0.016266923725592176
 - omega: 112.0
-  clearance: 0.005
-  casing_p2p: 0.0006576565620577588
+  upper_clearance: 0.003
+  lower_clearance: 0.004
+  casing_p2p: 0.001901641030523411
+  neighbourhood_worst_casing_p2p: 0.00327317153418711
   impacts_in_window: 72
   no_stop_casing_p2p: 0.013468522261050726
 - omega: 114.0
-  clearance: 0.004
-  casing_p2p: 0.0011828803600589847
+  upper_clearance: 0.003
+  lower_clearance: 0.004
+  casing_p2p: 0.0015894292167020646
+  neighbourhood_worst_casing_p2p: 0.0025351193719548607
   impacts_in_window: 73
   no_stop_casing_p2p: 0.011060411422903423
 - omega: 116.0
-  clearance: 0.004
-  casing_p2p: 0.0009845511423472754
+  upper_clearance: 0.003
+  lower_clearance: 0.004
+  casing_p2p: 0.001343774048743177
+  neighbourhood_worst_casing_p2p: 0.002134338923034901
   impacts_in_window: 74
   no_stop_casing_p2p: 0.009203915468517832
 - omega: 118.0
-  clearance: 0.004
-  casing_p2p: 0.0008300943003971308
+  upper_clearance: 0.003
+  lower_clearance: 0.003
+  casing_p2p: 0.0014925333443264843
+  neighbourhood_worst_casing_p2p: 0.00224249964464965
   impacts_in_window: 75
   no_stop_casing_p2p: 0.007798150310772287
 - omega: 120.0
-  clearance: 0.004
-  casing_p2p: 0.0007091879479818383
+  upper_clearance: 0.003
+  lower_clearance: 0.003
+  casing_p2p: 0.0013006357700468525
+  neighbourhood_worst_casing_p2p: 0.0019942166471142164
   impacts_in_window: 76
   no_stop_casing_p2p: 0.006721320403128904
 - omega: 122.0
-  clearance: 0.003
-  casing_p2p: 0.0011408881053931324
+  upper_clearance: 0.003
+  lower_clearance: 0.001
+  casing_p2p: 0.001842273737416834
+  neighbourhood_worst_casing_p2p: 0.0025586529001079524
   impacts_in_window: 77
   no_stop_casing_p2p: 0.005880155830779029
 - omega: 124.0
-  clearance: 0.003
-  casing_p2p: 0.0010066271959055504
+  upper_clearance: 0.003
+  lower_clearance: 0.001
+  casing_p2p: 0.0016215943035556722
+  neighbourhood_worst_casing_p2p: 0.0022209974255069714
   impacts_in_window: 79
   no_stop_casing_p2p: 0.005209569014546285
 - omega: 126.0
-  clearance: 0.002
-  casing_p2p: 0.0014520484481336873
-  impacts_in_window: 80
+  upper_clearance: 0.001
+  lower_clearance: 0.001
+  casing_p2p: 0.0028556800220282284
+  neighbourhood_worst_casing_p2p: 0.0028556800220282284
+  impacts_in_window: 115
   no_stop_casing_p2p: 0.004664737930246767
 - omega: 128.0
-  clearance: 0.002
-  casing_p2p: 0.001318161784775063
-  impacts_in_window: 82
+  upper_clearance: 0.001
+  lower_clearance: 0.001
+  casing_p2p: 0.001968730995262956
+  neighbourhood_worst_casing_p2p: 0.001968730995262956
+  impacts_in_window: 123
   no_stop_casing_p2p: 0.004214844120610441
 - omega: 130.0
-  clearance: 0.002
-  casing_p2p: 0.00120084872294296
+  upper_clearance: 0.001
+  lower_clearance: 0.001
+  casing_p2p: 0.0021862288660751622
+  neighbourhood_worst_casing_p2p: 0.0021862288660751622
   impacts_in_window: 83
   no_stop_casing_p2p: 0.0038377163269940496
 - omega: 132.0
-  clearance: 0.002
-  casing_p2p: 0.0010975652849761685
+  upper_clearance: 0.001
+  lower_clearance: 0.001
+  casing_p2p: 0.001958796693328123
+  neighbourhood_worst_casing_p2p: 0.001958796693328123
   impacts_in_window: 84
   no_stop_casing_p2p: 0.0035175454796090907
 - omega: 134.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0017793808297599668
+  neighbourhood_worst_casing_p2p: 0.0032425674601842228
   impacts_in_window: 86
   no_stop_casing_p2p: 0.0032425674601842228
 - omega: 136.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.001618454654816621
+  neighbourhood_worst_casing_p2p: 0.0030040191304648804
   impacts_in_window: 86
   no_stop_casing_p2p: 0.0030040191304648804
 - omega: 138.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0014710855106169188
+  neighbourhood_worst_casing_p2p: 0.002795366624265276
   impacts_in_window: 88
   no_stop_casing_p2p: 0.002795366624265276
 - omega: 140.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0013313659397562235
+  neighbourhood_worst_casing_p2p: 0.0026113904026545502
   impacts_in_window: 89
   no_stop_casing_p2p: 0.0026113904026545502
 - omega: 142.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0011679910731321361
+  neighbourhood_worst_casing_p2p: 0.0027435708625975757
   impacts_in_window: 90
   no_stop_casing_p2p: 0.0024480723363646774
 - omega: 144.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0010978681145757674
+  neighbourhood_worst_casing_p2p: 0.0023022109067467275
   impacts_in_window: 91
   no_stop_casing_p2p: 0.0023022109067467275
 - omega: 146.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0010340752543154302
+  neighbourhood_worst_casing_p2p: 0.0021711838356463075
   impacts_in_window: 93
   no_stop_casing_p2p: 0.0021711838356463075
 - omega: 148.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0009754290346894467
+  neighbourhood_worst_casing_p2p: 0.0020527860156621513
   impacts_in_window: 94
   no_stop_casing_p2p: 0.0020527860156621513
 - omega: 150.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.001414394088399092
+  neighbourhood_worst_casing_p2p: 0.0019453149372454645
   impacts_in_window: 95
   no_stop_casing_p2p: 0.0019453149372454645
 - omega: 152.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0008714386611338591
+  neighbourhood_worst_casing_p2p: 0.0018474395474468474
   impacts_in_window: 97
   no_stop_casing_p2p: 0.0018474395474468474
 - omega: 154.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0012204731815626169
+  neighbourhood_worst_casing_p2p: 0.001758015932056184
   impacts_in_window: 98
   no_stop_casing_p2p: 0.001758015932056184
 - omega: 156.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0016759505492388131
+  neighbourhood_worst_casing_p2p: 0.0016759505492388131
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0016759505492388131
 - omega: 158.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0016003852879824933
+  neighbourhood_worst_casing_p2p: 0.0016003852879824933
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0016003852879824933
 - omega: 160.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0015305820703303058
+  neighbourhood_worst_casing_p2p: 0.0015305820703303058
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0015305820703303058
 - omega: 162.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.001465890315660213
+  neighbourhood_worst_casing_p2p: 0.001465890315660213
   impacts_in_window: 0
   no_stop_casing_p2p: 0.001465890315660213
 - omega: 164.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0014058580266742894
+  neighbourhood_worst_casing_p2p: 0.0014058580266742894
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0014058580266742894
 - omega: 166.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0013499853464750936
+  neighbourhood_worst_casing_p2p: 0.0013499853464750936
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0013499853464750936
 - omega: 168.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0012978983164604041
+  neighbourhood_worst_casing_p2p: 0.0012978983164604041
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0012978983164604041
 - omega: 170.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0012492304187181266
+  neighbourhood_worst_casing_p2p: 0.0012492304187181266
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0012492304187181266
 - omega: 172.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0012035964556651477
+  neighbourhood_worst_casing_p2p: 0.0012035964556651477
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0012035964556651477
 - omega: 174.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0011607040801304529
+  neighbourhood_worst_casing_p2p: 0.0011607040801304529
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0011607040801304529
 - omega: 176.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0011203892611202535
+  neighbourhood_worst_casing_p2p: 0.0011203892611202535
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0011203892611202535
 - omega: 178.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.001082487127015182
+  neighbourhood_worst_casing_p2p: 0.001082487127015182
   impacts_in_window: 0
   no_stop_casing_p2p: 0.001082487127015182
 - omega: 180.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.001046717333229833
+  neighbourhood_worst_casing_p2p: 0.001046717333229833
   impacts_in_window: 0
   no_stop_casing_p2p: 0.001046717333229833
 - omega: 182.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0010130140192005119
+  neighbourhood_worst_casing_p2p: 0.0010130140192005119
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0010130140192005119
 - omega: 184.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0009810819182849467
+  neighbourhood_worst_casing_p2p: 0.0009810819182849467
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0009810819182849467
 - omega: 186.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0009507800444853441
+  neighbourhood_worst_casing_p2p: 0.0009507800444853441
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0009507800444853441
 - omega: 188.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0009220552103954898
+  neighbourhood_worst_casing_p2p: 0.0009220552103954898
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0009220552103954898
 - omega: 190.0
-  clearance: 0.001
+  upper_clearance: 0.001
+  lower_clearance: 0.001
   casing_p2p: 0.0008948323671591218
+  neighbourhood_worst_casing_p2p: 0.0008948323671591218
   impacts_in_window: 0
   no_stop_casing_p2p: 0.0008948323671591218

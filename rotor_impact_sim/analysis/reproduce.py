@@ -195,7 +195,10 @@ def _optimal(report, runner, base, settings, clearances, fig_dir, config_dir):
                             f'without stops and at the optimal clearance, and that clearance, '
                             f'b_t = {b_t:g} N s/m.')
         if b_t == 0.0 and config_dir is not None:
-            with open(config_dir / 'clearance_schedule.yaml', 'w', encoding='utf-8') as stream:
+            # The paper's c_1 = c_2 schedule; the controller's default (independent stops)
+            # is config/clearance_schedule.yaml, from `analyze optimal --independent-stops`.
+            with open(config_dir / 'clearance_schedule_symmetric.yaml', 'w',
+                      encoding='utf-8') as stream:
                 stream.write('# Written by `analyze reproduce` (analyze optimal) for the default '
                              'parameters.\n')
                 yaml.safe_dump(studies.schedule_document(result, params, settings), stream,
