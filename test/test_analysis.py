@@ -70,6 +70,33 @@ def test_optimal_writes_a_schedule_the_bifurcation_reads(tmp_path):
     assert np.allclose(data['clearance'], [0.006, entries[160.0]['clearance']])
 
 
+def test_optimal_independent_stops_writes_a_pair_schedule_the_controller_reads(tmp_path):
+    from rotor_impact_sim.control import ClearanceSchedule
+    out, summary = run_cli(tmp_path, 'optimal', '--independent-stops', '--omegas', '96,100',
+                           '--clearances', '0.003,0.006,0.015', '--t-end', '4',
+                           '--window-start', '3')
+    assert summary['entries'] == 2
+    data = np.load(out / 'optimal_pairs.npz')
+    assert data['p2p'].shape == (2, 3, 3)
+    schedule = ClearanceSchedule.from_file(out / 'schedule.yaml')
+    assert schedule.policy == 'linear'
+    for k, omega in enumerate((96.0, 100.0)):
+        pair = (data['best_upper_clearance'][k], data['best_lower_clearance'][k])
+        assert schedule.clearances(omega) == pytest.approx(pair)
+    for name in ('optimal_pairs.png', 'optimal_pairs.csv'):
+        assert (out / name).stat().st_size > 0
+    # A bifurcation diagram at "the optimal clearance" needs c_1 = c_2: refused, named.
+    pairs = tmp_path / 'pairs.yaml'
+    pairs.write_text('schedule:\n- {omega: 100.0, upper_clearance: 0.003, '
+                     'lower_clearance: 0.015}\n')
+    result = subprocess.run(
+        [sys.executable, '-m', 'rotor_impact_sim.analysis.cli', 'bifurcation', '--omegas',
+         '100', '--schedule', str(pairs), '--out', str(tmp_path / 'b')],
+        capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2, result.stderr
+    assert 'sets c_1 and c_2 apart' in result.stderr and str(pairs) in result.stderr
+
+
 def test_portrait_of_a_periodic_case_has_one_poincare_point(tmp_path):
     """At omega = 100 rad/s, c = 6 mm (the paper's Fig. 15): 1T periodic, impacting."""
     out, summary = run_cli(tmp_path, 'portrait', '--omega', '100', '--clearance', '0.006',

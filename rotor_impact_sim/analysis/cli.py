@@ -355,19 +355,14 @@ def run_optimal_pairs(args, runner, out):
                        > 0.0))})
 
 
-def load_schedule(path):
-    """(omegas, clearances) of a schedule YAML written by `analyze optimal`."""
-    with open(path, encoding='utf-8') as stream:
-        document = yaml.safe_load(stream)
-    try:
-        entries = document['schedule']
-        omegas = np.array([float(e['omega']) for e in entries])
-        clearances = np.array([float(e['clearance']) for e in entries])
-    except (TypeError, KeyError, ValueError) as error:
-        raise ValueError(f'{path}: not a clearance schedule ({error})') from None
-    if omegas.size == 0 or np.any(np.diff(omegas) <= 0) or np.any(clearances <= 0):
-        raise ValueError(f'{path}: omegas must increase and clearances be > 0')
-    return omegas, clearances
+def symmetric_schedule_clearances(path, omegas):
+    """c_1 = c_2 [m] at each omega from a schedule file; refuse one that sets stops apart."""
+    from ..control.schedule import ClearanceSchedule
+    schedule = ClearanceSchedule.from_file(path, policy='linear')
+    if schedule.independent_stops:
+        raise ValueError(f'{path}: sets c_1 and c_2 apart; a bifurcation diagram here needs '
+                         'c_1 = c_2 (e.g. config/clearance_schedule_symmetric.yaml)')
+    return np.array([schedule.clearances(w)[0] for w in omegas])
 
 
 def run_bifurcation(args, runner, out):
@@ -375,8 +370,7 @@ def run_bifurcation(args, runner, out):
     settings = settings_from(args, n_poincare=args.periods)
     if args.clearance == 'optimal':
         if args.schedule:
-            sched_w, sched_c = load_schedule(args.schedule)
-            clearances = np.interp(args.omegas, sched_w, sched_c)
+            clearances = symmetric_schedule_clearances(args.schedule, args.omegas)
         else:
             opt = studies.optimal_clearance(runner, base, args.omegas,
                                             parse_range('0.001:0.020:0.001', 'c'), settings)
