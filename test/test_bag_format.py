@@ -149,6 +149,18 @@ def test_idl_fallback_and_unknown_types(tmp_path):
         source.full_text('idl_pkg/msg/Missing')
 
 
+def test_definitions_are_found_in_this_pythons_prefix_without_ament_prefix_path(monkeypatch):
+    # The ROS wheels put share/ into sys.prefix: a recorder started from an unsourced venv
+    # must still write complete schemas (rosbags cannot open a bag with 'unknown' ones).
+    monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
+    assert message_definitions.ament_prefixes() == [sys.prefix]
+    monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join(['/opt/a', sys.prefix]))
+    assert message_definitions.ament_prefixes() == ['/opt/a', sys.prefix]
+    encoding, text = message_definitions.DefinitionSource(
+        [sys.prefix]).full_text('sensor_msgs/msg/JointState')
+    assert encoding == 'ros2msg' and 'MSG: std_msgs/Header' in text
+
+
 # --- QoS and metadata ---------------------------------------------------------------------
 def test_offered_qos_text_is_what_yaml_cpp_writes():
     profiles = [QosProfile(history='unknown', depth=0, reliability='reliable',

@@ -10,13 +10,15 @@ the delimiter and `IDL: pkg/msg/Type`); a type name that is not understood gives
 `unknown` and an empty text, as in rosbag2.
 
 The .msg files are found through the ament index (share/<pkg>/msg under the prefixes in
-AMENT_PREFIX_PATH), so no ROS Python package is needed.
+AMENT_PREFIX_PATH, then under sys.prefix, where the ROS wheels put them), so no ROS Python
+package is needed.
 """
 
 import functools
 import os
 from pathlib import Path
 import re
+import sys
 
 DELIMITER = '=' * 80 + '\n'
 
@@ -35,8 +37,15 @@ class DefinitionNotFound(LookupError):
 
 
 def ament_prefixes():
-    """Return the install prefixes in AMENT_PREFIX_PATH, in order."""
-    return [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    """Return the install prefixes in AMENT_PREFIX_PATH, in order, then this Python's prefix.
+
+    The ros-kilted-* wheels install their share/ (ament index, .msg files) into sys.prefix,
+    so a node started from a virtual environment that nobody sourced still finds them.
+    """
+    prefixes = [p for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
+    if sys.prefix not in prefixes:
+        prefixes.append(sys.prefix)
+    return prefixes
 
 
 def package_share_directory(package, prefixes=None):
