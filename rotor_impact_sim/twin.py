@@ -61,8 +61,8 @@ class NodeProcess:
 NODE_PROCESSES = (
     NodeProcess('recorder', 'rotor_impact_sim.recorder_node', takes_parameters=False),
     NodeProcess('simulator', 'rotor_impact_sim.simulator_node'),
-    # The controller runs with its built-in defaults (= config/controller.yaml); --params and
-    # --set are the simulator's.
+    # The controller runs with its built-in defaults (= config/controller.yaml) and
+    # --controller-set; --params and --set are the simulator's.
     NodeProcess('controller', 'rotor_impact_sim.controller_node', takes_parameters=False),
 )
 
@@ -85,17 +85,19 @@ def default_params_file():
     return None
 
 
-def ros_parameter_argument(assignment):
+def ros_parameter_argument(assignment, defaults=None, option='--set'):
     """Turn 'name=value' into the ROS argument 'name:=value' typed like the parameter.
 
-    ROS parameters are strictly typed: '20' would be an integer and refused by a double
-    parameter, so numbers are written as floats. Raises ValueError naming the problem.
+    defaults: {name: default value} of the node (default: the simulator's). ROS parameters are
+    strictly typed: '20' would be an integer and refused by a double parameter, so numbers
+    are written as floats (integers stay integers). Raises ValueError naming the problem.
     """
     name, separator, text = assignment.partition('=')
     name, text = name.strip(), text.strip()
     if not separator or not name:
-        raise ValueError(f'--set needs name=value, got {assignment!r}')
-    defaults = simulator_node.default_parameter_values()
+        raise ValueError(f'{option} needs name=value, got {assignment!r}')
+    if defaults is None:
+        defaults = simulator_node.default_parameter_values()
     if name not in defaults:
         raise ValueError(f'unknown parameter {name!r}; known: {", ".join(sorted(defaults))}')
     default = defaults[name]
@@ -104,6 +106,11 @@ def ros_parameter_argument(assignment):
         if lowered not in ('true', 'false'):
             raise ValueError(f'{name} needs true or false, got {text!r}')
         return f'{name}:={lowered}'
+    if isinstance(default, int):
+        try:
+            return f'{name}:={int(text)}'
+        except ValueError:
+            raise ValueError(f'{name} needs an integer, got {text!r}') from None
     if isinstance(default, float):
         try:
             value = float(text)
@@ -129,10 +136,19 @@ def node_commands(options):
     for assignment in overrides:
         parameter_arguments += ['-p', ros_parameter_argument(assignment)]
     own_arguments = {'recorder': ['-p', f'output:={options.bag}']}
+    if options.controller_set:
+        from .controller_node import default_parameter_values as controller_defaults
+        defaults = controller_defaults()
+        own_arguments['controller'] = []
+        for assignment in options.controller_set:
+            own_arguments['controller'] += [
+                '-p', ros_parameter_argument(assignment, defaults, '--controller-set')]
     commands = []
     for node in NODE_PROCESSES:
         if node.name == 'recorder' and options.bag is None:
             continue  # --no-record
+        if node.name == 'controller' and options.no_controller:
+            continue
         argv = [sys.executable, '-m', node.module, '--ros-args']
         if options.namespace:
             argv += ['-r', f'__ns:={options.namespace}']
@@ -272,7 +288,14 @@ def parse_arguments(argv=None):
                         help='bag directory to record into, must not exist (default: '
                              'rotor_impact_sim_<date>-<time> in the working directory)')
     parser.add_argument('--no-record', action='store_true', help='do not record a bag')
+    parser.add_argument('--controller-set', action='append', metavar='NAME=VALUE',
+                        help='set one controller parameter, e.g. --controller-set '
+                        'mode=extremum_seeking (repeatable)')
+    parser.add_argument('--no-controller', action='store_true',
+                        help='run without the controller (the clearances stay as set)')
     options = parser.parse_args(argv)
+    if options.no_controller and options.controller_set:
+        parser.error('--controller-set and --no-controller exclude each other')
     if options.no_record:
         options.bag = None
     else:

@@ -132,6 +132,23 @@ def test_command_lines_pass_the_params_file_and_overrides():
         parse_arguments(['--set', 'duration=3'])
 
 
+def test_controller_settings_and_no_controller():
+    options = parse_arguments(['--no-record', '--controller-set', 'mode=extremum_seeking',
+                               '--controller-set', 'max_rate=1', '--controller-set',
+                               'estimator.half_periods=6'])
+    (_, _), (controller, argv) = node_commands(options)
+    assert controller.name == 'controller'
+    assert argv[-6:] == ['-p', 'mode:=extremum_seeking', '-p', 'max_rate:=1.0',
+                         '-p', 'estimator.half_periods:=6']
+    names = [node.name for node, _ in node_commands(parse_arguments(['--no-record',
+                                                                    '--no-controller']))]
+    assert names == ['simulator']
+    for bad in (['--controller-set', 'gain=2'], ['--controller-set', 'max_rate=fast'],
+                ['--controller-set', 'mode=fixed', '--no-controller']):
+        with pytest.raises(SystemExit):
+            parse_arguments(['--no-record', *bad])
+
+
 def test_the_recorder_starts_first_with_the_bag_directory(tmp_path):
     options = parse_arguments(['--bag', str(tmp_path / 'run1')])
     (recorder, argv), *_ = node_commands(options)
@@ -221,3 +238,32 @@ def test_nodes_do_not_outlive_a_killed_twin():
     finally:
         if process.poll() is None:
             process.kill()
+
+
+@pytest.mark.ros
+def test_end_to_end_scenario_runs_the_twin_and_scores_its_bag(tmp_path):
+    from rotor_impact_sim.control import end_to_end
+    from rotor_impact_sim.control.scenario import Scenario, scenario_parameters
+    scenario = Scenario('short ramp', (1.0, 4.0), (100.0, 110.0), (2.0, 4.0), 'a short ramp')
+    params = scenario_parameters()
+    argv = end_to_end.twin_command(scenario, params, (0.003, 0.015), None, tmp_path / 'b',
+                                   '/e2e')
+    assert '--no-controller' in argv and 'upper_clearance=0.003' in argv
+    assert 'excitation_profile_times=[1.0, 4.0]' in argv
+    run = end_to_end.run_end_to_end('schedule', scenario, params, 0.006, {}, tmp_path, 0)
+    log = (tmp_path / 'run_0.log').read_text()
+    assert run.exit_code == 0, log
+    assert run.expected_states == 2000
+    # Every state the simulator published in the scored span is in the bag.
+    assert run.skipped_ticks >= 0
+    assert run.states >= run.expected_states - run.skipped_ticks, (run, log)
+    assert 0.0 < run.mean <= run.worst < 0.05
+    # The shipped schedule sets the stops apart at 100-110 rad/s, and the twin shows it.
+    pairs = [tuple(map(float, m.groups()[-2:])) for m in map(SUMMARY_LINE.match,
+                                                             log.splitlines()) if m]
+    assert any(abs(upper - lower) > 5.0 for upper, lower in pairs), pairs
+    text = end_to_end.markdown(scenario, [{'label': 'schedule', 'in_process_mean': run.mean,
+                                           'in_process_worst': run.worst,
+                                           'in_process_worst_end': run.worst_end,
+                                           'end_to_end': run}], 1.0)
+    assert f'| schedule | {run.mean * 1e3:.3f} | {run.worst * 1e3:.3f} |' in text
