@@ -19,6 +19,10 @@ realtime  the real node at real_time_factor 1 publishing at 1 kHz, watched by th
 latency   simulator + controller over DDS: from a state's stamp to the command it produced in
           force in the simulator, p99 against the 5 ms target (control/latency.py; not in the
           default set: `rotor-impact-bench latency --duration 30`).
+scenario  the controller's ramp scenario end to end: rotor-impact-twin in separate processes
+          at real time, scored from its bag, beside the same runs in one process
+          (control/end_to_end.py; not in the default set, about 7 minutes;
+          `rotor-impact-bench scenario --docs docs` writes docs/control_end_to_end.md).
 """
 
 import argparse
@@ -149,11 +153,14 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('parts', nargs='*',
-                        choices=['core', 'map', 'capacity', 'realtime', 'latency', []],
+                        choices=['core', 'map', 'capacity', 'realtime', 'latency', 'scenario',
+                                 []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
     parser.add_argument('--repeats', type=int, default=5, help='repeats of each timed run')
+    parser.add_argument('--docs', type=str, default=None,
+                        help='scenario: also write control_end_to_end.md into this folder')
     args = parser.parse_args(argv)
     parts = args.parts or ['core', 'map', 'capacity', 'realtime']
     ok = True
@@ -171,6 +178,10 @@ def main(argv=None):
     if 'latency' in parts:
         from .control.latency import measure, report
         ok &= report(measure(args.duration))
+    if 'scenario' in parts:
+        from .control import end_to_end
+        scenario, rows = end_to_end.compare()
+        ok &= end_to_end.report(scenario, rows, docs=args.docs)
     return 0 if ok else 1
 
 

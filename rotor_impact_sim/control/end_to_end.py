@@ -1,0 +1,273 @@
+"""The ramp scenario end to end: the real twin in separate processes, scored from its bag.
+
+`analyze control` runs the controller core against the model core in one process. This runs
+the product instead: `rotor-impact-twin` (recorder, simulator and controller nodes, each its
+own process, DDS between them) at real time with the scenario's excitation profile, once per
+configuration, and scores the casing states the recorder wrote, with the same sliding window.
+Each end-to-end number stands beside its in-process twin: they differ by what the processes
+add (command latency in simulated time, the order states arrive in) and, where the motion is
+sensitive, by how that difference grows.
+
+    rotor-impact-bench scenario                 # ramp: schedule, extremum_seeking, inertia
+                                                # and the best fixed c_1 = c_2 (mean, worst)
+    rotor-impact-bench scenario --docs docs     # also writes docs/control_end_to_end.md
+
+The DDS traffic stays on this machine, in a domain of this run's own (processes.py).
+"""
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from .controller import ControllerSettings
+from .scenario import (default_schedule, FIXED_CLEARANCES, fixed_rows, run_controlled,
+                       run_fixed, scenario_parameters, SCENARIOS, score, sliding_p2p, TICK)
+from ..processes import isolated_environment
+
+CASING_TOPIC = 'casing/state'
+DIAGNOSTICS_TOPIC = 'diagnostics'
+WALL_MARGIN = 120.0  # s allowed beyond the scenario's duration for start-up and shutdown
+
+
+@dataclass(frozen=True)
+class EndToEndRun:
+    """One configuration through the twin: its scores [m] and what the bag held."""
+
+    label: str
+    mean: float
+    worst: float
+    worst_end: float
+    states: int  # casing states in the bag within the scored span
+    expected_states: int  # ticks there: one state each unless the simulator skipped it
+    wall_seconds: float
+    exit_code: int
+    states_in_bag: int = 0  # over the whole run
+    first_stamp: float = math.nan  # s: the first casing state the recorder got
+    skipped_ticks: int = -1  # the simulator's overruns_total (its last diagnostics), -1: none
+
+
+def twin_command(scenario, params, clearance, controller=None, bag=None, namespace='',
+                 real_time_factor=1.0):
+    """Return the rotor-impact-twin argv for one configuration.
+
+    clearance: c_1 = c_2 or (c_1, c_2) [m] at the start; controller: None (no controller) or
+    {ROS parameter: value} for it ({} = its defaults).
+    """
+    upper, lower = clearance if isinstance(clearance, tuple) else (clearance, clearance)
+    values = {'impact_mass': params.impact_mass, 'coupling_damping': params.coupling_damping,
+              'upper_clearance': upper, 'lower_clearance': lower,
+              'excitation_profile': 'ramp',
+              'excitation_profile_times': list(scenario.times),
+              'excitation_profile_frequencies': list(scenario.omegas)}
+    argv = [sys.executable, '-m', 'rotor_impact_sim.twin', '--duration', repr(scenario.t_end),
+            '--real-time-factor', repr(real_time_factor)]
+    for name, value in values.items():
+        argv += ['--set', f'{name}={value}']
+    if namespace:
+        argv += ['--namespace', namespace]
+    argv += ['--bag', str(bag)] if bag is not None else ['--no-record']
+    if controller is None:
+        argv.append('--no-controller')
+    else:
+        for name, value in controller.items():
+            argv += ['--controller-set', f'{name}={value}']
+    return argv
+
+
+def _topic(namespace, name):
+    return f'{namespace.rstrip("/")}/{name}' if namespace else f'/{name}'
+
+
+def casing_states(bag, namespace=''):
+    """Return (stamps [s], Y [m]) of the casing states in a bag, in stamp order."""
+    from ..bag import read_joint_states
+    topic = _topic(namespace, CASING_TOPIC)
+    series = read_joint_states(bag, [topic])[topic]
+    order = np.argsort(series.t, kind='stable')
+    return series.t[order], series.position[order, 0]
+
+
+def skipped_ticks(bag, namespace=''):
+    """Return the simulator's overruns_total in the last diagnostics of a bag, or -1.
+
+    An overrun is a tick the simulator skipped (published no state for) because its deadline
+    had passed: a state the bag cannot have, unlike one the recorder lost.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    from ..bag import BagReader
+    total = -1
+    with BagReader(bag) as reader:
+        topic = _topic(namespace, DIAGNOSTICS_TOPIC)
+        if topic not in reader.topics:
+            return total
+        for message in reader.messages([topic]):
+            for status in deserialize_message(message.data, DiagnosticArray).status:
+                for item in status.values:
+                    if item.key == 'overruns_total':
+                        total = int(float(item.value))
+    return total
+
+
+def run_end_to_end(label, scenario, params, clearance, controller, workdir, index,
+                   real_time_factor=1.0, log=None):
+    """Run one configuration through the twin; return an EndToEndRun."""
+    bag = Path(workdir) / f'run_{index}'
+    namespace = f'/scenario_{index}'
+    argv = twin_command(scenario, params, clearance, controller, bag, namespace,
+                        real_time_factor)
+    started = time.monotonic()
+    with open(Path(workdir) / f'run_{index}.log', 'w', encoding='utf-8') as output:
+        process = subprocess.run(argv, env=isolated_environment(), stdout=output,
+                                 stderr=subprocess.STDOUT,
+                                 timeout=scenario.t_end / max(real_time_factor, 1e-3)
+                                 + WALL_MARGIN)
+    wall = time.monotonic() - started
+    lo, hi = scenario.evaluate
+    expected = int(round((hi - lo) / TICK))
+    try:
+        t, y = casing_states(bag, namespace)
+    except (OSError, ValueError, KeyError) as error:
+        if log:
+            log(f'{label}: no casing states in {bag}: {error}')
+        return EndToEndRun(label, math.nan, math.nan, math.nan, 0, expected, wall,
+                           process.returncode)
+    ends, values = sliding_p2p(t, y, span=scenario.evaluate)
+    worst = int(np.argmax(values))
+    scored = int(np.count_nonzero((t > lo + TICK / 2) & (t < hi + TICK / 2)))
+    return EndToEndRun(label, float(values.mean()), float(values[worst]), float(ends[worst]),
+                       scored, expected, wall, process.returncode, int(t.size), float(t[0]),
+                       skipped_ticks(bag, namespace))
+
+
+def configurations(params, scenario, settings):
+    """In-process runs of the compared configurations; return {label: (run, start, controller)}.
+
+    The fixed clearances are all c_1 = c_2 of 1-20 mm; only the best by mean and by worst
+    window go on to the twin (the pairs c_1 != c_2 are left to `analyze control`).
+    """
+    schedule = default_schedule(settings)
+    start = params.upper_clearance
+    chosen = {
+        'schedule': (run_controlled(params, scenario, settings, schedule, 'schedule'), start,
+                     {}),
+        'extremum_seeking': (run_controlled(
+            params, scenario, settings.replace(mode='extremum_seeking'), None,
+            'extremum_seeking'), start, {'mode': 'extremum_seeking'}),
+        'inertia': (run_fixed(params, scenario, settings.inertia_clearance, 'inertia'),
+                    settings.inertia_clearance, None),
+    }
+    table = {}
+    fixed = {}
+    for clearance in FIXED_CLEARANCES:
+        run = run_fixed(params, scenario, clearance)
+        fixed[run.label] = (run, clearance)
+        mean, worst, _ = score(run, scenario)
+        table[run.label] = {'mean': mean, 'worst': worst}
+    rows = fixed_rows(table)
+    for label in dict.fromkeys([min(rows, key=lambda k: rows[k]['mean']),
+                                min(rows, key=lambda k: rows[k]['worst'])]):
+        run, clearance = fixed[label]
+        chosen[label] = (run, clearance, None)
+    return chosen
+
+
+def compare(scenario_name='ramp', real_time_factor=1.0, workdir=None, log=print):
+    """Run every configuration in-process and through the twin; return the rows (dicts)."""
+    scenario = SCENARIOS[scenario_name]
+    params = scenario_parameters()
+    settings = ControllerSettings()
+    chosen = configurations(params, scenario, settings)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix='rotor_scenario_') as scratch:
+        workdir = Path(workdir or scratch)
+        workdir.mkdir(parents=True, exist_ok=True)
+        for index, (label, (run, clearance, controller)) in enumerate(chosen.items()):
+            mean, worst, worst_end = score(run, scenario)
+            log(f'{label}: in-process {mean * 1e3:.3f} / {worst * 1e3:.3f} mm; running the '
+                f'twin for {scenario.t_end:g} s of simulated time ...')
+            e2e = run_end_to_end(label, scenario, params, clearance, controller, workdir,
+                                 index, real_time_factor, log)
+            log(f'{label}: end to end {e2e.mean * 1e3:.3f} / {e2e.worst * 1e3:.3f} mm, '
+                f'{e2e.states} of {e2e.expected_states} casing states, exit {e2e.exit_code}, '
+                f'{e2e.wall_seconds:.0f} s')
+            rows.append({'label': label, 'in_process_mean': mean, 'in_process_worst': worst,
+                         'in_process_worst_end': worst_end, 'end_to_end': e2e})
+    return scenario, rows
+
+
+def markdown(scenario, rows, real_time_factor):
+    """Return docs/control_end_to_end.md for the rows of compare()."""
+    lines = [
+        '# The ramp scenario end to end: separate processes, scored from the bag', '',
+        'Generated by `rotor-impact-bench scenario --docs docs` (control/end_to_end.py); do not'
+        ' edit by hand.', '',
+        f'`rotor-impact-twin` (recorder, simulator and controller nodes, each its own process,'
+        f' Fast DDS on this machine) at real_time_factor {real_time_factor:g}, publishing at'
+        f' 1 kHz, {scenario.description}; m_t = 25 kg, b_t = 0, every other parameter and'
+        ' the controller settings at their defaults. The casing states in the recorded bag'
+        f' are scored by the casing p2p over a sliding 1-s window (10 ms steps) over t ='
+        f' {scenario.evaluate[0]:g}-{scenario.evaluate[1]:g} s, as in docs/control.md, and'
+        ' beside each the same configuration in one process (the runner of `analyze'
+        ' control`).'
+        ' Fixed clearances run without the controller; the two shown are the best c_1 = c_2'
+        ' of 1-20 mm in-process, by mean and by worst window.', '',
+        '| configuration | end to end: mean [mm] | worst [mm] | in one process: mean [mm] |'
+        ' worst [mm] | casing states in the bag: scored span / its ticks | whole run |'
+        ' ticks the simulator skipped | first state in the bag [s] | twin exit code |',
+        '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    ticks = int(round(scenario.t_end / TICK))
+    for row in rows:
+        e2e = row['end_to_end']
+        lines.append(
+            f'| {row["label"]} | {e2e.mean * 1e3:.3f} | {e2e.worst * 1e3:.3f} |'
+            f' {row["in_process_mean"] * 1e3:.3f} | {row["in_process_worst"] * 1e3:.3f} |'
+            f' {e2e.states} / {e2e.expected_states} | {e2e.states_in_bag} / {ticks} |'
+            f' {e2e.skipped_ticks} | {e2e.first_stamp:.3f} | {e2e.exit_code} |')
+    by_label = {row['label']: row['end_to_end'] for row in rows}
+    fixed = [row['end_to_end'] for row in rows if row['label'].startswith('fixed')]
+    lines += ['']
+    if 'schedule' in by_label and fixed:
+        schedule = by_label['schedule']
+        beaten = all(schedule.mean < f.mean and schedule.worst < f.worst for f in fixed)
+        lines.append(f'End to end, the schedule beats the best fixed clearances in both numbers:'
+                     f' {"yes" if beaten else "NO"}.')
+    if 'extremum_seeking' in by_label and 'inertia' in by_label:
+        es, inertia = by_label['extremum_seeking'], by_label['inertia']
+        beaten = es.mean < inertia.mean and es.worst < inertia.worst
+        lines.append(f'End to end, extremum_seeking beats the inertia regime in both numbers:'
+                     f' {"yes" if beaten else "NO"}.')
+    latest = max(row['end_to_end'].first_stamp for row in rows)
+    lines += ['', 'States missing from a bag are ticks the simulator skipped (it never sends'
+              ' a late tick as a burst: its overruns, counted in its diagnostics) and the'
+              ' states published before the recorder had discovered the simulator (up to the'
+              f' first {latest:.1f} s here, before the scored span).', '',
+              'Where the two columns differ: the processes put the command 1-3 ms of'
+              ' simulated time after the state that produced it (one tick in the in-process'
+              ' runner) and the node integrates tick by tick, so a motion that is sensitive to'
+              ' small differences (chaotic, or a controller on a multi-stable regime) follows'
+              ' another path. docs/control.md shows how far extremum seeking moves for starts'
+              ' 0.01 mm apart; the schedule and the inertia regime are insensitive.']
+    return '\n'.join(lines) + '\n'
+
+
+def report(scenario, rows, real_time_factor=1.0, docs=None):
+    """Print the comparison (and write docs/control_end_to_end.md); return True if complete."""
+    text = markdown(scenario, rows, real_time_factor)
+    print(text)
+    if docs is not None:
+        path = Path(docs) / 'control_end_to_end.md'
+        path.write_text(text, encoding='utf-8')
+        print(f'wrote {path}')
+    return all(row['end_to_end'].exit_code == 0 and row['end_to_end'].states > 0
+               for row in rows)
+
+
+__all__ = ['compare', 'EndToEndRun', 'markdown', 'report', 'twin_command']
