@@ -14,8 +14,8 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 from .controller import ControllerSettings, SETTINGS  # noqa: E402
-from .scenario import (fixed_rows, P2P_STRIDE, P2P_WINDOW, SCENARIOS,  # noqa: E402
-                       sliding_p2p, summary, TICK, tracking_after_steps)
+from .scenario import (ES_VARIANT_PREFIX, fixed_rows, P2P_STRIDE, P2P_WINDOW,  # noqa: E402
+                       SCENARIOS,  sliding_p2p, summary, TICK, tracking_after_steps)
 
 MM = 1e3
 CONTROLLERS = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
@@ -102,7 +102,9 @@ def _table_markdown(rows):
     best_mean, best_worst = _best_fixed(rows)
     lines = ['| configuration | mean p2p [mm] | worst 1-s window [mm] | it ends at t [s] (omega'
              ' [rad/s]) | impacts |', '|---|---:|---:|---:|---:|']
-    order = [k for k in CONTROLLERS if k in rows] + ['inertia'] + list(fixed_rows(rows))
+    variants = [k for k in rows if k.startswith(ES_VARIANT_PREFIX)]
+    order = ([k for k in CONTROLLERS if k in rows] + variants + ['inertia']
+             + list(fixed_rows(rows)))
     pairs = fixed_rows(rows, pairs=True)
     best_pair_mean = best_pair_worst = None
     if pairs:
@@ -155,10 +157,19 @@ def _acceptance(ramp, verdicts):
             f' not beat in both numbers:'
             f' {_names(verdicts[f"fixed{key}_not_dominated_by_schedule"])}')
     es, inertia = ramp['extremum_seeking'], ramp['inertia']
+    seekers = [v for k, v in ramp.items() if k.startswith('extremum_seeking')]
+    losing = _names(verdicts['extremum_seeking_not_beating_inertia'])
     lines += [f'- extremum_seeking better than the inertia regime, mean and worst:'
               f' {yes[verdicts["extremum_seeking_beats_inertia"]]} (extremum_seeking'
               f' {es["mean"] * MM:.3f} / {es["worst"] * MM:.3f} mm; inertia'
-              f' {inertia["mean"] * MM:.3f} / {inertia["worst"] * MM:.3f} mm)', '']
+              f' {inertia["mean"] * MM:.3f} / {inertia["worst"] * MM:.3f} mm); from'
+              f' {len(seekers)} starts within 0.1 mm of each other its mean spans'
+              f' {min(v["mean"] for v in seekers) * MM:.2f}-'
+              f'{max(v["mean"] for v in seekers) * MM:.2f} mm and its worst window'
+              f' {min(v["worst"] for v in seekers) * MM:.2f}-'
+              f'{max(v["worst"] for v in seekers) * MM:.2f} mm; starts that do not beat the'
+              f' inertia regime in both: {losing}',
+              '']
     return lines
 
 
@@ -229,12 +240,18 @@ def _shortcomings(table):
             ' the step.')
     ramp = table.get('ramp')
     if ramp is not None:
+        seekers = {k: v for k, v in ramp.items() if k.startswith('extremum_seeking')}
+        worst_start = max(seekers, key=lambda k: seekers[k]['mean'])
         lines.append(
             f'- extremum_seeking ({ramp["extremum_seeking"]["mean"] * MM:.2f} /'
             f' {ramp["extremum_seeking"]["worst"] * MM:.2f} mm on the ramp) keeps c_1 = c_2 and'
             ' perturbs it by +/-0.5 mm every second; below 96 rad/s it slips into the violent'
-            ' impact regime before the measured p2p can lead it out. It needs no model and beats'
-            ' the inertia regime, not the schedule.')
+            ' impact regime before the measured p2p can lead it out. Its numbers depend on'
+            ' where it starts: the impact regimes are multi-stable, and from some starts it'
+            ' settles on a poor branch at 7-8 mm that its +/-0.5-mm probes cannot leave'
+            f' ({worst_start}: {seekers[worst_start]["mean"] * MM:.2f} /'
+            f' {seekers[worst_start]["worst"] * MM:.2f} mm). It needs no model and beats the'
+            ' inertia regime, narrowly on the mean from such starts, never the schedule.')
     lines.append(
         '- Every schedule here comes from runs from rest at constant omega; a transient that'
         ' only a moving omega produces is seen in these scenarios, not designed against.')
@@ -271,7 +288,9 @@ def write_report(results, docs, params, settings=None, out=None):
         f' {params.upper_clearance * MM:g} mm. Controller: the default settings'
         f' ({_settings_markdown(settings)}); schedule = config/clearance_schedule.yaml.'
         f' Fixed clearances and the inertia regime (c = {settings.inertia_clearance * MM:g} mm:'
-        f' the body never reaches a stop) run the same scenario without a controller.',
+        f' the body never reaches a stop) run the same scenario without a controller. The ramp'
+        f' run end to end, the nodes in separate processes and scored from the recorded bag, is'
+        f' [control_end_to_end.md](control_end_to_end.md) (`rotor-impact-bench scenario`).',
         '',
         f'Score: the casing p2p, max(Y) - min(Y), over a sliding {P2P_WINDOW:g}-s window moved'
         f' in steps of {P2P_STRIDE * 1e3:g} ms, over the scored span of each scenario; its mean'

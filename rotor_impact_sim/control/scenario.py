@@ -35,6 +35,8 @@ FIXED_CLEARANCES = tuple(round(1e-3 * k, 6) for k in range(1, 21))  # m: 1-20 mm
 # sets the stops independently must also beat.
 FIXED_PAIRS = tuple((a, b) for a in FIXED_CLEARANCES for b in FIXED_CLEARANCES if a != b)
 SYMMETRIC_SCHEDULE = os.path.join('config', 'clearance_schedule_symmetric.yaml')
+ES_START_OFFSETS = (-1e-4, -1e-5, 1e-5, 1e-4)  # m, from extremum_seeking.initial_clearance
+ES_VARIANT_PREFIX = 'extremum_seeking, start '
 STEP_TOLERANCE = 0.01  # relative error of the omega estimate counted as tracking
 
 
@@ -247,6 +249,15 @@ def configurations(settings=None):
         ('schedule, c_1 = c_2', 'controller',
          (settings.replace(mode='schedule'), SYMMETRIC_SCHEDULE)),
         ('extremum_seeking', 'controller', (settings.replace(mode='extremum_seeking'), None)),
+    ]
+    # Extremum seeking is sensitive to where it starts (multi-stable impact regimes): the
+    # same run from starts 0.01-0.1 mm off shows how much its numbers are luck.
+    for offset in ES_START_OFFSETS:
+        start = settings.extremum_seeking_initial_clearance + offset
+        entries.append((f'{ES_VARIANT_PREFIX}{start * 1e3:g} mm', 'controller',
+                        (settings.replace(mode='extremum_seeking',
+                                          extremum_seeking_initial_clearance=start), None)))
+    entries += [
         ('inertia', 'fixed', settings.inertia_clearance),
     ]
     entries += [(fixed_label(c), 'fixed', c) for c in FIXED_CLEARANCES]
@@ -320,9 +331,14 @@ def summary(results):
                 and schedule['worst'] < fixed[best_worst]['worst'])
             verdicts[f'fixed{key}_not_dominated_by_schedule'] = [
                 k for k, v in fixed.items() if not beats(v)]
+        seekers = {k: v for k, v in ramp.items() if k.startswith('extremum_seeking')}
         verdicts['extremum_seeking_beats_inertia'] = bool(
             ramp['extremum_seeking']['mean'] < ramp['inertia']['mean']
             and ramp['extremum_seeking']['worst'] < ramp['inertia']['worst'])
+        verdicts['extremum_seeking_not_beating_inertia'] = [
+            k for k, v in seekers.items()
+            if not (v['mean'] < ramp['inertia']['mean']
+                    and v['worst'] < ramp['inertia']['worst'])]
     return table, verdicts
 
 
