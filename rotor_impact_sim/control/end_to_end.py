@@ -244,6 +244,11 @@ def markdown(scenario, rows, real_time_factor):
         beaten = es.mean < inertia.mean and es.worst < inertia.worst
         lines.append(f'End to end, extremum_seeking beats the inertia regime in both numbers:'
                      f' {"yes" if beaten else "NO"}.')
+    complete = all(row['end_to_end'].states + row['end_to_end'].skipped_ticks
+                   >= row['end_to_end'].expected_states for row in rows)
+    verdict = 'yes' if complete else 'NO'
+    lines.append(f'In the scored span every state the simulator published is in the bag'
+                 f' (states + skipped ticks >= ticks, for every row): {verdict}.')
     latest = max(row['end_to_end'].first_stamp for row in rows)
     lines += ['', 'States missing from a bag are ticks the simulator skipped (it never sends'
               ' a late tick as a burst: its overruns, counted in its diagnostics) and the'
