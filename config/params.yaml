@@ -26,6 +26,7 @@
     real_time_factor: 1.0         # 0 = as fast as possible
     publish_rate: 1000.0          # [Hz]
     publish_clock: false
+    start_paused: false           # true: no states until ~/pause false (rotor-impact-twin does it)
     duration: 0.0                 # [s] of simulated time, 0 = until stopped
     max_clearance: 0.05           # [m] largest clearance a command may ask for
     excitation_profile: constant  # or ramp, step, points (README: simulator parameters)

@@ -494,6 +494,7 @@ def main(args=None):
     schedule file).
     """
     node = None
+    executor = None
     try:
         rclpy.init(args=args)
         try:
@@ -518,6 +519,8 @@ def main(args=None):
         if rclpy.ok():
             raise
     finally:
+        if executor is not None:
+            executor.shutdown()  # now, not in its finaliser (see the simulator's main)
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

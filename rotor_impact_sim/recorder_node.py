@@ -428,6 +428,10 @@ class RecorderNode(Node):
                 taken += self._drain(topic)
         return taken
 
+    def shutdown_executor(self):
+        """Shut the node's executor down now, not in its finaliser after the context."""
+        self._executor.shutdown()
+
     def _take_with_executor(self, timeout):
         before = self.bag.message_count
         self._executor.spin_once(timeout_sec=timeout)
@@ -574,6 +578,7 @@ def main(args=None):
         return node.run(stop)
     finally:
         if node is not None:
+            node.shutdown_executor()
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -158,6 +158,10 @@ RUN_PARAMETERS = {
         '[Hz] state publishing rate: per wall-clock second when real_time_factor > 0, per '
         'simulated second when it is 0; 0 = publish no states (measures integration capacity)'),
     'publish_clock': (False, None, None, 'publish the simulated time on /clock at every tick'),
+    'start_paused': (
+        False, None, None,
+        'start paused (read at start-up): no states until ~/pause is called with false, so '
+        'that a recorder can subscribe first'),
     'duration': (
         0.0, 0.0, 1e9, '[s] of simulated time after which the node exits; 0 = until stopped'),
     'max_clearance': (
@@ -374,7 +378,7 @@ class SimulatorNode(Node):
         self._apply_excitation_profile(values)
         self._published_stamps = deque(maxlen=STAMP_MEMORY)  # (stamp [ns], deadline [s])
         self._last_applied = None  # (wall clock [s], simulated time [s]) of the last change
-        self._mode = RUNNING
+        self._mode = PAUSED if values['start_paused'] else RUNNING
         self._mode_reason = ''
         self._generation = 0  # incremented by every reset, to drop a state from before it
         self._reanchor = 'now'  # None, 'now' or 'continue': how to re-anchor the time base
@@ -715,7 +719,9 @@ class SimulatorNode(Node):
     def describe_run(self):
         """Return a one-line description of the run settings, for the start-up log."""
         run = self._run_values
-        return (f'running: real_time_factor {run["real_time_factor"]:g}, publish_rate '
+        state = ('paused until ~/pause is called with false' if self._mode == PAUSED
+                 else 'running')
+        return (f'{state}: real_time_factor {run["real_time_factor"]:g}, publish_rate '
                 f'{run["publish_rate"]:g} Hz, duration {run["duration"]:g} s (0 = until stopped)')
 
     def warm_up(self):
@@ -938,6 +944,7 @@ def main(args=None):
     """
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     node = None
+    executor = None
     exit_code = 0
     try:
         rclpy.init(args=args)
@@ -977,6 +984,10 @@ def main(args=None):
         if rclpy.ok():
             raise
     finally:
+        if executor is not None:
+            # Now, not in its finaliser: after the context is gone that raises (and prints
+            # "Exception ignored ... InvalidHandle").
+            executor.shutdown()
         if node is not None:
             node.stop()
             exit_code = node.exit_code

@@ -36,12 +36,15 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool
 
 from . import ros_conversions as conv
 from . import simulator_node
 
 PACKAGE = 'rotor_impact_sim'
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
+RECORDER_WAIT = 20.0  # s the paused simulator waits for the recorder's subscriptions
+RECORDER_NODE = 'recorder'  # the recorder's node name (recorder_node.NODE_NAME)
 SUMMARY_PERIOD = 1.0  # s of wall clock between summary lines
 P2P_WINDOW = 1.0  # s of simulated time the casing peak-to-peak is taken over
 PR_SET_PDEATHSIG = 1  # Linux prctl option: signal a process when its parent dies
@@ -131,6 +134,8 @@ def node_commands(options):
     if any(item.partition('=')[0].strip() == 'duration' for item in overrides):
         raise ValueError('set the duration with --duration, not --set duration=...')
     overrides.append(f'duration={options.duration}')
+    if options.hold_for_recorder:
+        overrides.append('start_paused=true')
     if options.real_time_factor is not None:
         overrides.append(f'real_time_factor={options.real_time_factor}')
     for assignment in overrides:
@@ -182,10 +187,31 @@ class TwinMonitor(Node):
                                  self._on_clearance, latched)
         self.create_subscription(DiagnosticArray, simulator_node.DIAGNOSTICS_TOPIC,
                                  self._on_diagnostics, 10)
+        self._namespace = (namespace or '').rstrip('/')
+        self._pause_client = self.create_client(
+            SetBool, f'{self._namespace}/{simulator_node.NODE_NAME}/pause')
+        self._resume_request = None
         self.casing = deque()  # (simulated time [s], Y [m])
         self.clearances = None
         self.diagnostics = {}
         self.first_receipt = None  # (wall clock, simulated time) of the first casing message
+
+    def recorder_subscribed(self):
+        """Return True once the recorder subscribes to every state topic of the simulator."""
+        for topic in simulator_node.STATE_TOPICS.values():
+            readers = self.get_subscriptions_info_by_topic(f'{self._namespace}/{topic}')
+            if not any(info.node_name == RECORDER_NODE for info in readers):
+                return False
+        return True
+
+    def resume_simulator(self):
+        """Ask the (paused) simulator to run; return True once the request is sent."""
+        if self._resume_request is not None:
+            return True
+        if not self._pause_client.service_is_ready():
+            return False
+        self._resume_request = self._pause_client.call_async(SetBool.Request(data=False))
+        return True
 
     def _on_casing(self, message):
         t = conv.seconds_from_stamp(message.header.stamp)
@@ -296,6 +322,12 @@ def parse_arguments(argv=None):
     options = parser.parse_args(argv)
     if options.no_controller and options.controller_set:
         parser.error('--controller-set and --no-controller exclude each other')
+    # Recording: the simulator starts paused and the twin resumes it once the recorder has
+    # subscribed to its states, so that the bag holds the run from t = 0. Unless the user
+    # asked for start_paused, whose choice it then is to resume.
+    asked_paused = any(item.partition('=')[0].strip() == 'start_paused'
+                       for item in options.set or [])
+    options.hold_for_recorder = not options.no_record and not asked_paused
     if options.no_record:
         options.bag = None
     else:
@@ -353,14 +385,23 @@ def main(argv=None):
     children = start_children(options.commands)
     exit_code = 0
     monitor = None
+    executor = None
     try:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
         monitor = TwinMonitor(options.namespace)
         executor = SingleThreadedExecutor()
         executor.add_node(monitor)
         next_summary = time.monotonic() + SUMMARY_PERIOD
+        hold_until = time.monotonic() + RECORDER_WAIT if options.hold_for_recorder else None
         while stop.signal is None:
             executor.spin_once(timeout_sec=0.05)
+            if hold_until is not None:
+                ready = monitor.recorder_subscribed()
+                if (ready or time.monotonic() > hold_until) and monitor.resume_simulator():
+                    if not ready:
+                        print(f'[twin] the recorder did not subscribe within {RECORDER_WAIT:g}'
+                              ' s: starting the simulation anyway', file=sys.stderr, flush=True)
+                    hold_until = None
             if time.monotonic() >= next_summary:
                 next_summary += SUMMARY_PERIOD
                 print(monitor.summary(), flush=True)
@@ -385,6 +426,8 @@ def main(argv=None):
                 print(f'[twin] {node.name} ended with exit code {process.returncode}',
                       file=sys.stderr, flush=True)
                 exit_code = process.returncode if process.returncode > 0 else 1
+        if executor is not None:
+            executor.shutdown()  # now, not in its finaliser once the context is gone
         if monitor is not None:
             print(monitor.summary(), flush=True)
             monitor.destroy_node()

@@ -254,6 +254,9 @@ def test_end_to_end_scenario_runs_the_twin_and_scores_its_bag(tmp_path):
     log = (tmp_path / 'run_0.log').read_text()
     assert run.exit_code == 0, log
     assert run.expected_states == 2000
+    # The simulator waited (start_paused) until the recorder had subscribed: the bag holds the
+    # run from its first tick.
+    assert run.first_stamp == pytest.approx(1e-3), log
     # Every state the simulator published in the scored span is in the bag.
     assert run.skipped_ticks >= 0
     assert run.states >= run.expected_states - run.skipped_ticks, (run, log)
