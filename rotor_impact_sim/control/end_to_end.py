@@ -250,10 +250,15 @@ def markdown(scenario, rows, real_time_factor):
     lines.append(f'In the scored span every state the simulator published is in the bag'
                  f' (states + skipped ticks >= ticks, for every row): {verdict}.')
     latest = max(row['end_to_end'].first_stamp for row in rows)
+    if latest <= 1.5 * TICK:
+        start = ('every bag starts at the first tick: the twin starts the simulator paused'
+                 ' and resumes it once the recorder has subscribed to its states')
+    else:
+        start = (f'the states published before the recorder had subscribed (up to the first'
+                 f' {latest:.1f} s here)')
     lines += ['', 'States missing from a bag are ticks the simulator skipped (it never sends'
-              ' a late tick as a burst: its overruns, counted in its diagnostics) and the'
-              ' states published before the recorder had discovered the simulator (up to the'
-              f' first {latest:.1f} s here, before the scored span).', '',
+              ' a late tick as a burst: its overruns, counted in its diagnostics); '
+              f'{start}.', '',
               'Where the two columns differ: the processes put the command 1-3 ms of'
               ' simulated time after the state that produced it (one tick in the in-process'
               ' runner) and the node integrates tick by tick, so a motion that is sensitive to'
