@@ -71,8 +71,6 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterTypeException, ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -83,6 +81,7 @@ from .control import (ClearanceController, ClearanceSchedule, ControllerSettings
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, RUNNING, SAFE, WAITING
 from .core.config import share_file
+from .node_main import run_node
 
 NODE_NAME = 'controller'
 BASEPLATE_TOPIC = 'baseplate/state'
@@ -493,38 +492,11 @@ def main(args=None):
     Exit codes: 0 after Ctrl-C or SIGTERM; 2 for an invalid configuration (including a bad
     schedule file).
     """
-    node = None
-    executor = None
-    try:
-        rclpy.init(args=args)
-        try:
-            node = ControllerNode()
-        except (ValueError, ParameterException) as error:
-            if not rclpy.ok():
-                return 0  # a signal arrived during start-up; the error is a consequence
-            hint = ''
-            if isinstance(error, InvalidParameterTypeException):
-                hint = (' (ROS parameters are typed: write numbers with a decimal point, '
-                        'e.g. 0.006)')
-            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {error}{hint}')
-            return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+    def run(node, executor):
         node.spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # Ctrl-C or SIGTERM: a normal way to end
-    except Exception:
-        # As in the simulator: a signal during start-up can surface as RCLError ("context is
-        # not valid") instead of ExternalShutdownException. That is a normal end.
-        if rclpy.ok():
-            raise
-    finally:
-        if executor is not None:
-            executor.shutdown()  # now, not in its finaliser (see the simulator's main)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        return 0
+
+    return run_node(NODE_NAME, ControllerNode, run, args=args, number_example='0.006')
 
 
 if __name__ == '__main__':

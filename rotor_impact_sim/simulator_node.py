@@ -108,8 +108,6 @@ from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, Paramet
                                 SetParametersResult)
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterTypeException, ParameterException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -122,6 +120,7 @@ from . import ros_conversions as conv
 from .core import (IntegrationFailed, ModelParameters, PARAMETER_SPECS, ParameterError,
                    Simulation, SimulationDiverged)
 from .core.model import constant_profile, piecewise_linear_profile
+from .node_main import run_node
 
 NODE_NAME = 'simulator'
 
@@ -943,25 +942,8 @@ def main(args=None):
     before main() runs, gets Python's default handling.)
     """
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-    node = None
-    executor = None
-    exit_code = 0
-    try:
-        rclpy.init(args=args)
-        try:
-            node = SimulatorNode()
-        except (ValueError, ParameterException) as error:
-            if not rclpy.ok():
-                return 0  # a signal arrived during start-up; the error is a consequence
-            hint = ''
-            if isinstance(error, InvalidParameterTypeException):
-                hint = ' (ROS parameters are typed: write numbers with a decimal point, e.g. 25.0)'
-            rclpy.logging.get_logger(NODE_NAME).fatal(f'invalid configuration: {error}{hint}')
-            return 2
-        # The executor exists before the long warm-up, so that a signal during it ends in
-        # ExternalShutdownException below rather than in a half-built executor.
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+
+    def run(node, executor):
         node.get_logger().info('loading the compiled model (the first start after an install '
                                'compiles it, which can take a while; later starts are quick)')
         started = time.perf_counter()
@@ -973,27 +955,13 @@ def main(args=None):
         node.start()
         while rclpy.ok() and not node.finished:
             executor.spin_once(timeout_sec=0.1)
-        exit_code = node.exit_code
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # Ctrl-C or SIGTERM: a normal way to end
-    except Exception:
-        # rclpy's signal handler shuts the context down from its own thread. If that happens
-        # while the node is being built or just before the executor builds its wait set, rclpy
-        # raises RCLError ("context is not valid") instead of ExternalShutdownException. That
-        # is the same normal end; anything else is a failure.
-        if rclpy.ok():
-            raise
-    finally:
-        if executor is not None:
-            # Now, not in its finaliser: after the context is gone that raises (and prints
-            # "Exception ignored ... InvalidHandle").
-            executor.shutdown()
-        if node is not None:
-            node.stop()
-            exit_code = node.exit_code
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return exit_code
+        return node.exit_code
+
+    def close(node):
+        node.stop()
+        return node.exit_code
+
+    return run_node(NODE_NAME, SimulatorNode, run, close, args, number_example='25.0')
 
 
 if __name__ == '__main__':

@@ -1,0 +1,63 @@
+"""The life of a node process, shared by the simulator's and the controller's main().
+
+Start-up, a refused configuration (exit code 2, one fatal line naming the problem), the run,
+and the end: Ctrl-C or SIGTERM is a normal end (exit code 0), and whatever happens the
+executor, the node and the context are taken down in that order.
+"""
+
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+EXIT_CONFIGURATION = 2
+
+
+def run_node(name, build, run, close=None, args=None, number_example='0.006'):
+    """Build a node with build(), run(node, executor) -> exit code; return the exit code.
+
+    close(node) -> exit code, if given, runs at the end whatever happened (the simulator
+    stops its thread there) and its result is the exit code. number_example: a value of the
+    node's own to show in the hint when a parameter was given the wrong type.
+    """
+    node = None
+    executor = None
+    exit_code = 0
+    try:
+        rclpy.init(args=args)
+        try:
+            node = build()
+        except (ValueError, ParameterException) as error:
+            if not rclpy.ok():
+                return 0  # a signal arrived during start-up; the error is a consequence
+            hint = ''
+            if isinstance(error, InvalidParameterTypeException):
+                hint = (' (ROS parameters are typed: write numbers with a decimal point, '
+                        f'e.g. {number_example})')
+            rclpy.logging.get_logger(name).fatal(f'invalid configuration: {error}{hint}')
+            return EXIT_CONFIGURATION
+        # The executor exists before the run, so that a signal during a long start (the
+        # simulator's warm-up) ends in ExternalShutdownException rather than in a half-built
+        # executor.
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        exit_code = run(node, executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # Ctrl-C or SIGTERM: a normal way to end
+    except Exception:
+        # rclpy's signal handler shuts the context down from its own thread. If that happens
+        # while the node is being built or just before the executor builds its wait set, rclpy
+        # raises RCLError ("context is not valid") instead of ExternalShutdownException. That
+        # is the same normal end; anything else is a failure.
+        if rclpy.ok():
+            raise
+    finally:
+        if executor is not None:
+            # Now, not in its finaliser: after the context is gone that raises (and prints
+            # "Exception ignored ... InvalidHandle").
+            executor.shutdown()
+        if node is not None:
+            if close is not None:
+                exit_code = close(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return exit_code
