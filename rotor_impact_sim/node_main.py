@@ -54,7 +54,10 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006'):
         if executor is not None:
             # Now, not in its finaliser: after the context is gone that raises (and prints
             # "Exception ignored ... InvalidHandle").
-            executor.shutdown()
+            try:
+                executor.shutdown()
+            except Exception:  # the node's own end below must still run
+                pass
         if node is not None:
             if close is not None:
                 exit_code = close(node)

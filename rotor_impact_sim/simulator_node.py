@@ -930,7 +930,9 @@ class SimulatorNode(Node):
             if self._mode == FINISHED:
                 return
             self._mode = FINISHED
-        self.get_logger().info(f'duration reached at t = {t:.6f} s: exiting')
+            published, skipped = self._counters.published_ticks, self._counters.overruns
+        self.get_logger().info(f'duration reached at t = {t:.6f} s: exiting ({published} ticks '
+                               f'published, {skipped} skipped)')
         self._finished_guard.trigger()
 
 

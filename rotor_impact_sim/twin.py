@@ -1,9 +1,12 @@
 """`rotor-impact-twin`: start the whole digital twin with one command, without ros2 launch.
 
 For machines with only the pip-installed ROS 2 wheels (no ros2cli, no launch). It starts every
-node of the twin as a child process (see NODE_PROCESSES; the simulator and the controller,
-later also the recorder), watches the simulator's topics itself and prints a one-line
-summary once a second (one line, wrapped here):
+node of the twin as a child process (see NODE_PROCESSES: the recorder unless --no-record, the
+simulator, the controller unless --no-controller, with --controller-set for its parameters).
+When it records, the simulator starts paused (start_paused) and the twin resumes it once the
+recorder has subscribed to its states, so that the bag holds the run from the first tick. It
+watches the simulator's topics itself and prints a one-line summary once a second (one line,
+wrapped here):
 
     t = 3.00 s | RTF 1.00 | casing p2p 0.910 mm (last 1 s) | impacts 30.0/s
     | c_1 6.00 mm, c_2 6.00 mm

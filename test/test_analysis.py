@@ -85,6 +85,9 @@ def test_optimal_independent_stops_writes_a_pair_schedule_the_controller_reads(t
         assert schedule.clearances(omega) == pytest.approx(pair)
     for name in ('optimal_pairs.png', 'optimal_pairs.csv'):
         assert (out / name).stat().st_size > 0
+    # The pair options without --independent-stops would be ignored: refused instead.
+    assert main(['optimal', '--omegas', '100', '--neighbourhood', '2', '--out',
+                 str(tmp_path / 'c'), '--no-progress']) == 2
     # A bifurcation diagram at "the optimal clearance" needs c_1 = c_2: refused, named.
     pairs = tmp_path / 'pairs.yaml'
     pairs.write_text('schedule:\n- {omega: 100.0, upper_clearance: 0.003, '

@@ -241,6 +241,11 @@ def test_file_policy_key_and_pair_entries(tmp_path):
     schedule = ClearanceSchedule.from_file(path)
     assert schedule.policy == 'linear' and schedule.independent_stops
     assert schedule.clearances(105.0) == pytest.approx((0.003, 0.009))
+    # Without a policy key: pairs are read linearly, c_1 = c_2 optima cliff-aware.
+    path.write_text(path.read_text().replace('policy: linear\n', ''))
+    assert ClearanceSchedule.from_file(path).policy == 'linear'
+    path.write_text('schedule:\n- {omega: 100.0, clearance: 0.004}\n')
+    assert ClearanceSchedule.from_file(path).policy == 'cliff_aware'
 
 
 @pytest.mark.parametrize('content, problem', [
@@ -474,3 +479,9 @@ def test_runner_closes_the_loop_with_one_tick_of_delay():
     # at 1 ms has dt = 0) and is in force one tick later.
     assert moving.t[first] == pytest.approx(0.010 + TICK)
     assert moving.clearance[-1] == pytest.approx([0.005, 0.005])
+    # Started from a pair (as a list), the runner and the controller both know it.
+    apart = run_controlled(params, scenario, ControllerSettings(mode='fixed',
+                                                                fixed_clearance=0.004),
+                           initial_clearance=[0.003, 0.015])
+    assert apart.clearance[0] == pytest.approx([0.003, 0.015])
+    assert apart.clearance[-1] == pytest.approx([0.004, 0.004])

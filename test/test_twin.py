@@ -257,9 +257,9 @@ def test_end_to_end_scenario_runs_the_twin_and_scores_its_bag(tmp_path):
     # The simulator waited (start_paused) until the recorder had subscribed: the bag holds the
     # run from its first tick.
     assert run.first_stamp == pytest.approx(1e-3), log
-    # Every state the simulator published in the scored span is in the bag.
-    assert run.skipped_ticks >= 0
-    assert run.states >= run.expected_states - run.skipped_ticks, (run, log)
+    # Every state the simulator published is in the bag; the rest it skipped and counted.
+    assert run.published == run.states_in_bag, (run, log)
+    assert run.published + run.skipped_ticks == 4000, (run, log)
     assert 0.0 < run.mean <= run.worst < 0.05
     # The shipped schedule sets the stops apart at 100-110 rad/s, and the twin shows it.
     pairs = [tuple(map(float, m.groups()[-2:])) for m in map(SUMMARY_LINE.match,
@@ -270,3 +270,12 @@ def test_end_to_end_scenario_runs_the_twin_and_scores_its_bag(tmp_path):
                                            'in_process_worst_end': run.worst_end,
                                            'end_to_end': run}], 1.0)
     assert f'| schedule | {run.mean * 1e3:.3f} | {run.worst * 1e3:.3f} |' in text
+
+
+def test_published_ticks_are_read_from_the_simulators_last_line():
+    from rotor_impact_sim.control.end_to_end import published_ticks
+    log = ('[INFO] [1.0] [s.simulator]: running: real_time_factor 1\n'
+           '[INFO] [2.0] [s.simulator]: duration reached at t = 70.000000 s: exiting (69389 '
+           'ticks published, 611 skipped)\n[twin] simulator finished\n')
+    assert published_ticks(log) == (69389, 611)
+    assert published_ticks('[twin] simulator failed with exit code 1\n') is None

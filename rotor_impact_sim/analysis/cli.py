@@ -126,12 +126,12 @@ def build_parser():
     p.add_argument('--independent-stops', action='store_true',
                    help='search c_1 x c_2 (the paper: c_1 = c_2) and write a schedule of '
                    'robust pairs (config/clearance_schedule.yaml is one)')
-    p.add_argument('--neighbourhood', type=int, default=DEFAULT_NEIGHBOURHOOD,
+    p.add_argument('--neighbourhood', type=int, default=None,
                    help='with --independent-stops: score each pair by the worst p2p within '
-                   'this many grid steps of it')
-    p.add_argument('--change-penalty', type=float, default=DEFAULT_CHANGE_PENALTY,
+                   f'this many grid steps of it (default {DEFAULT_NEIGHBOURHOOD})')
+    p.add_argument('--change-penalty', type=float, default=None,
                    help='with --independent-stops: m of p2p per m of clearance moved between '
-                   'two omegas')
+                   f'two omegas (default {DEFAULT_CHANGE_PENALTY:g})')
 
     p = sub.add_parser(
         'bifurcation', allow_abbrev=False,
@@ -297,6 +297,10 @@ def run_response(args, runner, out):
 def run_optimal(args, runner, out):
     if args.independent_stops:
         return run_optimal_pairs(args, runner, out)
+    for name, value in (('--neighbourhood', args.neighbourhood),
+                        ('--change-penalty', args.change_penalty)):
+        if value is not None:
+            raise ValueError(f'{name} applies only with --independent-stops')
     base = base_parameters(args)
     settings = settings_from(args)
     result = studies.optimal_clearance(runner, base, args.omegas, args.clearances, settings)
@@ -322,6 +326,10 @@ def run_optimal(args, runner, out):
 def run_optimal_pairs(args, runner, out):
     base = base_parameters(args)
     settings = settings_from(args)
+    if args.neighbourhood is None:
+        args.neighbourhood = DEFAULT_NEIGHBOURHOOD
+    if args.change_penalty is None:
+        args.change_penalty = DEFAULT_CHANGE_PENALTY
     if args.neighbourhood < 0:
         raise ValueError(f'--neighbourhood must be >= 0 grid steps, got {args.neighbourhood}')
     if not args.change_penalty >= 0.0:

@@ -82,7 +82,7 @@ SETTINGS = (
             'schedule mode: the omega used moves only when the estimate is this far from it'),
     Setting('schedule_policy', 'file',
             description="how to read between schedule entries: 'file' (as the schedule file's "
-            "'policy' says, else cliff_aware), 'cliff_aware' (optima: the smaller neighbour; "
+            "'policy' says), 'cliff_aware' (optima: the smaller neighbour; "
             'entries without impacts: a lower bound, the clearance in force kept if larger) '
             "or 'linear' (interpolation)",
             choices=SCHEDULE_POLICIES),
@@ -96,7 +96,7 @@ SETTINGS = (
             'baseplate amplitude below which there is no estimate'),
     Setting('extremum_seeking.initial_clearance', 0.006, 1e-4, 1.0, 'm',
             'center of the perturbation at start-up (switching to extremum_seeking later '
-            'starts from the clearance in force)'),
+            'starts from the clearances in force, their mean)'),
     Setting('extremum_seeking.amplitude', 5e-4, 1e-6, 0.5, 'm',
             'perturbation: the clearance alternates between center +/- this'),
     Setting('extremum_seeking.half_period', 1.0, 1e-3, 600.0, 's',
@@ -355,7 +355,7 @@ class ClearanceController:
 
         E.g. from clearance/state.
         """
-        pair = (None, None) if position is None else _pair(position)
+        pair = (None, None) if position is None else as_pair(position)
         for shaper, value in zip(self.shapers, pair):
             shaper.reset(value)
 
@@ -416,7 +416,7 @@ class ClearanceController:
                 self.activity = 'no_estimate'
                 return None
             target = self.goal
-        self.target = _pair(target)
+        self.target = as_pair(target)
         return self._move(self.target, dt)
 
     def _move(self, target, dt):
@@ -446,7 +446,7 @@ class ClearanceController:
         Returns the command (c_1, c_2) [m].
         """
         self.activity = SAFE
-        self.target = _pair(self.settings.safe_clearance)
+        self.target = as_pair(self.settings.safe_clearance)
         return self._move(self.target, dt)
 
     def status(self):
@@ -470,9 +470,9 @@ class ClearanceController:
         }
 
 
-def _pair(value):
-    """Return (c_1, c_2) from a pair or from one value for both stops [m]."""
-    if isinstance(value, (tuple, list)):
-        upper, lower = value
-        return float(upper), float(lower)
-    return float(value), float(value)
+def as_pair(value):
+    """Return (c_1, c_2) [m] from a pair (tuple, list, array) or one value for both stops."""
+    if isinstance(value, (int, float)) or getattr(value, 'ndim', 1) == 0:
+        return float(value), float(value)
+    upper, lower = value
+    return float(upper), float(lower)

@@ -15,9 +15,10 @@ sensitive, by how that difference grows.
 The DDS traffic stays on this machine, in a domain of this run's own (processes.py).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from pathlib import Path
+import re
 import subprocess
 import sys
 import tempfile
@@ -25,9 +26,10 @@ import time
 
 import numpy as np
 
-from .controller import ControllerSettings
-from .scenario import (default_schedule, FIXED_CLEARANCES, fixed_rows, run_controlled,
-                       run_fixed, scenario_parameters, SCENARIOS, score, sliding_p2p, TICK)
+from .controller import as_pair, ControllerSettings
+from .scenario import (default_schedule, FIXED_CLEARANCES, fixed_rows, P2P_WINDOW,
+                       run_controlled, run_fixed, scenario_parameters, SCENARIOS, score,
+                       sliding_p2p, TICK)
 from ..processes import isolated_environment
 
 CASING_TOPIC = 'casing/state'
@@ -49,7 +51,8 @@ class EndToEndRun:
     exit_code: int
     states_in_bag: int = 0  # over the whole run
     first_stamp: float = math.nan  # s: the first casing state the recorder got
-    skipped_ticks: int = -1  # the simulator's overruns_total (its last diagnostics), -1: none
+    skipped_ticks: int = -1  # ticks the simulator skipped (its overruns), -1: unknown
+    published: int = -1  # states the simulator published over the run (its log), -1: unknown
 
 
 def twin_command(scenario, params, clearance, controller=None, bag=None, namespace='',
@@ -59,7 +62,7 @@ def twin_command(scenario, params, clearance, controller=None, bag=None, namespa
     clearance: c_1 = c_2 or (c_1, c_2) [m] at the start; controller: None (no controller) or
     {ROS parameter: value} for it ({} = its defaults).
     """
-    upper, lower = clearance if isinstance(clearance, tuple) else (clearance, clearance)
+    upper, lower = as_pair(clearance)
     values = {'impact_mass': params.impact_mass, 'coupling_damping': params.coupling_damping,
               'upper_clearance': upper, 'lower_clearance': lower,
               'excitation_profile': 'ramp',
@@ -116,35 +119,59 @@ def skipped_ticks(bag, namespace=''):
     return total
 
 
+def published_ticks(log_text):
+    """Return (published, skipped) from the simulator's last line in a twin log, or None.
+
+    The simulator says at its end 'duration reached at t = ... s: exiting (N ticks published,
+    M skipped)': the exact count the bag is checked against (its diagnostics, once a
+    second, miss the last fraction of a second).
+    """
+    found = re.findall(r'exiting \((\d+) ticks published, (\d+) skipped\)', log_text)
+    return (int(found[-1][0]), int(found[-1][1])) if found else None
+
+
 def run_end_to_end(label, scenario, params, clearance, controller, workdir, index,
                    real_time_factor=1.0, log=None):
-    """Run one configuration through the twin; return an EndToEndRun."""
+    """Run one configuration through the twin; return an EndToEndRun.
+
+    A run that times out, fails or leaves no usable states is returned with NaN scores (and
+    its exit code, -1 for a timeout) rather than raised: the other configurations go on.
+    """
     bag = Path(workdir) / f'run_{index}'
+    log_path = Path(workdir) / f'run_{index}.log'
     namespace = f'/scenario_{index}'
     argv = twin_command(scenario, params, clearance, controller, bag, namespace,
                         real_time_factor)
-    started = time.monotonic()
-    with open(Path(workdir) / f'run_{index}.log', 'w', encoding='utf-8') as output:
-        process = subprocess.run(argv, env=isolated_environment(), stdout=output,
-                                 stderr=subprocess.STDOUT,
-                                 timeout=scenario.t_end / max(real_time_factor, 1e-3)
-                                 + WALL_MARGIN)
-    wall = time.monotonic() - started
     lo, hi = scenario.evaluate
     expected = int(round((hi - lo) / TICK))
+    started = time.monotonic()
+    try:
+        with open(log_path, 'w', encoding='utf-8') as output:
+            exit_code = subprocess.run(
+                argv, env=isolated_environment(), stdout=output, stderr=subprocess.STDOUT,
+                timeout=scenario.t_end / max(real_time_factor, 1e-3) + WALL_MARGIN).returncode
+    except subprocess.TimeoutExpired:
+        exit_code = -1  # subprocess.run has killed the twin; its nodes die with it
+    wall = time.monotonic() - started
+    failed = EndToEndRun(label, math.nan, math.nan, math.nan, 0, expected, wall, exit_code)
     try:
         t, y = casing_states(bag, namespace)
     except (OSError, ValueError, KeyError) as error:
         if log:
             log(f'{label}: no casing states in {bag}: {error}')
-        return EndToEndRun(label, math.nan, math.nan, math.nan, 0, expected, wall,
-                           process.returncode)
+        return failed
+    if t.size == 0 or t[0] > lo + P2P_WINDOW or t[-1] < hi - TICK:
+        if log:
+            log(f'{label}: the bag does not cover the scored span {lo:g}-{hi:g} s')
+        return replace(failed, states_in_bag=int(t.size))
     ends, values = sliding_p2p(t, y, span=scenario.evaluate)
     worst = int(np.argmax(values))
     scored = int(np.count_nonzero((t > lo + TICK / 2) & (t < hi + TICK / 2)))
+    counts = published_ticks(log_path.read_text(encoding='utf-8', errors='replace'))
+    published, skipped = counts if counts is not None else (-1, skipped_ticks(bag, namespace))
     return EndToEndRun(label, float(values.mean()), float(values[worst]), float(ends[worst]),
-                       scored, expected, wall, process.returncode, int(t.size), float(t[0]),
-                       skipped_ticks(bag, namespace))
+                       scored, expected, wall, exit_code, int(t.size), float(t[0]), skipped,
+                       published)
 
 
 def configurations(params, scenario, settings):
@@ -154,7 +181,7 @@ def configurations(params, scenario, settings):
     window go on to the twin (the pairs c_1 != c_2 are left to `analyze control`).
     """
     schedule = default_schedule(settings)
-    start = params.upper_clearance
+    start = (params.upper_clearance, params.lower_clearance)
     chosen = {
         'schedule': (run_controlled(params, scenario, settings, schedule, 'schedule'), start,
                      {}),
@@ -220,17 +247,17 @@ def markdown(scenario, rows, real_time_factor):
         ' Fixed clearances run without the controller; the two shown are the best c_1 = c_2'
         ' of 1-20 mm in-process, by mean and by worst window.', '',
         '| configuration | end to end: mean [mm] | worst [mm] | in one process: mean [mm] |'
-        ' worst [mm] | casing states in the bag: scored span / its ticks | whole run |'
-        ' ticks the simulator skipped | first state in the bag [s] | twin exit code |',
-        '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+        ' worst [mm] | casing states in the bag | published by the simulator | ticks it'
+        ' skipped | ticks | first state in the bag [s] | twin exit code |',
+        '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
     ticks = int(round(scenario.t_end / TICK))
     for row in rows:
         e2e = row['end_to_end']
         lines.append(
             f'| {row["label"]} | {e2e.mean * 1e3:.3f} | {e2e.worst * 1e3:.3f} |'
             f' {row["in_process_mean"] * 1e3:.3f} | {row["in_process_worst"] * 1e3:.3f} |'
-            f' {e2e.states} / {e2e.expected_states} | {e2e.states_in_bag} / {ticks} |'
-            f' {e2e.skipped_ticks} | {e2e.first_stamp:.3f} | {e2e.exit_code} |')
+            f' {e2e.states_in_bag} | {_count(e2e.published)} | {_count(e2e.skipped_ticks)} |'
+            f' {ticks} | {e2e.first_stamp:.3f} | {e2e.exit_code} |')
     by_label = {row['label']: row['end_to_end'] for row in rows}
     fixed = [row['end_to_end'] for row in rows if row['label'].startswith('fixed')]
     lines += ['']
@@ -244,28 +271,35 @@ def markdown(scenario, rows, real_time_factor):
         beaten = es.mean < inertia.mean and es.worst < inertia.worst
         lines.append(f'End to end, extremum_seeking beats the inertia regime in both numbers:'
                      f' {"yes" if beaten else "NO"}.')
-    complete = all(row['end_to_end'].states + row['end_to_end'].skipped_ticks
-                   >= row['end_to_end'].expected_states for row in rows)
-    verdict = 'yes' if complete else 'NO'
-    lines.append(f'In the scored span every state the simulator published is in the bag'
-                 f' (states + skipped ticks >= ticks, for every row): {verdict}.')
-    latest = max(row['end_to_end'].first_stamp for row in rows)
-    if latest <= 1.5 * TICK:
-        start = ('every bag starts at the first tick: the twin starts the simulator paused'
-                 ' and resumes it once the recorder has subscribed to its states')
+    runs = [row['end_to_end'] for row in rows]
+    if all(run.published >= 0 for run in runs):
+        lost = sum(run.published - run.states_in_bag for run in runs)
+        lines.append(f'States the simulator published that are not in the bag, over all runs:'
+                     f' {lost}.')
     else:
-        start = (f'the states published before the recorder had subscribed (up to the first'
-                 f' {latest:.1f} s here)')
-    lines += ['', 'States missing from a bag are ticks the simulator skipped (it never sends'
-              ' a late tick as a burst: its overruns, counted in its diagnostics); '
-              f'{start}.', '',
+        lines.append('States published: not known for every run (a run did not reach its'
+                     ' duration, or its log lacks the count).')
+    firsts = [run.first_stamp for run in runs if math.isfinite(run.first_stamp)]
+    if firsts and max(firsts) <= 1.5 * TICK:
+        start = ('Every bag starts at the first tick: the twin starts the simulator paused and'
+                 ' resumes it once the recorder has subscribed to its states.')
+    else:
+        start = ('Not every bag starts at the first tick (the first states came before the'
+                 ' recorder had subscribed).')
+    lines += ['', 'Published + skipped = ticks: the simulator never sends a late tick as a'
+              ' burst but skips it and counts it (its overruns, also in its diagnostics). '
+              + start, '',
               'Where the two columns differ: the processes put the command 1-3 ms of'
               ' simulated time after the state that produced it (one tick in the in-process'
               ' runner) and the node integrates tick by tick, so a motion that is sensitive to'
               ' small differences (chaotic, or a controller on a multi-stable regime) follows'
-              ' another path. docs/control.md shows how far extremum seeking moves for starts'
-              ' 0.01 mm apart; the schedule and the inertia regime are insensitive.']
+              ' another path; docs/control.md shows how far extremum seeking moves for starts'
+              ' 0.01-0.1 mm apart. The inertia regime is linear and agrees to the last digit.']
     return '\n'.join(lines) + '\n'
+
+
+def _count(value):
+    return str(value) if value >= 0 else 'unknown'
 
 
 def report(scenario, rows, real_time_factor=1.0, docs=None):
@@ -277,6 +311,7 @@ def report(scenario, rows, real_time_factor=1.0, docs=None):
         path.write_text(text, encoding='utf-8')
         print(f'wrote {path}')
     return all(row['end_to_end'].exit_code == 0 and row['end_to_end'].states > 0
+               and row['end_to_end'].published == row['end_to_end'].states_in_bag
                for row in rows)
 
 

@@ -141,7 +141,7 @@ def _names(labels, limit=6):
     return shown + (f' and {len(labels) - limit} more' if len(labels) > limit else '')
 
 
-def _acceptance(ramp, verdicts):
+def _acceptance(ramp, verdicts, settings):
     yes = {True: 'yes', False: 'NO'}
     schedule = ramp['schedule']
     lines = ['## Acceptance (ramp)', '']
@@ -163,7 +163,8 @@ def _acceptance(ramp, verdicts):
               f' {yes[verdicts["extremum_seeking_beats_inertia"]]} (extremum_seeking'
               f' {es["mean"] * MM:.3f} / {es["worst"] * MM:.3f} mm; inertia'
               f' {inertia["mean"] * MM:.3f} / {inertia["worst"] * MM:.3f} mm); from'
-              f' {len(seekers)} starts within 0.1 mm of each other its mean spans'
+              f' {len(seekers)} starts within 0.1 mm of'
+              f' {settings.extremum_seeking_initial_clearance * MM:g} mm its mean spans'
               f' {min(v["mean"] for v in seekers) * MM:.2f}-'
               f'{max(v["mean"] for v in seekers) * MM:.2f} mm and its worst window'
               f' {min(v["worst"] for v in seekers) * MM:.2f}-'
@@ -203,9 +204,10 @@ def _schedule_explained(table):
         ' some steady p2p against the best c_1 = c_2 from rest (1.2-2.9 mm against 0.5-2.2'
         ' mm), the price of standing on a plateau. The penalty was chosen from a sweep of the'
         ' path on the ramp, the ramp down, the step and ramps of 30 s and 120 s, open loop'
-        ' (omega known, the stops rate-limited): 0.6-2.0 mm per mm gave worst windows of'
-        ' 6.7-7.7 mm in every one of them; 0.1, 0.3 and 3.0 gave 9-12 mm in some. That sweep'
-        ' is not rerun by this command.',
+        ' (omega known, the stops rate-limited, no estimator): 0.6-2.0 mm per mm gave worst'
+        ' windows of 6.7-7.7 mm in every one of them; 0.1, 0.3 and 3.0 gave 9-12 mm in some.'
+        ' That sweep is not rerun by this command; closed loop, with the estimator, the'
+        ' numbers are the tables above (the step is worse, see below).',
         '',
         '![optimal pairs](figures/optimal_pairs.png)',
         '',
@@ -229,15 +231,23 @@ def _shortcomings(table):
     lines = ['## Where the controllers fall short', '']
     step = table.get('step')
     if step is not None:
-        best_mean, best_worst = _best_fixed(step)
+        _, best_worst = _best_fixed(step)
+        schedule = step['schedule']
+        fixed = {**fixed_rows(step), **fixed_rows(step, pairs=True)}
+        lowest = all(schedule['mean'] < v['mean'] for v in fixed.values())
+        one = step.get('fixed 1 mm')
         lines.append(
-            f'- step: the schedule\'s worst window ({step["schedule"]["worst"] * MM:.2f} mm) is'
-            f' above that of the best fixed c_1 = c_2 there ({best_worst},'
-            f' {step[best_worst]["worst"] * MM:.2f} mm), though its mean'
-            f' ({step["schedule"]["mean"] * MM:.2f} mm) is the lower. After a step the estimate'
-            ' needs 0.1-0.2 s and the stops move at 20 mm/s toward the new entry; the motion'
-            ' passes through what lies between (the figure). The issue sets no acceptance on'
-            ' the step.')
+            f'- step: the schedule\'s worst window ({schedule["worst"] * MM:.2f} mm, ending at'
+            f' t = {schedule["worst_end_s"]:.2f} s) is above that of the best fixed c_1 = c_2'
+            f' there ({best_worst}, {step[best_worst]["worst"] * MM:.2f} mm); its mean'
+            f' ({schedule["mean"] * MM:.2f} mm) is'
+            f' {"below" if lowest else "not below"} that of every fixed setting. The window'
+            ' ends a fraction of a second after the step down to 105 rad/s, before the'
+            ' estimate (0.1-0.2 s) and the stops (20 mm/s) can follow: the kick comes from the'
+            ' stops of the 135-rad/s entry (1 mm each) meeting 105 rad/s'
+            + (f' (fixed 1 mm: {one["worst"] * MM:.2f} mm, ending at t ='
+               f' {one["worst_end_s"]:.2f} s)' if one else '')
+            + '. No target is set for the step.')
     ramp = table.get('ramp')
     if ramp is not None:
         seekers = {k: v for k, v in ramp.items() if k.startswith('extremum_seeking')}
@@ -317,7 +327,7 @@ def write_report(results, docs, params, settings=None, out=None):
                             f'{step["worst_error_after_2s"] * 100:.2g} % |')
         text.append('')
     if 'ramp' in table:
-        text += _acceptance(table['ramp'], verdicts)
+        text += _acceptance(table['ramp'], verdicts, settings)
     text += _schedule_explained(table)
     text += _shortcomings(table)
     (docs / 'control.md').write_text('\n'.join(text), encoding='utf-8')

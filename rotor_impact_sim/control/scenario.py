@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .controller import ClearanceController, ControllerSettings
+from .controller import as_pair, ClearanceController, ControllerSettings
 from .schedule import ClearanceSchedule
 from ..core.config import share_file
 from ..core.model import excitation_phase, piecewise_linear_profile
@@ -107,7 +107,7 @@ def scenario_parameters(base=None):
 
 
 def _simulation(params, scenario, clearance):
-    upper, lower = clearance if isinstance(clearance, tuple) else (clearance, clearance)
+    upper, lower = as_pair(clearance)
     sim = Simulation(params.replace(upper_clearance=upper, lower_clearance=lower))
     sim.set_excitation_profile(*piecewise_linear_profile(scenario.times, scenario.omegas))
     return sim
@@ -120,7 +120,7 @@ def run_fixed(params, scenario, clearance, label=None, tick=TICK):
     trajectory = sim.advance(scenario.t_end, ticks)
     omega = np.array([sim.excitation_frequency_now(t) for t in ticks])
     return Run(label or fixed_label(clearance), ticks, trajectory.state[:, 0], omega,
-               np.full((ticks.size, 2), clearance), np.full(ticks.shape, math.nan),
+               np.tile(as_pair(clearance), (ticks.size, 1)), np.full(ticks.shape, math.nan),
                int(trajectory.onset_times.size))
 
 
@@ -128,15 +128,15 @@ def run_controlled(params, scenario, settings, schedule=None, label=None, tick=T
                    initial_clearance=None):
     """Run the scenario closed loop, the controller updated at every tick; return a Run.
 
-    The simulator starts at initial_clearance [m] (default: the model parameters' c_1), the
-    controller is told so (as the node learns it from clearance/state), and each command
-    takes effect one tick after the state it answers.
+    The simulator starts at initial_clearance [m] (c_1 = c_2 or a pair; default: the model
+    parameters' c_1 and c_2), the controller is told so (as the node learns it from
+    clearance/state), and each command takes effect one tick after the state it answers.
     """
-    initial = params.upper_clearance if initial_clearance is None else initial_clearance
-    sim = _simulation(params, scenario, initial)
+    in_force = as_pair((params.upper_clearance, params.lower_clearance)
+                       if initial_clearance is None else initial_clearance)
+    sim = _simulation(params, scenario, in_force)
     controller = ClearanceController(settings, schedule)
-    controller.start(initial)
-    in_force = (initial, initial)
+    controller.start(in_force)
     count = int(round(scenario.t_end / tick))
     t = np.empty(count)
     casing = np.empty(count)
@@ -224,9 +224,10 @@ def fixed_rows(rows, pairs=False):
 
 def fixed_label(clearance):
     """Return 'fixed 6 mm' for c_1 = c_2, 'fixed 3/15 mm' for (c_1, c_2)."""
-    if isinstance(clearance, tuple):
-        return f'fixed {clearance[0] * 1e3:g}/{clearance[1] * 1e3:g} mm'
-    return f'fixed {clearance * 1e3:g} mm'
+    upper, lower = as_pair(clearance)
+    if upper != lower:
+        return f'fixed {upper * 1e3:g}/{lower * 1e3:g} mm'
+    return f'fixed {upper * 1e3:g} mm'
 
 
 def default_schedule(settings, path=None):
@@ -254,6 +255,8 @@ def configurations(settings=None):
     # same run from starts 0.01-0.1 mm off shows how much its numbers are luck.
     for offset in ES_START_OFFSETS:
         start = settings.extremum_seeking_initial_clearance + offset
+        if not settings.min_clearance <= start <= settings.max_clearance:
+            continue
         entries.append((f'{ES_VARIANT_PREFIX}{start * 1e3:g} mm', 'controller',
                         (settings.replace(mode='extremum_seeking',
                                           extremum_seeking_initial_clearance=start), None)))

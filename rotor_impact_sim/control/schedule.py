@@ -58,11 +58,12 @@ class ClearanceSchedule:
     as in the paper) gives both the same values.
     """
 
-    def __init__(self, omegas, upper, lower=None, impacts=None, source='schedule',
+    def __init__(self, omegas, upper, lower=None, *, impacts=None, source='schedule',
                  policy='cliff_aware'):
         omegas = np.asarray(omegas, dtype=float)
         upper = np.asarray(upper, dtype=float)
-        lower = upper.copy() if lower is None else np.asarray(lower, dtype=float)
+        lower_given = lower is not None
+        lower = np.asarray(lower, dtype=float) if lower_given else upper.copy()
         if (omegas.ndim != 1 or omegas.shape != upper.shape or omegas.shape != lower.shape
                 or omegas.size == 0):
             raise ScheduleError(f'{source}: needs equally many omegas and clearances (>= 1)')
@@ -74,7 +75,8 @@ class ClearanceSchedule:
             raise ScheduleError(f'{source}: omega must increase from entry to entry; entry '
                                 f'{index} has {omegas[index]:g} rad/s after '
                                 f'{omegas[index - 1]:g} rad/s')
-        for name, values in (('clearance', upper), ('lower clearance', lower)):
+        names = ('clearance', 'lower clearance') if lower_given else ('clearance',)
+        for name, values in zip(names, (upper, lower)):
             bad = np.nonzero((values <= 0.0) | (values > MAX_CLEARANCE))[0]
             if bad.size:
                 raise ScheduleError(f'{source}: entry {int(bad[0])} has {name} '
@@ -103,7 +105,8 @@ class ClearanceSchedule:
         """Read a schedule YAML; raise ScheduleError naming the file and the problem.
 
         policy: one of POLICIES, or FILE_POLICY for the file's own 'policy' key (written by
-        `analyze optimal`), cliff_aware where the file has none.
+        `analyze optimal`); where the file has none, linear for pairs and cliff_aware for
+        c_1 = c_2 entries.
         """
         path = Path(path)
         try:
@@ -127,7 +130,12 @@ class ClearanceSchedule:
                     raise ScheduleError(f'{path}: {key} must be in {unit}, the file says '
                                         f'{units[key]!r}')
         if policy == FILE_POLICY:
-            policy = document.get('policy', 'cliff_aware')
+            # Without a 'policy' key: pairs are read linearly (they come robust already),
+            # c_1 = c_2 optima cliff-aware.
+            entries = document['schedule']
+            pairs = isinstance(entries, list) and any(
+                isinstance(e, dict) and 'upper_clearance' in e for e in entries)
+            policy = document.get('policy', 'linear' if pairs else 'cliff_aware')
             if policy not in POLICIES:
                 raise ScheduleError(f'{path}: policy must be one of {", ".join(POLICIES)}, the '
                                     f'file says {policy!r}')
@@ -156,7 +164,7 @@ class ClearanceSchedule:
             except (TypeError, ValueError):
                 raise ScheduleError(f'{path}: schedule entry {index} has a value that is not a '
                                     f'number: {entry!r}') from None
-        return cls(omegas, upper, lower, impacts, source=str(path), policy=policy)
+        return cls(omegas, upper, lower, impacts=impacts, source=str(path), policy=policy)
 
     @property
     def omega_range(self):
