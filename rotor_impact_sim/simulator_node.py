@@ -168,6 +168,8 @@ RUN_PARAMETERS = {
 }
 PROFILE_KINDS = ('constant', 'ramp', 'step', 'points')
 MAX_PROFILE_POINTS = 10000
+MATCH_WAIT = 2.0  # s the first tick after a paused start waits for subscribers to match
+MATCH_POLL = 0.01  # s between two looks at the matches
 # Excitation-profile parameters: name -> (default, type, description). The default arrays are
 # the controller's ramp scenario, used only once excitation_profile is 'ramp'.
 PROFILE_PARAMETERS = {
@@ -378,6 +380,9 @@ class SimulatorNode(Node):
         self._published_stamps = deque(maxlen=STAMP_MEMORY)  # (stamp [ns], deadline [s])
         self._last_applied = None  # (wall clock [s], simulated time [s]) of the last change
         self._mode = PAUSED if values['start_paused'] else RUNNING
+        # After a paused start, the first tick waits for the subscribers already in the graph
+        # (a recorder) to be matched: a state sent before its match is lost to them.
+        self._await_matching = bool(values['start_paused'])
         self._mode_reason = ''
         self._generation = 0  # incremented by every reset, to drop a state from before it
         self._reanchor = 'now'  # None, 'now' or 'continue': how to re-anchor the time base
@@ -750,6 +755,19 @@ class SimulatorNode(Node):
             except RuntimeError:
                 pass  # a signal interrupted start(): the thread never ran, or sees _stop
 
+    def _wait_for_matching(self, timeout=None):
+        """Wait until each state publisher has matched every subscriber the graph lists."""
+        end = time.monotonic() + (MATCH_WAIT if timeout is None else timeout)
+        while not self._stop.is_set():
+            if all(publisher.get_subscription_count()
+                   >= self.count_subscribers(publisher.topic_name)
+                   for publisher in self._state_publishers.values()):
+                return True
+            if time.monotonic() > end:
+                return False
+            time.sleep(MATCH_POLL)
+        return False
+
     def _duration_reached(self, t):
         duration = self._run_values['duration']
         return duration > 0.0 and t >= duration - 1e-12
@@ -783,6 +801,15 @@ class SimulatorNode(Node):
                 last_deadline = None
                 with self._lock:
                     self._reanchor = self._reanchor or 'now'
+                continue
+            if self._await_matching:
+                self._await_matching = False
+                if not self._wait_for_matching():
+                    self.get_logger().warning(
+                        f'not every subscriber of the states matched within {MATCH_WAIT:g} s: '
+                        'starting anyway (they may miss the first states)')
+                with self._lock:
+                    self._reanchor = 'now'
                 continue
             if self._duration_reached(sim_now):
                 self._finish(sim_now)
