@@ -34,10 +34,12 @@ import tempfile
 import time
 
 from rotor_impact_sim.bag.reader import BagReader
+from rotor_impact_sim.processes import stop_node
 
 RECORDER = 'rotor_impact_sim.recorder_node'
 TRAFFIC = 'rotor_impact_sim.bag.traffic'
 START_TIMEOUT = 60.0  # s
+STOP_TIMEOUT = 30.0  # s a process gets to end after SIGINT before it is killed
 
 
 def cpu_seconds(pid):
@@ -75,17 +77,6 @@ def _wait_for_text(path, text, process, timeout):
     return False
 
 
-def _stop(process, timeout=30.0):
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-    return process.returncode
-
-
 def measure(workdir, name, topics, rate_per_topic, seconds, raw, compression, depth=10):
     """Record one load; returns a dict with published, recorded, lost, CPU and rates."""
     names = [f'/bench/{name}/t{k}' for k in range(topics)]
@@ -113,8 +104,8 @@ def measure(workdir, name, topics, rate_per_topic, seconds, raw, compression, de
         wall = time.monotonic() - wall_start
         result = json.loads(traffic_log.read_text().strip().splitlines()[-1])
     finally:
-        _stop(traffic)
-        code = _stop(recorder)
+        stop_node(traffic, signal.SIGINT, STOP_TIMEOUT)
+        code = stop_node(recorder, signal.SIGINT, STOP_TIMEOUT)
     if code != 0:
         raise RuntimeError(f'recorder exit code {code}: {recorder_log.read_text()}')
     recorded = {}
