@@ -135,7 +135,7 @@ def stop(process, signum=signal.SIGINT, timeout=20.0):
     return stop_node(process, signum, timeout)
 
 
-def wait_for(predicate, timeout, interval=0.05):
+def wait_for(predicate, timeout, interval=0.02):
     """Poll predicate until it is true or timeout [s] passes; returns its last value."""
     deadline = time.monotonic() + timeout
     while True:

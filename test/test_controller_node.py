@@ -21,8 +21,9 @@ from rotor_impact_sim.control import ClearanceSchedule
 from rotor_impact_sim.control.scenario import run_fixed, Scenario
 from rotor_impact_sim.core import ModelParameters
 from std_msgs.msg import Float64, Float64MultiArray
+from test_bag_support import wait_for, wait_for_log
 from test_simulator_node import (Probe, start_node_logged, start_simulator, START_TIMEOUT,
-                                 stop_process, wait_for, wait_for_log, wait_for_stamp)
+                                 stop_process, wait_for_stamp)
 import yaml
 
 REPOSITORY = Path(__file__).resolve().parent.parent

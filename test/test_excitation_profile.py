@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
 from rotor_impact_sim.simulator_node import check_excitation_change, excitation_breakpoints
+from test_bag_support import wait_for
 from test_simulator_node import (A, ALPHA, Probe, start_simulator, START_TIMEOUT, stop_process,
-                                 wait_for, wait_for_stamp)
+                                 wait_for_stamp)
 
 pytestmark = pytest.mark.ros
 

@@ -32,6 +32,7 @@ from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_cleara
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
+from test_bag_support import wait_for, wait_for_log
 import yaml
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -76,23 +77,6 @@ def start_simulator(log_path, parameters=(), namespace=None):
 def stop_process(process, signum=signal.SIGINT, timeout=10.0):
     """Signal a process and wait for it; kill it if it does not end; return its exit code."""
     return stop_node(process, signum, timeout)
-
-
-def wait_for(predicate, timeout, interval=0.02):
-    """Poll predicate until it is true or timeout [s] passes; return its last value."""
-    deadline = time.monotonic() + timeout
-    while True:
-        value = predicate()
-        if value or time.monotonic() > deadline:
-            return value
-        time.sleep(interval)
-
-
-def wait_for_log(log_path, pattern, timeout):
-    """Wait until the log file contains the regular expression; return the match or None."""
-    def search():
-        return re.search(pattern, Path(log_path).read_text(errors='replace'))
-    return wait_for(search, timeout, interval=0.1)
 
 
 class Probe:
