@@ -72,7 +72,6 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
@@ -204,15 +203,8 @@ class ControllerNode(Node):
         self._commands_published = 0
         self._time_base_restarts = 0
 
-        state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STATE_QUEUE,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
-        command_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                                 reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.VOLATILE)
-        latched_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                 reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        state_qos = conv.reliable_qos(STATE_QUEUE)
+        command_qos = conv.reliable_qos(10)
         self._command_publisher = self.create_publisher(
             Float64MultiArray, CLEARANCE_COMMAND_TOPIC, command_qos)
         self._estimate_publisher = self.create_publisher(Float64, ESTIMATE_TOPIC, command_qos)
@@ -225,7 +217,7 @@ class ControllerNode(Node):
         self._casing_subscription = self.create_subscription(
             JointState, CASING_TOPIC, self._on_casing, state_qos, raw=True)
         self.create_subscription(Float64MultiArray, CLEARANCE_STATE_TOPIC,
-                                 self._on_clearance_state, latched_qos)
+                                 self._on_clearance_state, conv.latched_qos())
         self.add_on_set_parameters_callback(self._validate_parameter_change)
         self.add_post_set_parameters_callback(self._apply_parameter_change)
         # Steady clock: the watchdog must run when simulated time (/clock) has stopped.

@@ -20,6 +20,9 @@ baseplate      y_z [m]          dy_z/dt [m/s]    force the suspension transmits 
 
 Positive is up (REP 103 z). Displacements are measured from static equilibrium unless the
 simulator runs with gravity_reference 'absolute' (then from the unstretched springs).
+
+QoS of the twin's topics: reliable_qos(depth) for states, commands and diagnostics, and
+latched_qos() for clearance/state (late joiners get the last value).
 """
 
 import math
@@ -27,6 +30,7 @@ import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import KeyValue
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -189,3 +193,17 @@ def key_values(values):
             text = str(value)
         pairs.append(KeyValue(key=key, value=text))
     return pairs
+
+
+def reliable_qos(depth):
+    """Return the QoS of the twin's streams: reliable, volatile, the last depth kept."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def latched_qos():
+    """Return the QoS of clearance/state: reliable, transient-local, the last value kept."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

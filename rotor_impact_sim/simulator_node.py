@@ -110,7 +110,6 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -394,16 +393,11 @@ class SimulatorNode(Node):
         self._wake = threading.Event()
         self._thread = None
 
-        state_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                               reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.VOLATILE)
-        latched_qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                 reliability=ReliabilityPolicy.RELIABLE,
-                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        state_qos = conv.reliable_qos(10)
         self._state_publishers = {joint: self.create_publisher(JointState, topic, state_qos)
                                   for joint, topic in STATE_TOPICS.items()}
         self._clearance_publisher = self.create_publisher(
-            Float64MultiArray, CLEARANCE_STATE_TOPIC, latched_qos)
+            Float64MultiArray, CLEARANCE_STATE_TOPIC, conv.latched_qos())
         self._diagnostics_publisher = self.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, state_qos)
         self._clock_publisher = None

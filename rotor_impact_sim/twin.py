@@ -35,7 +35,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -182,12 +181,10 @@ class TwinMonitor(Node):
 
     def __init__(self, namespace=''):
         super().__init__('twin_monitor', namespace=namespace or '')
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.create_subscription(JointState, simulator_node.STATE_TOPICS[conv.CASING],
                                  self._on_casing, 100)
         self.create_subscription(Float64MultiArray, simulator_node.CLEARANCE_STATE_TOPIC,
-                                 self._on_clearance, latched)
+                                 self._on_clearance, conv.latched_qos())
         self.create_subscription(DiagnosticArray, simulator_node.DIAGNOSTICS_TOPIC,
                                  self._on_diagnostics, 10)
         self._namespace = (namespace or '').rstrip('/')
