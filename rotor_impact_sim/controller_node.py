@@ -80,7 +80,7 @@ from .control import (ClearanceController, ClearanceSchedule, ControllerSettings
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, RUNNING, SAFE, WAITING
 from .core.config import share_file
-from .node_main import run_node
+from .node_main import destroyed_on_failure, run_node
 
 NODE_NAME = 'controller'
 BASEPLATE_TOPIC = 'baseplate/state'
@@ -180,54 +180,55 @@ class ControllerNode(Node):
 
     def __init__(self, **node_options):
         super().__init__(NODE_NAME, **node_options)
-        self._declare_parameters()
-        values = self._parameter_values()
-        settings = ControllerSettings.from_parameters(self._setting_values(values))
-        check_node_values(values)
-        try:
-            schedule = load_schedule(values['schedule_file'], settings)
-        except ScheduleError as error:
-            raise ValueError(f'schedule_file: {error}') from None
-        self._controller = ClearanceController(settings, schedule)
-        self._repeat_period = values['command_repeat_period']
-        self._every_update = values['command_every_update']
-        self._pending = None  # (settings, schedule) validated, waiting for the post callback
-        self._watchdog = Watchdog(settings.watchdog_hold_after, settings.watchdog_timeout)
-        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
-        self._position_known = False
-        self._first_state_wall = None
-        self._last_published = None
-        self._last_publish_wall = None
-        self._last_watchdog_wall = None
-        self._reported_activity = None
-        self._commands_published = 0
-        self._time_base_restarts = 0
+        with destroyed_on_failure(self):
+            self._declare_parameters()
+            values = self._parameter_values()
+            settings = ControllerSettings.from_parameters(self._setting_values(values))
+            check_node_values(values)
+            try:
+                schedule = load_schedule(values['schedule_file'], settings)
+            except ScheduleError as error:
+                raise ValueError(f'schedule_file: {error}') from None
+            self._controller = ClearanceController(settings, schedule)
+            self._repeat_period = values['command_repeat_period']
+            self._every_update = values['command_every_update']
+            self._pending = None  # (settings, schedule) validated, waiting for the post callback
+            self._watchdog = Watchdog(settings.watchdog_hold_after, settings.watchdog_timeout)
+            self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+            self._position_known = False
+            self._first_state_wall = None
+            self._last_published = None
+            self._last_publish_wall = None
+            self._last_watchdog_wall = None
+            self._reported_activity = None
+            self._commands_published = 0
+            self._time_base_restarts = 0
 
-        state_qos = conv.reliable_qos(STATE_QUEUE)
-        command_qos = conv.reliable_qos(10)
-        self._command_publisher = self.create_publisher(
-            Float64MultiArray, CLEARANCE_COMMAND_TOPIC, command_qos)
-        self._estimate_publisher = self.create_publisher(Float64, ESTIMATE_TOPIC, command_qos)
-        self._diagnostics_publisher = self.create_publisher(
-            DiagnosticArray, DIAGNOSTICS_TOPIC, command_qos)
-        # Raw (serialized) states, of which only stamp, position and velocity are read: about
-        # 40 % less CPU than rclpy's full decoding at 2 x 1000 states per second.
-        self._baseplate_subscription = self.create_subscription(
-            JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos, raw=True)
-        self._casing_subscription = self.create_subscription(
-            JointState, CASING_TOPIC, self._on_casing, state_qos, raw=True)
-        self.create_subscription(Float64MultiArray, CLEARANCE_STATE_TOPIC,
-                                 self._on_clearance_state, conv.latched_qos())
-        self.add_on_set_parameters_callback(self._validate_parameter_change)
-        self.add_post_set_parameters_callback(self._apply_parameter_change)
-        # Steady clock: the watchdog must run when simulated time (/clock) has stopped.
-        self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer, clock=self._steady_clock)
-        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
-                          clock=self._steady_clock)
-        self.get_logger().info(
-            f"mode '{settings.mode}', schedule {schedule.source} ({len(schedule.omegas)} "
-            f'entries, {schedule.omega_range[0]:g}-{schedule.omega_range[1]:g} rad/s, policy '
-            f"'{schedule.policy}')")
+            state_qos = conv.reliable_qos(STATE_QUEUE)
+            command_qos = conv.reliable_qos(10)
+            self._command_publisher = self.create_publisher(
+                Float64MultiArray, CLEARANCE_COMMAND_TOPIC, command_qos)
+            self._estimate_publisher = self.create_publisher(Float64, ESTIMATE_TOPIC, command_qos)
+            self._diagnostics_publisher = self.create_publisher(
+                DiagnosticArray, DIAGNOSTICS_TOPIC, command_qos)
+            # Raw (serialized) states, of which only stamp, position and velocity are read: about
+            # 40 % less CPU than rclpy's full decoding at 2 x 1000 states per second.
+            self._baseplate_subscription = self.create_subscription(
+                JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos, raw=True)
+            self._casing_subscription = self.create_subscription(
+                JointState, CASING_TOPIC, self._on_casing, state_qos, raw=True)
+            self.create_subscription(Float64MultiArray, CLEARANCE_STATE_TOPIC,
+                                     self._on_clearance_state, conv.latched_qos())
+            self.add_on_set_parameters_callback(self._validate_parameter_change)
+            self.add_post_set_parameters_callback(self._apply_parameter_change)
+            # Steady clock: the watchdog must run when simulated time (/clock) has stopped.
+            self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer, clock=self._steady_clock)
+            self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
+                              clock=self._steady_clock)
+            self.get_logger().info(
+                f"mode '{settings.mode}', schedule {schedule.source} ({len(schedule.omegas)} "
+                f'entries, {schedule.omega_range[0]:g}-{schedule.omega_range[1]:g} rad/s, policy '
+                f"'{schedule.policy}')")
 
     # --- parameters -------------------------------------------------------------------
     def _declare_parameters(self):

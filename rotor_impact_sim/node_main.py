@@ -5,11 +5,27 @@ and the end: Ctrl-C or SIGTERM is a normal end (exit code 0), and whatever happe
 executor, the node and the context are taken down in that order.
 """
 
+from contextlib import contextmanager
+
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 EXIT_CONFIGURATION = 2
+
+
+@contextmanager
+def destroyed_on_failure(node):
+    """Destroy node if the block (the rest of its constructor) raises, then re-raise.
+
+    A node refused at start-up is then torn down while its context still lives, not by the
+    garbage collector after rclpy has shut down.
+    """
+    try:
+        yield
+    except BaseException:
+        node.destroy_node()
+        raise
 
 
 def run_node(name, build, run, close=None, args=None, number_example='0.006'):

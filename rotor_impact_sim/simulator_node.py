@@ -119,7 +119,7 @@ from . import ros_conversions as conv
 from .core import (IntegrationFailed, ModelParameters, PARAMETER_SPECS, ParameterError,
                    Simulation, SimulationDiverged)
 from .core.model import constant_profile, piecewise_linear_profile
-from .node_main import run_node
+from .node_main import destroyed_on_failure, run_node
 
 NODE_NAME = 'simulator'
 
@@ -365,61 +365,62 @@ class SimulatorNode(Node):
 
     def __init__(self, **node_options):
         super().__init__(NODE_NAME, **node_options)
-        self._declare_parameters()
-        values = self._parameter_values()
-        params = model_parameters_from(values)  # ParameterError on a bad configuration
-        check_run_settings(values)
-        check_excitation_change(values, values)
-        self._run_values = {name: values[name] for name in RUN_PARAMETERS}
+        with destroyed_on_failure(self):
+            self._declare_parameters()
+            values = self._parameter_values()
+            params = model_parameters_from(values)  # ParameterError on a bad configuration
+            check_run_settings(values)
+            check_excitation_change(values, values)
+            self._run_values = {name: values[name] for name in RUN_PARAMETERS}
 
-        self._lock = threading.Lock()
-        self._sim = Simulation(params)
-        self._profile_kind = 'constant'
-        self._apply_excitation_profile(values)
-        self._published_stamps = deque(maxlen=STAMP_MEMORY)  # (stamp [ns], deadline [s])
-        self._last_applied = None  # (wall clock [s], simulated time [s]) of the last change
-        self._mode = PAUSED if values['start_paused'] else RUNNING
-        # After a paused start, the first tick waits for the subscribers already in the graph
-        # (a recorder) to be matched: a state sent before its match is lost to them.
-        self._await_matching = bool(values['start_paused'])
-        self._mode_reason = ''
-        self._generation = 0  # incremented by every reset, to drop a state from before it
-        self._reanchor = 'now'  # None, 'now' or 'continue': how to re-anchor the time base
-        self._counters = _Counters()
-        self._refused_commands = 0
-        self._last_refusal = ''
-        self._exit_code = 0
-        self._stop = threading.Event()
-        self._wake = threading.Event()
-        self._thread = None
+            self._lock = threading.Lock()
+            self._sim = Simulation(params)
+            self._profile_kind = 'constant'
+            self._apply_excitation_profile(values)
+            self._published_stamps = deque(maxlen=STAMP_MEMORY)  # (stamp [ns], deadline [s])
+            self._last_applied = None  # (wall clock [s], simulated time [s]) of the last change
+            self._mode = PAUSED if values['start_paused'] else RUNNING
+            # After a paused start, the first tick waits for the subscribers already in the graph
+            # (a recorder) to be matched: a state sent before its match is lost to them.
+            self._await_matching = bool(values['start_paused'])
+            self._mode_reason = ''
+            self._generation = 0  # incremented by every reset, to drop a state from before it
+            self._reanchor = 'now'  # None, 'now' or 'continue': how to re-anchor the time base
+            self._counters = _Counters()
+            self._refused_commands = 0
+            self._last_refusal = ''
+            self._exit_code = 0
+            self._stop = threading.Event()
+            self._wake = threading.Event()
+            self._thread = None
 
-        state_qos = conv.reliable_qos(10)
-        self._state_publishers = {joint: self.create_publisher(JointState, topic, state_qos)
-                                  for joint, topic in STATE_TOPICS.items()}
-        self._clearance_publisher = self.create_publisher(
-            Float64MultiArray, CLEARANCE_STATE_TOPIC, conv.latched_qos())
-        self._diagnostics_publisher = self.create_publisher(
-            DiagnosticArray, DIAGNOSTICS_TOPIC, state_qos)
-        self._clock_publisher = None
-        self._clock_qos = state_qos
-        if self._run_values['publish_clock']:
-            self._clock_publisher = self.create_publisher(ClockMessage, CLOCK_TOPIC, state_qos)
+            state_qos = conv.reliable_qos(10)
+            self._state_publishers = {joint: self.create_publisher(JointState, topic, state_qos)
+                                      for joint, topic in STATE_TOPICS.items()}
+            self._clearance_publisher = self.create_publisher(
+                Float64MultiArray, CLEARANCE_STATE_TOPIC, conv.latched_qos())
+            self._diagnostics_publisher = self.create_publisher(
+                DiagnosticArray, DIAGNOSTICS_TOPIC, state_qos)
+            self._clock_publisher = None
+            self._clock_qos = state_qos
+            if self._run_values['publish_clock']:
+                self._clock_publisher = self.create_publisher(ClockMessage, CLOCK_TOPIC, state_qos)
 
-        self.create_subscription(Float64MultiArray, CLEARANCE_COMMAND_TOPIC,
-                                 self._on_clearance_command, state_qos)
-        self.create_service(Trigger, '~/reset', self._on_reset)
-        self.create_service(SetBool, '~/pause', self._on_pause)
-        self.add_on_set_parameters_callback(self._validate_parameter_change)
-        self.add_post_set_parameters_callback(self._apply_parameter_change)
+            self.create_subscription(Float64MultiArray, CLEARANCE_COMMAND_TOPIC,
+                                     self._on_clearance_command, state_qos)
+            self.create_service(Trigger, '~/reset', self._on_reset)
+            self.create_service(SetBool, '~/pause', self._on_pause)
+            self.add_on_set_parameters_callback(self._validate_parameter_change)
+            self.add_post_set_parameters_callback(self._apply_parameter_change)
 
-        # Diagnostics run on the steady clock: the node is the source of simulated time and
-        # must keep reporting while paused or when someone sets use_sim_time.
-        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
-        self._diagnostics_timer = self.create_timer(
-            DIAGNOSTICS_PERIOD, self._on_diagnostics_timer, clock=self._steady_clock)
-        self._last_report = None
-        self._finished_guard = self.create_guard_condition(lambda: None)
-        self._publish_clearance_state()
+            # Diagnostics run on the steady clock: the node is the source of simulated time and
+            # must keep reporting while paused or when someone sets use_sim_time.
+            self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+            self._diagnostics_timer = self.create_timer(
+                DIAGNOSTICS_PERIOD, self._on_diagnostics_timer, clock=self._steady_clock)
+            self._last_report = None
+            self._finished_guard = self.create_guard_condition(lambda: None)
+            self._publish_clearance_state()
 
     # --- parameters -------------------------------------------------------------------
     def _declare_parameters(self):
