@@ -25,6 +25,14 @@ DEFAULT_NEIGHBOURHOOD = 1  # grid steps in c_1 and in c_2 either side
 DEFAULT_CHANGE_PENALTY = 1.0  # m of casing p2p per m of clearance moved between two omegas
 
 
+def check_selection(neighbourhood, change_penalty):
+    """Raise ValueError naming the problem if the selection settings are not usable."""
+    if isinstance(neighbourhood, bool) or int(neighbourhood) != neighbourhood or neighbourhood < 0:
+        raise ValueError(f'neighbourhood must be >= 0 grid steps, got {neighbourhood!r}')
+    if not change_penalty >= 0.0:
+        raise ValueError(f'change_penalty must be >= 0, got {change_penalty!r}')
+
+
 def neighbourhood_worst(p2p, neighbourhood=DEFAULT_NEIGHBOURHOOD):
     """Return, per omega, the worst p2p over each cell's (2k+1) x (2k+1) neighbourhood.
 
@@ -34,9 +42,8 @@ def neighbourhood_worst(p2p, neighbourhood=DEFAULT_NEIGHBOURHOOD):
     p2p = np.asarray(p2p, dtype=float)
     if p2p.ndim != 3:
         raise ValueError(f'p2p must be (omega, upper, lower), got shape {p2p.shape}')
+    check_selection(neighbourhood, 0.0)
     k = int(neighbourhood)
-    if k < 0:
-        raise ValueError(f'neighbourhood must be >= 0 grid steps, got {neighbourhood!r}')
     values = np.where(np.isfinite(p2p), p2p, np.inf)
     if k == 0:
         return values
@@ -61,8 +68,7 @@ def smooth_path(cost, upper, lower, change_penalty=DEFAULT_CHANGE_PENALTY):
     lower = np.asarray(lower, dtype=float)
     if cost.ndim != 3 or cost.shape[1:] != (upper.size, lower.size):
         raise ValueError(f'cost must be (omega, {upper.size}, {lower.size}), got {cost.shape}')
-    if not change_penalty >= 0.0:
-        raise ValueError(f'change_penalty must be >= 0, got {change_penalty!r}')
+    check_selection(0, change_penalty)
     if not np.all(np.isfinite(cost).any(axis=(1, 2))):
         bad = int(np.nonzero(~np.isfinite(cost).any(axis=(1, 2)))[0][0])
         raise ValueError(f'omega index {bad}: no clearance pair has a finite p2p')

@@ -330,10 +330,6 @@ def run_optimal_pairs(args, runner, out):
         args.neighbourhood = DEFAULT_NEIGHBOURHOOD
     if args.change_penalty is None:
         args.change_penalty = DEFAULT_CHANGE_PENALTY
-    if args.neighbourhood < 0:
-        raise ValueError(f'--neighbourhood must be >= 0 grid steps, got {args.neighbourhood}')
-    if not args.change_penalty >= 0.0:
-        raise ValueError(f'--change-penalty must be >= 0, got {args.change_penalty}')
     result = studies.optimal_clearance_pairs(runner, base, args.omegas, args.clearances,
                                              settings, args.neighbourhood,
                                              args.change_penalty)

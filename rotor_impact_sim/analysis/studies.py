@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .clearance_path import (DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD,
+from .clearance_path import (check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD,
                              neighbourhood_worst, smooth_path)
 from .runner import RunSettings
 from ..core.parameters import ModelParameters
@@ -113,6 +113,7 @@ def optimal_clearance_pairs(runner, base, omegas, clearances, settings,
     simplicity"; a controller that sets each stop can do better, most of all below the
     resonance, where one stop alone damps and two make the motion violent.
     """
+    check_selection(neighbourhood, change_penalty)  # before the runs, not after
     clearances = np.asarray(clearances, float)
     n = clearances.size
     grid = [{'excitation_frequency': w, 'upper_clearance': a, 'lower_clearance': b}
