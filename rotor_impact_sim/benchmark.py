@@ -23,6 +23,13 @@ scenario  the controller's ramp scenario end to end: rotor-impact-twin in separa
           at real time, scored from its bag, beside the same runs in one process
           (control/end_to_end.py; not in the default set, about 7 minutes;
           `rotor-impact-bench scenario --docs docs` writes docs/control_end_to_end.md).
+twin      what the whole twin costs at real time, 1 kHz, recording: each process's CPU in %
+          of one core, skipped ticks and jitter, quiet and beside --busy busy processes, and
+          the simulator as fast as possible (benchmark_twin.py; not in the default set,
+          `rotor-impact-bench twin --duration 60`).
+
+--busy N runs the chosen parts beside N CPU-bound processes (`python -c 'while True: pass'`);
+the twin part runs once quiet and once beside them (default 2).
 """
 
 import argparse
@@ -154,14 +161,27 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('parts', nargs='*',
                         choices=['core', 'map', 'capacity', 'realtime', 'latency', 'scenario',
-                                 []],
+                                 'twin', []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
     parser.add_argument('--repeats', type=int, default=5, help='repeats of each timed run')
     parser.add_argument('--docs', type=str, default=None,
                         help='scenario: also write control_end_to_end.md into this folder')
+    parser.add_argument('--busy', type=int, default=None, metavar='N',
+                        help='run beside N busy processes (twin: quiet, then beside N; '
+                        'default 2)')
     args = parser.parse_args(argv)
+    if args.busy is not None and args.busy < 0:
+        parser.error(f'--busy needs a count >= 0, got {args.busy}')
+    if not args.duration > 0:
+        parser.error(f'--duration must be > 0 s, got {args.duration}')
+    from .benchmark_twin import busy_processes
+    with busy_processes(args.busy if args.busy and 'twin' not in (args.parts or []) else 0):
+        return _run_parts(args)
+
+
+def _run_parts(args):
     parts = args.parts or ['core', 'map', 'capacity', 'realtime']
     ok = True
     if 'core' in parts:
@@ -182,6 +202,9 @@ def main(argv=None):
         from .control import end_to_end
         scenario, rows = end_to_end.compare()
         ok &= end_to_end.report(scenario, rows, docs=args.docs)
+    if 'twin' in parts:
+        from .benchmark_twin import bench_twin
+        ok &= bench_twin(args.duration, (0, 2 if args.busy is None else args.busy))
     return 0 if ok else 1
 
 

@@ -1,0 +1,193 @@
+"""What the real-time twin costs: CPU per process, skipped ticks and jitter, quiet and loaded.
+
+    rotor-impact-bench twin                   # 60 s quiet, then 60 s beside two busy processes
+    rotor-impact-bench twin --duration 20 --busy 1
+
+`rotor-impact-twin` runs (recorder, simulator, controller, and the launcher with its console
+monitor) at real time, publishing at 1 kHz, recording. Over the steady part of the run (from
+WARM_UP s after the first summary line to SETTLE s before the end) each process's CPU time is
+read from /proc/<pid>/stat and given in % of one core. Skipped ticks are the simulator's own
+count at its end ("N ticks published, M skipped"). The publish-interval jitter is read from the
+bag: the recorder is a subscriber in another process, and each message's log time is the
+middleware's receive time there, so the jitter is the recorder's view with no probe of ours
+adding load. "Busy" runs start that many `python -c 'while True: pass'` processes at normal
+priority beside the twin, so that the twin competes for the cores.
+
+The as-fast-as-possible figure runs the simulator alone (real_time_factor 0, states published
+every simulated millisecond, nobody subscribed) and divides the simulated time by the wall
+time between its 'running' and 'duration reached' log lines.
+"""
+
+from contextlib import contextmanager
+import os
+from pathlib import Path
+import re
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from .processes import isolated_environment, start_node, stop_node
+
+WARM_UP = 3.0  # s after the first summary line before CPU is measured
+SETTLE = 2.0  # s before the end at which the CPU measurement stops
+START_TIMEOUT = 120.0  # s; a first start compiles the model
+CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
+LABELS = (('rotor_impact_sim.simulator_node', 'simulator'),
+          ('rotor_impact_sim.controller_node', 'controller'),
+          ('rotor_impact_sim.recorder_node', 'recorder'),
+          ('rotor_impact_sim.twin', 'launcher + monitor'))
+BUSY_LOOP = 'while True: pass'
+
+
+@contextmanager
+def busy_processes(count: int):
+    """Run `count` CPU-bound Python processes (normal priority) for the duration of the block."""
+    busy = [subprocess.Popen([sys.executable, '-c', BUSY_LOOP]) for _ in range(count)]
+    try:
+        yield busy
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time [s] of a process so far (0 once it has gone)."""
+    try:
+        text = Path(f'/proc/{pid}/stat').read_text()
+    except OSError:
+        return 0.0
+    fields = text[text.rindex(')') + 2:].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
+
+
+def descendants(pid: int) -> list:
+    """Return the pids of a process and of all that descend from it (Linux /proc)."""
+    found, queue = [], [pid]
+    while queue:
+        current = queue.pop()
+        found.append(current)
+        for task in Path(f'/proc/{current}/task').glob('*/children'):
+            try:
+                queue += [int(child) for child in task.read_text().split()]
+            except OSError:
+                pass
+    return found
+
+
+def label(pid: int) -> str:
+    """Which part of the twin a process is, from its command line."""
+    try:
+        command = Path(f'/proc/{pid}/cmdline').read_bytes().replace(b'\0', b' ').decode()
+    except OSError:
+        return 'gone'
+    for module, name in LABELS:
+        if module in command:
+            return name
+    return 'other'
+
+
+def run_twin(duration: float, workdir: Path) -> dict:
+    """Run rotor-impact-twin for duration [s] of simulated time; return what was measured."""
+    bag = workdir / 'bag'
+    log_path = workdir / 'twin.log'
+    environment = isolated_environment()
+    with open(log_path, 'w') as log:
+        twin = subprocess.Popen(
+            [sys.executable, '-m', 'rotor_impact_sim.twin', '--duration', str(duration),
+             '--bag', str(bag)], stdout=log, stderr=subprocess.STDOUT, env=environment)
+    try:
+        deadline = time.monotonic() + START_TIMEOUT
+        while not re.search(r'^t = ', log_path.read_text(), re.M):
+            if twin.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f'the twin did not start:\n{log_path.read_text()[-3000:]}')
+            time.sleep(0.1)
+        time.sleep(WARM_UP)
+        pids = {pid: label(pid) for pid in descendants(twin.pid)}
+        start_wall = time.monotonic()
+        start_cpu = {pid: cpu_seconds(pid) for pid in pids}
+        time.sleep(max(1.0, duration - WARM_UP - SETTLE - 2.0))
+        wall = time.monotonic() - start_wall
+        cpu = {}
+        for pid, name in pids.items():
+            if name not in ('other', 'gone'):
+                cpu[name] = cpu.get(name, 0.0) + (cpu_seconds(pid) - start_cpu[pid]) / wall
+        twin.wait(timeout=duration + 60.0)
+    finally:
+        stop_node(twin)
+    text = log_path.read_text()
+    counts = re.findall(r'exiting \((\d+) ticks published, (\d+) skipped\)', text)
+    published, skipped = (int(v) for v in counts[-1]) if counts else (-1, -1)
+    return {'cpu': cpu, 'wall': wall, 'published': published, 'skipped': skipped,
+            'jitter': bag_jitter(bag), 'exit_code': twin.returncode}
+
+
+def bag_jitter(bag: Path, period: float = 1e-3) -> dict:
+    """p50 / p99 / max [s] of |receive interval - period| of casing/state in the bag."""
+    from .bag import read_joint_states
+    try:
+        series = read_joint_states(str(bag))['/casing/state']
+    except (KeyError, OSError, ValueError):
+        return {}
+    arrival = np.sort(series.log_time) * 1e-9
+    deviation = np.abs(np.diff(arrival) - period)
+    if deviation.size == 0:
+        return {}
+    p50, p99 = np.percentile(deviation, [50, 99])
+    return {'p50': p50, 'p99': p99, 'max': float(deviation.max()), 'states': int(arrival.size)}
+
+
+def as_fast_as_possible(simulated: float = 30.0) -> float:
+    """Real-time multiple of the simulator alone at real_time_factor 0, publishing at 1 kHz."""
+    process = start_node('rotor_impact_sim.simulator_node',
+                         {'real_time_factor': 0.0, 'publish_rate': 1000.0,
+                          'duration': simulated})
+    try:
+        _, log = process.communicate(timeout=600)
+    finally:
+        stop_node(process)
+    stamps = {}
+    for line in log.splitlines():
+        found = re.search(r'\[(\d+\.\d+)\].*?: (running|duration reached)', line)
+        if found:
+            stamps[found.group(2)] = float(found.group(1))
+    if len(stamps) != 2:
+        raise RuntimeError(f'could not time the run (exit {process.returncode}):\n{log[-2000:]}')
+    return simulated / (stamps['duration reached'] - stamps['running'])
+
+
+def report_run(title: str, result: dict) -> None:
+    """Print one run's figures."""
+    cpu = result['cpu']
+    total = sum(cpu.values())
+    print(f'  {title}: CPU in % of one core over {result["wall"]:.1f} s: '
+          + ', '.join(f'{name} {share * 100:.1f}' for name, share in sorted(cpu.items()))
+          + f'; the twin {total * 100:.1f}')
+    ticks = result['published'] + result['skipped']
+    share = result['skipped'] / ticks * 100 if ticks > 0 else float('nan')
+    print(f'    ticks: {result["published"]} published, {result["skipped"]} skipped '
+          f'({share:.2f} %); twin exit code {result["exit_code"]}')
+    jitter = result['jitter']
+    if jitter:
+        print(f'    publish-interval jitter at the recorder (receive time, '
+              f'{jitter["states"]} casing states): p50 {jitter["p50"] * 1e3:.3f} ms, '
+              f'p99 {jitter["p99"] * 1e3:.3f} ms, max {jitter["max"] * 1e3:.1f} ms')
+
+
+def bench_twin(duration: float = 60.0, busy_counts=(0, 2)) -> bool:
+    """Run the twin quiet and beside busy processes; print CPU, skips, jitter and speed."""
+    print(f'twin: rotor-impact-twin, real time, 1 kHz, recording, {duration:g} s per run, '
+          f'{os.cpu_count()} cores')
+    ok = True
+    for count in busy_counts:
+        with busy_processes(count), tempfile.TemporaryDirectory() as workdir:
+            result = run_twin(duration, Path(workdir))
+        report_run('quiet' if count == 0 else f'{count} busy processes beside it', result)
+        ok &= result['exit_code'] == 0
+    speed = as_fast_as_possible()
+    print(f'  as fast as possible (real_time_factor 0, states every simulated 1 ms, nobody '
+          f'subscribed): x{speed:.1f} real time')
+    return ok
