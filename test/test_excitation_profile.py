@@ -9,8 +9,8 @@ import math
 
 import numpy as np
 import pytest
+from rotor_impact_sim.core.excitation import excitation_breakpoints, ExcitationProfile
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
-from rotor_impact_sim.simulator_node import check_excitation_change, excitation_breakpoints
 from test_bag_support import wait_for
 from test_simulator_node import (A, ALPHA, Probe, start_simulator, START_TIMEOUT, stop_process,
                                  wait_for_stamp)
@@ -52,13 +52,20 @@ def test_bad_profiles_are_refused_with_the_reason(kind, times, frequencies, prob
 
 
 def test_omega_alone_cannot_change_under_a_profile():
-    values = {'excitation_profile': 'ramp', 'excitation_profile_times': [0.0, 1.0],
-              'excitation_profile_frequencies': [90.0, 100.0], 'excitation_frequency': 120.0}
+    ramp = ExcitationProfile('ramp', 120.0, [0.0, 1.0], [90.0, 100.0])
     with pytest.raises(ValueError, match="set excitation_profile to 'constant' with it"):
-        check_excitation_change(values, dict(values, excitation_frequency=100.0))
-    check_excitation_change(dict(values, excitation_profile='constant'),
-                            dict(values, excitation_frequency=100.0))
-    check_excitation_change(values, values)  # the arrays may change, omega unchanged
+        ramp.check_change_from(ExcitationProfile('ramp', 100.0, [0.0, 1.0], [90.0, 100.0]))
+    ExcitationProfile('constant', 120.0).check_change_from(
+        ExcitationProfile('ramp', 100.0, [0.0, 1.0], [90.0, 100.0]))
+    ramp.check_change_from(ExcitationProfile('ramp', 120.0, [0.0, 2.0], [90.0, 110.0]))
+
+
+def test_a_profile_takes_effect_where_it_is_put_in_force():
+    times, omegas, thetas = ExcitationProfile('ramp', 0.0, [1.0, 3.0], [90.0, 110.0]).arrays(
+        10.0, 2.5)
+    assert list(times) == [11.0, 13.0] and list(omegas) == [90.0, 110.0]
+    assert thetas[0] == pytest.approx(2.5 + 90.0)
+    assert ExcitationProfile('constant', 80.0).arrays(4.0, 1.0)[1].tolist() == [80.0]
 
 
 def test_a_step_profile_keeps_the_phase_continuous():
