@@ -32,6 +32,8 @@ setup(
         'test': [
             'pytest>=7',
             'pytest-timeout>=2.1',
+            # Property-based tests of the parsers, validators, file formats and the runner.
+            'hypothesis>=6.100',
             'flake8>=7.0,<8',
             'flake8-blind-except>=0.2.1,<0.3',
             'flake8-builtins>=2.5,<4',

@@ -6,10 +6,12 @@ live); `simulate` runs one whole trajectory for analysis. Neither knows anything
 
 from dataclasses import dataclass
 
+from numba import njit
 import numpy as np
 
 from . import integrator as _integ
-from .model import baseplate_series, constant_profile, initial_state, switching_functions
+from .model import (baseplate_motion, baseplate_series, constant_profile, contact_force, I_B,
+                    I_K1, I_KM, I_MZ, initial_state, switching_functions)
 from .parameters import ModelParameters
 
 DEFAULT_RTOL = 1e-7
@@ -18,6 +20,16 @@ DEFAULT_MAX_STEP = 2e-3  # s; the switch checks inside a step then lie <= 0.5 ms
 
 STATE_NAMES = ('casing_position', 'casing_velocity', 'impact_body_position',
                'impact_body_velocity', 'rotor_angle', 'rotor_speed')
+
+# Columns of a tick sample (Simulation.tick_sample): the instant's time, state and the forces
+# and signals the twin publishes. SI units: s, m, m/s, rad, rad/s, N, N m.
+TICK_COLUMNS = ('t',) + STATE_NAMES + (
+    'upper_contact_force',  # F_I1, of the upper stop on the impact body [N]
+    'lower_contact_force',  # F_I2, of the lower stop on the impact body [N]
+    'baseplate_position', 'baseplate_velocity',  # y_z [m], dy_z/dt [m/s]
+    'motor_torque',  # M_Z - k_M dPhi/dt [N m]
+    'suspension_force')  # k_1 (Y - y_z) + b (dY - dy_z), on the baseplate [N]
+TICK = {name: index for index, name in enumerate(TICK_COLUMNS)}
 
 
 class SimulationDiverged(RuntimeError):
@@ -75,6 +87,9 @@ class Simulation:
         self.fixed_step = float(fixed_step)
         self.locate_switches = bool(locate_switches)
         self._event_capacity = 4096
+        # The tick path (advance_to) runs a thousand times a second: one compiled call with
+        # few arguments, since each argument costs time to hand over to numba.
+        self._tick_options = np.array([self.rtol, self.atol, self.max_step, self.fixed_step])
         self.reset(params if params is not None else ModelParameters())
 
     # --- state -------------------------------------------------------------------------
@@ -153,6 +168,10 @@ class Simulation:
                         np.ascontiguousarray(omegas, dtype=float),
                         np.ascontiguousarray(thetas, dtype=float))
 
+    def apply_excitation(self, profile):
+        """Put an ExcitationProfile (core.excitation) in force from now, phase-continuous."""
+        self.set_excitation_profile(*profile.arrays(self.t, self.excitation_phase()))
+
     def excitation_phase(self, t=None):
         """Phase theta [rad] of the baseplate motion at t (default now)."""
         from .model import excitation_phase
@@ -213,6 +232,39 @@ class Simulation:
         return self._trajectory(sample_times, sample_state, sample_force,
                                 events[0], event_stop, event_kind, events[3])
 
+    def advance_to(self, t_end, out=None, max_steps=10_000_000):
+        """Integrate to t_end [s] and write the instant reached into out (TICK_COLUMNS).
+
+        The tick path of the real-time runner: the same integration as advance(), in one
+        compiled call with no per-call arrays and no record of events. Returns the number of
+        impacts (contact onsets) on the way. Raises as advance(); SimulationDiverged also for
+        a state that is not finite.
+        """
+        if out is None:
+            out = np.empty(len(TICK_COLUMNS))
+        status, impacts, finite = _advance_tick(
+            float(t_end), self.x, self.tstate, self.p, *self.profile, self._tick_options,
+            max_steps, self.locate_switches, out)
+        self.impact_count += impacts
+        if status == _integ.DIVERGED or not finite:
+            raise SimulationDiverged(
+                f'state diverged near t = {self.t:.6f} s (|Y| or |Y_t| > '
+                f'{_integ.DIVERGENCE_LIMIT} m or not finite); check the parameters')
+        if status != _integ.DONE:
+            raise IntegrationFailed(
+                {_integ.STEP_UNDERFLOW: 'step size underflow',
+                 _integ.STEP_LIMIT: f'more than {max_steps} steps'}.get(status, str(status))
+                + f' at t = {self.t:.6f} s')
+        return impacts
+
+    def tick_sample(self, out=None):
+        """Return the current instant as one row of TICK_COLUMNS (written into out if given)."""
+        if out is None:
+            out = np.empty(len(TICK_COLUMNS))
+        upper, lower = self.contact_modes
+        _fill_tick_sample(self.t, self.x, self.p, *self.profile, upper, lower, out)
+        return out
+
     def _trajectory(self, t, state, force, ev_t, ev_stop, ev_kind, ev_rate):
         base = baseplate_series(t, self.p, *self.profile)
         torque = self.params.motor_torque - self.params.motor_slope * state[:, 5]
@@ -226,6 +278,53 @@ class Simulation:
         empty = np.empty(0)
         return self._trajectory(np.array([self.t]), self.x[None, :].copy(), force,
                                 empty, empty.astype(np.int8), empty.astype(np.int8), empty)
+
+
+@njit(cache=True, error_model='numpy')
+def _fill_tick_sample(t, x, p, profile_t, profile_omega, profile_theta, upper, lower, out):
+    """Write the instant (t, x) as a row of TICK_COLUMNS into out; True if x is finite."""
+    out[0] = t
+    out[1:7] = x
+    f_upper, f_lower = contact_force(x, p, upper, lower)
+    y_z, dy_z = baseplate_motion(t, p, profile_t, profile_omega, profile_theta)
+    out[7] = f_upper
+    out[8] = f_lower
+    out[9] = y_z
+    out[10] = dy_z
+    out[11] = p[I_MZ] - p[I_KM] * x[5]
+    out[12] = p[I_K1] * (x[0] - y_z) + p[I_B] * (x[1] - dy_z)
+    return np.all(np.isfinite(x))
+
+
+TICK_EVENT_CAPACITY = 256  # events per integration call on the tick path (it loops when full)
+
+
+@njit(cache=True, error_model='numpy')
+def _advance_tick(t_end, x, tstate, p, profile_t, profile_omega, profile_theta, options,
+                  max_steps, locate_switches, out):
+    """Integrate to t_end, then fill out; return (status, impacts, state finite)."""
+    no_times = np.empty(0)
+    no_states = np.empty((0, 6))
+    no_forces = np.empty((0, 2))
+    event_t = np.empty(TICK_EVENT_CAPACITY)
+    event_stop = np.empty(TICK_EVENT_CAPACITY, dtype=np.int8)
+    event_kind = np.empty(TICK_EVENT_CAPACITY, dtype=np.int8)
+    event_rate = np.empty(TICK_EVENT_CAPACITY)
+    impacts = 0
+    while True:
+        status, _, n_events = _integ.integrate(
+            t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
+            options[0], options[1], options[2], options[3], no_times, no_states, no_forces,
+            0, event_t, event_stop, event_kind, event_rate, 0, max_steps, locate_switches)
+        for i in range(n_events):
+            if event_kind[i] == _integ.ONSET:
+                impacts += 1
+        if status != _integ.EVENTS_FULL:
+            break
+    finite = _fill_tick_sample(tstate[_integ.T_TIME], x, p, profile_t, profile_omega,
+                               profile_theta, tstate[_integ.T_UPPER] > 0.5,
+                               tstate[_integ.T_LOWER] > 0.5, out)
+    return status, impacts, finite
 
 
 def simulate(params=None, t_end=10.0, sample_times=None, output_step=1e-4, **options):
