@@ -46,7 +46,7 @@ def bench_node_capacity(simulated=600.0):
     import re
 
     from .core import ModelParameters, Simulation
-    from .simulator_node import UNPUBLISHED_CHUNK
+    from .core.realtime import UNPUBLISHED_CHUNK
 
     process = _start_simulator({'real_time_factor': 0.0, 'publish_rate': 0.0,
                                 'duration': simulated})
