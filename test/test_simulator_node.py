@@ -358,6 +358,16 @@ def test_publishes_four_joint_states_stamped_with_simulation_time(probe, simulat
         assert abs(casing[2]) < 0.05 and abs(impact[2]) < 0.05
     assert np.any(data['impact_body'][:, 4] != 0.0), 'no contact force seen in 3 s'
 
+    # Diagnostics carry the casing p2p over the states of their period (about one second),
+    # for monitors that do not read the 1-kHz states: some run of consecutive states has it.
+    asked = time.monotonic()
+    assert wait_for(lambda: probe.latest_diagnostics(after=asked + 0.2) is not None, 5.0)
+    p2p = float(probe.latest_diagnostics()[2]['casing_p2p_m'])
+    casing = probe.snapshot('casing')[:, 2]
+    runs = [np.ptp(np.lib.stride_tricks.sliding_window_view(casing, n), axis=1)
+            for n in range(int(0.8 * PUBLISH_RATE), int(1.2 * PUBLISH_RATE))]
+    assert min(np.min(np.abs(run - p2p)) for run in runs) <= 1e-5 * p2p, p2p
+
 
 def test_clearance_state_is_latched_for_late_joiners(probe, simulator):
     received = []
@@ -526,8 +536,10 @@ def test_pause_stops_time_and_resume_continues(probe, simulator):
     assert resumed[0, 1] - paused_stamp < 0.05  # continues where it stopped, no jump
 
 
-def test_falling_behind_skips_ticks_without_bursts_and_reports_slips(probe, simulator):
+def test_falling_behind_is_reported_in_diagnostics(probe, simulator):
     # 1000 x real time is more than any machine integrates: 4 s of simulated time per tick.
+    # How ticks are skipped and the time base re-anchored is test_realtime's (a fake clock);
+    # here: that the node reports it and keeps running.
     assert probe.set_parameter('real_time_factor', 1000.0).successful
     asked = time.monotonic()
     try:
@@ -542,11 +554,6 @@ def test_falling_behind_skips_ticks_without_bursts_and_reports_slips(probe, simu
         assert simulator.poll() is None
     finally:
         assert probe.set_parameter('real_time_factor', 1.0).successful
-    casing = probe.snapshot('casing')
-    behind = casing[casing[:, 0] > asked]
-    # Never a burst of stale states: at most about one per tick period in any 0.1 s.
-    per_window = np.bincount(((behind[:, 0] - asked) / 0.1).astype(int))
-    assert per_window.max() <= 1.5 * 0.1 * PUBLISH_RATE
     assert probe.call(probe.reset_client, Trigger.Request()).success
     assert wait_for(lambda: (probe.latest_stamp() or 1.0) < 0.3, 2.0)
 
