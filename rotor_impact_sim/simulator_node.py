@@ -10,8 +10,7 @@ Threads: the runner ticks in a thread of its own and publishes each tick's four 
 /clock) as serialized messages; the main thread runs the executor: clearance commands,
 ~/reset and ~/pause, parameter changes and the 1 Hz diagnostics.
 
-Parameters: the model's (core.PARAMETER_SPECS and gravity_reference), the run's
-(RUN_PARAMETERS) and the excitation profile's (PROFILE_PARAMETERS). Every change is validated
+Parameters: their schema and validation are simulator_parameters'. Every change is validated
 as a whole new configuration and refused with the reason, or put in force from the current
 simulated time. gravity_reference moves the origin of the coordinates, so a change of it
 waits for the next ~/reset. While the profile is not 'constant', excitation_frequency alone may
@@ -26,14 +25,12 @@ Exit codes: 0 after Ctrl-C, SIGTERM or `duration`; 1 after an internal error; 2 
 start-up configuration.
 """
 
-import math
 import sys
 import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -44,11 +41,12 @@ from std_srvs.srv import SetBool, Trigger
 
 from . import ros_conversions as conv
 from .codec import encode_clock, OneJointState
-from .core import ModelParameters, PARAMETER_SPECS, ParameterError, Simulation
-from .core.excitation import ExcitationProfile, PROFILE_KINDS
-from .core.realtime import DIVERGED, FAILED, FINISHED, PAUSED, RealTimeRunner, RUNNING, \
-    RunSettings
+from .core import ParameterError, Simulation
+from .core.excitation import ExcitationProfile
+from .core.realtime import DIVERGED, FAILED, FINISHED, PAUSED, RealTimeRunner, RUNNING
 from .node_main import destroyed_on_failure, run_node
+from .simulator_parameters import (ALL_PARAMETER_NAMES, CLEARANCE_NAMES, configuration_from,
+                                   default_parameter_values, descriptor, PROFILE_PARAMETERS)
 
 NODE_NAME = 'simulator'
 
@@ -66,120 +64,7 @@ DIAGNOSTICS_TOPIC = 'diagnostics'
 DIAGNOSTICS_TASK = 'simulation'  # status name '<node name>: simulation'
 CLOCK_TOPIC = '/clock'
 
-MODEL_PARAMETER_NAMES = tuple(PARAMETER_SPECS) + ('gravity_reference',)
-CLEARANCE_NAMES = ('upper_clearance', 'lower_clearance')
-
-# Run parameters: name -> (default, minimum, maximum or None for bool, description).
-RUN_PARAMETERS = {
-    'real_time_factor': (
-        1.0, 0.0, 1000.0,
-        'simulated seconds per wall-clock second; 0 = as fast as possible'),
-    'publish_rate': (
-        1000.0, 0.0, 10000.0,
-        '[Hz] state publishing rate: per wall-clock second when real_time_factor > 0, per '
-        'simulated second when it is 0; 0 = publish no states (measures integration capacity)'),
-    'publish_clock': (False, None, None, 'publish the simulated time on /clock at every tick'),
-    'start_paused': (
-        False, None, None,
-        'start paused (read at start-up): no states until ~/pause is called with false, so '
-        'that a recorder can subscribe first'),
-    'duration': (
-        0.0, 0.0, 1e9, '[s] of simulated time after which the node exits; 0 = until stopped'),
-    'max_clearance': (
-        0.05, 0.0, 1.0, '[m] largest clearance c_1 or c_2 a parameter or command may set'),
-}
-PACING_NAMES = ('real_time_factor', 'publish_rate', 'duration')
-# Excitation-profile parameters: name -> (default, type, description). The default arrays are
-# the controller's ramp scenario, used only once excitation_profile is 'ramp'.
-PROFILE_PARAMETERS = {
-    'excitation_profile': (
-        'constant', ParameterType.PARAMETER_STRING,
-        "omega(t): 'constant' (excitation_frequency), 'ramp', 'step' or 'points' (see "
-        'core.excitation); phase-continuous'),
-    'excitation_profile_times': (
-        [0.0, 60.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
-        '[s] breakpoint times, counted from the moment the profile takes effect'),
-    'excitation_profile_frequencies': (
-        [90.0, 160.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
-        '[rad/s] omega at the breakpoints (step: one more than times, the first before t_1)'),
-}
-ALL_PARAMETER_NAMES = MODEL_PARAMETER_NAMES + tuple(RUN_PARAMETERS) + tuple(PROFILE_PARAMETERS)
 LEVELS = {DIVERGED: DiagnosticStatus.ERROR, FAILED: DiagnosticStatus.ERROR}
-
-
-def model_parameter_descriptor(name):
-    """Return the ParameterDescriptor of a model parameter, from the core's PARAMETER_SPECS."""
-    if name == 'gravity_reference':
-        return ParameterDescriptor(
-            name=name, type=ParameterType.PARAMETER_STRING,
-            description=('where displacements and clearances are measured from: '
-                         "'equilibrium' (static equilibrium, the consistent reading of the "
-                         "paper) or 'absolute' (unstretched springs, equations as printed)"),
-            additional_constraints=("'equilibrium' or 'absolute'; a change takes effect at "
-                                    'the next ~/reset'))
-    spec = PARAMETER_SPECS[name]
-    bound = '>=' if spec.minimum_inclusive else '>'
-    constraints = f'{bound} {spec.minimum:g} {spec.unit}, <= {spec.maximum:g} {spec.unit}'
-    if name in CLEARANCE_NAMES:
-        constraints += ', <= max_clearance'
-    return ParameterDescriptor(
-        name=name, type=ParameterType.PARAMETER_DOUBLE,
-        description=f'{spec.symbol} [{spec.unit}]: {spec.description}',
-        additional_constraints=constraints,
-        floating_point_range=[FloatingPointRange(
-            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)])
-
-
-def run_parameter_descriptor(name):
-    """Return the ParameterDescriptor of a run parameter (RUN_PARAMETERS)."""
-    default, low, high, description = RUN_PARAMETERS[name]
-    if isinstance(default, bool):
-        return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_BOOL,
-                                   description=description)
-    return ParameterDescriptor(
-        name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
-        additional_constraints=(f'> 0, <= {high:g}' if name == 'max_clearance'
-                                else f'>= {low:g}, <= {high:g}'),
-        floating_point_range=[FloatingPointRange(
-            from_value=float(low), to_value=float(high), step=0.0)])
-
-
-def profile_parameter_descriptor(name):
-    """Return the ParameterDescriptor of an excitation-profile parameter (PROFILE_PARAMETERS)."""
-    _, kind, description = PROFILE_PARAMETERS[name]
-    constraints = ('one of ' + ', '.join(f"'{k}'" for k in PROFILE_KINDS)
-                   if kind == ParameterType.PARAMETER_STRING else
-                   'checked with the other excitation_profile parameters when used')
-    return ParameterDescriptor(name=name, type=kind, description=description,
-                               additional_constraints=constraints)
-
-
-def default_parameter_values():
-    """Built-in defaults of every node parameter: the paper's case (= config/params.yaml)."""
-    values = ModelParameters().as_dict()
-    values.update({name: spec[0] for name, spec in RUN_PARAMETERS.items()})
-    values.update({name: spec[0] for name, spec in PROFILE_PARAMETERS.items()})
-    return values
-
-
-def configuration_from(values):
-    """(ModelParameters, RunSettings, ExcitationProfile) of parameter values, validated.
-
-    Raises ParameterError or ValueError naming the problem.
-    """
-    params = ModelParameters(**{name: values[name] for name in MODEL_PARAMETER_NAMES})
-    settings = RunSettings(**{name: values[name] for name in PACING_NAMES})
-    max_clearance = values['max_clearance']
-    if not (math.isfinite(max_clearance) and max_clearance > 0.0):
-        raise ValueError(f'max_clearance must be > 0 m, got {max_clearance!r}')
-    for name in CLEARANCE_NAMES:
-        if values[name] > max_clearance:
-            raise ValueError(f'{name} = {values[name]!r} m exceeds max_clearance = '
-                             f'{max_clearance!r} m')
-    excitation = ExcitationProfile(values['excitation_profile'], values['excitation_frequency'],
-                                   values['excitation_profile_times'],
-                                   values['excitation_profile_frequencies'])
-    return params, settings, excitation
 
 
 class SimulatorNode(Node):
@@ -189,7 +74,7 @@ class SimulatorNode(Node):
         super().__init__(NODE_NAME, **node_options)
         with destroyed_on_failure(self):
             for name, default in default_parameter_values().items():
-                self.declare_parameter(name, default, self._descriptor(name))
+                self.declare_parameter(name, default, descriptor(name))
             values = self._parameter_values()
             params, settings, excitation = configuration_from(values)
             self._max_clearance = values['max_clearance']
@@ -231,14 +116,6 @@ class SimulatorNode(Node):
             self._publish_clearance_state()
 
     # --- parameters -------------------------------------------------------------------
-    @staticmethod
-    def _descriptor(name):
-        if name in MODEL_PARAMETER_NAMES:
-            return model_parameter_descriptor(name)
-        if name in RUN_PARAMETERS:
-            return run_parameter_descriptor(name)
-        return profile_parameter_descriptor(name)
-
     def _parameter_values(self, changes=()):
         values = {name: self.get_parameter(name).value for name in ALL_PARAMETER_NAMES}
         values.update((parameter.name, parameter.value) for parameter in changes)
@@ -315,6 +192,8 @@ class SimulatorNode(Node):
         """Set c_1, c_2 from clearance/command; refuse bad commands with a throttled warning."""
         try:
             upper, lower = conv.parse_clearance_command(message.data, self._max_clearance)
+            in_force = self._runner.params
+            unchanged = (upper, lower) == (in_force.upper_clearance, in_force.lower_clearance)
             self._runner.set_clearances(upper, lower, conv.answered_stamp_nanoseconds(message))
         except (conv.ClearanceCommandError, ParameterError) as error:
             self._refused_commands += 1
@@ -325,8 +204,9 @@ class SimulatorNode(Node):
                 f'c_1 = {params.upper_clearance!r} m, c_2 = {params.lower_clearance!r} m',
                 throttle_duration_sec=WARNING_THROTTLE)
             return
-        self._mirror_clearances(upper, lower)
-        self._publish_clearance_state()
+        if not unchanged:  # a repeated command changes nothing to show
+            self._mirror_clearances(upper, lower)
+            self._publish_clearance_state()
 
     def _on_reset(self, request, response):
         """Start again at t = 0 from rest with the parameters in force (~/reset)."""

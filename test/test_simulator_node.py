@@ -277,7 +277,8 @@ _Yaml12Loader.add_implicit_resolver(
 
 
 def test_declared_defaults_equal_config_params_yaml():
-    from rotor_impact_sim.simulator_node import ALL_PARAMETER_NAMES, SimulatorNode
+    from rotor_impact_sim.simulator_node import SimulatorNode
+    from rotor_impact_sim.simulator_parameters import ALL_PARAMETER_NAMES
     params_file = REPOSITORY / 'config' / 'params.yaml'
     with open(params_file) as stream:
         configured = yaml.load(stream, Loader=_Yaml12Loader)['/**']['ros__parameters']

@@ -324,7 +324,9 @@ class RealTimeRunner:
                        answers_stamp_ns: Optional[int] = None) -> None:
         """Put c_1, c_2 [m] in force now (ParameterError if invalid; nothing changes then)."""
         with self._lock:
-            self._sim.set_clearances(upper, lower)
+            in_force = self._sim.params
+            if (upper, lower) != (in_force.upper_clearance, in_force.lower_clearance):
+                self._sim.set_clearances(upper, lower)
             if answers_stamp_ns is not None:
                 self.latency.applied(answers_stamp_ns, self._clock.now(), self._sim.t)
 

@@ -1,0 +1,137 @@
+"""The simulator node's ROS parameters: their schema, descriptors and validation, no node.
+
+Three groups: the model's (core.PARAMETER_SPECS and gravity_reference), the run's
+(RUN_PARAMETERS) and the excitation profile's (PROFILE_PARAMETERS). `configuration_from`
+turns a full set of values into what the runner takes, or says what is wrong with it.
+"""
+
+import math
+
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+
+from .core import ModelParameters, PARAMETER_SPECS
+from .core.excitation import ExcitationProfile, PROFILE_KINDS
+from .core.realtime import RunSettings
+
+MODEL_PARAMETER_NAMES = tuple(PARAMETER_SPECS) + ('gravity_reference',)
+CLEARANCE_NAMES = ('upper_clearance', 'lower_clearance')
+
+# Run parameters: name -> (default, minimum, maximum or None for bool, description).
+RUN_PARAMETERS = {
+    'real_time_factor': (
+        1.0, 0.0, 1000.0,
+        'simulated seconds per wall-clock second; 0 = as fast as possible'),
+    'publish_rate': (
+        1000.0, 0.0, 10000.0,
+        '[Hz] state publishing rate: per wall-clock second when real_time_factor > 0, per '
+        'simulated second when it is 0; 0 = publish no states (measures integration capacity)'),
+    'publish_clock': (False, None, None, 'publish the simulated time on /clock at every tick'),
+    'start_paused': (
+        False, None, None,
+        'start paused (read at start-up): no states until ~/pause is called with false, so '
+        'that a recorder can subscribe first'),
+    'duration': (
+        0.0, 0.0, 1e9, '[s] of simulated time after which the node exits; 0 = until stopped'),
+    'max_clearance': (
+        0.05, 0.0, 1.0, '[m] largest clearance c_1 or c_2 a parameter or command may set'),
+}
+PACING_NAMES = ('real_time_factor', 'publish_rate', 'duration')
+# Excitation-profile parameters: name -> (default, type, description). The default arrays are
+# the controller's ramp scenario, used only once excitation_profile is 'ramp'.
+PROFILE_PARAMETERS = {
+    'excitation_profile': (
+        'constant', ParameterType.PARAMETER_STRING,
+        "omega(t): 'constant' (excitation_frequency), 'ramp', 'step' or 'points' (see "
+        'core.excitation); phase-continuous'),
+    'excitation_profile_times': (
+        [0.0, 60.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
+        '[s] breakpoint times, counted from the moment the profile takes effect'),
+    'excitation_profile_frequencies': (
+        [90.0, 160.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
+        '[rad/s] omega at the breakpoints (step: one more than times, the first before t_1)'),
+}
+ALL_PARAMETER_NAMES = MODEL_PARAMETER_NAMES + tuple(RUN_PARAMETERS) + tuple(PROFILE_PARAMETERS)
+
+
+def model_parameter_descriptor(name):
+    """Return the ParameterDescriptor of a model parameter, from the core's PARAMETER_SPECS."""
+    if name == 'gravity_reference':
+        return ParameterDescriptor(
+            name=name, type=ParameterType.PARAMETER_STRING,
+            description=('where displacements and clearances are measured from: '
+                         "'equilibrium' (static equilibrium, the consistent reading of the "
+                         "paper) or 'absolute' (unstretched springs, equations as printed)"),
+            additional_constraints=("'equilibrium' or 'absolute'; a change takes effect at "
+                                    'the next ~/reset'))
+    spec = PARAMETER_SPECS[name]
+    bound = '>=' if spec.minimum_inclusive else '>'
+    constraints = f'{bound} {spec.minimum:g} {spec.unit}, <= {spec.maximum:g} {spec.unit}'
+    if name in CLEARANCE_NAMES:
+        constraints += ', <= max_clearance'
+    return ParameterDescriptor(
+        name=name, type=ParameterType.PARAMETER_DOUBLE,
+        description=f'{spec.symbol} [{spec.unit}]: {spec.description}',
+        additional_constraints=constraints,
+        floating_point_range=[FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)])
+
+
+def run_parameter_descriptor(name):
+    """Return the ParameterDescriptor of a run parameter (RUN_PARAMETERS)."""
+    default, low, high, description = RUN_PARAMETERS[name]
+    if isinstance(default, bool):
+        return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_BOOL,
+                                   description=description)
+    return ParameterDescriptor(
+        name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
+        additional_constraints=(f'> 0, <= {high:g}' if name == 'max_clearance'
+                                else f'>= {low:g}, <= {high:g}'),
+        floating_point_range=[FloatingPointRange(
+            from_value=float(low), to_value=float(high), step=0.0)])
+
+
+def profile_parameter_descriptor(name):
+    """Return the ParameterDescriptor of an excitation-profile parameter (PROFILE_PARAMETERS)."""
+    _, kind, description = PROFILE_PARAMETERS[name]
+    constraints = ('one of ' + ', '.join(f"'{k}'" for k in PROFILE_KINDS)
+                   if kind == ParameterType.PARAMETER_STRING else
+                   'checked with the other excitation_profile parameters when used')
+    return ParameterDescriptor(name=name, type=kind, description=description,
+                               additional_constraints=constraints)
+
+
+def default_parameter_values():
+    """Built-in defaults of every node parameter: the paper's case (= config/params.yaml)."""
+    values = ModelParameters().as_dict()
+    values.update({name: spec[0] for name, spec in RUN_PARAMETERS.items()})
+    values.update({name: spec[0] for name, spec in PROFILE_PARAMETERS.items()})
+    return values
+
+
+def configuration_from(values):
+    """(ModelParameters, RunSettings, ExcitationProfile) of parameter values, validated.
+
+    Raises ParameterError or ValueError naming the problem.
+    """
+    params = ModelParameters(**{name: values[name] for name in MODEL_PARAMETER_NAMES})
+    settings = RunSettings(**{name: values[name] for name in PACING_NAMES})
+    max_clearance = values['max_clearance']
+    if not (math.isfinite(max_clearance) and max_clearance > 0.0):
+        raise ValueError(f'max_clearance must be > 0 m, got {max_clearance!r}')
+    for name in CLEARANCE_NAMES:
+        if values[name] > max_clearance:
+            raise ValueError(f'{name} = {values[name]!r} m exceeds max_clearance = '
+                             f'{max_clearance!r} m')
+    excitation = ExcitationProfile(values['excitation_profile'], values['excitation_frequency'],
+                                   values['excitation_profile_times'],
+                                   values['excitation_profile_frequencies'])
+    return params, settings, excitation
+
+
+def descriptor(name):
+    """Return the ParameterDescriptor of any of the node's parameters."""
+    if name in MODEL_PARAMETER_NAMES:
+        return model_parameter_descriptor(name)
+    if name in RUN_PARAMETERS:
+        return run_parameter_descriptor(name)
+    return profile_parameter_descriptor(name)
