@@ -26,7 +26,6 @@ latched_qos() for clearance/state (late joiners get the last value).
 """
 
 import math
-import struct
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import KeyValue
@@ -142,45 +141,6 @@ def parse_clearance_command(values, max_clearance):
     if len(numbers) == 1:
         return numbers[0], numbers[0]
     return numbers[0], numbers[1]
-
-
-def joint_state_sample(data):
-    """Return (stamp [ns], position[0], velocity[0] or None) of a serialized JointState.
-
-    data: the CDR bytes a raw subscription delivers (XCDR1, either byte order). Reading the
-    three numbers directly costs a few microseconds, a fraction of rclpy's deserialization of
-    the whole message; the controller takes its 2 x 1000 states per second this way. Raises
-    ValueError for data that is not a JointState with at least one position.
-    """
-    try:
-        if data[0] != 0 or data[1] not in (0, 1):
-            raise ValueError(f'not plain CDR (encapsulation {bytes(data[:2]).hex()})')
-        order = '<' if data[1] == 1 else '>'
-        body = memoryview(data)[4:]
-        sec, nanosec, length = struct.unpack_from(order + 'iII', body, 0)
-        offset = 12 + length  # frame_id, with its terminating zero
-
-        def aligned(offset, size):
-            return (offset + size - 1) // size * size
-        offset = aligned(offset, 4)
-        (names,) = struct.unpack_from(order + 'I', body, offset)
-        offset += 4
-        for _ in range(names):
-            offset = aligned(offset, 4)
-            (length,) = struct.unpack_from(order + 'I', body, offset)
-            offset += 4 + length
-        values = []
-        for _ in range(2):  # position, velocity
-            offset = aligned(offset, 4)
-            (count,) = struct.unpack_from(order + 'I', body, offset)
-            offset = aligned(offset + 4, 8)
-            values.append(struct.unpack_from(order + 'd', body, offset)[0] if count else None)
-            offset += 8 * count
-    except struct.error as error:
-        raise ValueError(f'truncated JointState: {error}') from None
-    if values[0] is None:
-        raise ValueError('JointState without a position')
-    return sec * _NANOSECONDS_PER_SECOND + nanosec, values[0], values[1]
 
 
 def key_values(values):

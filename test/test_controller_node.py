@@ -75,23 +75,25 @@ class ControllerProbe(Probe):
 
 # --- in this process -------------------------------------------------------------------------
 @pytest.mark.parametrize('frame, names, position, velocity', [
-    ('', ['baseplate'], [1e-3], [0.25]),
+    ('', ['baseplate'], [1e-3], [0.25]),  # the simulator's layout: read at fixed offsets
     ('odd frame', ['a', 'bb', 'ccc'], [1.5, 2.0, 3.0], []),
     ('x' * 7, [], [-2.5], [7.0, 8.0]),
 ])
-def test_joint_state_sample_reads_what_rclpy_serializes(frame, names, position, velocity):
+def test_the_controllers_decoder_reads_what_rclpy_serializes(frame, names, position, velocity):
+    # rclpy leaves arbitrary bytes in CDR padding: decoded values are compared, not bytes.
     from rclpy.serialization import serialize_message
-    from rotor_impact_sim.ros_conversions import joint_state_sample
+    from rotor_impact_sim.codec import CdrError, OneJointState
     from sensor_msgs.msg import JointState
     message = JointState(name=names, position=position, velocity=velocity, effort=[1.0])
     message.header.stamp.sec, message.header.stamp.nanosec = 12, 345678901
     message.header.frame_id = frame
-    assert joint_state_sample(serialize_message(message)) == (
-        12_345_678_901, position[0], velocity[0] if velocity else None)
-    with pytest.raises(ValueError, match='without a position'):
-        joint_state_sample(serialize_message(JointState()))
-    with pytest.raises(ValueError, match='truncated'):
-        joint_state_sample(serialize_message(message)[:20])
+    decoder = OneJointState('baseplate')
+    assert decoder.decode(serialize_message(message)) == (
+        12_345_678_901, position[0], velocity[0] if velocity else None, 1.0)
+    with pytest.raises(CdrError, match='without a position'):
+        decoder.decode(serialize_message(JointState()))
+    with pytest.raises(CdrError):
+        decoder.decode(serialize_message(message)[:20])
 
 
 # --- in this process: parameters (node built, not spun) -------------------------------------

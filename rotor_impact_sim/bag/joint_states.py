@@ -7,84 +7,19 @@
 
 t is the header stamp in seconds (for the simulator: simulated time); log_time the receive time
 in ns. A field a message leaves empty (JointState allows that) is NaN in its row. Messages are
-decoded straight from their CDR bytes (plain CDR, XCDR1, as ROS 2 middlewares write it, in
-either byte order).
+decoded straight from their CDR bytes by rotor_impact_sim.codec.decode_joint_state, the
+project's one JointState decoder (plain CDR, XCDR1, as ROS 2 middlewares write it, in either
+byte order); a message it refuses (CdrError) is counted as undecodable and skipped.
 """
 
 from dataclasses import dataclass
-import struct
 
 import numpy as np
 
 from rotor_impact_sim.bag.reader import BagReader
+from rotor_impact_sim.codec import CdrError, decode_joint_state
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
-
-# Encapsulation identifiers (first two bytes) of plain CDR -> little endian? XCDR2 lays out
-# strings and sequences differently and is refused rather than misread.
-_ENCAPSULATIONS = {0x0000: False, 0x0001: True}
-
-
-class CdrError(ValueError):
-    """Bytes that are not a CDR-encoded message of the expected type."""
-
-
-_U32 = {True: struct.Struct('<I'), False: struct.Struct('>I')}
-_DOUBLES = {True: '<%dd', False: '>%dd'}
-
-
-def decode_joint_state(data):
-    """(stamp_ns, frame_id, names, position, velocity, effort) of a serialized JointState.
-
-    position, velocity and effort are tuples of floats (empty for an empty field). Raises
-    CdrError for bytes that are not a plain-CDR JointState.
-    """
-    size = len(data)
-    if size < 4:
-        raise CdrError('message shorter than its encapsulation header')
-    little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
-    if little is None:
-        raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
-    u32 = _U32[little].unpack_from
-    try:
-        sec, nanosec = struct.unpack_from('<iI' if little else '>iI', data, 4)
-        position = 12  # offsets below are absolute; CDR alignment counts from byte 4
-        length = u32(data, position)[0]
-        if length == 0 or position + 4 + length > size:
-            raise CdrError('bad frame_id length')
-        frame_id = bytes(data[position + 4:position + 3 + length]).decode('utf-8', 'replace')
-        position += 4 + length
-        position += -(position - 4) % 4
-        count = u32(data, position)[0]
-        position += 4
-        if count > size:
-            raise CdrError('bad name count')
-        names = []
-        for _ in range(count):
-            position += -(position - 4) % 4
-            length = u32(data, position)[0]
-            if length == 0 or position + 4 + length > size:
-                raise CdrError('bad name length')
-            text = bytes(data[position + 4:position + 3 + length])
-            names.append(text.decode('utf-8', 'replace'))
-            position += 4 + length
-        fields = []
-        for _ in range(3):
-            position += -(position - 4) % 4
-            count = u32(data, position)[0]
-            position += 4
-            if count:
-                position += -(position - 4) % 8
-                if position + 8 * count > size:
-                    raise CdrError('sequence runs past the message')
-                fields.append(struct.unpack_from(_DOUBLES[little] % count, data, position))
-                position += 8 * count
-            else:
-                fields.append(())
-    except struct.error as error:
-        raise CdrError(f'message ends early ({error})') from None
-    return (sec * 1_000_000_000 + nanosec, frame_id, tuple(names), fields[0], fields[1],
-            fields[2])
 
 
 @dataclass
