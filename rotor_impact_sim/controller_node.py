@@ -28,13 +28,23 @@ Topics (relative names, so a namespace moves the whole twin)
 
 Threads
 -------
-One thread. The states are not taken through the executor's callbacks (about 0.2 ms each in
-rclpy, half a core at 2 x 1000 states per second): spin() waits on the two state
-subscriptions in a wait set, takes everything queued (serialized: only stamp, position and
-velocity are read, ros_conversions.joint_state_sample) and hands it to the control core, so a
-command goes out as soon as the state that completes a control period is in. Every
-SERVICE_PERIOD the executor runs the rest: timers (watchdog, diagnostics), parameter services
-and clearance/state. Where rclpy lacks the wait-set API, the executor does everything.
+One thread, served by rclpy's EventsExecutor (rclpy.experimental), which runs each callback as
+its event comes in. The states arrive on raw (serialized) subscriptions, and only stamp,
+position and velocity are read, at fixed offsets (codec.OneJointState); a command goes out as
+soon as the state that completes a control period is in. The timers (watchdog, diagnostics),
+the parameter services and clearance/state are served by the same executor.
+
+Why this executor: at 2 x 1000 raw states per second the SingleThreadedExecutor's dispatch of
+each message (a wait set, a task and a coroutine per message) costs about half a core on the
+project's 2-core machine, the EventsExecutor about a tenth (both measured in a subscriber
+process, DDS threads included). In this rclpy its subscription callbacks cannot receive the
+message info (a callback with two parameters fails inside the executor), which the controller
+does not need, and its spin() busy-waits, so spin() slices the time with
+spin_until_future_complete(timeout_sec=SPIN_SLICE), which stays in the executor's own loop. It
+handles SIGINT and SIGTERM itself (it shuts the context down, and the loop ends) and does not
+support guard conditions (the node has none). Events are handled in their order of arrival:
+the simulator publishes a tick's casing state before its baseplate state, so the control update
+a baseplate state makes sees the casing state of the same tick.
 
 Timing
 ------
@@ -71,11 +81,15 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.executors import Executor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from . import ros_conversions as conv
+from .codec import OneJointState
 from .control import (ClearanceController, ClearanceSchedule, ControllerSettings,
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, RUNNING, SAFE, WAITING
@@ -99,9 +113,7 @@ COMMAND_RESOLUTION = 1e-9  # m; smaller changes of the command are not published
 STATE_QUEUE = 100  # states queued per topic while a callback runs
 NANOSECONDS_PER_SECOND = 1_000_000_000
 WARNING_THROTTLE = 5.0  # s between repeated log lines about short gaps in the states
-SERVICE_PERIOD = 0.01  # s (wall) between turns of the executor in the state loop
-SERVICE_CALLBACKS = 5  # callbacks (timers, parameters, clearance/state) the executor may run
-# per turn
+SPIN_SLICE = 1.0  # s (wall) the executor runs before the loop looks at the context again
 
 # Node-only parameters: name -> (default, minimum, maximum, description).
 NODE_PARAMETERS = {
@@ -213,10 +225,12 @@ class ControllerNode(Node):
                 DiagnosticArray, DIAGNOSTICS_TOPIC, command_qos)
             # Raw (serialized) states, of which only stamp, position and velocity are read: about
             # 40 % less CPU than rclpy's full decoding at 2 x 1000 states per second.
-            self._baseplate_subscription = self.create_subscription(
-                JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos, raw=True)
-            self._casing_subscription = self.create_subscription(
-                JointState, CASING_TOPIC, self._on_casing, state_qos, raw=True)
+            self._baseplate_codec = OneJointState(conv.BASEPLATE)
+            self._casing_codec = OneJointState(conv.CASING)
+            self.create_subscription(JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos,
+                                     raw=True)
+            self.create_subscription(JointState, CASING_TOPIC, self._on_casing, state_qos,
+                                     raw=True)
             self.create_subscription(Float64MultiArray, CLEARANCE_STATE_TOPIC,
                                      self._on_clearance_state, conv.latched_qos())
             self.add_on_set_parameters_callback(self._validate_parameter_change)
@@ -323,7 +337,7 @@ class ControllerNode(Node):
     def _on_casing(self, data):
         try:
             self._state_arrived()
-            stamp, position, _ = conv.joint_state_sample(data)
+            stamp, position, _, _ = self._casing_codec.decode(data)
             self._controller.observe(stamp * 1e-9, casing=position)
         except Exception:  # no input may take the node down
             self.get_logger().error('casing state not usable:\n' + traceback.format_exc(),
@@ -332,7 +346,7 @@ class ControllerNode(Node):
     def _on_baseplate(self, data):
         try:
             self._state_arrived()
-            stamp, position, rate = conv.joint_state_sample(data)
+            stamp, position, rate, _ = self._baseplate_codec.decode(data)
             t = stamp * 1e-9
             restarts = self._controller.restarts
             self._controller.observe(t, baseplate=position, baseplate_rate=rate)
@@ -356,39 +370,11 @@ class ControllerNode(Node):
             self.get_logger().error('baseplate state not usable:\n' + traceback.format_exc(),
                                     throttle_duration_sec=5.0)
 
-    def spin(self, executor):
-        """Serve the node until shutdown (see "Threads" in the module docstring)."""
-        try:
-            from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-            wait_set = _rclpy.WaitSet(2, 0, 0, 0, 0, 0, self.context.handle)
-        except (ImportError, AttributeError, TypeError):
-            self.get_logger().info('no wait-set API in this rclpy: states through the executor')
-            executor.spin()
-            return
-        # The casing first: the baseplate state of the same tick then sees it.
-        drains = ((self._casing_subscription, self._on_casing),
-                  (self._baseplate_subscription, self._on_baseplate))
-        next_service = 0.0
+    def spin(self, executor: Executor) -> None:
+        """Serve the node until the context shuts down (see "Threads" in the module docstring)."""
         while rclpy.ok(context=self.context):
-            wait_set.clear_entities()
-            for subscription, _ in drains:
-                wait_set.add_subscription(subscription.handle)
-            wait_set.wait(int(SERVICE_PERIOD * 1e9))
-            ready = wait_set.get_ready_entities('subscription')
-            for subscription, handler in drains:
-                if subscription.handle.pointer not in ready:
-                    continue
-                take = subscription.handle.take_message
-                for _ in range(STATE_QUEUE):
-                    taken = take(JointState, True)
-                    if taken is None:
-                        break
-                    handler(taken[0])
-            now = time.monotonic()
-            if now >= next_service:
-                next_service = now + SERVICE_PERIOD
-                for _ in range(SERVICE_CALLBACKS):
-                    executor.spin_once(timeout_sec=0.0)
+            # A future of its own per slice: the executor keeps a callback on it.
+            executor.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE)
 
     # --- commands ---------------------------------------------------------------------
     def _publish_command(self, value, answers_stamp=None, force=False):
@@ -489,7 +475,8 @@ def main(args=None):
         node.spin(executor)
         return 0
 
-    return run_node(NODE_NAME, ControllerNode, run, args=args, number_example='0.006')
+    return run_node(NODE_NAME, ControllerNode, run, args=args, number_example='0.006',
+                    executor_class=EventsExecutor)
 
 
 if __name__ == '__main__':

@@ -28,12 +28,15 @@ def destroyed_on_failure(node):
         raise
 
 
-def run_node(name, build, run, close=None, args=None, number_example='0.006'):
+def run_node(name, build, run, close=None, args=None, number_example='0.006',
+             executor_class=SingleThreadedExecutor):
     """Build a node with build(), run(node, executor) -> exit code; return the exit code.
 
     close(node) -> exit code, if given, runs at the end whatever happened (the simulator
     stops its thread there) and its result is the exit code. number_example: a value of the
     node's own to show in the hint when a parameter was given the wrong type.
+    executor_class: what serves the node, called without arguments (the controller's is
+    rclpy.experimental.EventsExecutor).
     """
     node = None
     executor = None
@@ -54,7 +57,7 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006'):
         # The executor exists before the run, so that a signal during a long start (the
         # simulator's warm-up) ends in ExternalShutdownException rather than in a half-built
         # executor.
-        executor = SingleThreadedExecutor()
+        executor = executor_class()
         executor.add_node(node)
         exit_code = run(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
