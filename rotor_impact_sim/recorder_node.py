@@ -17,11 +17,18 @@ offered when recording started (offered_qos_profiles) and the type hash (topic_t
 subscription asks for what all of them can serve (reliable / transient_local only if all offer
 it, as rosbag2 does) with a deep queue (queue_depth) so a busy moment does not drop data.
 
-The recording loop does not use the executor's per-message callbacks (about 100 us each in
-rclpy): it waits on the subscriptions in a wait set and drains each ready one with
-take_message, in batches (BATCH_PERIOD), about 15 us a message all told, DDS threads
-included (rotor_impact_sim.bag.benchmark measures it). The node's own services are still
-served by an executor, spun between batches.
+Taking messages: rclpy's SingleThreadedExecutor, with a callback on each raw subscription that
+receives the message info (receive time, source time, sequence number). The executor's
+dispatch of one message (a wait set, a task, a coroutine) costs about 0.15 ms, so each callback
+writes its message and then takes whatever else is queued on its subscription, the way the
+executor takes one (the subscription handle's take_message), at a few microseconds each
+(write included). The loop lets messages queue for BATCH_PERIOD between rounds, and a round
+serves everything that one wait found ready: at the twin's 4 topics x 1 kHz that is about
+9 % of one core all told, DDS threads included, the same as draining a wait set of our own
+(rotor_impact_sim.bag.benchmark measures it). rclpy.experimental.EventsExecutor, cheaper per
+message, cannot be used: in this rclpy its subscription callbacks cannot receive the message
+info (a callback with two parameters fails inside the executor), and the bag needs it. The
+node's own services are served by the same executor, graph discovery and flushing by the loop.
 
 Durability: the bag is flushed every flush_period (whole chunks handed to the OS), so SIGKILL
 loses at most about that much (default 0.5 s); `rotor-impact-bag-repair BAG` finalises such a
@@ -66,8 +73,12 @@ EXIT_OK = 0
 EXIT_RECORDING_FAILED = 1
 EXIT_CONFIGURATION = 2
 
-BATCH_PERIOD = 0.010  # s between drains: lets messages queue so each wake-up takes a batch
-SERVICE_PERIOD = 0.1  # s between spins of the executor for the node's own services
+# s from the start of one round of the loop to the next: messages queue meanwhile, so that each
+# round (two wait sets and one dispatch per ready topic) takes a batch.
+BATCH_PERIOD = 0.05
+# A round that took more than this fraction of queue_depth from one topic starts the next at
+# once: at that rate a pause would let the queue overflow.
+BUSY_FILL = 0.25
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 DRAIN_QUIET = 0.05  # s without a new message that ends the drain after a stop request
 DRAIN_LIMIT = 2.0  # s at most spent draining after a stop request
@@ -258,8 +269,8 @@ class RecorderNode(Node):
         self.topics = {}  # name -> RecordedTopic
         self._ignored = set()  # topics not selected, or not recordable (warned once)
         self._warned = set()
-        self._wait_set = None
-        self._take_ready = self._take_with_wait_set if _wait_set_available() else None
+        self._written = 0  # messages written by _record, to tell whether a turn took any
+        self._largest_take = 0  # most messages one _record call wrote in the current round
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self)
         self.failure = None
@@ -354,7 +365,6 @@ class RecorderNode(Node):
         topic.subscription = self.create_subscription(
             msg_type, name, functools.partial(self._record, topic), qos, raw=True)
         self.topics[name] = topic
-        self._wait_set = None  # rebuilt with the new subscription
         self.get_logger().info(f'recording {name} [{type_name}] from {len(publishers)} '
                                f'publisher(s), subscribed {reliability}/{durability}')
 
@@ -380,72 +390,48 @@ class RecorderNode(Node):
 
     # --- taking messages ------------------------------------------------------------------
     def _record(self, topic, data, info):
-        """Write one message (used by both the wait-set loop and the executor)."""
-        log_time = info['received_timestamp'] or time.time_ns()
-        sequence = info.get('publication_sequence_number') or 0
-        self.bag.write(topic.channel_id, log_time, info['source_timestamp'] or log_time, data,
-                       sequence & 0xFFFFFFFF if sequence < UNSUPPORTED_SEQUENCE else 0)
-        topic.messages += 1
-
-    def _drain(self, topic):
-        """Take every message waiting on one subscription (up to DRAIN_BATCH)."""
-        take = topic.subscription.handle.take_message
-        msg_type = topic.msg_type
+        """Write the message the executor took, then the others queued on its subscription."""
         write = self.bag.write
         channel_id = topic.channel_id
-        taken = 0
-        while taken < DRAIN_BATCH:
-            result = take(msg_type, True)
-            if result is None:
-                break
-            data, info = result
-            log_time = info['received_timestamp'] or time.time_ns()
-            sequence = info.get('publication_sequence_number') or 0
-            write(channel_id, log_time, info['source_timestamp'] or log_time, data,
-                  sequence & 0xFFFFFFFF if sequence < UNSUPPORTED_SEQUENCE else 0)
-            taken += 1
-        topic.messages += taken
-        return taken
-
-    def _take_with_wait_set(self, timeout):
-        """Wait up to timeout [s] for messages and drain the ready subscriptions."""
-        topics = list(self.topics.values())
-        if not topics:
-            time.sleep(timeout)
-            return 0
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-        if self._wait_set is None:
-            self._wait_set = _rclpy.WaitSet(len(topics), 0, 0, 0, 0, 0, self.context.handle)
-        wait_set = self._wait_set
-        wait_set.clear_entities()
-        for topic in topics:
-            wait_set.add_subscription(topic.subscription.handle)
-        wait_set.wait(int(timeout * 1e9))
-        ready = wait_set.get_ready_entities('subscription')
-        taken = 0
-        for topic in topics:
-            if topic.subscription.handle.pointer in ready:
-                taken += self._drain(topic)
-        return taken
+        take = topic.subscription.handle.take_message
+        msg_type = topic.msg_type
+        written = 0
+        try:
+            while True:
+                log_time = info['received_timestamp'] or time.time_ns()
+                sequence = info.get('publication_sequence_number') or 0
+                write(channel_id, log_time, info['source_timestamp'] or log_time, data,
+                      sequence & 0xFFFFFFFF if sequence < UNSUPPORTED_SEQUENCE else 0)
+                written += 1
+                if written >= DRAIN_BATCH:
+                    break
+                taken = take(msg_type, True)
+                if taken is None:
+                    break
+                data, info = taken
+        finally:
+            topic.messages += written
+            self._written += written
+            self._largest_take = max(self._largest_take, written)
 
     def shutdown_executor(self):
         """Shut the node's executor down now, not in its finaliser after the context."""
         self._executor.shutdown()
 
-    def _take_with_executor(self, timeout):
-        before = self.bag.message_count
-        self._executor.spin_once(timeout_sec=timeout)
-        return self.bag.message_count - before
-
     def take(self, timeout):
-        """Take what has arrived (waiting up to timeout [s]); returns the number taken."""
-        if self._take_ready is not None:
-            return self._take_ready(timeout)
-        return self._take_with_executor(timeout)
+        """Wait up to timeout [s], serve what is ready; return the number of messages written.
 
-    def serve(self):
-        """Let the executor serve the node's own services (and maybe one message)."""
-        self._executor.spin_once(timeout_sec=0.0)
+        The first turn of the executor runs one callback; the turns after it (timeout 0, the
+        same arguments, so one wait and then its ready entities one per turn) run the others,
+        until a turn writes nothing.
+        """
+        before = self._written
+        self._executor.spin_once(timeout_sec=timeout)
+        progress = before
+        while self._written != progress:
+            progress = self._written
+            self._executor.spin_once(timeout_sec=0.0)
+        return self._written - before
 
     # --- the loop -----------------------------------------------------------------------
     def run(self, stop):
@@ -455,7 +441,6 @@ class RecorderNode(Node):
         deadline = started + config.duration if config.duration > 0 else math.inf
         next_discovery = started
         next_flush = started + config.flush_period
-        next_service = started
         try:
             while stop.signal is None:
                 now = time.monotonic()
@@ -469,15 +454,15 @@ class RecorderNode(Node):
                     self.bag.flush()
                     self._check_free_space()
                     next_flush = max(next_flush + config.flush_period, now)
-                if now >= next_service:
-                    self._guarded('serving the node', self.serve)
-                    next_service = now + SERVICE_PERIOD
                 round_start = time.monotonic()
-                wait = min(next_discovery, next_flush, next_service, deadline) - round_start
-                if self.take(min(MAX_WAIT, max(0.0, wait))):
-                    pause = BATCH_PERIOD - (time.monotonic() - round_start)
-                    if pause > 0:
-                        time.sleep(pause)
+                wait = min(next_discovery, next_flush, deadline) - round_start
+                self._largest_take = 0
+                self.take(min(MAX_WAIT, max(0.0, wait)))
+                # After every round, not only those that wrote: a wait set can wake for a
+                # topic whose messages an earlier callback has already taken.
+                pause = BATCH_PERIOD - (time.monotonic() - round_start)
+                if pause > 0 and self._largest_take < BUSY_FILL * config.queue_depth:
+                    time.sleep(pause)
             if stop.signal is not None:
                 self.get_logger().info(f'{signal.Signals(stop.signal).name}: finalising the bag')
             self._drain_all()
@@ -551,15 +536,6 @@ def _is_finalised(path):
         return mcap_file.finalised
     finally:
         mcap_file.close()
-
-
-def _wait_set_available():
-    """Tell whether this rclpy has the wait-set API its own wait_for_message uses."""
-    try:
-        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-    except ImportError:
-        return False
-    return hasattr(_rclpy, 'WaitSet')
 
 
 def main(args=None):

@@ -5,47 +5,76 @@ back through the same analysis functions as the offline sweeps.
 """
 
 import json
-import time
+import re
 
 import numpy as np
 import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
 from rotor_impact_sim.analysis.cli import main
 from rotor_impact_sim.bag import read_joint_states
+from std_srvs.srv import SetBool
 from test_bag_support import recorder_arguments, start, stop, wait_for_log
 
 pytestmark = pytest.mark.ros
+START_TIMEOUT = 60.0  # s for a process to start and discover the others (a loaded machine)
+STATES = 10_000  # per topic: 10 s of simulated time at 1 kHz
+
+
+def resume_simulator(timeout):
+    """Call the simulator's ~/pause with false, from a node in a context of its own."""
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('analysis_bag_test', context=context)
+        client = node.create_client(SetBool, '/simulator/pause')
+        assert client.wait_for_service(timeout_sec=timeout)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        future = client.call_async(SetBool.Request(data=False))
+        executor.spin_until_future_complete(future, timeout_sec=timeout)
+        assert future.done() and future.result().success, future.result()
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
 
 
 def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
     bag = tmp_path / 'run'
-    recorder = start('rotor_impact_sim.recorder_node', recorder_arguments(bag),
-                     tmp_path / 'recorder.log')
+    recorder = start('rotor_impact_sim.recorder_node',
+                     recorder_arguments(bag, queue_depth=STATES + 1000), tmp_path / 'recorder.log')
     simulator = None
     try:
         assert wait_for_log(tmp_path / 'recorder.log', r'recording|Recording|writing', 60)
-        # The paper's case as fast as possible, at 1 kHz of simulated time, for 6 s.
+        # The paper's case at real time, 1 kHz, for 10 s (as fast as possible, 4 x 30 000
+        # states a second, is more than a recorder is built for): it starts paused and runs
+        # once the recorder has subscribed (as rotor-impact-twin does), so that the bag holds
+        # the run from t = 0.
         simulator = start('rotor_impact_sim.simulator_node',
-                          ['--ros-args', '-p', 'real_time_factor:=0.0', '-p', 'duration:=60.0',
-                           '-p', 'excitation_rise_rate:=5.0'], tmp_path / 'simulator.log')
-        assert wait_for_log(tmp_path / 'simulator.log', r'running', 120)
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:  # until 4 s of simulated time are on disk
-            time.sleep(0.5)
-            try:
-                series = read_joint_states(bag)
-            except (ValueError, OSError):  # not created or not flushed yet
-                continue
-            if '/casing/state' in series and series['/casing/state'].t.size > 4000:
-                break
+                          ['--ros-args', '-p', 'real_time_factor:=1.0', '-p', 'duration:=10.0',
+                           '-p', 'excitation_rise_rate:=5.0', '-p', 'start_paused:=true'],
+                          tmp_path / 'simulator.log')
+        for topic in ('/casing/state', '/baseplate/state'):
+            assert wait_for_log(tmp_path / 'recorder.log', f'recording {topic}', START_TIMEOUT), \
+                (tmp_path / 'recorder.log').read_text()
+        resume_simulator(START_TIMEOUT)
+        assert simulator.wait(timeout=120) == 0, (tmp_path / 'simulator.log').read_text()
     finally:
         if simulator is not None:
             stop(simulator)
         assert stop(recorder) == 0
+    # Every state the simulator published is in the bag (a loaded machine may skip ticks).
+    published, skipped = (int(n) for n in re.findall(
+        r'\((\d+) ticks published, (\d+) skipped', (tmp_path / 'simulator.log').read_text())[-1])
+    assert read_joint_states(bag)['/casing/state'].t.size == published
     out = tmp_path / 'analysis'
     assert main(['bag', str(bag), '--out', str(out), '--no-progress']) == 0
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['omega_from_baseplate'] == pytest.approx(100.0, rel=1e-3)
-    assert summary['verdict'] == '1T periodic'  # the paper's Fig. 15 case, c = 6 mm
+    if skipped == 0:  # skipped ticks are gaps that the once-per-period section interpolates
+        assert summary['verdict'] == '1T periodic'  # the paper's Fig. 15 case, c = 6 mm
     data = np.load(out / 'bag.npz')
     assert data['casing_p2p'].size > 10 and np.all(data['casing_p2p'] > 0)
     assert (out / 'bag.png').stat().st_size > 0
