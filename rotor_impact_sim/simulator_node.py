@@ -109,7 +109,7 @@ class SimulatorNode(Node):
             self.add_post_set_parameters_callback(self._apply_parameter_change)
             # The steady clock: the node is the source of simulated time and must keep
             # reporting while paused or when someone sets use_sim_time.
-            self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics_timer,
+            self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
             self.finished_guard = self.create_guard_condition(lambda: None)
             self._thread = None
@@ -247,7 +247,8 @@ class SimulatorNode(Node):
         self._clearance_publisher.publish(
             conv.clearance_message(params.upper_clearance, params.lower_clearance))
 
-    def _on_diagnostics_timer(self):
+    def publish_diagnostics(self):
+        """Publish clearance/state and the diagnostics (every second, and at the end)."""
         self._publish_clearance_state()
         self._diagnostics_publisher.publish(self._diagnostics())
 
@@ -367,6 +368,7 @@ def main(args=None):
         node.start()
         while not node.finished:
             executor.spin_once(timeout_sec=DIAGNOSTICS_PERIOD)
+        node.publish_diagnostics()  # the final state, for monitors
         return node.exit_code
 
     def close(node):

@@ -5,14 +5,17 @@ node of the twin as a child process (see NODE_PROCESSES: the recorder unless --n
 simulator, the controller unless --no-controller, with --controller-set for its parameters).
 When it records, the simulator starts paused (start_paused) and the twin resumes it once the
 recorder has subscribed to its states, so that the bag holds the run from the first tick. It
-watches the simulator's topics itself and prints a one-line summary once a second (one line,
-wrapped here):
+prints a one-line summary once a second (one line, wrapped here):
 
     t = 3.00 s | RTF 1.00 | casing p2p 0.910 mm (last 1 s) | impacts 30.0/s
     | c_1 6.00 mm, c_2 6.00 mm
 
-(simulated time, achieved real-time factor, peak-to-peak casing displacement over the last
-simulated second, contact onsets per simulated second, clearances in force).
+(simulated time, achieved real-time factor, peak-to-peak casing displacement over the states
+published in the last second of wall clock, i.e. the last simulated second at real time,
+contact onsets per simulated second, clearances in force). All of it comes from the
+simulator's 1-Hz diagnostics and clearance/state: the twin reads none of the 1-kHz states, so
+that watching costs next to nothing. Its executor (a SingleThreadedExecutor, which leaves the
+twin's own SIGINT / SIGTERM handling alone) is spun only a few times a second.
 
 It ends when the simulator reaches --duration (exit code 0), on Ctrl-C or SIGTERM (children are
 stopped with SIGINT, then killed if they do not end within STOP_TIMEOUT; exit code 0 if they
@@ -20,7 +23,6 @@ all ended cleanly), or when any child fails (the others are stopped; exit code n
 """
 
 import argparse
-from collections import deque
 import ctypes
 from dataclasses import dataclass
 import math
@@ -36,7 +38,6 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 
@@ -48,7 +49,10 @@ STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
 RECORDER_WAIT = 20.0  # s the paused simulator waits for the recorder's subscriptions
 RECORDER_NODE = 'recorder'  # the recorder's node name (recorder_node.NODE_NAME)
 SUMMARY_PERIOD = 1.0  # s of wall clock between summary lines
-P2P_WINDOW = 1.0  # s of simulated time the casing peak-to-peak is taken over
+P2P_WINDOW = simulator_node.DIAGNOSTICS_PERIOD  # s of wall clock each casing_p2p_m covers
+LOOP_PERIOD = 0.25  # s at most between looks at the signals and the children
+HOLD_POLL = 0.05  # s between looks at the recorder's subscriptions while the simulator waits
+FINAL_REPORT_WAIT = 0.2  # s the twin listens after the end for the simulator's last report
 PR_SET_PDEATHSIG = 1  # Linux prctl option: signal a process when its parent dies
 
 
@@ -177,24 +181,21 @@ def child_environment():
 
 
 class TwinMonitor(Node):
-    """Subscribes to the simulator's topics and condenses them into a summary line."""
+    """Condenses the simulator's diagnostics and clearance/state into a summary line."""
 
     def __init__(self, namespace=''):
         super().__init__('twin_monitor', namespace=namespace or '')
-        self.create_subscription(JointState, simulator_node.STATE_TOPICS[conv.CASING],
-                                 self._on_casing, 100)
         self.create_subscription(Float64MultiArray, simulator_node.CLEARANCE_STATE_TOPIC,
                                  self._on_clearance, conv.latched_qos())
-        self.create_subscription(DiagnosticArray, simulator_node.DIAGNOSTICS_TOPIC,
-                                 self._on_diagnostics, 10)
+        self._diagnostics_topic = self.create_subscription(
+            DiagnosticArray, simulator_node.DIAGNOSTICS_TOPIC, self._on_diagnostics,
+            10).topic_name
         self._namespace = (namespace or '').rstrip('/')
         self._pause_client = self.create_client(
             SetBool, f'{self._namespace}/{simulator_node.NODE_NAME}/pause')
         self._resume_request = None
-        self.casing = deque()  # (simulated time [s], Y [m])
         self.clearances = None
-        self.diagnostics = {}
-        self.first_receipt = None  # (wall clock, simulated time) of the first casing message
+        self.diagnostics = {}  # key -> value (text) of the simulator's latest status
 
     def recorder_subscribed(self):
         """Return True once the recorder subscribes to every state topic of the simulator."""
@@ -213,17 +214,6 @@ class TwinMonitor(Node):
         self._resume_request = self._pause_client.call_async(SetBool.Request(data=False))
         return True
 
-    def _on_casing(self, message):
-        t = conv.seconds_from_stamp(message.header.stamp)
-        if self.casing and t < self.casing[-1][0]:
-            self.casing.clear()  # the simulator was reset
-            self.first_receipt = None
-        if self.first_receipt is None:
-            self.first_receipt = (time.monotonic(), t)
-        self.casing.append((t, message.position[0]))
-        while self.casing and self.casing[0][0] < t - P2P_WINDOW:
-            self.casing.popleft()
-
     def _on_clearance(self, message):
         if len(message.data) == 2:
             self.clearances = (message.data[0], message.data[1])
@@ -234,39 +224,34 @@ class TwinMonitor(Node):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.diagnostics['message'] = status.message
 
-    def summary(self):
+    def summary(self) -> str:
         """One line: sim time, achieved RTF, casing p2p, impacts/s, clearances."""
         parts = []
-        if self.casing:
-            t = self.casing[-1][0]
-            positions = [y for _, y in self.casing]
-            parts.append(f't = {t:7.2f} s')
-            rtf = self.diagnostics.get('real_time_factor_achieved')
-            if rtf is None and self.first_receipt is not None:
-                wall = time.monotonic() - self.first_receipt[0]
-                rtf = f'{(t - self.first_receipt[1]) / wall:.2f}' if wall > 0 else '-'
-            parts.append(f'RTF {_number(rtf, "{:.2f}")}')
-            parts.append(f'casing p2p {(max(positions) - min(positions)) * 1e3:.3f} mm '
+        values = self.diagnostics
+        if values:
+            parts.append(f't = {_number(values.get("sim_time_s"), "{:7.2f}")} s')
+            parts.append(f'RTF {_number(values.get("real_time_factor_achieved"), "{:.2f}")}')
+            parts.append(f'casing p2p {_number(values.get("casing_p2p_m"), "{:.3f}", 1e3)} mm '
                          f'(last {P2P_WINDOW:g} s)')
+            parts.append(f'impacts {_number(values.get("impacts_per_second"), "{:.1f}")}/s')
         else:
-            parts.append(f'waiting for {simulator_node.STATE_TOPICS[conv.CASING]}')
-        impacts = self.diagnostics.get('impacts_per_second')
-        if impacts is not None:
-            parts.append(f'impacts {_number(impacts, "{:.1f}")}/s')
+            parts.append(f"waiting for the simulator's diagnostics on {self._diagnostics_topic}")
         if self.clearances is not None:
             parts.append(f'c_1 {self.clearances[0] * 1e3:.2f} mm, '
                          f'c_2 {self.clearances[1] * 1e3:.2f} mm')
-        state = self.diagnostics.get('state')
-        if state and state != 'running':
-            parts.append(f'{state}: {self.diagnostics.get("message", "")}')
+        state = values.get('state')
+        if state and state not in ('running', 'finished'):
+            parts.append(f'{state}: {values.get("message", "")}')
         return ' | '.join(parts)
 
 
-def _number(text, style):
+def _number(text, style, scale=1.0):
+    """Format a diagnostics value (text) times scale; '-' if missing or not a finite number."""
     try:
-        return style.format(float(text))
+        value = float(text) * scale
     except (TypeError, ValueError):
-        return str(text)
+        return '-'
+    return style.format(value) if math.isfinite(value) else '-'
 
 
 class _StopRequest:
@@ -394,7 +379,10 @@ def main(argv=None):
         next_summary = time.monotonic() + SUMMARY_PERIOD
         hold_until = time.monotonic() + RECORDER_WAIT if options.hold_for_recorder else None
         while stop.signal is None:
-            executor.spin_once(timeout_sec=0.05)
+            # Python runs the signal handler only when the wait returns: LOOP_PERIOD bounds it.
+            longest = HOLD_POLL if hold_until is not None else LOOP_PERIOD
+            executor.spin_once(timeout_sec=min(longest,
+                                               max(0.0, next_summary - time.monotonic())))
             if hold_until is not None:
                 ready = monitor.recorder_subscribed()
                 if (ready or time.monotonic() > hold_until) and monitor.resume_simulator():
@@ -418,7 +406,9 @@ def main(argv=None):
                 break
         if stop.signal is not None:
             print(f'[twin] {signal.Signals(stop.signal).name}: stopping', flush=True)
-        executor.spin_once(timeout_sec=0.0)
+        end = time.monotonic() + FINAL_REPORT_WAIT
+        while time.monotonic() < end:  # the simulator's report of its end is on its way
+            executor.spin_once(timeout_sec=0.05)
     finally:
         _stop_children(children)
         for node, process in children:
