@@ -37,19 +37,15 @@ def _spin_until(node, executor, predicate, timeout):
     return predicate()
 
 
-def bench_node_capacity(simulated=600.0):
-    """Part (b): the node's integration capacity, real_time_factor 0 and nothing published.
+def timed_simulator_run(parameters, simulated):
+    """Run the simulator node alone for `simulated` s; return simulated / wall seconds.
 
-    Measured from the node's own log: the wall time between its 'running' line and its
-    'duration reached' line, for `simulated` seconds of the default case.
+    The wall time is read from the node's own log: from its 'running' line to its 'duration
+    reached' line. RuntimeError if the run could not be timed.
     """
     import re
 
-    from .core import ModelParameters, Simulation
-    from .core.realtime import UNPUBLISHED_CHUNK
-
-    process = _start_simulator({'real_time_factor': 0.0, 'publish_rate': 0.0,
-                                'duration': simulated})
+    process = _start_simulator(dict(parameters, duration=simulated))
     try:
         _, log = process.communicate(timeout=600)
     finally:
@@ -60,9 +56,26 @@ def bench_node_capacity(simulated=600.0):
         if found:
             stamps[found.group(2)] = float(found.group(1))
     if len(stamps) != 2 or process.returncode != 0:
-        print(f'capacity (node): could not time the run (exit {process.returncode})')
+        raise RuntimeError(f'could not time the run (exit {process.returncode}):\n'
+                           f'{log[-2000:]}')
+    return simulated / (stamps['duration reached'] - stamps['running'])
+
+
+def bench_node_capacity(simulated=600.0):
+    """Part (b): the node's integration capacity, real_time_factor 0 and nothing published.
+
+    Measured from the node's own log: the wall time between its 'running' line and its
+    'duration reached' line, for `simulated` seconds of the default case.
+    """
+    from .core import ModelParameters, Simulation
+    from .core.realtime import UNPUBLISHED_CHUNK
+
+    try:
+        node_capacity = timed_simulator_run({'real_time_factor': 0.0, 'publish_rate': 0.0},
+                                            simulated)
+    except RuntimeError as error:
+        print(f'capacity (node): {error}')
         return False
-    node_capacity = simulated / (stamps['duration reached'] - stamps['running'])
     sim = Simulation(ModelParameters())
     sim.advance(UNPUBLISHED_CHUNK)
     chunks = int(round(60.0 / UNPUBLISHED_CHUNK))

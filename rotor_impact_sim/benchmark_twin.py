@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from .processes import isolated_environment, start_node, stop_node
+from .processes import isolated_environment, stop_node
 
 WARM_UP = 3.0  # s after the first summary line before CPU is measured
 SETTLE = 2.0  # s before the end at which the CPU measurement stops
@@ -142,21 +142,8 @@ def bag_jitter(bag: Path, period: float = 1e-3) -> dict:
 
 def as_fast_as_possible(simulated: float = 30.0) -> float:
     """Real-time multiple of the simulator alone at real_time_factor 0, publishing at 1 kHz."""
-    process = start_node('rotor_impact_sim.simulator_node',
-                         {'real_time_factor': 0.0, 'publish_rate': 1000.0,
-                          'duration': simulated})
-    try:
-        _, log = process.communicate(timeout=600)
-    finally:
-        stop_node(process)
-    stamps = {}
-    for line in log.splitlines():
-        found = re.search(r'\[(\d+\.\d+)\].*?: (running|duration reached)', line)
-        if found:
-            stamps[found.group(2)] = float(found.group(1))
-    if len(stamps) != 2:
-        raise RuntimeError(f'could not time the run (exit {process.returncode}):\n{log[-2000:]}')
-    return simulated / (stamps['duration reached'] - stamps['running'])
+    from .benchmark_ros import timed_simulator_run
+    return timed_simulator_run({'real_time_factor': 0.0, 'publish_rate': 1000.0}, simulated)
 
 
 def report_run(title: str, result: dict) -> None:

@@ -217,15 +217,7 @@ class Simulation:
             if status == _integ.EVENTS_FULL:
                 continue
             break
-        if status == _integ.DIVERGED:
-            raise SimulationDiverged(
-                f'state diverged near t = {self.t:.6f} s (|Y| or |Y_t| > '
-                f'{_integ.DIVERGENCE_LIMIT} m or not finite); check the parameters')
-        if status != _integ.DONE:
-            raise IntegrationFailed(
-                {_integ.STEP_UNDERFLOW: 'step size underflow',
-                 _integ.STEP_LIMIT: f'more than {max_steps} steps'}.get(status, str(status))
-                + f' at t = {self.t:.6f} s')
+        self._raise_for(status, max_steps)
         event_stop = events[1].astype(np.int8)
         event_kind = events[2].astype(np.int8)
         self.impact_count += int(np.count_nonzero(event_kind == _integ.ONSET))
@@ -246,7 +238,12 @@ class Simulation:
             float(t_end), self.x, self.tstate, self.p, *self.profile, self._tick_options,
             max_steps, self.locate_switches, out)
         self.impact_count += impacts
-        if status == _integ.DIVERGED or not finite:
+        self._raise_for(_integ.DIVERGED if not finite else status, max_steps)
+        return impacts
+
+    def _raise_for(self, status, max_steps):
+        """Raise SimulationDiverged or IntegrationFailed for an integrator status not DONE."""
+        if status == _integ.DIVERGED:
             raise SimulationDiverged(
                 f'state diverged near t = {self.t:.6f} s (|Y| or |Y_t| > '
                 f'{_integ.DIVERGENCE_LIMIT} m or not finite); check the parameters')
@@ -255,7 +252,6 @@ class Simulation:
                 {_integ.STEP_UNDERFLOW: 'step size underflow',
                  _integ.STEP_LIMIT: f'more than {max_steps} steps'}.get(status, str(status))
                 + f' at t = {self.t:.6f} s')
-        return impacts
 
     def tick_sample(self, out=None):
         """Return the current instant as one row of TICK_COLUMNS (written into out if given)."""
