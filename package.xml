@@ -36,6 +36,7 @@
        test/test_packaging.py builds the package with colcon and checks package.xml with
        catkin_pkg. -->
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-dask</test_depend>
   <test_depend>python3-distributed</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

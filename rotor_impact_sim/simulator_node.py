@@ -173,10 +173,15 @@ class SimulatorNode(Node):
         impact = upper + lower
         values = ((y, dy, 0.0 - impact), (y_t, dy_t, impact), (phi, dphi, torque),
                   (y_z, dy_z, suspension))
-        for (publisher, codec), fields in zip(self._state_publishers, values):
-            publisher.publish(codec.encode(stamp, *fields))
-        if self._publish_clock:
-            self._clock_publisher.publish(encode_clock(stamp))
+        try:
+            for (publisher, codec), fields in zip(self._state_publishers, values):
+                publisher.publish(codec.encode(stamp, *fields))
+            if self._publish_clock:
+                self._clock_publisher.publish(encode_clock(stamp))
+        except Exception:  # noqa: B902 -- rclpy raises RCLError once the context is gone
+            if self.context.ok():
+                raise
+            self._runner.stop()  # Ctrl-C or SIGTERM shut the context down: a normal end
 
     def _on_notice(self, level, text):
         """Log the runner's news; the end of the run wakes the main loop."""

@@ -380,6 +380,7 @@ PYTHON_DEPS = {
     'numba': ('python3-numba', 'numba'),
     'yaml': ('python3-yaml', 'pyyaml'),
     'pytest': ('python3-pytest', 'pytest'),
+    'hypothesis': ('python3-hypothesis', 'hypothesis'),
     'catkin_pkg': ('python3-catkin-pkg', 'catkin-pkg'),
     'flake8': ('python3-flake8', 'flake8'),
     'pydocstyle': ('python3-pydocstyle', 'pydocstyle'),
