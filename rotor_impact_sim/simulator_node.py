@@ -32,6 +32,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
@@ -55,6 +56,7 @@ GIL_SWITCH_INTERVAL = 2e-4  # s; Python's 5 ms default would let the executor de
 WARNING_THROTTLE = 2.0  # s between repeated warnings (refused commands, slips)
 MATCH_WAIT = 2.0  # s the first tick after a paused start waits for subscribers to match
 MATCH_POLL = 0.01  # s between two looks at the matches
+FINAL_REPORT_WAIT = 0.5  # s the last diagnostics may take to be acknowledged at the end
 
 STATE_TOPICS = {conv.CASING: 'casing/state', conv.IMPACT_BODY: 'impact_body/state',
                 conv.ROTOR: 'rotor/state', conv.BASEPLATE: 'baseplate/state'}
@@ -257,6 +259,11 @@ class SimulatorNode(Node):
         self._publish_clearance_state()
         self._diagnostics_publisher.publish(self._diagnostics())
 
+    def publish_final_report(self):
+        """Publish the diagnostics of the end and wait (briefly) until subscribers have them."""
+        self.publish_diagnostics()
+        self._diagnostics_publisher.wait_for_all_acked(Duration(seconds=FINAL_REPORT_WAIT))
+
     def _diagnostics(self):
         report = self._runner.report()
         period, total, latency = report.period, report.total, report.latency
@@ -373,7 +380,7 @@ def main(args=None):
         node.start()
         while not node.finished:
             executor.spin_once(timeout_sec=DIAGNOSTICS_PERIOD)
-        node.publish_diagnostics()  # the final state, for monitors
+        node.publish_final_report()
         return node.exit_code
 
     def close(node):
