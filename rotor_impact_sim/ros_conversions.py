@@ -27,10 +27,8 @@ latched_qos() for clearance/state (late joiners get the last value).
 
 import math
 
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 CASING = 'casing'
@@ -43,48 +41,9 @@ _NANOSECONDS_PER_SECOND = 1_000_000_000
 ANSWERS_STAMP_LABEL = 'answers_state_stamp'  # see clearance_message
 
 
-def stamp_from_seconds(seconds):
-    """Return a builtin_interfaces/Time for a non-negative time in seconds (rounded to 1 ns)."""
-    nanoseconds = int(round(seconds * 1e9))
-    sec, nanosec = divmod(nanoseconds, _NANOSECONDS_PER_SECOND)
-    return Time(sec=sec, nanosec=nanosec)
-
-
 def seconds_from_stamp(stamp):
     """Return the time of a builtin_interfaces/Time in seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
-
-
-def joint_state(name, stamp, position, velocity, effort):
-    """One-joint sensor_msgs/JointState."""
-    message = JointState()
-    message.header.stamp = stamp
-    message.name = [name]
-    message.position = [float(position)]
-    message.velocity = [float(velocity)]
-    message.effort = [float(effort)]
-    return message
-
-
-def body_states(t, state, contact_force, baseplate, motor_torque, params):
-    """Return {joint name: JointState} for one sample of the model.
-
-    t: simulation time [s]; state: [Y, dY, Y_t, dY_t, Phi, dPhi]; contact_force: (F_I1, F_I2),
-    the forces of the upper and lower stop on the impact body [N]; baseplate: (y_z, dy_z);
-    motor_torque [N m]; params: the ModelParameters in force (for the suspension force).
-    """
-    stamp = stamp_from_seconds(t)
-    y, dy, y_t, dy_t, phi, dphi = (float(v) for v in state)
-    impact_force = float(contact_force[0]) + float(contact_force[1])
-    y_z, dy_z = float(baseplate[0]), float(baseplate[1])
-    suspension_force = (params.suspension_stiffness * (y - y_z)
-                        + params.suspension_damping * (dy - dy_z))
-    return {
-        CASING: joint_state(CASING, stamp, y, dy, -impact_force),
-        IMPACT_BODY: joint_state(IMPACT_BODY, stamp, y_t, dy_t, impact_force),
-        ROTOR: joint_state(ROTOR, stamp, phi, dphi, motor_torque),
-        BASEPLATE: joint_state(BASEPLATE, stamp, y_z, dy_z, suspension_force),
-    }
 
 
 def clearance_message(upper, lower, answers_stamp=None):

@@ -26,6 +26,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMessage
 from rotor_impact_sim import ros_conversions as conv
+from rotor_impact_sim.codec import split_stamp
 from rotor_impact_sim.core import PARAMETER_SPECS
 from rotor_impact_sim.processes import stop_node
 from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_clearance_command
@@ -258,11 +259,12 @@ def test_clearance_command_refusals_name_the_problem(data, problem):
 
 
 def test_stamps_round_trip_to_the_nanosecond():
+    # As the simulator stamps a tick: simulated seconds rounded to ns, split as a Time.
     for seconds in (0.0, 0.001, 1.5, 12.345678901, 1e5 + 0.25):
-        stamp = conv.stamp_from_seconds(seconds)
-        assert 0 <= stamp.nanosec < 1_000_000_000
-        assert abs(conv.seconds_from_stamp(stamp) - seconds) < 1e-9 * max(1.0, seconds / 1e5)
-    assert conv.stamp_from_seconds(0.001).nanosec == 1_000_000
+        sec, nanosec = split_stamp(round(seconds * 1e9))
+        assert 0 <= nanosec < 1_000_000_000
+        assert abs(sec + nanosec * 1e-9 - seconds) < 1e-9 * max(1.0, seconds / 1e5)
+    assert split_stamp(round(0.001 * 1e9)) == (0, 1_000_000)
 
 
 # --- parameters and defaults (node built in this process, not spun) --------------------------
