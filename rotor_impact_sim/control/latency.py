@@ -32,7 +32,7 @@ import time
 
 from ..processes import isolated_environment, start_node, stop_node
 
-TARGET_P99 = 5e-3  # s, issue 4
+TARGET_P99 = 5e-3  # s, the p99 the closed loop must meet at 1 kHz
 START_TIMEOUT = 60.0  # s; a first start may compile the model
 
 
