@@ -16,7 +16,7 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, Shutdown
 from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
@@ -56,7 +56,11 @@ def generate_launch_description():
         Node(package=PACKAGE, executable='simulator', name='simulator', namespace=namespace,
              parameters=[params_file, {'use_sim_time': use_sim_time,
                                        'publish_clock': use_sim_time}],
-             output='screen', emulate_tty=True),
+             output='screen', emulate_tty=True,
+             # The run is the simulation: when it ends (its duration, a failure), the
+             # controller and the recorder end with it, as rotor-impact-twin's do, instead of
+             # reporting the silence as a lost sensor.
+             on_exit=Shutdown(reason='the simulator ended')),
         Node(package=PACKAGE, executable='controller', name='controller', namespace=namespace,
              parameters=[controller_params_file, {'use_sim_time': use_sim_time}],
              output='screen', emulate_tty=True),

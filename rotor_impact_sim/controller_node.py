@@ -25,7 +25,11 @@ Topics (relative names, so a namespace moves the whole twin)
   name>: control', see topics.py):
   mode, activity, estimate, target, command, casing p2p, watchdog; once a second and at once
   when the activity changes. Level OK while running, WARN while waiting, without estimate or
-  holding, ERROR in safe.
+  holding, ERROR in safe;
+- subscribes `/diagnostics`, for one thing only: the simulator of its own namespace saying
+  that its run is 'finished' (its duration reached). States that stop after that are the end
+  of the run, not a lost sensor: the watchdog still goes to the safe clearance, but the
+  activity is 'ended' (level OK) and the log says so at INFO instead of an ERROR.
 
 Threads
 -------
@@ -96,6 +100,7 @@ from .control import (ClearanceController, ClearanceSchedule, ControllerSettings
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, PAUSED, RUNNING, SAFE, WAITING
 from .core.config import share_file
+from .core.realtime import FINISHED
 from .core.scheduling import REAL_TIME_SLICE
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
@@ -113,6 +118,7 @@ COMMAND_DECIMALS = 9  # decimals of a metre kept in a command: COMMAND_RESOLUTIO
 STATE_QUEUE = 100  # states queued per topic while a callback runs
 WARNING_THROTTLE = 5.0  # s between repeated log lines about short gaps in the states
 SPIN_SLICE = 1.0  # s (wall) the executor runs before the loop looks at the context again
+ENDED = 'ended'  # the activity once the simulator has reported the end of its run
 
 # Node-only parameters: name -> (default, minimum, maximum, description).
 NODE_PARAMETERS = {
@@ -128,7 +134,8 @@ NODE_PARAMETERS = {
 
 LEVELS = {RUNNING: DiagnosticStatus.OK, WAITING: DiagnosticStatus.WARN,
           'no_estimate': DiagnosticStatus.WARN, HOLDING: DiagnosticStatus.WARN,
-          SAFE: DiagnosticStatus.ERROR, PAUSED: DiagnosticStatus.OK}
+          SAFE: DiagnosticStatus.ERROR, PAUSED: DiagnosticStatus.OK,
+          ENDED: DiagnosticStatus.OK}
 
 
 def setting_descriptor(setting):
@@ -216,6 +223,7 @@ class ControllerNode(Node):
             self._commands_published = 0
             self._unusable_states = 0  # states refused for a non-finite value
             self._last_simulated_time = None  # ns on the node's clock at the last watchdog look
+            self._simulation_ended = False  # the simulator reported its run 'finished'
 
             state_qos = conv.reliable_qos(STATE_QUEUE)
             command_qos = conv.reliable_qos(10)
@@ -235,6 +243,8 @@ class ControllerNode(Node):
                 JointState, CASING_TOPIC, self._on_casing, state_qos, raw=True).topic_name
             self.create_subscription(Float64MultiArray, topics.CLEARANCE_STATE,
                                      self._on_clearance_state, conv.latched_qos())
+            self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS,
+                                     self._on_diagnostics, command_qos)
             self.add_on_set_parameters_callback(self._validate_parameter_change)
             self.add_post_set_parameters_callback(self._apply_parameter_change)
             # Steady clock: the watchdog must run when simulated time (/clock) has stopped.
@@ -333,12 +343,19 @@ class ControllerNode(Node):
             self._first_state_wall = now
         was = self._watchdog.state
         self._watchdog.feed(now)
+        self._simulation_ended = False  # states again: a new run
         if was == SAFE:
             self._controller.resume()
             self.get_logger().info('states are back: resuming control')
             self._republish()
         elif was == HOLDING:
             self.get_logger().debug('states are back after a short gap: continuing')
+
+    def _on_diagnostics(self, message):
+        """Note the simulator of this namespace reporting the end of its run."""
+        for status in message.status:
+            if topics.is_status_of(status.name, self.get_namespace(), topics.SIMULATION_TASK):
+                self._simulation_ended = status.message == FINISHED
 
     def _on_clearance_state(self, message):
         if not self._position_known and len(message.data) >= 1:
@@ -463,9 +480,13 @@ class ControllerNode(Node):
                     f'no states for {self._watchdog.hold_after:g} s: holding the last command',
                     throttle_duration_sec=WARNING_THROTTLE)
             if state != was and state == SAFE:
-                self.get_logger().error(
-                    f'no states for {self._watchdog.timeout:g} s: commanding the safe '
-                    f'clearance {self._controller.settings.safe_clearance:g} m')
+                safe = self._controller.settings.safe_clearance
+                if self._simulation_ended:
+                    self.get_logger().info(f'the simulation has ended: commanding the safe '
+                                           f'clearance {safe:g} m')
+                else:
+                    self.get_logger().error(f'no states for {self._watchdog.timeout:g} s: '
+                                            f'commanding the safe clearance {safe:g} m')
             if state == SAFE:
                 self._publish_command(self._controller.fail_safe(dt))
             elif state in (RUNNING, HOLDING) and self._controller.position is not None:
@@ -485,6 +506,8 @@ class ControllerNode(Node):
 
     def _activity(self):
         state = self._watchdog.state
+        if state in (HOLDING, SAFE) and self._simulation_ended:
+            return ENDED
         if state in (WAITING, HOLDING, SAFE):
             return state
         return self._controller.activity

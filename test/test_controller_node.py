@@ -312,6 +312,29 @@ def test_controller_holds_goes_safe_and_resumes_when_the_simulator_dies(tmp_path
     assert math.isfinite(killed)
 
 
+def test_the_end_of_a_simulated_run_is_not_reported_as_a_lost_sensor(tmp_path):
+    namespace = '/end_case'
+    probe = ControllerProbe(namespace)
+    controller = start_controller(tmp_path / 'controller.log',
+                                  [('mode', 'fixed'), ('fixed_clearance', 0.004)], namespace)
+    simulator = start_simulator(tmp_path / 'simulator.log',
+                                [('publish_rate', 250.0), ('duration', 1.0)], namespace)
+    try:
+        assert simulator.wait(timeout=START_TIMEOUT + 10.0) == 0, \
+            (tmp_path / 'simulator.log').read_text()
+        assert wait_for(lambda: probe.activity() == 'ended', 5.0), probe.activity()
+        assert wait_for(lambda: any(abs(c - 0.02) < 1e-12 for _, c in probe.series('commands')),
+                        5.0)  # still the safe clearance once the machine stops
+    finally:
+        stop_process(simulator)
+        controller_code = stop_process(controller)
+        probe.close()
+    log = (tmp_path / 'controller.log').read_text()
+    assert controller_code == 0 and 'Traceback' not in log, log
+    assert 'the simulation has ended: commanding the safe clearance 0.02 m' in log, log
+    assert '[ERROR]' not in log, log
+
+
 class StatePublisher:
     """Baseplate and casing states from the probe's node at `rate` [Hz], in a thread.
 

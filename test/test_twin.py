@@ -102,6 +102,19 @@ def test_launch_file_is_a_standard_launch_description(tmp_path):
     assert source.count("'use_sim_time': use_sim_time") == 3  # every node runs on it
 
 
+def test_launch_file_ends_the_twin_when_the_simulation_ends():
+    # The end of a run is not a lost sensor: the controller must not outlive the simulator.
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    nodes = {keyword.value.value: call for call in ast.walk(tree) if isinstance(call, ast.Call)
+             and getattr(call.func, 'id', '') == 'Node'
+             for keyword in call.keywords if keyword.arg == 'executable'}
+    on_exit = {name: next((k.value for k in call.keywords if k.arg == 'on_exit'), None)
+               for name, call in nodes.items()}
+    assert isinstance(on_exit['simulator'], ast.Call)
+    assert on_exit['simulator'].func.id == 'Shutdown'
+    assert on_exit['controller'] is None and on_exit['recorder'] is None
+
+
 def test_launch_file_runs_where_launch_is_installed():
     pytest.importorskip('launch_ros', reason='launch_ros is not installed (not on the registry)')
     namespace = {}
