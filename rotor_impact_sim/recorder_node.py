@@ -22,13 +22,20 @@ receives the message info (receive time, source time, sequence number). The exec
 dispatch of one message (a wait set, a task, a coroutine) costs about 0.15 ms, so each callback
 writes its message and then takes whatever else is queued on its subscription, the way the
 executor takes one (the subscription handle's take_message), at a few microseconds each
-(write included). The loop lets messages queue for BATCH_PERIOD between rounds, and a round
-serves everything that one wait found ready: at the twin's 4 topics x 1 kHz that is about
+(write included). The loop lets messages queue for BATCH_PERIOD between rounds; a round is one
+turn of the executor (a wait, and one callback: a recorded topic's, a service's, or the /clock
+callback rclpy adds under use_sim_time) and then every recorded subscription emptied the same
+way, so no topic waits on the executor's order: at the twin's 4 topics x 1 kHz that is about
 9 % of one core all told, DDS threads included, the same as draining a wait set of our own
 (rotor_impact_sim.bag.benchmark measures it). rclpy.experimental.EventsExecutor, cheaper per
 message, cannot be used: in this rclpy its subscription callbacks cannot receive the message
 info (a callback with two parameters fails inside the executor), and the bag needs it. The
 node's own services are served by the same executor, graph discovery and flushing by the loop.
+
+Loss: a message the middleware dropped on the way (a queue that overflowed) leaves a gap in
+its publisher's sequence numbers. On a topic with one publisher (the message info names none,
+so with several the numbers interleave) the recorder counts the gaps, warns while recording
+(throttled) and names the topics and counts in its final line.
 
 Durability: the bag is flushed every flush_period (whole chunks handed to the OS), so SIGKILL
 loses at most about that much (default 0.5 s); `rotor-impact-bag-repair BAG` finalises such a
@@ -82,6 +89,7 @@ BATCH_PERIOD = 0.05
 BUSY_FILL = 0.25
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 DRAIN_BATCH = 5000  # messages taken from one subscription before the others get a turn
+LOSS_WARNING_THROTTLE = 5.0  # s between warnings about messages lost on the way
 UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
 
 # name -> (default, description); a default of [] declares a string array.
@@ -228,6 +236,21 @@ class RecordedTopic:
     durability: str
     publishers: set = field(default_factory=set)  # endpoint GIDs seen
     messages: int = 0
+    last_sequence: int = 0  # publication sequence number of the latest message (0: none)
+    lost: int = 0  # messages missing between consecutive sequence numbers
+
+    def note_sequence(self, sequence: int) -> int:
+        """Count the messages missing before this one; return how many (0 if unknown).
+
+        The message info names no publisher, so gaps are counted only while the topic has
+        one: with several, their sequence numbers interleave. A number that does not grow is
+        a new publisher, or a restarted one, and starts the count afresh.
+        """
+        previous, self.last_sequence = self.last_sequence, sequence
+        if not (previous and sequence > previous + 1 and len(self.publishers) == 1):
+            return 0
+        self.lost += sequence - previous - 1
+        return sequence - previous - 1
 
 
 class RecorderStopRequest(StopRequest):
@@ -390,25 +413,36 @@ class RecorderNode(Node):
 
     # --- taking messages ------------------------------------------------------------------
     def _record(self, topic, data, info):
-        """Write the message the executor took, then the others queued on its subscription."""
+        """Executor callback: write the message it took, then the others queued."""
+        self._take_queued(topic, (data, info))
+
+    def _take_queued(self, topic, taken=None):
+        """Write `taken` (a message and its info), then what is queued, up to DRAIN_BATCH."""
         write = self.bag.write
         channel_id = topic.channel_id
         take = topic.subscription.handle.take_message
         msg_type = topic.msg_type
         written = 0
         try:
-            while True:
+            while written < DRAIN_BATCH:
+                if taken is None:
+                    taken = take(msg_type, True)
+                    if taken is None:
+                        break
+                data, info = taken
+                taken = None
                 log_time = info['received_timestamp'] or time.time_ns()
                 sequence = info.get('publication_sequence_number') or 0
+                if sequence >= UNSUPPORTED_SEQUENCE:
+                    sequence = 0
+                elif topic.note_sequence(sequence):
+                    self.get_logger().warning(
+                        f'{topic.name}: messages were lost before they reached the recorder '
+                        f'({topic.lost} so far, from gaps in the sequence numbers)',
+                        throttle_duration_sec=LOSS_WARNING_THROTTLE)
                 write(channel_id, log_time, info['source_timestamp'] or log_time, data,
-                      sequence & 0xFFFFFFFF if sequence < UNSUPPORTED_SEQUENCE else 0)
+                      sequence & 0xFFFFFFFF)
                 written += 1
-                if written >= DRAIN_BATCH:
-                    break
-                taken = take(msg_type, True)
-                if taken is None:
-                    break
-                data, info = taken
         finally:
             topic.messages += written
             self._written += written
@@ -421,16 +455,14 @@ class RecorderNode(Node):
     def take(self, timeout):
         """Wait up to timeout [s], serve what is ready; return the number of messages written.
 
-        The first turn of the executor runs one callback; the turns after it (timeout 0, the
-        same arguments, so one wait and then its ready entities one per turn) run the others,
-        until a turn writes nothing.
+        The turn of the executor waits and runs one callback: a recorded topic's, a service's,
+        or one the recorder does not own (use_sim_time's /clock). Then every recorded
+        subscription is emptied directly, so that no topic waits for the executor's order.
         """
         before = self._written
         self._executor.spin_once(timeout_sec=timeout)
-        progress = before
-        while self._written != progress:
-            progress = self._written
-            self._executor.spin_once(timeout_sec=0.0)
+        for topic in list(self.topics.values()):
+            self._take_queued(topic)
         return self._written - before
 
     # --- the loop -----------------------------------------------------------------------
@@ -495,8 +527,10 @@ class RecorderNode(Node):
         stop is a stop. Each subscription's queue is emptied, then the subscription goes.
         """
         for topic in self.topics.values():
-            while (taken := topic.subscription.handle.take_message(topic.msg_type, True)):
-                self._record(topic, *taken)
+            before = None
+            while topic.messages != before:  # DRAIN_BATCH at a time, until none is left
+                before = topic.messages
+                self._take_queued(topic)
             self.destroy_subscription(topic.subscription)
 
     def _finish(self):
@@ -514,7 +548,11 @@ class RecorderNode(Node):
         received = sum(t.messages for t in self.topics.values())
         summary = (f'bag {self.bag.directory}: {info.message_count} messages on '
                    f'{len(info.topics)} topics in {len(info.files)} file(s)')
-        if code == EXIT_OK:
+        missing = ', '.join(f'{t.name} {t.lost}' for t in self.topics.values() if t.lost)
+        if code == EXIT_OK and missing:
+            self.get_logger().warning(f'{summary}; lost before they reached the recorder (gaps '
+                                      f'in the sequence numbers): {missing}')
+        elif code == EXIT_OK:
             self.get_logger().info(summary)
         else:
             self.get_logger().error(

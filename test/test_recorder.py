@@ -17,12 +17,15 @@ import signal
 import sys
 import time
 
+from fuzz_examples import examples
+from hypothesis import given, settings, strategies as st
 import pytest
 from rclpy.serialization import deserialize_message
 from rotor_impact_sim.bag import message_definitions
 from rotor_impact_sim.bag.bag_writer import running_ros_distro
 from rotor_impact_sim.bag.reader import McapFile
 from rotor_impact_sim.bag.traffic import read_log
+from rotor_impact_sim.recorder_node import RecordedTopic
 from test_bag_support import (expected_plain, mcap_files, plain, read_with_mcap,
                               read_with_rosbags, recorder_arguments, run, run_on_small_disk,
                               start, stop, wait_for, wait_for_log)
@@ -329,3 +332,56 @@ def test_sigint_at_1_khz_stops_at_once_and_keeps_everything_received_before(tmp_
     assert (last_received - signalled) * 1e-9 < 0.2, output
     sequences = sorted(sequence for _, _, sequence, *_ in messages)
     assert sequences == list(range(sequences[0], sequences[0] + len(sequences)))
+
+
+def test_on_sim_time_every_state_of_the_simulator_is_recorded(tmp_path):
+    # use_sim_time gives the recorder's executor a /clock callback of rclpy's own at 1 kHz,
+    # which must not keep the recorded topics waiting until their queues overflow.
+    from test_simulator_node import start_simulator, stop_process
+    bag = tmp_path / 'bag'
+    simulator = start_simulator(tmp_path / 'simulator.log', [('publish_clock', True)])
+    states = '^/(baseplate|casing|impact_body|rotor)/state$'
+    recorder = start(RECORDER, recorder_arguments(bag, include=[states, '^/clock$'],
+                                                  use_sim_time=True, discovery_period=0.2),
+                     tmp_path / 'recorder.log')
+    try:
+        assert wait_for(lambda: (tmp_path / 'recorder.log').read_text().count('recording /')
+                        == 5, START_TIMEOUT), (tmp_path / 'recorder.log').read_text()
+        time.sleep(3.0)
+        code = stop(recorder, signal.SIGINT)
+    finally:
+        stop_process(simulator)
+    output = (tmp_path / 'recorder.log').read_text()
+    assert code == 0 and 'lost before' not in output, output
+    messages = read_with_mcap(bag, decode=False)
+    states = [name for name in messages if name.endswith('/state')]
+    assert len(states) == 4 and '/clock' in messages
+    sequences = {}
+    for name in states + ['/clock']:
+        numbers = sorted(sequence for _, _, sequence, *_ in messages[name])
+        assert len(numbers) > 1000
+        assert numbers == list(range(numbers[0], numbers[0] + len(numbers))), name
+        sequences[name] = numbers
+    # Ticks publish the four states together: over the time all were recorded, each tick's
+    # publication is in every topic.
+    first = max(numbers[0] for numbers in sequences.values())
+    last = min(numbers[-1] for numbers in sequences.values())
+    assert last - first > 1000
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(start=st.integers(1, 2 ** 40), steps=st.lists(st.integers(1, 50), max_size=60))
+def test_the_gaps_in_one_publishers_sequence_numbers_are_counted_as_lost(start, steps):
+    topic = RecordedTopic('/t', 'std_msgs/msg/String', object, 1, None, 'reliable',
+                          'volatile', {b'one publisher'})
+    sequence = start
+    assert topic.note_sequence(sequence) == 0
+    for step in steps:
+        sequence += step
+        assert topic.note_sequence(sequence) == step - 1
+    assert topic.lost == sum(steps) - len(steps)
+    # A number that does not grow is a new (or restarted) publisher: no loss, a new count.
+    assert topic.note_sequence(1) == 0 and topic.note_sequence(3) == 1
+    # With two publishers the numbers interleave and say nothing.
+    topic.publishers.add(b'another')
+    assert topic.note_sequence(100) == 0
