@@ -26,6 +26,7 @@
     real_time_factor: 1.0         # 0 = as fast as possible
     publish_rate: 1000.0          # [Hz]
     publish_clock: false
+    publish_joint_states: false   # true: also all four joints on joint_states at every tick
     start_paused: false           # true: no states until ~/pause false (rotor-impact-twin does it)
     duration: 0.0                 # [s] of simulated time, 0 = until stopped
     max_clearance: 0.05           # [m] largest clearance a command may ask for

@@ -28,6 +28,9 @@ twin      what the whole twin costs at real time, 1 kHz, recording: each process
           middleware floor under them (the same traffic with no work, middleware_floor.py)
           and the simulator as fast as possible (benchmark_twin.py; not in the default set,
           `rotor-impact-bench twin --duration 60`).
+joint-states  what the simulator's publish_joint_states adds: the quiet twin run without it
+          and with it, the CPU of each process and the difference (not in the default set,
+          `rotor-impact-bench joint-states --duration 30`).
 
 --busy N runs the chosen parts beside N CPU-bound processes (`python -c 'while True: pass'`);
 the twin part runs once quiet and once beside them (default 2).
@@ -164,7 +167,7 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('parts', nargs='*',
                         choices=['core', 'map', 'capacity', 'realtime', 'latency', 'scenario',
-                                 'twin', []],
+                                 'twin', 'joint-states', []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
@@ -208,6 +211,10 @@ def _run_parts(args):
     if 'twin' in parts:
         from .benchmark_twin import bench_twin
         ok &= bench_twin(args.duration, (0, 2 if args.busy is None else args.busy))
+    if 'joint-states' in parts:
+        from .benchmark_twin import bench_option
+        ok &= bench_option(args.duration, ('--set', 'publish_joint_states=true'),
+                           'joint-states')
     return 0 if ok else 1
 
 

@@ -94,15 +94,19 @@ def label(pid: int) -> str:
     return 'other'
 
 
-def run_twin(duration: float, workdir: Path) -> dict:
-    """Run rotor-impact-twin for duration [s] of simulated time; return what was measured."""
+def run_twin(duration: float, workdir: Path, twin_arguments=()) -> dict:
+    """Run rotor-impact-twin for duration [s] of simulated time; return what was measured.
+
+    twin_arguments: more options for rotor-impact-twin, e.g. ('--set', 'NAME=VALUE').
+    """
     bag = workdir / 'bag'
     log_path = workdir / 'twin.log'
     environment = isolated_environment()
     with open(log_path, 'w') as log:
         twin = subprocess.Popen(
             [sys.executable, '-m', 'rotor_impact_sim.twin', '--duration', str(duration),
-             '--bag', str(bag)], stdout=log, stderr=subprocess.STDOUT, env=environment)
+             '--bag', str(bag), *twin_arguments], stdout=log, stderr=subprocess.STDOUT,
+            env=environment)
     try:
         deadline = time.monotonic() + START_TIMEOUT
         while not re.search(r'^t = ', log_path.read_text(), re.M):
@@ -215,3 +219,21 @@ def bench_twin(duration: float = 60.0, busy_counts=(0, 2)) -> bool:
     print(f'  as fast as possible (real_time_factor 0, states every simulated 1 ms, nobody '
           f'subscribed): x{speed:.1f} real time')
     return ok
+
+
+def bench_option(duration: float, twin_arguments, what: str) -> bool:
+    """Run the quiet twin without, then with twin_arguments; print what they add in CPU."""
+    print(f'{what}: rotor-impact-twin, real time, 1 kHz, recording, {duration:g} s per run, '
+          f'without and with {" ".join(twin_arguments)}')
+    results = []
+    for arguments in ((), tuple(twin_arguments)):
+        with tempfile.TemporaryDirectory() as workdir:
+            results.append(run_twin(duration, Path(workdir), arguments))
+        report_run('with' if arguments else 'without', results[-1])
+    without, with_option = (result['cpu'] for result in results)
+    added = {name: with_option.get(name, 0.0) - without.get(name, 0.0)
+             for name in sorted(set(without) | set(with_option))}
+    print('  added by the option, in % of one core: '
+          + ', '.join(f'{name} {share * 100:+.1f}' for name, share in added.items())
+          + f'; the twin {sum(added.values()) * 100:+.1f}')
+    return all(result['exit_code'] == 0 for result in results)

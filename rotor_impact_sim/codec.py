@@ -6,10 +6,10 @@ than everything else a tick does. ROS 2 middlewares carry plain CDR (XCDR1): a 4
 encapsulation header (0x0001 little endian, 0x0000 big endian), then the fields, each aligned
 to its own size counted from the end of that header.
 
-A sensor_msgs/JointState with one joint whose name is known has a fixed layout: only the
-stamp and the three numbers change. `OneJointState` writes it with one struct call and reads
-it at those offsets, falling back to `decode_joint_state` (any JointState, either byte order)
-for anything else.
+A sensor_msgs/JointState whose joint names are known has a fixed layout: only the stamp and
+the numbers change. `OneJointState` writes a one-joint state with one struct call and reads it
+at those offsets, falling back to `decode_joint_state` (any JointState, either byte order) for
+anything else; `JointStates` writes the several joints of a mechanism the same way.
 """
 
 import struct
@@ -146,6 +146,44 @@ def decode_joint_state(data) -> tuple:
             fields[2])
 
 
+def _whole_message_struct(writer):
+    """Return one struct over a written message: every field at its offset.
+
+    Padding is skipped: other writers leave arbitrary bytes there.
+    """
+    layout, end = ['<'], 0
+    for offset, code, _ in writer.fields:
+        layout.append(f'{offset - end}x{code}' if offset > end else code)
+        end = offset + struct.calcsize('<' + code)
+    return struct.Struct(''.join(layout))
+
+
+class JointStates:
+    """A JointState of fixed joint names (a whole mechanism), written with one struct call.
+
+    encode(stamp_ns, positions, velocities, efforts) -> bytes, one value per name each.
+    """
+
+    def __init__(self, names):
+        self.names = tuple(names)
+        zeros = [0.0] * len(self.names)
+        writer, variable = _joint_state_writer(0, self.names, zeros, zeros, zeros, '')
+        self._struct = _whole_message_struct(writer)
+        self._template = [value for _, _, value in writer.fields]
+        self._sec, *firsts = variable
+        self._slices = [slice(first, first + len(self.names)) for first in firsts]
+
+    def encode(self, stamp_ns: int, positions, velocities, efforts) -> bytes:
+        """Return the serialized message (little-endian CDR, zero padding)."""
+        values = self._template
+        values[self._sec], values[self._sec + 1] = divmod(stamp_ns, NANOSECONDS_PER_SECOND)
+        position, velocity, effort = self._slices
+        values[position] = positions
+        values[velocity] = velocities
+        values[effort] = [value + 0.0 for value in efforts]  # -0.0 reads as 0.0
+        return LITTLE_ENDIAN_CDR + self._struct.pack(*values)[_HEADER:]
+
+
 class OneJointState:
     """A one-joint JointState of a fixed name, written with one struct call, read at offsets.
 
@@ -157,13 +195,7 @@ class OneJointState:
         self.name = name
         writer, variable = _joint_state_writer(0, [name], [0.0], [0.0], [0.0], '')
         self.size = len(writer.data)
-        # One struct over the whole message: every field at its offset, padding skipped
-        # (other writers leave arbitrary bytes there).
-        layout, end = ['<'], 0
-        for offset, code, _ in writer.fields:
-            layout.append(f'{offset - end}x{code}' if offset > end else code)
-            end = offset + struct.calcsize('<' + code)
-        self._struct = struct.Struct(''.join(layout))
+        self._struct = _whole_message_struct(writer)
         self._variable = variable  # field indices of sec, position, velocity, effort
         template = [value for _, _, value in writer.fields]
         # The constant fields, as runs between the variable ones (nanosec follows sec).

@@ -43,7 +43,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from . import ros_conversions as conv
 from . import topics
-from .codec import encode_clock, NANOSECONDS_PER_SECOND, OneJointState, split_stamp
+from .codec import (encode_clock, JointStates, NANOSECONDS_PER_SECOND, OneJointState,
+                    split_stamp)
 from .core import ParameterError, Simulation
 from .core.excitation import ExcitationProfile
 from .core.realtime import DIVERGED, FAILED, FINISHED, PAUSED, RealTimeRunner, RUNNING
@@ -91,12 +92,13 @@ class SimulatorNode(Node):
                 Float64MultiArray, topics.CLEARANCE_STATE, conv.latched_qos())
             self._diagnostics_publisher = self.create_publisher(
                 DiagnosticArray, topics.DIAGNOSTICS, state_qos)
-            self._clock_qos = state_qos
+            self._state_qos = state_qos
             self._clock_publisher = None
-            self._publish_clock = values['publish_clock']
-            if self._publish_clock:
-                self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK,
-                                                              state_qos)
+            self._publish_clock = False
+            self._joint_states = JointStates(conv.JOINT_NAMES)
+            self._joint_states_publisher = None
+            self._publish_joint_states = False
+            self._switch_optional_topics(values)
 
             self._runner = RealTimeRunner(Simulation(params), settings, excitation,
                                           self._publish_tick, self._on_notice,
@@ -148,12 +150,20 @@ class SimulatorNode(Node):
         if 'gravity_reference' in names and params.gravity_reference != running:
             self.get_logger().info(f"gravity_reference '{params.gravity_reference}' will take "
                                    f"effect at the next ~/reset (running with '{running}')")
-        if values['publish_clock'] and self._clock_publisher is None:
-            self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK,
-                                                          self._clock_qos)
-        self._publish_clock = values['publish_clock']
+        self._switch_optional_topics(values)
         if names & set(CLEARANCE_NAMES):
             self._publish_clearance_state()
+
+    def _switch_optional_topics(self, values):
+        """Publish /clock and joint_states or not; a publisher is made when first needed."""
+        if values['publish_clock'] and self._clock_publisher is None:
+            self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK,
+                                                          self._state_qos)
+        if values['publish_joint_states'] and self._joint_states_publisher is None:
+            self._joint_states_publisher = self.create_publisher(
+                JointState, topics.JOINT_STATES, self._state_qos)
+        self._publish_clock = values['publish_clock']
+        self._publish_joint_states = values['publish_joint_states']
 
     def _mirror_clearances(self, upper, lower):
         """Make the clearance parameters show what a command put in force."""
@@ -176,6 +186,9 @@ class SimulatorNode(Node):
         try:
             for (publisher, codec), fields in zip(self._state_publishers, values):
                 publisher.publish(codec.encode(stamp, *fields))
+            if self._publish_joint_states:
+                self._joint_states_publisher.publish(
+                    self._joint_states.encode(stamp, *zip(*values)))
             if self._publish_clock:
                 self._clock_publisher.publish(encode_clock(stamp))
         except Exception:  # noqa: B902 -- rclpy raises RCLError once the context is gone

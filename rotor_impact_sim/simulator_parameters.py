@@ -26,6 +26,10 @@ RUN_PARAMETERS = {
         '[Hz] state publishing rate: per wall-clock second when real_time_factor > 0, per '
         'simulated second when it is 0; 0 = publish no states (measures integration capacity)'),
     'publish_clock': (False, None, None, 'publish the simulated time on /clock at every tick'),
+    'publish_joint_states': (
+        False, None, None,
+        'also publish the four joints on one joint_states topic at every tick, as '
+        'robot_state_publisher and joint-state plots read them (one more 1-kHz topic)'),
     'start_paused': (
         False, None, None,
         'start paused (read at start-up): no states until ~/pause is called with false, so '

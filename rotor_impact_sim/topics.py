@@ -11,6 +11,7 @@ from . import ros_conversions as conv
 
 STATE_TOPICS = {conv.CASING: 'casing/state', conv.IMPACT_BODY: 'impact_body/state',
                 conv.ROTOR: 'rotor/state', conv.BASEPLATE: 'baseplate/state'}
+JOINT_STATES = 'joint_states'  # all four joints in one message, when publish_joint_states
 CLEARANCE_STATE = 'clearance/state'
 CLEARANCE_COMMAND = 'clearance/command'
 EXCITATION_ESTIMATE = '~/excitation_frequency'  # follows a renamed controller

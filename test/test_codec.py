@@ -14,7 +14,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from rotor_impact_sim import ros_conversions as conv
 from rotor_impact_sim.codec import (CdrError, decode_joint_state, encode_clock,
-                                    encode_joint_state, NANOSECONDS_PER_SECOND, OneJointState)
+                                    encode_joint_state, JointStates, NANOSECONDS_PER_SECOND,
+                                    OneJointState)
 from sensor_msgs.msg import JointState
 
 pytestmark = pytest.mark.ros
@@ -45,6 +46,20 @@ def test_one_joint_state_is_what_rclpy_reads_and_writes(name, stamp, values):
     assert (message.position[0], message.velocity[0], message.effort[0]) == values
     written = serialize_message(rclpy_joint_state(stamp, '', [name], *([v] for v in values)))
     assert codec.decode(written) == (stamp, *values)
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(stamp=stamps, rows=st.lists(st.tuples(names, numbers, numbers, numbers), min_size=1,
+                                   max_size=6))
+def test_a_mechanisms_joint_states_are_what_rclpy_reads(stamp, rows):
+    joint_names, position, velocity, effort = (list(column) for column in zip(*rows))
+    data = JointStates(joint_names).encode(stamp, position, velocity, effort)
+    message = deserialize_message(data, JointState)
+    assert (message.header.stamp.sec * NANOSECONDS_PER_SECOND + message.header.stamp.nanosec
+            == stamp)
+    assert list(message.name) == joint_names
+    assert (list(message.position), list(message.velocity), list(message.effort)) \
+        == (position, velocity, [value + 0.0 for value in effort])
 
 
 @settings(max_examples=examples(200), deadline=None)

@@ -186,6 +186,26 @@ def test_loops_a_single_file_and_filters_topics(recorded_bag, listener, tmp_path
     assert '/replay/joint' in graph
 
 
+def test_recorded_names_are_moved_by_remapping_as_with_ros2_bag_play(recorded_bag, listener,
+                                                                     tmp_path):
+    # Recorded names are absolute, so a namespace moves only the node; a remap moves a topic.
+    directory, sent = recorded_bag
+    moved = []
+    listener.node.create_subscription(JointState, '/machine1/replay/joint',
+                                      lambda data, info: moved.append(data),
+                                      QoSProfile(depth=1000), raw=True)
+    process = start(REPLAY, [str(directory), '--rate', '5', '--topics', '/replay/joint',
+                             '--wait-for-subscribers', '--ros-args', '-r', '__ns:=/machine1',
+                             '-r', '/replay/joint:=/machine1/replay/joint'],
+                    tmp_path / 'replay.log')
+    process.wait(timeout=60)
+    output = (tmp_path / 'replay.log').read_text()
+    assert process.returncode == 0, output
+    assert wait_for(lambda: len(moved) == COUNT, 5.0), output
+    assert moved == [on_the_wire(d) for d in sent['/replay/joint']]
+    assert listener.count('/replay/joint') == 0
+
+
 def test_refuses_a_missing_bag_or_topic(recorded_bag, tmp_path):
     directory, _ = recorded_bag
     missing = run(REPLAY, [str(tmp_path / 'nothing')])

@@ -378,6 +378,35 @@ def test_publishes_four_joint_states_stamped_with_simulation_time(probe, simulat
     assert min(np.min(np.abs(run - p2p)) for run in runs) <= 1e-5 * p2p, p2p
 
 
+def test_joint_states_carries_the_four_joints_as_their_own_topics_do(probe, simulator):
+    combined = []
+    probe.node.create_subscription(JointState, topics.JOINT_STATES,
+                                   probe._recorder(combined), 100)
+    assert probe.set_parameter('publish_joint_states', True).successful
+    assert wait_for(lambda: len(combined) >= 200, 10.0), len(combined)
+    assert probe.set_parameter('publish_joint_states', False).successful
+    time.sleep(0.5)
+    with probe.lock:
+        messages = [message for _, message in combined]
+        per_joint = {joint: {(m.header.stamp.sec, m.header.stamp.nanosec): m
+                             for _, m in probe.states[joint]} for joint in conv.JOINT_NAMES}
+    compared = 0
+    for message in messages:
+        assert list(message.name) == list(conv.JOINT_NAMES)
+        stamp = (message.header.stamp.sec, message.header.stamp.nanosec)
+        if not all(stamp in per_joint[joint] for joint in conv.JOINT_NAMES):
+            continue  # a per-joint message the probe has not received yet
+        for index, joint in enumerate(conv.JOINT_NAMES):
+            own = per_joint[joint][stamp]
+            assert (message.position[index], message.velocity[index], message.effort[index]) \
+                == (own.position[0], own.velocity[0], own.effort[0])
+        compared += 1
+    assert compared >= 100
+    count = len(combined)
+    time.sleep(0.3)
+    assert len(combined) == count  # switched off
+
+
 def test_clearance_state_is_latched_for_late_joiners(probe, simulator):
     received = []
     late_node = rclpy.create_node('late_joiner', context=probe.context)
