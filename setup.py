@@ -13,7 +13,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     # rclpy and the message packages are deliberately not listed: on a ROS machine they come
@@ -21,7 +21,10 @@ setup(
     install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.58', 'PyYAML>=6',
                       'matplotlib>=3.6',
                       # MCAP chunk compression of the recorder's bags (rotor_impact_sim.bag).
-                      'zstandard>=0.19', 'lz4>=4.0'],
+                      'zstandard>=0.19', 'lz4>=4.0',
+                      # The Foxglove WebSocket server of the relay (rotor_impact_sim.foxglove_relay):
+                      # the official SDK speaks the protocol; tested with 0.30.
+                      'foxglove-sdk>=0.30,<0.31'],
     extras_require={
         # Sending analysis runs to a cluster (analyze ... --scheduler ADDRESS).
         'dask': ['dask[distributed]>=2023.1'],
@@ -51,6 +54,8 @@ setup(
             'mcap>=1.1',
             'mcap-ros2-support>=0.5',
             'rosbags>=0.10',
+            # A real WebSocket client of the Foxglove relay, independent of the server's SDK.
+            'websockets>=12',
         ],
     },
     zip_safe=True,
@@ -69,6 +74,7 @@ setup(
             'recorder = rotor_impact_sim.recorder_node:main',
             'replay = rotor_impact_sim.replay_node:main',
             'rotor-impact-bag-repair = rotor_impact_sim.bag.repair:main',
+            'foxglove_relay = rotor_impact_sim.foxglove_relay_node:main',
         ],
     },
 )

@@ -192,9 +192,8 @@ def selected(config, name):
     """
     if config.topics and name not in config.topics:
         return False
-    if (not config.topics and not config.include and config.namespace != '/'
-            and not name.startswith(config.namespace.rstrip('/') + '/')
-            and name not in (topics.DIAGNOSTICS, topics.CLOCK)):
+    if (not config.topics and not config.include
+            and not topics.is_twin_topic(name, config.namespace)):
         return False
     if not config.topics and not config.include_hidden and topic_or_service_is_hidden(name):
         return False

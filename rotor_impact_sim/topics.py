@@ -31,6 +31,17 @@ def hardware_id(namespace: str) -> str:
     return HARDWARE + namespace.rstrip('/')
 
 
+def is_twin_topic(name: str, namespace: str) -> bool:
+    """Whether a fully qualified topic is the twin's of `namespace` ('/' or '/machine1').
+
+    It is if it lies in that namespace, or is /diagnostics or /clock: in the root namespace
+    every topic, in another one its own and the two absolute ones, so that another twin's
+    topics are left to that twin's recorder and relay.
+    """
+    return (namespace == '/' or name.startswith(namespace.rstrip('/') + '/')
+            or name in (DIAGNOSTICS, CLOCK))
+
+
 def is_status_of(name: str, namespace: str, task: str) -> bool:
     """Whether a status name is of `task` run by a node directly in `namespace`."""
     node, separator, status_task = name.partition(': ')
