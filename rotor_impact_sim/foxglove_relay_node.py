@@ -88,7 +88,7 @@ def check_discovery_period(value) -> float:
 
 
 def subscription_qos(publishers) -> QoSProfile:
-    """The QoS that hears every one of these publishers (rclpy TopicEndpointInfo)."""
+    """Return the QoS that hears every one of these publishers (rclpy TopicEndpointInfo)."""
     offered = [QosProfile(reliability=p.qos_profile.reliability.name.lower(),
                           durability=p.qos_profile.durability.name.lower())
                for p in publishers]
