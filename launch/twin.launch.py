@@ -1,15 +1,18 @@
-"""Launch the rotor impact-damper digital twin: recorder, simulator and controller.
+"""Launch the rotor impact-damper digital twin: recorder, simulator, controller, Foxglove relay.
 
     ros2 launch rotor_impact_sim twin.launch.py
     ros2 launch rotor_impact_sim twin.launch.py params_file:=/path/to/params.yaml namespace:=rig1
     ros2 launch rotor_impact_sim twin.launch.py controller_params_file:=/path/to/controller.yaml
     ros2 launch rotor_impact_sim twin.launch.py use_sim_time:=true
+    ros2 launch rotor_impact_sim twin.launch.py foxglove:=true foxglove_port:=8765
 
 The simulator's parameters come from the package's config/params.yaml and the controller's
 from config/controller.yaml unless params_file / controller_params_file say otherwise;
 use_sim_time:=true makes the simulator publish /clock and every node take its time from it. The
-recorder writes the run into a bag (record:=false turns it off, bag:=DIR names it); on machines
-without ros2 launch, `rotor-impact-twin` starts the same set of nodes.
+recorder writes the run into a bag (record:=false turns it off, bag:=DIR names it);
+foxglove:=true also starts the Foxglove relay (foxglove_relay) on
+ws://<foxglove_address>:<foxglove_port>. On machines without ros2 launch, `rotor-impact-twin`
+starts the same set of nodes.
 """
 
 import os
@@ -49,6 +52,15 @@ def generate_launch_description():
                               description='bag directory to create '
                                           '(default: rotor_impact_sim[_<namespace>]_'
                                           '<date>-<time>)'),
+        DeclareLaunchArgument('foxglove', default_value='false',
+                              description='start the Foxglove relay (the twin live in Foxglove '
+                                          'without foxglove_bridge)'),
+        DeclareLaunchArgument('foxglove_port', default_value='8765',
+                              description="TCP port of the Foxglove relay (foxglove_bridge's "
+                                          'default)'),
+        DeclareLaunchArgument('foxglove_address', default_value='127.0.0.1',
+                              description='address the Foxglove relay listens on (0.0.0.0: '
+                                          'every interface)'),
         Node(package=PACKAGE, executable='recorder', name='recorder', namespace=namespace,
              parameters=[{'output': LaunchConfiguration('bag'), 'use_sim_time': use_sim_time}],
              condition=IfCondition(LaunchConfiguration('record')), output='screen',
@@ -60,4 +72,12 @@ def generate_launch_description():
         Node(package=PACKAGE, executable='controller', name='controller', namespace=namespace,
              parameters=[controller_params_file, {'use_sim_time': use_sim_time}],
              output='screen', emulate_tty=True),
+        # It only shows the twin: its end, even a failure, leaves the other nodes running. No
+        # use_sim_time: it stamps what it sends with the receive time, as the recorder does.
+        Node(package=PACKAGE, executable='foxglove_relay', name='foxglove_relay',
+             namespace=namespace,
+             parameters=[{'port': LaunchConfiguration('foxglove_port'),
+                          'address': LaunchConfiguration('foxglove_address')}],
+             condition=IfCondition(LaunchConfiguration('foxglove')), output='screen',
+             emulate_tty=True),
     ])

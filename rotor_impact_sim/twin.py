@@ -2,7 +2,8 @@
 
 For machines with only the pip-installed ROS 2 wheels (no ros2cli, no launch). It starts every
 node of the twin as a child process (see NODE_PROCESSES: the recorder unless --no-record, the
-simulator, the controller unless --no-controller, with --controller-set for its parameters).
+simulator, the controller unless --no-controller, with --controller-set for its parameters,
+and with --foxglove the Foxglove relay, on --foxglove-address:--foxglove-port).
 When it records, the simulator starts paused (start_paused) and the twin resumes it once the
 recorder has subscribed to its states, so that the bag holds the run from the first tick. It
 prints a one-line summary once a second (one line, wrapped here):
@@ -19,7 +20,9 @@ twin's own SIGINT / SIGTERM handling alone) is spun only a few times a second.
 
 It ends when the simulator reaches --duration (exit code 0), on Ctrl-C or SIGTERM (children are
 stopped with SIGINT, then killed if they do not end within STOP_TIMEOUT; exit code 0 if they
-all ended cleanly), or when any child fails (the others are stopped; exit code non-zero).
+all ended cleanly), or when any child fails (the others are stopped; exit code non-zero). The
+Foxglove relay is the exception: it only shows the twin, so when it cannot start (its port in
+use, say) it says why in one line and the twin runs on without it.
 """
 
 import argparse
@@ -47,6 +50,8 @@ from . import simulator_node, topics
 from .command_line import entry_point
 from .core import ParameterError
 from .core.config import read_ros_parameters
+from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
+                             RelayConfigurationError)
 from .ros_start import StopRequest
 
 PACKAGE = 'rotor_impact_sim'
@@ -68,6 +73,7 @@ class NodeProcess:
     name: str
     module: str
     takes_parameters: bool = True
+    optional: bool = False  # its end, even a failure, leaves the twin running
 
 
 # The nodes of the twin, in start order (stopped in reverse order: the recorder last, so the
@@ -78,6 +84,8 @@ NODE_PROCESSES = (
     # The controller runs with its built-in defaults (= config/controller.yaml) and
     # --controller-set; --params and --set are the simulator's.
     NodeProcess('controller', 'rotor_impact_sim.controller_node', takes_parameters=False),
+    NodeProcess('foxglove_relay', 'rotor_impact_sim.foxglove_relay_node',
+                takes_parameters=False, optional=True),
 )
 
 
@@ -151,7 +159,9 @@ def node_commands(options):
         overrides.append(f'real_time_factor={options.real_time_factor}')
     for assignment in overrides:
         parameter_arguments += ['-p', ros_parameter_argument(assignment)]
-    own_arguments = {'recorder': ['-p', f'output:={options.bag}']}
+    own_arguments = {'recorder': ['-p', f'output:={options.bag}'],
+                     'foxglove_relay': ['-p', f'port:={options.foxglove_port}',
+                                        '-p', f'address:={options.foxglove_address}']}
     if options.controller_set:
         from .controller_node import default_parameter_values as controller_defaults
         defaults = controller_defaults()
@@ -164,6 +174,8 @@ def node_commands(options):
         if node.name == 'recorder' and options.bag is None:
             continue  # --no-record
         if node.name == 'controller' and options.no_controller:
+            continue
+        if node.name == 'foxglove_relay' and not options.foxglove:
             continue
         argv = [sys.executable, '-m', node.module, '--ros-args']
         if options.namespace:
@@ -305,6 +317,16 @@ def parse_arguments(argv=None):
                         'mode=extremum_seeking (repeatable)')
     parser.add_argument('--no-controller', action='store_true',
                         help='run without the controller (the clearances stay as set)')
+    parser.add_argument('--foxglove', action='store_true',
+                        help='also start the Foxglove relay: the twin live in Foxglove at '
+                             f'ws://{DEFAULT_ADDRESS}:{DEFAULT_PORT} (Open connection, '
+                             'Foxglove WebSocket)')
+    parser.add_argument('--foxglove-port', type=int, default=None, metavar='PORT',
+                        help=f'TCP port of the Foxglove relay (default {DEFAULT_PORT}; '
+                             'implies --foxglove)')
+    parser.add_argument('--foxglove-address', default=None, metavar='ADDRESS',
+                        help=f'address the Foxglove relay listens on (default {DEFAULT_ADDRESS}:'
+                             ' this machine only; 0.0.0.0: every interface; implies --foxglove)')
     options = parser.parse_args(argv)
     if options.no_controller and options.controller_set:
         parser.error('--controller-set and --no-controller exclude each other')
@@ -341,6 +363,15 @@ def parse_arguments(argv=None):
                          else f'--params: {options.params}: {text}')
     if options.namespace and not options.namespace.startswith('/'):
         options.namespace = '/' + options.namespace
+    options.foxglove = (options.foxglove or options.foxglove_port is not None
+                        or options.foxglove_address is not None)
+    for option, check, default in (('port', check_port, DEFAULT_PORT),
+                                   ('address', check_address, DEFAULT_ADDRESS)):
+        value = getattr(options, f'foxglove_{option}')
+        try:
+            setattr(options, f'foxglove_{option}', check(default if value is None else value))
+        except RelayConfigurationError as error:
+            parser.error(f'--foxglove-{option}: {error}')
     try:
         options.commands = node_commands(options)
     except ValueError as error:
@@ -389,6 +420,7 @@ def main(argv=None):
         executor.add_node(monitor)
         next_summary = time.monotonic() + SUMMARY_PERIOD
         said_waiting = False
+        left = set()  # optional nodes that have ended (and been reported)
         hold_until = time.monotonic() + RECORDER_WAIT if options.hold_for_recorder else None
         while stop.signal is None:
             # Python runs the signal handler only when the wait returns: LOOP_PERIOD bounds it.
@@ -412,8 +444,13 @@ def main(argv=None):
                           'start after an install compiles it, about 15-30 s; later starts '
                           'take a second or two)', flush=True)
                     said_waiting = True
+            for node, process in children:
+                if node.optional and node not in left and process.poll() is not None:
+                    left.add(node)
+                    print(f'[twin] {node.name} ended (exit code {process.returncode}); the '
+                          'twin runs on without it', file=sys.stderr, flush=True)
             ended = [(node, process.returncode) for node, process in children
-                     if process.poll() is not None]
+                     if not node.optional and process.poll() is not None]
             if ended:
                 failed = [(node, code) for node, code in ended if code != 0]
                 for node, code in failed:
@@ -431,7 +468,7 @@ def main(argv=None):
     finally:
         _stop_children(children)
         for node, process in children:
-            if exit_code == 0 and process.returncode != 0:
+            if exit_code == 0 and process.returncode != 0 and not node.optional:
                 print(f'[twin] {node.name} ended with exit code {process.returncode}',
                       file=sys.stderr, flush=True)
                 exit_code = process.returncode if process.returncode > 0 else 1
