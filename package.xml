@@ -26,6 +26,9 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- The Foxglove relay's WebSocket server (rotor_impact_sim.foxglove_relay). No rosdep key:
+       the name is the pip package (setup.py install_requires). -->
+  <exec_depend>foxglove-sdk</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <!-- launch/twin.launch.py and `ros2 launch` -->
   <exec_depend>launch</exec_depend>
@@ -56,6 +59,8 @@
   <test_depend>mcap</test_depend>
   <test_depend>mcap-ros2-support</test_depend>
   <test_depend>rosbags</test_depend>
+  <!-- A WebSocket client of the Foxglove relay in test/test_foxglove_relay.py -->
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -33,7 +33,8 @@ pytestmark = pytest.mark.packaging
 ROOT = Path(__file__).resolve().parents[1]
 PKG = 'rotor_impact_sim'
 RUN_ARGS = ['--ros-args', '-p', 'duration:=0.2', '-p', 'real_time_factor:=0.0']
-SHARE_FILES = ('package.xml', 'config/params.yaml', 'launch/twin.launch.py')
+SHARE_FILES = ('package.xml', 'config/params.yaml', 'config/foxglove_layout.json',
+               'launch/twin.launch.py')
 
 # Top-level entries of the repository that are not part of a source checkout.
 NOT_SOURCE = {'.git', '.venv', 'build', 'install', 'log', 'results', '.pytest_cache'}
@@ -393,6 +394,8 @@ PYTHON_DEPS = {
     'mcap': ('mcap', 'mcap'),
     'mcap_ros2': ('mcap-ros2-support', 'mcap-ros2-support'),
     'rosbags': ('rosbags', 'rosbags'),
+    'foxglove': ('foxglove-sdk', 'foxglove-sdk'),
+    'websockets': ('python3-websockets', 'websockets'),
 }
 # ROS packages whose Python module has the package's name, besides *_msgs / *_srvs / ...
 ROS_PACKAGES = {'rclpy', 'launch', 'launch_ros', 'ament_index_python', 'rosidl_runtime_py',
@@ -400,6 +403,8 @@ ROS_PACKAGES = {'rclpy', 'launch', 'launch_ros', 'ament_index_python', 'rosidl_r
 ROS_INTERFACE_PACKAGE = re.compile(r'.+_(msgs|srvs|actions|interfaces)$')
 # ROS packages the Python registry has no wheels of: nothing for requirements-ros.txt.
 NOT_ON_REGISTRY = {'launch', 'launch_ros', 'ros2launch', 'rosidl_runtime_py', 'rosbag2_py'}
+# Dependencies with neither a rosdep key nor a ROS wheel: pip installs them from setup.py.
+PIP_ONLY = {'foxglove-sdk'}
 # What the package promises to depend on, whatever the code imports today.
 REQUIRED_EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'std_srvs', 'diagnostic_msgs',
                          'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces',
@@ -538,7 +543,7 @@ def test_requirements_ros_covers_the_ros_exec_depends(package):
     missing = []
     for dep in package.exec_depends:
         name = dep.name
-        if name.startswith('python3-') or name in NOT_ON_REGISTRY:
+        if name.startswith('python3-') or name in NOT_ON_REGISTRY | PIP_ONLY:
             continue
         wheel = name.replace('_', '-')
         if not {f'ros-kilted-{wheel}', f'ros-{wheel}'} & wheels:
