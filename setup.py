@@ -28,6 +28,8 @@ setup(
     extras_require={
         # Sending analysis runs to a cluster (analyze ... --scheduler ADDRESS).
         'dask': ['dask[distributed]>=2023.1'],
+        # The WebSocket client of the Foxglove relay's benchmark (rotor-impact-bench foxglove).
+        'bench': ['websockets>=12'],
         # Everything the tests under test/ use. The linters are ament_lint's flake8 plugin set
         # (ament_flake8 / ament_pep257 themselves are not on the registry), in version ranges
         # that keep a new release from silently changing what the lint tests check.

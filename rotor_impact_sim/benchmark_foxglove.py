@@ -85,7 +85,7 @@ def bench_foxglove(duration: float = 10.0) -> bool:
     try:
         import websockets  # noqa: F401 (the client of this benchmark)
     except ImportError:
-        print("foxglove: needs the websockets package (pip install 'rotor_impact_sim[test]')")
+        print("foxglove: needs the websockets package (pip install 'rotor_impact_sim[bench]')")
         return False
     environment = isolated_environment()
     directory = Path(tempfile.mkdtemp(prefix='rotor_foxglove_bench.'))
