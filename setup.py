@@ -22,7 +22,7 @@ setup(
                       'matplotlib>=3.6',
                       # MCAP chunk compression of the recorder's bags (rotor_impact_sim.bag).
                       'zstandard>=0.19', 'lz4>=4.0',
-                      # The Foxglove WebSocket server of the relay (rotor_impact_sim.foxglove_relay):
+                      # The Foxglove relay's WebSocket server (rotor_impact_sim.foxglove_relay):
                       # the official SDK speaks the protocol; tested with 0.30.
                       'foxglove-sdk>=0.30,<0.31'],
     extras_require={
