@@ -13,7 +13,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
     ],
     # rclpy and the message packages are deliberately not listed: on a ROS machine they come
@@ -21,10 +21,15 @@ setup(
     install_requires=['numpy>=1.24', 'scipy>=1.10', 'numba>=0.58', 'PyYAML>=6',
                       'matplotlib>=3.6',
                       # MCAP chunk compression of the recorder's bags (rotor_impact_sim.bag).
-                      'zstandard>=0.19', 'lz4>=4.0'],
+                      'zstandard>=0.19', 'lz4>=4.0',
+                      # The Foxglove relay's WebSocket server (rotor_impact_sim.foxglove_relay):
+                      # the official SDK speaks the protocol; tested with 0.30.
+                      'foxglove-sdk>=0.30,<0.31'],
     extras_require={
         # Sending analysis runs to a cluster (analyze ... --scheduler ADDRESS).
         'dask': ['dask[distributed]>=2023.1'],
+        # The WebSocket client of the Foxglove relay's benchmark (rotor-impact-bench foxglove).
+        'bench': ['websockets>=12'],
         # Everything the tests under test/ use. The linters are ament_lint's flake8 plugin set
         # (ament_flake8 / ament_pep257 themselves are not on the registry), in version ranges
         # that keep a new release from silently changing what the lint tests check.
@@ -51,6 +56,8 @@ setup(
             'mcap>=1.1',
             'mcap-ros2-support>=0.5',
             'rosbags>=0.10',
+            # A real WebSocket client of the Foxglove relay, independent of the server's SDK.
+            'websockets>=12',
         ],
     },
     zip_safe=True,
@@ -69,6 +76,7 @@ setup(
             'recorder = rotor_impact_sim.recorder_node:main',
             'replay = rotor_impact_sim.replay_node:main',
             'rotor-impact-bag-repair = rotor_impact_sim.bag.repair:main',
+            'foxglove_relay = rotor_impact_sim.foxglove_relay_node:main',
         ],
     },
 )

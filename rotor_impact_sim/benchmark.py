@@ -31,6 +31,10 @@ twin      what the whole twin costs at real time, 1 kHz, recording: each process
 joint-states  what the simulator's publish_joint_states adds: the quiet twin run without it
           and with it, the CPU of each process and the difference (not in the default set,
           `rotor-impact-bench joint-states --duration 30`).
+foxglove  what the Foxglove relay costs beside the simulator at 1 kHz: its CPU in % of one core
+          with no client, then with one client subscribed to the four state topics
+          (benchmark_foxglove.py; not in the default set, `rotor-impact-bench foxglove
+          --duration 10`).
 
 --busy N runs the chosen parts beside N CPU-bound processes (`python -c 'while True: pass'`);
 the twin part runs once quiet and once beside them (default 2).
@@ -167,7 +171,7 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('parts', nargs='*',
                         choices=['core', 'map', 'capacity', 'realtime', 'latency', 'scenario',
-                                 'twin', 'joint-states', []],
+                                 'twin', 'joint-states', 'foxglove', []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
@@ -215,6 +219,9 @@ def _run_parts(args):
         from .benchmark_twin import bench_option
         ok &= bench_option(args.duration, ('--set', 'publish_joint_states=true'),
                            'joint-states')
+    if 'foxglove' in parts:
+        from .benchmark_foxglove import bench_foxglove
+        ok &= bench_foxglove(args.duration)
     return 0 if ok else 1
 
 
