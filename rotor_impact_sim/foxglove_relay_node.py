@@ -20,11 +20,11 @@ The subscription asks what every publisher can serve (reliable / transient_local
 offer it, as rosbag2 and the recorder do), so that clearance/state, latched, arrives at once.
 
 Taking messages: rclpy's SingleThreadedExecutor, with a callback on each raw subscription that
-receives the message info (its receive time), sends the message and then takes whatever else
-is queued on its subscription (the recorder's way, rotor_impact_sim.recorder_node: the
-executor's dispatch of one message costs about 0.15 ms, a take a few microseconds). While it
-sends, the loop lets messages queue for BATCH_PERIOD between rounds; a client sees them in
-bursts of that length, shorter than a frame of its display.
+receives the message info (its receive time), in batches as rotor_impact_sim.raw_messages says
+(the recorder's way): each callback sends its message and then what else is queued on its
+subscription, and each round, one turn of the executor, ends with every subscription emptied.
+While it sends, the loop lets messages queue for BATCH_PERIOD between rounds; a client sees
+them in bursts of that length, shorter than a frame of its display.
 
 Parameters (read-only: a relay on another port is another relay): port (default 8765, as
 foxglove_bridge; 0: any free port), address (default 127.0.0.1: this machine only),
@@ -54,6 +54,7 @@ from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
 from rotor_impact_sim.foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS,
                                              DEFAULT_PORT, Relay, RelayConfigurationError,
                                              RelayStartError)
+from rotor_impact_sim.raw_messages import queued_messages
 from rotor_impact_sim.ros_start import (ignore_stop_signals, init_ros, RosArgumentError,
                                         StopRequest)
 
@@ -65,7 +66,6 @@ EXIT_CONFIGURATION = EXIT_USAGE
 QUEUE_DEPTH = 1000  # messages queued per subscription: 1 s of a 1-kHz state
 BATCH_PERIOD = 0.02  # s between rounds while messages flow (a display frame is 17-33 ms)
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
-DRAIN_BATCH = 5000  # messages taken from one subscription before the others get a turn
 
 # name -> (default, description)
 PARAMETERS = {
@@ -217,21 +217,18 @@ class FoxgloveRelayNode(Node):
         self.get_logger().info(f'{name}: a client subscribed, subscribed')
 
     def _forward(self, name, data, info):
-        """Send the message the executor took, then the others queued on its subscription."""
+        """Executor callback: send the message it took, then the others queued."""
+        self._forward_queued(name, (data, info))
+
+    def _forward_queued(self, name, taken=None):
+        """Send `taken` (a message and its info), then what is queued, up to a batch."""
         subscription, message_class = self._receiving[name]
         forward = self.relay.topic(name).forward
-        take = subscription.handle.take_message
         sent = 0
         try:
-            while True:
+            for data, info in queued_messages(subscription, message_class, taken):
                 forward(data, info['received_timestamp'] or time.time_ns())
                 sent += 1
-                if sent >= DRAIN_BATCH:
-                    break
-                taken = take(message_class, True)
-                if taken is None:
-                    break
-                data, info = taken
         finally:
             self._forwarded += sent
 
@@ -246,12 +243,10 @@ class FoxgloveRelayNode(Node):
                 next_discovery = now + self._discovery_period
             round_start = time.monotonic()
             before = self._forwarded
-            # One wait, then its ready entities one per turn, until a turn sends nothing.
+            # One turn of the executor (it may run a callback not ours), then every topic.
             self._executor.spin_once(timeout_sec=min(MAX_WAIT, max(0.0, next_discovery - now)))
-            progress = before
-            while self._forwarded != progress:
-                progress = self._forwarded
-                self._executor.spin_once(timeout_sec=0.0)
+            for name in list(self._receiving):
+                self._forward_queued(name)
             pause = BATCH_PERIOD - (time.monotonic() - round_start)
             if self._forwarded != before and pause > 0:
                 time.sleep(pause)

@@ -18,16 +18,13 @@ subscription asks for what all of them can serve (reliable / transient_local onl
 it, as rosbag2 does) with a deep queue (queue_depth) so a busy moment does not drop data.
 
 Taking messages: rclpy's SingleThreadedExecutor, with a callback on each raw subscription that
-receives the message info (receive time, source time, sequence number). The executor's
-dispatch of one message (a wait set, a task, a coroutine) costs about 0.15 ms, so each callback
-writes its message and then takes whatever else is queued on its subscription, the way the
-executor takes one (the subscription handle's take_message), at a few microseconds each
-(write included). The loop lets messages queue for BATCH_PERIOD between rounds; a round is one
-turn of the executor (a wait, and one callback: a recorded topic's, a service's, or the /clock
-callback rclpy adds under use_sim_time) and then every recorded subscription emptied the same
-way, so no topic waits on the executor's order: at the twin's 4 topics x 1 kHz that is about
-9 % of one core all told, DDS threads included, the same as draining a wait set of our own
-(rotor_impact_sim.bag.benchmark measures it). rclpy.experimental.EventsExecutor, cheaper per
+receives the message info (receive time, source time, sequence number), in batches as
+rotor_impact_sim.raw_messages says: each callback writes its message and then what else is
+queued on its subscription, and each round of the loop, one turn of the executor, ends with
+every recorded subscription emptied. The loop lets messages queue for BATCH_PERIOD between
+rounds: at the twin's 4 topics x 1 kHz that is about 9 % of one core all told, DDS threads
+included, the same as draining a wait set of our own (rotor_impact_sim.bag.benchmark
+measures it). rclpy.experimental.EventsExecutor, cheaper per
 message, cannot be used: in this rclpy its subscription callbacks cannot receive the message
 info (a callback with two parameters fails inside the executor), and the bag needs it. The
 node's own services are served by the same executor, graph discovery and flushing by the loop.
@@ -73,6 +70,7 @@ from rotor_impact_sim.bag.bag_writer import BagPathError, BagWriter, default_bag
 from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
 from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
 from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
+from rotor_impact_sim.raw_messages import queued_messages
 from rotor_impact_sim.ros_start import (ignore_stop_signals, init_ros, RosArgumentError,
                                         StopRequest)
 
@@ -88,7 +86,6 @@ BATCH_PERIOD = 0.05
 # once: at that rate a pause would let the queue overflow.
 BUSY_FILL = 0.25
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
-DRAIN_BATCH = 5000  # messages taken from one subscription before the others get a turn
 LOSS_WARNING_THROTTLE = 5.0  # s between warnings about messages lost on the way
 UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
 
@@ -416,20 +413,12 @@ class RecorderNode(Node):
         self._take_queued(topic, (data, info))
 
     def _take_queued(self, topic, taken=None):
-        """Write `taken` (a message and its info), then what is queued, up to DRAIN_BATCH."""
+        """Write `taken` (a message and its info), then what is queued, up to a batch."""
         write = self.bag.write
         channel_id = topic.channel_id
-        take = topic.subscription.handle.take_message
-        msg_type = topic.msg_type
         written = 0
         try:
-            while written < DRAIN_BATCH:
-                if taken is None:
-                    taken = take(msg_type, True)
-                    if taken is None:
-                        break
-                data, info = taken
-                taken = None
+            for data, info in queued_messages(topic.subscription, topic.msg_type, taken):
                 log_time = info['received_timestamp'] or time.time_ns()
                 sequence = info.get('publication_sequence_number') or 0
                 if sequence >= UNSUPPORTED_SEQUENCE:
@@ -527,7 +516,7 @@ class RecorderNode(Node):
         """
         for topic in self.topics.values():
             before = None
-            while topic.messages != before:  # DRAIN_BATCH at a time, until none is left
+            while topic.messages != before:  # a batch at a time, until none is left
                 before = topic.messages
                 self._take_queued(topic)
             self.destroy_subscription(topic.subscription)
