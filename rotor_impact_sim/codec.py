@@ -10,10 +10,15 @@ A sensor_msgs/JointState with one joint whose name is known has a fixed layout: 
 stamp and the three numbers change. `OneJointState` writes it with one struct call and reads
 it at those offsets, falling back to `decode_joint_state` (any JointState, either byte order)
 for anything else.
+
+A visualization_msgs/MarkerArray is written by `encode_marker_array` from `Marker` values and
+read back by `decode_marker_array`; the texture, UV coordinates and mesh fields, which the
+twin's scene does not use, are written empty and skipped when read.
 """
 
+from dataclasses import dataclass
 import struct
-from typing import Optional, Tuple
+from typing import Optional, Sequence, Tuple
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 LITTLE_ENDIAN_CDR = b'\x00\x01\x00\x00'
@@ -205,3 +210,178 @@ class OneJointState:
 def encode_clock(stamp_ns: int) -> bytes:
     """Serialize a rosgraph_msgs/Clock (builtin_interfaces/Time clock)."""
     return LITTLE_ENDIAN_CDR + struct.pack('<iI', *split_stamp(stamp_ns))
+
+
+Vector3 = Tuple[float, float, float]
+ColorRGBA = Tuple[float, float, float, float]  # red, green, blue, alpha in [0, 1]
+
+IDENTITY = (0.0, 0.0, 0.0, 1.0)  # the quaternion (x, y, z, w) of no rotation
+
+
+@dataclass(frozen=True)
+class Marker:
+    """The fields of a visualization_msgs/Marker that the twin's scene uses.
+
+    marker_type and action are the message's constants (CUBE = 1, ADD = 0, ...); position [m] and
+    orientation (a quaternion x, y, z, w) are the pose in frame_id; scale is the marker's
+    size [m] as the message defines it for its type; points [m] for the line and list types;
+    colors are float32 on the wire; lifetime_ns 0 keeps the marker until it is replaced.
+    """
+
+    ns: str
+    marker_id: int  # the message's id
+    marker_type: int  # and its type
+    position: Vector3
+    scale: Vector3
+    color: ColorRGBA
+    stamp_ns: int = 0
+    frame_id: str = ''
+    action: int = 0
+    orientation: Tuple[float, float, float, float] = IDENTITY
+    lifetime_ns: int = 0
+    frame_locked: bool = False
+    points: Tuple[Vector3, ...] = ()
+    text: str = ''
+
+
+class _Packer:
+    """Collects CDR fields (little endian) into one struct format, aligned as it goes."""
+
+    def __init__(self):
+        self.codes = ['<']
+        self.values = []
+        self.position = 0  # bytes after the encapsulation header
+
+    def put(self, code, size, *values):
+        padding = -self.position % size
+        if padding:
+            self.codes.append(f'{padding}x')
+        self.codes.append(code)
+        self.values.extend(values)
+        self.position += padding + struct.calcsize('<' + code)
+
+    def string(self, text):
+        encoded = text.encode('utf-8') + b'\0'
+        self.put('I', 4, len(encoded))
+        self.put(f'{len(encoded)}s', 1, encoded)
+
+    def stamp(self, stamp_ns):
+        self.put('iI', 4, *split_stamp(stamp_ns))
+
+    def data(self):
+        return LITTLE_ENDIAN_CDR + struct.pack(''.join(self.codes), *self.values)
+
+
+def encode_marker_array(markers: Sequence[Marker]) -> bytes:
+    """Serialize a visualization_msgs/MarkerArray of these markers (little-endian CDR)."""
+    packer = _Packer()
+    packer.put('I', 4, len(markers))
+    for marker in markers:
+        packer.stamp(marker.stamp_ns)
+        packer.string(marker.frame_id)
+        packer.string(marker.ns)
+        packer.put('iii', 4, marker.marker_id, marker.marker_type, marker.action)
+        packer.put('10d', 8, *marker.position, *marker.orientation, *marker.scale)
+        packer.put('4f', 4, *marker.color)
+        lifetime = split_stamp(marker.lifetime_ns)
+        packer.put('iI?', 4, *lifetime, marker.frame_locked)
+        packer.put('I', 4, len(marker.points))
+        if marker.points:
+            packer.put(f'{3 * len(marker.points)}d', 8,
+                       *(value for point in marker.points for value in point))
+        packer.put('I', 4, 0)  # colors
+        packer.string('')  # texture_resource
+        packer.stamp(0)  # texture: header, format, data
+        packer.string('')
+        packer.string('')
+        packer.put('I', 4, 0)
+        packer.put('I', 4, 0)  # uv_coordinates
+        packer.string(marker.text)
+        packer.string('')  # mesh_resource
+        packer.string('')  # mesh_file: filename, data
+        packer.put('I', 4, 0)
+        packer.put('?', 1, False)  # mesh_use_embedded_materials
+    return packer.data()
+
+
+class _Reader:
+    """Reads CDR fields in order from a serialized message, aligned as written."""
+
+    def __init__(self, data):
+        if len(data) < _HEADER:
+            raise CdrError('message shorter than its encapsulation header')
+        little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
+        if little is None:
+            raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
+        self.order = '<' if little else '>'
+        self.data = data
+        self.position = _HEADER
+
+    def take(self, code, size):
+        self.position += -(self.position - _HEADER) % size
+        layout = struct.Struct(self.order + code)
+        if self.position + layout.size > len(self.data):
+            raise CdrError('message ends early')
+        values = layout.unpack_from(self.data, self.position)
+        self.position += layout.size
+        return values
+
+    def count(self, item_size):
+        """Read a sequence length, refusing one that could not fit in what is left."""
+        (length,) = self.take('I', 4)
+        if length * item_size > len(self.data) - self.position:
+            raise CdrError('sequence runs past the message')
+        return length
+
+    def string(self):
+        length = self.count(1)
+        if length == 0:
+            raise CdrError('bad string length')
+        raw = bytes(self.data[self.position:self.position + length - 1])
+        self.position += length
+        return raw.decode('utf-8', 'replace')
+
+    def stamp(self):
+        sec, nanosec = self.take('iI', 4)
+        return sec * NANOSECONDS_PER_SECOND + nanosec
+
+    def skip_bytes(self):
+        length = self.count(1)  # read before the position it moves
+        self.position += length
+
+
+def decode_marker_array(data) -> Tuple[Marker, ...]:
+    """Return the markers of a serialized visualization_msgs/MarkerArray (plain CDR).
+
+    Raises CdrError for bytes that are not a plain-CDR MarkerArray.
+    """
+    reader = _Reader(data)
+    markers = []
+    for _ in range(reader.count(1)):
+        stamp_ns = reader.stamp()
+        frame_id = reader.string()
+        ns = reader.string()
+        marker_id, marker_type, action = reader.take('iii', 4)
+        pose_and_scale = reader.take('10d', 8)
+        color = reader.take('4f', 4)
+        lifetime = reader.stamp()
+        (frame_locked,) = reader.take('?', 1)
+        points = tuple(reader.take('3d', 8) for _ in range(reader.count(24)))
+        reader.take(f'{4 * reader.count(16)}f', 4)  # colors
+        reader.string()  # texture_resource
+        reader.stamp()  # texture
+        reader.string()
+        reader.string()
+        reader.skip_bytes()
+        reader.take(f'{2 * reader.count(8)}f', 4)  # uv_coordinates
+        text = reader.string()
+        reader.string()  # mesh_resource
+        reader.string()  # mesh_file
+        reader.skip_bytes()
+        reader.take('?', 1)  # mesh_use_embedded_materials
+        markers.append(Marker(
+            ns=ns, marker_id=marker_id, marker_type=marker_type, position=pose_and_scale[:3],
+            scale=pose_and_scale[7:], color=color, stamp_ns=stamp_ns, frame_id=frame_id,
+            action=action, orientation=pose_and_scale[3:7], lifetime_ns=lifetime,
+            frame_locked=frame_locked, points=points, text=text))
+    return tuple(markers)

@@ -5,6 +5,11 @@ Relative names follow the node's namespace, so that `__ns:=/machine1` moves a wh
 use_sim_time node read them there whatever the namespace. Two twins then share /diagnostics,
 and their statuses tell them apart by name: the node's fully qualified name and the task,
 `/machine1/simulator: simulation`, with the hardware_id `rotor_impact_sim/machine1`.
+
+The scene (scene/markers) is drawn in a frame of the twin's own, `<namespace>/base` (`base` in
+the root namespace): the machine's site, fixed to the ground at rest, z up. Nothing publishes
+a transform for it: a viewer uses it as its fixed frame, and two twins, each in its own frame,
+are placed side by side by whoever publishes transforms between them.
 """
 
 from . import ros_conversions as conv
@@ -13,12 +18,15 @@ STATE_TOPICS = {conv.CASING: 'casing/state', conv.IMPACT_BODY: 'impact_body/stat
                 conv.ROTOR: 'rotor/state', conv.BASEPLATE: 'baseplate/state'}
 CLEARANCE_STATE = 'clearance/state'
 CLEARANCE_COMMAND = 'clearance/command'
+SCENE_MARKERS = 'scene/markers'  # visualization_msgs/msg/MarkerArray (scene.build_scene)
+CASING_P2P = 'casing/p2p'  # std_msgs/msg/Float64: casing max(Y) - min(Y) over a window [m]
 EXCITATION_ESTIMATE = '~/excitation_frequency'  # follows a renamed controller
 DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
 SIMULATION_TASK = 'simulation'  # the simulator's diagnostic task
 CONTROL_TASK = 'control'  # the controller's
 HARDWARE = 'rotor_impact_sim'
+SCENE_FRAME = 'base'  # see scene_frame
 
 
 def status_name(node_name: str, task: str) -> str:
@@ -29,6 +37,12 @@ def status_name(node_name: str, task: str) -> str:
 def hardware_id(namespace: str) -> str:
     """Return the hardware_id of the twin in a namespace ('/' or '/machine1')."""
     return HARDWARE + namespace.rstrip('/')
+
+
+def scene_frame(namespace: str) -> str:
+    """Return the frame_id of the scene's markers for a twin in `namespace` ('/' or '/m1')."""
+    prefix = namespace.strip('/')
+    return f'{prefix}/{SCENE_FRAME}' if prefix else SCENE_FRAME
 
 
 def is_status_of(name: str, namespace: str, task: str) -> bool:

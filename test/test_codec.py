@@ -13,9 +13,12 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from rotor_impact_sim import ros_conversions as conv
-from rotor_impact_sim.codec import (CdrError, decode_joint_state, encode_clock,
-                                    encode_joint_state, NANOSECONDS_PER_SECOND, OneJointState)
+from rotor_impact_sim.codec import (CdrError, decode_joint_state, decode_marker_array,
+                                    encode_clock, encode_joint_state, encode_marker_array,
+                                    Marker, NANOSECONDS_PER_SECOND, OneJointState)
 from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker as MarkerMessage, MarkerArray, UVCoordinate
 
 pytestmark = pytest.mark.ros
 
@@ -126,3 +129,74 @@ def test_the_simulators_effort_of_no_contact_is_plus_zero():
     assert math.copysign(1.0, decoded[3]) == 1.0
     negative_zero = OneJointState(conv.IMPACT_BODY).encode(0, 0.0, 0.0, -0.0)
     assert math.copysign(1.0, OneJointState(conv.IMPACT_BODY).decode(negative_zero)[3]) == 1.0
+
+
+float32s = st.floats(allow_nan=False, width=32)
+vectors = st.tuples(numbers, numbers, numbers)
+int32s = st.integers(-2 ** 31, 2 ** 31 - 1)
+markers = st.builds(
+    Marker, ns=names, marker_id=int32s, marker_type=st.integers(0, 12), position=vectors,
+    scale=vectors, color=st.tuples(float32s, float32s, float32s, float32s), stamp_ns=stamps,
+    frame_id=names, action=st.sampled_from([0, 2, 3]),
+    orientation=st.tuples(numbers, numbers, numbers, numbers), lifetime_ns=stamps,
+    frame_locked=st.booleans(), points=st.lists(vectors, max_size=5).map(tuple), text=names)
+
+
+def stamp_of(time_message):
+    return time_message.sec * NANOSECONDS_PER_SECOND + time_message.nanosec
+
+
+def fields_of(message):
+    """Return the Marker fields of an rclpy visualization_msgs/Marker."""
+    pose = message.pose
+    return Marker(
+        ns=message.ns, marker_id=message.id, marker_type=message.type,
+        position=(pose.position.x, pose.position.y, pose.position.z),
+        scale=(message.scale.x, message.scale.y, message.scale.z),
+        color=(message.color.r, message.color.g, message.color.b, message.color.a),
+        stamp_ns=stamp_of(message.header.stamp), frame_id=message.header.frame_id,
+        action=message.action,
+        orientation=(pose.orientation.x, pose.orientation.y, pose.orientation.z,
+                     pose.orientation.w),
+        lifetime_ns=stamp_of(message.lifetime), frame_locked=message.frame_locked,
+        points=tuple((p.x, p.y, p.z) for p in message.points), text=message.text)
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(written=st.lists(markers, max_size=4))
+def test_marker_arrays_are_what_rclpy_reads(written):
+    message = deserialize_message(encode_marker_array(written), MarkerArray)
+    assert [fields_of(marker) for marker in message.markers] == written
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(written=st.lists(markers, max_size=4), extras=st.binary(max_size=9))
+def test_marker_arrays_rclpy_wrote_decode_to_their_fields(written, extras):
+    # Fields the scene leaves empty (colors, texture, UV coordinates, mesh) are skipped.
+    message = deserialize_message(encode_marker_array(written), MarkerArray)
+    for marker in message.markers:
+        marker.colors = [ColorRGBA(r=0.5, a=1.0)] * len(extras)
+        marker.texture_resource = extras.hex()
+        marker.texture.format = 'png'
+        marker.texture.data = extras
+        marker.uv_coordinates = [UVCoordinate(u=0.25, v=0.75)] * len(extras)
+        marker.mesh_resource = 'package://x/mesh.dae'
+        marker.mesh_file.data = extras
+        marker.mesh_use_embedded_materials = True
+    assert decode_marker_array(serialize_message(message)) == tuple(written)
+    assert decode_marker_array(serialize_message(MarkerArray(markers=[MarkerMessage()]))) == (
+        fields_of(MarkerMessage()),)
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(written=st.lists(markers, min_size=1, max_size=2), cut=st.integers(0, 10 ** 6),
+       flip=st.integers(0, 10 ** 6), bit=st.integers(0, 7))
+def test_damaged_marker_arrays_decode_or_are_refused(written, cut, flip, bit):
+    data = bytearray(encode_marker_array(written))
+    data[4 + flip % (len(data) - 4)] ^= 1 << bit
+    for damaged in (bytes(data), bytes(data[:cut % len(data)])):
+        try:
+            decoded = decode_marker_array(damaged)
+        except CdrError:
+            continue
+        assert all(isinstance(marker, Marker) for marker in decoded)
