@@ -29,6 +29,7 @@
     start_paused: false           # true: no states until ~/pause false (rotor-impact-twin does it)
     duration: 0.0                 # [s] of simulated time, 0 = until stopped
     max_clearance: 0.05           # [m] largest clearance a command may ask for
+    scene_rate: 30.0              # [Hz] scene/markers, the 3D scene; 0 = none
     excitation_profile: constant  # or ramp, step, points (README: simulator parameters)
     excitation_profile_times: [0.0, 60.0]          # [s] from when the profile takes effect
     excitation_profile_frequencies: [90.0, 160.0]  # [rad/s]; this pair: a 60-s ramp 90 -> 160

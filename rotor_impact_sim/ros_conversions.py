@@ -21,8 +21,9 @@ baseplate      y_z [m]          dy_z/dt [m/s]    force the suspension transmits 
 Positive is up (REP 103 z). Displacements are measured from static equilibrium unless the
 simulator runs with gravity_reference 'absolute' (then from the unstretched springs).
 
-QoS of the twin's topics: reliable_qos(depth) for states, commands and diagnostics, and
-latched_qos() for clearance/state (late joiners get the last value).
+QoS of the twin's topics: reliable_qos(depth) for states, commands, diagnostics and
+casing/p2p, and latched_qos() for clearance/state and scene/markers (late joiners get the last
+value).
 """
 
 import math
@@ -122,7 +123,7 @@ def reliable_qos(depth):
 
 
 def latched_qos():
-    """Return the QoS of clearance/state: reliable, transient-local, the last value kept."""
+    """Return the QoS of clearance/state and scene/markers: reliable, transient-local, depth 1."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -8,7 +8,10 @@ field means is in `ros_conversions`. SI units throughout.
 
 Threads: the runner ticks in a thread of its own and publishes each tick's four states (and
 /clock) as serialized messages; the main thread runs the executor: clearance commands,
-~/reset and ~/pause, parameter changes and the 1 Hz diagnostics.
+~/reset and ~/pause, parameter changes, the 1 Hz diagnostics and the two low-rate views of
+the latest states. The runner's thread only keeps each tick's sample and feeds the casing
+position into a sliding peak-to-peak; scene/markers (at scene_rate, from the latest sample,
+drawn by `scene`) and casing/p2p (at CASING_P2P_RATE) are built and sent by the executor.
 
 Parameters: their schema and validation are simulator_parameters'. Every change is validated
 as a whole new configuration and refused with the reason, or put in force from the current
@@ -38,18 +41,23 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import MarkerArray
 
 from . import ros_conversions as conv
 from . import topics
-from .codec import encode_clock, NANOSECONDS_PER_SECOND, OneJointState, split_stamp
+from .codec import (encode_clock, encode_marker_array, NANOSECONDS_PER_SECOND, OneJointState,
+                    split_stamp)
+from .control.scenario import P2P_WINDOW
+from .control.signals import SlidingPeakToPeak
 from .core import ParameterError, Simulation
 from .core.excitation import ExcitationProfile
 from .core.realtime import DIVERGED, FAILED, FINISHED, PAUSED, RealTimeRunner, RUNNING
 from .core.scheduling import REAL_TIME_SLICE
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
+from .scene import build_scene
 from .simulator_parameters import (ALL_PARAMETER_NAMES, CLEARANCE_NAMES, configuration_from,
                                    default_parameter_values, descriptor, PROFILE_PARAMETERS)
 
@@ -61,6 +69,7 @@ WARNING_THROTTLE = 2.0  # s between repeated warnings (refused commands, slips)
 MATCH_WAIT = 2.0  # s the first tick after a paused start waits for subscribers to match
 MATCH_POLL = 0.01  # s between two looks at the matches
 FINAL_REPORT_WAIT = 0.5  # s the last diagnostics may take to be acknowledged at the end
+CASING_P2P_RATE = 10.0  # Hz (steady clock) of casing/p2p, the p2p over P2P_WINDOW of states
 
 
 LEVELS = {DIVERGED: DiagnosticStatus.ERROR, FAILED: DiagnosticStatus.ERROR}
@@ -98,6 +107,19 @@ class SimulatorNode(Node):
                 self._clock_publisher = self.create_publisher(ClockMessage, topics.CLOCK,
                                                               state_qos)
 
+            # The latest tick, as (sample row, ModelParameters in force), set by the runner's
+            # thread; the scene and casing/p2p publish only when it has changed.
+            self._latest_tick = None
+            self._scene_tick = self._p2p_tick = None
+            self._scene_frame = topics.scene_frame(self.get_namespace())
+            # A viewer that joins while the run is paused still gets the machine: latched.
+            self._scene_publisher = self.create_publisher(
+                MarkerArray, topics.SCENE_MARKERS, conv.latched_qos())
+            self._scene_timer = None
+            self._p2p_publisher = self.create_publisher(Float64, topics.CASING_P2P, state_qos)
+            self._casing_window = SlidingPeakToPeak(P2P_WINDOW)  # simulated time
+            self._casing_window_lock = threading.Lock()
+
             self._runner = RealTimeRunner(Simulation(params), settings, excitation,
                                           self._publish_tick, self._on_notice,
                                           paused=values['start_paused'])
@@ -111,6 +133,9 @@ class SimulatorNode(Node):
             # reporting while paused or when someone sets use_sim_time.
             self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(1.0 / CASING_P2P_RATE, self._publish_casing_p2p,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._schedule_scene(values['scene_rate'])
             self.finished_guard = self.create_guard_condition(lambda: None)
             self._thread = None
             self._publish_clearance_state()
@@ -154,6 +179,8 @@ class SimulatorNode(Node):
         self._publish_clock = values['publish_clock']
         if names & set(CLEARANCE_NAMES):
             self._publish_clearance_state()
+        if 'scene_rate' in names:
+            self._schedule_scene(values['scene_rate'])
 
     def _mirror_clearances(self, upper, lower):
         """Make the clearance parameters show what a command put in force."""
@@ -167,8 +194,8 @@ class SimulatorNode(Node):
     # --- topics and services ----------------------------------------------------------
     def _publish_tick(self, sample):
         """Publish one tick's states (runner thread; sample: a row of TICK_COLUMNS)."""
-        t, y, dy, y_t, dy_t, phi, dphi, upper, lower, y_z, dy_z, torque, suspension = \
-            sample.tolist()
+        row = sample.tolist()
+        t, y, dy, y_t, dy_t, phi, dphi, upper, lower, y_z, dy_z, torque, suspension = row
         stamp = round(t * 1e9)
         impact = upper + lower
         values = ((y, dy, 0.0 - impact), (y_t, dy_t, impact), (phi, dphi, torque),
@@ -182,6 +209,40 @@ class SimulatorNode(Node):
             if self.context.ok():
                 raise
             self._runner.stop()  # Ctrl-C or SIGTERM shut the context down: a normal end
+            return
+        with self._casing_window_lock:
+            self._casing_window.add(t, y)
+        self._latest_tick = (row, self._runner.params)  # the clearances of this instant
+
+    def _schedule_scene(self, rate):
+        """Publish scene/markers rate times a second of wall clock; none for rate 0."""
+        if self._scene_timer is not None:
+            self.destroy_timer(self._scene_timer)
+            self._scene_timer = None
+        if rate > 0.0:
+            self._scene_timer = self.create_timer(
+                1.0 / rate, self._publish_scene, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _publish_scene(self):
+        """Publish the scene of the latest tick, if there is a tick it has not shown."""
+        tick = self._latest_tick
+        if tick is None or tick is self._scene_tick:
+            return
+        self._scene_tick = tick
+        row, params = tick
+        self._scene_publisher.publish(encode_marker_array(build_scene(
+            row, params.upper_clearance, params.lower_clearance, self._scene_frame)))
+
+    def _publish_casing_p2p(self):
+        """Publish the casing p2p over the last P2P_WINDOW of states, once states span it."""
+        tick = self._latest_tick
+        if tick is None or tick is self._p2p_tick:
+            return
+        self._p2p_tick = tick
+        with self._casing_window_lock:
+            p2p = self._casing_window.value()
+        if p2p is not None:
+            self._p2p_publisher.publish(Float64(data=p2p))
 
     def _on_notice(self, level, text):
         """Log the runner's news; the end of the run wakes the main loop."""
@@ -218,6 +279,9 @@ class SimulatorNode(Node):
         params, _, excitation = configuration_from(self._parameter_values())
         response.success = True
         response.message = self._runner.reset(params, excitation)
+        # Only states of the new run are handed over from here on; their times start at 0.
+        with self._casing_window_lock:
+            self._casing_window.reset()
         self.get_logger().info(response.message)
         return response
 

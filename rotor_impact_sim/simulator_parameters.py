@@ -34,6 +34,10 @@ RUN_PARAMETERS = {
         0.0, 0.0, 1e9, '[s] of simulated time after which the node exits; 0 = until stopped'),
     'max_clearance': (
         0.05, 0.0, 1.0, '[m] largest clearance c_1 or c_2 a parameter or command may set'),
+    'scene_rate': (
+        30.0, 0.0, 100.0,
+        '[Hz] per wall-clock second: how often scene/markers shows the latest state; '
+        '0 = no scene'),
 }
 PACING_NAMES = ('real_time_factor', 'publish_rate', 'duration')
 # 1/s: the fastest motion the simulator takes. The integrator runs about six times real time
@@ -133,6 +137,10 @@ def configuration_from(values):
     max_clearance = values['max_clearance']
     if not (math.isfinite(max_clearance) and max_clearance > 0.0):
         raise ValueError(f'max_clearance must be > 0 m, got {max_clearance!r}')
+    scene_rate, highest_scene_rate = values['scene_rate'], RUN_PARAMETERS['scene_rate'][2]
+    if not (math.isfinite(scene_rate) and 0.0 <= scene_rate <= highest_scene_rate):
+        raise ValueError(f'scene_rate must be >= 0 Hz and <= {highest_scene_rate:g} Hz '
+                         f'(0 = no scene), got {scene_rate!r}')
     for name in CLEARANCE_NAMES:
         if values[name] > max_clearance:
             raise ValueError(f'{name} = {values[name]!r} m exceeds max_clearance = '

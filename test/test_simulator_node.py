@@ -30,10 +30,13 @@ from rotor_impact_sim.codec import split_stamp
 from rotor_impact_sim.core import ModelParameters, PARAMETER_SPECS, Simulation
 from rotor_impact_sim.processes import stop_node
 from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_clearance_command
+from rotor_impact_sim.scene import (BODY_FREE_COLOR, BODY_SIDE, CASING_HEIGHT, CONTACT_COLOR,
+                                    DISPLACEMENT_SCALE, NAMESPACES, STOP_COLOR, STOP_SIZE)
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from test_bag_support import wait_for, wait_for_log
+from visualization_msgs.msg import MarkerArray
 import yaml
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -95,6 +98,8 @@ class Probe:
         self.clearances = []  # (receipt time, [c_1, c_2])
         self.diagnostics = []  # (receipt time, DiagnosticStatus)
         self.clock = []  # simulated seconds
+        self.scenes = []  # (receipt time, MarkerArray)
+        self.casing_p2p = []  # (receipt time, m)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         for joint in conv.JOINT_NAMES:
@@ -108,6 +113,11 @@ class Probe:
         self.node.create_subscription(
             ClockMessage, '/clock',
             lambda m: self._append(self.clock, conv.seconds_from_stamp(m.clock)), 100)
+        self.node.create_subscription(
+            MarkerArray, topics.SCENE_MARKERS, self._recorder(self.scenes), latched)
+        self.node.create_subscription(
+            Float64, topics.CASING_P2P,
+            lambda m: self._append(self.casing_p2p, (time.monotonic(), m.data)), 10)
         self.command = self.node.create_publisher(Float64MultiArray, 'clearance/command', 10)
         self.set_parameters_client = self.node.create_client(
             SetParameters, 'simulator/set_parameters')
@@ -394,6 +404,101 @@ def test_clearance_state_is_latched_for_late_joiners(probe, simulator):
         late_node.destroy_node()
 
 
+def nanoseconds(stamp):
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def test_scene_markers_show_the_states_of_the_same_stamp(probe, simulator):
+    c_1, c_2 = probe.get_parameter('upper_clearance'), probe.get_parameter('lower_clearance')
+    with probe.lock:
+        start = len(probe.scenes)
+    assert wait_for(lambda: len(probe.scenes) >= start + 15, 10.0), 'no scene/markers'
+    time.sleep(0.2)  # the states of those stamps were published before them
+    with probe.lock:
+        scenes = [message for _, message in probe.scenes[start:]]
+    rows = {joint: {round(row[1] * 1e9): row for row in probe.snapshot(joint)}
+            for joint in ('casing', 'impact_body', 'rotor', 'baseplate')}
+    s = DISPLACEMENT_SCALE
+    matched = 0
+    for message in scenes:
+        assert tuple(marker.ns for marker in message.markers) == NAMESPACES
+        assert {(marker.id, marker.header.frame_id) for marker in message.markers} == {
+            (0, 'base')}
+        drawn = {marker.ns: marker for marker in message.markers}
+        stamp = nanoseconds(drawn['casing'].header.stamp)
+        if not all(stamp in by_stamp for by_stamp in rows.values()):
+            continue  # a state this process was too busy to take
+        matched += 1
+        y = rows['casing'][stamp][2]
+        y_t, contact = rows['impact_body'][stamp][2], rows['impact_body'][stamp][4]
+        phi, y_z = rows['rotor'][stamp][2], rows['baseplate'][stamp][2]
+
+        def height(part):
+            return drawn[part].pose.position.z
+
+        assert height('casing') == pytest.approx(CASING_HEIGHT + s * y, abs=1e-12)
+        assert height('impact_body') == pytest.approx(CASING_HEIGHT + s * y_t, abs=1e-12)
+        assert height('baseplate') == pytest.approx(s * y_z, abs=1e-12)
+        assert height('upper_stop') - STOP_SIZE[2] / 2 == pytest.approx(
+            CASING_HEIGHT + s * (y + c_1) + BODY_SIDE / 2, abs=1e-12)
+        assert height('lower_stop') + STOP_SIZE[2] / 2 == pytest.approx(
+            CASING_HEIGHT + s * (y - c_2) - BODY_SIDE / 2, abs=1e-12)
+        rotor, unbalance = drawn['rotor'].pose.position, drawn['unbalance'].pose.position
+        angle = math.atan2(unbalance.z - rotor.z, unbalance.x - rotor.x)
+        assert math.cos(angle - phi) == pytest.approx(1.0, abs=1e-12)
+
+        def color(part):
+            value = drawn[part].color
+            return (value.r, value.g, value.b, value.a)
+
+        # The impact body's effort is F_I1 + F_I2: negative while the upper stop pushes.
+        assert color('impact_body') == (CONTACT_COLOR if contact else BODY_FREE_COLOR)
+        assert color('upper_stop') == (CONTACT_COLOR if contact < 0.0 else STOP_COLOR)
+        assert color('lower_stop') == (CONTACT_COLOR if contact > 0.0 else STOP_COLOR)
+    assert matched >= len(scenes) // 2, (matched, len(scenes))
+    # From the latest tick at a visual rate, not one scene per tick.
+    stamps = [nanoseconds(message.markers[0].header.stamp) for message in scenes]
+    states = [key for key in rows['casing'] if stamps[0] <= key <= stamps[-1]]
+    assert len(set(stamps)) == len(stamps) and len(stamps) < len(states) / 2
+    assert (probe.get_parameter('upper_clearance'), probe.get_parameter('lower_clearance')) == (
+        c_1, c_2)
+
+
+def test_casing_p2p_is_the_peak_to_peak_of_the_last_second_of_states(probe, simulator):
+    with probe.lock:
+        start = len(probe.casing_p2p)
+    assert wait_for(lambda: len(probe.casing_p2p) >= start + 6, 5.0), 'no casing/p2p'
+    time.sleep(0.2)
+    with probe.lock:
+        values = [value for _, value in probe.casing_p2p[start:]]
+    casing = probe.snapshot('casing')
+    stamps, positions = casing[:, 1], casing[:, 2]
+    # Each value is max - min of Y over the states of one second of simulated time, [t - 1, t]
+    # with t a state's stamp; the window's first stamp, rounded, may be in or out.
+    windows = set()
+    for end in range(len(stamps)):
+        for side in ('left', 'right'):
+            first = np.searchsorted(stamps[:end + 1], stamps[end] - 1.0, side=side)
+            if stamps[end] - stamps[first] > 0.99:
+                windows.add(float(np.ptp(positions[first:end + 1])))
+    matched = sum(value in windows for value in values)
+    # A state this process was too busy to take may have been a window's extreme.
+    assert matched > len(values) / 2, (values, len(windows))
+
+
+def test_scene_rate_zero_publishes_no_scene(probe, simulator):
+    assert probe.set_parameter('scene_rate', 0.0).successful
+    try:
+        time.sleep(0.3)  # a scene sent before the change arrives
+        with probe.lock:
+            count = len(probe.scenes)
+        assert wait_for_stamp(probe, probe.latest_stamp() + 1.0, 5.0)
+        assert len(probe.scenes) == count
+    finally:
+        assert probe.set_parameter('scene_rate', 30.0).successful
+    assert wait_for(lambda: len(probe.scenes) > count, 3.0), 'the scene did not come back'
+
+
 def test_refuses_bad_clearance_commands_and_keeps_running(probe, simulator):
     bad_commands = [[math.nan, 0.006], [math.inf], [-0.001], [0.0], [0.004, 0.004, 0.004], [],
                     [0.06], [0.004, 0.07]]
@@ -483,6 +588,9 @@ def test_valid_parameter_change_takes_effect_continuously(probe, simulator):
     ('max_clearance', 0.004, 'exceeds max_clearance'),
     ('gravity_reference', 'sideways', 'gravity_reference'),
     ('real_time_factor', -1.0, 'real_time_factor'),
+    ('scene_rate', -1.0, 'scene_rate'),
+    ('scene_rate', 1000.0, 'scene_rate'),
+    ('scene_rate', math.nan, 'scene_rate'),
 ])
 def test_invalid_parameter_is_refused_with_a_reason(probe, simulator, name, value, reason):
     before = probe.get_parameter(name)
@@ -686,6 +794,7 @@ def test_ctrl_c_and_duration_end_the_node_with_exit_code_0(tmp_path):
     (('impact_mass', '25'), 'impact_mass'),
     (('upper_clearance', '0.08'), 'max_clearance'),
     (('impact_mass', '0.0001'), 'too fast to simulate in real time'),
+    (('scene_rate', '-5.0'), 'scene_rate'),
 ])
 def test_invalid_configuration_exits_with_code_2(tmp_path, parameter, problem):
     log_path = tmp_path / 'bad.log'
