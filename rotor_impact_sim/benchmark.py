@@ -28,6 +28,10 @@ twin      what the whole twin costs at real time, 1 kHz, recording: each process
           middleware floor under them (the same traffic with no work, middleware_floor.py)
           and the simulator as fast as possible (benchmark_twin.py; not in the default set,
           `rotor-impact-bench twin --duration 60`).
+scene     what scene/markers and casing/p2p cost the simulator at real time, 1 kHz: its CPU
+          with the scene at 30 Hz and with it off, --duration s each, and the in-process
+          cost of one scene and of one tick's p2p feed (benchmark_ros.py; not in the default
+          set, `rotor-impact-bench scene --duration 30`).
 
 --busy N runs the chosen parts beside N CPU-bound processes (`python -c 'while True: pass'`);
 the twin part runs once quiet and once beside them (default 2).
@@ -164,7 +168,7 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('parts', nargs='*',
                         choices=['core', 'map', 'capacity', 'realtime', 'latency', 'scenario',
-                                 'twin', []],
+                                 'twin', 'scene', []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
@@ -208,6 +212,9 @@ def _run_parts(args):
     if 'twin' in parts:
         from .benchmark_twin import bench_twin
         ok &= bench_twin(args.duration, (0, 2 if args.busy is None else args.busy))
+    if 'scene' in parts:
+        from .benchmark_ros import bench_scene
+        ok &= bench_scene(args.duration)
     return 0 if ok else 1
 
 

@@ -142,3 +142,88 @@ def bench_realtime(duration=60.0, rate=1000.0):
     load = os.getloadavg()[0]
     print(f'  load average during the run: {load:.2f} on {os.cpu_count()} cores')
     return True
+
+
+def bench_scene(duration=30.0, rate=1000.0, scene_rate=30.0):
+    """Measure what scene/markers and casing/p2p cost the simulator at real time, `rate` Hz.
+
+    Two runs of the simulator node for `duration` s each, one at scene_rate and one with the
+    scene off (scene_rate 0), watched by a subscriber in this process to scene/markers and
+    casing/p2p (raw: nothing decoded here); the simulator's CPU is read from /proc over the
+    steady part of each run. Beside them, in this process, the cost of building and encoding
+    one scene and of one tick's feed of the sliding p2p, as shares of one core at those rates.
+    """
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Float64
+    from visualization_msgs.msg import MarkerArray
+
+    from . import ros_conversions as conv
+    from . import topics
+    from .benchmark_twin import cpu_seconds
+    from .codec import encode_marker_array
+    from .control.signals import SlidingPeakToPeak
+    from .core import ModelParameters, Simulation
+    from .scene import build_scene
+
+    shares = {}
+    rclpy.init()
+    node = rclpy.create_node('scene_probe')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    received = {'scenes': 0, 'p2p': 0}
+
+    def count(key):
+        return lambda message: received.__setitem__(key, received[key] + 1)
+
+    node.create_subscription(MarkerArray, topics.SCENE_MARKERS, count('scenes'),
+                             conv.latched_qos(), raw=True)
+    node.create_subscription(Float64, topics.CASING_P2P, count('p2p'), 10, raw=True)
+    try:
+        for label, value in (('scene on', scene_rate), ('scene off', 0.0)):
+            process = _start_simulator({'real_time_factor': 1.0, 'publish_rate': rate,
+                                        'scene_rate': value})
+            try:
+                if not _spin_until(node, executor, lambda: received['p2p'] > 0, 120):
+                    print(f'scene: no casing/p2p within 120 s ({label})')
+                    return False
+                before = dict(received)
+                start_wall, start_cpu = time.monotonic(), cpu_seconds(process.pid)
+                end = start_wall + duration
+                while time.monotonic() < end and process.poll() is None:
+                    executor.spin_once(timeout_sec=0.05)
+                wall = time.monotonic() - start_wall
+                shares[label] = (cpu_seconds(process.pid) - start_cpu) / wall
+                counts = {key: (received[key] - before[key]) / wall for key in received}
+                print(f'scene: simulator at {rate:g} Hz, scene_rate {value:g}: CPU '
+                      f'{shares[label] * 100:.1f} % of one core over {wall:.0f} s; received '
+                      f'{counts["scenes"]:.1f} scenes/s, {counts["p2p"]:.1f} p2p/s')
+            finally:
+                _stop(process)
+            received.update(scenes=0, p2p=0)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown()
+    difference = shares['scene on'] - shares['scene off']
+    print(f'  the scene costs the simulator {difference * 100:+.1f} points of one core '
+          f'(load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)')
+    sim = Simulation(ModelParameters())
+    sim.advance_to(0.5)
+    row = sim.tick_sample().tolist()
+    repeats = 2000
+    start = time.perf_counter()
+    for _ in range(repeats):
+        encode_marker_array(build_scene(row, 0.006, 0.006, 'base'))
+    per_scene = (time.perf_counter() - start) / repeats
+    window = SlidingPeakToPeak(1.0)
+    samples = (1e-3 * np.sin(0.1 * np.arange(20 * repeats))).tolist()
+    start = time.perf_counter()
+    for k, value in enumerate(samples):
+        window.add(k * 1e-3, value)
+    per_tick = (time.perf_counter() - start) / len(samples)
+    print(f'  in-process: one scene built and encoded in {per_scene * 1e6:.0f} us = '
+          f'{per_scene * scene_rate * 100:.2f} % of one core at {scene_rate:g} Hz; the p2p '
+          f'feed {per_tick * 1e6:.2f} us per tick = {per_tick * rate * 100:.2f} % at '
+          f'{rate:g} Hz')
+    return True

@@ -24,7 +24,7 @@ REQUIRED_PLUGINS = ('flake8-blind-except', 'flake8-builtins', 'flake8-class-newl
 
 def python_paths():
     """Return the files and directories to check: all of the project's Python code."""
-    paths = [p for p in ('rotor_impact_sim', 'test', 'launch') if (ROOT / p).is_dir()]
+    paths = [p for p in ('rotor_impact_sim', 'test', 'launch', 'scripts') if (ROOT / p).is_dir()]
     paths += sorted(p.name for p in ROOT.glob('*.py'))
     return paths
 

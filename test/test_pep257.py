@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def python_paths():
     """Return the files and directories to check: all of the project's Python code."""
-    paths = [p for p in ('rotor_impact_sim', 'test', 'launch') if (ROOT / p).is_dir()]
+    paths = [p for p in ('rotor_impact_sim', 'test', 'launch', 'scripts') if (ROOT / p).is_dir()]
     paths += sorted(p.name for p in ROOT.glob('*.py'))
     return paths
 
