@@ -17,6 +17,7 @@ twin's scene does not use, are written empty and skipped when read.
 """
 
 from dataclasses import dataclass
+import functools
 import struct
 from typing import Optional, Sequence, Tuple
 
@@ -244,64 +245,89 @@ class Marker:
     text: str = ''
 
 
-class _Packer:
-    """Collects CDR fields (little endian) into one struct format, aligned as it goes."""
+class _Layout:
+    """Builds the struct format of CDR fields (little endian), aligned as it goes."""
 
     def __init__(self):
         self.codes = ['<']
-        self.values = []
         self.position = 0  # bytes after the encapsulation header
 
-    def put(self, code, size, *values):
+    def put(self, code, size):
         padding = -self.position % size
         if padding:
             self.codes.append(f'{padding}x')
         self.codes.append(code)
-        self.values.extend(values)
         self.position += padding + struct.calcsize('<' + code)
 
-    def string(self, text):
-        encoded = text.encode('utf-8') + b'\0'
-        self.put('I', 4, len(encoded))
-        self.put(f'{len(encoded)}s', 1, encoded)
+    def string(self, length):
+        """Add a string of `length` bytes, its terminating NUL included."""
+        self.put('I', 4)
+        self.put(f'{length}s', 1)
 
-    def stamp(self, stamp_ns):
-        self.put('iI', 4, *split_stamp(stamp_ns))
 
-    def data(self):
-        return LITTLE_ENDIAN_CDR + struct.pack(''.join(self.codes), *self.values)
+@functools.lru_cache(maxsize=64)
+def _marker_array_struct(shape) -> struct.Struct:
+    """Return the layout of a MarkerArray of markers of this shape.
+
+    shape: per marker, the byte lengths (NUL included) of frame_id and ns, the point count
+    and the byte length of text. _marker_values gives the values in the same order.
+    """
+    layout = _Layout()
+    layout.put('I', 4)
+    for frame_id, ns, points, text in shape:
+        layout.put('iI', 4)  # header: stamp, frame_id
+        layout.string(frame_id)
+        layout.string(ns)
+        layout.put('iii', 4)  # id, type, action
+        layout.put('10d', 8)  # pose (position, orientation), scale
+        layout.put('4f', 4)  # color
+        layout.put('iI?', 4)  # lifetime, frame_locked
+        layout.put('I', 4)
+        if points:
+            layout.put(f'{3 * points}d', 8)
+        layout.put('I', 4)  # colors
+        layout.string(1)  # texture_resource
+        layout.put('iI', 4)  # texture: header, format, data
+        layout.string(1)
+        layout.string(1)
+        layout.put('I', 4)
+        layout.put('I', 4)  # uv_coordinates
+        layout.string(text)
+        layout.string(1)  # mesh_resource
+        layout.string(1)  # mesh_file: filename, data
+        layout.put('I', 4)
+        layout.put('?', 1)  # mesh_use_embedded_materials
+    return struct.Struct(''.join(layout.codes))
+
+
+_EMPTY = (1, b'\0')  # an empty string: its length with the NUL, and the NUL
+# The fields after uv_coordinates' length that the scene leaves empty, up to text.
+_BEFORE_TEXT = (0, *_EMPTY, 0, 0, *_EMPTY, *_EMPTY, 0, 0)
+_AFTER_TEXT = (*_EMPTY, *_EMPTY, 0, False)
+
+
+def _marker_values(marker, frame_id, ns, text):
+    return (*split_stamp(marker.stamp_ns), len(frame_id), frame_id, len(ns), ns,
+            marker.marker_id, marker.marker_type, marker.action, *marker.position,
+            *marker.orientation, *marker.scale, *marker.color,
+            *split_stamp(marker.lifetime_ns), marker.frame_locked, len(marker.points),
+            *(value for point in marker.points for value in point), *_BEFORE_TEXT,
+            len(text), text, *_AFTER_TEXT)
 
 
 def encode_marker_array(markers: Sequence[Marker]) -> bytes:
-    """Serialize a visualization_msgs/MarkerArray of these markers (little-endian CDR)."""
-    packer = _Packer()
-    packer.put('I', 4, len(markers))
+    """Serialize a visualization_msgs/MarkerArray of these markers (little-endian CDR).
+
+    The layout of a scene (the same strings and point counts every time) is worked out once.
+    """
+    values = [len(markers)]
+    shape = []
     for marker in markers:
-        packer.stamp(marker.stamp_ns)
-        packer.string(marker.frame_id)
-        packer.string(marker.ns)
-        packer.put('iii', 4, marker.marker_id, marker.marker_type, marker.action)
-        packer.put('10d', 8, *marker.position, *marker.orientation, *marker.scale)
-        packer.put('4f', 4, *marker.color)
-        lifetime = split_stamp(marker.lifetime_ns)
-        packer.put('iI?', 4, *lifetime, marker.frame_locked)
-        packer.put('I', 4, len(marker.points))
-        if marker.points:
-            packer.put(f'{3 * len(marker.points)}d', 8,
-                       *(value for point in marker.points for value in point))
-        packer.put('I', 4, 0)  # colors
-        packer.string('')  # texture_resource
-        packer.stamp(0)  # texture: header, format, data
-        packer.string('')
-        packer.string('')
-        packer.put('I', 4, 0)
-        packer.put('I', 4, 0)  # uv_coordinates
-        packer.string(marker.text)
-        packer.string('')  # mesh_resource
-        packer.string('')  # mesh_file: filename, data
-        packer.put('I', 4, 0)
-        packer.put('?', 1, False)  # mesh_use_embedded_materials
-    return packer.data()
+        frame_id, ns, text = (item.encode('utf-8') + b'\0'
+                              for item in (marker.frame_id, marker.ns, marker.text))
+        values += _marker_values(marker, frame_id, ns, text)
+        shape.append((len(frame_id), len(ns), len(marker.points), len(text)))
+    return LITTLE_ENDIAN_CDR + _marker_array_struct(tuple(shape)).pack(*values)
 
 
 class _Reader:
