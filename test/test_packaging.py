@@ -402,7 +402,8 @@ ROS_INTERFACE_PACKAGE = re.compile(r'.+_(msgs|srvs|actions|interfaces)$')
 NOT_ON_REGISTRY = {'launch', 'launch_ros', 'ros2launch', 'rosidl_runtime_py', 'rosbag2_py'}
 # What the package promises to depend on, whatever the code imports today.
 REQUIRED_EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'std_srvs', 'diagnostic_msgs',
-                         'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces',
+                         'rosgraph_msgs', 'visualization_msgs', 'builtin_interfaces',
+                         'rcl_interfaces',
                          'python3-numpy', 'python3-scipy', 'python3-numba', 'python3-yaml'}
 
 
