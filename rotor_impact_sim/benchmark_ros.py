@@ -144,14 +144,33 @@ def bench_realtime(duration=60.0, rate=1000.0):
     return True
 
 
+def _simulator_threads(pid, before, after, wall):
+    """[(part, share of one core)] of the simulator's threads between two readings."""
+    python = sorted((int(tid) for tid, (name, _) in after.items()
+                     if name.startswith('python') and int(tid) != pid))
+    parts = dict(zip(python[-2:], ('runner', 'views')))
+    shares = {}
+    for tid, (name, seconds) in after.items():
+        part = ('main' if int(tid) == pid else parts.get(int(tid))
+                or ('middleware' if name.startswith('dds') else 'other'))
+        spent = seconds - before.get(tid, (name, 0.0))[1]
+        shares[part] = shares.get(part, 0.0) + spent / wall
+    return [(part, shares[part]) for part in ('runner', 'views', 'main', 'middleware', 'other')
+            if part in shares]
+
+
 def bench_scene(duration=30.0, rate=1000.0, scene_rate=30.0):
     """Measure what scene/markers and casing/p2p cost the simulator at real time, `rate` Hz.
 
     Two runs of the simulator node for `duration` s each, one at scene_rate and one with the
     scene off (scene_rate 0), watched by a subscriber in this process to scene/markers and
     casing/p2p (raw: nothing decoded here); the simulator's CPU is read from /proc over the
-    steady part of each run. Beside them, in this process, the cost of building and encoding
-    one scene and of one tick's feed of the sliding p2p, as shares of one core at those rates.
+    steady part of each run, in all and per thread: the main thread (the executor), the
+    runner's and the views' (the node's two Python threads, in the order it starts them) and
+    the middleware's (named dds.* by Fast DDS). The views thread's share is the cost of the
+    views themselves, less disturbed by other work than the difference of the two runs.
+    Beside them, in this process, the cost of building and encoding one scene and of one
+    tick's feed of the sliding p2p, as shares of one core at those rates.
     """
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -160,7 +179,7 @@ def bench_scene(duration=30.0, rate=1000.0, scene_rate=30.0):
 
     from . import ros_conversions as conv
     from . import topics
-    from .benchmark_twin import cpu_seconds
+    from .benchmark_twin import cpu_seconds, thread_cpu_seconds
     from .codec import encode_marker_array
     from .control.signals import SlidingPeakToPeak
     from .core import ModelParameters, Simulation
@@ -189,15 +208,20 @@ def bench_scene(duration=30.0, rate=1000.0, scene_rate=30.0):
                     return False
                 before = dict(received)
                 start_wall, start_cpu = time.monotonic(), cpu_seconds(process.pid)
+                start_threads = thread_cpu_seconds(process.pid)
                 end = start_wall + duration
                 while time.monotonic() < end and process.poll() is None:
                     executor.spin_once(timeout_sec=0.05)
                 wall = time.monotonic() - start_wall
                 shares[label] = (cpu_seconds(process.pid) - start_cpu) / wall
+                threads = _simulator_threads(process.pid, start_threads,
+                                             thread_cpu_seconds(process.pid), wall)
                 counts = {key: (received[key] - before[key]) / wall for key in received}
                 print(f'scene: simulator at {rate:g} Hz, scene_rate {value:g}: CPU '
-                      f'{shares[label] * 100:.1f} % of one core over {wall:.0f} s; received '
-                      f'{counts["scenes"]:.1f} scenes/s, {counts["p2p"]:.1f} p2p/s')
+                      f'{shares[label] * 100:.1f} % of one core over {wall:.0f} s ('
+                      + ', '.join(f'{name} {share * 100:.1f}' for name, share in threads)
+                      + f'); received {counts["scenes"]:.1f} scenes/s, {counts["p2p"]:.1f} '
+                      'p2p/s')
             finally:
                 _stop(process)
             received.update(scenes=0, p2p=0)

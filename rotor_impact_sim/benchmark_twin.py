@@ -68,6 +68,20 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
 
 
+def thread_cpu_seconds(pid: int) -> dict:
+    """{thread id: (its name, user + system CPU time [s])} of a process's threads so far."""
+    threads = {}
+    for task in Path(f'/proc/{pid}/task').glob('*'):
+        try:
+            text = (task / 'stat').read_text()
+        except OSError:
+            continue
+        fields = text[text.rindex(')') + 2:].split()
+        threads[task.name] = (text[text.index('(') + 1:text.rindex(')')],
+                              (int(fields[11]) + int(fields[12])) / CLOCK_TICKS)
+    return threads
+
+
 def descendants(pid: int) -> list:
     """Return the pids of a process and of all that descend from it (Linux /proc)."""
     found, queue = [], [pid]

@@ -8,10 +8,11 @@ field means is in `ros_conversions`. SI units throughout.
 
 Threads: the runner ticks in a thread of its own and publishes each tick's four states (and
 /clock) as serialized messages; the main thread runs the executor: clearance commands,
-~/reset and ~/pause, parameter changes, the 1 Hz diagnostics and the two low-rate views of
-the latest states. The runner's thread only keeps each tick's sample and feeds the casing
-position into a sliding peak-to-peak; scene/markers (at scene_rate, from the latest sample,
-drawn by `scene`) and casing/p2p (at CASING_P2P_RATE) are built and sent by the executor.
+~/reset and ~/pause, parameter changes and the 1 Hz diagnostics. The runner's thread also
+keeps each tick's sample and feeds the casing position into a sliding peak-to-peak; a third
+thread sends the two low-rate views of the latest state, scene/markers (at scene_rate, drawn
+by `scene`) and casing/p2p (at CASING_P2P_RATE), paced by core.periodic (not rclpy timers,
+whose wake-ups cost far more CPU beside the runner's thread).
 
 Parameters: their schema and validation are simulator_parameters'. Every change is validated
 as a whole new configuration and refused with the reason, or put in force from the current
@@ -53,7 +54,9 @@ from .control.scenario import P2P_WINDOW
 from .control.signals import SlidingPeakToPeak
 from .core import ParameterError, Simulation
 from .core.excitation import ExcitationProfile
-from .core.realtime import DIVERGED, FAILED, FINISHED, PAUSED, RealTimeRunner, RUNNING
+from .core.periodic import PeriodicTasks
+from .core.realtime import (DIVERGED, FAILED, FINISHED, MonotonicClock, PAUSED,
+                            RealTimeRunner, RUNNING)
 from .core.scheduling import REAL_TIME_SLICE
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
@@ -69,7 +72,7 @@ WARNING_THROTTLE = 2.0  # s between repeated warnings (refused commands, slips)
 MATCH_WAIT = 2.0  # s the first tick after a paused start waits for subscribers to match
 MATCH_POLL = 0.01  # s between two looks at the matches
 FINAL_REPORT_WAIT = 0.5  # s the last diagnostics may take to be acknowledged at the end
-CASING_P2P_RATE = 10.0  # Hz (steady clock) of casing/p2p, the p2p over P2P_WINDOW of states
+CASING_P2P_RATE = 10.0  # Hz (monotonic clock) of casing/p2p, the p2p over P2P_WINDOW of states
 
 
 LEVELS = {DIVERGED: DiagnosticStatus.ERROR, FAILED: DiagnosticStatus.ERROR}
@@ -115,7 +118,8 @@ class SimulatorNode(Node):
             # A viewer that joins while the run is paused still gets the machine: latched.
             self._scene_publisher = self.create_publisher(
                 MarkerArray, topics.SCENE_MARKERS, conv.latched_qos())
-            self._scene_timer = None
+            self._views = PeriodicTasks(MonotonicClock())
+            self._views_thread = None
             self._p2p_publisher = self.create_publisher(Float64, topics.CASING_P2P, state_qos)
             self._casing_window = SlidingPeakToPeak(P2P_WINDOW)  # simulated time
             self._casing_window_lock = threading.Lock()
@@ -133,9 +137,10 @@ class SimulatorNode(Node):
             # reporting while paused or when someone sets use_sim_time.
             self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
-            self.create_timer(1.0 / CASING_P2P_RATE, self._publish_casing_p2p,
-                              clock=Clock(clock_type=ClockType.STEADY_TIME))
-            self._schedule_scene(values['scene_rate'])
+            self._views.set_rate('casing_p2p', CASING_P2P_RATE,
+                                 self._sending(self._publish_casing_p2p))
+            self._views.set_rate('scene', values['scene_rate'],
+                                 self._sending(self._publish_scene))
             self.finished_guard = self.create_guard_condition(lambda: None)
             self._thread = None
             self._publish_clearance_state()
@@ -180,7 +185,8 @@ class SimulatorNode(Node):
         if names & set(CLEARANCE_NAMES):
             self._publish_clearance_state()
         if 'scene_rate' in names:
-            self._schedule_scene(values['scene_rate'])
+            self._views.set_rate('scene', values['scene_rate'],
+                                 self._sending(self._publish_scene))
 
     def _mirror_clearances(self, upper, lower):
         """Make the clearance parameters show what a command put in force."""
@@ -214,17 +220,19 @@ class SimulatorNode(Node):
             self._casing_window.add(t, y)
         self._latest_tick = (row, self._runner.params)  # the clearances of this instant
 
-    def _schedule_scene(self, rate):
-        """Publish scene/markers rate times a second of wall clock; none for rate 0."""
-        if self._scene_timer is not None:
-            self.destroy_timer(self._scene_timer)
-            self._scene_timer = None
-        if rate > 0.0:
-            self._scene_timer = self.create_timer(
-                1.0 / rate, self._publish_scene, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    def _sending(self, publish):
+        """Wrap a view's publish: once Ctrl-C or SIGTERM has shut rclpy down, stop the views."""
+        def send():
+            try:
+                publish()
+            except Exception:  # noqa: B902 -- rclpy raises RCLError once the context is gone
+                if self.context.ok():
+                    raise
+                self._views.stop()
+        return send
 
     def _publish_scene(self):
-        """Publish the scene of the latest tick, if there is a tick it has not shown."""
+        """Publish the scene of the latest tick, if there is one it has not shown (views)."""
         tick = self._latest_tick
         if tick is None or tick is self._scene_tick:
             return
@@ -234,7 +242,7 @@ class SimulatorNode(Node):
             row, params.upper_clearance, params.lower_clearance, self._scene_frame)))
 
     def _publish_casing_p2p(self):
-        """Publish the casing p2p over the last P2P_WINDOW of states, once states span it."""
+        """Publish the casing p2p over the last P2P_WINDOW of states, once they span it."""
         tick = self._latest_tick
         if tick is None or tick is self._p2p_tick:
             return
@@ -419,16 +427,21 @@ class SimulatorNode(Node):
         scratch.tick_sample()
 
     def start(self):
-        """Start ticking in a thread of the runner's own."""
+        """Start ticking in a thread of the runner's own, and the views in another."""
         self._thread = threading.Thread(target=self._runner.run, name='simulation',
                                         daemon=True)
         self._thread.start()
+        self._views_thread = threading.Thread(target=self._views.run, name='views',
+                                              daemon=True)
+        self._views_thread.start()
 
     def stop(self):
-        """Stop ticking and wait for the thread."""
+        """Stop ticking and the views, and wait for their threads."""
         self._runner.stop()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        self._views.stop()
+        for thread in (self._thread, self._views_thread):
+            if thread is not None:
+                thread.join(timeout=5.0)
 
 
 def main(args=None):
