@@ -35,6 +35,10 @@ foxglove  what the Foxglove relay costs beside the simulator at 1 kHz: its CPU i
           with no client, then with one client subscribed to the four state topics
           (benchmark_foxglove.py; not in the default set, `rotor-impact-bench foxglove
           --duration 10`).
+scene     what scene/markers and casing/p2p cost the simulator at real time, 1 kHz: its CPU
+          with the scene at 30 Hz and with it off, --duration s each, and the in-process
+          cost of one scene and of one tick's p2p feed (benchmark_ros.py; not in the default
+          set, `rotor-impact-bench scene --duration 30`).
 
 --busy N runs the chosen parts beside N CPU-bound processes (`python -c 'while True: pass'`);
 the twin part runs once quiet and once beside them (default 2).
@@ -171,7 +175,7 @@ def main(argv=None):
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('parts', nargs='*',
                         choices=['core', 'map', 'capacity', 'realtime', 'latency', 'scenario',
-                                 'twin', 'joint-states', 'foxglove', []],
+                                 'twin', 'joint-states', 'foxglove', 'scene', []],
                         help='which parts to run (default all)')
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
@@ -222,6 +226,9 @@ def _run_parts(args):
     if 'foxglove' in parts:
         from .benchmark_foxglove import bench_foxglove
         ok &= bench_foxglove(args.duration)
+    if 'scene' in parts:
+        from .benchmark_ros import bench_scene
+        ok &= bench_scene(args.duration)
     return 0 if ok else 1
 
 

@@ -10,10 +10,16 @@ A sensor_msgs/JointState whose joint names are known has a fixed layout: only th
 the numbers change. `OneJointState` writes a one-joint state with one struct call and reads it
 at those offsets, falling back to `decode_joint_state` (any JointState, either byte order) for
 anything else; `JointStates` writes the several joints of a mechanism the same way.
+
+A visualization_msgs/MarkerArray is written by `encode_marker_array` from `Marker` values and
+read back by `decode_marker_array`; the texture, UV coordinates and mesh fields, which the
+twin's scene does not use, are written empty and skipped when read.
 """
 
+from dataclasses import dataclass
+import functools
 import struct
-from typing import Optional, Tuple
+from typing import Optional, Sequence, Tuple
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 LITTLE_ENDIAN_CDR = b'\x00\x01\x00\x00'
@@ -237,3 +243,203 @@ class OneJointState:
 def encode_clock(stamp_ns: int) -> bytes:
     """Serialize a rosgraph_msgs/Clock (builtin_interfaces/Time clock)."""
     return LITTLE_ENDIAN_CDR + struct.pack('<iI', *split_stamp(stamp_ns))
+
+
+Vector3 = Tuple[float, float, float]
+ColorRGBA = Tuple[float, float, float, float]  # red, green, blue, alpha in [0, 1]
+
+IDENTITY = (0.0, 0.0, 0.0, 1.0)  # the quaternion (x, y, z, w) of no rotation
+
+
+@dataclass(frozen=True)
+class Marker:
+    """The fields of a visualization_msgs/Marker that the twin's scene uses.
+
+    marker_type and action are the message's constants (CUBE = 1, ADD = 0, ...); position [m] and
+    orientation (a quaternion x, y, z, w) are the pose in frame_id; scale is the marker's
+    size [m] as the message defines it for its type; points [m] for the line and list types;
+    colors are float32 on the wire; lifetime_ns 0 keeps the marker until it is replaced.
+    """
+
+    ns: str
+    marker_id: int  # the message's id
+    marker_type: int  # and its type
+    position: Vector3
+    scale: Vector3
+    color: ColorRGBA
+    stamp_ns: int = 0
+    frame_id: str = ''
+    action: int = 0
+    orientation: Tuple[float, float, float, float] = IDENTITY
+    lifetime_ns: int = 0
+    frame_locked: bool = False
+    points: Tuple[Vector3, ...] = ()
+    text: str = ''
+
+
+class _Layout:
+    """Builds the struct format of CDR fields (little endian), aligned as it goes."""
+
+    def __init__(self):
+        self.codes = ['<']
+        self.position = 0  # bytes after the encapsulation header
+
+    def put(self, code, size):
+        padding = -self.position % size
+        if padding:
+            self.codes.append(f'{padding}x')
+        self.codes.append(code)
+        self.position += padding + struct.calcsize('<' + code)
+
+    def string(self, length):
+        """Add a string of `length` bytes, its terminating NUL included."""
+        self.put('I', 4)
+        self.put(f'{length}s', 1)
+
+
+@functools.lru_cache(maxsize=64)
+def _marker_array_struct(shape) -> struct.Struct:
+    """Return the layout of a MarkerArray of markers of this shape.
+
+    shape: per marker, the byte lengths (NUL included) of frame_id and ns, the point count
+    and the byte length of text. _marker_values gives the values in the same order.
+    """
+    layout = _Layout()
+    layout.put('I', 4)
+    for frame_id, ns, points, text in shape:
+        layout.put('iI', 4)  # header: stamp, frame_id
+        layout.string(frame_id)
+        layout.string(ns)
+        layout.put('iii', 4)  # id, type, action
+        layout.put('10d', 8)  # pose (position, orientation), scale
+        layout.put('4f', 4)  # color
+        layout.put('iI?', 4)  # lifetime, frame_locked
+        layout.put('I', 4)
+        if points:
+            layout.put(f'{3 * points}d', 8)
+        layout.put('I', 4)  # colors
+        layout.string(1)  # texture_resource
+        layout.put('iI', 4)  # texture: header, format, data
+        layout.string(1)
+        layout.string(1)
+        layout.put('I', 4)
+        layout.put('I', 4)  # uv_coordinates
+        layout.string(text)
+        layout.string(1)  # mesh_resource
+        layout.string(1)  # mesh_file: filename, data
+        layout.put('I', 4)
+        layout.put('?', 1)  # mesh_use_embedded_materials
+    return struct.Struct(''.join(layout.codes))
+
+
+_EMPTY = (1, b'\0')  # an empty string: its length with the NUL, and the NUL
+# The fields after uv_coordinates' length that the scene leaves empty, up to text.
+_BEFORE_TEXT = (0, *_EMPTY, 0, 0, *_EMPTY, *_EMPTY, 0, 0)
+_AFTER_TEXT = (*_EMPTY, *_EMPTY, 0, False)
+
+
+def _marker_values(marker, frame_id, ns, text):
+    return (*split_stamp(marker.stamp_ns), len(frame_id), frame_id, len(ns), ns,
+            marker.marker_id, marker.marker_type, marker.action, *marker.position,
+            *marker.orientation, *marker.scale, *marker.color,
+            *split_stamp(marker.lifetime_ns), marker.frame_locked, len(marker.points),
+            *(value for point in marker.points for value in point), *_BEFORE_TEXT,
+            len(text), text, *_AFTER_TEXT)
+
+
+def encode_marker_array(markers: Sequence[Marker]) -> bytes:
+    """Serialize a visualization_msgs/MarkerArray of these markers (little-endian CDR).
+
+    The layout of a scene (the same strings and point counts every time) is worked out once.
+    """
+    values = [len(markers)]
+    shape = []
+    for marker in markers:
+        frame_id, ns, text = (item.encode('utf-8') + b'\0'
+                              for item in (marker.frame_id, marker.ns, marker.text))
+        values += _marker_values(marker, frame_id, ns, text)
+        shape.append((len(frame_id), len(ns), len(marker.points), len(text)))
+    return LITTLE_ENDIAN_CDR + _marker_array_struct(tuple(shape)).pack(*values)
+
+
+class _Reader:
+    """Reads CDR fields in order from a serialized message, aligned as written."""
+
+    def __init__(self, data):
+        if len(data) < _HEADER:
+            raise CdrError('message shorter than its encapsulation header')
+        little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
+        if little is None:
+            raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
+        self.order = '<' if little else '>'
+        self.data = data
+        self.position = _HEADER
+
+    def take(self, code, size):
+        self.position += -(self.position - _HEADER) % size
+        layout = struct.Struct(self.order + code)
+        if self.position + layout.size > len(self.data):
+            raise CdrError('message ends early')
+        values = layout.unpack_from(self.data, self.position)
+        self.position += layout.size
+        return values
+
+    def count(self, item_size):
+        """Read a sequence length, refusing one that could not fit in what is left."""
+        (length,) = self.take('I', 4)
+        if length * item_size > len(self.data) - self.position:
+            raise CdrError('sequence runs past the message')
+        return length
+
+    def string(self):
+        length = self.count(1)
+        if length == 0:
+            raise CdrError('bad string length')
+        raw = bytes(self.data[self.position:self.position + length - 1])
+        self.position += length
+        return raw.decode('utf-8', 'replace')
+
+    def stamp(self):
+        sec, nanosec = self.take('iI', 4)
+        return sec * NANOSECONDS_PER_SECOND + nanosec
+
+    def skip_bytes(self):
+        length = self.count(1)  # read before the position it moves
+        self.position += length
+
+
+def decode_marker_array(data) -> Tuple[Marker, ...]:
+    """Return the markers of a serialized visualization_msgs/MarkerArray (plain CDR).
+
+    Raises CdrError for bytes that are not a plain-CDR MarkerArray.
+    """
+    reader = _Reader(data)
+    markers = []
+    for _ in range(reader.count(1)):
+        stamp_ns = reader.stamp()
+        frame_id = reader.string()
+        ns = reader.string()
+        marker_id, marker_type, action = reader.take('iii', 4)
+        pose_and_scale = reader.take('10d', 8)
+        color = reader.take('4f', 4)
+        lifetime = reader.stamp()
+        (frame_locked,) = reader.take('?', 1)
+        points = tuple(reader.take('3d', 8) for _ in range(reader.count(24)))
+        reader.take(f'{4 * reader.count(16)}f', 4)  # colors
+        reader.string()  # texture_resource
+        reader.stamp()  # texture
+        reader.string()
+        reader.string()
+        reader.skip_bytes()
+        reader.take(f'{2 * reader.count(8)}f', 4)  # uv_coordinates
+        text = reader.string()
+        reader.string()  # mesh_resource
+        reader.string()  # mesh_file
+        reader.skip_bytes()
+        reader.take('?', 1)  # mesh_use_embedded_materials
+        markers.append(Marker(
+            ns=ns, marker_id=marker_id, marker_type=marker_type, position=pose_and_scale[:3],
+            scale=pose_and_scale[7:], color=color, stamp_ns=stamp_ns, frame_id=frame_id,
+            action=action, orientation=pose_and_scale[3:7], lifetime_ns=lifetime,
+            frame_locked=frame_locked, points=points, text=text))
+    return tuple(markers)

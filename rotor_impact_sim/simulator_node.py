@@ -8,7 +8,11 @@ field means is in `ros_conversions`. SI units throughout.
 
 Threads: the runner ticks in a thread of its own and publishes each tick's four states (and
 /clock) as serialized messages; the main thread runs the executor: clearance commands,
-~/reset and ~/pause, parameter changes and the 1 Hz diagnostics.
+~/reset and ~/pause, parameter changes and the 1 Hz diagnostics. The runner's thread also
+keeps each tick's sample and feeds the casing position into a sliding peak-to-peak; a third
+thread sends the two low-rate views of the latest state, scene/markers (at scene_rate, drawn
+by `scene`) and casing/p2p (at CASING_P2P_RATE), paced by core.periodic (not rclpy timers,
+whose wake-ups cost far more CPU beside the runner's thread).
 
 Parameters: their schema and validation are simulator_parameters'. Every change is validated
 as a whole new configuration and refused with the reason, or put in force from the current
@@ -38,19 +42,25 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
+from visualization_msgs.msg import MarkerArray
 
 from . import ros_conversions as conv
 from . import topics
-from .codec import (encode_clock, JointStates, NANOSECONDS_PER_SECOND, OneJointState,
-                    split_stamp)
+from .codec import (encode_clock, encode_marker_array, JointStates, NANOSECONDS_PER_SECOND,
+                    OneJointState, split_stamp)
+from .control.scenario import P2P_WINDOW
+from .control.signals import SlidingPeakToPeak
 from .core import ParameterError, Simulation
 from .core.excitation import ExcitationProfile
-from .core.realtime import DIVERGED, FAILED, FINISHED, PAUSED, RealTimeRunner, RUNNING
+from .core.periodic import PeriodicTasks
+from .core.realtime import (DIVERGED, FAILED, FINISHED, MonotonicClock, PAUSED,
+                            RealTimeRunner, RUNNING)
 from .core.scheduling import REAL_TIME_SLICE
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
+from .scene import build_scene
 from .simulator_parameters import (ALL_PARAMETER_NAMES, CLEARANCE_NAMES, configuration_from,
                                    default_parameter_values, descriptor, PROFILE_PARAMETERS)
 
@@ -62,6 +72,7 @@ WARNING_THROTTLE = 2.0  # s between repeated warnings (refused commands, slips)
 MATCH_WAIT = 2.0  # s the first tick after a paused start waits for subscribers to match
 MATCH_POLL = 0.01  # s between two looks at the matches
 FINAL_REPORT_WAIT = 0.5  # s the last diagnostics may take to be acknowledged at the end
+CASING_P2P_RATE = 10.0  # Hz (monotonic clock) of casing/p2p, the p2p over P2P_WINDOW of states
 
 
 LEVELS = {DIVERGED: DiagnosticStatus.ERROR, FAILED: DiagnosticStatus.ERROR}
@@ -100,6 +111,20 @@ class SimulatorNode(Node):
             self._publish_joint_states = False
             self._switch_optional_topics(values)
 
+            # The latest tick, as (sample row, ModelParameters in force), set by the runner's
+            # thread; the scene and casing/p2p publish only when it has changed.
+            self._latest_tick = None
+            self._scene_tick = self._p2p_tick = None
+            self._scene_frame = topics.scene_frame(self.get_namespace())
+            # A viewer that joins while the run is paused still gets the machine: latched.
+            self._scene_publisher = self.create_publisher(
+                MarkerArray, topics.SCENE_MARKERS, conv.latched_qos())
+            self._views = PeriodicTasks(MonotonicClock())
+            self._views_thread = None
+            self._p2p_publisher = self.create_publisher(Float64, topics.CASING_P2P, state_qos)
+            self._casing_window = SlidingPeakToPeak(P2P_WINDOW)  # simulated time
+            self._casing_window_lock = threading.Lock()
+
             self._runner = RealTimeRunner(Simulation(params), settings, excitation,
                                           self._publish_tick, self._on_notice,
                                           paused=values['start_paused'])
@@ -113,6 +138,10 @@ class SimulatorNode(Node):
             # reporting while paused or when someone sets use_sim_time.
             self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._views.set_rate('casing_p2p', CASING_P2P_RATE,
+                                 self._sending(self._publish_casing_p2p))
+            self._views.set_rate('scene', values['scene_rate'],
+                                 self._sending(self._publish_scene))
             self.finished_guard = self.create_guard_condition(lambda: None)
             self._thread = None
             self._publish_clearance_state()
@@ -153,6 +182,9 @@ class SimulatorNode(Node):
         self._switch_optional_topics(values)
         if names & set(CLEARANCE_NAMES):
             self._publish_clearance_state()
+        if 'scene_rate' in names:
+            self._views.set_rate('scene', values['scene_rate'],
+                                 self._sending(self._publish_scene))
 
     def _switch_optional_topics(self, values):
         """Publish /clock and joint_states or not; a publisher is made when first needed."""
@@ -177,8 +209,8 @@ class SimulatorNode(Node):
     # --- topics and services ----------------------------------------------------------
     def _publish_tick(self, sample):
         """Publish one tick's states (runner thread; sample: a row of TICK_COLUMNS)."""
-        t, y, dy, y_t, dy_t, phi, dphi, upper, lower, y_z, dy_z, torque, suspension = \
-            sample.tolist()
+        row = sample.tolist()
+        t, y, dy, y_t, dy_t, phi, dphi, upper, lower, y_z, dy_z, torque, suspension = row
         stamp = round(t * 1e9)
         impact = upper + lower
         values = ((y, dy, 0.0 - impact), (y_t, dy_t, impact), (phi, dphi, torque),
@@ -195,6 +227,42 @@ class SimulatorNode(Node):
             if self.context.ok():
                 raise
             self._runner.stop()  # Ctrl-C or SIGTERM shut the context down: a normal end
+            return
+        with self._casing_window_lock:
+            self._casing_window.add(t, y)
+        self._latest_tick = (row, self._runner.params)  # the clearances of this instant
+
+    def _sending(self, publish):
+        """Wrap a view's publish: once Ctrl-C or SIGTERM has shut rclpy down, stop the views."""
+        def send():
+            try:
+                publish()
+            except Exception:  # noqa: B902 -- rclpy raises RCLError once the context is gone
+                if self.context.ok():
+                    raise
+                self._views.stop()
+        return send
+
+    def _publish_scene(self):
+        """Publish the scene of the latest tick, if there is one it has not shown (views)."""
+        tick = self._latest_tick
+        if tick is None or tick is self._scene_tick:
+            return
+        self._scene_tick = tick
+        row, params = tick
+        self._scene_publisher.publish(encode_marker_array(build_scene(
+            row, params.upper_clearance, params.lower_clearance, self._scene_frame)))
+
+    def _publish_casing_p2p(self):
+        """Publish the casing p2p over the last P2P_WINDOW of states, once they span it."""
+        tick = self._latest_tick
+        if tick is None or tick is self._p2p_tick:
+            return
+        self._p2p_tick = tick
+        with self._casing_window_lock:
+            p2p = self._casing_window.value()
+        if p2p is not None:
+            self._p2p_publisher.publish(Float64(data=p2p))
 
     def _on_notice(self, level, text):
         """Log the runner's news; the end of the run wakes the main loop."""
@@ -231,6 +299,9 @@ class SimulatorNode(Node):
         params, _, excitation = configuration_from(self._parameter_values())
         response.success = True
         response.message = self._runner.reset(params, excitation)
+        # Only states of the new run are handed over from here on; their times start at 0.
+        with self._casing_window_lock:
+            self._casing_window.reset()
         self.get_logger().info(response.message)
         return response
 
@@ -368,16 +439,21 @@ class SimulatorNode(Node):
         scratch.tick_sample()
 
     def start(self):
-        """Start ticking in a thread of the runner's own."""
+        """Start ticking in a thread of the runner's own, and the views in another."""
         self._thread = threading.Thread(target=self._runner.run, name='simulation',
                                         daemon=True)
         self._thread.start()
+        self._views_thread = threading.Thread(target=self._views.run, name='views',
+                                              daemon=True)
+        self._views_thread.start()
 
     def stop(self):
-        """Stop ticking and wait for the thread."""
+        """Stop ticking and the views, and wait for their threads."""
         self._runner.stop()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        self._views.stop()
+        for thread in (self._thread, self._views_thread):
+            if thread is not None:
+                thread.join(timeout=5.0)
 
 
 def main(args=None):

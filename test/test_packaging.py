@@ -407,7 +407,8 @@ NOT_ON_REGISTRY = {'launch', 'launch_ros', 'ros2launch', 'rosidl_runtime_py', 'r
 PIP_ONLY = {'foxglove-sdk'}
 # What the package promises to depend on, whatever the code imports today.
 REQUIRED_EXEC_DEPENDS = {'rclpy', 'std_msgs', 'sensor_msgs', 'std_srvs', 'diagnostic_msgs',
-                         'rosgraph_msgs', 'builtin_interfaces', 'rcl_interfaces',
+                         'rosgraph_msgs', 'visualization_msgs', 'builtin_interfaces',
+                         'rcl_interfaces',
                          'python3-numpy', 'python3-scipy', 'python3-numba', 'python3-yaml'}
 
 
