@@ -39,12 +39,10 @@ import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from rotor_impact_sim import topics
@@ -55,8 +53,7 @@ from rotor_impact_sim.foxglove_relay import (check_address, check_port, DEFAULT_
                                              DEFAULT_PORT, Relay, RelayConfigurationError,
                                              RelayStartError)
 from rotor_impact_sim.raw_messages import queued_messages
-from rotor_impact_sim.ros_start import (ignore_stop_signals, init_ros, RosArgumentError,
-                                        StopRequest)
+from rotor_impact_sim.ros_start import run_own_loop, StopRequest
 
 NODE_NAME = 'foxglove_relay'
 EXIT_OK = 0
@@ -269,31 +266,10 @@ class FoxgloveRelayNode(Node):
 @entry_point(NODE_NAME)
 def main(args=None):
     """Run the relay; return the exit code (0 ok, 1 cannot listen, 2 configuration)."""
-    stop = StopRequest()
-    stop.install()
-    try:
-        init_ros(sys.argv if args is None else args,
-                 signal_handler_options=SignalHandlerOptions.NO)
-    except RosArgumentError as error:
-        print(f'[{NODE_NAME}] {error}', file=sys.stderr, flush=True)
-        return EXIT_CONFIGURATION
-    node = None
-    try:
-        try:
-            node = FoxgloveRelayNode()
-        except (ConfigurationError, RelayConfigurationError) as error:
-            print(f'[{NODE_NAME}] invalid configuration: {error}', file=sys.stderr, flush=True)
-            return EXIT_CONFIGURATION
-        except RelayStartError as error:
-            print(f'[{NODE_NAME}] {error}', file=sys.stderr, flush=True)
-            return EXIT_CANNOT_LISTEN
-        return node.run(stop)
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        ignore_stop_signals()
+    return run_own_loop(NODE_NAME, FoxgloveRelayNode, StopRequest(), args, [
+        ((ConfigurationError, RelayConfigurationError), 'invalid configuration: ',
+         EXIT_CONFIGURATION),
+        ((RelayStartError,), '', EXIT_CANNOT_LISTEN)])
 
 
 if __name__ == '__main__':

@@ -54,14 +54,12 @@ import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-import rclpy
 from rclpy.exceptions import (InvalidParameterTypeException, ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 
 from rotor_impact_sim import topics
@@ -71,8 +69,7 @@ from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
 from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
 from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
 from rotor_impact_sim.raw_messages import queued_messages
-from rotor_impact_sim.ros_start import (ignore_stop_signals, init_ros, RosArgumentError,
-                                        StopRequest)
+from rotor_impact_sim.ros_start import run_own_loop, StopRequest
 
 NODE_NAME = 'recorder'
 EXIT_OK = 0
@@ -436,7 +433,7 @@ class RecorderNode(Node):
             self._written += written
             self._largest_take = max(self._largest_take, written)
 
-    def shutdown_executor(self):
+    def close(self):
         """Shut the node's executor down now, not in its finaliser after the context."""
         self._executor.shutdown()
 
@@ -566,28 +563,8 @@ def _is_finalised(path):
 @entry_point('recorder')
 def main(args=None):
     """Run the recorder; returns the exit code (0 ok, 1 recording failed, 2 configuration)."""
-    stop = RecorderStopRequest()
-    stop.install()
-    try:
-        init_ros(sys.argv if args is None else args,
-                 signal_handler_options=SignalHandlerOptions.NO)
-    except RosArgumentError as error:
-        print(f'[{NODE_NAME}] {error}', file=sys.stderr, flush=True)
-        return EXIT_CONFIGURATION
-    node = None
-    try:
-        try:
-            node = RecorderNode()
-        except ConfigurationError as error:
-            print(f'[{NODE_NAME}] invalid configuration: {error}', file=sys.stderr, flush=True)
-            return EXIT_CONFIGURATION
-        return node.run(stop)
-    finally:
-        if node is not None:
-            node.shutdown_executor()
-            node.destroy_node()
-        rclpy.try_shutdown()
-        ignore_stop_signals()
+    return run_own_loop(NODE_NAME, RecorderNode, RecorderStopRequest(), args,
+                        [((ConfigurationError,), 'invalid configuration: ', EXIT_CONFIGURATION)])
 
 
 if __name__ == '__main__':

@@ -9,8 +9,13 @@ and replay, which start here too, do not load the model's package.
 
 import re
 import signal
+import sys
+from typing import Callable, Sequence, Tuple
 
 import rclpy
+from rclpy.signals import SignalHandlerOptions
+
+from .command_line import EXIT_USAGE
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -61,3 +66,38 @@ def ignore_stop_signals() -> None:
     """
     for signum in STOP_SIGNALS:
         signal.signal(signum, signal.SIG_IGN)
+
+
+def run_own_loop(name: str, build: Callable, stop: StopRequest, args=None,
+                 refusals: Sequence[Tuple[tuple, str, int]] = ()) -> int:
+    """Run a node that owns its loop, as the recorder and the Foxglove relay do; exit code.
+
+    The stop signals go to `stop` (installed here, before rclpy, which gets none of them);
+    build() makes the node, node.run(stop) returns the exit code, node.close() releases what
+    must go while rclpy lives. refusals: (exception classes, prefix, exit code) for what
+    build() may raise: one line '[name] <prefix><error>' and that code. ROS arguments that rcl
+    refuses are exit code 2.
+    """
+    stop.install()
+    try:
+        init_ros(sys.argv if args is None else args,
+                 signal_handler_options=SignalHandlerOptions.NO)
+    except RosArgumentError as error:
+        print(f'[{name}] {error}', file=sys.stderr, flush=True)
+        return EXIT_USAGE
+    node = None
+    try:
+        try:
+            node = build()
+        except tuple(c for classes, _, _ in refusals for c in classes) as error:
+            prefix, code = next((prefix, code) for classes, prefix, code in refusals
+                                if isinstance(error, classes))
+            print(f'[{name}] {prefix}{error}', file=sys.stderr, flush=True)
+            return code
+        return node.run(stop)
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+        ignore_stop_signals()
