@@ -202,6 +202,51 @@ class OneJointState:
                 effort[0] if effort else None)
 
 
+def decode_float64_multi_array(data) -> tuple:
+    """Return the data of a serialized std_msgs/Float64MultiArray as a tuple of floats.
+
+    The layout (dimension labels, sizes, strides) is skipped. Raises CdrError for bytes that
+    are not a plain-CDR Float64MultiArray.
+    """
+    size = len(data)
+    if size < _HEADER:
+        raise CdrError('message shorter than its encapsulation header')
+    little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
+    if little is None:
+        raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
+    order = '<' if little else '>'
+    u32 = struct.Struct(order + 'I').unpack_from
+    position = _HEADER
+
+    def number():
+        nonlocal position
+        position += -(position - _HEADER) % 4
+        value = u32(data, position)[0]
+        position += 4
+        return value
+
+    try:
+        dimensions = number()
+        if dimensions > size:
+            raise CdrError('bad dimension count')
+        for _ in range(dimensions):
+            length = number()
+            if length == 0 or position + length > size:
+                raise CdrError('bad string length')
+            position += length
+            number()
+            number()
+        number()  # data_offset
+        count = number()
+        if count:
+            position += -(position - _HEADER) % 8
+        if position + 8 * count > size:
+            raise CdrError('sequence runs past the message')
+        return struct.unpack_from(f'{order}{count}d', data, position)
+    except struct.error as error:
+        raise CdrError(f'message ends early ({error})') from None
+
+
 def encode_clock(stamp_ns: int) -> bytes:
     """Serialize a rosgraph_msgs/Clock (builtin_interfaces/Time clock)."""
     return LITTLE_ENDIAN_CDR + struct.pack('<iI', *split_stamp(stamp_ns))
