@@ -6,6 +6,7 @@
     analyze bifurcation --omegas 60:190:0.5 --clearance optimal
     analyze portrait --omega 185 --clearance 0.001
     analyze bag runs/today                        # a recorded run: p2p over time, spectrum
+    analyze calibrate runs/ramp --out fitted.yaml # fit k_1, b, k_t, m_t to a recorded run
     analyze reproduce                             # docs/REPRODUCTION.md and its figures
     analyze control                               # closed-loop scenarios -> docs/control.md
 
@@ -26,7 +27,7 @@ import time
 import numpy as np
 import yaml
 
-from . import figures, studies
+from . import calibration, figures, studies
 from .clearance_path import check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD
 from .output import prepare_directory, replace_atomically
 from .runner import check_plan, Interrupted, MAX_RUNS, Runner, RunSettings
@@ -80,7 +81,7 @@ def _range_type(name):
     return lambda text: parse_range(text, name)
 
 
-def _add_common(parser):
+def _add_model_options(parser):
     model = parser.add_argument_group('model parameters (SI; default config/params.yaml)')
     model.add_argument('--params', type=Path, help='a ROS parameters YAML file to start from')
     for name, spec in PARAMETER_SPECS.items():
@@ -89,6 +90,10 @@ def _add_common(parser):
                            help=f'{spec.symbol} [{spec.unit}]: {spec.description}')
     model.add_argument('--gravity-reference', dest='gravity_reference',
                        choices=['equilibrium', 'absolute'])
+
+
+def _add_common(parser):
+    _add_model_options(parser)
     run = parser.add_argument_group('runs')
     run.add_argument('--t-end', type=float, default=10.0, help='simulated time [s] (10)')
     run.add_argument('--window-start', type=float, default=8.0,
@@ -180,14 +185,46 @@ def build_parser():
     p.add_argument('--last', type=float, default=2.0,
                    help='seconds at the end for portrait, spectrum and section (2)')
 
+    calibrate = sub.add_parser(
+        'calibrate', allow_abbrev=False,
+        help='fit k_1, b, k_t, m_t (or --fit ...) to a recorded run, with 95 % intervals')
+    calibrate.add_argument('bag', type=Path,
+                           help='bag directory or .mcap file of a run from rest, best a ramp '
+                           'of omega through the resonances (docs/calibration.md)')
+    calibrate.add_argument('--namespace', default='', help="the twin's namespace, if any")
+    calibrate.add_argument('--out', type=Path,
+                           help='the fitted parameters file (default '
+                           'results/calibrate/fitted_params.yaml)')
+    calibrate.add_argument('--fit', type=_names_type,
+                           default=','.join(calibration.DEFAULT_FITTED),
+                           help='comma list of the model parameters to fit (default '
+                           f'{",".join(calibration.DEFAULT_FITTED)})')
+    calibrate.add_argument('--add-sensor-noise', type=float, default=0.0, metavar='M',
+                           help='add white noise of M m rms to the recorded positions '
+                           "first: a real machine's sensors on a twin's exact record")
+    calibrate.add_argument('--seed', type=int, default=0, help='of the added noise (0)')
+    calibrate.add_argument('--no-progress', action='store_true', help='no progress line')
+    calibrate.add_argument('--debug', action='store_true',
+                           help='show the traceback of an error, not only its message')
+    _add_model_options(calibrate)
+
     p = sub.add_parser(
         'reproduce', allow_abbrev=False,
         help='regenerate docs/REPRODUCTION.md and its figures')
     p.add_argument('--docs', type=Path, default=Path('docs'), help='docs folder (docs)')
     control_cli.add_parser(sub)
-    for p in sub.choices.values():
-        _add_common(p)
+    for name, p in sub.choices.items():
+        if name != 'calibrate':
+            _add_common(p)
     return parser
+
+
+def _names_type(text):
+    try:
+        return calibration.check_fitted_names(
+            [name.strip() for name in text.split(',') if name.strip()])
+    except calibration.CalibrationError as error:
+        raise argparse.ArgumentTypeError(f'--fit: {error}') from None
 
 
 def base_parameters(args, **fixed):
@@ -285,9 +322,14 @@ def validate(args: argparse.Namespace) -> None:
     Raises ValueError (ParameterError), MemoryError (too much asked) or FileNotFoundError.
     """
     _validate_axes(args)
-    if args.command == 'bag':
+    if args.command in ('bag', 'calibrate'):
         if not args.bag.exists():
             raise FileNotFoundError(f'no bag at {args.bag}')
+        if args.command == 'calibrate':
+            base_parameters(args)
+            if not (math.isfinite(args.add_sensor_noise) and args.add_sensor_noise >= 0):
+                raise ValueError(f'--add-sensor-noise must be a length >= 0 m, got '
+                                 f'{args.add_sensor_noise!r}')
         return
     if args.command == 'reproduce':
         return
@@ -531,9 +573,65 @@ def run_bag(args, runner, out):
                    'verdict': result['verdict'], 'period_count': result['period_count']})
 
 
+def base_parameter_values(args):
+    """Return the simulator's parameters from --params (or config/params.yaml), the options."""
+    from ..core.config import read_ros_parameters, share_file
+    from ..simulator_node import NODE_NAME
+    path = args.params or share_file('config/params.yaml')
+    values = read_ros_parameters(path, NODE_NAME)
+    values.update({name: getattr(args, name) for name in PARAMETER_SPECS
+                   if getattr(args, name, None) is not None})
+    if getattr(args, 'gravity_reference', None):
+        values['gravity_reference'] = args.gravity_reference
+    return values, path
+
+
+def _progress_line(text):
+    print(f'\r{text}    ', end='', file=sys.stderr, flush=True)
+
+
+def run_calibrate(args, out):
+    """Fit, print the table and write the parameters file; return the Calibration."""
+    base = base_parameters(args)
+    recording, notes = calibration.read_recording(
+        args.bag, args.namespace, (base.upper_clearance, base.lower_clearance))
+    if args.add_sensor_noise > 0:
+        recording = calibration.with_sensor_noise(recording, args.add_sensor_noise, args.seed)
+        notes.append(f'added white noise of {args.add_sensor_noise:g} m rms to the positions '
+                     f'(seed {args.seed})')
+    show = not args.no_progress and sys.stderr.isatty()
+    result = calibration.calibrate(recording, base, args.fit, progress=_progress_line if show
+                                   else None)
+    if show:
+        print(file=sys.stderr)
+    values, base_path = base_parameter_values(args)
+    text = calibration.parameters_file_text(values, result, str(args.bag), str(base_path))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with replace_atomically(out, 'w', encoding='utf-8') as stream:
+        stream.write(text)
+    excitation = result.excitation
+    print(f'{args.bag}: {recording.t.size} states over {recording.t[-1]:.1f} s; excitation '
+          f'A = {excitation.amplitude * 1e3:.4g} mm, alpha = {excitation.rise_rate:.3g} 1/s, '
+          f'omega {np.min(excitation.knot_omegas):.1f}-{np.max(excitation.knot_omegas):.1f} '
+          f'rad/s; clearances {recording.upper_clearance * 1e3:g}, '
+          f'{recording.lower_clearance * 1e3:g} mm')
+    print(calibration.result_table(result))
+    print(f'{result.residual_count // 2} frequencies, {result.frequency_range[0]:.1f}-'
+          f'{result.frequency_range[1]:.1f} rad/s; rms residual {result.initial_rms_residual:.3g} '
+          f'at the start, {result.rms_residual:.3g} fitted; {result.simulations} runs in '
+          f'{result.wall_time:.1f} s')
+    for note in notes + result.notes:
+        print(f'note: {note}')
+    return result
+
+
 def _work(args, out):
     """Validate, then run the command; return its exit code."""
     validate(args)
+    if args.command == 'calibrate':
+        run_calibrate(args, out)
+        print(f'wrote {out}', file=sys.stderr)
+        return 0
     if args.command == 'control':
         return control_cli.run(args, base_parameters(args))
     progress = False if args.no_progress else None
@@ -565,6 +663,8 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     out = args.out or Path('results') / args.command
+    if args.command == 'calibrate' and args.out is None:
+        out = out / 'fitted_params.yaml'
     prefix = f'analyze {args.command}'
     line_break = '\n' if sys.stderr.isatty() else ''  # a progress bar leaves its line open
     try:

@@ -1,0 +1,705 @@
+"""Calibration: fit the model's uncertain parameters to a recorded run, with intervals (no ROS).
+
+What a real machine measures is used, and nothing else: the casing's and the baseplate's
+displacement at the recorded stamps, and the clearances in force (the machine's own setting).
+The method (docs/calibration.md argues each choice):
+
+1. The baseplate motion is read as the model's excitation, A (1 - exp(-alpha t)) sin theta(t),
+   with omega(t) = dtheta/dt piecewise linear (knots every KNOT_SPACING s): theta from the
+   baseplate's zero crossings (a linear least-squares problem), then A and alpha.
+2. Features: the response spectrum H(omega) = Y(omega) / y_z(omega), the casing's and the
+   baseplate's Fourier transforms over the whole record, at every frequency the excitation
+   swept through. For a linear machine from rest it is the transfer function: its peaks are
+   the two natural frequencies, their widths the damping, its notch the tuned body's
+   sqrt(k_t / m_t); and a ratio does not care how well the excitation was reconstructed.
+3. The compiled model is run from rest with that excitation and the trial parameters,
+   sampled at the recorded stamps, and the same spectrum is taken of it. The residuals are
+   the differences of H, weighted so that sensor noise makes them equally large in every bin.
+4. scipy.optimize.least_squares fits the logarithms of the chosen parameters (relative
+   steps), from the base values or, for k_1, k_t and m_t, from the undamped two-mass
+   machine with the recorded peaks and notch when that fits better: the lower mode is so
+   lightly damped (0.25 %) that the residuals have a narrow valley around it. The covariance
+   s^2 (J^T J)^-1 of the Jacobian J at the optimum gives 95 % intervals (Student t, m - n
+   degrees of freedom). A direction of the parameters the residuals do not see (a singular
+   value of J next to nothing) makes the parameters it involves not identifiable: their
+   intervals are unbounded and say so.
+
+SI units throughout: s, m, rad, rad/s, kg, N/m, N s/m.
+"""
+
+from dataclasses import dataclass, field
+import json
+import math
+import time
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+from scipy import optimize, signal, stats
+
+from ..core.model import piecewise_linear_profile
+from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
+from ..core.simulation import IntegrationFailed, Simulation, SimulationDiverged
+
+DEFAULT_FITTED = ('suspension_stiffness', 'suspension_damping', 'coupling_stiffness',
+                  'impact_mass')
+KNOT_SPACING = 1.0  # s between the knots of the reconstructed omega(t)
+MIN_DURATION = 5.0  # s of recorded casing and baseplate states
+MIN_START = 1.0  # s: the record must begin this close to the run's start (the model's rest)
+MAX_CHORD_STEPS = 3  # sample steps a zero crossing may be bracketed by
+GAP_STEPS = 1.5  # a step between stamps this many times the usual is a gap (skipped ticks)
+MAX_EXCITATION_MISFIT = 0.05  # rms of baseplate - reconstruction, relative to the baseplate's
+CONFIDENCE = 0.95
+FIT_RTOL = 1e-9  # integration tolerances of the fit's runs: their error stays far below what
+FIT_ATOL = 1e-12  # a relative parameter step of DIFF_STEP changes in the features
+DIFF_STEP = 1e-4  # relative step of the finite-difference Jacobian (in log parameters)
+LOG_BOUND = math.log(4.0)  # the fit keeps each parameter within a factor 4 of its start
+SINGULAR = 1e-8  # singular values of J below this fraction of the largest count as zero
+BAND_MARGIN = 2.0  # rad/s inside the swept band's ends, where the spectrum of a ramp frays
+MAX_EVALUATIONS_PER_PARAMETER = 40
+MIN_EXCITED = 0.3  # bins whose baseplate spectrum is below this fraction of the band's median
+
+
+class CalibrationError(ValueError):
+    """A recording that cannot be calibrated against; the message names the problem."""
+
+
+@dataclass(frozen=True)
+class Recording:
+    """Casing and baseplate displacement at shared stamps, and the clearances in force.
+
+    t [s] counts from the run's start (the simulator's stamps); casing Y and baseplate y_z [m].
+    """
+
+    t: np.ndarray
+    casing: np.ndarray
+    baseplate: np.ndarray
+    upper_clearance: float
+    lower_clearance: float
+
+    def __post_init__(self):
+        check_recording(self)
+
+
+def check_recording(recording: Recording) -> None:
+    """Refuse, naming the problem, a recording too short, non-finite or not from the start."""
+    t, casing, baseplate = recording.t, recording.casing, recording.baseplate
+    if not (t.shape == casing.shape == baseplate.shape and t.ndim == 1):
+        raise CalibrationError('stamps, casing and baseplate differ in length')
+    for name, values in (('stamps', t), ('casing position', casing),
+                         ('baseplate position', baseplate)):
+        bad = ~np.isfinite(values)
+        if np.any(bad):
+            first = float(t[np.argmax(bad)]) if name != 'stamps' else math.nan
+            where = f', the first at t = {first:.3f} s' if math.isfinite(first) else ''
+            raise CalibrationError(f'{np.count_nonzero(bad)} non-finite values of the {name}'
+                                   f'{where}')
+    if t.size < 2 or t[-1] - t[0] < MIN_DURATION:
+        span = t[-1] - t[0] if t.size >= 2 else 0.0
+        raise CalibrationError(
+            f'only {span:.2f} s of casing and baseplate states ({t.size} shared stamps); '
+            f'calibration needs at least {MIN_DURATION:g} s (a ramp through the resonances: '
+            'docs/calibration.md)')
+    if np.any(np.diff(t) <= 0):
+        raise CalibrationError('the stamps do not increase (a reset during the run?)')
+    if t[0] > MIN_START:
+        raise CalibrationError(
+            f'the record begins at t = {t[0]:.2f} s; the model starts at rest at t = 0, so '
+            f'calibration needs the run from its start (first stamp within {MIN_START:g} s)')
+    for name in ('upper_clearance', 'lower_clearance'):
+        value = getattr(recording, name)
+        if not (math.isfinite(value) and value > 0):
+            raise CalibrationError(f'{name} must be a positive length [m], got {value!r}')
+    if not np.ptp(baseplate) > 0:
+        raise CalibrationError('the baseplate does not move: nothing excites the machine')
+
+
+def read_recording(path, namespace: str = '',
+                   clearances: Optional[tuple] = None) -> tuple:
+    """Return (Recording, notes) from a bag of the twin or of a machine with its topics.
+
+    Reads casing/state and baseplate/state (positions, at the stamps both have) and
+    clearance/state; without that topic the clearances are `clearances` (c_1, c_2) [m].
+    Raises CalibrationError naming what is missing or wrong, IncompleteBagError (a ValueError)
+    for a damaged bag.
+    """
+    from ..bag import BagReader, read_joint_states
+    from ..codec import CdrError, decode_float64_multi_array
+    from ..topics import CLEARANCE_STATE, STATE_TOPICS
+    prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
+    casing_topic = prefix + STATE_TOPICS['casing']
+    baseplate_topic = prefix + STATE_TOPICS['baseplate']
+    clearance_topic = prefix + CLEARANCE_STATE
+    with BagReader(path) as bag:
+        missing = [name for name in (casing_topic, baseplate_topic) if name not in bag.topics]
+        if missing:
+            raise CalibrationError(
+                f'{path} has no {" and no ".join(missing)} (its topics: '
+                f'{", ".join(sorted(bag.topics)) or "none"}); calibration needs the casing '
+                'and baseplate states' + (' (--namespace?)' if not namespace else ''))
+        settings = []
+        if clearance_topic in bag.topics:
+            for message in bag.messages([clearance_topic]):
+                try:
+                    values = decode_float64_multi_array(message.data)
+                except CdrError as error:
+                    raise CalibrationError(f'{clearance_topic}: a message is not a '
+                                           f'Float64MultiArray ({error})') from None
+                if len(values) != 2:
+                    raise CalibrationError(f'{clearance_topic}: {list(values)} is not [c_1, '
+                                           'c_2]')
+                settings.append(values)
+    notes = []
+    if settings:
+        if any(values != settings[0] for values in settings):
+            changes = sorted(set(settings))
+            raise CalibrationError(
+                f'the clearances changed during the run ({len(changes)} settings, e.g. '
+                f'{list(changes[0])} and {list(changes[-1])} m); calibration needs them '
+                'fixed: record with the controller off (rotor-impact-twin --no-controller)')
+        upper, lower = settings[0]
+    elif clearances is not None:
+        upper, lower = clearances
+        notes.append(f'{clearance_topic} is not in the bag: the clearances are those of the '
+                     f'base parameters ({upper:g}, {lower:g} m)')
+    else:
+        raise CalibrationError(f'{path} has no {clearance_topic} and no clearances were given')
+    series = read_joint_states(path, [casing_topic, baseplate_topic])
+    try:
+        casing = series[casing_topic].joint('casing')
+        baseplate = series[baseplate_topic].joint('baseplate')
+    except KeyError as error:
+        raise CalibrationError(error.args[0]) from None
+    t, at_casing, at_baseplate = np.intersect1d(casing.t, baseplate.t, return_indices=True)
+    return Recording(t, casing.position[at_casing], baseplate.position[at_baseplate],
+                     float(upper), float(lower)), notes
+
+
+def with_sensor_noise(recording: Recording, rms: float, seed: int = 0) -> Recording:
+    """Return the recording with white noise of `rms` [m] added to both positions (seeded).
+
+    What a machine's displacement sensors add to a twin's exact states.
+    """
+    if not (math.isfinite(rms) and rms >= 0):
+        raise CalibrationError(f'sensor noise must be a length >= 0 m, got {rms!r}')
+    generator = np.random.default_rng(seed)
+    noisy = [values + rms * generator.standard_normal(values.size)
+             for values in (recording.casing, recording.baseplate)]
+    return Recording(recording.t, *noisy, recording.upper_clearance, recording.lower_clearance)
+
+
+# --- the excitation, read off the baseplate -----------------------------------------------
+
+@dataclass(frozen=True)
+class Excitation:
+    """A (1 - exp(-alpha t)) sin theta(t), omega piecewise linear between knots [s, rad/s]."""
+
+    amplitude: float  # A [m]
+    rise_rate: float  # alpha [1/s]
+    knot_times: np.ndarray
+    knot_omegas: np.ndarray
+    phase_start: float  # theta(0) [rad]
+    misfit: float  # rms (baseplate - this) / rms baseplate
+
+    def profile(self) -> tuple:
+        """Return the model's profile arrays (core.model.piecewise_linear_profile)."""
+        return piecewise_linear_profile(self.knot_times, self.knot_omegas, 0.0,
+                                        self.phase_start)
+
+    def phase(self, t: np.ndarray) -> np.ndarray:
+        """Return theta [rad] at the times t."""
+        return self.phase_start + _phase_matrix(t, self.knot_times) @ self.knot_omegas
+
+    def displacement(self, t: np.ndarray) -> np.ndarray:
+        """Return y_z [m] at the times t."""
+        return (self.amplitude * -np.expm1(-self.rise_rate * t) * np.sin(self.phase(t)))
+
+
+def _phase_matrix(t, knots):
+    """Matrix P with theta(t) - theta(0) = P @ omegas at the knots (omega linear between)."""
+    spacing = np.diff(knots)
+    segment = np.clip(np.searchsorted(knots, t, side='right') - 1, 0, knots.size - 2)
+    into = t - knots[segment]
+    length = spacing[segment]
+    matrix = np.zeros((t.size, knots.size))
+    half = 0.5 * spacing
+    left = np.concatenate((half, [0.0]))  # weight of knot i as the left end of segment i
+    right = np.concatenate(([0.0], half))  # as the right end of segment i - 1
+    # Row r, t in segment k: each whole segment before it adds (omega_i + omega_i+1) L_i / 2,
+    # so knots j < k weigh left_j + right_j and knot k right_k; the partial segment adds
+    # omega_k tau + (omega_k+1 - omega_k) tau^2 / 2 L_k.
+    rows = np.arange(t.size)
+    full = (np.arange(knots.size)[None, :] < segment[:, None])
+    matrix[full] = np.broadcast_to(left + right, matrix.shape)[full]
+    matrix[rows, segment] += right[segment]
+    matrix[rows, segment] += into - 0.5 * into ** 2 / length
+    matrix[rows, segment + 1] += 0.5 * into ** 2 / length
+    return matrix
+
+
+def _zero_crossings(t, y):
+    """Return the zero crossings of y [s] and +1 up / -1 down, with hysteresis against noise.
+
+    A crossing counts when y passes from below -h to above h or back, h three times the noise
+    (read off the fourth differences, which the signal barely reaches at 1 kHz); its time is
+    where the chord between the two samples outside the band crosses zero. Crossings in a gap
+    of the record (those samples more than a few sample steps apart) are left out: a chord
+    over a gap says nothing of where y crossed.
+    """
+    noise = np.median(np.abs(np.diff(y, 4))) / 0.6745 / math.sqrt(70.0)
+    band = 3.0 * noise
+    outside = np.nonzero(np.abs(y) > band)[0]
+    sign = y[outside] > 0
+    switch = np.nonzero(sign[1:] != sign[:-1])[0]
+    before, after = outside[switch], outside[switch + 1]
+    close = t[after] - t[before] <= MAX_CHORD_STEPS * np.median(np.diff(t))
+    before, after = before[close], after[close]
+    fraction = y[before] / (y[before] - y[after])
+    return (t[before] + fraction * (t[after] - t[before]),
+            np.where(y[after] > 0, 1, -1))
+
+
+def excitation_from_baseplate(t: np.ndarray, y: np.ndarray,
+                              knot_spacing: float = KNOT_SPACING) -> Excitation:
+    """Read the baseplate motion as A (1 - exp(-alpha t)) sin theta(t) (see the module).
+
+    Raises CalibrationError if it is not that (too few crossings, or a misfit above
+    MAX_EXCITATION_MISFIT: not one frequency at a time).
+    """
+    strong = np.abs(y) > 0.2 * np.max(np.abs(y))  # crossings where the motion has grown
+    first_strong = t[np.argmax(strong)]
+    crossings, direction = _zero_crossings(t, y)
+    keep = crossings >= first_strong
+    crossings, direction = crossings[keep], direction[keep]
+    if crossings.size < 8:
+        raise CalibrationError(f'the baseplate crosses zero only {crossings.size} times: '
+                               'no oscillating excitation to calibrate against')
+    # Half periods between consecutive crossings: one where the record has no gap between
+    # them (every crossing there was seen); across a gap, the nearest count to the local half
+    # period (of the gap-free pairs around) whose parity matches the directions.
+    intervals = np.diff(crossings)
+    step = np.diff(t)
+    gapped = np.concatenate(([0], np.cumsum(step > GAP_STEPS * np.median(step))))
+    sample = np.searchsorted(t, crossings)
+    across = gapped[sample[1:] - 1] != gapped[sample[:-1] - 1]
+    counts = np.ones(intervals.size)
+    if np.any(across):
+        if np.all(across):
+            raise CalibrationError('the baseplate record has a gap between every two zero '
+                                   'crossings: too sparse to follow its phase')
+        middle = 0.5 * (crossings[1:] + crossings[:-1])
+        half = np.interp(middle[across], middle[~across], intervals[~across])
+        ratio = intervals[across] / half
+        estimate = np.maximum(1, np.round(ratio))
+        wrong = (estimate % 2 == 0) != (direction[1:][across] == direction[:-1][across])
+        estimate[wrong] += np.where(ratio[wrong] > estimate[wrong], 1, -1)
+        counts[across] = np.maximum(estimate, 1)
+    phase = math.pi * np.concatenate(([0.0], np.cumsum(counts)))
+    phase += 0.0 if direction[0] > 0 else math.pi
+    knots = np.linspace(0.0, t[-1], max(1, round(t[-1] / knot_spacing)) + 1)
+    design = np.column_stack((np.ones(crossings.size), _phase_matrix(crossings, knots)))
+    solution, *_ = np.linalg.lstsq(design, phase, rcond=None)
+    phase_start, omegas = solution[0] % (2 * math.pi), solution[1:]
+    if np.any(omegas < 0):
+        raise CalibrationError('the baseplate phase runs backwards somewhere: not an '
+                               'excitation the model can follow')
+    sine = np.sin(phase_start + _phase_matrix(t, knots) @ omegas)
+
+    def envelope_residual(log_rate):
+        shape = -np.expm1(-math.exp(log_rate[0]) * t) * sine
+        amplitude = float(shape @ y / (shape @ shape))
+        return y - amplitude * shape
+
+    fit = optimize.least_squares(envelope_residual, [0.0])
+    rate = math.exp(fit.x[0])
+    shape = -np.expm1(-rate * t) * sine
+    amplitude = float(shape @ y / (shape @ shape))
+    misfit = float(np.sqrt(np.mean(fit.fun ** 2)) / np.sqrt(np.mean(y ** 2)))
+    if not misfit <= MAX_EXCITATION_MISFIT:
+        raise CalibrationError(
+            f'the baseplate motion is not one frequency at a time: A (1 - exp(-alpha t)) '
+            f'sin theta(t) leaves {100 * misfit:.1f} % of it unexplained (at most '
+            f'{100 * MAX_EXCITATION_MISFIT:g} %)')
+    return Excitation(amplitude, rate, knots, omegas, phase_start, misfit)
+
+
+# --- features: the response spectrum --------------------------------------------------------
+
+@dataclass(frozen=True)
+class Spectrum:
+    """The casing's response to the baseplate over the record, bin by bin.
+
+    Both signals are put on one uniform grid (linear interpolation, which fills the gaps of
+    skipped ticks; applied alike to the model) and Fourier transformed over the whole record;
+    H = Y(omega) / y_z(omega) at the bins where the baseplate carries its motion. For a linear
+    machine that starts at rest and has rung out by the end, H is its transfer function.
+    """
+
+    grid: np.ndarray  # s
+    bins: np.ndarray  # indices of the rfft bins used
+    frequency: np.ndarray  # rad/s of those bins
+
+    def transform(self, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """Return the Fourier transform at the bins of a signal sampled at the stamps t."""
+        return np.fft.rfft(np.interp(self.grid, t, values))[self.bins]
+
+    def ratios(self, t: np.ndarray, casing: np.ndarray, baseplate: np.ndarray) -> np.ndarray:
+        """Return H at the bins (complex) of signals sampled at the stamps t."""
+        return self.transform(t, casing) / self.transform(t, baseplate)
+
+
+def response_spectrum(recording: Recording, excitation: Excitation,
+                      margin: float = BAND_MARGIN) -> Spectrum:
+    """Choose the bins: inside the swept band (less margin [rad/s]), with baseplate motion."""
+    t = recording.t
+    step = float(np.median(np.diff(t)))
+    grid = t[0] + step * np.arange(int(math.floor((t[-1] - t[0]) / step)) + 1)
+    frequency = 2 * math.pi * np.fft.rfftfreq(grid.size, step)
+    excited = np.abs(np.fft.rfft(np.interp(grid, t, recording.baseplate)))
+    low = float(np.min(excitation.knot_omegas)) + margin
+    high = float(np.max(excitation.knot_omegas)) - margin
+    band = (frequency >= low) & (frequency <= high)
+    if not np.any(band):
+        raise CalibrationError(
+            f'the excitation stays between {low - margin:.1f} and {high + margin:.1f} rad/s: '
+            'a band too narrow to calibrate in (record a ramp through the resonances: '
+            'docs/calibration.md)')
+    band &= excited >= MIN_EXCITED * np.median(excited[band])
+    bins = np.nonzero(band)[0]
+    return Spectrum(grid, bins, frequency[bins])
+
+
+def modal_start(spectrum: Spectrum, ratios: np.ndarray, suspended_mass: float) -> dict:
+    """k_1, k_t, m_t of the undamped two-mass machine with the record's peaks and notch.
+
+    The two largest peaks of |H| are the natural frequencies w_1 < w_2, its deepest point
+    between them the notch w_a = sqrt(k_t / m_t) of the tuned body; with the suspended mass
+    M = m + m_R: w_1^2 w_2^2 = k_1 w_a^2 / M and w_1^2 + w_2^2 = (k_1 + k_t) / M + w_a^2. Only
+    a starting point for the fit (the sharp, lightly damped lower mode leaves the fit's
+    residuals a narrow valley); {} if the spectrum does not show two peaks.
+    """
+    level = np.log(np.abs(ratios))
+    peaks, properties = signal.find_peaks(level, prominence=0.5)
+    if peaks.size < 2:
+        return {}
+    lower, upper = np.sort(peaks[np.argsort(properties['prominences'])[-2:]])
+    notch = lower + int(np.argmin(level[lower:upper + 1]))
+    if not 0 < lower < notch < upper < level.size - 1:
+        return {}
+    spacing = spectrum.frequency[1] - spectrum.frequency[0]
+
+    def vertex(i):  # the parabola through three bins peaks between them
+        a, b, c = level[i - 1:i + 2]
+        curvature = a - 2 * b + c
+        return spectrum.frequency[i] + (0.5 * (a - c) / curvature * spacing
+                                        if curvature != 0 else 0.0)
+
+    w_1, w_2, w_a = vertex(lower), vertex(upper), vertex(notch)
+    k_1 = suspended_mass * w_1 ** 2 * w_2 ** 2 / w_a ** 2
+    k_t = suspended_mass * (w_1 ** 2 + w_2 ** 2 - w_a ** 2) - k_1
+    if not (k_1 > 0 and k_t > 0):
+        return {}
+    return {'suspension_stiffness': k_1, 'coupling_stiffness': k_t,
+            'impact_mass': k_t / w_a ** 2}
+
+
+# --- the fit -----------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FittedParameter:
+    """One fitted parameter: value, 95 % interval (NaN/inf: unbounded) and identifiability."""
+
+    name: str
+    value: float
+    low: float
+    high: float
+    relative_error: float  # one standard error of log(value): ~ relative
+    identifiable: bool
+
+    @property
+    def symbol(self) -> str:
+        """The paper's symbol."""
+        return PARAMETER_SPECS[self.name].symbol
+
+    @property
+    def unit(self) -> str:
+        """The SI unit."""
+        return PARAMETER_SPECS[self.name].unit
+
+    def contains(self, value: float) -> bool:
+        """Whether value lies in the interval."""
+        return self.low <= value <= self.high
+
+
+@dataclass
+class Calibration:
+    """The result of a fit: parameters, the fitted model and how well it fits."""
+
+    parameters: list
+    fitted_model: ModelParameters
+    excitation: Excitation
+    rms_residual: float  # rms of the residuals (log amplitude ratio, phase [rad])
+    initial_rms_residual: float
+    residual_count: int
+    simulations: int
+    wall_time: float  # s
+    impacts: int  # contact onsets in the fitted model's run
+    correlation: np.ndarray
+    frequency_range: tuple  # rad/s of the bins fitted
+    jacobian: np.ndarray  # of the residuals in the log parameters, at the optimum
+    residuals: np.ndarray  # at the optimum
+    notes: list = field(default_factory=list)
+
+    def by_name(self) -> dict:
+        """Return {name: FittedParameter}."""
+        return {p.name: p for p in self.parameters}
+
+
+def check_fitted_names(names: Sequence[str]) -> tuple:
+    """Return the names if each is a model parameter that must be > 0; else CalibrationError."""
+    names = tuple(names)
+    if not names:
+        raise CalibrationError('no parameters to fit')
+    for name in names:
+        spec = PARAMETER_SPECS.get(name)
+        if spec is None:
+            raise CalibrationError(f'{name!r} is not a model parameter; the four usually '
+                                   f'fitted: {", ".join(DEFAULT_FITTED)}')
+        if spec.minimum != 0.0:
+            raise CalibrationError(f'{name} can be negative: only parameters that are > 0 are '
+                                   'fitted (on a log scale)')
+        if name in ('excitation_frequency', 'excitation_amplitude', 'excitation_rise_rate',
+                    'upper_clearance', 'lower_clearance'):
+            raise CalibrationError(f'{name} is measured, not fitted')
+    if len(set(names)) != len(names):
+        raise CalibrationError(f'a parameter is named twice in {", ".join(names)}')
+    return names
+
+
+class ModelResponse:
+    """The model's response spectrum for trial values of the fitted parameters."""
+
+    def __init__(self, base: ModelParameters, recording: Recording, excitation: Excitation,
+                 spectrum: Spectrum, names: Sequence[str]):
+        try:
+            self.base = base.replace(excitation_amplitude=excitation.amplitude,
+                                     excitation_rise_rate=excitation.rise_rate,
+                                     excitation_frequency=float(excitation.knot_omegas[0]),
+                                     upper_clearance=recording.upper_clearance,
+                                     lower_clearance=recording.lower_clearance)
+        except ParameterError as error:
+            raise CalibrationError(f'the recorded excitation or clearances: {error}') from None
+        self.names = tuple(names)
+        self.recording = recording
+        self.profile = excitation.profile()
+        self.spectrum = spectrum
+        self.runs = 0
+        self.last_impacts = 0
+        self.start = np.array([getattr(self.base, n) for n in self.names])
+        for name, value in zip(self.names, self.start):
+            if not value > 0:
+                raise CalibrationError(f'{name} is {value:g} in the base parameters; the fit '
+                                       'works on a log scale and needs a positive start')
+
+    def parameters(self, log_change: np.ndarray) -> ModelParameters:
+        """Return the model with the fitted parameters at start * exp(log_change)."""
+        values = self.start * np.exp(log_change)
+        return self.base.replace(**{n: float(v) for n, v in zip(self.names, values)})
+
+    def run(self, params: ModelParameters) -> tuple:
+        """Run the model from rest; return Y and y_z [m] at the recorded stamps."""
+        simulation = Simulation(params, rtol=FIT_RTOL, atol=FIT_ATOL)
+        simulation.set_excitation_profile(*self.profile)
+        self.runs += 1
+        t = self.recording.t
+        trajectory = simulation.advance(float(t[-1]), t)
+        self.last_impacts = int(trajectory.onset_times.size)
+        return trajectory.state[:, 0], trajectory.baseplate[:, 0]
+
+    def ratios(self, log_change: np.ndarray) -> np.ndarray:
+        """Return the model's H for the fitted parameters at start * exp(log_change)."""
+        casing, baseplate = self.run(self.parameters(log_change))
+        return self.spectrum.ratios(self.recording.t, casing, baseplate)
+
+
+def noise_weights(spectrum: Spectrum, t: np.ndarray, excitation: Excitation,
+                  recorded: np.ndarray) -> np.ndarray:
+    """Weights that make the residuals of H equally noisy in every bin (mean 1).
+
+    Noise n_Y, n_X of equal level in the casing's and the baseplate's spectra puts an error
+    (n_Y - H n_X) / X into H: its size is proportional to sqrt(1 + |H|^2) / |X|.
+    """
+    excited = np.abs(spectrum.transform(t, excitation.displacement(t)))
+    weights = excited / np.sqrt(1.0 + np.abs(recorded) ** 2)
+    return weights / np.mean(weights)
+
+
+def _residuals(model_ratios, recorded_ratios, weights):
+    difference = (model_ratios - recorded_ratios) * weights
+    return np.concatenate((difference.real, difference.imag))
+
+
+def _intervals(jacobian, residuals, estimate, names):
+    """95 % intervals from s^2 (J^T J)^-1 in log parameters; unbounded where J is blind."""
+    m, n = jacobian.shape
+    dof = m - n
+    variance_unit = float(residuals @ residuals) / dof
+    _, singular, vt = np.linalg.svd(jacobian, full_matrices=False)
+    blind = singular <= SINGULAR * singular[0]
+    inverse = np.where(blind, 0.0, 1.0 / np.where(blind, 1.0, singular) ** 2)
+    covariance = variance_unit * (vt.T * inverse) @ vt
+    sees_blind = np.any(np.abs(vt[blind]) > 1e-6, axis=0)
+    quantile = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+    fitted = []
+    for i, name in enumerate(names):
+        value = float(estimate[i])
+        error = math.inf if sees_blind[i] else math.sqrt(covariance[i, i])
+        half = quantile * error
+        low, high = ((0.0, math.inf) if not math.isfinite(half)
+                     else (value * math.exp(-half), value * math.exp(half)))
+        # A 95 % interval wider than a factor 2 either way says nothing useful.
+        fitted.append(FittedParameter(name, value, low, high, error,
+                                      identifiable=half <= math.log(2.0)))
+    scale = np.sqrt(np.diag(covariance))
+    with np.errstate(invalid='ignore', divide='ignore'):
+        correlation = covariance / np.outer(scale, scale)
+    return fitted, correlation
+
+
+def calibrate(recording: Recording, base: ModelParameters,
+              names: Sequence[str] = DEFAULT_FITTED,
+              progress: Optional[Callable[[str], None]] = None) -> Calibration:
+    """Fit the named parameters of base to the recording; see the module for the method."""
+    names = check_fitted_names(names)
+    started = time.perf_counter()
+    excitation = excitation_from_baseplate(recording.t, recording.baseplate)
+    spectrum = response_spectrum(recording, excitation)
+    if spectrum.bins.size < 2 * len(names):
+        raise CalibrationError(f'only {spectrum.bins.size} frequencies with excitation; '
+                               f'{len(names)} parameters need at least {2 * len(names)}')
+    recorded = spectrum.ratios(recording.t, recording.casing, recording.baseplate)
+    if not np.all(np.isfinite(recorded)) or np.any(recorded == 0):
+        raise CalibrationError('the casing does not respond at some excited frequency: the '
+                               'response ratio is undefined')
+    model = ModelResponse(base, recording, excitation, spectrum, names)
+    weights = noise_weights(spectrum, recording.t, excitation, recorded)
+
+    def residuals(log_change):
+        try:
+            values = _residuals(model.ratios(log_change), recorded, weights)
+        except (SimulationDiverged, IntegrationFailed):
+            return np.full(2 * spectrum.bins.size, 1e3)  # far from any fit: the step shrinks
+        if progress is not None:
+            progress(f'run {model.runs}: rms residual {np.sqrt(np.mean(values ** 2)):.3g}')
+        return values
+
+    notes = []
+    initial = residuals(np.zeros(len(names)))
+    start = np.zeros(len(names))
+    guess = modal_start(spectrum, recorded, model.base.suspended_mass)
+    if guess and set(guess) <= set(names):
+        candidate = np.array([math.log(guess[n] / s) if n in guess else 0.0
+                              for n, s in zip(names, model.start)])
+        candidate = np.clip(candidate, -0.9 * LOG_BOUND, 0.9 * LOG_BOUND)
+        if np.mean(residuals(candidate) ** 2) < np.mean(initial ** 2):
+            start = candidate
+            notes.append('started from the peaks and the notch of the recorded spectrum')
+    fit = optimize.least_squares(
+        residuals, start, jac='2-point', diff_step=DIFF_STEP,
+        bounds=(-LOG_BOUND, LOG_BOUND), x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-12,
+        max_nfev=MAX_EVALUATIONS_PER_PARAMETER * len(names))
+    estimate = model.start * np.exp(fit.x)
+    fitted, correlation = _intervals(fit.jac, fit.fun, estimate, names)
+    fitted_model = model.parameters(fit.x)
+    model.run(fitted_model)  # the impacts of the fitted run
+    if fit.status <= 0:
+        notes.append(f'the optimiser stopped without converging: {fit.message}')
+    at_bound = np.abs(fit.x) >= LOG_BOUND * (1 - 1e-6)
+    for name in np.array(names)[at_bound]:
+        notes.append(f'{name} stopped at the search bound (a factor {math.exp(LOG_BOUND):g} '
+                     'from its start): start closer (--params)')
+    if model.last_impacts:
+        notes.append(f'the fitted run has {model.last_impacts} impacts: with impacts the '
+                     'response depends sharply on the parameters; record with the stops wide '
+                     'open for a cleaner fit')
+    return Calibration(
+        parameters=fitted, fitted_model=fitted_model, excitation=excitation,
+        rms_residual=float(np.sqrt(np.mean(fit.fun ** 2))),
+        initial_rms_residual=float(np.sqrt(np.mean(initial ** 2))),
+        residual_count=int(fit.fun.size), simulations=model.runs,
+        wall_time=time.perf_counter() - started, impacts=model.last_impacts,
+        correlation=correlation,
+        frequency_range=(float(spectrum.frequency.min()), float(spectrum.frequency.max())),
+        jacobian=fit.jac, residuals=fit.fun, notes=notes)
+
+
+# --- the result as a parameters file and a table -------------------------------------------
+
+def yaml_number(value: float, digits: Optional[int] = None) -> str:
+    """Write a float as YAML that ROS and PyYAML both read as a double (1.5e+06, not 1.5e6).
+
+    digits: significant digits; None: as many as it takes to read back the same float.
+    """
+    text = repr(float(value)) if digits is None else f'{float(value):.{digits}g}'
+    mantissa, _, exponent = text.partition('e')
+    if '.' not in mantissa:
+        mantissa += '.0'
+    if not exponent:
+        return mantissa
+    return f'{mantissa}e{exponent if exponent[0] in "+-" else "+" + exponent}'
+
+
+def _yaml_value(value) -> str:
+    if isinstance(value, str):
+        try:
+            return yaml_number(float(value))  # PyYAML leaves 1.5e6 a string; ROS does not
+        except ValueError:
+            return json.dumps(value)
+    if isinstance(value, float):
+        return yaml_number(value)
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(_yaml_value(v) for v in value) + ']'
+    return json.dumps(value)
+
+
+def parameters_file_text(values: dict, result: Calibration, bag: str, base: str) -> str:
+    """Return the simulator's parameters (values, flat) with the fitted ones as a ROS file.
+
+    The layout of config/params.yaml: one '/**' section; each fitted line carries its
+    interval as a comment.
+    """
+    fitted = result.by_name()
+    lines = [f'# Fitted by `analyze calibrate` to {bag}: '
+             f'{", ".join(p.symbol for p in result.parameters)}; every other value as in '
+             f'{base}.',
+             f'# {100 * CONFIDENCE:g} % intervals in the comments; rms residual '
+             f'{result.rms_residual:.3g}, {result.frequency_range[0]:.1f}-'
+             f'{result.frequency_range[1]:.1f} rad/s (docs/calibration.md).',
+             '/**:', '  ros__parameters:']
+    merged = dict(values)
+    merged.update({name: p.value for name, p in fitted.items()})
+    for name, value in merged.items():
+        line = f'    {name}: '
+        if name in fitted:
+            parameter = fitted[name]
+            line += (f'{yaml_number(value, 7)}  # {parameter.symbol} [{parameter.unit}], '
+                     f'fitted: [{parameter.low:.6g}, {parameter.high:.6g}]')
+            if not parameter.identifiable:
+                line += ' NOT IDENTIFIABLE from this run'
+        else:
+            line += _yaml_value(value)
+        lines.append(line)
+    return '\n'.join(lines) + '\n'
+
+
+def result_table(result: Calibration) -> str:
+    """Return the fitted parameters as a text table: parameter, value, interval, unit."""
+    rows = [('parameter', 'fitted', f'{100 * CONFIDENCE:g} % interval', 'unit', '')]
+    for p in result.parameters:
+        interval = (f'[{p.low:.6g}, {p.high:.6g}]' if math.isfinite(p.high)
+                    else '[0, inf): not identifiable')
+        rows.append((f'{p.symbol} ({p.name})', f'{p.value:.6g}', interval, p.unit,
+                     '' if p.identifiable or not math.isfinite(p.high)
+                     else 'not identifiable'))
+    widths = [max(len(row[i]) for row in rows) for i in range(5)]
+    return '\n'.join('  '.join(cell.ljust(width) for cell, width in zip(row, widths)).rstrip()
+                     for row in rows)
