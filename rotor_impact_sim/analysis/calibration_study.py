@@ -1,0 +1,274 @@
+"""The calibration's recovery study: known plants, their runs as bags, the fits.
+
+    python -m rotor_impact_sim.analysis.calibration_study --twin nominal --docs docs
+
+For each plant (the nominal machine and one parameter changed at a time) it records the
+calibration run (CALIBRATION_RUN: a 60-s ramp of omega through both resonances, the stops wide
+open) as a bag, written offline from a Simulation advanced tick by tick as the simulator node
+does, or, for the plants named by --twin, recorded by the real twin (`rotor-impact-twin
+--no-controller`, real processes at real time). Each bag is then fitted as `analyze calibrate
+--add-sensor-noise 1e-6 --seed <plant number>` fits it (the same functions), and once without
+the noise. It adds two runs that do not identify the parameters (omega constant; a ramp above
+the lower mode) and a coverage study: the nominal bag with COVERAGE_SEEDS noise draws. The
+tables are printed, and written into docs/calibration.md between its markers with --docs.
+"""
+
+import argparse
+import math
+import os
+from pathlib import Path
+import random
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from . import calibration
+from ..core.excitation import ExcitationProfile
+from ..core.parameters import ModelParameters
+from ..core.simulation import Simulation, TICK
+
+# The run a user should record to calibrate (docs/calibration.md): omega ramped through both
+# resonances (55 and 107 rad/s) in 60 s, half the paper's ground amplitude and the stops open
+# as far as the twin allows, so that the tuned body swings freely (at most 33 mm) and never
+# strikes a stop.
+CALIBRATION_RUN = {'excitation_amplitude': 0.5e-3, 'upper_clearance': 0.05,
+                   'lower_clearance': 0.05}
+RAMP = ExcitationProfile('ramp', 100.0, (0.0, 60.0), (30.0, 160.0))
+DURATION = 60.0  # s
+PUBLISH_RATE = 1000.0  # Hz, the simulator's default
+SENSOR_NOISE = 1e-6  # m rms: a good displacement sensor (eddy-current probe, ~1 um)
+COVERAGE_SEEDS = 20
+PLANTS = (
+    ('nominal', {}),
+    ('k_1 +10 %', {'suspension_stiffness': 1.65e6}),
+    ('k_1 -10 %', {'suspension_stiffness': 1.35e6}),
+    ('k_t +15 %', {'coupling_stiffness': 9.2e4}),
+    ('k_t -15 %', {'coupling_stiffness': 6.8e4}),
+    ('m_t +15 %', {'impact_mass': 28.75}),
+    ('m_t -15 %', {'impact_mass': 21.25}),
+    ('b x2', {'suspension_damping': 3000.0}),
+)
+MARKERS = ('<!-- recovery-study:begin -->', '<!-- recovery-study:end -->')
+T0_NS = 1_700_000_000 * 10 ** 9  # receive times of an offline bag: an arbitrary epoch
+
+
+def write_run_bag(directory: Path, params: ModelParameters, profile: ExcitationProfile,
+                  duration: float = DURATION, rate: float = PUBLISH_RATE) -> Path:
+    """Write the bag the recorder would write of a simulator run, offline (no DDS).
+
+    The simulator's four states at every tick k / rate (as its node publishes them, with the
+    twin's topic names, types, offered QoS and message definitions) and clearance/state at
+    the start and once a second. Not written: /diagnostics and the topics' type hashes,
+    which only a live publisher has; calibration reads neither.
+    """
+    from rclpy.serialization import serialize_message
+    from .. import ros_conversions as conv, topics
+    from ..bag import BagWriter, QosProfile
+    from ..bag.message_definitions import full_text
+    from ..codec import OneJointState
+    joint_state = 'sensor_msgs/msg/JointState'
+    clearance_type = 'std_msgs/msg/Float64MultiArray'
+    bag = BagWriter(directory)
+    try:
+        channels = [bag.add_topic('/' + topics.STATE_TOPICS[joint], joint_state,
+                                  [QosProfile(depth=10)], '', full_text(joint_state))
+                    for joint in conv.JOINT_NAMES]
+        clearance = bag.add_topic('/' + topics.CLEARANCE_STATE, clearance_type,
+                                  [QosProfile(depth=1, durability='transient_local')], '',
+                                  full_text(clearance_type))
+        codecs = [OneJointState(joint) for joint in conv.JOINT_NAMES]
+        clearance_message = serialize_message(conv.clearance_message(
+            params.upper_clearance, params.lower_clearance))
+        simulation = Simulation(params)
+        simulation.apply_excitation(profile)
+        row = np.empty(len(TICK))
+        ticks = int(round(duration * rate))
+        for k in range(ticks + 1):
+            stamp = round(k / rate * 1e9)
+            if k:
+                simulation.advance_to(k / rate, row)
+            else:
+                simulation.tick_sample(row)
+            log_time = T0_NS + stamp
+            if k % int(rate) == 0:
+                bag.write(clearance, log_time, log_time, clearance_message)
+            if not k:
+                continue  # the node publishes its first state one tick after the start
+            impact = row[TICK['upper_contact_force']] + row[TICK['lower_contact_force']]
+            values = ((row[TICK['casing_position']], row[TICK['casing_velocity']],
+                       0.0 - impact),
+                      (row[TICK['impact_body_position']], row[TICK['impact_body_velocity']],
+                       impact),
+                      (row[TICK['rotor_angle']], row[TICK['rotor_speed']],
+                       row[TICK['motor_torque']]),
+                      (row[TICK['baseplate_position']], row[TICK['baseplate_velocity']],
+                       row[TICK['suspension_force']]))
+            for channel, codec, fields in zip(channels, codecs, values):
+                bag.write(channel, log_time, log_time, codec.encode(stamp, *fields))
+    finally:
+        bag.close()
+    return directory
+
+
+def parameters_file(path: Path, params: ModelParameters, profile: ExcitationProfile) -> Path:
+    """Write a simulator parameters file for a plant and an excitation profile."""
+    lines = ['/**:', '  ros__parameters:']
+    for name, value in params.as_dict().items():
+        text = value if isinstance(value, str) else calibration.yaml_number(value)
+        lines.append(f'    {name}: {text}')
+    lines += [f'    excitation_profile: {profile.kind}',
+              '    excitation_profile_times: [' + ', '.join(
+                  calibration.yaml_number(t) for t in profile.times) + ']',
+              '    excitation_profile_frequencies: [' + ', '.join(
+                  calibration.yaml_number(w) for w in profile.frequencies) + ']']
+    path.write_text('\n'.join(lines) + '\n', encoding='utf-8')
+    return path
+
+
+def record_with_twin(directory: Path, params: ModelParameters, profile: ExcitationProfile,
+                     duration: float = DURATION) -> Path:
+    """Record the run with the real twin (its processes, DDS on loopback, real time)."""
+    params_path = parameters_file(directory.with_suffix('.yaml'), params, profile)
+    environment = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                       ROS_DOMAIN_ID=os.environ.get('ROS_DOMAIN_ID',
+                                                    str(random.randint(150, 199))))
+    command = [sys.executable, '-m', 'rotor_impact_sim.twin', '--params', str(params_path),
+               '--duration', str(duration), '--bag', str(directory), '--no-controller']
+    log = directory.with_suffix('.log')
+    with open(log, 'w', encoding='utf-8') as stream:
+        code = subprocess.call(command, stdout=stream, stderr=subprocess.STDOUT,
+                               env=environment)
+    if code != 0:
+        raise RuntimeError(f'the twin ended with exit code {code}; see {log}')
+    return directory
+
+
+def _fit(bag, base, noise, seed):
+    recording, _ = calibration.read_recording(bag)
+    if noise:
+        recording = calibration.with_sensor_noise(recording, noise, seed)
+    return recording, calibration.calibrate(recording, base)
+
+
+def _format(value):
+    return f'{value:.6g}' if math.isfinite(value) else 'inf'
+
+
+def recovery_rows(bags: dict, base: ModelParameters, noise: float) -> list:
+    """Markdown rows: plant, source, parameter, true, fitted, interval, inside?, error/sigma."""
+    rows = []
+    for number, (plant, changes) in enumerate(PLANTS):
+        bag, source = bags[plant]
+        truth = base.replace(**changes)
+        started = time.perf_counter()
+        _, result = _fit(bag, base, noise, number)
+        print(f'{plant}: {result.simulations} runs, {time.perf_counter() - started:.1f} s, '
+              f'rms residual {result.rms_residual:.3g}', file=sys.stderr)
+        for p in result.parameters:
+            true = getattr(truth, p.name)
+            z = math.log(p.value / true) / p.relative_error
+            rows.append(f'| {plant} | {source} | {p.symbol} [{p.unit}] | {_format(true)} | '
+                        f'{_format(p.value)} | [{_format(p.low)}, {_format(p.high)}] | '
+                        f'{"yes" if p.contains(true) else "**no**"} | {z:+.2f} |')
+    return rows
+
+
+def coverage_rows(bag, base: ModelParameters, seeds: int, noise: float) -> list:
+    """Markdown rows: per parameter, how often the interval held the truth over noise draws."""
+    inside = dict.fromkeys(calibration.DEFAULT_FITTED, 0)
+    squares = dict.fromkeys(calibration.DEFAULT_FITTED, 0.0)
+    for seed in range(seeds):
+        _, result = _fit(bag, base, noise, 1000 + seed)
+        for p in result.parameters:
+            true = getattr(base, p.name)
+            inside[p.name] += p.contains(true)
+            squares[p.name] += (math.log(p.value / true) / p.relative_error) ** 2
+        print(f'coverage: draw {seed + 1} of {seeds}', file=sys.stderr)
+    return [f'| {calibration.PARAMETER_SPECS[name].symbol} | {inside[name]} of {seeds} | '
+            f'{math.sqrt(squares[name] / seeds):.2f} |' for name in inside]
+
+
+def _not_identifiable_rows(directory, base):
+    rows = []
+    constant = write_run_bag(directory / 'constant_omega', base.replace(
+        **CALIBRATION_RUN), ExcitationProfile('constant', 100.0), duration=20.0)
+    try:
+        _fit(constant, base, SENSOR_NOISE, 0)
+        rows.append('| omega constant 100 rad/s, 20 s | fitted (unexpected) |')
+    except calibration.CalibrationError as error:
+        rows.append(f'| omega constant 100 rad/s, 20 s | refused: {error} |')
+    high = write_run_bag(directory / 'ramp_above', base.replace(**CALIBRATION_RUN),
+                         ExcitationProfile('ramp', 100.0, (0.0, 60.0), (70.0, 160.0)))
+    _, result = _fit(high, base, SENSOR_NOISE, 0)
+    text = '; '.join(f'{p.symbol} {_format(p.value)} [{_format(p.low)}, {_format(p.high)}]'
+                     + ('' if p.identifiable else ' not identifiable')
+                     for p in result.parameters)
+    rows.append(f'| ramp 70 -> 160 rad/s, 60 s (misses the lower mode) | {text} |')
+    return rows
+
+
+def study(directory: Path, twin_plants=(), coverage: int = COVERAGE_SEEDS) -> str:
+    """Record every plant, fit it; return the tables as Markdown."""
+    base = ModelParameters()
+    bags = {}
+    for number, (plant, changes) in enumerate(PLANTS):
+        params = base.replace(**CALIBRATION_RUN, **changes)
+        bag = directory / f'plant_{number}'
+        if plant in twin_plants:
+            print(f'{plant}: recording with the real twin ({DURATION:g} s)', file=sys.stderr)
+            bags[plant] = (record_with_twin(bag, params, RAMP), 'twin')
+        else:
+            bags[plant] = (write_run_bag(bag, params, RAMP), 'offline')
+    noisy = recovery_rows(bags, base, SENSOR_NOISE)
+    exact = recovery_rows(bags, base, 0.0)
+    header = ('| plant | bag | parameter | true | fitted | 95 % interval | inside? | '
+              '(fitted - true) / sigma |\n|---|---|---|---|---|---|---|---|')
+    parts = [f'With sensor noise ({SENSOR_NOISE:g} m rms on both positions, seeded by the '
+             'plant number):', '', header, *noisy, '',
+             'The same bags without the noise (exact states: see "Noise-free records"):', '',
+             header, *exact, '']
+    if coverage:
+        parts += [f'Coverage: the nominal bag with {coverage} noise draws:', '',
+                  '| parameter | intervals holding the truth | rms of (fitted - true) / sigma |',
+                  '|---|---|---|', *coverage_rows(bags['nominal'][0], base, coverage,
+                                                  SENSOR_NOISE), '']
+    parts += ['Runs that do not identify the parameters:', '', '| run | result |', '|---|---|',
+              *_not_identifiable_rows(directory, base), '']
+    return '\n'.join(parts)
+
+
+def _replace_between_markers(path, text):
+    document = path.read_text(encoding='utf-8')
+    begin, end = (document.index(marker) for marker in MARKERS)
+    path.write_text(document[:begin + len(MARKERS[0])] + '\n' + text + document[end:],
+                    encoding='utf-8')
+
+
+def main(argv=None) -> int:
+    """Run the study; print the tables (and write them into docs/calibration.md)."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--twin', action='append', default=[], metavar='PLANT',
+                        choices=[name for name, _ in PLANTS],
+                        help='record this plant with the real twin (repeatable)')
+    parser.add_argument('--coverage', type=int, default=COVERAGE_SEEDS,
+                        help=f'noise draws of the coverage study ({COVERAGE_SEEDS}; 0: none)')
+    parser.add_argument('--docs', type=Path, help='write the tables into DOCS/calibration.md')
+    parser.add_argument('--keep', type=Path, help='keep the bags in this new folder')
+    args = parser.parse_args(argv)
+    if args.keep:
+        args.keep.mkdir(parents=True)
+        text = study(args.keep, args.twin, args.coverage)
+    else:
+        with tempfile.TemporaryDirectory() as directory:
+            text = study(Path(directory), args.twin, args.coverage)
+    print(text)
+    if args.docs:
+        _replace_between_markers(args.docs / 'calibration.md', text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
