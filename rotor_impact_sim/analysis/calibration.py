@@ -46,7 +46,6 @@ KNOT_SPACING = 1.0  # s between the knots of the reconstructed omega(t)
 MIN_DURATION = 5.0  # s of recorded casing and baseplate states
 MIN_START = 1.0  # s: the record must begin this close to the run's start (the model's rest)
 MAX_CHORD_STEPS = 3  # sample steps a zero crossing may be bracketed by
-GAP_STEPS = 1.5  # a step between stamps this many times the usual is a gap (skipped ticks)
 MAX_EXCITATION_MISFIT = 0.05  # rms of baseplate - reconstruction, relative to the baseplate's
 CONFIDENCE = 0.95
 FIT_RTOL = 1e-9  # integration tolerances of the fit's runs: their error stays far below what
@@ -237,25 +236,26 @@ def _phase_matrix(t, knots):
 
 
 def _zero_crossings(t, y):
-    """Return the zero crossings of y [s] and +1 up / -1 down, with hysteresis against noise.
+    """Return the zero crossings of y: times [s], +1 up / -1 down, and where some may be hidden.
 
     A crossing counts when y passes from below -h to above h or back, h three times the noise
     (read off the fourth differences, which the signal barely reaches at 1 kHz); its time is
-    where the chord between the two samples outside the band crosses zero. Crossings in a gap
-    of the record (those samples more than a few sample steps apart) are left out: a chord
-    over a gap says nothing of where y crossed.
+    where the chord between the two samples outside that band crosses zero. A chord longer
+    than MAX_CHORD_STEPS sample steps (skipped ticks) says nothing of where, or how often, y
+    crossed: no crossing is read from it, and hidden[i] says whether one lies between
+    crossings i and i + 1.
     """
     noise = np.median(np.abs(np.diff(y, 4))) / 0.6745 / math.sqrt(70.0)
-    band = 3.0 * noise
-    outside = np.nonzero(np.abs(y) > band)[0]
-    sign = y[outside] > 0
-    switch = np.nonzero(sign[1:] != sign[:-1])[0]
-    before, after = outside[switch], outside[switch + 1]
-    close = t[after] - t[before] <= MAX_CHORD_STEPS * np.median(np.diff(t))
-    before, after = before[close], after[close]
-    fraction = y[before] / (y[before] - y[after])
-    return (t[before] + fraction * (t[after] - t[before]),
-            np.where(y[after] > 0, 1, -1))
+    outside = np.nonzero(np.abs(y) > 3.0 * noise)[0]
+    times, values = t[outside], y[outside]
+    long = np.diff(times) > MAX_CHORD_STEPS * np.median(np.diff(t))
+    switch = np.nonzero((values[1:] > 0) != (values[:-1] > 0))[0]
+    switch = switch[~long[switch]]
+    fraction = values[switch] / (values[switch] - values[switch + 1])
+    crossings = times[switch] + fraction * (times[switch + 1] - times[switch])
+    long_before = np.concatenate(([0], np.cumsum(long)))
+    hidden = long_before[switch[1:]] != long_before[switch[:-1] + 1]
+    return crossings, np.where(values[switch + 1] > 0, 1, -1), hidden
 
 
 def excitation_from_baseplate(t: np.ndarray, y: np.ndarray,
@@ -267,20 +267,17 @@ def excitation_from_baseplate(t: np.ndarray, y: np.ndarray,
     """
     strong = np.abs(y) > 0.2 * np.max(np.abs(y))  # crossings where the motion has grown
     first_strong = t[np.argmax(strong)]
-    crossings, direction = _zero_crossings(t, y)
+    crossings, direction, across = _zero_crossings(t, y)
     keep = crossings >= first_strong
-    crossings, direction = crossings[keep], direction[keep]
+    crossings, direction, across = crossings[keep], direction[keep], across[keep[:-1]]
+    across |= direction[1:] == direction[:-1]  # two crossings the same way: one unseen
     if crossings.size < 8:
         raise CalibrationError(f'the baseplate crosses zero only {crossings.size} times: '
                                'no oscillating excitation to calibrate against')
-    # Half periods between consecutive crossings: one where the record has no gap between
-    # them (every crossing there was seen); across a gap, the nearest count to the local half
-    # period (of the gap-free pairs around) whose parity matches the directions.
+    # Half periods between consecutive crossings: one, unless a gap of the record between
+    # them may hide some; then the nearest count to the local half period (of the pairs
+    # around without a gap) whose parity matches the directions.
     intervals = np.diff(crossings)
-    step = np.diff(t)
-    gapped = np.concatenate(([0], np.cumsum(step > GAP_STEPS * np.median(step))))
-    sample = np.searchsorted(t, crossings)
-    across = gapped[sample[1:] - 1] != gapped[sample[:-1] - 1]
     counts = np.ones(intervals.size)
     if np.any(across):
         if np.all(across):

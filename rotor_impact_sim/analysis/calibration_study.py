@@ -55,62 +55,78 @@ MARKERS = ('<!-- recovery-study:begin -->', '<!-- recovery-study:end -->')
 T0_NS = 1_700_000_000 * 10 ** 9  # receive times of an offline bag: an arbitrary epoch
 
 
-def write_run_bag(directory: Path, params: ModelParameters, profile: ExcitationProfile,
-                  duration: float = DURATION, rate: float = PUBLISH_RATE) -> Path:
-    """Write the bag the recorder would write of a simulator run, offline (no DDS).
+def simulated_ticks(params: ModelParameters, profile: ExcitationProfile,
+                    duration: float = DURATION, rate: float = PUBLISH_RATE) -> np.ndarray:
+    """Return the simulator's tick samples (TICK columns) at k / rate, k = 0 ... duration * rate.
 
-    The simulator's four states at every tick k / rate (as its node publishes them, with the
-    twin's topic names, types, offered QoS and message definitions) and clearance/state at
-    the start and once a second. Not written: /diagnostics and the topics' type hashes,
-    which only a live publisher has; calibration reads neither.
+    A Simulation advanced tick by tick, as the simulator node advances it.
+    """
+    simulation = Simulation(params)
+    simulation.apply_excitation(profile)
+    rows = np.empty((int(round(duration * rate)) + 1, len(TICK)))
+    simulation.tick_sample(rows[0])
+    for k in range(1, rows.shape[0]):
+        simulation.advance_to(k / rate, rows[k])
+    return rows
+
+
+def write_states_bag(directory: Path, rows: np.ndarray, clearances, joints=None) -> Path:
+    """Write the bag the recorder would write of the simulator's ticks, offline (no DDS).
+
+    rows: tick samples (simulated_ticks); the first, at t = 0, is not published (the node's
+    first state is one tick after the start). clearances: (t [s], c_1, c_2) of each
+    clearance/state message (the node publishes on change and once a second). joints: the
+    states to write (default all four), with the twin's topic names, types, offered QoS and
+    message definitions. Not written: /diagnostics and the topics' type hashes, which only a
+    live publisher has; calibration reads neither.
     """
     from rclpy.serialization import serialize_message
     from .. import ros_conversions as conv, topics
     from ..bag import BagWriter, QosProfile
     from ..bag.message_definitions import full_text
     from ..codec import OneJointState
+    joints = conv.JOINT_NAMES if joints is None else joints
     joint_state = 'sensor_msgs/msg/JointState'
     clearance_type = 'std_msgs/msg/Float64MultiArray'
+    columns = {conv.CASING: ('casing_position', 'casing_velocity'),
+               conv.IMPACT_BODY: ('impact_body_position', 'impact_body_velocity'),
+               conv.ROTOR: ('rotor_angle', 'rotor_speed'),
+               conv.BASEPLATE: ('baseplate_position', 'baseplate_velocity')}
+    impact = rows[:, TICK['upper_contact_force']] + rows[:, TICK['lower_contact_force']]
+    efforts = {conv.CASING: 0.0 - impact, conv.IMPACT_BODY: impact,
+               conv.ROTOR: rows[:, TICK['motor_torque']],
+               conv.BASEPLATE: rows[:, TICK['suspension_force']]}
+    stamps = np.round(rows[:, TICK['t']] * 1e9).astype(np.int64)
+    messages = []  # (log time, channel, bytes)
     bag = BagWriter(directory)
     try:
-        channels = [bag.add_topic('/' + topics.STATE_TOPICS[joint], joint_state,
-                                  [QosProfile(depth=10)], '', full_text(joint_state))
-                    for joint in conv.JOINT_NAMES]
-        clearance = bag.add_topic('/' + topics.CLEARANCE_STATE, clearance_type,
-                                  [QosProfile(depth=1, durability='transient_local')], '',
-                                  full_text(clearance_type))
-        codecs = [OneJointState(joint) for joint in conv.JOINT_NAMES]
-        clearance_message = serialize_message(conv.clearance_message(
-            params.upper_clearance, params.lower_clearance))
-        simulation = Simulation(params)
-        simulation.apply_excitation(profile)
-        row = np.empty(len(TICK))
-        ticks = int(round(duration * rate))
-        for k in range(ticks + 1):
-            stamp = round(k / rate * 1e9)
-            if k:
-                simulation.advance_to(k / rate, row)
-            else:
-                simulation.tick_sample(row)
-            log_time = T0_NS + stamp
-            if k % int(rate) == 0:
-                bag.write(clearance, log_time, log_time, clearance_message)
-            if not k:
-                continue  # the node publishes its first state one tick after the start
-            impact = row[TICK['upper_contact_force']] + row[TICK['lower_contact_force']]
-            values = ((row[TICK['casing_position']], row[TICK['casing_velocity']],
-                       0.0 - impact),
-                      (row[TICK['impact_body_position']], row[TICK['impact_body_velocity']],
-                       impact),
-                      (row[TICK['rotor_angle']], row[TICK['rotor_speed']],
-                       row[TICK['motor_torque']]),
-                      (row[TICK['baseplate_position']], row[TICK['baseplate_velocity']],
-                       row[TICK['suspension_force']]))
-            for channel, codec, fields in zip(channels, codecs, values):
-                bag.write(channel, log_time, log_time, codec.encode(stamp, *fields))
+        for joint in joints:
+            channel = bag.add_topic('/' + topics.STATE_TOPICS[joint], joint_state,
+                                    [QosProfile(depth=10)], '', full_text(joint_state))
+            codec = OneJointState(joint)
+            position, velocity = (rows[:, TICK[name]] for name in columns[joint])
+            messages += [(int(stamp), channel, codec.encode(int(stamp), *fields))
+                         for stamp, *fields in zip(stamps[1:], position[1:], velocity[1:],
+                                                   efforts[joint][1:])]
+        channel = bag.add_topic('/' + topics.CLEARANCE_STATE, clearance_type,
+                                [QosProfile(depth=1, durability='transient_local')], '',
+                                full_text(clearance_type))
+        messages += [(round(t * 1e9), channel,
+                      serialize_message(conv.clearance_message(upper, lower)))
+                     for t, upper, lower in clearances]
+        for stamp, channel, data in sorted(messages, key=lambda message: message[0]):
+            bag.write(channel, T0_NS + stamp, T0_NS + stamp, data)
     finally:
         bag.close()
     return directory
+
+
+def write_run_bag(directory: Path, params: ModelParameters, profile: ExcitationProfile,
+                  duration: float = DURATION) -> Path:
+    """Write the bag of a simulator run with fixed clearances, offline (write_states_bag)."""
+    clearances = [(float(t), params.upper_clearance, params.lower_clearance)
+                  for t in np.arange(0.0, duration + 1e-9, 1.0)]
+    return write_states_bag(directory, simulated_ticks(params, profile, duration), clearances)
 
 
 def parameters_file(path: Path, params: ModelParameters, profile: ExcitationProfile) -> Path:
