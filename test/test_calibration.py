@@ -22,13 +22,14 @@ RAMP = ExcitationProfile('ramp', 100.0, (0.0, SECONDS), (30.0, 160.0))
 BASE = ModelParameters()
 TRUTH = BASE.replace(coupling_stiffness=9.2e4)  # k_t +15 %
 NOISE = 1e-6  # m rms
+RUN, _ = calibration_study.calibration_run()  # config/calibration_run.yaml: A, the stops
 
 
 @pytest.fixture(scope='module')
 def ticks():
     """Return the simulator's ticks of the changed plant's calibration run."""
     return calibration_study.simulated_ticks(
-        TRUTH.replace(**calibration_study.CALIBRATION_RUN), RAMP, SECONDS)
+        RUN.replace(coupling_stiffness=TRUTH.coupling_stiffness), RAMP, SECONDS)
 
 
 def recording(rows, noise=0.0, seed=0):
@@ -147,9 +148,7 @@ def test_a_record_that_cannot_be_calibrated_is_refused_naming_why(ticks, kind, w
 
 
 def test_a_constant_omega_is_refused_as_a_band_too_narrow():
-    rows = calibration_study.simulated_ticks(
-        BASE.replace(**calibration_study.CALIBRATION_RUN), ExcitationProfile('constant', 100.0),
-        6.0)
+    rows = calibration_study.simulated_ticks(RUN, ExcitationProfile('constant', 100.0), 6.0)
     with pytest.raises(calibration.CalibrationError, match='a band too narrow'):
         calibration.calibrate(recording(rows), BASE)
 
@@ -162,6 +161,20 @@ def _bag(tmp_path, rows, name='bag', joints=None, clearances=None):
     if clearances is None:
         clearances = [(float(t), 0.05, 0.05) for t in np.arange(0.0, seconds + 1e-9, 1.0)]
     return calibration_study.write_states_bag(tmp_path / name, rows, clearances, joints)
+
+
+@pytest.mark.ros
+def test_an_offline_bag_reads_as_a_recorded_one_with_independent_readers(ticks, tmp_path):
+    from test_bag_support import read_with_rosbags
+    rows = ticks[:2001]  # 2 s
+    messages = read_with_rosbags(_bag(tmp_path, rows))
+    assert sorted(messages) == ['/baseplate/state', '/casing/state', '/clearance/state',
+                                '/impact_body/state', '/rotor/state']
+    casing = messages['/casing/state']
+    assert len(casing) == 2000 and casing[0][2].name == ['casing']
+    assert casing[0][2].header.stamp.nanosec == 1_000_000  # the first tick after the start
+    assert casing[-1][2].position[0] == rows[-1, TICK['casing_position']]
+    assert list(messages['/clearance/state'][0][2].data) == [0.05, 0.05]
 
 
 @pytest.mark.ros
@@ -181,6 +194,9 @@ def test_the_command_prints_the_table_and_writes_a_file_the_simulator_takes(tick
         assert getattr(fitted, name) == pytest.approx(truth_of(name), rel=1e-3)
     assert fitted.replace(**{n: getattr(BASE, n) for n in calibration.DEFAULT_FITTED}) == BASE
     assert 'fitted: [' in out.read_text()
+    # Without noise the residuals are the integrator's error, and the output says so.
+    assert main(['calibrate', str(tmp_path / 'bag'), '--out', str(out), '--no-progress']) == 0
+    assert 'the record looks noise-free' in capsys.readouterr().out
 
 
 @pytest.mark.ros

@@ -13,9 +13,11 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from rotor_impact_sim import ros_conversions as conv
-from rotor_impact_sim.codec import (CdrError, decode_joint_state, encode_clock,
-                                    encode_joint_state, NANOSECONDS_PER_SECOND, OneJointState)
+from rotor_impact_sim.codec import (CdrError, decode_float64_multi_array, decode_joint_state,
+                                    encode_clock, encode_joint_state, NANOSECONDS_PER_SECOND,
+                                    OneJointState)
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 pytestmark = pytest.mark.ros
 
@@ -126,3 +128,22 @@ def test_the_simulators_effort_of_no_contact_is_plus_zero():
     assert math.copysign(1.0, decoded[3]) == 1.0
     negative_zero = OneJointState(conv.IMPACT_BODY).encode(0, 0.0, 0.0, -0.0)
     assert math.copysign(1.0, OneJointState(conv.IMPACT_BODY).decode(negative_zero)[3]) == 1.0
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(data=st.lists(numbers, max_size=6),
+       dimensions=st.lists(st.tuples(names, st.integers(0, 2 ** 32 - 1),
+                                     st.integers(0, 2 ** 32 - 1)), max_size=3))
+def test_a_float64_multi_array_decodes_as_rclpy_wrote_it(data, dimensions):
+    message = Float64MultiArray(data=data)
+    message.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
+                          for label, size, stride in dimensions]
+    assert decode_float64_multi_array(serialize_message(message)) == tuple(data)
+
+
+@given(cut=st.integers(0, 60))
+def test_a_cut_float64_multi_array_is_refused(cut):
+    data = serialize_message(conv.clearance_message(0.004, 0.005))
+    if cut < len(data):
+        with pytest.raises(CdrError):
+            decode_float64_multi_array(data[:cut])

@@ -19,10 +19,11 @@ The method (docs/calibration.md argues each choice):
    steps), from the base values or, for k_1, k_t and m_t, from the undamped two-mass
    machine with the recorded peaks and notch when that fits better: the lower mode is so
    lightly damped (0.25 %) that the residuals have a narrow valley around it. The covariance
-   s^2 (J^T J)^-1 of the Jacobian J at the optimum gives 95 % intervals (Student t, m - n
-   degrees of freedom). A direction of the parameters the residuals do not see (a singular
-   value of J next to nothing) makes the parameters it involves not identifiable: their
-   intervals are unbounded and say so.
+   s^2 (J^T J)^-1 of the Jacobian J at the optimum gives simultaneous 95 % intervals: the
+   projections of the 95 % confidence region of all the fitted parameters together. A
+   direction of the parameters the residuals do not see (a singular value of J next to
+   nothing) makes the parameters it involves not identifiable: their intervals are unbounded
+   and say so.
 
 SI units throughout: s, m, rad, rad/s, kg, N/m, N s/m.
 """
@@ -48,6 +49,7 @@ MIN_START = 1.0  # s: the record must begin this close to the run's start (the m
 MAX_CHORD_STEPS = 3  # sample steps a zero crossing may be bracketed by
 MAX_EXCITATION_MISFIT = 0.05  # rms of baseplate - reconstruction, relative to the baseplate's
 CONFIDENCE = 0.95
+NOISE_FREE_RESIDUAL = 1e-5  # rms residual below which a record cannot hold a sensor's noise
 FIT_RTOL = 1e-9  # integration tolerances of the fit's runs: their error stays far below what
 FIT_ATOL = 1e-12  # a relative parameter step of DIFF_STEP changes in the features
 DIFF_STEP = 1e-4  # relative step of the finite-difference Jacobian (in log parameters)
@@ -403,13 +405,13 @@ def modal_start(spectrum: Spectrum, ratios: np.ndarray, suspended_mass: float) -
 
 @dataclass(frozen=True)
 class FittedParameter:
-    """One fitted parameter: value, 95 % interval (NaN/inf: unbounded) and identifiability."""
+    """One fitted parameter: value, simultaneous 95 % interval ([0, inf): unbounded), sigma."""
 
     name: str
     value: float
     low: float
     high: float
-    relative_error: float  # one standard error of log(value): ~ relative
+    relative_error: float  # one standard error of log(value), i.e. relative (sigma)
     identifiable: bool
 
     @property
@@ -536,7 +538,13 @@ def _residuals(model_ratios, recorded_ratios, weights):
 
 
 def _intervals(jacobian, residuals, estimate, names):
-    """95 % intervals from s^2 (J^T J)^-1 in log parameters; unbounded where J is blind."""
+    """Simultaneous 95 % intervals from s^2 (J^T J)^-1 in log parameters; unbounded if blind.
+
+    Each interval is the shadow of the 95 % confidence region of all n parameters together
+    (the ellipsoid of s^2 (J^T J)^-1 scaled by sqrt(n F(n, m - n))): the fitted file sets them
+    together, so they hold together, all at once, with 95 %. For one parameter it is the
+    Student t interval.
+    """
     m, n = jacobian.shape
     dof = m - n
     variance_unit = float(residuals @ residuals) / dof
@@ -545,7 +553,7 @@ def _intervals(jacobian, residuals, estimate, names):
     inverse = np.where(blind, 0.0, 1.0 / np.where(blind, 1.0, singular) ** 2)
     covariance = variance_unit * (vt.T * inverse) @ vt
     sees_blind = np.any(np.abs(vt[blind]) > 1e-6, axis=0)
-    quantile = float(stats.t.ppf(0.5 + CONFIDENCE / 2, dof))
+    quantile = math.sqrt(n * float(stats.f.ppf(CONFIDENCE, n, dof)))
     fitted = []
     for i, name in enumerate(names):
         value = float(estimate[i])
@@ -614,13 +622,19 @@ def calibrate(recording: Recording, base: ModelParameters,
     for name in np.array(names)[at_bound]:
         notes.append(f'{name} stopped at the search bound (a factor {math.exp(LOG_BOUND):g} '
                      'from its start): start closer (--params)')
+    rms = float(np.sqrt(np.mean(fit.fun ** 2)))
+    if rms < NOISE_FREE_RESIDUAL:
+        notes.append(f'the residuals (rms {rms:.2g}) are far below any sensor noise: the record '
+                     'looks noise-free (a twin record?), and the intervals then measure only '
+                     'the integration error, too narrowly (docs/calibration.md: noise-free '
+                     'records; --add-sensor-noise adds the noise of a sensor)')
     if model.last_impacts:
         notes.append(f'the fitted run has {model.last_impacts} impacts: with impacts the '
                      'response depends sharply on the parameters; record with the stops wide '
                      'open for a cleaner fit')
     return Calibration(
         parameters=fitted, fitted_model=fitted_model, excitation=excitation,
-        rms_residual=float(np.sqrt(np.mean(fit.fun ** 2))),
+        rms_residual=rms,
         initial_rms_residual=float(np.sqrt(np.mean(initial ** 2))),
         residual_count=int(fit.fun.size), simulations=model.runs,
         wall_time=time.perf_counter() - started, impacts=model.last_impacts,
@@ -668,7 +682,7 @@ def parameters_file_text(values: dict, result: Calibration, bag: str, base: str)
     lines = [f'# Fitted by `analyze calibrate` to {bag}: '
              f'{", ".join(p.symbol for p in result.parameters)}; every other value as in '
              f'{base}.',
-             f'# {100 * CONFIDENCE:g} % intervals in the comments; rms residual '
+             f'# Simultaneous {100 * CONFIDENCE:g} % intervals in the comments; rms residual '
              f'{result.rms_residual:.3g}, {result.frequency_range[0]:.1f}-'
              f'{result.frequency_range[1]:.1f} rad/s (docs/calibration.md).',
              '/**:', '  ros__parameters:']
@@ -690,7 +704,8 @@ def parameters_file_text(values: dict, result: Calibration, bag: str, base: str)
 
 def result_table(result: Calibration) -> str:
     """Return the fitted parameters as a text table: parameter, value, interval, unit."""
-    rows = [('parameter', 'fitted', f'{100 * CONFIDENCE:g} % interval', 'unit', '')]
+    rows = [('parameter', 'fitted', f'{100 * CONFIDENCE:g} % interval (all together)', 'unit',
+             '')]
     for p in result.parameters:
         interval = (f'[{p.low:.6g}, {p.high:.6g}]' if math.isfinite(p.high)
                     else '[0, inf): not identifiable')

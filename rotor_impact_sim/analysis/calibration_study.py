@@ -3,14 +3,16 @@
     python -m rotor_impact_sim.analysis.calibration_study --twin nominal --docs docs
 
 For each plant (the nominal machine and one parameter changed at a time) it records the
-calibration run (CALIBRATION_RUN: a 60-s ramp of omega through both resonances, the stops wide
-open) as a bag, written offline from a Simulation advanced tick by tick as the simulator node
-does, or, for the plants named by --twin, recorded by the real twin (`rotor-impact-twin
---no-controller`, real processes at real time). Each bag is then fitted as `analyze calibrate
---add-sensor-noise 1e-6 --seed <plant number>` fits it (the same functions), and once without
-the noise. It adds two runs that do not identify the parameters (omega constant; a ramp above
-the lower mode) and a coverage study: the nominal bag with COVERAGE_SEEDS noise draws. The
-tables are printed, and written into docs/calibration.md between its markers with --docs.
+calibration run (config/calibration_run.yaml: a 60-s ramp of omega through both resonances,
+the stops wide open) as a bag: written offline from a Simulation advanced tick by tick as the
+simulator node advances it, or, for the plants named by --twin, recorded by the real twin
+(`rotor-impact-twin --no-controller`: real processes at real time). Each bag is fitted as
+`analyze calibrate --add-sensor-noise 1e-6 --seed <plant number>` fits it (the same
+functions), and once without the noise. Then: a coverage study (the nominal bag with
+--coverage noise draws), and what the data cannot answer (omega constant, a ramp above the
+lower mode, parameters the response does not tell apart). The tables are printed, and written
+into docs/calibration.md between its markers with --docs; --keep DIR keeps the bags, and
+--recorded DIR fits the bags kept there again.
 """
 
 import argparse
@@ -26,17 +28,12 @@ import time
 import numpy as np
 
 from . import calibration
+from ..core.config import load_model_parameters, read_ros_parameters, share_file
 from ..core.excitation import ExcitationProfile
 from ..core.parameters import ModelParameters
 from ..core.simulation import Simulation, TICK
 
-# The run a user should record to calibrate (docs/calibration.md): omega ramped through both
-# resonances (55 and 107 rad/s) in 60 s, half the paper's ground amplitude and the stops open
-# as far as the twin allows, so that the tuned body swings freely (at most 33 mm) and never
-# strikes a stop.
-CALIBRATION_RUN = {'excitation_amplitude': 0.5e-3, 'upper_clearance': 0.05,
-                   'lower_clearance': 0.05}
-RAMP = ExcitationProfile('ramp', 100.0, (0.0, 60.0), (30.0, 160.0))
+RUN_FILE = 'config/calibration_run.yaml'  # the run a user should record (docs/calibration.md)
 DURATION = 60.0  # s
 PUBLISH_RATE = 1000.0  # Hz, the simulator's default
 SENSOR_NOISE = 1e-6  # m rms: a good displacement sensor (eddy-current probe, ~1 um)
@@ -53,6 +50,17 @@ PLANTS = (
 )
 MARKERS = ('<!-- recovery-study:begin -->', '<!-- recovery-study:end -->')
 T0_NS = 1_700_000_000 * 10 ** 9  # receive times of an offline bag: an arbitrary epoch
+
+
+def calibration_run() -> tuple:
+    """Return (ModelParameters, ExcitationProfile) of the calibration run, RUN_FILE."""
+    path = share_file(RUN_FILE)
+    values = read_ros_parameters(path, 'simulator')
+    params = load_model_parameters(path)
+    return params, ExcitationProfile(values['excitation_profile'],
+                                     params.excitation_frequency,
+                                     values['excitation_profile_times'],
+                                     values['excitation_profile_frequencies'])
 
 
 def simulated_ticks(params: ModelParameters, profile: ExcitationProfile,
@@ -192,67 +200,111 @@ def recovery_rows(bags: dict, base: ModelParameters, noise: float) -> list:
     return rows
 
 
+def exact_rows(bags: dict, base: ModelParameters) -> list:
+    """Markdown rows: plant, source, the relative error of each fitted parameter, residual."""
+    rows = []
+    for plant, changes in PLANTS:
+        bag, source = bags[plant]
+        truth = base.replace(**changes)
+        _, result = _fit(bag, base, 0.0, 0)
+        errors = ' | '.join(f'{p.value / getattr(truth, p.name) - 1:+.1e}'
+                            for p in result.parameters)
+        rows.append(f'| {plant} | {source} | {errors} | {result.rms_residual:.2g} |')
+    return rows
+
+
 def coverage_rows(bag, base: ModelParameters, seeds: int, noise: float) -> list:
-    """Markdown rows: per parameter, how often the interval held the truth over noise draws."""
+    """Markdown rows: how often the intervals held the truth over noise draws, and the z."""
     inside = dict.fromkeys(calibration.DEFAULT_FITTED, 0)
     squares = dict.fromkeys(calibration.DEFAULT_FITTED, 0.0)
+    marginal = dict.fromkeys(calibration.DEFAULT_FITTED, 0)
+    together = 0
     for seed in range(seeds):
         _, result = _fit(bag, base, noise, 1000 + seed)
         for p in result.parameters:
             true = getattr(base, p.name)
+            z = math.log(p.value / true) / p.relative_error
             inside[p.name] += p.contains(true)
-            squares[p.name] += (math.log(p.value / true) / p.relative_error) ** 2
+            marginal[p.name] += abs(z) <= 1.96
+            squares[p.name] += z ** 2
+        together += all(p.contains(getattr(base, p.name)) for p in result.parameters)
         print(f'coverage: draw {seed + 1} of {seeds}', file=sys.stderr)
-    return [f'| {calibration.PARAMETER_SPECS[name].symbol} | {inside[name]} of {seeds} | '
-            f'{math.sqrt(squares[name] / seeds):.2f} |' for name in inside]
+    rows = [f'| {calibration.PARAMETER_SPECS[name].symbol} | {inside[name]} of {seeds} | '
+            f'{marginal[name]} of {seeds} | {math.sqrt(squares[name] / seeds):.2f} |'
+            for name in inside]
+    return rows + [f'| all four at once | {together} of {seeds} | | |']
 
 
-def _not_identifiable_rows(directory, base):
-    rows = []
-    constant = write_run_bag(directory / 'constant_omega', base.replace(
-        **CALIBRATION_RUN), ExcitationProfile('constant', 100.0), duration=20.0)
-    try:
-        _fit(constant, base, SENSOR_NOISE, 0)
-        rows.append('| omega constant 100 rad/s, 20 s | fitted (unexpected) |')
-    except calibration.CalibrationError as error:
-        rows.append(f'| omega constant 100 rad/s, 20 s | refused: {error} |')
-    high = write_run_bag(directory / 'ramp_above', base.replace(**CALIBRATION_RUN),
-                         ExcitationProfile('ramp', 100.0, (0.0, 60.0), (70.0, 160.0)))
-    _, result = _fit(high, base, SENSOR_NOISE, 0)
-    text = '; '.join(f'{p.symbol} {_format(p.value)} [{_format(p.low)}, {_format(p.high)}]'
+def _interval_text(result):
+    return '; '.join(f'{p.symbol} {_format(p.value)} [{_format(p.low)}, {_format(p.high)}]'
                      + ('' if p.identifiable else ' not identifiable')
                      for p in result.parameters)
-    rows.append(f'| ramp 70 -> 160 rad/s, 60 s (misses the lower mode) | {text} |')
+
+
+def _bag_of(directory, name, params, profile, duration=DURATION):
+    bag = directory / name
+    return bag if bag.exists() else write_run_bag(bag, params, profile, duration)
+
+
+def not_identifiable_rows(directory: Path, nominal_bag: Path, base: ModelParameters) -> list:
+    """Markdown rows: runs and parameter choices the data cannot answer, and what happens."""
+    run, _ = calibration_run()
+    rows = []
+    constant = _bag_of(directory, 'constant_omega', run, ExcitationProfile('constant', 100.0),
+                       duration=20.0)
+    try:
+        _fit(constant, base, SENSOR_NOISE, 0)
+        rows.append('| omega constant 100 rad/s, 20 s | k_1, b, k_t, m_t | fitted |')
+    except calibration.CalibrationError as error:
+        rows.append(f'| omega constant 100 rad/s, 20 s | k_1, b, k_t, m_t | refused: {error} |')
+    high = _bag_of(directory, 'ramp_above', run,
+                   ExcitationProfile('ramp', 100.0, (0.0, DURATION), (70.0, 160.0)))
+    _, result = _fit(high, base, SENSOR_NOISE, 0)
+    rows.append(f'| ramp 70 -> 160 rad/s, 60 s (misses the lower mode) | k_1, b, k_t, m_t | '
+                f'{_interval_text(result)} |')
+    recording, _ = calibration.read_recording(nominal_bag)
+    recording = calibration.with_sensor_noise(recording, SENSOR_NOISE, 0)
+    for names in (('casing_mass', 'rotor_mass'), ('coupling_stiffness', 'contact_stiffness')):
+        result = calibration.calibrate(recording, base, names)
+        symbols = ', '.join(calibration.PARAMETER_SPECS[n].symbol for n in names)
+        correlation = f'; correlation {result.correlation[0, 1]:+.6f}'
+        rows.append(f'| the nominal calibration run | {symbols} | {_interval_text(result)}'
+                    f'{correlation if math.isfinite(result.correlation[0, 1]) else ""} |')
     return rows
 
 
-def study(directory: Path, twin_plants=(), coverage: int = COVERAGE_SEEDS) -> str:
-    """Record every plant, fit it; return the tables as Markdown."""
+def study(directory: Path, twin_plants=(), coverage: int = COVERAGE_SEEDS,
+          recorded: bool = False) -> str:
+    """Record every plant (or, recorded: take the bags already in directory), fit; Markdown."""
     base = ModelParameters()
+    run, profile = calibration_run()
     bags = {}
     for number, (plant, changes) in enumerate(PLANTS):
-        params = base.replace(**CALIBRATION_RUN, **changes)
+        params = run.replace(**changes)
         bag = directory / f'plant_{number}'
-        if plant in twin_plants:
+        twin = plant in twin_plants or (recorded and bag.with_suffix('.log').exists())
+        if recorded:
+            bags[plant] = (bag, 'twin' if twin else 'offline')
+        elif twin:
             print(f'{plant}: recording with the real twin ({DURATION:g} s)', file=sys.stderr)
-            bags[plant] = (record_with_twin(bag, params, RAMP), 'twin')
+            bags[plant] = (record_with_twin(bag, params, profile), 'twin')
         else:
-            bags[plant] = (write_run_bag(bag, params, RAMP), 'offline')
-    noisy = recovery_rows(bags, base, SENSOR_NOISE)
-    exact = recovery_rows(bags, base, 0.0)
+            bags[plant] = (write_run_bag(bag, params, profile), 'offline')
     header = ('| plant | bag | parameter | true | fitted | 95 % interval | inside? | '
               '(fitted - true) / sigma |\n|---|---|---|---|---|---|---|---|')
     parts = [f'With sensor noise ({SENSOR_NOISE:g} m rms on both positions, seeded by the '
-             'plant number):', '', header, *noisy, '',
-             'The same bags without the noise (exact states: see "Noise-free records"):', '',
-             header, *exact, '']
+             'plant number):', '', header, *recovery_rows(bags, base, SENSOR_NOISE), '',
+             'The same bags without the noise (the states exact to the integrator): the '
+             'relative error of each fitted value, and the rms residual:', '',
+             '| plant | bag | k_1 | b | k_t | m_t | rms residual |',
+             '|---|---|---|---|---|---|---|', *exact_rows(bags, base), '']
     if coverage:
         parts += [f'Coverage: the nominal bag with {coverage} noise draws:', '',
-                  '| parameter | intervals holding the truth | rms of (fitted - true) / sigma |',
-                  '|---|---|---|', *coverage_rows(bags['nominal'][0], base, coverage,
-                                                  SENSOR_NOISE), '']
-    parts += ['Runs that do not identify the parameters:', '', '| run | result |', '|---|---|',
-              *_not_identifiable_rows(directory, base), '']
+                  '| parameter | intervals holding the truth | within 1.96 sigma | rms of '
+                  '(fitted - true) / sigma |', '|---|---|---|---|',
+                  *coverage_rows(bags['nominal'][0], base, coverage, SENSOR_NOISE), '']
+    parts += ['What the data cannot answer:', '', '| run | fitted | result |', '|---|---|---|',
+              *not_identifiable_rows(directory, bags['nominal'][0], base), '']
     return '\n'.join(parts)
 
 
@@ -273,8 +325,12 @@ def main(argv=None) -> int:
                         help=f'noise draws of the coverage study ({COVERAGE_SEEDS}; 0: none)')
     parser.add_argument('--docs', type=Path, help='write the tables into DOCS/calibration.md')
     parser.add_argument('--keep', type=Path, help='keep the bags in this new folder')
+    parser.add_argument('--recorded', type=Path,
+                        help='fit the bags a run with --keep left in this folder instead')
     args = parser.parse_args(argv)
-    if args.keep:
+    if args.recorded:
+        text = study(args.recorded, coverage=args.coverage, recorded=True)
+    elif args.keep:
         args.keep.mkdir(parents=True)
         text = study(args.keep, args.twin, args.coverage)
     else:

@@ -12,7 +12,8 @@
 
 Every model parameter is an option (--impact-mass 22 ...), defaults from config/params.yaml.
 Ranges are START:STOP:STEP (inclusive) or comma lists, in SI units (m, kg, rad/s).
-Each command writes a PNG, the numbers (.npz and .csv) and summary.json into --out.
+Each command writes a PNG, the numbers (.npz and .csv) and summary.json into --out
+(calibrate: the fitted parameters file).
 Bad input is refused before any work starts (exit 2), Ctrl-C keeps the finished runs
 (exit 130); --debug shows the traceback of an error.
 """
