@@ -232,3 +232,11 @@ def test_a_missing_bag_or_a_bad_option_is_exit_code_2(tmp_path, capsys):
         main(['calibrate', str(tmp_path), '--fit', 'k1'])
     assert stop.value.code == 2
     assert "--fit: 'k1' is not a model parameter" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('argv', [['--help'], ['calibrate', '--help']])
+def test_the_help_names_the_command_and_its_options(argv, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    assert stop.value.code == 0
+    assert 'calibrate' in capsys.readouterr().out

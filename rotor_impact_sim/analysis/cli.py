@@ -188,7 +188,7 @@ def build_parser():
 
     calibrate = sub.add_parser(
         'calibrate', allow_abbrev=False,
-        help='fit k_1, b, k_t, m_t (or --fit ...) to a recorded run, with 95 % intervals')
+        help='fit k_1, b, k_t, m_t (or --fit ...) to a recorded run, with 95 %% intervals')
     calibrate.add_argument('bag', type=Path,
                            help='bag directory or .mcap file of a run from rest, best a ramp '
                            'of omega through the resonances (docs/calibration.md)')
