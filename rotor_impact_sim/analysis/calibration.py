@@ -56,7 +56,7 @@ DIFF_STEP = 1e-4  # relative step of the finite-difference Jacobian (in log para
 LOG_BOUND = math.log(4.0)  # the fit keeps each parameter within a factor 4 of its start
 SINGULAR = 1e-8  # singular values of J below this fraction of the largest count as zero
 BAND_MARGIN = 2.0  # rad/s inside the swept band's ends, where the spectrum of a ramp frays
-MAX_EVALUATIONS_PER_PARAMETER = 40
+MAX_EVALUATIONS_PER_PARAMETER = 40  # runs the optimiser may take per fitted parameter
 MIN_EXCITED = 0.3  # bins whose baseplate spectrum is below this fraction of the band's median
 
 

@@ -290,8 +290,8 @@ def study(directory: Path, twin_plants=(), coverage: int = COVERAGE_SEEDS,
             bags[plant] = (record_with_twin(bag, params, profile), 'twin')
         else:
             bags[plant] = (write_run_bag(bag, params, profile), 'offline')
-    header = ('| plant | bag | parameter | true | fitted | 95 % interval | inside? | '
-              '(fitted - true) / sigma |\n|---|---|---|---|---|---|---|---|')
+    header = ('| plant | bag | parameter | true | fitted | 95 % interval (all four together) | '
+              'inside? | (fitted - true) / sigma |\n|---|---|---|---|---|---|---|---|')
     parts = [f'With sensor noise ({SENSOR_NOISE:g} m rms on both positions, seeded by the '
              'plant number):', '', header, *recovery_rows(bags, base, SENSOR_NOISE), '',
              'The same bags without the noise (the states exact to the integrator): the '
