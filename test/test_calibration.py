@@ -232,6 +232,11 @@ def test_a_missing_bag_or_a_bad_option_is_exit_code_2(tmp_path, capsys):
         main(['calibrate', str(tmp_path), '--fit', 'k1'])
     assert stop.value.code == 2
     assert "--fit: 'k1' is not a model parameter" in capsys.readouterr().err
+    for option, value, words in (('--add-sensor-noise', '-1e-6', 'a length >= 0 m'),
+                                 ('--add-sensor-noise', 'nan', 'a length >= 0 m'),
+                                 ('--seed', '-1', 'seed of the sensor noise must be >= 0')):
+        assert main(['calibrate', str(tmp_path), f'{option}={value}']) == 2
+        assert words in capsys.readouterr().err
 
 
 @pytest.mark.parametrize('argv', [['--help'], ['calibrate', '--help']])

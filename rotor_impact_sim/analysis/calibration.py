@@ -175,13 +175,20 @@ def read_recording(path, namespace: str = '',
                      float(upper), float(lower)), notes
 
 
+def check_sensor_noise(rms: float, seed: int) -> None:
+    """Refuse (CalibrationError) a noise level that is not a length >= 0 m or a negative seed."""
+    if not (math.isfinite(rms) and rms >= 0):
+        raise CalibrationError(f'the sensor noise must be a length >= 0 m, got {rms!r}')
+    if seed < 0:
+        raise CalibrationError(f'the seed of the sensor noise must be >= 0, got {seed}')
+
+
 def with_sensor_noise(recording: Recording, rms: float, seed: int = 0) -> Recording:
     """Return the recording with white noise of `rms` [m] added to both positions (seeded).
 
     What a machine's displacement sensors add to a twin's exact states.
     """
-    if not (math.isfinite(rms) and rms >= 0):
-        raise CalibrationError(f'sensor noise must be a length >= 0 m, got {rms!r}')
+    check_sensor_noise(rms, seed)
     generator = np.random.default_rng(seed)
     noisy = [values + rms * generator.standard_normal(values.size)
              for values in (recording.casing, recording.baseplate)]

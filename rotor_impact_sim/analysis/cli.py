@@ -328,9 +328,7 @@ def validate(args: argparse.Namespace) -> None:
             raise FileNotFoundError(f'no bag at {args.bag}')
         if args.command == 'calibrate':
             base_parameters(args)
-            if not (math.isfinite(args.add_sensor_noise) and args.add_sensor_noise >= 0):
-                raise ValueError(f'--add-sensor-noise must be a length >= 0 m, got '
-                                 f'{args.add_sensor_noise!r}')
+            calibration.check_sensor_noise(args.add_sensor_noise, args.seed)
         return
     if args.command == 'reproduce':
         return
