@@ -13,11 +13,12 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from rotor_impact_sim import ros_conversions as conv
-from rotor_impact_sim.codec import (CdrError, decode_joint_state, decode_marker_array,
-                                    encode_clock, encode_joint_state, encode_marker_array,
-                                    JointStates, Marker, NANOSECONDS_PER_SECOND, OneJointState)
+from rotor_impact_sim.codec import (CdrError, decode_float64_multi_array, decode_joint_state,
+                                    decode_marker_array, encode_clock, encode_joint_state,
+                                    encode_marker_array, JointStates, Marker,
+                                    NANOSECONDS_PER_SECOND, OneJointState)
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker as MarkerMessage, MarkerArray, UVCoordinate
 
 pytestmark = pytest.mark.ros
@@ -214,3 +215,22 @@ def test_damaged_marker_arrays_decode_or_are_refused(written, cut, flip, bit):
         except CdrError:
             continue
         assert all(isinstance(marker, Marker) for marker in decoded)
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(data=st.lists(numbers, max_size=6),
+       dimensions=st.lists(st.tuples(names, st.integers(0, 2 ** 32 - 1),
+                                     st.integers(0, 2 ** 32 - 1)), max_size=3))
+def test_a_float64_multi_array_decodes_as_rclpy_wrote_it(data, dimensions):
+    message = Float64MultiArray(data=data)
+    message.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
+                          for label, size, stride in dimensions]
+    assert decode_float64_multi_array(serialize_message(message)) == tuple(data)
+
+
+@given(cut=st.integers(0, 60))
+def test_a_cut_float64_multi_array_is_refused(cut):
+    data = serialize_message(conv.clearance_message(0.004, 0.005))
+    if cut < len(data):
+        with pytest.raises(CdrError):
+            decode_float64_multi_array(data[:cut])
