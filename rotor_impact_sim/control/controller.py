@@ -19,7 +19,9 @@ Modes (settings.mode, changeable at any time):
   shipped schedule sets the two stops independently); the omega used moves only when the
   estimate has moved more than omega_hysteresis [rad/s] from it, so that an estimate sitting
   at a step of the schedule cannot make the command chatter; without an estimate the target
-  is held;
+  is held. With adaptation 'omega_shift' (the default) the schedule is read at omega - shift,
+  shift the estimate of how far the plant's resonance lies from the model's
+  (ResonanceShiftEstimator: the measured casing p2p against the schedule's free response);
 - extremum_seeking: ExtremumSeeker on the casing p2p over extremum_seeking.window [s], with
   c_1 = c_2;
 - fixed: fixed_clearance; inertia: inertia_clearance (large enough that the impact body never
@@ -34,11 +36,13 @@ stops chatter) and a maximum rate of change max_rate [m/s].
 from dataclasses import dataclass, replace
 import math
 
+from .adaptation import ResonanceShiftEstimator
 from .extremum import ExtremumSeeker
 from .signals import FrequencyEstimator, SlidingPeakToPeak
 
 MODES = ('schedule', 'extremum_seeking', 'fixed', 'inertia')
 SCHEDULE_POLICIES = ('file', 'cliff_aware', 'linear')
+ADAPTATIONS = ('omega_shift', 'off')
 
 # Watchdog states, also the controller's reported activity when not running.
 WAITING = 'waiting'  # no state received yet
@@ -87,6 +91,18 @@ SETTINGS = (
             'entries without impacts: a lower bound, the clearance in force kept if larger) '
             "or 'linear' (interpolation)",
             choices=SCHEDULE_POLICIES),
+    Setting('adaptation', 'omega_shift',
+            description="schedule mode: 'omega_shift' (read the schedule at omega - the "
+            "estimated shift of the plant's resonance) or 'off'", choices=ADAPTATIONS),
+    Setting('adaptation.time_constant', 2.0, 1e-3, 3600.0, 's',
+            'low-pass time constant of the resonance shift estimate'),
+    Setting('adaptation.max_shift', 10.0, 0.0, 100.0, 'rad/s',
+            'largest resonance shift the schedule is moved by'),
+    Setting('adaptation.deadzone', 1.0, 0.0, 100.0, 'rad/s',
+            'a shift estimate within +/- this is not applied (the model plant keeps the '
+            'schedule as it is)'),
+    Setting('adaptation.omega_band', 2.0, 0.0, 100.0, 'rad/s',
+            'a p2p window counts for the shift only if omega stayed within this band over it'),
     Setting('feedback_window', 1.0, 1e-3, 60.0, 's',
             'window of the casing p2p the controller reports'),
     Setting('estimator.half_periods', 4, 2, 1000, '',
@@ -133,6 +149,11 @@ class ControllerSettings:
     control_period: float = 0.01
     omega_hysteresis: float = 0.5
     schedule_policy: str = 'file'
+    adaptation: str = 'omega_shift'
+    adaptation_time_constant: float = 2.0
+    adaptation_max_shift: float = 10.0
+    adaptation_deadzone: float = 1.0
+    adaptation_omega_band: float = 2.0
     feedback_window: float = 1.0
     estimator_half_periods: int = 4
     estimator_hysteresis: float = 0.1
@@ -285,6 +306,7 @@ class ClearanceController:
                                      s.extremum_seeking_half_period, s.extremum_seeking_step,
                                      s.min_clearance, s.max_clearance)
         self._new_measurements()
+        self.adapter = self._adapter(self.settings, schedule)
         self.omega_used = None
         self.target = None
         self.last_time = None
@@ -311,7 +333,7 @@ class ClearanceController:
         schedule = schedule if schedule is not None else self.schedule
         if settings.mode == 'schedule' and schedule is None:
             raise ValueError("mode 'schedule' needs a schedule")
-        old = self.settings
+        old, old_schedule = self.settings, self.schedule
         self.settings, self.schedule = settings, schedule
         position = self.position
         self.shapers = self._shapers(settings, position)
@@ -332,6 +354,22 @@ class ClearanceController:
             self._new_measurements()
         if settings.mode != 'schedule' or settings.schedule_policy != old.schedule_policy:
             self.omega_used = None
+        adaptation_fields = [f for f in settings.__dataclass_fields__
+                             if f.startswith('adaptation') or f == 'feedback_window']
+        if (schedule is not old_schedule
+                or any(getattr(old, f) != getattr(settings, f) for f in adaptation_fields)):
+            self.adapter = self._adapter(settings, schedule)
+
+    @staticmethod
+    def _adapter(settings, schedule):
+        """Return a ResonanceShiftEstimator, or None if off or the schedule lacks the model."""
+        if (settings.adaptation == 'off' or schedule is None or schedule.free_p2p is None
+                or not schedule.impacts_known):
+            return None
+        return ResonanceShiftEstimator(
+            schedule.omegas, schedule.free_p2p, ~schedule.with_impacts, settings.feedback_window,
+            settings.adaptation_time_constant, settings.adaptation_max_shift,
+            settings.adaptation_deadzone, settings.adaptation_omega_band)
 
     @staticmethod
     def _shapers(settings, position=None):
@@ -385,6 +423,8 @@ class ClearanceController:
         self._last_control = None
         self._next_control = None
         self.seeker.restart()
+        if self.adapter is not None:
+            self.adapter.restart()
 
     def resume(self):
         """Continue after a silence of the states: the old measurements are stale."""
@@ -392,6 +432,8 @@ class ClearanceController:
         self._last_control = None
         self._next_control = None
         self.seeker.restart()
+        if self.adapter is not None:
+            self.adapter.restart()
         self.activity = RUNNING
 
     def omega_estimate(self):
@@ -437,6 +479,9 @@ class ClearanceController:
             self.activity = 'no_estimate'
             self.omega_used = None
             return None
+        if self.adapter is not None:
+            # The clearances in force (position) are what the measured p2p answers to.
+            omega = omega - self.adapter.update(t, omega, self.feedback.value(), self.position)
         if self.omega_used is None or abs(omega - self.omega_used) > s.omega_hysteresis:
             self.omega_used = omega
         return self.schedule.clearances(self.omega_used, self.goal)
@@ -459,6 +504,9 @@ class ClearanceController:
             'activity': self.activity,
             'omega_estimate_rad_s': math.nan if estimate is None else estimate,
             'omega_used_rad_s': math.nan if self.omega_used is None else self.omega_used,
+            'resonance_shift_rad_s': math.nan if self.adapter is None else self.adapter.shift,
+            'resonance_shift_estimate_rad_s': (math.nan if self.adapter is None
+                                               else self.adapter.estimate),
             'target_upper_m': math.nan if self.target is None else self.target[0],
             'target_lower_m': math.nan if self.target is None else self.target[1],
             'command_upper_m': math.nan if self.position is None else self.position[0],

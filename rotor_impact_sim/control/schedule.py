@@ -11,9 +11,11 @@ units, parameters, settings, policy, clearances_tried, schedule: a list of entri
   config/clearance_schedule.yaml, the controller's default.
 
 Only `schedule` with omega and either clearance or both upper_clearance and lower_clearance
-is required; `units`, if given, must say rad/s and m; `policy`, if given, says how the file is
-meant to be read (below), which the reader follows unless told otherwise. Every problem is a
-ScheduleError that names the file and the entry.
+is required (impacts_in_window and no_stop_casing_p2p, if every entry has them, give the
+model's free response that control/adaptation.py compares the casing with); `units`, if
+given, must say rad/s and m; `policy`, if given, says how the file is meant to be read
+(below), which the reader follows unless told otherwise. Every problem is a ScheduleError
+that names the file and the entry.
 
 Two ways to read between the entries, each stop on its own:
 
@@ -58,8 +60,8 @@ class ClearanceSchedule:
     as in the paper) gives both the same values.
     """
 
-    def __init__(self, omegas, upper, lower=None, *, impacts=None, source='schedule',
-                 policy='cliff_aware'):
+    def __init__(self, omegas, upper, lower=None, *, impacts=None, free_p2p=None,
+                 source='schedule', policy='cliff_aware'):
         omegas = np.asarray(omegas, dtype=float)
         upper = np.asarray(upper, dtype=float)
         lower_given = lower is not None
@@ -92,6 +94,11 @@ class ClearanceSchedule:
                              else np.asarray(impacts, dtype=int) > 0)
         if self.with_impacts.shape != omegas.shape:
             raise ScheduleError(f'{source}: needs one impact count per entry')
+        # The model's casing p2p without stop contact [m], per entry; None if not known.
+        self.free_p2p = None if free_p2p is None else np.asarray(free_p2p, dtype=float)
+        if self.free_p2p is not None and self.free_p2p.shape != omegas.shape:
+            raise ScheduleError(f'{source}: needs one no_stop_casing_p2p per entry')
+        self.impacts_known = impacts is not None
         self.source = str(source)
         self.policy = policy
 
@@ -142,7 +149,7 @@ class ClearanceSchedule:
         entries = document['schedule']
         if not isinstance(entries, list) or not entries:
             raise ScheduleError(f'{path}: schedule must be a non-empty list of entries')
-        omegas, upper, lower, impacts = [], [], [], []
+        omegas, upper, lower, impacts, free_p2p = [], [], [], [], []
         for index, entry in enumerate(entries):
             if not isinstance(entry, dict):
                 raise ScheduleError(f'{path}: schedule entry {index} is not a mapping: '
@@ -161,10 +168,15 @@ class ClearanceSchedule:
                     impacts.append(int(entry['impacts_in_window']))
                 else:
                     impacts = None
+                if free_p2p is not None and 'no_stop_casing_p2p' in entry:
+                    free_p2p.append(_number(entry['no_stop_casing_p2p']))
+                else:
+                    free_p2p = None
             except (TypeError, ValueError):
                 raise ScheduleError(f'{path}: schedule entry {index} has a value that is not a '
                                     f'number: {entry!r}') from None
-        return cls(omegas, upper, lower, impacts=impacts, source=str(path), policy=policy)
+        return cls(omegas, upper, lower, impacts=impacts, free_p2p=free_p2p, source=str(path),
+                   policy=policy)
 
     @property
     def omega_range(self):

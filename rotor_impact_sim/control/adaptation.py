@@ -1,0 +1,135 @@
+"""Where the plant's resonance really is: a shift of the schedule's omega axis, from the casing.
+
+The schedule is computed for a model; a plant with another suspension stiffness, damper or
+mass has its resonance elsewhere (k_1 +10 %: 103.5 -> 108.6 rad/s), and a schedule read at
+the measured omega then sets the one-sided pair in the wrong place. The schedule file also
+holds, per entry, the casing p2p of the model without stop contact (no_stop_casing_p2p, from
+rest at constant omega). Where the model's pair leaves the body free (entries without
+impacts), the casing's measured p2p is the plant's free response. Below a resonance the
+model's free p2p rises steeply with omega (stiffness-controlled: 1.8 -> 6.5 mm over 60-92
+rad/s for the default parameters), so a measured p2p p at omega reads as the model's
+omega_p = P^-1(p) on that rising branch, and
+
+    shift = omega - omega_p    (> 0: the plant responds like the model at a lower omega,
+                                i.e. its resonance is higher)
+
+Only rising branches are read: above the resonance (156-190 rad/s) the free p2p is ten
+times flatter (1.7 -> 0.9 mm) and depends more on the other parameters than on where the
+resonance is (k_1 +10 % reads there as -10 rad/s, the wrong sign).
+
+One parameter, from a measurement the controller has anyway (casing p2p, omega from the
+baseplate): the schedule is read at omega - shift. The measured shift is low-pass filtered
+(time_constant), taken only where it means something (below), bounded (max_shift) and
+applied only beyond a deadzone, so that the model's own plant keeps the schedule as it is.
+
+A measurement counts only if, over the whole p2p window before it, the body was free in the
+model (the schedule entries around omega - shift have no impacts), the clearances did not
+move and omega stayed within omega_band; p outside the model's free p2p on that side says
+only that the plant is outside the model's range, and is not used.
+"""
+
+import math
+
+import numpy as np
+
+
+class ResonanceShiftEstimator:
+    """The shift [rad/s] of the plant's omega axis against the schedule's model.
+
+    omegas [rad/s], free_p2p [m]: the schedule's entries and their casing p2p without stop
+    contact; free: per entry, True where the model's pair leaves the body free (no impacts).
+    window [s]: the p2p window the measurements come from; time_constant [s], max_shift,
+    deadzone and omega_band [rad/s]: see the module docstring.
+    """
+
+    def __init__(self, omegas, free_p2p, free, window, time_constant, max_shift, deadzone,
+                 omega_band):
+        self.omegas = np.asarray(omegas, dtype=float)
+        self.free_p2p = np.asarray(free_p2p, dtype=float)
+        self.free = np.asarray(free, dtype=bool)
+        self.window = float(window)
+        self.time_constant = float(time_constant)
+        self.max_shift = float(max_shift)
+        self.deadzone = float(deadzone)
+        self.omega_band = float(omega_band)
+        self.branches = _monotonic_free_branches(self.omegas, self.free_p2p, self.free)
+        self.estimate = 0.0
+        self.updates = 0
+        self.restart()
+
+    def restart(self):
+        """Forget the conditions of the current window (not the estimate): time restarted."""
+        self._last_time = None
+        self._anchor = None  # (t [s], omega [rad/s]) since which omega stayed in the band
+        self._moved_at = None  # t [s] the clearances last moved
+        self._position = None
+
+    @property
+    def shift(self):
+        """Return the shift applied [rad/s]: the estimate, 0 within the deadzone."""
+        return self.estimate if abs(self.estimate) > self.deadzone else 0.0
+
+    def update(self, t, omega, p2p, position):
+        """Take omega [rad/s], the casing p2p [m] over the window and the clearances at t [s].
+
+        Returns the shift to apply [rad/s].
+        """
+        dt = 0.0 if self._last_time is None else max(t - self._last_time, 0.0)
+        self._last_time = t
+        if position != self._position:
+            self._position, self._moved_at = position, t
+        if self._anchor is None or abs(omega - self._anchor[1]) > self.omega_band:
+            self._anchor = (t, omega)
+        measured = self._measure(omega, p2p)
+        steady = (t - self._moved_at >= self.window and t - self._anchor[0] >= self.window)
+        if measured is not None and steady and dt > 0.0:
+            gain = 1.0 - math.exp(-dt / self.time_constant)
+            self.estimate += gain * (measured - self.estimate)
+            self.estimate = min(max(self.estimate, -self.max_shift), self.max_shift)
+            self.updates += 1
+        return self.shift
+
+    def _measure(self, omega, p2p):
+        """Return the shift p2p says at omega, or None where it says nothing."""
+        if p2p is None or not math.isfinite(p2p):
+            return None
+        model_omega = omega - self.shift
+        for low, high in self.branches:
+            if not self.omegas[low] <= model_omega <= self.omegas[high]:
+                continue
+            omegas = self.omegas[low:high + 1]
+            values = self.free_p2p[low:high + 1]
+            if not values.min() <= p2p <= values.max():
+                return None
+            return omega - float(np.interp(p2p, values, omegas))
+        return None
+
+
+def _monotonic_free_branches(omegas, free_p2p, free):
+    """Return [(first, last) entry index] of the runs of free entries whose p2p rises.
+
+    A run is cut where its p2p stops rising; pieces of one entry are dropped (no slope).
+    """
+    branches = []
+    index = 0
+    while index < omegas.size:
+        if not free[index] or not math.isfinite(free_p2p[index]):
+            index += 1
+            continue
+        start = index
+        while index + 1 < omegas.size and free[index + 1] and math.isfinite(free_p2p[index + 1]):
+            index += 1
+        branches += _rising_pieces(free_p2p, start, index)
+        index += 1
+    return [(a, b) for a, b in branches if b > a]
+
+
+def _rising_pieces(values, start, end):
+    pieces = []
+    first = start
+    for index in range(start + 1, end + 1):
+        if not values[index] > values[index - 1]:
+            pieces.append((first, index - 1))
+            first = index
+    pieces.append((first, end))
+    return pieces
