@@ -15,6 +15,7 @@
     deadband: 0.0002              # [m] hysteresis: smaller target changes are not taken up
     control_period: 0.01          # [s] of simulated time between control updates
     omega_hysteresis: 0.5         # [rad/s] schedule mode: omega used moves only this far off
+    schedule_adaptation: omega_shift  # omega_shift | off: schedule read at omega - resonance shift
     feedback_window: 1.0          # [s] window of the casing p2p in diagnostics
     command_repeat_period: 1.0    # [s] wall clock between repeats of an unchanged command
     command_every_update: false   # true: a command at every control update (latency benchmark)
@@ -28,6 +29,11 @@
       half_period: 1.0            # [s] at each side of the perturbation
       window: 0.5                 # [s] casing p2p window read at the end of each half
       step: 0.001                 # [m] largest move of the center per half period
+    adaptation:
+      time_constant: 2.0          # [s] low-pass of the resonance shift estimate
+      max_shift: 10.0             # [rad/s] largest shift of the schedule's omega axis
+      deadzone: 1.0               # [rad/s] a smaller estimate is not applied
+      omega_band: 2.0             # [rad/s] p2p windows count only if omega stayed this close
     watchdog:
       hold_after: 0.1             # [s] wall clock without states: holding
       timeout: 1.0                # [s] wall clock without states: safe_clearance

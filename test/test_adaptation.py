@@ -140,7 +140,7 @@ def test_the_controller_reads_its_schedule_at_omega_minus_the_shift():
     assert status['resonance_shift_rad_s'] == pytest.approx(4.0, abs=0.3)
     assert status['omega_used_rad_s'] == pytest.approx(
         88.0 - status['resonance_shift_rad_s'], abs=0.5)
-    off = ClearanceController(ControllerSettings(adaptation='off'), schedule)
+    off = ClearanceController(ControllerSettings(schedule_adaptation='off'), schedule)
     off.start((0.007, 0.015))
     run_plant(off, 88.0, 4.0, 3.0)
     assert off.adapter is None and math.isnan(off.status()['resonance_shift_rad_s'])

@@ -7,10 +7,13 @@ and hands over (run). The model options common to every `analyze` subcommand set
 node's integrator settings, on the local cores.
 """
 
+import json
+import os
 from pathlib import Path
 import time
 
 from .controller import ControllerSettings
+from .plants import PLANTS
 from .scenario import run_scenarios, scenario_parameters, SCENARIOS, write_numbers
 
 
@@ -27,6 +30,10 @@ def add_parser(subparsers):
                         help='worker processes (default: one per core)')
     parser.add_argument('--schedule', type=Path, default=None,
                         help='schedule YAML (default the shipped config/clearance_schedule.yaml)')
+    parser.add_argument('--plants', default=None,
+                        help="instead: the default controller on perturbed plants ('all' or a "
+                        f"comma list of {', '.join(PLANTS)}) against the best fixed settings "
+                        "for each -> the section 'Plants that are not the model' of control.md")
     return parser
 
 
@@ -43,6 +50,8 @@ def run(args, params):
     if args.processes is not None and args.processes < 1:
         raise ValueError(f'--processes must be >= 1, got {args.processes}')
     out = args.out or Path('results') / 'control'
+    if args.plants is not None:
+        return _run_plants(args, params, names, out)
     settings = ControllerSettings()
     started = time.perf_counter()
     results = run_scenarios(names, params, settings, args.schedule, args.processes)
@@ -66,4 +75,31 @@ def run(args, params):
             print(f'{name}: omega estimate within 1 % {step["settling_time_s"]:.3f} s after the '
                   f'step at {step["step_time_s"]:g} s')
     print(' '.join(f'{k}: {v}' for k, v in verdicts.items()))
+    return 0
+
+
+def _run_plants(args, params, names, out):
+    from .plants import run_plants, section_markdown, write_section
+    plants = (list(PLANTS) if args.plants.strip() == 'all'
+              else [name.strip() for name in args.plants.split(',') if name.strip()])
+    unknown = [name for name in plants if name not in PLANTS]
+    if unknown or not plants:
+        raise ValueError(f'--plants: unknown {", ".join(repr(n) for n in unknown) or "(empty)"};'
+                         f' known: all, {", ".join(PLANTS)}')
+    if args.schedule is not None:
+        raise ValueError('--schedule: the plants comparison runs the shipped schedule only')
+    processes = args.processes or os.cpu_count() or 1
+    started = time.perf_counter()
+    table = run_plants(plants, names, params, processes)
+    seconds = time.perf_counter() - started
+    lines = section_markdown(table, seconds, processes)
+    args.docs.mkdir(parents=True, exist_ok=True)
+    write_section(args.docs / 'control.md', lines)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / 'plants.json').write_text(json.dumps(
+        [{'plant': plant, 'scenario': name, 'rows': rows}
+         for (plant, name), rows in table.items()], indent=1), encoding='utf-8')
+    print('\n'.join(line for line in lines if line.startswith('|') or line.startswith('The')))
+    print(f'{sum(len(r) for r in table.values())} runs in {seconds:.0f} s; wrote '
+          f'{args.docs / "control.md"} (section) and {out / "plants.json"}')
     return 0

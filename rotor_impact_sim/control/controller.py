@@ -19,8 +19,8 @@ Modes (settings.mode, changeable at any time):
   shipped schedule sets the two stops independently); the omega used moves only when the
   estimate has moved more than omega_hysteresis [rad/s] from it, so that an estimate sitting
   at a step of the schedule cannot make the command chatter; without an estimate the target
-  is held. With adaptation 'omega_shift' (the default) the schedule is read at omega - shift,
-  shift the estimate of how far the plant's resonance lies from the model's
+  is held. With schedule_adaptation 'omega_shift' (the default) the schedule is read at
+  omega - shift, shift the estimate of how far the plant's resonance lies from the model's
   (ResonanceShiftEstimator: the measured casing p2p against the schedule's free response);
 - extremum_seeking: ExtremumSeeker on the casing p2p over extremum_seeking.window [s], with
   c_1 = c_2;
@@ -91,7 +91,7 @@ SETTINGS = (
             'entries without impacts: a lower bound, the clearance in force kept if larger) '
             "or 'linear' (interpolation)",
             choices=SCHEDULE_POLICIES),
-    Setting('adaptation', 'omega_shift',
+    Setting('schedule_adaptation', 'omega_shift',
             description="schedule mode: 'omega_shift' (read the schedule at omega - the "
             "estimated shift of the plant's resonance) or 'off'", choices=ADAPTATIONS),
     Setting('adaptation.time_constant', 2.0, 1e-3, 3600.0, 's',
@@ -149,7 +149,7 @@ class ControllerSettings:
     control_period: float = 0.01
     omega_hysteresis: float = 0.5
     schedule_policy: str = 'file'
-    adaptation: str = 'omega_shift'
+    schedule_adaptation: str = 'omega_shift'
     adaptation_time_constant: float = 2.0
     adaptation_max_shift: float = 10.0
     adaptation_deadzone: float = 1.0
@@ -355,7 +355,8 @@ class ClearanceController:
         if settings.mode != 'schedule' or settings.schedule_policy != old.schedule_policy:
             self.omega_used = None
         adaptation_fields = [f for f in settings.__dataclass_fields__
-                             if f.startswith('adaptation') or f == 'feedback_window']
+                             if f.startswith(('adaptation', 'schedule_adaptation'))
+                             or f == 'feedback_window']
         if (schedule is not old_schedule
                 or any(getattr(old, f) != getattr(settings, f) for f in adaptation_fields)):
             self.adapter = self._adapter(settings, schedule)
@@ -363,8 +364,8 @@ class ClearanceController:
     @staticmethod
     def _adapter(settings, schedule):
         """Return a ResonanceShiftEstimator, or None if off or the schedule lacks the model."""
-        if (settings.adaptation == 'off' or schedule is None or schedule.free_p2p is None
-                or not schedule.impacts_known):
+        if (settings.schedule_adaptation == 'off' or schedule is None
+                or schedule.free_p2p is None or not schedule.impacts_known):
             return None
         return ResonanceShiftEstimator(
             schedule.omegas, schedule.free_p2p, ~schedule.with_impacts, settings.feedback_window,

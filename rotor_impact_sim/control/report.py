@@ -14,6 +14,7 @@ matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
 from .controller import ControllerSettings, SETTINGS  # noqa: E402
+from .plants import kept_section  # noqa: E402
 from .scenario import (ES_VARIANT_PREFIX, fixed_rows, P2P_STRIDE, P2P_WINDOW,  # noqa: E402
                        SCENARIOS,  sliding_p2p, summary, TICK, tracking_after_steps)
 
@@ -330,7 +331,10 @@ def write_report(results, docs, params, settings=None, out=None):
         text += _acceptance(table['ramp'], verdicts, settings)
     text += _schedule_explained(table)
     text += _shortcomings(table)
-    (docs / 'control.md').write_text('\n'.join(text), encoding='utf-8')
+    page = docs / 'control.md'
+    # The plants section comes from `analyze control --plants`: kept as it is.
+    kept = kept_section(page.read_text(encoding='utf-8')) if page.exists() else []
+    page.write_text('\n'.join(text + kept), encoding='utf-8')
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,194 @@
+"""The controller on plants that are not its model: the scenarios with perturbed parameters.
+
+The default controller is computed for the nominal model (config/clearance_schedule.yaml from
+the default parameters, m_t = 25 kg, b_t = 0) and never reads the plant's parameters; each
+plant here changes one parameter of the simulated twin. Per plant and scenario it is scored
+against the fixed settings chosen in hindsight for that plant: the best c_1 = c_2 and the best
+pair (c_1, c_2), each by mean and by worst window, from the grids below (coarser for the
+pairs than `analyze control`'s 1-20 mm every 1 mm, to keep the run a few minutes on 2 cores).
+
+    analyze control --plants all        # -> the 'Plants that are not the model' section
+    analyze control --plants 'k_1 +10 %,b x2' --scenarios ramp
+"""
+
+from dataclasses import dataclass
+from multiprocessing import get_context
+import os
+
+from .controller import ControllerSettings
+from .scenario import (default_schedule, fixed_label, run_controlled, run_fixed,
+                       scenario_parameters, SCENARIOS, score, Scored)
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A plant: the scenarios' model with some parameters multiplied by factors."""
+
+    name: str
+    factors: tuple  # ((model parameter name, factor), ...)
+
+    def parameters(self, nominal):
+        """Return the nominal ModelParameters with this plant's factors applied."""
+        return nominal.replace(**{name: getattr(nominal, name) * factor
+                                  for name, factor in self.factors})
+
+
+PLANTS = {plant.name: plant for plant in (
+    Plant('nominal', ()),
+    Plant('k_1 +10 %', (('suspension_stiffness', 1.10),)),
+    Plant('k_1 -10 %', (('suspension_stiffness', 0.90),)),
+    Plant('k_t +15 %', (('coupling_stiffness', 1.15),)),
+    Plant('k_t -15 %', (('coupling_stiffness', 0.85),)),
+    Plant('m_t +15 %', (('impact_mass', 1.15),)),
+    Plant('m_t -15 %', (('impact_mass', 0.85),)),
+    Plant('b x2', (('suspension_damping', 2.0),)),
+)}
+
+SYMMETRIC_GRID = tuple(round(1e-3 * k, 6) for k in range(1, 21))  # m: 1-20 mm, every 1 mm
+PAIR_GRID = tuple(round(1e-3 * k, 6) for k in (1, 2, 3, 4, 5, 6, 8, 10, 12, 15, 20))  # m
+PAIRS = tuple((a, b) for a in PAIR_GRID for b in PAIR_GRID if a != b)
+
+# The controllers compared on every plant: (label, settings changes from the defaults).
+CONTROLLERS = (
+    ('default controller', {}),
+    ('schedule, not adaptive', {'schedule_adaptation': 'off'}),
+)
+
+
+def _run_one(job):
+    params, scenario, label, kind, argument = job
+    if kind == 'controller':
+        settings = ControllerSettings().replace(**argument)
+        run = run_controlled(params, scenario, settings, default_schedule(settings), label)
+    else:
+        run = run_fixed(params, scenario, argument, label)
+    return Scored(run.label, *score(run, scenario), run.impacts)
+
+
+def jobs(plant_names, scenario_names, params=None):
+    """Return the runs to make: (plant, scenario, job) for every plant x scenario x setting."""
+    nominal = scenario_parameters(params)
+    entries = [(label, 'controller', changes) for label, changes in CONTROLLERS]
+    entries += [(fixed_label(c), 'fixed', c) for c in SYMMETRIC_GRID + PAIRS]
+    return [(plant, name, (PLANTS[plant].parameters(nominal), SCENARIOS[name], label, kind,
+                           argument))
+            for plant in plant_names for name in scenario_names
+            for label, kind, argument in entries]
+
+
+def run_plants(plant_names=tuple(PLANTS), scenario_names=tuple(SCENARIOS), params=None,
+               processes=None):
+    """Run every setting on every plant and scenario; return {(plant, scenario): {label: row}}.
+
+    row: {'mean': m, 'worst': m, 'worst_end_s': s, 'impacts': n}.
+    """
+    work = jobs(plant_names, scenario_names, params)
+    processes = processes or os.cpu_count() or 1
+    if processes > 1:
+        with get_context('spawn').Pool(processes) as pool:
+            scored = pool.map(_run_one, [job for _, _, job in work], chunksize=4)
+    else:
+        scored = [_run_one(job) for _, _, job in work]
+    table = {}
+    for (plant, name, _), row in zip(work, scored):
+        table.setdefault((plant, name), {})[row.label] = {
+            'mean': row.mean, 'worst': row.worst, 'worst_end_s': row.worst_end,
+            'impacts': row.impacts}
+    return table
+
+
+def best_fixed(rows, pairs):
+    """Return the labels of the best fixed setting by mean and by worst window.
+
+    pairs: False for c_1 = c_2, True for c_1 != c_2.
+    """
+    fixed = {k: v for k, v in rows.items() if k.startswith('fixed ') and ('/' in k) == pairs}
+    return (min(fixed, key=lambda k: fixed[k]['mean']),
+            min(fixed, key=lambda k: fixed[k]['worst']))
+
+
+def verdict(rows, label='default controller'):
+    """Return (beats the best c_1 = c_2, beats the best pair): mean and worst both lower."""
+    row = rows[label]
+    answers = []
+    for pairs in (False, True):
+        by_mean, by_worst = best_fixed(rows, pairs)
+        answers.append(row['mean'] < rows[by_mean]['mean']
+                       and row['worst'] < rows[by_worst]['worst'])
+    return tuple(answers)
+
+
+SECTION_START = '<!-- plants: written by `analyze control --plants` -->'
+SECTION_END = '<!-- /plants -->'
+
+
+def section_markdown(table, seconds, processes):
+    """Return the 'Plants that are not the model' section of docs/control.md (lines)."""
+    plants = list(dict.fromkeys(plant for plant, _ in table))
+    names = list(dict.fromkeys(name for _, name in table))
+    lines = [SECTION_START, '## Plants that are not the model', '',
+             'Generated by `analyze control --plants all` (rotor_impact_sim/control/plants.py):'
+             f' {len(table)} plant x scenario cases, {sum(len(r) for r in table.values())} runs'
+             f' in {seconds:.0f} s on {processes} processes. Each plant changes one parameter'
+             ' of the twin; the controller is always the default one, computed for the nominal'
+             " model (config/clearance_schedule.yaml) and never told the plant's parameters."
+             ' The fixed settings are chosen in hindsight for each plant and scenario: c_1 = c_2'
+             f' from {_grid_text(SYMMETRIC_GRID)} mm, pairs c_1 != c_2 from'
+             f' {_grid_text(PAIR_GRID)} mm each ({len(PAIRS)} pairs; coarser than the 1-mm grid'
+             ' of the tables above, so a finer grid could find a slightly better pair). Numbers:'
+             ' casing p2p, mean / worst 1-s window [mm]. "goal": the default controller below'
+             ' the best c_1 = c_2 and the best pair in both the mean and the worst window.', '',
+             '| plant | scenario | default controller | schedule, not adaptive | best c_1 = c_2:'
+             ' mean; worst | best pair: mean; worst | goal |',
+             '|---|---|---:|---:|---:|---:|:---:|']
+    met = 0
+    for plant in plants:
+        for name in names:
+            rows = table.get((plant, name))
+            if rows is None:
+                continue
+            symmetric, pair = verdict(rows)
+            met += symmetric and pair
+            cells = [_pair_text(rows[label]) for label, _ in CONTROLLERS]
+            for pairs in (False, True):
+                by_mean, by_worst = best_fixed(rows, pairs)
+                cells.append(f'{rows[by_mean]["mean"] * 1e3:.2f} ({_short(by_mean)});'
+                             f' {rows[by_worst]["worst"] * 1e3:.2f} ({_short(by_worst)})')
+            goal = 'yes' if symmetric and pair else (
+                'NO' if not (symmetric or pair) else
+                ('NO (pair)' if symmetric else 'NO (c_1 = c_2)'))
+            lines.append(f'| {plant} | {name} | ' + ' | '.join(cells) + f' | {goal} |')
+    lines += ['', f'The goal is met in {met} of {len(table)} cases.', '', SECTION_END]
+    return lines
+
+
+def _grid_text(grid):
+    return ', '.join(f'{c * 1e3:g}' for c in grid)
+
+
+def _pair_text(row):
+    return f'{row["mean"] * 1e3:.2f} / {row["worst"] * 1e3:.2f}'
+
+
+def _short(label):
+    return label.replace('fixed ', '').replace(' mm', '')
+
+
+def kept_section(text):
+    """Return the plants section (lines) found in a control.md text, or []."""
+    start, end = text.find(SECTION_START), text.find(SECTION_END)
+    if start < 0 or end < start:
+        return []
+    return text[start:end + len(SECTION_END)].split('\n')
+
+
+def write_section(path, lines):
+    """Put the section into the page at path, replacing the one there or appended."""
+    text = path.read_text(encoding='utf-8') if path.exists() else ''
+    old = kept_section(text)
+    block = '\n'.join(lines)
+    if old:
+        text = text.replace('\n'.join(old), block)
+    else:
+        text = text.rstrip('\n') + '\n\n' + block + '\n'
+    path.write_text(text, encoding='utf-8')
