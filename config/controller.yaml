@@ -32,7 +32,7 @@
     adaptation:
       time_constant: 2.0          # [s] low-pass of the resonance shift estimate
       max_shift: 10.0             # [rad/s] largest shift of the schedule's omega axis
-      deadzone: 1.0               # [rad/s] a smaller estimate is not applied
+      deadzone: 1.5               # [rad/s] a smaller estimate is not applied
       omega_band: 2.0             # [rad/s] p2p windows count only if omega stayed this close
     watchdog:
       hold_after: 0.1             # [s] wall clock without states: holding

@@ -45,11 +45,19 @@ def hold(shift_estimator, omega, delta, seconds, start=0.0, position=(0.007, 0.0
     return shift
 
 
-@pytest.mark.parametrize('delta', [-5.0, -2.5, 3.0, 5.1])
-def test_the_estimate_converges_to_the_shift_of_the_resonance(delta):
+# At 90 rad/s with the resonance 5 rad/s lower the plant answers what the model would at
+# 95 rad/s, where the schedule sets impacts: the model's free p2p is read there too.
+@pytest.mark.parametrize('omega, delta', [(86.0, -5.0), (86.0, -2.5), (86.0, 3.0),
+                                          (86.0, 5.1), (90.0, -5.0), (70.0, 8.0)])
+def test_the_estimate_converges_to_the_shift_of_the_resonance(omega, delta):
     shift_estimator = estimator()
-    # Within what reading the model linearly between entries 2 rad/s apart allows.
-    assert hold(shift_estimator, 86.0, delta, 20.0) == pytest.approx(delta, abs=0.1)
+    shift = hold(shift_estimator, omega, delta, 20.0)
+    # Applied once settled within half the deadzone (1 rad/s); where the schedule is then
+    # read, the model's body impacts (omega - delta > 92), and the estimate stays there.
+    assert shift == pytest.approx(delta, abs=0.5) and shift == shift_estimator.estimate
+    if omega - delta <= 92.0:
+        # Within what reading the model linearly between entries 2 rad/s apart allows.
+        assert shift == pytest.approx(delta, abs=0.1)
 
 
 def test_the_models_own_plant_is_not_adapted():
@@ -96,11 +104,11 @@ def test_nothing_is_taken_while_the_clearances_move_or_omega_wanders():
     assert wandering.updates == 0
 
 
-def test_only_free_rising_branches_are_read():
+def test_only_the_rising_branch_is_read_and_only_where_the_body_is_free():
     free = np.ones(OMEGAS.shape, dtype=bool)
     free[(OMEGAS > 92.0) & (OMEGAS < 110.0)] = False  # impacts through the resonance
     shift_estimator = ResonanceShiftEstimator(OMEGAS, FREE_P2P, free, 1.0, 2.0, 10.0, 1.0, 2.0)
-    assert shift_estimator.branches == [(0, int(np.nonzero(OMEGAS == 92.0)[0][0]))]
+    assert shift_estimator.branches == [(0, int(np.argmax(FREE_P2P)))]  # up to the resonance
     hold(shift_estimator, 100.0, 4.0, 5.0)  # inside the impact region
     hold(shift_estimator, 116.0, 4.0, 5.0)  # above the resonance: falling
     assert shift_estimator.updates == 0
@@ -153,11 +161,13 @@ def test_a_schedule_without_the_models_free_response_runs_unadapted():
     assert controller.adapter is None
 
 
-def test_the_shipped_schedule_carries_a_rising_free_branch_below_the_resonance():
+def test_the_shipped_schedule_carries_a_rising_free_response_up_to_the_resonance():
     from rotor_impact_sim.control.scenario import default_schedule
     schedule = default_schedule(ControllerSettings())
-    branches = ClearanceController(ControllerSettings(), schedule).adapter.branches
-    assert [(schedule.omegas[a], schedule.omegas[b]) for a, b in branches] == [(60.0, 92.0)]
+    adapter = ClearanceController(ControllerSettings(), schedule).adapter
+    (first, last), = adapter.branches
+    assert schedule.omegas[first] == 60.0 and 103.0 < schedule.omegas[last] < 110.0
+    assert [w for w in (60.0, 92.0, 94.0, 160.0) if adapter._free_at(w)] == [60.0, 92.0, 160.0]
 
 
 def test_plants_change_one_parameter_each():

@@ -4,11 +4,13 @@ The schedule is computed for a model; a plant with another suspension stiffness,
 mass has its resonance elsewhere (k_1 +10 %: 103.5 -> 108.6 rad/s), and a schedule read at
 the measured omega then sets the one-sided pair in the wrong place. The schedule file also
 holds, per entry, the casing p2p of the model without stop contact (no_stop_casing_p2p, from
-rest at constant omega). Where the model's pair leaves the body free (entries without
-impacts), the casing's measured p2p is the plant's free response. Below a resonance the
-model's free p2p rises steeply with omega (stiffness-controlled: 1.8 -> 6.5 mm over 60-92
-rad/s for the default parameters), so a measured p2p p at omega reads as the model's
-omega_p = P^-1(p) on that rising branch, and
+rest at constant omega, for every entry). Where the model's pair leaves the body free
+(entries without impacts), the casing's measured p2p is the plant's free response. Below a
+resonance the model's free p2p rises steeply with omega (stiffness-controlled: 1.8 -> 18.5
+mm over 60-108 rad/s for the default parameters), so a measured p2p p at omega reads as the
+model's omega_p = P^-1(p) on that rising branch (omega_p may lie beyond the free entries,
+where the schedule sets impacts: a plant with its resonance lower answers at 90 rad/s what
+the model would at 95), and
 
     shift = omega - omega_p    (> 0: the plant responds like the model at a lower omega,
                                 i.e. its resonance is higher)
@@ -19,25 +21,34 @@ resonance is (k_1 +10 % reads there as -10 rad/s, the wrong sign).
 
 One parameter, from a measurement the controller has anyway (casing p2p, omega from the
 baseplate): the schedule is read at omega - shift. The measured shift is low-pass filtered
-(time_constant), taken only where it means something (below), bounded (max_shift) and
-applied only beyond a deadzone, so that the model's own plant keeps the schedule as it is.
+(time_constant), taken only where it means something (below) and bounded (max_shift). It
+is applied once settled (it has moved by less than half the deadzone, at least SETTLED, for
+a time_constant) and only beyond the deadzone, so that the model's own plant keeps the
+schedule as it is.
+Settled first, because applying it moves where the schedule is read: a plant whose
+resonance is 5 rad/s lower gets, at 90 rad/s, the model's 95-rad/s pair, which impacts and
+ends the free response the estimate comes from; applied while still converging, it would
+stop short of the shift.
 
-A measurement counts only if, over the whole p2p window before it, the body was free in the
-model (the schedule entries around omega - shift have no impacts), the clearances did not
-move and omega stayed within omega_band; p outside the model's free p2p on that side says
-only that the plant is outside the model's range, and is not used.
+A measurement counts only if the body is free in the model where the schedule is read (the
+entries around omega - shift have no impacts) and, over the whole p2p window before it, the
+clearances did not move and omega stayed within omega_band; p outside the rising branch's
+range says only that the plant is outside the model's range, and is not used.
 """
 
 import math
 
 import numpy as np
 
+SETTLED = 0.1  # rad/s: the least change that counts as not settled (deadzone 0 still settles)
+
 
 class ResonanceShiftEstimator:
     """The shift [rad/s] of the plant's omega axis against the schedule's model.
 
-    omegas [rad/s], free_p2p [m]: the schedule's entries and their casing p2p without stop
-    contact; free: per entry, True where the model's pair leaves the body free (no impacts).
+    omegas [rad/s], free_p2p [m]: the schedule's entries and the model's casing p2p without
+    stop contact there; free: per entry, True where the model's pair leaves the body free (no
+    impacts).
     window [s]: the p2p window the measurements come from; time_constant [s], max_shift,
     deadzone and omega_band [rad/s]: see the module docstring.
     """
@@ -52,9 +63,11 @@ class ResonanceShiftEstimator:
         self.max_shift = float(max_shift)
         self.deadzone = float(deadzone)
         self.omega_band = float(omega_band)
-        self.branches = _monotonic_free_branches(self.omegas, self.free_p2p, self.free)
+        self.branches = _rising_branches(self.free_p2p)
         self.estimate = 0.0
+        self.shift = 0.0  # applied [rad/s]
         self.updates = 0
+        self._settling = (None, 0.0)  # (t [s], estimate [rad/s]) it has stayed near since
         self.restart()
 
     def restart(self):
@@ -63,11 +76,7 @@ class ResonanceShiftEstimator:
         self._anchor = None  # (t [s], omega [rad/s]) since which omega stayed in the band
         self._moved_at = None  # t [s] the clearances last moved
         self._position = None
-
-    @property
-    def shift(self):
-        """Return the shift applied [rad/s]: the estimate, 0 within the deadzone."""
-        return self.estimate if abs(self.estimate) > self.deadzone else 0.0
+        self._settling = (None, self.estimate)
 
     def update(self, t, omega, p2p, position):
         """Take omega [rad/s], the casing p2p [m] over the window and the clearances at t [s].
@@ -87,6 +96,11 @@ class ResonanceShiftEstimator:
             self.estimate += gain * (measured - self.estimate)
             self.estimate = min(max(self.estimate, -self.max_shift), self.max_shift)
             self.updates += 1
+        since, near = self._settling
+        if since is None or abs(self.estimate - near) > max(0.5 * self.deadzone, SETTLED):
+            self._settling = (t, self.estimate)
+        elif t - since >= self.time_constant:
+            self.shift = self.estimate if abs(self.estimate) > self.deadzone else 0.0
         return self.shift
 
     def _measure(self, omega, p2p):
@@ -94,6 +108,8 @@ class ResonanceShiftEstimator:
         if p2p is None or not math.isfinite(p2p):
             return None
         model_omega = omega - self.shift
+        if not self._free_at(model_omega):
+            return None
         for low, high in self.branches:
             if not self.omegas[low] <= model_omega <= self.omegas[high]:
                 continue
@@ -104,32 +120,26 @@ class ResonanceShiftEstimator:
             return omega - float(np.interp(p2p, values, omegas))
         return None
 
+    def _free_at(self, omega):
+        """Return True if the entries the schedule is read from at omega leave the body free."""
+        index = int(np.searchsorted(self.omegas, omega, side='left'))
+        if index < self.omegas.size and self.omegas[index] == omega:
+            return bool(self.free[index])
+        if index == 0 or index == self.omegas.size:
+            return False  # outside the schedule: the end entry is held, not the model there
+        return bool(self.free[index - 1] and self.free[index])
 
-def _monotonic_free_branches(omegas, free_p2p, free):
-    """Return [(first, last) entry index] of the runs of free entries whose p2p rises.
 
-    A run is cut where its p2p stops rising; pieces of one entry are dropped (no slope).
+def _rising_branches(values):
+    """Return [(first, last) entry index] of the runs over which values rise strictly.
+
+    Non-finite values break runs; runs of one entry are dropped (no slope to read).
     """
     branches = []
-    index = 0
-    while index < omegas.size:
-        if not free[index] or not math.isfinite(free_p2p[index]):
-            index += 1
-            continue
-        start = index
-        while index + 1 < omegas.size and free[index + 1] and math.isfinite(free_p2p[index + 1]):
-            index += 1
-        branches += _rising_pieces(free_p2p, start, index)
-        index += 1
-    return [(a, b) for a, b in branches if b > a]
-
-
-def _rising_pieces(values, start, end):
-    pieces = []
-    first = start
-    for index in range(start + 1, end + 1):
-        if not values[index] > values[index - 1]:
-            pieces.append((first, index - 1))
+    first = 0
+    for index in range(1, values.size + 1):
+        if index == values.size or not values[index] > values[index - 1]:
+            if index - 1 > first and np.all(np.isfinite(values[first:index])):
+                branches.append((first, index - 1))
             first = index
-    pieces.append((first, end))
-    return pieces
+    return branches

@@ -98,7 +98,7 @@ SETTINGS = (
             'low-pass time constant of the resonance shift estimate'),
     Setting('adaptation.max_shift', 10.0, 0.0, 100.0, 'rad/s',
             'largest resonance shift the schedule is moved by'),
-    Setting('adaptation.deadzone', 1.0, 0.0, 100.0, 'rad/s',
+    Setting('adaptation.deadzone', 1.5, 0.0, 100.0, 'rad/s',
             'a shift estimate within +/- this is not applied (the model plant keeps the '
             'schedule as it is)'),
     Setting('adaptation.omega_band', 2.0, 0.0, 100.0, 'rad/s',
@@ -152,7 +152,7 @@ class ControllerSettings:
     schedule_adaptation: str = 'omega_shift'
     adaptation_time_constant: float = 2.0
     adaptation_max_shift: float = 10.0
-    adaptation_deadzone: float = 1.0
+    adaptation_deadzone: float = 1.5
     adaptation_omega_band: float = 2.0
     feedback_window: float = 1.0
     estimator_half_periods: int = 4
