@@ -158,8 +158,64 @@ def section_markdown(table, seconds, processes):
                 'NO' if not (symmetric or pair) else
                 ('NO (pair)' if symmetric else 'NO (c_1 = c_2)'))
             lines.append(f'| {plant} | {name} | ' + ' | '.join(cells) + f' | {goal} |')
-    lines += ['', f'The goal is met in {met} of {len(table)} cases.', '', SECTION_END]
-    return lines
+    lines += ['', f'The goal is met in {met} of {len(table)} cases.', '']
+    return lines + ADAPTATION_EXPLAINED + [SECTION_END]
+
+
+# Fixed text: the design and what the runs above show; the numbers quoted here that are not
+# in the table come from runs this command does not repeat, and say so.
+ADAPTATION_EXPLAINED = [
+    '### The adaptive schedule', '',
+    "The default mode 'schedule' is made adaptive (setting schedule_adaptation = omega_shift,"
+    " the default; 'off' gives the schedule as computed) rather than a new mode: the"
+    " correction is zero on the model's own plant (the nominal rows equal the non-adaptive"
+    ' ones), so it costs nothing where the schedule is right, and the node and its users keep'
+    ' the mode they know. How it works (control/adaptation.py, ResonanceShiftEstimator):',
+    '',
+    "- The schedule file holds, per entry, the model's casing p2p without stop contact"
+    ' (no_stop_casing_p2p). Below the resonance it rises steeply with omega (1.8 -> 18.5 mm'
+    ' over 60-108 rad/s). Where the schedule leaves the body free in the model (60-92 rad/s:'
+    " 7/15 mm), the measured casing p2p p at omega (the estimator's, from the baseplate) reads"
+    " as the model's omega_p = P^-1(p) on that rising branch, and shift = omega - omega_p: > 0"
+    " when the plant's resonance is higher. The schedule is then read at omega - shift. One"
+    " parameter; the controller never sees the plant's parameters.",
+    '- A window counts only if the clearances did not move and omega stayed within'
+    " adaptation.omega_band = 2 rad/s over it (the schedule's entry spacing; the 1.17"
+    ' rad/s/s ramps pass, a step does not), and p lies within the branch.',
+    "- adaptation.time_constant = 2 s: the low-pass of the estimate; the ramp's 10-s hold at"
+    ' 90 rad/s is 5 time constants, and the beat of the start-up from rest is averaged.'
+    ' adaptation.max_shift = 10 rad/s: twice the 5.1 rad/s by which k_1 +10 % moves the'
+    ' resonance. adaptation.deadzone = 1.5 rad/s: an estimate within it is not applied; the'
+    " nominal ramp's start-up from rest reads up to 1.23 rad/s, and the schedule's entries"
+    ' are 2 rad/s apart. The estimate is applied once settled (moved by less than half the'
+    ' deadzone for a time constant): applying it moves where the schedule is read, and for a'
+    ' plant with its resonance lower that is into the impacting entries, which ends the free'
+    ' response it is measured from (applied at once, k_1 -10 % stopped at -2 rad/s and its'
+    ' ramp worst window rose to 11.7 mm).',
+    '- Only rising branches: above the resonance (156-190 rad/s) the free p2p is ten times'
+    " flatter and the model's 1/1-mm pair there barely stays free; k_1 +10 % read there as"
+    ' -10 rad/s, the wrong sign.',
+    '',
+    'What it does not reach:',
+    '',
+    '- The ramp down and the step start at 160 and 105 rad/s and meet no free entry below'
+    ' the resonance before they pass it, so there the adaptive rows equal the non-adaptive'
+    ' ones until the end of the ramp down. With the shift known, the ramp down would meet the'
+    ' goal on k_1 +-10 % (forced shift +4 rad/s on k_1 +10 %: 2.47 / 7.11 mm; -4 rad/s on'
+    ' k_1 -10 %: 1.91 / 6.15 mm; runs not repeated here). Above the resonance, in the'
+    " impacting entries, the measured p2p against the schedule's casing_p2p carries the sign"
+    ' of the shift (ramp down, 117-123 rad/s: k_1 +10 % 1.3-1.7 times the model, k_1 -10 %'
+    ' 0.7, nominal 1.0-1.17); a prototype converting that ratio with the slope of the free'
+    ' response gave k_1 -10 % 1.99 / 5.50 mm but over-estimated k_1 +10 % (+8.2 rad/s, 12.25'
+    ' mm worst) and moved the nominal schedule, so it is not used.',
+    '- The step fails on every plant, the nominal one included: the worst window follows the'
+    ' step down to 105 rad/s, when the stops of the 135-rad/s entry (1/1 mm) meet 105 rad/s'
+    ' before the estimate and the rate-limited stops follow (see the shortcomings above).',
+    '- m_t -15 % is not a shift its free response shows (the estimate stays near 0.7 rad/s,'
+    ' within the deadzone), yet the schedule fails on it; forced shifts give +2 rad/s: 2.40 /'
+    ' 7.37 mm, +4: 2.85 / 12.34 mm on the ramp (runs not repeated here): no shift is robust'
+    ' there. Its ramp down ends in a violent regime at 90-91 rad/s whatever the shift.',
+    '']
 
 
 def _grid_text(grid):
