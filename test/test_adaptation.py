@@ -184,3 +184,16 @@ def test_the_verdict_needs_both_numbers_below_both_best_fixed_settings():
             'fixed 2/8 mm': {'mean': 1.2, 'worst': 4.0}}
     assert best_fixed(rows, pairs=False) == ('fixed 2 mm', 'fixed 8 mm')
     assert verdict(rows) == (True, False)
+
+
+def test_the_plants_section_is_replaced_in_place_and_kept_by_the_full_report(tmp_path):
+    from rotor_impact_sim.control.plants import (kept_section, SECTION_END, SECTION_START,
+                                                 write_section)
+    page = tmp_path / 'control.md'
+    page.write_text('# page\n\nbody\n', encoding='utf-8')
+    write_section(page, [SECTION_START, 'first', SECTION_END])
+    write_section(page, [SECTION_START, 'second', SECTION_END])
+    text = page.read_text(encoding='utf-8')
+    assert text.startswith('# page\n\nbody\n') and text.count(SECTION_START) == 1
+    assert kept_section(text) == [SECTION_START, 'second', SECTION_END]
+    assert kept_section('# page without it') == []

@@ -99,7 +99,7 @@ def _run_plants(args, params, names, out):
     (out / 'plants.json').write_text(json.dumps(
         [{'plant': plant, 'scenario': name, 'rows': rows}
          for (plant, name), rows in table.items()], indent=1), encoding='utf-8')
-    print('\n'.join(line for line in lines if line.startswith('|') or line.startswith('The')))
+    print('\n'.join(line for line in lines if line.startswith(('|', 'The goal'))))
     print(f'{sum(len(r) for r in table.values())} runs in {seconds:.0f} s; wrote '
           f'{args.docs / "control.md"} (section) and {out / "plants.json"}')
     return 0
