@@ -207,7 +207,12 @@ ADAPTATION_EXPLAINED = [
     ' of the shift (ramp down, 117-123 rad/s: k_1 +10 % 1.3-1.7 times the model, k_1 -10 %'
     ' 0.7, nominal 1.0-1.17); a prototype converting that ratio with the slope of the free'
     ' response gave k_1 -10 % 1.99 / 5.50 mm but over-estimated k_1 +10 % (+8.2 rad/s, 12.25'
-    ' mm worst) and moved the nominal schedule, so it is not used.',
+    ' mm worst) and moved the nominal schedule, so it is not used. A second one, a sign'
+    ' integrator (0.5 rad/s per s toward the side the ratio points to while it lies beyond'
+    ' 1.3, against the median casing_p2p of the impacting entries within 4 rad/s), left the'
+    ' nominal rows as they are and fixed the k_1 +10 % ramp down (2.53 / 7.86 mm), but made'
+    ' the k_t -15 % ramp down (2.66 / 9.49 mm) and the k_1 -10 % step (1.87 / 7.37 mm)'
+    ' worse; its three constants were picked on these very plants, so it is not used either.',
     '- The step fails on every plant, the nominal one included: the worst window follows the'
     ' step down to 105 rad/s, when the stops of the 135-rad/s entry (1/1 mm) meet 105 rad/s'
     ' before the estimate and the rate-limited stops follow (see the shortcomings above).',
