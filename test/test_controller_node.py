@@ -48,7 +48,7 @@ class ControllerProbe(Probe):
         super().__init__(namespace=namespace)
         self.commands = []  # (receipt time, c_1)
         self.estimates = []  # (receipt time, omega [rad/s])
-        self.controller_status = []  # (receipt time, {key: value})
+        self.controller_status = []  # (receipt time, {key: value}, stamp [s])
         self.simulator_status = []  # (receipt time, {key: value})
         self.node.create_subscription(
             Float64MultiArray, 'clearance/command',
@@ -64,7 +64,9 @@ class ControllerProbe(Probe):
         for status in message.status:
             values = {kv.key: kv.value for kv in status.values}
             if topics.is_status_of(status.name, self.namespace, topics.CONTROL_TASK):
-                self._append(self.controller_status, (time.monotonic(), values))
+                self._append(self.controller_status, (time.monotonic(), values,
+                                                      conv.seconds_from_stamp(
+                                                          message.header.stamp)))
             elif topics.is_status_of(status.name, self.namespace, topics.SIMULATION_TASK):
                 self._append(self.simulator_status, (time.monotonic(), values))
 
@@ -218,22 +220,26 @@ def test_controller_tracks_a_ramp_and_lowers_the_casing_p2p(tmp_path):
         if simulator is not None:
             stop_process(simulator)
         controller_code = stop_process(controller, signal.SIGTERM)
-        probe_data = (probe.snapshot('baseplate'), probe.snapshot('casing'),
-                      probe.series('estimates'), probe.latest_clearances(),
-                      probe.series('simulator_status'))
+        probe_data = (probe.snapshot('casing'), probe.series('estimates'),
+                      probe.latest_clearances(), probe.series('simulator_status'),
+                      probe.series('controller_status'))
         probe.close()
     log = (tmp_path / 'controller.log').read_text()
     assert controller_code == 0 and 'Traceback' not in log, log
-    baseplate, casing, estimates, clearances, simulator_status = probe_data
+    casing, estimates, clearances, simulator_status, controller_status = probe_data
 
-    # Tracking: each estimate against omega at the stamp of the state received just before.
-    received = np.array([r for r, _ in estimates])
-    values = np.array([v for _, v in estimates])
-    stamps = np.interp(received, baseplate[:, 0], baseplate[:, 1])
-    truth = np.interp(stamps, RAMP.times, RAMP.omegas)
-    error = np.abs(values / truth - 1)[stamps > 1.0]
-    assert error.size > 500
-    assert np.mean(error < 0.01) > 0.95 and error.max() < 0.03, np.sort(error)[-10:]
+    # The estimate goes out on ~/excitation_frequency at the control updates.
+    published = np.array([v for _, v in estimates])
+    assert published.size > 500 and np.all(np.isfinite(published))
+    assert np.all((published > 0.97 * 90.0) & (published < 1.03 * 160.0))
+    # Tracking: the diagnostics carry the estimate with the stamp of the latest state the
+    # controller had seen, an exact pairing whatever the delivery does on a busy machine.
+    pairs = np.array([(stamp, float(values['omega_estimate_rad_s']))
+                      for _, values, stamp in controller_status
+                      if stamp > 1.0 and values['omega_estimate_rad_s'] != 'nan'])
+    assert len(pairs) >= 5, controller_status[-3:]  # 1 Hz over 6 s of wall time
+    error = np.abs(pairs[:, 1] / np.interp(pairs[:, 0], RAMP.times, RAMP.omegas) - 1)
+    assert error.max() < 0.01, pairs[np.argsort(error)[-3:]]
 
     # Against the simulator's own clearance (6 mm) held fixed, on the same ramp (in-process):
     # at 122-125 rad/s the schedule's 1-3 mm leave well under half of the casing motion.
