@@ -341,7 +341,6 @@ def test_a_client_receives_the_ros_messages_unchanged(twin):
     try:
         subscription = client.subscribe(CASING)
         assert wait_for(lambda: probe.relay_subscribes(CASING), RECEIVE_TIMEOUT)
-        before = time.time_ns()
         frames = client.frames(200)
         after = time.time_ns()
         assert {frame[0] for frame in frames} == {subscription}
@@ -360,7 +359,9 @@ def test_a_client_receives_the_ros_messages_unchanged(twin):
                                                     tuple(message.velocity),
                                                     tuple(message.effort))
         assert compared >= 150
-        assert frames[-1][1] >= before - 10 ** 9
+        # Wall-clock receive times (after 2001), not the states' simulated stamps, in order.
+        timestamps = [timestamp for _, timestamp, _ in frames]
+        assert timestamps == sorted(timestamps) and timestamps[0] > 10 ** 18
         client.unsubscribe(subscription)
         # The last subscription gone, the relay stops receiving the states.
         assert wait_for(lambda: not probe.relay_subscribes(CASING), RECEIVE_TIMEOUT)
