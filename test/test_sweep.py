@@ -37,3 +37,26 @@ def test_poincare_section_of_a_damped_linear_run_is_one_point():
 def test_window_must_end_at_t_end():
     with pytest.raises(ValueError, match='must end at t_end'):
         run_rows(pack([ModelParameters()]), t_end=10.0, window=(8.0, 9.0))
+
+
+def test_the_last_window_sample_is_at_t_end_not_a_rounding_error_past_it():
+    # 0.2 + 100 * 1e-3 = 0.30000000000000004: a sample the integration would never reach.
+    p = ModelParameters(impact_mass=8.0, upper_clearance=0.004, lower_clearance=0.004)
+    samples = np.minimum(0.2 + np.arange(101) * 1e-3, 0.3)
+    run = simulate(p, 0.3, sample_times=samples)
+    for _ in range(3):
+        # Memory full of huge numbers for the sweep's arrays to be given, as after other work.
+        poison = np.full(1 << 16, 1e300)
+        del poison
+        metrics, _ = run_rows(pack([p]), t_end=0.3, window=(0.2, 0.3), sample_step=1e-3)
+        assert metrics[0, METRIC_STATUS] == DONE
+        for metric, column in ((METRIC_CASING_P2P, 0), (METRIC_BODY_P2P, 2)):
+            assert metrics[0, metric] == pytest.approx(
+                peak_to_peak(run, window=(0.2, 0.3), column=column), rel=1e-9)
+
+
+def test_strobe_instants_before_the_start_are_nan_not_leftover_memory():
+    period = 2 * np.pi / ModelParameters().excitation_frequency
+    _, section = run_rows(pack([ModelParameters()]), t_end=0.3, window=(0.2, 0.3),
+                          n_poincare=int(0.3 / period) + 5)
+    assert np.all(np.isnan(section[0, :4])) and np.all(np.isfinite(section[0, -4:]))

@@ -40,14 +40,18 @@ def _one_run(p, t_end, window_start, sample_step, n_poincare, rtol, atol, max_st
     times = np.empty(n_window + n_strobe)
     is_strobe = np.zeros(n_window + n_strobe, dtype=np.bool_)
     for i in range(n_window):
-        times[i] = window_start + i * sample_step
+        # The last sample can land a rounding error past t_end (0.2 + 100 * 1e-3 > 0.3),
+        # where the integration never goes.
+        times[i] = min(window_start + i * sample_step, t_end)
     for j in range(n_strobe):
         times[n_window + j] = t_end - (n_strobe - 1 - j) * period
         is_strobe[n_window + j] = True
     order = np.argsort(times, kind='mergesort')
     times = times[order]
     is_strobe = is_strobe[order]
-    states = np.empty((times.shape[0], 6))
+    # NaN, not leftover memory, in any sample the integration does not reach (a strobe
+    # instant before t = 0 when t_end is shorter than n_poincare periods).
+    states = np.full((times.shape[0], 6), np.nan)
     forces = np.empty((times.shape[0], 2))
     x = initial_state_packed(p)
     tstate = np.zeros(_integ.N_TSTATE)
