@@ -346,13 +346,19 @@ def test_publishes_four_joint_states_stamped_with_simulation_time(probe, simulat
         assert np.mean(ticks == 1) > 0.7, f'{joint}: too many missed ticks'
 
     # Simulated time runs with the wall clock (real_time_factor 1): the offset between receipt
-    # and stamp stays put (medians, so that a scheduling hiccup of this process does not count).
+    # and stamp stays put. Its lower envelope, the least delay over half a second, is the
+    # pure latency: a backlog of this process after discovery only adds to it. A slip of the
+    # simulator (re-anchored after a stall, as designed) is in its diagnostics.
     base = data['baseplate']
     steady = base[base[:, 1] > max(0.5, first_stamp + 0.3)]
     offset = steady[:, 0] - steady[:, 1]
     span = steady[-1, 1] - steady[0, 1]
-    drift = np.median(offset[-100:]) - np.median(offset[:100])
-    assert span > 2.0 and abs(drift) < 0.02 * span, (drift, span)
+    early = steady[:, 1] < steady[0, 1] + 0.5
+    late = steady[:, 1] > steady[-1, 1] - 0.5
+    drift = np.min(offset[late]) - np.min(offset[early])
+    assert wait_for(lambda: probe.latest_diagnostics() is not None, 5.0)
+    slipped = float(probe.latest_diagnostics()[2]['slip_time_total_s'])
+    assert span > 2.0 and abs(drift) < 0.02 * span + slipped, (drift, span, slipped)
 
     # The baseplate is exactly equation (6) at the stamped time: stamps are simulation time.
     y, dy = baseplate_formula(base[:, 1])
