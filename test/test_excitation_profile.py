@@ -128,7 +128,10 @@ def test_node_runs_profiles_changes_them_live_and_restarts_them_on_reset(tmp_pat
         assert t.size > 50
         np.testing.assert_allclose(omega, 100.0 + 0.3 * t, rtol=1e-6)
 
-        # Live change: a step from now, 120 rad/s, then 140 rad/s 0.3 s later.
+        # Live change: a step from now, 120 rad/s, then 140 rad/s 0.3 s later. It takes effect
+        # between the stamps seen before the request and after the answers (service calls can
+        # take a while on a loaded machine).
+        requested = probe.latest_stamp('baseplate')
         result = set_atomically(probe, [('excitation_profile_times', [0.3]),
                                         ('excitation_profile_frequencies', [120.0, 140.0]),
                                         ('excitation_profile', 'step')])
@@ -140,7 +143,7 @@ def test_node_runs_profiles_changes_them_live_and_restarts_them_on_reset(tmp_pat
         changed = probe.latest_stamp('baseplate')
         assert wait_for_stamp(probe, changed + 0.8, 5.0, 'baseplate')
         rows = probe.snapshot('baseplate')
-        rows = rows[rows[:, 1] > changed - 0.2]
+        rows = rows[rows[:, 1] > requested - 0.2]
         t, omega = measured_omega(rows)
         at_120 = t[np.abs(omega - 120.0) < 1e-4]
         at_140 = t[np.abs(omega - 140.0) < 1e-4]
