@@ -25,6 +25,7 @@ from rotor_impact_sim.control.scenario import run_fixed, Scenario
 from rotor_impact_sim.core import ModelParameters
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool
 from test_bag_support import wait_for, wait_for_log
 from test_simulator_node import (Probe, start_node_logged, start_simulator, START_TIMEOUT,
                                  stop_process, wait_for_stamp)
@@ -323,9 +324,14 @@ def test_the_end_of_a_simulated_run_is_not_reported_as_a_lost_sensor(tmp_path):
     probe = ControllerProbe(namespace)
     controller = start_controller(tmp_path / 'controller.log',
                                   [('mode', 'fixed'), ('fixed_clearance', 0.004)], namespace)
+    # Paused until the controller listens: on a loaded machine discovery can outlast the run.
     simulator = start_simulator(tmp_path / 'simulator.log',
-                                [('publish_rate', 250.0), ('duration', 1.0)], namespace)
+                                [('publish_rate', 250.0), ('duration', 1.0),
+                                 ('start_paused', True)], namespace)
     try:
+        assert wait_for(lambda: probe.node.count_subscribers(f'{namespace}/casing/state') >= 2,
+                        START_TIMEOUT)
+        assert probe.call(probe.pause_client, SetBool.Request(data=False)).success
         assert simulator.wait(timeout=START_TIMEOUT + 10.0) == 0, \
             (tmp_path / 'simulator.log').read_text()
         assert wait_for(lambda: probe.activity() == 'ended', 5.0), probe.activity()
