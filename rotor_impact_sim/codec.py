@@ -31,6 +31,19 @@ class CdrError(ValueError):
     """Bytes that are not a CDR-encoded message of the expected type."""
 
 
+def _byte_order(data, minimum=_HEADER, short='message shorter than its encapsulation header'):
+    """Return the struct byte order ('<' or '>') of serialized CDR, or raise CdrError.
+
+    minimum: the fewest bytes the caller can read (`short` says what they are missing).
+    """
+    if len(data) < minimum:
+        raise CdrError(short)
+    little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
+    if little is None:
+        raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
+    return '<' if little else '>'
+
+
 def split_stamp(stamp_ns: int) -> Tuple[int, int]:
     """(sec, nanosec) of a time in nanoseconds (builtin_interfaces/Time's fields)."""
     return divmod(int(stamp_ns), NANOSECONDS_PER_SECOND)
@@ -89,12 +102,8 @@ def header_stamp(data) -> int:
 
     Raises CdrError for bytes too short for it or in an encapsulation this codec does not read.
     """
-    if len(data) < _HEADER + 8:
-        raise CdrError('message too short for a header stamp')
-    little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
-    if little is None:
-        raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
-    sec, nanosec = struct.unpack_from('<iI' if little else '>iI', data, _HEADER)
+    order = _byte_order(data, _HEADER + 8, 'message too short for a header stamp')
+    sec, nanosec = struct.unpack_from(order + 'iI', data, _HEADER)
     return sec * NANOSECONDS_PER_SECOND + nanosec
 
 
@@ -105,12 +114,7 @@ def decode_joint_state(data) -> tuple:
     CdrError for bytes that are not a plain-CDR JointState.
     """
     size = len(data)
-    if size < _HEADER:
-        raise CdrError('message shorter than its encapsulation header')
-    little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
-    if little is None:
-        raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
-    order = '<' if little else '>'
+    order = _byte_order(data)
     u32 = struct.Struct(order + 'I').unpack_from
     try:
         sec, nanosec = struct.unpack_from(order + 'iI', data, _HEADER)
@@ -247,12 +251,7 @@ def decode_float64_multi_array(data) -> tuple:
     are not a plain-CDR Float64MultiArray.
     """
     size = len(data)
-    if size < _HEADER:
-        raise CdrError('message shorter than its encapsulation header')
-    little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
-    if little is None:
-        raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
-    order = '<' if little else '>'
+    order = _byte_order(data)
     u32 = struct.Struct(order + 'I').unpack_from
     position = _HEADER
 
@@ -411,12 +410,7 @@ class _Reader:
     """Reads CDR fields in order from a serialized message, aligned as written."""
 
     def __init__(self, data):
-        if len(data) < _HEADER:
-            raise CdrError('message shorter than its encapsulation header')
-        little = _ENCAPSULATIONS.get((data[0] << 8) | data[1])
-        if little is None:
-            raise CdrError(f'unsupported CDR encapsulation 0x{data[0]:02x}{data[1]:02x}')
-        self.order = '<' if little else '>'
+        self.order = _byte_order(data)
         self.data = data
         self.position = _HEADER
 
