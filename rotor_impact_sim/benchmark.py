@@ -171,7 +171,8 @@ def bench_capacity(seconds=10.0, tick=1e-3):
 @entry_point('rotor-impact-bench')
 def main(argv=None):
     """Run the chosen benchmark parts and print their ratios."""
-    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0],
+    parser = argparse.ArgumentParser(prog='rotor-impact-bench',
+                                     description=__doc__.split('\n\n')[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('parts', nargs='*',
                         choices=['core', 'map', 'capacity', 'realtime', 'latency', 'scenario',

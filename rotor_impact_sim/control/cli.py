@@ -32,8 +32,9 @@ def add_parser(subparsers):
                         help='schedule YAML (default the shipped config/clearance_schedule.yaml)')
     parser.add_argument('--plants', default=None,
                         help="instead: the default controller on perturbed plants ('all' or a "
-                        f"comma list of {', '.join(PLANTS)}) against the best fixed settings "
-                        "for each -> the section 'Plants that are not the model' of control.md")
+                        f"comma list of {', '.join(PLANTS).replace('%', '%%')}) against the best "
+                        "fixed settings for each -> the section 'Plants that are not the model' "
+                        'of control.md')
     return parser
 
 
