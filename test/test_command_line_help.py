@@ -4,14 +4,14 @@ import argparse
 
 import pytest
 
-from rotor_impact_sim import benchmark, replay_node, twin
+from rotor_impact_sim import benchmark, foxglove_layout, replay_node, twin
 from rotor_impact_sim.analysis import calibration_study, cli as analysis_cli
 from rotor_impact_sim.bag import repair
 from rotor_impact_sim.control import latency
 
 
 def analyze_commands():
-    """The subcommands of `analyze`, as its parser lists them."""
+    """Return the subcommands of `analyze`, as its parser lists them."""
     parser = analysis_cli.build_parser()
     subcommands = next(action for action in parser._actions
                        if isinstance(action, argparse._SubParsersAction))
@@ -32,13 +32,14 @@ def test_every_analyze_subcommand_prints_its_help(command, capsys):
 
 
 def replay_main(argv):
-    """replay's main takes the whole command line, its program name first."""
+    """Run replay's main, which takes the whole command line, program name first."""
     return replay_node.main(['replay'] + argv)
 
 
 @pytest.mark.parametrize('main, program', [
     (twin.main, 'rotor-impact-twin'), (benchmark.main, 'rotor-impact-bench'),
     (repair.main, 'rotor-impact-bag-repair'), (replay_main, 'replay'),
+    (foxglove_layout.main, 'rotor-impact-foxglove-layout'),
     (calibration_study.main, ''), (latency.main, '')])
 def test_every_command_line_prints_its_help(main, program, capsys):
     text = help_text(main, ['--help'], capsys)
