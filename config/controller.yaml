@@ -24,7 +24,9 @@
       hysteresis: 0.1             # fraction of the amplitude a crossing must pass
       min_amplitude: 1.0e-5       # [m] no estimate below this baseplate amplitude
     extremum_seeking:
-      initial_clearance: 0.006    # [m] center at start-up
+      initial_clearance: 0.006    # [m] center at start-up if there is no scan
+      scan_from: 0.008            # [m] the opening scan: from here down to min_clearance,
+      scan_step: 0.001            # [m] every scan_step (0 = no scan); seeks from the best
       amplitude: 0.0005           # [m] perturbation: center +/- this
       half_period: 1.0            # [s] at each side of the perturbation
       window: 0.5                 # [s] casing p2p window read at the end of each half

@@ -7,12 +7,14 @@ that ties them, and a short closed-loop run of the scenario runner.
 import math
 from pathlib import Path
 
+from hypothesis import given, strategies as st
 import numpy as np
 import pytest
 from rotor_impact_sim.control import (ClearanceController, ClearanceSchedule, CommandShaper,
                                       ControllerSettings, ExtremumSeeker, FrequencyEstimator,
                                       ScheduleError, SETTINGS, SlidingPeakToPeak, Watchdog)
 from rotor_impact_sim.control.controller import HOLDING, RUNNING, SAFE, WAITING
+from rotor_impact_sim.control.extremum import scan_levels
 from rotor_impact_sim.control.scenario import run_controlled, run_fixed, Scenario, sliding_p2p
 from rotor_impact_sim.core import ModelParameters
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
@@ -342,6 +344,73 @@ def test_extremum_seeker_stays_below_a_cliff_and_ignores_a_drift():
     assert 0.0045 < np.median(centers[-3000:]) < 0.0062
 
 
+def test_scan_levels_go_from_the_top_down_to_the_lower_limit():
+    assert scan_levels(0.008, 0.001, 0.001) == pytest.approx(
+        [0.008, 0.007, 0.006, 0.005, 0.004, 0.003, 0.002, 0.001])
+    assert scan_levels(0.008, 0.003, 0.001) == pytest.approx([0.008, 0.005, 0.002])
+    assert scan_levels(0.008, 0.0, 0.001) == ()
+
+
+@given(st.floats(1e-4, 1.0), st.floats(1e-5, 0.5), st.floats(1e-4, 1.0))
+def test_scan_levels_are_evenly_spaced_within_the_range(top, spacing, lower):
+    levels = scan_levels(top, spacing, lower)
+    if top < lower:
+        assert levels == ()
+        return
+    assert levels[0] == top and levels[-1] >= lower - 1e-9 * spacing
+    assert levels[-1] - spacing < lower
+    assert np.allclose(np.diff(levels), -spacing)
+
+
+class TwoBranchCost:
+    """A cost with memory, like the impact regimes: two branches, and hysteresis between.
+
+    Opening past 6 mm loses the good branch (a violent regime); only closing below 3 mm gets
+    it back. On the good branch the least cost is at 4.5 mm.
+    """
+
+    def __init__(self, good):
+        self.good = good
+
+    def __call__(self, clearance, t):
+        if clearance > 0.006:
+            self.good = False
+        elif clearance < 0.003:
+            self.good = True
+        return 1.0 + abs(clearance - 0.0045) / 0.001 if self.good else 9.0
+
+
+def test_the_opening_scan_tries_each_level_for_a_half_period_then_seeks_from_the_best():
+    levels = scan_levels(0.008, 0.001, 0.001)
+    cost = TwoBranchCost(good=False)
+    seeker = ExtremumSeeker(0.006, 5e-4, 1.0, 1e-3, 0.001, 0.05, levels)
+    dt = 0.01
+    targets = []
+    for k in range(int(round(12.0 / dt))):
+        targets.append(seeker.update(k * dt, cost(seeker.target, k * dt)))
+        if k * dt < 8.0 - 1e-9:
+            assert seeker.scanning
+    held = [targets[int(round((i + 0.5) / dt))] for i in range(len(levels))]
+    assert held == pytest.approx(levels)
+    assert not seeker.scanning
+    # 8..1 mm in turn: the good branch comes back only at 2 mm, so the best level seen is 2 mm
+    # (4 and 5 mm were on the bad branch then): seeking starts there and descends from it.
+    assert targets[int(round(8.5 / dt))] == pytest.approx(0.002 + 5e-4)
+    seeker.restart()
+    assert seeker.scanning and seeker.target == pytest.approx(0.008)
+
+
+@given(st.floats(0.001, 0.012), st.booleans())
+def test_after_the_scan_extremum_seeking_does_not_depend_on_where_it_started(initial, good):
+    def targets(start, branch):
+        cost = TwoBranchCost(branch)
+        seeker = ExtremumSeeker(start, 5e-4, 1.0, 1e-3, 0.001, 0.05,
+                                scan_levels(0.008, 0.001, 0.001))
+        return [seeker.update(k * 0.05, cost(seeker.target, k * 0.05)) for k in range(600)]
+
+    assert targets(initial, good) == targets(0.006, False)
+
+
 # --- the controller -------------------------------------------------------------------------
 def drive(controller, t, y, casing=None):
     commands = []
@@ -363,6 +432,7 @@ def test_settings_table_matches_the_dataclass_and_refuses_bad_values():
                             ({'fixed_clearance': 0.08}, 'outside [min_clearance'),
                             ({'min_clearance': 0.02, 'max_clearance': 0.01}, 'must be below'),
                             ({'extremum_seeking.window': 2.0}, 'must be shorter'),
+                            ({'extremum_seeking.scan_from': 0.08}, 'outside [min_clearance'),
                             ({'watchdog.hold_after': 5.0}, 'must not exceed'),
                             ({'gain': 1.0}, 'unknown controller settings: gain')):
         with pytest.raises(ValueError, match=problem.replace('[', r'\[')):
@@ -451,7 +521,8 @@ def test_time_base_restart_and_fail_safe():
 
 
 def test_extremum_seeking_mode_perturbs_by_the_amplitude():
-    controller = ClearanceController(ControllerSettings(mode='extremum_seeking'))
+    controller = ClearanceController(ControllerSettings(mode='extremum_seeking',
+                                                        extremum_seeking_scan_step=0.0))
     controller.start(0.006)
     t = TICK * np.arange(1, 5001)
     casing = 1e-3 * np.sin(100.0 * t)
@@ -459,6 +530,19 @@ def test_extremum_seeking_mode_perturbs_by_the_amplitude():
     values = commands[~np.isnan(commands[:, 0])]
     assert np.all(values[:, 0] == values[:, 1])
     assert np.ptp(values[:, 0]) == pytest.approx(2 * 5e-4, rel=0.05)
+
+
+def test_extremum_seeking_mode_scans_first_at_the_rate_limit():
+    controller = ClearanceController(ControllerSettings(mode='extremum_seeking'))
+    controller.start(0.006)
+    t = TICK * np.arange(1, 9001)
+    casing = 1e-3 * np.sin(100.0 * t)
+    commands = drive(controller, t, np.zeros(t.size), casing)
+    updates = ~np.isnan(commands[:, 0])
+    # 8 mm first (2 mm from the start at 20 mm/s: 0.1 s), then 7, 6, ... 1 mm, 1 s each.
+    for level in range(8, 0, -1):
+        last = np.flatnonzero(updates & (t <= 8.95 - level))[-1]
+        assert commands[last] == pytest.approx((level * 1e-3, level * 1e-3))
 
 
 # --- the scenario runner (short) ------------------------------------------------------------

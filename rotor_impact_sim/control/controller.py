@@ -23,7 +23,8 @@ Modes (settings.mode, changeable at any time):
   omega - shift, shift the estimate of how far the plant's resonance lies from the model's
   (ResonanceShiftEstimator: the measured casing p2p against the schedule's free response);
 - extremum_seeking: ExtremumSeeker on the casing p2p over extremum_seeking.window [s], with
-  c_1 = c_2;
+  c_1 = c_2, after an opening scan of the clearances from extremum_seeking.scan_from down to
+  min_clearance (every extremum_seeking.scan_step; 0: none);
 - fixed: fixed_clearance; inertia: inertia_clearance (large enough that the impact body never
   reaches a stop, i.e. the damper works as a plain tuned mass); both stops alike.
 
@@ -37,7 +38,7 @@ from dataclasses import dataclass, replace
 import math
 
 from .adaptation import ResonanceShiftEstimator
-from .extremum import ExtremumSeeker
+from .extremum import ExtremumSeeker, scan_levels
 from .signals import FrequencyEstimator, SlidingPeakToPeak
 
 MODES = ('schedule', 'extremum_seeking', 'fixed', 'inertia')
@@ -112,8 +113,14 @@ SETTINGS = (
     Setting('estimator.min_amplitude', 1e-5, 1e-12, 1.0, 'm',
             'baseplate amplitude below which there is no estimate'),
     Setting('extremum_seeking.initial_clearance', 0.006, 1e-4, 1.0, 'm',
-            'center of the perturbation at start-up (switching to extremum_seeking later '
-            'starts from the clearances in force, their mean)'),
+            'center of the perturbation at start-up without a scan (switching to '
+            'extremum_seeking later starts from the clearances in force, their mean)'),
+    Setting('extremum_seeking.scan_from', 0.008, 1e-4, 1.0, 'm',
+            'the opening scan tries the clearances from this one down to min_clearance, '
+            'every scan_step, each for a half period, and seeks from the best'),
+    Setting('extremum_seeking.scan_step', 1e-3, 0.0, 0.5, 'm',
+            'spacing of the opening scan (0: no scan, seeking starts at initial_clearance); '
+            'it runs again after every restart of the measurements'),
     Setting('extremum_seeking.amplitude', 5e-4, 1e-6, 0.5, 'm',
             'perturbation: the clearance alternates between center +/- this'),
     Setting('extremum_seeking.half_period', 1.0, 1e-3, 600.0, 's',
@@ -159,6 +166,8 @@ class ControllerSettings:
     estimator_hysteresis: float = 0.1
     estimator_min_amplitude: float = 1e-5
     extremum_seeking_initial_clearance: float = 0.006
+    extremum_seeking_scan_from: float = 0.008
+    extremum_seeking_scan_step: float = 1e-3
     extremum_seeking_amplitude: float = 5e-4
     extremum_seeking_half_period: float = 1.0
     extremum_seeking_window: float = 0.5
@@ -190,7 +199,7 @@ class ControllerSettings:
             raise ValueError(f'min_clearance {self.min_clearance!r} m must be below '
                              f'max_clearance {self.max_clearance!r} m')
         for name in ('fixed_clearance', 'inertia_clearance', 'safe_clearance',
-                     'extremum_seeking.initial_clearance'):
+                     'extremum_seeking.initial_clearance', 'extremum_seeking.scan_from'):
             value = getattr(self, _attribute(name))
             if not self.min_clearance <= value <= self.max_clearance:
                 raise ValueError(f'{name} = {value!r} m lies outside [min_clearance, '
@@ -301,10 +310,7 @@ class ClearanceController:
             raise ValueError("mode 'schedule' needs a schedule")
         s = self.settings
         self.shapers = self._shapers(s)
-        self.seeker = ExtremumSeeker(s.extremum_seeking_initial_clearance,
-                                     s.extremum_seeking_amplitude,
-                                     s.extremum_seeking_half_period, s.extremum_seeking_step,
-                                     s.min_clearance, s.max_clearance)
+        self.seeker = self._seeker(s, s.extremum_seeking_initial_clearance)
         self._new_measurements()
         self.adapter = self._adapter(self.settings, schedule)
         self.omega_used = None
@@ -314,6 +320,16 @@ class ClearanceController:
         self._next_control = None
         self.activity = WAITING
         self.restarts = 0  # times the time base went backwards (simulator reset / restart)
+
+    @staticmethod
+    def _seeker(settings, center):
+        return ExtremumSeeker(center, settings.extremum_seeking_amplitude,
+                              settings.extremum_seeking_half_period,
+                              settings.extremum_seeking_step, settings.min_clearance,
+                              settings.max_clearance,
+                              scan_levels(settings.extremum_seeking_scan_from,
+                                          settings.extremum_seeking_scan_step,
+                                          settings.min_clearance))
 
     def _new_measurements(self):
         s = self.settings
@@ -342,11 +358,9 @@ class ClearanceController:
                          or f in ('min_clearance', 'max_clearance')]
         if ((settings.mode == 'extremum_seeking' and old.mode != 'extremum_seeking')
                 or any(getattr(old, f) != getattr(settings, f) for f in seeker_fields)):
-            self.seeker = ExtremumSeeker(
-                settings.extremum_seeking_initial_clearance if position is None
-                else 0.5 * (position[0] + position[1]),
-                settings.extremum_seeking_amplitude, settings.extremum_seeking_half_period,
-                settings.extremum_seeking_step, settings.min_clearance, settings.max_clearance)
+            self.seeker = self._seeker(
+                settings, settings.extremum_seeking_initial_clearance if position is None
+                else 0.5 * (position[0] + position[1]))
         measurement_fields = [f for f in settings.__dataclass_fields__
                               if f.startswith('estimator_')
                               or f in ('feedback_window', 'extremum_seeking_window')]
@@ -514,6 +528,7 @@ class ClearanceController:
             'command_lower_m': math.nan if self.position is None else self.position[1],
             'casing_p2p_m': math.nan if p2p is None else p2p,
             'es_center_m': self.seeker.center,
+            'es_scanning': self.seeker.scanning,
             'es_estimates': self.seeker.estimates,
             'estimator_breaks': self.estimator.breaks,
             'time_base_restarts': self.restarts,

@@ -13,18 +13,40 @@ Why a square wave rather than the textbook sinusoid with a high-pass filter and 
 the cost is a windowed max - min, which reacts to a clearance change only after the
 mechanical transient and the window have passed. Holding each side for a half period and
 reading the cost at its end measures each side cleanly, with half_period > window + transient.
+
+The opening scan: the impact regimes are multi-stable, so a seeker started at one clearance
+can settle on a poor branch that its small probes never leave, and where it ends depends on
+where it began. So it first tries each clearance of a fixed grid (`scan`, from the open end
+toward the closed one), each for a half period, reads each one's cost the same way, and
+starts seeking from the best. It does that again after every restart (a gap in the samples,
+a reset): what it learnt belonged to another state of the machine. Where it starts is then
+the grid's doing, not the initial clearance's.
 """
 
 import math
+from typing import Sequence, Tuple
+
+
+def scan_levels(top: float, spacing: float, lower: float) -> Tuple[float, ...]:
+    """Return the opening scan's clearances: top, top - spacing, ... down to lower [m].
+
+    None (an empty scan) when spacing is 0.
+    """
+    if spacing <= 0.0:
+        return ()
+    count = int(math.floor((top - lower) / spacing + 1e-9)) + 1
+    return tuple(top - k * spacing for k in range(max(count, 0)))
 
 
 class ExtremumSeeker:
     """Two-point perturbation extremum seeking on a cost read at the end of each half period.
 
-    initial, amplitude, step, lower, upper in the clearance's unit (m); half_period in s.
+    initial, amplitude, step, lower, upper in the clearance's unit (m); half_period in s;
+    scan: the clearances tried first, in order (see the module docstring; empty: none).
     """
 
-    def __init__(self, initial, amplitude, half_period, step, lower, upper):
+    def __init__(self, initial, amplitude, half_period, step, lower, upper,
+                 scan: Sequence[float] = ()):
         if not (amplitude > 0.0 and half_period > 0.0 and step >= 0.0):
             raise ValueError('need amplitude > 0, half_period > 0 and step >= 0, got '
                              f'{amplitude!r}, {half_period!r}, {step!r}')
@@ -37,15 +59,21 @@ class ExtremumSeeker:
         self.lower = float(lower) + self.amplitude
         self.upper = float(upper) - self.amplitude
         self.center = self._clamp(float(initial))
+        self.scan = tuple(min(max(float(level), float(lower)), float(upper)) for level in scan)
         self.restart()
 
     def _clamp(self, value):
         return min(max(value, self.lower), self.upper)
 
     def restart(self, center=None):
-        """Start perturbing afresh (keeps the center unless given): after a gap or a reset."""
+        """Start afresh, with the scan if there is one (keeps the center unless given).
+
+        After a gap or a reset.
+        """
         if center is not None:
             self.center = self._clamp(float(center))
+        self._scan_left = list(self.scan)
+        self._scan_costs = []  # (cost, clearance) of each level scanned
         self.sign = 1
         self._half_end = None
         self._previous_cost = None
@@ -53,8 +81,15 @@ class ExtremumSeeker:
         self.estimates = 0
 
     @property
+    def scanning(self):
+        """Whether the opening scan is still under way."""
+        return bool(self._scan_left)
+
+    @property
     def target(self):
-        """The clearance to command now: center +/- amplitude."""
+        """The clearance to command now: the scan's level, or center +/- amplitude."""
+        if self._scan_left:
+            return self._scan_left[0]
         return self.center + self.sign * self.amplitude
 
     def update(self, t, cost):
@@ -73,7 +108,10 @@ class ExtremumSeeker:
             # the last, so start the pairing again from here.
             self._previous_cost = None
             self._half_end = t
-        if cost is None or not math.isfinite(cost) or cost < 0.0:
+        usable = cost is not None and math.isfinite(cost) and cost >= 0.0
+        if self._scan_left:
+            return self._scan_step(cost if usable else None)
+        if not usable:
             self._previous_cost = None
         else:
             previous = self._previous_cost
@@ -84,5 +122,15 @@ class ExtremumSeeker:
                 self.estimates += 1
             self._previous_cost = cost
         self.sign = -self.sign
+        self._half_end += self.half_period
+        return self.target
+
+    def _scan_step(self, cost):
+        """End one level of the scan with its cost (None: not measured); return the target."""
+        level = self._scan_left.pop(0)
+        if cost is not None:
+            self._scan_costs.append((cost, level))
+        if not self._scan_left and self._scan_costs:
+            self.center = self._clamp(min(self._scan_costs)[1])
         self._half_end += self.half_period
         return self.target
