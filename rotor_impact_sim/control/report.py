@@ -15,8 +15,9 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 
 from .controller import ControllerSettings, SETTINGS  # noqa: E402
 from .plants import kept_section  # noqa: E402
-from .scenario import (ES_VARIANT_PREFIX, fixed_rows, P2P_STRIDE, P2P_WINDOW,  # noqa: E402
-                       SCENARIOS,  sliding_p2p, summary, TICK, tracking_after_steps)
+from .scenario import (ES_SPREAD_GOAL, ES_UNSCANNED, ES_VARIANT_PREFIX,  # noqa: E402
+                       fixed_rows, P2P_STRIDE, P2P_WINDOW, SCENARIOS, seeker_rows,
+                       sliding_p2p, summary, TICK, tracking_after_steps)
 
 MM = 1e3
 CONTROLLERS = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
@@ -104,6 +105,7 @@ def _table_markdown(rows):
     lines = ['| configuration | mean p2p [mm] | worst 1-s window [mm] | it ends at t [s] (omega'
              ' [rad/s]) | impacts |', '|---|---:|---:|---:|---:|']
     variants = [k for k in rows if k.startswith(ES_VARIANT_PREFIX)]
+    variants += [k for k in rows if k.startswith(ES_UNSCANNED)]
     order = ([k for k in CONTROLLERS if k in rows] + variants + ['inertia']
              + list(fixed_rows(rows)))
     pairs = fixed_rows(rows, pairs=True)
@@ -158,21 +160,26 @@ def _acceptance(ramp, verdicts, settings):
             f' not beat in both numbers:'
             f' {_names(verdicts[f"fixed{key}_not_dominated_by_schedule"])}')
     es, inertia = ramp['extremum_seeking'], ramp['inertia']
-    seekers = [v for k, v in ramp.items() if k.startswith('extremum_seeking')]
     losing = _names(verdicts['extremum_seeking_not_beating_inertia'])
     lines += [f'- extremum_seeking better than the inertia regime, mean and worst:'
               f' {yes[verdicts["extremum_seeking_beats_inertia"]]} (extremum_seeking'
               f' {es["mean"] * MM:.3f} / {es["worst"] * MM:.3f} mm; inertia'
-              f' {inertia["mean"] * MM:.3f} / {inertia["worst"] * MM:.3f} mm); from'
-              f' {len(seekers)} starts within 0.1 mm of'
-              f' {settings.extremum_seeking_initial_clearance * MM:g} mm its mean spans'
-              f' {min(v["mean"] for v in seekers) * MM:.2f}-'
-              f'{max(v["mean"] for v in seekers) * MM:.2f} mm and its worst window'
-              f' {min(v["worst"] for v in seekers) * MM:.2f}-'
-              f'{max(v["worst"] for v in seekers) * MM:.2f} mm; starts that do not beat the'
-              f' inertia regime in both: {losing}',
-              '']
-    return lines
+              f' {inertia["mean"] * MM:.3f} / {inertia["worst"] * MM:.3f} mm); starts that do'
+              f' not beat the inertia regime in both: {losing}']
+    for key, scanned, what in (('', True, 'with its opening scan (the default)'),
+                               ('_without_scan', False, 'without the scan')):
+        seekers = list(seeker_rows(ramp, scanned).values())
+        spread = verdicts[f'extremum_seeking_spread{key}']
+        lines.append(
+            f'- extremum_seeking {what}, from {len(seekers)} starts within 0.1 mm of'
+            f' {settings.extremum_seeking_initial_clearance * MM:g} mm: its mean spans'
+            f' {min(v["mean"] for v in seekers) * MM:.2f}-'
+            f'{max(v["mean"] for v in seekers) * MM:.2f} mm (a spread of {spread:.0%} of its'
+            f' mean; goal at most {ES_SPREAD_GOAL:.0%}:'
+            f' {yes[spread <= ES_SPREAD_GOAL]}) and its worst window'
+            f' {min(v["worst"] for v in seekers) * MM:.2f}-'
+            f'{max(v["worst"] for v in seekers) * MM:.2f} mm')
+    return lines + ['']
 
 
 def _schedule_explained(table):
@@ -251,18 +258,25 @@ def _shortcomings(table):
             + '. No target is set for the step.')
     ramp = table.get('ramp')
     if ramp is not None:
-        seekers = {k: v for k, v in ramp.items() if k.startswith('extremum_seeking')}
-        worst_start = max(seekers, key=lambda k: seekers[k]['mean'])
+        unscanned = seeker_rows(ramp, scanned=False)
+        best_start = min(unscanned, key=lambda k: unscanned[k]['mean'])
+        worst_start = max(unscanned, key=lambda k: unscanned[k]['mean'])
         lines.append(
             f'- extremum_seeking ({ramp["extremum_seeking"]["mean"] * MM:.2f} /'
-            f' {ramp["extremum_seeking"]["worst"] * MM:.2f} mm on the ramp) keeps c_1 = c_2 and'
-            ' perturbs it by +/-0.5 mm every second; below 96 rad/s it slips into the violent'
-            ' impact regime before the measured p2p can lead it out. Its numbers depend on'
-            ' where it starts: the impact regimes are multi-stable, and from some starts it'
-            ' settles on a poor branch at 7-8 mm that its +/-0.5-mm probes cannot leave'
-            f' ({worst_start}: {seekers[worst_start]["mean"] * MM:.2f} /'
-            f' {seekers[worst_start]["worst"] * MM:.2f} mm). It needs no model and beats the'
-            ' inertia regime, narrowly on the mean from such starts, never the schedule.')
+            f' {ramp["extremum_seeking"]["worst"] * MM:.2f} mm on the ramp) keeps c_1 = c_2,'
+            ' tries 8, 7, ... 1 mm for a second each (its opening scan, during the hold at'
+            ' 90 rad/s), then perturbs the best of them by +/-0.5 mm every second; below'
+            ' 96 rad/s it slips into the violent impact regime before the measured p2p can'
+            ' lead it out. It needs no model and beats the inertia regime, never the'
+            ' schedule. Without the scan its numbers were luck: the impact regimes are'
+            ' multi-stable, and from some starts it settles on a poor branch at 7-8 mm that its'
+            f' +/-0.5-mm probes cannot leave ({best_start}:'
+            f' {unscanned[best_start]["mean"] * MM:.2f} /'
+            f' {unscanned[best_start]["worst"] * MM:.2f} mm; {worst_start}:'
+            f' {unscanned[worst_start]["mean"] * MM:.2f} /'
+            f' {unscanned[worst_start]["worst"] * MM:.2f} mm). The scan ends wherever it'
+            ' started on the same grid, so every start gives the same run; the price is that'
+            " it no longer finds the lucky start's branch.")
     lines.append(
         '- Every schedule here comes from runs from rest at constant omega; a transient that'
         ' only a moving omega produces is seen in these scenarios, not designed against.')
@@ -334,7 +348,7 @@ def write_report(results, docs, params, settings=None, out=None):
     page = docs / 'control.md'
     # The plants section comes from `analyze control --plants`: kept as it is.
     kept = kept_section(page.read_text(encoding='utf-8')) if page.exists() else []
-    page.write_text('\n'.join(text + kept), encoding='utf-8')
+    page.write_text('\n'.join(text + kept).rstrip('\n') + '\n', encoding='utf-8')
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)

@@ -37,6 +37,8 @@ FIXED_PAIRS = tuple((a, b) for a in FIXED_CLEARANCES for b in FIXED_CLEARANCES i
 SYMMETRIC_SCHEDULE = os.path.join('config', 'clearance_schedule_symmetric.yaml')
 ES_START_OFFSETS = (-1e-4, -1e-5, 1e-5, 1e-4)  # m, from extremum_seeking.initial_clearance
 ES_VARIANT_PREFIX = 'extremum_seeking, start '
+ES_UNSCANNED = 'extremum_seeking without the scan'  # extremum_seeking.scan_step = 0
+ES_SPREAD_GOAL = 0.1  # (largest - smallest mean over the starts) / their mean
 STEP_TOLERANCE = 0.01  # relative error of the omega estimate counted as tracking
 
 
@@ -251,15 +253,19 @@ def configurations(settings=None):
          (settings.replace(mode='schedule'), SYMMETRIC_SCHEDULE)),
         ('extremum_seeking', 'controller', (settings.replace(mode='extremum_seeking'), None)),
     ]
-    # Extremum seeking is sensitive to where it starts (multi-stable impact regimes): the
-    # same run from starts 0.01-0.1 mm off shows how much its numbers are luck.
+    # Without its opening scan extremum seeking is sensitive to where it starts (multi-stable
+    # impact regimes): the same run from starts 0.01-0.1 mm off, with the scan and without it,
+    # shows how much of its numbers is luck.
+    seeking = settings.replace(mode='extremum_seeking')
+    unscanned = seeking.replace(extremum_seeking_scan_step=0.0)
+    entries.append((ES_UNSCANNED, 'controller', (unscanned, None)))
     for offset in ES_START_OFFSETS:
         start = settings.extremum_seeking_initial_clearance + offset
         if not settings.min_clearance <= start <= settings.max_clearance:
             continue
-        entries.append((f'{ES_VARIANT_PREFIX}{start * 1e3:g} mm', 'controller',
-                        (settings.replace(mode='extremum_seeking',
-                                          extremum_seeking_initial_clearance=start), None)))
+        for prefix, base in ((ES_VARIANT_PREFIX, seeking), (f'{ES_UNSCANNED}, start ', unscanned)):
+            entries.append((f'{prefix}{start * 1e3:g} mm', 'controller',
+                            (base.replace(extremum_seeking_initial_clearance=start), None)))
     entries += [
         ('inertia', 'fixed', settings.inertia_clearance),
     ]
@@ -334,7 +340,11 @@ def summary(results):
                 and schedule['worst'] < fixed[best_worst]['worst'])
             verdicts[f'fixed{key}_not_dominated_by_schedule'] = [
                 k for k, v in fixed.items() if not beats(v)]
-        seekers = {k: v for k, v in ramp.items() if k.startswith('extremum_seeking')}
+        seekers = seeker_rows(ramp)
+        for key, rows in (('', seekers), ('_without_scan', seeker_rows(ramp, scanned=False))):
+            means = [v['mean'] for v in rows.values()]
+            verdicts[f'extremum_seeking_spread{key}'] = (max(means) - min(means)) / (
+                sum(means) / len(means))
         verdicts['extremum_seeking_beats_inertia'] = bool(
             ramp['extremum_seeking']['mean'] < ramp['inertia']['mean']
             and ramp['extremum_seeking']['worst'] < ramp['inertia']['worst'])
@@ -343,6 +353,12 @@ def summary(results):
             if not (v['mean'] < ramp['inertia']['mean']
                     and v['worst'] < ramp['inertia']['worst'])]
     return table, verdicts
+
+
+def seeker_rows(rows, scanned=True):
+    """Return the rows of extremum seeking from its several starts, with the scan or without."""
+    return {k: v for k, v in rows.items() if k.startswith('extremum_seeking')
+            and k.startswith(ES_UNSCANNED) != scanned}
 
 
 def write_numbers(results, out):
