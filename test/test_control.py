@@ -563,6 +563,13 @@ def test_runner_closes_the_loop_with_one_tick_of_delay():
     # at 1 ms has dt = 0) and is in force one tick later.
     assert moving.t[first] == pytest.approx(0.010 + TICK)
     assert moving.clearance[-1] == pytest.approx([0.005, 0.005])
+    # A later command: the same moves, each the given number of ticks after its state.
+    later = run_controlled(params, scenario, ControllerSettings(mode='fixed',
+                                                                fixed_clearance=0.005),
+                           initial_clearance=0.004, command_delay=3)
+    np.testing.assert_array_equal(later.clearance[3:], moving.clearance[1:-2])
+    with pytest.raises(ValueError, match='command_delay must be a whole number'):
+        run_controlled(params, scenario, ControllerSettings(mode='fixed'), command_delay=0)
     # Started from a pair (as a list), the runner and the controller both know it.
     apart = run_controlled(params, scenario, ControllerSettings(mode='fixed',
                                                                 fixed_clearance=0.004),

@@ -16,8 +16,9 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 from .controller import ControllerSettings, SETTINGS  # noqa: E402
 from .plants import kept_section  # noqa: E402
 from .scenario import (ES_SPREAD_GOAL, ES_UNSCANNED, ES_VARIANT_PREFIX,  # noqa: E402
-                       fixed_rows, P2P_STRIDE, P2P_WINDOW, SCENARIOS, seeker_rows,
-                       sliding_p2p, summary, TICK, tracking_after_steps)
+                       fixed_rows, is_later_command, LATER_COMMAND_SUFFIX, LATER_COMMANDS,
+                       P2P_STRIDE, P2P_WINDOW, SCENARIOS, seeker_rows, sliding_p2p, summary,
+                       TICK, tracking_after_steps)
 
 MM = 1e3
 CONTROLLERS = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
@@ -106,6 +107,7 @@ def _table_markdown(rows):
              ' [rad/s]) | impacts |', '|---|---:|---:|---:|---:|']
     variants = [k for k in rows if k.startswith(ES_VARIANT_PREFIX)]
     variants += [k for k in rows if k.startswith(ES_UNSCANNED)]
+    variants += [k for k in rows if is_later_command(k)]
     order = ([k for k in CONTROLLERS if k in rows] + variants + ['inertia']
              + list(fixed_rows(rows)))
     pairs = fixed_rows(rows, pairs=True)
@@ -180,6 +182,11 @@ def _acceptance(ramp, verdicts, settings):
             f' {min(v["worst"] for v in seekers) * MM:.2f}-'
             f'{max(v["worst"] for v in seekers) * MM:.2f} mm')
     return lines + ['']
+
+
+def _mean_worst(rows, label):
+    row = rows.get(label)
+    return 'n/a' if row is None else f'{row["mean"] * MM:.2f} / {row["worst"] * MM:.2f}'
 
 
 def _schedule_explained(table):
@@ -276,7 +283,16 @@ def _shortcomings(table):
             f' {unscanned[worst_start]["mean"] * MM:.2f} /'
             f' {unscanned[worst_start]["worst"] * MM:.2f} mm). The scan ends wherever it'
             ' started on the same grid, so every start gives the same run; the price is that'
-            " it no longer finds the lucky start's branch.")
+            " it no longer finds the lucky start's branch. It removes the dependence on the"
+            ' start, not on every small difference: with each command taking effect '
+            + ' or '.join(f'{d}' for d in LATER_COMMANDS) + ' ticks after its state instead'
+            ' of one, extremum seeking gives '
+            + ', '.join(_mean_worst(ramp, f'extremum_seeking{LATER_COMMAND_SUFFIX.format(d)}')
+                        for d in LATER_COMMANDS)
+            + ' mm, the schedule '
+            + ', '.join(_mean_worst(ramp, f'schedule{LATER_COMMAND_SUFFIX.format(d)}')
+                        for d in LATER_COMMANDS)
+            + ' mm.')
     lines.append(
         '- Every schedule here comes from runs from rest at constant omega; a transient that'
         ' only a moving omega produces is seen in these scenarios, not designed against.')

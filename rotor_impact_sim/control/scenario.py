@@ -13,6 +13,7 @@ Each configuration is scored by the casing p2p over a sliding window (1 s, moved
     analyze control --scenarios ramp,step --docs /tmp/docs
 """
 
+from collections import deque
 from dataclasses import dataclass
 import math
 from multiprocessing import get_context
@@ -39,6 +40,8 @@ ES_START_OFFSETS = (-1e-4, -1e-5, 1e-5, 1e-4)  # m, from extremum_seeking.initia
 ES_VARIANT_PREFIX = 'extremum_seeking, start '
 ES_UNSCANNED = 'extremum_seeking without the scan'  # extremum_seeking.scan_step = 0
 ES_SPREAD_GOAL = 0.1  # (largest - smallest mean over the starts) / their mean
+LATER_COMMANDS = (2, 3)  # ticks from a state to its command's effect, beside the default 1
+LATER_COMMAND_SUFFIX = ', command {} ticks later'
 STEP_TOLERANCE = 0.01  # relative error of the omega estimate counted as tracking
 
 
@@ -127,13 +130,17 @@ def run_fixed(params, scenario, clearance, label=None, tick=TICK):
 
 
 def run_controlled(params, scenario, settings, schedule=None, label=None, tick=TICK,
-                   initial_clearance=None):
+                   initial_clearance=None, command_delay=1):
     """Run the scenario closed loop, the controller updated at every tick; return a Run.
 
     The simulator starts at initial_clearance [m] (c_1 = c_2 or a pair; default: the model
     parameters' c_1 and c_2), the controller is told so (as the node learns it from
-    clearance/state), and each command takes effect one tick after the state it answers.
+    clearance/state), and each command takes effect command_delay ticks (default one, as in
+    the node) after the state it answers.
     """
+    if not (isinstance(command_delay, int) and command_delay >= 1):
+        raise ValueError(f'command_delay must be a whole number of ticks >= 1, got '
+                         f'{command_delay!r}')
     in_force = as_pair((params.upper_clearance, params.lower_clearance)
                        if initial_clearance is None else initial_clearance)
     sim = _simulation(params, scenario, in_force)
@@ -145,21 +152,23 @@ def run_controlled(params, scenario, settings, schedule=None, label=None, tick=T
     omega = np.empty(count)
     clearance = np.empty((count, 2))
     estimate = np.full(count, math.nan)
-    pending = None
+    pending = deque()  # (the tick it takes effect at, command)
     impacts = 0
     for k in range(count):
         t_k = (k + 1) * tick
         trajectory = sim.advance(t_k)
         impacts += int(trajectory.onset_times.size)
-        if pending is not None and pending != in_force:
-            sim.set_clearances(*pending)
-            in_force = pending
+        while pending and pending[0][0] <= k:
+            command = pending.popleft()[1]
+            if command != in_force:
+                sim.set_clearances(*command)
+                in_force = command
         y = float(trajectory.state[-1, 0])
         controller.observe(t_k, baseplate=float(trajectory.baseplate[-1, 0]), casing=y,
                            baseplate_rate=float(trajectory.baseplate[-1, 1]))
         command = controller.control(t_k)
         if command is not None:
-            pending = command
+            pending.append((k + command_delay, command))
         value = controller.estimator.estimate(t_k)
         t[k], casing[k], clearance[k] = t_k, y, in_force
         omega[k] = sim.excitation_frequency_now(t_k)
@@ -266,6 +275,13 @@ def configurations(settings=None):
         for prefix, base in ((ES_VARIANT_PREFIX, seeking), (f'{ES_UNSCANNED}, start ', unscanned)):
             entries.append((f'{prefix}{start * 1e3:g} mm', 'controller',
                             (base.replace(extremum_seeking_initial_clearance=start), None)))
+    # A command a tick or two later (the real twin's processes take 1-3 ms) shows what else
+    # of the numbers a multi-stable regime leaves to chance.
+    for delay in LATER_COMMANDS:
+        for label, base in (('schedule', settings.replace(mode='schedule')),
+                            ('extremum_seeking', seeking)):
+            entries.append((f'{label}{LATER_COMMAND_SUFFIX.format(delay)}', 'controller',
+                            (base, None, delay)))
     entries += [
         ('inertia', 'fixed', settings.inertia_clearance),
     ]
@@ -281,12 +297,13 @@ def _run_one(job):
     if kind == 'fixed_pair':
         run = run_fixed(params, scenario, argument, label)
         return Scored(run.label, *score(run, scenario), run.impacts)
-    settings, own_schedule = argument
+    settings, own_schedule, *delay = argument
     schedule = None
     if settings.mode == 'schedule':
         path = share_file(own_schedule) if own_schedule is not None else schedule_path
         schedule = default_schedule(settings, path)
-    return run_controlled(params, scenario, settings, schedule, label)
+    return run_controlled(params, scenario, settings, schedule, label,
+                          command_delay=delay[0] if delay else 1)
 
 
 def run_scenarios(names=tuple(SCENARIOS), params=None, settings=None, schedule_path=None,
@@ -358,7 +375,12 @@ def summary(results):
 def seeker_rows(rows, scanned=True):
     """Return the rows of extremum seeking from its several starts, with the scan or without."""
     return {k: v for k, v in rows.items() if k.startswith('extremum_seeking')
-            and k.startswith(ES_UNSCANNED) != scanned}
+            and k.startswith(ES_UNSCANNED) != scanned and not is_later_command(k)}
+
+
+def is_later_command(label):
+    """Whether a configuration's label is of a run with its commands LATER_COMMANDS late."""
+    return any(label.endswith(LATER_COMMAND_SUFFIX.format(delay)) for delay in LATER_COMMANDS)
 
 
 def write_numbers(results, out):
