@@ -122,6 +122,9 @@ class ClearanceSchedule:
         except OSError as error:
             raise ScheduleError(f'{path}: cannot read the schedule file: '
                                 f'{error.strerror or error}') from None
+        except UnicodeDecodeError as error:
+            raise ScheduleError(f'{path}: not UTF-8 text (byte {error.start}): not a schedule '
+                                'file') from None
         except yaml.YAMLError as error:
             raise ScheduleError(f'{path}: not valid YAML: {error}') from None
         if not isinstance(document, dict) or 'schedule' not in document:
