@@ -19,7 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from .command_line import debug_requested, EXIT_INTERNAL, EXIT_USAGE, internal_error_line
 from .core.scheduling import request_time_slice
-from .parameter_checks import warn_about_unknown_overrides
+from .parameter_checks import type_hint, warn_about_unknown_overrides
 from .ros_start import ignore_stop_signals, init_ros, RosArgumentError, StopRequest
 
 EXIT_CONFIGURATION = EXIT_USAGE  # a refused configuration is bad input
@@ -46,8 +46,8 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
     close(node) -> exit code, if given, runs at the end whatever happened (the simulator
     stops its thread there) and its result is the exit code, unless an unexpected error
     ended the run: that is one fatal line and exit code 1 (command_line).
-    number_example: a value of the node's own to show in the hint when a parameter was given
-    the wrong type.
+    number_example: a value of the node's own to show in the hint when a floating-point
+    parameter was given the wrong type.
     executor_class: what serves the node, called without arguments (the controller's is
     rclpy.experimental.EventsExecutor).
     time_slice: if given [s], the time slice asked for (core.scheduling) before rclpy starts,
@@ -77,8 +77,7 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
                 return 0  # a signal arrived during start-up; the error is a consequence
             hint = ''
             if isinstance(error, InvalidParameterTypeException):
-                hint = (' (ROS parameters are typed: write numbers with a decimal point, '
-                        f'e.g. {number_example})')
+                hint = type_hint(error, number_example)
             rclpy.logging.get_logger(name).fatal(f'invalid configuration: {error}{hint}')
             return EXIT_CONFIGURATION
         warn_about_unknown_overrides(node, args)

@@ -11,6 +11,7 @@ default is worse than one that refuses, so the simulator and the controller:
   their --params-file sections or -p rules give but that they do not declare.
 """
 
+import re
 import sys
 from typing import Iterable, List, Optional
 
@@ -29,6 +30,9 @@ TYPE_NAMES = {ParameterType.PARAMETER_BOOL: ('a boolean', 'true'),
                                                      '[0.0, 60.0]'),
               ParameterType.PARAMETER_STRING_ARRAY: ('a list of strings', "['a', 'b']")}
 LARGEST_EXACT_INTEGER = 2 ** 53  # larger integers are not all exactly doubles
+FLOATING_POINT_TYPES = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY)
+# How rclpy's InvalidParameterTypeException names the type the parameter was declared with.
+_EXPECTED_TYPE = re.compile(r"expecting type '(\w+)'")
 
 
 def closest_name(name: str, known: Iterable[str]) -> str:
@@ -40,6 +44,23 @@ def closest_name(name: str, known: Iterable[str]) -> str:
 def install_parameter_checks(node: Node) -> None:
     """Convert integers for doubles and explain other mistakes, on every set request."""
     node.add_pre_set_parameters_callback(lambda parameters: _checked(node, parameters))
+
+
+def type_hint(error: Exception, number_example: str) -> str:
+    """Return what to write instead, for a start-up override refused for its type.
+
+    error: rclpy's InvalidParameterTypeException, which names the declared type only in its
+    text. A floating-point parameter given an integer gets the reminder that ROS parameters
+    are typed; any other parameter the kind of value it takes, with an example.
+    """
+    match = _EXPECTED_TYPE.search(str(error))
+    wanted = (Parameter.Type[match.group(1)].value
+              if match and match.group(1) in Parameter.Type.__members__ else None)
+    if wanted in TYPE_NAMES and wanted not in FLOATING_POINT_TYPES:
+        kind, example = TYPE_NAMES[wanted]
+        return f' (it takes {kind}, e.g. {example})'
+    return (' (ROS parameters are typed: write numbers with a decimal point, '
+            f'e.g. {number_example})')
 
 
 def _checked(node: Node, parameters: List[Parameter]) -> List[Parameter]:

@@ -6,7 +6,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rotor_impact_sim.parameter_checks import (install_parameter_checks, override_names,
-                                               warn_about_unknown_overrides)
+                                               type_hint, warn_about_unknown_overrides)
 
 
 @pytest.fixture
@@ -42,6 +42,29 @@ def test_other_mistakes_are_explained_in_the_log(node, capfd):
     assert "refused: mode must be a string, e.g. mode:='schedule'; got 3.0" in log
     assert "refused: no parameter 'impact_mas' on /rig/checked (did you mean impact_mass?)" \
         in log
+
+
+@pytest.mark.parametrize('default, override, hint', [
+    (25.0, 25, 'write numbers with a decimal point, e.g. 0.5'),
+    ([0.0, 60.0], [0, 60], 'write numbers with a decimal point, e.g. 0.5'),
+    (False, 1, 'it takes a boolean, e.g. true'),
+    ('schedule', 5, "it takes a string, e.g. 'schedule'"),
+    (4, 4.0, 'it takes an integer, e.g. 3'),
+    (['a'], [1], "it takes a list of strings, e.g. ['a', 'b']"),
+])
+def test_a_mistyped_start_up_override_is_told_what_the_parameter_takes(default, override, hint):
+    context = Context()
+    rclpy.init(context=context, args=[])
+    try:
+        made = rclpy.create_node('typed', context=context,
+                                 parameter_overrides=[Parameter('value', value=override)])
+        with pytest.raises(rclpy.exceptions.InvalidParameterTypeException) as error:
+            made.declare_parameter('value', default)
+        made.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    text = type_hint(error.value, '0.5')
+    assert hint in text and ('decimal point' in text) == ('decimal point' in hint), text
 
 
 def test_overrides_that_apply_to_the_node_are_found_in_files_and_rules(tmp_path):

@@ -830,6 +830,7 @@ def test_ctrl_c_and_duration_end_the_node_with_exit_code_0(tmp_path):
     (('upper_clearance', '0.08'), 'max_clearance'),
     (('impact_mass', '0.0001'), 'too fast to simulate in real time'),
     (('scene_rate', '-5.0'), 'scene_rate'),
+    (('publish_clock', '1'), 'publish_clock (it takes a boolean, e.g. true)'),
 ])
 def test_invalid_configuration_exits_with_code_2(tmp_path, parameter, problem):
     log_path = tmp_path / 'bad.log'
