@@ -13,7 +13,8 @@ Topics (relative names, so a namespace moves the whole twin)
 - subscribes `casing/state` (JointState): its position (Y) is the feedback of extremum
   seeking and the p2p the node reports;
 - subscribes `clearance/state` (std_msgs/Float64MultiArray, latched): where the actuator is
-  at start-up, so that the first command moves from there at the rate limit;
+  at start-up, so that the first command moves from there at the rate limit (one with a
+  non-finite value is ignored and counted with the unusable states);
 - publishes `clearance/command` (Float64MultiArray [c_1, c_2], m) when the command
   changes, again every command_repeat_period [s] (so that a restarted simulator is set again)
   and at once when states come back after the safe timeout. Each command that a state
@@ -221,7 +222,7 @@ class ControllerNode(Node):
             self._last_watchdog_wall = None
             self._reported_activity = None
             self._commands_published = 0
-            self._unusable_states = 0  # states refused for a non-finite value
+            self._unusable_states = 0  # states (clearance/state too) with a non-finite value
             self._last_simulated_time = None  # ns on the node's clock at the last watchdog look
             self._simulation_ended = False  # the simulator reported its run 'finished'
 
@@ -358,7 +359,10 @@ class ControllerNode(Node):
                 self._simulation_ended = status.message == FINISHED
 
     def _on_clearance_state(self, message):
-        if not self._position_known and len(message.data) >= 1:
+        # A non-finite position would stay in the rate-limited command for good (every
+        # step from NaN is NaN); the simulator repeats clearance/state every second.
+        if (not self._position_known and len(message.data) >= 1
+                and self._usable(topics.CLEARANCE_STATE, *message.data)):
             data = [float(value) for value in message.data]
             self._controller.start((data[0], data[1]) if len(data) >= 2 else data[0])
             self._position_known = True

@@ -171,6 +171,41 @@ def test_parameter_changes_are_validated_with_a_reason(tmp_path):
         rclpy.try_shutdown(context=context)
 
 
+def test_a_clearance_state_with_a_non_finite_value_is_not_taken_as_the_actuators_position(
+        capfd):
+    from rclpy.executors import SingleThreadedExecutor
+    from rotor_impact_sim.controller_node import ControllerNode
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = ControllerNode(context=context, namespace='/position_check')
+        sender = rclpy.create_node('sender', namespace='/position_check', context=context)
+        publisher = sender.create_publisher(Float64MultiArray, topics.CLEARANCE_STATE,
+                                            conv.latched_qos())
+        executor = SingleThreadedExecutor(context=context)
+        for each in (node, sender):
+            executor.add_node(each)
+
+        def spin_until(condition, timeout=10.0):
+            end = time.monotonic() + timeout  # a safety net only
+            while not condition() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            return condition()
+        assert spin_until(lambda: publisher.get_subscription_count() >= 1)
+        publisher.publish(conv.clearance_message(math.nan, 0.006))
+        assert spin_until(lambda: node._unusable_states == 1 or node._position_known)
+        assert node._controller.position is None and not node._position_known
+        publisher.publish(conv.clearance_message(0.004, 0.005))  # e.g. the next repeat
+        assert spin_until(lambda: node._position_known)
+        assert node._controller.position == (0.004, 0.005)
+        executor.shutdown()
+        sender.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    assert 'clearance/state state with a non-finite value ignored' in capfd.readouterr().err
+
+
 # --- separate processes ---------------------------------------------------------------------
 def test_bad_schedule_file_at_start_up_exits_with_code_2(tmp_path):
     bad = tmp_path / 'decreasing.yaml'
