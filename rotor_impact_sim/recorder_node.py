@@ -54,13 +54,15 @@ import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import (InvalidParameterTypeException, ParameterUninitializedException)
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
+                               ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rclpy.validate_full_topic_name import validate_full_topic_name
 
 from rotor_impact_sim import topics
 from rotor_impact_sim.bag import message_definitions
@@ -69,7 +71,7 @@ from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
 from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
 from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
 from rotor_impact_sim.raw_messages import queued_messages
-from rotor_impact_sim.ros_start import run_own_loop, StopRequest
+from rotor_impact_sim.ros_start import rcl_error_text, run_own_loop, StopRequest
 
 NODE_NAME = 'recorder'
 EXIT_OK = 0
@@ -147,6 +149,12 @@ def _compile(patterns, name):
     return compiled
 
 
+def validated_full_topic_name(name):
+    """Return name if it is a valid fully qualified topic name; else InvalidTopicNameException."""
+    validate_full_topic_name(name)
+    return name
+
+
 def check_configuration(values, node_name=NODE_NAME, namespace='/'):
     """Validate raw parameter values into a Configuration (ConfigurationError: why not)."""
     compression = str(values['compression']).strip().lower()
@@ -168,9 +176,13 @@ def check_configuration(values, node_name=NODE_NAME, namespace='/'):
     topics = []
     for topic in values['topics']:
         try:
-            topics.append(expand_topic_name(topic, node_name, namespace))
-        except (ValueError, RuntimeError) as error:
-            raise ConfigurationError(f'topics: invalid topic name {topic!r}: {error}') from None
+            # Expansion leaves some invalid names as they are ('/a//b'): a topic that could
+            # never appear in the graph, so recording nothing without a word.
+            topics.append(validated_full_topic_name(
+                expand_topic_name(topic, node_name, namespace)))
+        except (ValueError, RuntimeError, InvalidTopicNameException) as error:
+            raise ConfigurationError(f'topics: invalid topic name {topic!r}: '
+                                     f'{rcl_error_text(error)}') from None
     return Configuration(
         output=values['output'].strip() or str(default_bag_directory(namespace)), topics=topics,
         namespace=namespace,

@@ -23,6 +23,12 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _RCL_SOURCE_LOCATION = re.compile(r',? at /\S+:\d+')
 
 
+def rcl_error_text(error: Exception) -> str:
+    """Return the first line of an error that rcl raised, without rcl's source locations."""
+    lines = str(error).splitlines() or ['']
+    return _RCL_SOURCE_LOCATION.sub('', lines[0]).rstrip(':')
+
+
 class RosArgumentError(ValueError):
     """rclpy refused the process's ROS arguments (--ros-args ...); the message says which."""
 

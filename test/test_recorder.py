@@ -385,3 +385,36 @@ def test_the_gaps_in_one_publishers_sequence_numbers_are_counted_as_lost(start, 
     # With two publishers the numbers interleave and say nothing.
     topic.publishers.add(b'another')
     assert topic.note_sequence(100) == 0
+
+
+def recorder_values(**changes):
+    """Raw parameter values of a recorder with its defaults, some changed."""
+    from rotor_impact_sim.recorder_node import PARAMETERS
+    values = {name: default for name, (default, _) in PARAMETERS.items()}
+    values.update(changes)
+    return values
+
+
+TOPIC_CHARACTERS = st.sampled_from(list('/_~{}ab1 ') + ['node', 'ns'])
+
+
+@settings(max_examples=examples(300), deadline=None)
+@given(names=st.lists(st.lists(TOPIC_CHARACTERS, max_size=8).map(''.join), max_size=3))
+def test_topics_are_valid_full_names_or_refused_in_one_line(names):
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+    from rotor_impact_sim.recorder_node import check_configuration, ConfigurationError
+    try:
+        config = check_configuration(recorder_values(topics=names), 'recorder', '/rig')
+    except ConfigurationError as error:
+        text = str(error)
+        assert text.startswith('topics: invalid topic name ') and '\n' not in text, text
+        assert ' at /' not in text, text  # no rcl source paths
+        return
+    for name in config.topics:
+        validate_full_topic_name(name)
+
+
+def test_a_topic_name_with_a_repeated_slash_is_refused():
+    from rotor_impact_sim.recorder_node import check_configuration, ConfigurationError
+    with pytest.raises(ConfigurationError, match="'/a//b'.*repeated '/'"):
+        check_configuration(recorder_values(topics=['/a//b']))
