@@ -70,6 +70,11 @@ def parse_arguments(argv):
         parser.error(f'--rate must be > 0, got {options.rate}')
     if options.clock is not None and not (math.isfinite(options.clock) and options.clock > 0):
         parser.error(f'--clock must be > 0 Hz, got {options.clock}')
+    if options.wait_for_subscribers < 0:
+        parser.error(f'--wait-for-subscribers must be >= 0, got {options.wait_for_subscribers}')
+    # NaN would never time out, and a negative time says nothing a 0 does not.
+    if not (math.isfinite(options.wait_timeout) and options.wait_timeout >= 0):
+        parser.error(f'--wait-timeout must be >= 0 s, got {options.wait_timeout}')
     try:
         options.include = [re.compile(p) for p in options.include]
         options.exclude = [re.compile(p) for p in options.exclude]

@@ -5,10 +5,14 @@ encoder independent of rclpy), with known receive times, so the replayed bytes a
 spacing can be checked exactly.
 """
 
+import contextlib
+import io
 import signal
 import statistics
 import threading
 
+from fuzz_examples import examples
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 import rclpy
@@ -214,3 +218,22 @@ def test_refuses_a_missing_bag_or_topic(recorded_bag, tmp_path):
     assert unknown.returncode == 2 and 'not in the bag: /not/there' in unknown.stderr
     bad_rate = run(REPLAY, [str(directory), '--rate', '0'])
     assert bad_rate.returncode == 2 and '--rate' in bad_rate.stderr
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(timeout=st.floats(allow_nan=True, allow_infinity=True),
+       count=st.integers(-5, 5))
+def test_a_wait_that_could_not_end_or_means_nothing_is_refused(timeout, count):
+    from rotor_impact_sim.replay_node import parse_arguments
+    arguments = ['bag', '--wait-for-subscribers', str(count), '--wait-timeout', repr(timeout)]
+    errors = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(errors):
+            options = parse_arguments(arguments)
+    except SystemExit as refused:
+        assert refused.code == 2
+        text = errors.getvalue()
+        assert ('--wait-timeout' in text) or ('--wait-for-subscribers' in text), text
+        return
+    assert 0.0 <= options.wait_timeout < float('inf')
+    assert options.wait_for_subscribers == count >= 0
