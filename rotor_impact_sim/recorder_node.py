@@ -87,6 +87,9 @@ BUSY_FILL = 0.25
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 LOSS_WARNING_THROTTLE = 5.0  # s between warnings about messages lost on the way
 UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
+# The deepest queue rclpy can hand to the middleware (its QoS depth is a C int): a deeper one
+# made every subscription fail, and the recorder record nothing while it warned.
+MAX_QUEUE_DEPTH = 2 ** 31 - 1
 
 # name -> (default, description); a default of [] declares a string array.
 PARAMETERS = {
@@ -173,6 +176,9 @@ def check_configuration(values, node_name=NODE_NAME, namespace='/'):
                       ('min_free_space', 0)):
         if values[name] < low:
             raise ConfigurationError(f'{name} must be >= {low}, got {values[name]!r}')
+    if values['queue_depth'] > MAX_QUEUE_DEPTH:
+        raise ConfigurationError(f'queue_depth must be <= {MAX_QUEUE_DEPTH}, got '
+                                 f'{values["queue_depth"]!r}')
     topics = []
     for topic in values['topics']:
         try:

@@ -418,3 +418,16 @@ def test_a_topic_name_with_a_repeated_slash_is_refused():
     from rotor_impact_sim.recorder_node import check_configuration, ConfigurationError
     with pytest.raises(ConfigurationError, match="'/a//b'.*repeated '/'"):
         check_configuration(recorder_values(topics=['/a//b']))
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(depth=st.integers(-2, 2 ** 65) | st.integers(2 ** 31 - 3, 2 ** 31 + 3))
+def test_a_queue_depth_is_one_the_middleware_takes_or_refused(depth):
+    from rclpy.qos import HistoryPolicy, QoSProfile
+    from rotor_impact_sim.recorder_node import check_configuration, ConfigurationError
+    try:
+        config = check_configuration(recorder_values(queue_depth=depth))
+    except ConfigurationError as error:
+        assert str(error).startswith('queue_depth must be'), error
+        return
+    QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=config.queue_depth).get_c_qos_profile()
