@@ -12,8 +12,8 @@ from hypothesis import given, settings, strategies as st
 import pytest
 from rotor_impact_sim.core import ModelParameters, Simulation, SimulationDiverged
 from rotor_impact_sim.core.excitation import ExcitationProfile
-from rotor_impact_sim.core.realtime import (DIVERGED, FINISHED, LAG_LIMIT, PAUSED,
-                                            RealTimeRunner, RUNNING, RunSettings)
+from rotor_impact_sim.core.realtime import (DIVERGED, FINISHED, LAG_LIMIT, MAX_LOCKED_SPAN,
+                                            PAUSED, RealTimeRunner, RUNNING, RunSettings)
 from rotor_impact_sim.core.simulation import TICK
 
 CONSTANT = ExcitationProfile('constant', 100.0)
@@ -177,6 +177,22 @@ def test_publish_rate_zero_integrates_without_handing_anything_over():
     assert harness.ticks == []
     assert harness.runner.counters.simulated == pytest.approx(0.1)
     assert harness.clock.t - START == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize('factor', [0.0, 1.0])
+def test_stop_ends_the_run_within_a_locked_piece_even_in_a_long_tick(factor):
+    """A slow publish_rate makes one tick long (100 s here); Ctrl-C must not wait for it."""
+    harness = Harness(RunSettings(factor, 0.01))
+    advance_to = harness.simulation.advance_to
+
+    def advance_then_stop(t_end, out=None, max_steps=10_000_000):
+        impacts = advance_to(t_end, out, max_steps)
+        harness.runner.stop()  # as the node's Ctrl-C does, from another thread
+        return impacts
+    harness.simulation.advance_to = advance_then_stop
+    harness.runner.run()
+    assert harness.simulation.t <= MAX_LOCKED_SPAN
+    assert harness.ticks == []
 
 
 def test_pause_stops_ticks_and_resume_continues_without_a_jump():

@@ -512,10 +512,15 @@ class RealTimeRunner:
         return False
 
     def _integrate(self, target, generation):
-        """Integrate to target [s] in locked pieces; False if the tick is to be dropped."""
+        """Integrate to target [s] in locked pieces; False if the tick is to be dropped.
+
+        A stop request is honoured between pieces: at a slow publish_rate one tick spans
+        minutes of integration, which Ctrl-C must not wait for.
+        """
         while True:
             with self._lock:
-                if generation != self._generation or self._state != RUNNING:
+                if (generation != self._generation or self._state != RUNNING
+                        or self._stopping):
                     return False
                 started = self._clock.now()
                 t_before = self._sim.t
