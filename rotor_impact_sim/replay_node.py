@@ -18,7 +18,7 @@ as from `ros2 bag play`. A /clock topic in the bag is then not replayed. --loop 
 at the end until stopped. --wait-for-subscribers holds the start until every replayed topic
 has N subscribers (default 1; up to --wait-timeout), so nothing is lost to discovery. Ctrl-C /
 SIGTERM stop it (exit code 0); exit code 2: the bag cannot be read or a requested topic is not
-in it.
+in it or has a type that cannot be loaded.
 """
 
 import argparse
@@ -99,6 +99,22 @@ def select_topics(available, options):
     if options.clock is not None:
         names = [n for n in names if n != topics.CLOCK]
     return names
+
+
+def check_requested_types(available, names, options):
+    """Raise ValueError naming a topic asked for by --topics whose type cannot be loaded.
+
+    Of the whole bag, replay plays what it can and warns about the rest; a topic asked for
+    by name that cannot be played is bad input, as one that is not in the bag.
+    """
+    for name in names:
+        if name in (options.topics or ()):
+            type_name = available[name].type_name
+            try:
+                import_message_class(type_name)
+            except ImportError as error:
+                raise ValueError(f'cannot replay {name}: its type {type_name!r} cannot be '
+                                 f'loaded ({error})') from None
 
 
 class Player:
@@ -237,6 +253,7 @@ def main(argv=None):
         return EXIT_USAGE
     try:
         names = select_topics(bag.topics, options)
+        check_requested_types(bag.topics, names, options)
     except ValueError as error:
         print(f'replay: {error}', file=sys.stderr)
         bag.close()

@@ -220,6 +220,28 @@ def test_refuses_a_missing_bag_or_topic(recorded_bag, tmp_path):
     assert bad_rate.returncode == 2 and '--rate' in bad_rate.stderr
 
 
+
+def test_a_requested_topic_whose_type_is_not_installed_is_refused(recorded_bag, tmp_path):
+    directory, sent = recorded_bag
+    bag = BagWriter(tmp_path / 'foreign')
+    foreign = bag.add_topic('/replay/foreign', 'foreign_msgs/msg/Reading', [QosProfile()])
+    text = bag.add_topic('/replay/text', 'std_msgs/msg/String', [QosProfile()])
+    for k in range(3):
+        bag.write(foreign, T0 + k * SPACING, T0, on_the_wire(b'\x00\x01\x00\x00'))
+        bag.write(text, T0 + k * SPACING, T0, sent['/replay/text'][k])
+    bag.close()
+    requested = run(REPLAY, [str(tmp_path / 'foreign'), '--topics', '/replay/foreign',
+                             '/replay/text'])
+    assert requested.returncode == 2, requested.stderr
+    assert 'cannot replay /replay/foreign' in requested.stderr, requested.stderr
+    assert 'foreign_msgs/msg/Reading' in requested.stderr, requested.stderr
+    assert 'Traceback' not in requested.stderr
+    # Asked for every topic, replay plays what it can and names what it cannot.
+    everything = run(REPLAY, [str(tmp_path / 'foreign')])
+    assert everything.returncode == 0, everything.stderr
+    assert 'not replaying /replay/foreign' in everything.stderr, everything.stderr
+
+
 @settings(max_examples=examples(200), deadline=None)
 @given(timeout=st.floats(allow_nan=True, allow_infinity=True),
        count=st.integers(-5, 5))
