@@ -31,8 +31,9 @@ TYPE_NAMES = {ParameterType.PARAMETER_BOOL: ('a boolean', 'true'),
               ParameterType.PARAMETER_STRING_ARRAY: ('a list of strings', "['a', 'b']")}
 LARGEST_EXACT_INTEGER = 2 ** 53  # larger integers are not all exactly doubles
 FLOATING_POINT_TYPES = (ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY)
-# How rclpy's InvalidParameterTypeException names the type the parameter was declared with.
-_EXPECTED_TYPE = re.compile(r"expecting type '(\w+)'")
+INTEGER_TYPES = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_INTEGER_ARRAY)
+# How rclpy's InvalidParameterTypeException names the given and the declared type.
+_GIVEN_AND_EXPECTED_TYPES = re.compile(r"of type '(\w+)', expecting type '(\w+)'")
 
 
 def closest_name(name: str, known: Iterable[str]) -> str:
@@ -49,18 +50,20 @@ def install_parameter_checks(node: Node) -> None:
 def type_hint(error: Exception, number_example: str) -> str:
     """Return what to write instead, for a start-up override refused for its type.
 
-    error: rclpy's InvalidParameterTypeException, which names the declared type only in its
-    text. A floating-point parameter given an integer gets the reminder that ROS parameters
-    are typed; any other parameter the kind of value it takes, with an example.
+    error: rclpy's InvalidParameterTypeException, which names the types only in its text.
+    Integers for a floating-point parameter get the reminder that ROS parameters are typed,
+    with number_example; any other mistake the kind of value the parameter takes.
     """
-    match = _EXPECTED_TYPE.search(str(error))
-    wanted = (Parameter.Type[match.group(1)].value
-              if match and match.group(1) in Parameter.Type.__members__ else None)
-    if wanted in TYPE_NAMES and wanted not in FLOATING_POINT_TYPES:
-        kind, example = TYPE_NAMES[wanted]
-        return f' (it takes {kind}, e.g. {example})'
-    return (' (ROS parameters are typed: write numbers with a decimal point, '
-            f'e.g. {number_example})')
+    match = _GIVEN_AND_EXPECTED_TYPES.search(str(error))
+    given, wanted = ((Parameter.Type[name].value if name in Parameter.Type.__members__
+                      else None) for name in (match.groups() if match else (None, None)))
+    if (wanted in FLOATING_POINT_TYPES and given in INTEGER_TYPES) or wanted not in TYPE_NAMES:
+        return (' (ROS parameters are typed: write numbers with a decimal point, '
+                f'e.g. {number_example})')
+    kind, example = TYPE_NAMES[wanted]
+    if wanted == ParameterType.PARAMETER_DOUBLE:
+        example = number_example
+    return f' (it takes {kind}, e.g. {example})'
 
 
 def _checked(node: Node, parameters: List[Parameter]) -> List[Parameter]:

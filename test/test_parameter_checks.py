@@ -51,6 +51,9 @@ def test_other_mistakes_are_explained_in_the_log(node, capfd):
     ('schedule', 5, "it takes a string, e.g. 'schedule'"),
     (4, 4.0, 'it takes an integer, e.g. 3'),
     (['a'], [1], "it takes a list of strings, e.g. ['a', 'b']"),
+    (25.0, [1.0, 2.0], 'it takes a floating-point number, e.g. 0.5'),
+    (25.0, 'heavy', 'it takes a floating-point number, e.g. 0.5'),
+    ([0.0, 60.0], 'ramp', 'it takes a list of floating-point numbers, e.g. [0.0, 60.0]'),
 ])
 def test_a_mistyped_start_up_override_is_told_what_the_parameter_takes(default, override, hint):
     context = Context()
