@@ -458,6 +458,20 @@ def test_time_base_restart_and_fail_safe():
     assert controller.status()['activity'] == RUNNING
 
 
+def test_a_casing_state_from_the_future_does_not_freeze_the_casing_p2p():
+    """One stray casing stamp far ahead (another publisher) must not stop the feedback."""
+    controller = ClearanceController(ControllerSettings(mode='fixed'))
+    t = TICK * np.arange(1, 3001)
+    for k in range(t.size):
+        controller.observe(t[k], casing=1e-3 * math.sin(100.0 * t[k]))
+    assert controller.casing_p2p() == pytest.approx(2e-3, rel=1e-3)
+    controller.observe(1e6, casing=0.0)
+    for k in range(t.size):  # the same time base goes on, at half the amplitude
+        later = t[-1] + t[k]
+        controller.observe(later, casing=0.5e-3 * math.sin(100.0 * later))
+    assert controller.casing_p2p() == pytest.approx(1e-3, rel=1e-3)
+
+
 def test_extremum_seeking_mode_perturbs_by_the_amplitude():
     controller = ClearanceController(ControllerSettings(mode='extremum_seeking'))
     controller.start(0.006)

@@ -310,6 +310,7 @@ class ClearanceController:
         self.omega_used = None
         self.target = None
         self.last_time = None
+        self._casing_time = None  # s, of the latest casing sample
         self._last_control = None
         self._next_control = None
         self.activity = WAITING
@@ -406,7 +407,9 @@ class ClearanceController:
         baseplate_rate, dy_z/dt [m/s] if known, locates zero crossings more exactly.
 
         The two may come separately and slightly out of step (two topics); a baseplate sample
-        older than the last one means the time base restarted.
+        older than the last one means the time base restarted. A casing sample older than the
+        last one starts the casing windows afresh: they take samples in time order only, so
+        after one stray sample from ahead (another publisher) they would keep its value for good.
         """
         if baseplate is not None:
             if self.last_time is not None and t < self.last_time - 1e-9:
@@ -414,6 +417,10 @@ class ClearanceController:
             self.last_time = t
             self.estimator.update(t, baseplate, baseplate_rate)
         if casing is not None:
+            if self._casing_time is not None and t < self._casing_time - 1e-9:
+                self.feedback.reset()
+                self.seeker_window.reset()
+            self._casing_time = t
             self.feedback.add(t, casing)
             self.seeker_window.add(t, casing)
 
