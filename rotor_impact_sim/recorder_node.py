@@ -55,7 +55,7 @@ import time
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
-                               ParameterUninitializedException)
+                              ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node

@@ -281,13 +281,13 @@ def test_bad_schedule_files_are_refused_with_file_and_reason(tmp_path, content, 
     assert str(path) in str(error.value) and problem in str(error.value)
 
 
-
 def test_a_schedule_file_that_is_not_text_is_refused_with_file_and_reason(tmp_path):
     path = tmp_path / 'schedule.yaml'
     path.write_bytes(b'\xff\xfeschedule: []\n')
     with pytest.raises(ScheduleError) as error:
         ClearanceSchedule.from_file(path)
     assert str(path) in str(error.value) and 'not UTF-8 text' in str(error.value)
+
 
 # --- actuator model, watchdog ---------------------------------------------------------------
 def test_shaper_limits_rate_and_deadband():

@@ -220,7 +220,6 @@ def test_refuses_a_missing_bag_or_topic(recorded_bag, tmp_path):
     assert bad_rate.returncode == 2 and '--rate' in bad_rate.stderr
 
 
-
 def test_a_requested_topic_whose_type_is_not_installed_is_refused(recorded_bag, tmp_path):
     directory, sent = recorded_bag
     bag = BagWriter(tmp_path / 'foreign')
