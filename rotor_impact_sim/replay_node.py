@@ -285,8 +285,13 @@ def main(argv=None):
             return EXIT_OK
         player.wait_for_subscribers()
         started = time.monotonic()
-        while player.play_once() and options.loop and stop.signal is None:
-            pass
+        while player.play_once() and stop.signal is None:
+            if player.published == 0:  # --loop would go round at full speed for ever
+                node.get_logger().warning('nothing to replay: the selected topics have no '
+                                          'messages')
+                break
+            if not options.loop:
+                break
         if stop.signal is None:
             player.finish()
         for problem in bag.problems[len(reported):]:

@@ -241,6 +241,19 @@ def test_a_requested_topic_whose_type_is_not_installed_is_refused(recorded_bag, 
     assert 'not replaying /replay/foreign' in everything.stderr, everything.stderr
 
 
+
+def test_looping_topics_without_messages_ends_with_a_warning(recorded_bag, tmp_path):
+    _, sent = recorded_bag
+    bag = BagWriter(tmp_path / 'quiet')
+    bag.add_topic('/replay/quiet', 'std_msgs/msg/String', [QosProfile()])
+    text = bag.add_topic('/replay/text', 'std_msgs/msg/String', [QosProfile()])
+    bag.write(text, T0, T0, sent['/replay/text'][0])
+    bag.close()
+    done = run(REPLAY, [str(tmp_path / 'quiet'), '--topics', '/replay/quiet', '--loop'])
+    assert done.returncode == 0, done.stderr
+    assert 'nothing to replay: the selected topics have no messages' in done.stderr
+
+
 @settings(max_examples=examples(200), deadline=None)
 @given(timeout=st.floats(allow_nan=True, allow_infinity=True),
        count=st.integers(-5, 5))
