@@ -96,7 +96,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from . import ros_conversions as conv
 from . import topics
-from .codec import NANOSECONDS_PER_SECOND, OneJointState
+from .codec import CdrError, NANOSECONDS_PER_SECOND, OneJointState
 from .control import (ClearanceController, ClearanceSchedule, ControllerSettings,
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, PAUSED, RUNNING, SAFE, WAITING
@@ -371,9 +371,10 @@ class ControllerNode(Node):
         """Return False (with a throttled warning) if a state carries a non-finite value.
 
         Such a state is not an arrival: it does not feed the watchdog, so a sensor that gives
-        only NaN ends in the safe clearance like a silent one.
+        only NaN ends in the safe clearance like a silent one. None is a value the message
+        does not carry (a JointState without velocities): not a fault.
         """
-        if all(math.isfinite(value) for value in values):
+        if all(value is None or math.isfinite(value) for value in values):
             return True
         self._unusable_states += 1
         self.get_logger().warning(
@@ -381,9 +382,27 @@ class ControllerNode(Node):
             f'{self._unusable_states} so far', throttle_duration_sec=WARNING_THROTTLE)
         return False
 
+    def _decoded(self, codec, topic, data):
+        """(stamp_ns, position, velocity, effort) of a raw state, or None with a warning.
+
+        A JointState without a position, or bytes that are none (another publisher's layout
+        or type), is bad input named in one throttled line, counted like the non-finite ones.
+        """
+        try:
+            return codec.decode(data)
+        except CdrError as error:
+            self._unusable_states += 1
+            self.get_logger().warning(
+                f'{topic} state not usable ({error}); {self._unusable_states} so far',
+                throttle_duration_sec=WARNING_THROTTLE)
+            return None
+
     def _on_casing(self, data):
         try:
-            stamp, position, _, _ = self._casing_codec.decode(data)
+            decoded = self._decoded(self._casing_codec, CASING_TOPIC, data)
+            if decoded is None:
+                return
+            stamp, position, _, _ = decoded
             if not self._usable(CASING_TOPIC, position):
                 return
             self._state_arrived()
@@ -393,7 +412,10 @@ class ControllerNode(Node):
 
     def _on_baseplate(self, data):
         try:
-            stamp, position, rate, _ = self._baseplate_codec.decode(data)
+            decoded = self._decoded(self._baseplate_codec, BASEPLATE_TOPIC, data)
+            if decoded is None:
+                return
+            stamp, position, rate, _ = decoded
             if not self._usable(BASEPLATE_TOPIC, position, rate):
                 return
             self._state_arrived()

@@ -206,6 +206,45 @@ def test_a_clearance_state_with_a_non_finite_value_is_not_taken_as_the_actuators
     assert 'clearance/state state with a non-finite value ignored' in capfd.readouterr().err
 
 
+def test_foreign_joint_states_without_a_position_or_velocity_are_named_without_a_traceback(
+        capfd):
+    from rclpy.executors import SingleThreadedExecutor
+    from rotor_impact_sim.controller_node import ControllerNode
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = ControllerNode(context=context, namespace='/layout_check')
+        sender = rclpy.create_node('sender', namespace='/layout_check', context=context)
+        publishers = [sender.create_publisher(JointState, f'{joint}/state', 10)
+                      for joint in ('baseplate', 'casing')]
+        executor = SingleThreadedExecutor(context=context)
+        for each in (node, sender):
+            executor.add_node(each)
+
+        def spin_until(condition, timeout=10.0):
+            end = time.monotonic() + timeout  # a safety net only
+            while not condition() and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            return condition()
+        assert spin_until(lambda: all(p.get_subscription_count() >= 1 for p in publishers))
+        for publisher in publishers:  # no position: nothing to read
+            publisher.publish(JointState(name=['x']))
+        assert spin_until(lambda: node._unusable_states == 2)
+        # No velocity: the baseplate's position alone is a sample (the rate is optional).
+        sample = JointState(name=['x'], position=[1e-3])
+        sample.header.stamp.sec = 3
+        publishers[0].publish(sample)
+        assert spin_until(lambda: node._controller.last_time == 3.0)
+        executor.shutdown()
+        sender.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+    log = capfd.readouterr().err
+    assert 'Traceback' not in log, log
+    assert '/state state not usable (JointState without a position)' in log, log  # throttled
+
+
 # --- separate processes ---------------------------------------------------------------------
 def test_bad_schedule_file_at_start_up_exits_with_code_2(tmp_path):
     bad = tmp_path / 'decreasing.yaml'
