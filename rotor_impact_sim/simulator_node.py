@@ -286,7 +286,7 @@ class SimulatorNode(Node):
             self._last_refusal = str(error)
             params = self._runner.params
             self.get_logger().warning(
-                f'refused clearance command {list(message.data)!r}: {error}; keeping '
+                f'refused clearance command {conv.command_text(message.data)}: {error}; keeping '
                 f'c_1 = {params.upper_clearance!r} m, c_2 = {params.lower_clearance!r} m',
                 throttle_duration_sec=WARNING_THROTTLE)
             return

@@ -16,6 +16,8 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from fuzz_examples import examples
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters, SetParameters
@@ -272,6 +274,17 @@ def test_clearance_command_accepts_one_or_two_values(data, expected):
 def test_clearance_command_refusals_name_the_problem(data, problem):
     with pytest.raises(ClearanceCommandError, match=re.escape(problem)):
         parse_clearance_command(data, max_clearance=0.05)
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(data=st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=2000))
+def test_a_refused_command_is_shown_in_full_up_to_a_few_values_then_cut(data):
+    text = conv.command_text(data)
+    if len(data) <= conv.COMMAND_TEXT_VALUES:
+        assert text == repr(data)
+    else:
+        assert text.startswith(repr(data[:conv.COMMAND_TEXT_VALUES])[:-1] + ', ...')
+        assert text.endswith(f'({len(data)} values)]') and len(text) < 300
 
 
 def test_stamps_round_trip_to_the_nanosecond():
