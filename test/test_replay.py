@@ -241,7 +241,6 @@ def test_a_requested_topic_whose_type_is_not_installed_is_refused(recorded_bag, 
     assert 'not replaying /replay/foreign' in everything.stderr, everything.stderr
 
 
-
 def test_looping_topics_without_messages_ends_with_a_warning(recorded_bag, tmp_path):
     _, sent = recorded_bag
     bag = BagWriter(tmp_path / 'quiet')
