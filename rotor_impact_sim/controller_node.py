@@ -13,7 +13,8 @@ Topics (relative names, so a namespace moves the whole twin)
 - subscribes `casing/state` (JointState): its position (Y) is the feedback of extremum
   seeking and the p2p the node reports;
 - subscribes `clearance/state` (std_msgs/Float64MultiArray, latched): where the actuator is
-  at start-up, so that the first command moves from there at the rate limit;
+  at start-up, so that the first command moves from there at the rate limit (one with a
+  non-finite value is ignored and counted with the unusable states);
 - publishes `clearance/command` (Float64MultiArray [c_1, c_2], m) when the command
   changes, again every command_repeat_period [s] (so that a restarted simulator is set again)
   and at once when states come back after the safe timeout. Each command that a state
@@ -95,7 +96,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 
 from . import ros_conversions as conv
 from . import topics
-from .codec import NANOSECONDS_PER_SECOND, OneJointState
+from .codec import CdrError, NANOSECONDS_PER_SECOND, OneJointState
 from .control import (ClearanceController, ClearanceSchedule, ControllerSettings,
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, PAUSED, RUNNING, SAFE, WAITING
@@ -221,7 +222,7 @@ class ControllerNode(Node):
             self._last_watchdog_wall = None
             self._reported_activity = None
             self._commands_published = 0
-            self._unusable_states = 0  # states refused for a non-finite value
+            self._unusable_states = 0  # states (clearance/state too) with a non-finite value
             self._last_simulated_time = None  # ns on the node's clock at the last watchdog look
             self._simulation_ended = False  # the simulator reported its run 'finished'
 
@@ -358,7 +359,10 @@ class ControllerNode(Node):
                 self._simulation_ended = status.message == FINISHED
 
     def _on_clearance_state(self, message):
-        if not self._position_known and len(message.data) >= 1:
+        # A non-finite position would stay in the rate-limited command for good (every
+        # step from NaN is NaN); the simulator repeats clearance/state every second.
+        if (not self._position_known and len(message.data) >= 1
+                and self._usable(topics.CLEARANCE_STATE, *message.data)):
             data = [float(value) for value in message.data]
             self._controller.start((data[0], data[1]) if len(data) >= 2 else data[0])
             self._position_known = True
@@ -367,9 +371,10 @@ class ControllerNode(Node):
         """Return False (with a throttled warning) if a state carries a non-finite value.
 
         Such a state is not an arrival: it does not feed the watchdog, so a sensor that gives
-        only NaN ends in the safe clearance like a silent one.
+        only NaN ends in the safe clearance like a silent one. None is a value the message
+        does not carry (a JointState without velocities): not a fault.
         """
-        if all(math.isfinite(value) for value in values):
+        if all(value is None or math.isfinite(value) for value in values):
             return True
         self._unusable_states += 1
         self.get_logger().warning(
@@ -377,9 +382,27 @@ class ControllerNode(Node):
             f'{self._unusable_states} so far', throttle_duration_sec=WARNING_THROTTLE)
         return False
 
+    def _decoded(self, codec, topic, data):
+        """(stamp_ns, position, velocity, effort) of a raw state, or None with a warning.
+
+        A JointState without a position, or bytes that are none (another publisher's layout
+        or type), is bad input named in one throttled line, counted like the non-finite ones.
+        """
+        try:
+            return codec.decode(data)
+        except CdrError as error:
+            self._unusable_states += 1
+            self.get_logger().warning(
+                f'{topic} state not usable ({error}); {self._unusable_states} so far',
+                throttle_duration_sec=WARNING_THROTTLE)
+            return None
+
     def _on_casing(self, data):
         try:
-            stamp, position, _, _ = self._casing_codec.decode(data)
+            decoded = self._decoded(self._casing_codec, CASING_TOPIC, data)
+            if decoded is None:
+                return
+            stamp, position, _, _ = decoded
             if not self._usable(CASING_TOPIC, position):
                 return
             self._state_arrived()
@@ -389,7 +412,10 @@ class ControllerNode(Node):
 
     def _on_baseplate(self, data):
         try:
-            stamp, position, rate, _ = self._baseplate_codec.decode(data)
+            decoded = self._decoded(self._baseplate_codec, BASEPLATE_TOPIC, data)
+            if decoded is None:
+                return
+            stamp, position, rate, _ = decoded
             if not self._usable(BASEPLATE_TOPIC, position, rate):
                 return
             self._state_arrived()

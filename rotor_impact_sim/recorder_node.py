@@ -54,13 +54,15 @@ import sys
 import time
 
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.exceptions import (InvalidParameterTypeException, ParameterUninitializedException)
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
+                              ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
+from rclpy.validate_full_topic_name import validate_full_topic_name
 
 from rotor_impact_sim import topics
 from rotor_impact_sim.bag import message_definitions
@@ -69,7 +71,7 @@ from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
 from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
 from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
 from rotor_impact_sim.raw_messages import queued_messages
-from rotor_impact_sim.ros_start import run_own_loop, StopRequest
+from rotor_impact_sim.ros_start import rcl_error_text, run_own_loop, StopRequest
 
 NODE_NAME = 'recorder'
 EXIT_OK = 0
@@ -85,6 +87,9 @@ BUSY_FILL = 0.25
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 LOSS_WARNING_THROTTLE = 5.0  # s between warnings about messages lost on the way
 UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
+# The deepest queue rclpy can hand to the middleware (its QoS depth is a C int): a deeper one
+# made every subscription fail, and the recorder record nothing while it warned.
+MAX_QUEUE_DEPTH = 2 ** 31 - 1
 
 # name -> (default, description); a default of [] declares a string array.
 PARAMETERS = {
@@ -147,6 +152,12 @@ def _compile(patterns, name):
     return compiled
 
 
+def validated_full_topic_name(name):
+    """Return name if it is a valid fully qualified topic name; else InvalidTopicNameException."""
+    validate_full_topic_name(name)
+    return name
+
+
 def check_configuration(values, node_name=NODE_NAME, namespace='/'):
     """Validate raw parameter values into a Configuration (ConfigurationError: why not)."""
     compression = str(values['compression']).strip().lower()
@@ -165,12 +176,19 @@ def check_configuration(values, node_name=NODE_NAME, namespace='/'):
                       ('min_free_space', 0)):
         if values[name] < low:
             raise ConfigurationError(f'{name} must be >= {low}, got {values[name]!r}')
+    if values['queue_depth'] > MAX_QUEUE_DEPTH:
+        raise ConfigurationError(f'queue_depth must be <= {MAX_QUEUE_DEPTH}, got '
+                                 f'{values["queue_depth"]!r}')
     topics = []
     for topic in values['topics']:
         try:
-            topics.append(expand_topic_name(topic, node_name, namespace))
-        except (ValueError, RuntimeError) as error:
-            raise ConfigurationError(f'topics: invalid topic name {topic!r}: {error}') from None
+            # Expansion leaves some invalid names as they are ('/a//b'): a topic that could
+            # never appear in the graph, so recording nothing without a word.
+            topics.append(validated_full_topic_name(
+                expand_topic_name(topic, node_name, namespace)))
+        except (ValueError, RuntimeError, InvalidTopicNameException) as error:
+            raise ConfigurationError(f'topics: invalid topic name {topic!r}: '
+                                     f'{rcl_error_text(error)}') from None
     return Configuration(
         output=values['output'].strip() or str(default_bag_directory(namespace)), topics=topics,
         namespace=namespace,

@@ -283,6 +283,14 @@ def test_bad_schedule_files_are_refused_with_file_and_reason(tmp_path, content, 
     assert str(path) in str(error.value) and problem in str(error.value)
 
 
+def test_a_schedule_file_that_is_not_text_is_refused_with_file_and_reason(tmp_path):
+    path = tmp_path / 'schedule.yaml'
+    path.write_bytes(b'\xff\xfeschedule: []\n')
+    with pytest.raises(ScheduleError) as error:
+        ClearanceSchedule.from_file(path)
+    assert str(path) in str(error.value) and 'not UTF-8 text' in str(error.value)
+
+
 # --- actuator model, watchdog ---------------------------------------------------------------
 def test_shaper_limits_rate_and_deadband():
     shaper = CommandShaper(0.001, 0.05, max_rate=0.02, deadband=2e-4, position=0.006)
@@ -518,6 +526,20 @@ def test_time_base_restart_and_fail_safe():
     assert controller.status()['activity'] == SAFE
     controller.resume()
     assert controller.status()['activity'] == RUNNING
+
+
+def test_a_casing_state_from_the_future_does_not_freeze_the_casing_p2p():
+    """One stray casing stamp far ahead (another publisher) must not stop the feedback."""
+    controller = ClearanceController(ControllerSettings(mode='fixed'))
+    t = TICK * np.arange(1, 3001)
+    for k in range(t.size):
+        controller.observe(t[k], casing=1e-3 * math.sin(100.0 * t[k]))
+    assert controller.casing_p2p() == pytest.approx(2e-3, rel=1e-3)
+    controller.observe(1e6, casing=0.0)
+    for k in range(t.size):  # the same time base goes on, at half the amplitude
+        later = t[-1] + t[k]
+        controller.observe(later, casing=0.5e-3 * math.sin(100.0 * later))
+    assert controller.casing_p2p() == pytest.approx(1e-3, rel=1e-3)
 
 
 def test_extremum_seeking_mode_perturbs_by_the_amplitude():

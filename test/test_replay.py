@@ -5,10 +5,14 @@ encoder independent of rclpy), with known receive times, so the replayed bytes a
 spacing can be checked exactly.
 """
 
+import contextlib
+import io
 import signal
 import statistics
 import threading
 
+from fuzz_examples import examples
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 import rclpy
@@ -214,3 +218,55 @@ def test_refuses_a_missing_bag_or_topic(recorded_bag, tmp_path):
     assert unknown.returncode == 2 and 'not in the bag: /not/there' in unknown.stderr
     bad_rate = run(REPLAY, [str(directory), '--rate', '0'])
     assert bad_rate.returncode == 2 and '--rate' in bad_rate.stderr
+
+
+def test_a_requested_topic_whose_type_is_not_installed_is_refused(recorded_bag, tmp_path):
+    directory, sent = recorded_bag
+    bag = BagWriter(tmp_path / 'foreign')
+    foreign = bag.add_topic('/replay/foreign', 'foreign_msgs/msg/Reading', [QosProfile()])
+    text = bag.add_topic('/replay/text', 'std_msgs/msg/String', [QosProfile()])
+    for k in range(3):
+        bag.write(foreign, T0 + k * SPACING, T0, on_the_wire(b'\x00\x01\x00\x00'))
+        bag.write(text, T0 + k * SPACING, T0, sent['/replay/text'][k])
+    bag.close()
+    requested = run(REPLAY, [str(tmp_path / 'foreign'), '--topics', '/replay/foreign',
+                             '/replay/text'])
+    assert requested.returncode == 2, requested.stderr
+    assert 'cannot replay /replay/foreign' in requested.stderr, requested.stderr
+    assert 'foreign_msgs/msg/Reading' in requested.stderr, requested.stderr
+    assert 'Traceback' not in requested.stderr
+    # Asked for every topic, replay plays what it can and names what it cannot.
+    everything = run(REPLAY, [str(tmp_path / 'foreign')])
+    assert everything.returncode == 0, everything.stderr
+    assert 'not replaying /replay/foreign' in everything.stderr, everything.stderr
+
+
+def test_looping_topics_without_messages_ends_with_a_warning(recorded_bag, tmp_path):
+    _, sent = recorded_bag
+    bag = BagWriter(tmp_path / 'quiet')
+    bag.add_topic('/replay/quiet', 'std_msgs/msg/String', [QosProfile()])
+    text = bag.add_topic('/replay/text', 'std_msgs/msg/String', [QosProfile()])
+    bag.write(text, T0, T0, sent['/replay/text'][0])
+    bag.close()
+    done = run(REPLAY, [str(tmp_path / 'quiet'), '--topics', '/replay/quiet', '--loop'])
+    assert done.returncode == 0, done.stderr
+    assert 'nothing to replay: the selected topics have no messages' in done.stderr
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(timeout=st.floats(allow_nan=True, allow_infinity=True),
+       count=st.integers(-5, 5))
+def test_a_wait_that_could_not_end_or_means_nothing_is_refused(timeout, count):
+    from rotor_impact_sim.replay_node import parse_arguments
+    arguments = ['bag', '--wait-for-subscribers', str(count), '--wait-timeout', repr(timeout)]
+    errors = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(errors):
+            options = parse_arguments(arguments)
+    except SystemExit as refused:
+        assert refused.code == 2
+        text = errors.getvalue()
+        assert ('--wait-timeout' in text) or ('--wait-for-subscribers' in text), text
+        return
+    assert 0.0 <= options.wait_timeout < float('inf')
+    assert options.wait_for_subscribers == count >= 0
