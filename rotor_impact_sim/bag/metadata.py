@@ -186,8 +186,8 @@ def read_metadata(directory):
         document = yaml.safe_load(path.read_text(encoding='utf-8'))
         data = document[ROOT_KEY]
         topics = [TopicInfo(
-            name=entry['topic_metadata']['name'],
-            type_name=entry['topic_metadata']['type'],
+            name=_text(entry['topic_metadata']['name'], 'name'),
+            type_name=_text(entry['topic_metadata']['type'], 'type'),
             offered_qos_profiles=profiles_from_yaml(
                 entry['topic_metadata'].get('offered_qos_profiles')),
             type_description_hash=entry['topic_metadata'].get('type_description_hash', ''),
@@ -195,18 +195,31 @@ def read_metadata(directory):
             message_count=int(entry.get('message_count', 0)),
         ) for entry in data.get('topics_with_message_count') or []]
         files = [FileInfo(
-            path=entry['path'],
+            path=_text(entry['path'], 'path'),
             starting_time=int(entry['starting_time']['nanoseconds_since_epoch']),
             duration=int(entry['duration']['nanoseconds']),
             message_count=int(entry['message_count']),
         ) for entry in data.get('files') or []]
         if not files:  # before version 5 only relative_file_paths existed
-            files = [FileInfo(p, NO_START_TIME, 0, 0) for p in data['relative_file_paths']]
+            files = [FileInfo(_text(p, 'path'), NO_START_TIME, 0, 0)
+                     for p in data['relative_file_paths']]
         return BagInfo(topics=topics, files=files, ros_distro=data.get('ros_distro') or '',
                        custom_data=data.get('custom_data') or {},
                        compression_format=data.get('compression_format') or '',
                        compression_mode=data.get('compression_mode') or '',
                        version=int(data['version']),
                        storage_identifier=data.get('storage_identifier', ''))
-    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as error:
-        raise ValueError(f'{path}: not a valid rosbag2 metadata.yaml ({error})') from None
+    # Any shape of document can be read, so every failure of its structure is caught here:
+    # a mapping where a list was expected (AttributeError), .inf as a count (OverflowError).
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError,
+            OverflowError) as error:
+        # One line: PyYAML's messages span lines (with a caret drawing).
+        reason = ' '.join(str(error).split()) or type(error).__name__
+        raise ValueError(f'{path}: not a valid rosbag2 metadata.yaml ({reason})') from None
+
+
+def _text(value, key):
+    """value if it is a string; TypeError naming key if not (a name or a path must be text)."""
+    if not isinstance(value, str):
+        raise TypeError(f'{key} must be text, got {value!r}')
+    return value

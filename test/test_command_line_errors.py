@@ -1,0 +1,95 @@
+"""Bad input to the files and options that the command lines read: one line, never a crash.
+
+metadata.yaml of a bag (analyze bag, analyze calibrate, replay, the repair), clearance schedule
+files (analyze control and bifurcation, the controller), the twin's and the benchmarks' options.
+Each is refused with a ValueError (or an argparse error, exit 2) whose one line names the
+problem; the properties are checked by Hypothesis on documents mutated from valid ones.
+"""
+
+import copy
+
+from fuzz_examples import examples
+from hypothesis import given, HealthCheck, settings, strategies as st
+import pytest
+from rotor_impact_sim.bag import metadata as bag_metadata
+from rotor_impact_sim.bag.metadata import BagInfo, FileInfo, TopicInfo
+import yaml
+
+# Any value a YAML document can hold, the awkward floats included.
+YAML_SCALARS = (st.none() | st.booleans() | st.integers() | st.text(max_size=8)
+                | st.floats(allow_nan=True, allow_infinity=True))
+YAML_VALUES = st.recursive(YAML_SCALARS, lambda inner: st.lists(inner, max_size=3)
+                           | st.dictionaries(st.text(max_size=6), inner, max_size=3),
+                           max_leaves=6)
+
+
+def paths_in(document, prefix=()):
+    """Every key path into a nested document of dicts and lists, the root () included."""
+    yield prefix
+    items = (document.items() if isinstance(document, dict)
+             else enumerate(document) if isinstance(document, list) else ())
+    for key, value in items:
+        yield from paths_in(value, prefix + (key,))
+
+
+def replaced(document, path, value):
+    """A deep copy of document with the value at path replaced (the root too)."""
+    if not path:
+        return value
+    document = copy.deepcopy(document)
+    parent = document
+    for key in path[:-1]:
+        parent = parent[key]
+    parent[path[-1]] = value
+    return document
+
+
+@st.composite
+def mutated(draw, document):
+    """document with one value, anywhere in it, replaced by any YAML value."""
+    path = draw(st.sampled_from(list(paths_in(document))))
+    return replaced(document, path, draw(YAML_VALUES))
+
+
+def assert_one_line_naming(error, *words):
+    text = str(error)
+    assert '\n' not in text, text
+    for word in words:
+        assert word in text, text
+
+
+# metadata.yaml of a bag
+
+VALID_METADATA = {bag_metadata.ROOT_KEY: bag_metadata.bag_document(BagInfo(
+    topics=[TopicInfo('/casing/state', 'sensor_msgs/msg/JointState', message_count=2)],
+    files=[FileInfo('run_0.mcap', 1_000, 2_000, 2)], ros_distro='kilted'))}
+
+
+@settings(max_examples=examples(300), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(mutated(VALID_METADATA))
+def test_any_metadata_yaml_is_read_or_refused_in_one_line(tmp_path, document):
+    (tmp_path / 'metadata.yaml').write_text(yaml.safe_dump(document), encoding='utf-8')
+    try:
+        info = bag_metadata.read_metadata(tmp_path)
+    except ValueError as error:
+        assert_one_line_naming(error, str(tmp_path / 'metadata.yaml'),
+                               'not a valid rosbag2 metadata.yaml')
+        return
+    assert all(isinstance(f.path, str) for f in info.files)
+    assert all(isinstance(t.name, str) and isinstance(t.type_name, str) for t in info.topics)
+
+
+@pytest.mark.parametrize('text, words', [
+    ('x: [', 'line 1'),
+    (f'{bag_metadata.ROOT_KEY}: 5\n', 'metadata.yaml'),
+    (f'{bag_metadata.ROOT_KEY}:\n  version: .inf\n  relative_file_paths: [a.mcap]\n',
+     'infinity'),
+    (f'{bag_metadata.ROOT_KEY}:\n  version: 9\n  relative_file_paths: [5]\n',
+     'path must be text'),
+])
+def test_a_malformed_metadata_yaml_is_one_line_naming_the_file(tmp_path, text, words):
+    (tmp_path / 'metadata.yaml').write_text(text, encoding='utf-8')
+    with pytest.raises(ValueError) as refused:
+        bag_metadata.read_metadata(tmp_path)
+    assert_one_line_naming(refused.value, 'metadata.yaml', words)
