@@ -15,9 +15,10 @@ from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.metadata import BagInfo, FileInfo, TopicInfo
 import yaml
 
-# Any value a YAML document can hold, the awkward floats included.
-YAML_SCALARS = (st.none() | st.booleans() | st.integers() | st.text(max_size=8)
-                | st.floats(allow_nan=True, allow_infinity=True))
+# Any value a YAML document can hold, and often one of the awkward ones.
+AWKWARD = [float('inf'), float('-inf'), float('nan'), 1e308, -1.0, 0, '', '1e999', 2 ** 64]
+YAML_SCALARS = (st.sampled_from(AWKWARD) | st.none() | st.booleans() | st.integers()
+                | st.text(max_size=8) | st.floats(allow_nan=True, allow_infinity=True))
 YAML_VALUES = st.recursive(YAML_SCALARS, lambda inner: st.lists(inner, max_size=3)
                            | st.dictionaries(st.text(max_size=6), inner, max_size=3),
                            max_leaves=6)
@@ -48,7 +49,7 @@ def replaced(document, path, value):
 def mutated(draw, document):
     """document with one value, anywhere in it, replaced by any YAML value."""
     path = draw(st.sampled_from(list(paths_in(document))))
-    return replaced(document, path, draw(YAML_VALUES))
+    return replaced(document, path, draw(st.sampled_from(AWKWARD) | YAML_VALUES))
 
 
 def assert_one_line_naming(error, *words):
@@ -93,3 +94,46 @@ def test_a_malformed_metadata_yaml_is_one_line_naming_the_file(tmp_path, text, w
     with pytest.raises(ValueError) as refused:
         bag_metadata.read_metadata(tmp_path)
     assert_one_line_naming(refused.value, 'metadata.yaml', words)
+
+
+# Clearance schedule files (analyze control --schedule, bifurcation --schedule, the controller)
+
+VALID_SCHEDULE = {
+    'units': {'omega': 'rad/s', 'clearance': 'm'}, 'policy': 'cliff_aware',
+    'schedule': [{'omega': 60.0, 'clearance': 0.004, 'impacts_in_window': 3,
+                  'no_stop_casing_p2p': 0.001},
+                 {'omega': 90.0, 'clearance': 0.006, 'impacts_in_window': 0,
+                  'no_stop_casing_p2p': 0.002}]}
+VALID_PAIRS = {'schedule': [{'omega': 60.0, 'upper_clearance': 0.004, 'lower_clearance': 0.005},
+                            {'omega': 90.0, 'upper_clearance': 0.006, 'lower_clearance': 0.006}]}
+
+
+@settings(max_examples=examples(300), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(mutated(VALID_SCHEDULE) | mutated(VALID_PAIRS), st.sampled_from(['file', 'linear']))
+def test_any_schedule_file_is_read_or_refused_in_one_line(tmp_path, document, policy):
+    from rotor_impact_sim.control.schedule import ClearanceSchedule, ScheduleError
+    path = tmp_path / 'schedule.yaml'
+    path.write_text(yaml.safe_dump(document), encoding='utf-8')
+    try:
+        schedule = ClearanceSchedule.from_file(path, policy=policy)
+    except ScheduleError as error:
+        assert_one_line_naming(error, str(path))
+        return
+    low, high = schedule.omega_range
+    for omega in (low - 1.0, (low + high) / 2, high + 1.0):
+        assert all(0.0 < c <= 1.0 for c in schedule.clearances(omega))
+
+
+@pytest.mark.parametrize('entry, words', [
+    ('{omega: 60, clearance: 0.004, impacts_in_window: .inf}', 'entry 0'),
+    ('{omega: 60, clearance: 0.004, impacts_in_window: [1]}', 'entry 0'),
+    ('{omega: .nan, clearance: 0.004}', 'entry 0'),
+])
+def test_a_schedule_entry_that_is_not_numbers_is_refused_naming_it(tmp_path, entry, words):
+    from rotor_impact_sim.control.schedule import ClearanceSchedule, ScheduleError
+    path = tmp_path / 'schedule.yaml'
+    path.write_text(f'schedule:\n- {entry}\n', encoding='utf-8')
+    with pytest.raises(ScheduleError) as refused:
+        ClearanceSchedule.from_file(path)
+    assert_one_line_naming(refused.value, str(path), words)

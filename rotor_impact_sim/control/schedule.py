@@ -91,7 +91,7 @@ class ClearanceSchedule:
         self.lower = lower
         # Without impact counts every entry counts as an optimum.
         self.with_impacts = (np.ones(omegas.shape, dtype=bool) if impacts is None
-                             else np.asarray(impacts, dtype=int) > 0)
+                             else np.asarray(impacts, dtype=float) > 0)  # any count fits
         if self.with_impacts.shape != omegas.shape:
             raise ScheduleError(f'{source}: needs one impact count per entry')
         # The model's casing p2p without stop contact [m], per entry; None if not known.
@@ -165,14 +165,14 @@ class ClearanceSchedule:
                 upper.append(_number(entry[keys[0]]))
                 lower.append(_number(entry[keys[1]]))
                 if impacts is not None and 'impacts_in_window' in entry:
-                    impacts.append(int(entry['impacts_in_window']))
+                    impacts.append(int(_number(entry['impacts_in_window'])))
                 else:
                     impacts = None
                 if free_p2p is not None and 'no_stop_casing_p2p' in entry:
                     free_p2p.append(_number(entry['no_stop_casing_p2p']))
                 else:
                     free_p2p = None
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):  # int(.inf) overflows
                 raise ScheduleError(f'{path}: schedule entry {index} has a value that is not a '
                                     f'number: {entry!r}') from None
         return cls(omegas, upper, lower, impacts=impacts, free_p2p=free_p2p, source=str(path),
