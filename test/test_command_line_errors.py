@@ -129,6 +129,7 @@ def test_any_schedule_file_is_read_or_refused_in_one_line(tmp_path, document, po
     ('{omega: 60, clearance: 0.004, impacts_in_window: .inf}', 'entry 0'),
     ('{omega: 60, clearance: 0.004, impacts_in_window: [1]}', 'entry 0'),
     ('{omega: .nan, clearance: 0.004}', 'entry 0'),
+    ('{omega: [', 'not valid YAML'),
 ])
 def test_a_schedule_entry_that_is_not_numbers_is_refused_naming_it(tmp_path, entry, words):
     from rotor_impact_sim.control.schedule import ClearanceSchedule, ScheduleError
@@ -137,3 +138,12 @@ def test_a_schedule_entry_that_is_not_numbers_is_refused_naming_it(tmp_path, ent
     with pytest.raises(ScheduleError) as refused:
         ClearanceSchedule.from_file(path)
     assert_one_line_naming(refused.value, str(path), words)
+
+
+def test_a_schedule_file_that_is_not_text_is_refused_naming_it(tmp_path):
+    from rotor_impact_sim.control.schedule import ClearanceSchedule, ScheduleError
+    path = tmp_path / 'schedule.yaml'
+    path.write_bytes(b'schedule:\n- {omega: 60, clearance: \xff\xfe}\n')
+    with pytest.raises(ScheduleError) as refused:
+        ClearanceSchedule.from_file(path)
+    assert_one_line_naming(refused.value, str(path), 'not a text (UTF-8) file')

@@ -122,8 +122,11 @@ class ClearanceSchedule:
         except OSError as error:
             raise ScheduleError(f'{path}: cannot read the schedule file: '
                                 f'{error.strerror or error}') from None
+        except UnicodeDecodeError as error:
+            raise ScheduleError(f'{path}: not a text (UTF-8) file: {error.reason}') from None
         except yaml.YAMLError as error:
-            raise ScheduleError(f'{path}: not valid YAML: {error}') from None
+            reason = ' '.join(str(error).split())  # one line: PyYAML's span lines
+            raise ScheduleError(f'{path}: not valid YAML: {reason}') from None
         if not isinstance(document, dict) or 'schedule' not in document:
             raise ScheduleError(f'{path}: not a clearance schedule (expected a mapping with a '
                                 "'schedule' list, as `analyze optimal` writes)")
