@@ -6,6 +6,7 @@ c_1 = c_2 study.
 
 import itertools
 
+from hypothesis import given, strategies as st
 import numpy as np
 import pytest
 from rotor_impact_sim.analysis import studies
@@ -24,6 +25,17 @@ def test_neighbourhood_worst_is_the_max_over_the_clipped_window():
             window = p2p[w, max(i - k, 0):i + k + 1, max(j - k, 0):j + k + 1]
             expected = np.inf if np.isnan(window).any() else window.max()
             assert worst[w, i, j] == expected
+
+
+@given(st.integers(1, 5), st.integers(1, 5), st.integers(0, 10 ** 12), st.integers(0, 99))
+def test_a_neighbourhood_past_the_grid_is_the_whole_grid(n_upper, n_lower, k, seed):
+    """Any --neighbourhood is usable: beyond the grid's edges it holds no further cell."""
+    p2p = np.random.default_rng(seed).uniform(1e-3, 1e-2, size=(2, n_upper, n_lower))
+    reach = min(k, max(n_upper, n_lower) - 1)
+    expected = np.array([[[p2p[w, max(i - reach, 0):i + reach + 1,
+                                max(j - reach, 0):j + reach + 1].max()
+                           for j in range(n_lower)] for i in range(n_upper)] for w in range(2)])
+    assert np.array_equal(neighbourhood_worst(p2p, k), expected)
 
 
 def test_a_cliff_next_to_the_best_cell_moves_the_robust_choice():

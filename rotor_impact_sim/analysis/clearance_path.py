@@ -43,8 +43,9 @@ def neighbourhood_worst(p2p, neighbourhood=DEFAULT_NEIGHBOURHOOD):
     if p2p.ndim != 3:
         raise ValueError(f'p2p must be (omega, upper, lower), got shape {p2p.shape}')
     check_selection(neighbourhood, 0.0)
-    k = int(neighbourhood)
     values = np.where(np.isfinite(p2p), p2p, np.inf)
+    # Past the grid's edges a neighbourhood holds no further cell: reaching them is the same.
+    k = min(int(neighbourhood), max(values.shape[1:] + (1,)) - 1)
     if k == 0:
         return values
     padded = np.pad(values, ((0, 0), (k, k), (k, k)), mode='edge')
