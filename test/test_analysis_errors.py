@@ -337,3 +337,43 @@ def test_the_property_reaches_work(tmp_path, capsys, monkeypatch):
         main(['map', '--clearances', '0.006', '--masses', '8', '--out', str(tmp_path / 'o'),
               '--no-progress'])
     assert (tmp_path / 'o').is_dir()
+
+
+# analyze control: the runs take minutes, so what they would write to is checked first
+
+
+@pytest.mark.parametrize('option, value, words', [
+    ('--schedule', 'missing.yaml', ['missing.yaml', 'cannot read the schedule file']),
+    ('--schedule', 'malformed.yaml', ['malformed.yaml', 'not valid YAML']),
+    ('--schedule', 'infinite.yaml', ['infinite.yaml', 'entry 0']),
+    ('--docs', 'a_file', ['--docs', 'a_file', 'Not a directory']),
+    ('--out', 'a_file', ['--out', 'a_file', 'File exists']),
+])
+def test_control_refuses_its_files_before_the_runs(tmp_path, capsys, monkeypatch, option,
+                                                   value, words):
+    from rotor_impact_sim.control import cli as control_cli
+    monkeypatch.setattr(control_cli, 'run_scenarios', _refuse_work)
+    (tmp_path / 'malformed.yaml').write_text('schedule: [\n')
+    (tmp_path / 'infinite.yaml').write_text(
+        'schedule:\n- {omega: 60, clearance: 0.004, impacts_in_window: .inf}\n')
+    (tmp_path / 'a_file').write_text('kept\n')
+    paths = {'--docs': tmp_path / 'docs', '--out': tmp_path / 'out'}
+    paths[option] = tmp_path / value
+    argv = ['control', '--scenarios', 'step', '--processes', '1',
+            *(f'{name}={path}' for name, path in paths.items())]
+    if option == '--schedule':
+        argv.append(f'--schedule={tmp_path / value}')
+    code, err = outcome(capsys, argv)
+    assert_refused(code, err, *words)
+    assert len(err.strip().splitlines()) == 1, err
+    assert (tmp_path / 'a_file').read_text() == 'kept\n'
+
+
+def test_control_plants_refuses_an_unwritable_docs_before_the_runs(tmp_path, capsys,
+                                                                   monkeypatch):
+    from rotor_impact_sim.control import plants
+    monkeypatch.setattr(plants, 'run_plants', _refuse_work)
+    (tmp_path / 'a_file').write_text('kept\n')
+    code, err = outcome(capsys, ['control', '--plants', 'nominal', '--docs',
+                                 str(tmp_path / 'a_file'), '--out', str(tmp_path / 'out')])
+    assert_refused(code, err, '--docs', 'a_file')

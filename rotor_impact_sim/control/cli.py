@@ -12,9 +12,11 @@ import os
 from pathlib import Path
 import time
 
+from ..analysis.output import prepare_directory
 from .controller import ControllerSettings
 from .plants import PLANTS
-from .scenario import run_scenarios, scenario_parameters, SCENARIOS, write_numbers
+from .scenario import (default_schedule, run_scenarios, scenario_parameters, SCENARIOS,
+                       write_numbers)
 
 
 def add_parser(subparsers):
@@ -54,6 +56,9 @@ def run(args, params):
     if args.plants is not None:
         return _run_plants(args, params, names, out)
     settings = ControllerSettings()
+    if args.schedule is not None:
+        default_schedule(settings, args.schedule)  # refused now, not after the runs
+    _prepare_outputs(args.docs, out)
     started = time.perf_counter()
     results = run_scenarios(names, params, settings, args.schedule, args.processes)
     write_numbers(results, out)
@@ -79,6 +84,12 @@ def run(args, params):
     return 0
 
 
+def _prepare_outputs(docs, out):
+    """Create docs/figures and out, or refuse them (ValueError): before the minutes of runs."""
+    prepare_directory(docs / 'figures', '--docs')
+    prepare_directory(out)
+
+
 def _run_plants(args, params, names, out):
     from .plants import run_plants, section_markdown, write_section
     plants = (list(PLANTS) if args.plants.strip() == 'all'
@@ -89,6 +100,7 @@ def _run_plants(args, params, names, out):
                          f' known: all, {", ".join(PLANTS)}')
     if args.schedule is not None:
         raise ValueError('--schedule: the plants comparison runs the shipped schedule only')
+    _prepare_outputs(args.docs, out)
     processes = args.processes or os.cpu_count() or 1
     started = time.perf_counter()
     table = run_plants(plants, names, params, processes)
