@@ -377,3 +377,33 @@ def test_control_plants_refuses_an_unwritable_docs_before_the_runs(tmp_path, cap
     code, err = outcome(capsys, ['control', '--plants', 'nominal', '--docs',
                                  str(tmp_path / 'a_file'), '--out', str(tmp_path / 'out')])
     assert_refused(code, err, '--docs', 'a_file')
+
+
+# Files written after the work: a path that cannot take them is refused before it
+
+
+@pytest.mark.parametrize('argv, sentinel, words', [
+    (['optimal', '--omegas', '100', '--clearances', '0.002', '--schedule', '{dir}'],
+     (runner_module.Runner, 'run'), ['--schedule', 'is a directory']),
+    (['optimal', '--omegas', '100', '--clearances', '0.002', '--schedule', '{file}/s.yaml'],
+     (runner_module.Runner, 'run'), ['--schedule', 'cannot write there']),
+    (['calibrate', '{file}', '--out', '{dir}'], ('calibration', 'read_recording'),
+     ['--out', 'is a directory']),
+    (['reproduce', '--docs', '{file}'], ('reproduce', 'reproduce'),
+     ['--docs', 'Not a directory']),
+])
+def test_an_output_file_that_cannot_be_written_is_refused_before_work(
+        tmp_path, capsys, monkeypatch, argv, sentinel, words):
+    from rotor_impact_sim.analysis import calibration, reproduce
+    module, name = sentinel
+    module = {'calibration': calibration, 'reproduce': reproduce}.get(module, module)
+    monkeypatch.setattr(module, name, _refuse_work)
+    (tmp_path / 'a_dir').mkdir()
+    (tmp_path / 'a_file').write_text('kept\n')
+    argv = [a.format(dir=tmp_path / 'a_dir', file=tmp_path / 'a_file') for a in argv]
+    if argv[0] == 'optimal':
+        argv += ['--out', str(tmp_path / 'o'), *SHORT]
+    code, err = outcome(capsys, argv)
+    assert_refused(code, err, *words)
+    assert (tmp_path / 'a_file').read_text() == 'kept\n'
+    assert list((tmp_path / 'a_dir').iterdir()) == []

@@ -30,7 +30,7 @@ import yaml
 
 from . import calibration, figures, studies
 from .clearance_path import check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD
-from .output import prepare_directory, replace_atomically
+from .output import prepare_directory, prepare_file, replace_atomically
 from .runner import check_plan, Interrupted, MAX_RUNS, Runner, RunSettings
 from ..command_line import entry_point
 from ..control import cli as control_cli
@@ -605,7 +605,6 @@ def run_calibrate(args, out):
         print(file=sys.stderr)
     values, base_path = base_parameter_values(args)
     text = calibration.parameters_file_text(values, result, str(args.bag), str(base_path))
-    out.parent.mkdir(parents=True, exist_ok=True)
     with replace_atomically(out, 'w', encoding='utf-8') as stream:
         stream.write(text)
     excitation = result.excitation
@@ -628,6 +627,7 @@ def _work(args, out):
     """Validate, then run the command; return its exit code."""
     validate(args)
     if args.command == 'calibrate':
+        prepare_file(out, '--out')
         run_calibrate(args, out)
         print(f'wrote {out}', file=sys.stderr)
         return 0
@@ -636,11 +636,14 @@ def _work(args, out):
     progress = False if args.no_progress else None
     if args.command == 'reproduce':
         from .reproduce import reproduce
+        prepare_directory(args.docs / 'figures', '--docs')
         with Runner(cache_dir=Path('results') / '.cache', scheduler=args.scheduler,
                     progress=False) as runner:
             reproduce(args.docs, runner)
         return 0
     prepare_directory(out)
+    if args.command == 'optimal' and args.schedule is not None:
+        prepare_file(args.schedule, '--schedule')
     with Runner(cache_dir=out / '.cache', scheduler=args.scheduler,
                 progress=progress) as runner:
         if args.scheduler:

@@ -54,3 +54,15 @@ def prepare_directory(directory: Path, option: str = '--out') -> None:
     except OSError as error:
         raise ValueError(f'{option} {directory}: cannot write there: '
                          f'{error.strerror or error}') from None
+
+
+def prepare_file(path: Path, option: str) -> None:
+    """Create the folder of file path and prove it writable; ValueError naming option if not.
+
+    For the files written after the work (a schedule, fitted parameters): a path that cannot
+    take them (a folder at it, say) is refused before the work.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f'{option} {path}: is a directory; give the name of a file')
+    prepare_directory(path.parent, option)
