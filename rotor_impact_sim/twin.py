@@ -38,9 +38,11 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
+from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.validate_namespace import validate_namespace
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 import yaml
@@ -330,6 +332,13 @@ def parse_arguments(argv=None):
     options = parser.parse_args(argv)
     if options.no_controller and options.controller_set:
         parser.error('--controller-set and --no-controller exclude each other')
+    if options.namespace:
+        try:
+            validate_namespace('/' + options.namespace.lstrip('/'))
+        except InvalidNamespaceException as error:
+            # rclpy's message spans three lines (the name and a caret under the fault).
+            reason = str(error).splitlines()[0].removeprefix('Invalid namespace: ').rstrip(':')
+            parser.error(f'--namespace: {options.namespace!r} is not a ROS namespace: {reason}')
     # Recording: the simulator starts paused and the twin resumes it once the recorder has
     # subscribed to its states, so that the bag holds the run from t = 0. Unless the user
     # asked for start_paused, whose choice it then is to resume.

@@ -147,3 +147,25 @@ def test_a_schedule_file_that_is_not_text_is_refused_naming_it(tmp_path):
     with pytest.raises(ScheduleError) as refused:
         ClearanceSchedule.from_file(path)
     assert_one_line_naming(refused.value, str(path), 'not a text (UTF-8) file')
+
+
+# rotor-impact-twin --namespace: refused before any node starts, not by the monitor after
+
+
+@settings(max_examples=examples(200), deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(['bad ns', '1abc', 'ok/', '/a//b', 'machine_1', '/a/b'])
+       | st.text(alphabet='ab1_/ -~', max_size=8).filter(lambda text: text[:1] != '-'))
+def test_a_twin_namespace_is_one_rclpy_takes_or_refused_in_one_line(capsys, namespace):
+    from rclpy.validate_namespace import validate_namespace
+    from rotor_impact_sim.twin import parse_arguments
+    try:
+        options = parse_arguments(['--no-record', '--namespace', namespace])
+    except SystemExit as refused:
+        assert refused.code == 2
+        message = capsys.readouterr().err.strip().splitlines()[-1]
+        assert message.startswith('rotor-impact-twin: error: --namespace: '), message
+        assert repr(namespace) in message, message
+        return
+    if options.namespace:
+        assert validate_namespace(options.namespace)
