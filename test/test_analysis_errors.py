@@ -407,3 +407,14 @@ def test_an_output_file_that_cannot_be_written_is_refused_before_work(
     assert_refused(code, err, *words)
     assert (tmp_path / 'a_file').read_text() == 'kept\n'
     assert list((tmp_path / 'a_dir').iterdir()) == []
+
+
+@pytest.mark.parametrize('tolerance', ['--atol=inf', '--atol=1e999', '--rtol=inf'])
+def test_an_infinite_tolerance_is_refused_not_run(tmp_path, capsys, monkeypatch, tolerance):
+    """With atol = inf every step is accepted: numbers would come out, but meaningless."""
+    monkeypatch.setattr(runner_module.Runner, 'run', _refuse_work)
+    code, err = outcome(capsys, ['map', '--omega', '100', '--clearances', '0.002',
+                                 '--masses', '8', '--no-check', tolerance, *SHORT,
+                                 '--out', str(tmp_path / 'o')])
+    assert_refused(code, err, 'finite atol')
+    assert not (tmp_path / 'o').exists()

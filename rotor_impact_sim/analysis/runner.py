@@ -60,8 +60,10 @@ class RunSettings:
         if not math.isfinite((self.t_end - self.window_start) / self.sample_step):
             raise ValueError(f'the window [{self.window_start}, {self.t_end}] s holds more '
                              f'samples every {self.sample_step} s than can be counted')
-        if not (0 < self.rtol < 1 and self.atol > 0):
-            raise ValueError(f'need 0 < rtol < 1 and atol > 0, got {self.rtol}, {self.atol}')
+        # An infinite atol would accept any step: results, but meaningless ones.
+        if not (0 < self.rtol < 1 and 0 < self.atol < math.inf):
+            raise ValueError(f'need 0 < rtol < 1 and a finite atol > 0, got {self.rtol}, '
+                             f'{self.atol}')
 
     def samples_per_run(self) -> int:
         """Return how many samples one run holds: the window's and the Poincare points."""
