@@ -32,9 +32,11 @@ def test_a_neighbourhood_past_the_grid_is_the_whole_grid(n_upper, n_lower, k, se
     """Any --neighbourhood is usable: beyond the grid's edges it holds no further cell."""
     p2p = np.random.default_rng(seed).uniform(1e-3, 1e-2, size=(2, n_upper, n_lower))
     reach = min(k, max(n_upper, n_lower) - 1)
-    expected = np.array([[[p2p[w, max(i - reach, 0):i + reach + 1,
-                                max(j - reach, 0):j + reach + 1].max()
-                           for j in range(n_lower)] for i in range(n_upper)] for w in range(2)])
+
+    def window_max(w, i, j):
+        return p2p[w, max(i - reach, 0):i + reach + 1, max(j - reach, 0):j + reach + 1].max()
+    expected = np.array([[[window_max(w, i, j) for j in range(n_lower)] for i in range(n_upper)]
+                         for w in range(2)])
     assert np.array_equal(neighbourhood_worst(p2p, k), expected)
 
 

@@ -25,7 +25,7 @@ YAML_VALUES = st.recursive(YAML_SCALARS, lambda inner: st.lists(inner, max_size=
 
 
 def paths_in(document, prefix=()):
-    """Every key path into a nested document of dicts and lists, the root () included."""
+    """Yield every key path into a nested document of dicts and lists, the root () too."""
     yield prefix
     items = (document.items() if isinstance(document, dict)
              else enumerate(document) if isinstance(document, list) else ())
@@ -34,7 +34,7 @@ def paths_in(document, prefix=()):
 
 
 def replaced(document, path, value):
-    """A deep copy of document with the value at path replaced (the root too)."""
+    """Return a deep copy of document with another value at path, which may be the root."""
     if not path:
         return value
     document = copy.deepcopy(document)
@@ -47,7 +47,7 @@ def replaced(document, path, value):
 
 @st.composite
 def mutated(draw, document):
-    """document with one value, anywhere in it, replaced by any YAML value."""
+    """Draw the document with one value, anywhere in it, replaced by any YAML value."""
     path = draw(st.sampled_from(list(paths_in(document))))
     return replaced(document, path, draw(st.sampled_from(AWKWARD) | YAML_VALUES))
 

@@ -11,7 +11,7 @@ from rotor_impact_sim.control import latency
 
 
 def analyze_commands():
-    """The subcommands of `analyze`, as its parser lists them."""
+    """Return the subcommands of `analyze`, as its parser lists them."""
     parser = analysis_cli.build_parser()
     subcommands = next(action for action in parser._actions
                        if isinstance(action, argparse._SubParsersAction))
@@ -32,7 +32,7 @@ def test_every_analyze_subcommand_prints_its_help(command, capsys):
 
 
 def replay_main(argv):
-    """replay's main takes the whole command line, its program name first."""
+    """Run replay's main, which takes the whole command line, its program name first."""
     return replay_node.main(['replay'] + argv)
 
 

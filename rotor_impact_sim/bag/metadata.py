@@ -219,7 +219,7 @@ def read_metadata(directory):
 
 
 def _text(value, key):
-    """value if it is a string; TypeError naming key if not (a name or a path must be text)."""
+    """Return value if it is a string; TypeError naming key if not (names, paths are text)."""
     if not isinstance(value, str):
         raise TypeError(f'{key} must be text, got {value!r}')
     return value

@@ -12,11 +12,11 @@ import os
 from pathlib import Path
 import time
 
-from ..analysis.output import prepare_directory
 from .controller import ControllerSettings
 from .plants import PLANTS
 from .scenario import (default_schedule, run_scenarios, scenario_parameters, SCENARIOS,
                        write_numbers)
+from ..analysis.output import prepare_directory
 
 
 def add_parser(subparsers):
