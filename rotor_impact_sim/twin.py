@@ -334,7 +334,8 @@ def parse_arguments(argv=None):
         parser.error('--controller-set and --no-controller exclude each other')
     if options.namespace:
         try:
-            validate_namespace('/' + options.namespace.lstrip('/'))
+            validate_namespace(options.namespace if options.namespace.startswith('/')
+                               else '/' + options.namespace)  # as it is used below
         except InvalidNamespaceException as error:
             # rclpy's message spans three lines (the name and a caret under the fault).
             reason = str(error).splitlines()[0].removeprefix('Invalid namespace: ').rstrip(':')
