@@ -337,3 +337,84 @@ def test_the_property_reaches_work(tmp_path, capsys, monkeypatch):
         main(['map', '--clearances', '0.006', '--masses', '8', '--out', str(tmp_path / 'o'),
               '--no-progress'])
     assert (tmp_path / 'o').is_dir()
+
+
+# analyze control: the runs take minutes, so what they would write to is checked first
+
+
+@pytest.mark.parametrize('option, value, words', [
+    ('--schedule', 'missing.yaml', ['missing.yaml', 'cannot read the schedule file']),
+    ('--schedule', 'malformed.yaml', ['malformed.yaml', 'not valid YAML']),
+    ('--schedule', 'infinite.yaml', ['infinite.yaml', 'entry 0']),
+    ('--docs', 'a_file', ['--docs', 'a_file', 'Not a directory']),
+    ('--out', 'a_file', ['--out', 'a_file', 'File exists']),
+])
+def test_control_refuses_its_files_before_the_runs(tmp_path, capsys, monkeypatch, option,
+                                                   value, words):
+    from rotor_impact_sim.control import cli as control_cli
+    monkeypatch.setattr(control_cli, 'run_scenarios', _refuse_work)
+    (tmp_path / 'malformed.yaml').write_text('schedule: [\n')
+    (tmp_path / 'infinite.yaml').write_text(
+        'schedule:\n- {omega: 60, clearance: 0.004, impacts_in_window: .inf}\n')
+    (tmp_path / 'a_file').write_text('kept\n')
+    paths = {'--docs': tmp_path / 'docs', '--out': tmp_path / 'out'}
+    paths[option] = tmp_path / value
+    argv = ['control', '--scenarios', 'step', '--processes', '1',
+            *(f'{name}={path}' for name, path in paths.items())]
+    if option == '--schedule':
+        argv.append(f'--schedule={tmp_path / value}')
+    code, err = outcome(capsys, argv)
+    assert_refused(code, err, *words)
+    assert len(err.strip().splitlines()) == 1, err
+    assert (tmp_path / 'a_file').read_text() == 'kept\n'
+
+
+def test_control_plants_refuses_an_unwritable_docs_before_the_runs(tmp_path, capsys,
+                                                                   monkeypatch):
+    from rotor_impact_sim.control import plants
+    monkeypatch.setattr(plants, 'run_plants', _refuse_work)
+    (tmp_path / 'a_file').write_text('kept\n')
+    code, err = outcome(capsys, ['control', '--plants', 'nominal', '--docs',
+                                 str(tmp_path / 'a_file'), '--out', str(tmp_path / 'out')])
+    assert_refused(code, err, '--docs', 'a_file')
+
+
+# Files written after the work: a path that cannot take them is refused before it
+
+
+@pytest.mark.parametrize('argv, sentinel, words', [
+    (['optimal', '--omegas', '100', '--clearances', '0.002', '--schedule', '{dir}'],
+     (runner_module.Runner, 'run'), ['--schedule', 'is a directory']),
+    (['optimal', '--omegas', '100', '--clearances', '0.002', '--schedule', '{file}/s.yaml'],
+     (runner_module.Runner, 'run'), ['--schedule', 'cannot write there']),
+    (['calibrate', '{file}', '--out', '{dir}'], ('calibration', 'read_recording'),
+     ['--out', 'is a directory']),
+    (['reproduce', '--docs', '{file}'], ('reproduce', 'reproduce'),
+     ['--docs', 'Not a directory']),
+])
+def test_an_output_file_that_cannot_be_written_is_refused_before_work(
+        tmp_path, capsys, monkeypatch, argv, sentinel, words):
+    from rotor_impact_sim.analysis import calibration, reproduce
+    module, name = sentinel
+    module = {'calibration': calibration, 'reproduce': reproduce}.get(module, module)
+    monkeypatch.setattr(module, name, _refuse_work)
+    (tmp_path / 'a_dir').mkdir()
+    (tmp_path / 'a_file').write_text('kept\n')
+    argv = [a.format(dir=tmp_path / 'a_dir', file=tmp_path / 'a_file') for a in argv]
+    if argv[0] == 'optimal':
+        argv += ['--out', str(tmp_path / 'o'), *SHORT]
+    code, err = outcome(capsys, argv)
+    assert_refused(code, err, *words)
+    assert (tmp_path / 'a_file').read_text() == 'kept\n'
+    assert list((tmp_path / 'a_dir').iterdir()) == []
+
+
+@pytest.mark.parametrize('tolerance', ['--atol=inf', '--atol=1e999', '--rtol=inf'])
+def test_an_infinite_tolerance_is_refused_not_run(tmp_path, capsys, monkeypatch, tolerance):
+    """With atol = inf every step is accepted: numbers would come out, but meaningless."""
+    monkeypatch.setattr(runner_module.Runner, 'run', _refuse_work)
+    code, err = outcome(capsys, ['map', '--omega', '100', '--clearances', '0.002',
+                                 '--masses', '8', '--no-check', tolerance, *SHORT,
+                                 '--out', str(tmp_path / 'o')])
+    assert_refused(code, err, 'finite atol')
+    assert not (tmp_path / 'o').exists()

@@ -91,7 +91,7 @@ class ClearanceSchedule:
         self.lower = lower
         # Without impact counts every entry counts as an optimum.
         self.with_impacts = (np.ones(omegas.shape, dtype=bool) if impacts is None
-                             else np.asarray(impacts, dtype=int) > 0)
+                             else np.asarray(impacts, dtype=float) > 0)  # any count fits
         if self.with_impacts.shape != omegas.shape:
             raise ScheduleError(f'{source}: needs one impact count per entry')
         # The model's casing p2p without stop contact [m], per entry; None if not known.
@@ -126,7 +126,8 @@ class ClearanceSchedule:
             raise ScheduleError(f'{path}: not UTF-8 text (byte {error.start}): not a schedule '
                                 'file') from None
         except yaml.YAMLError as error:
-            raise ScheduleError(f'{path}: not valid YAML: {error}') from None
+            reason = ' '.join(str(error).split())  # one line: PyYAML's span lines
+            raise ScheduleError(f'{path}: not valid YAML: {reason}') from None
         if not isinstance(document, dict) or 'schedule' not in document:
             raise ScheduleError(f'{path}: not a clearance schedule (expected a mapping with a '
                                 "'schedule' list, as `analyze optimal` writes)")
@@ -168,14 +169,14 @@ class ClearanceSchedule:
                 upper.append(_number(entry[keys[0]]))
                 lower.append(_number(entry[keys[1]]))
                 if impacts is not None and 'impacts_in_window' in entry:
-                    impacts.append(int(entry['impacts_in_window']))
+                    impacts.append(int(_number(entry['impacts_in_window'])))
                 else:
                     impacts = None
                 if free_p2p is not None and 'no_stop_casing_p2p' in entry:
                     free_p2p.append(_number(entry['no_stop_casing_p2p']))
                 else:
                     free_p2p = None
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, OverflowError):  # int(.inf) overflows
                 raise ScheduleError(f'{path}: schedule entry {index} has a value that is not a '
                                     f'number: {entry!r}') from None
         return cls(omegas, upper, lower, impacts=impacts, free_p2p=free_p2p, source=str(path),
