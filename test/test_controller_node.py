@@ -356,8 +356,16 @@ def test_controller_holds_goes_safe_and_resumes_when_the_simulator_dies(tmp_path
         simulator.send_signal(signal.SIGKILL)  # no goodbye: the states just stop
         killed = time.monotonic()
         simulator.wait(timeout=5.0)
-        assert wait_for(lambda: probe.activity() == 'holding', 2.0)
-        assert wait_for(lambda: probe.activity() == 'safe', 3.0)
+
+        # Every reported activity since the kill, in order: on a loaded machine the probe
+        # may take 'holding' (0.1-1 s of silence) and 'safe' in one turn, so the latest alone
+        # could skip the first.
+        def reported():
+            return [values['activity'] for received, values, _ in
+                    probe.series('controller_status') if received > killed]
+        assert wait_for(lambda: 'safe' in reported(), 10.0), reported()
+        since = reported()
+        assert 'holding' in since and since.index('holding') < since.index('safe'), since
         assert wait_for(lambda: any(abs(c - 0.02) < 1e-12 for r, c in
                                     probe.series('commands') if r > killed), 4.0)
         commands = [(r - killed, c) for r, c in probe.series('commands') if r > killed]
