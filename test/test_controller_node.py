@@ -6,6 +6,7 @@ session its own ROS domain id. The closed-loop reference (the same ramp at a fix
 comes from the model core in this process.
 """
 
+from contextlib import contextmanager
 import math
 from pathlib import Path
 import signal
@@ -171,17 +172,16 @@ def test_parameter_changes_are_validated_with_a_reason(tmp_path):
         rclpy.try_shutdown(context=context)
 
 
-def test_a_clearance_state_with_a_non_finite_value_is_not_taken_as_the_actuators_position(
-        capfd):
+@contextmanager
+def controller_beside_a_sender(namespace):
+    """Yield (controller node, a sender node, spin_until(condition)) in one fresh context."""
     from rclpy.executors import SingleThreadedExecutor
     from rotor_impact_sim.controller_node import ControllerNode
     context = Context()
     rclpy.init(context=context)
     try:
-        node = ControllerNode(context=context, namespace='/position_check')
-        sender = rclpy.create_node('sender', namespace='/position_check', context=context)
-        publisher = sender.create_publisher(Float64MultiArray, topics.CLEARANCE_STATE,
-                                            conv.latched_qos())
+        node = ControllerNode(context=context, namespace=namespace)
+        sender = rclpy.create_node('sender', namespace=namespace, context=context)
         executor = SingleThreadedExecutor(context=context)
         for each in (node, sender):
             executor.add_node(each)
@@ -191,6 +191,19 @@ def test_a_clearance_state_with_a_non_finite_value_is_not_taken_as_the_actuators
             while not condition() and time.monotonic() < end:
                 executor.spin_once(timeout_sec=0.05)
             return condition()
+        yield node, sender, spin_until
+        executor.shutdown()
+        sender.destroy_node()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+def test_a_clearance_state_with_a_non_finite_value_is_not_taken_as_the_actuators_position(
+        capfd):
+    with controller_beside_a_sender('/position_check') as (node, sender, spin_until):
+        publisher = sender.create_publisher(Float64MultiArray, topics.CLEARANCE_STATE,
+                                            conv.latched_qos())
         assert spin_until(lambda: publisher.get_subscription_count() >= 1)
         publisher.publish(conv.clearance_message(math.nan, 0.006))
         assert spin_until(lambda: node._unusable_states == 1 or node._position_known)
@@ -198,34 +211,14 @@ def test_a_clearance_state_with_a_non_finite_value_is_not_taken_as_the_actuators
         publisher.publish(conv.clearance_message(0.004, 0.005))  # e.g. the next repeat
         assert spin_until(lambda: node._position_known)
         assert node._controller.position == (0.004, 0.005)
-        executor.shutdown()
-        sender.destroy_node()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=context)
     assert 'clearance/state state with a non-finite value ignored' in capfd.readouterr().err
 
 
 def test_foreign_joint_states_without_a_position_or_velocity_are_named_without_a_traceback(
         capfd):
-    from rclpy.executors import SingleThreadedExecutor
-    from rotor_impact_sim.controller_node import ControllerNode
-    context = Context()
-    rclpy.init(context=context)
-    try:
-        node = ControllerNode(context=context, namespace='/layout_check')
-        sender = rclpy.create_node('sender', namespace='/layout_check', context=context)
+    with controller_beside_a_sender('/layout_check') as (node, sender, spin_until):
         publishers = [sender.create_publisher(JointState, f'{joint}/state', 10)
                       for joint in ('baseplate', 'casing')]
-        executor = SingleThreadedExecutor(context=context)
-        for each in (node, sender):
-            executor.add_node(each)
-
-        def spin_until(condition, timeout=10.0):
-            end = time.monotonic() + timeout  # a safety net only
-            while not condition() and time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
-            return condition()
         assert spin_until(lambda: all(p.get_subscription_count() >= 1 for p in publishers))
         for publisher in publishers:  # no position: nothing to read
             publisher.publish(JointState(name=['x']))
@@ -235,11 +228,6 @@ def test_foreign_joint_states_without_a_position_or_velocity_are_named_without_a
         sample.header.stamp.sec = 3
         publishers[0].publish(sample)
         assert spin_until(lambda: node._controller.last_time == 3.0)
-        executor.shutdown()
-        sender.destroy_node()
-        node.destroy_node()
-    finally:
-        rclpy.try_shutdown(context=context)
     log = capfd.readouterr().err
     assert 'Traceback' not in log, log
     assert '/state state not usable (JointState without a position)' in log, log  # throttled
