@@ -6,8 +6,8 @@ interior points of the dense output (a contact shorter than a step cannot slip t
 between two checks); where one has the wrong sign for its mode the crossing is located on the
 4th-order dense output by bisection to `EVENT_TIME_TOLERANCE`, then refined by Newton
 iterations on real steps from the step's start (the interpolant is less accurate than a step),
-the step is cut there, the mode flips and integration restarts from that point. Output samples come from the dense output at
-the requested times, so sampling never shortens a step.
+the step is cut there, the mode flips and integration restarts from that point. Output samples
+come from the dense output at the requested times, so sampling never shortens a step.
 
 `integrate` works on caller-owned buffers so it can be advanced in chunks (the node) or run
 whole (analysis) and resumed after an output or event buffer fills up.
