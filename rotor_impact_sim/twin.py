@@ -113,8 +113,10 @@ def ros_parameter_argument(assignment, defaults=None, option='--set'):
     """Turn 'name=value' into the ROS argument 'name:=value' typed like the parameter.
 
     defaults: {name: default value} of the node (default: the simulator's). ROS parameters are
-    strictly typed: '20' would be an integer and refused by a double parameter, so numbers
-    are written as floats (integers stay integers). Raises ValueError naming the problem.
+    strictly typed and rcl reads the value as YAML: '20' would be an integer and refused by a
+    double parameter, so numbers are written as floats (integers stay integers), a list of
+    numbers ('0,60' or '[0, 60]') as floats too, and a string quoted (so that '', 'true' or
+    '[1' stay strings). Raises ValueError naming the problem.
     """
     name, separator, text = assignment.partition('=')
     name, text = name.strip(), text.strip()
@@ -143,7 +145,33 @@ def ros_parameter_argument(assignment, defaults=None, option='--set'):
         if not math.isfinite(value):
             raise ValueError(f'{name} needs a finite number, got {text!r}')
         return f'{name}:={value!r}'
-    return f'{name}:={text}'
+    if isinstance(default, list):
+        return f'{name}:=[{", ".join(map(repr, _numbers(name, text)))}]'
+    return f'{name}:={_yaml_string(name, text)}'
+
+
+def _numbers(name, text):
+    """The finite numbers of a list given as '0,60' or '[0, 60]', as floats."""
+    inner = text[1:-1] if text.startswith('[') and text.endswith(']') else text
+    try:
+        values = [float(item) for item in inner.split(',')]
+    except ValueError:
+        values = []
+    if not values or not all(math.isfinite(value) for value in values):
+        raise ValueError(f'{name} needs a list of finite numbers such as 0,60 or [0, 60], got '
+                         f'{text!r}')
+    return values
+
+
+def _yaml_string(name, text):
+    """text quoted as YAML, which rcl reads as that very string.
+
+    Always quoted: rcl's own YAML typing would read 'N', 'on' or '1e3' as a boolean or a
+    number, and '' or '[1' not at all.
+    """
+    if not text.isprintable():
+        raise ValueError(f'{name} needs printable text, got {text!r}')
+    return "'" + text.replace("'", "''") + "'"
 
 
 def node_commands(options):

@@ -16,7 +16,11 @@ import tempfile
 import threading
 import time
 
+from hypothesis import given, settings, strategies as st
 import pytest
+import rclpy
+from rclpy.context import Context
+from rotor_impact_sim import controller_node
 from rotor_impact_sim.twin import (child_environment, node_commands, parse_arguments,
                                    ros_parameter_argument)
 
@@ -127,10 +131,56 @@ def test_set_values_become_typed_ros_arguments():
     assert ros_parameter_argument('impact_mass=20') == 'impact_mass:=20.0'
     assert ros_parameter_argument(' upper_clearance = 4e-3 ') == 'upper_clearance:=0.004'
     assert ros_parameter_argument('publish_clock=True') == 'publish_clock:=true'
-    assert ros_parameter_argument('gravity_reference=absolute') == 'gravity_reference:=absolute'
+    assert ros_parameter_argument('gravity_reference=absolute') == "gravity_reference:='absolute'"
     for bad, problem in (('impact_mas=20', 'unknown parameter'), ('impact_mass', 'name=value'),
                          ('impact_mass=heavy', 'number'), ('impact_mass=nan', 'finite'),
                          ('publish_clock=2', 'true or false')):
+        with pytest.raises(ValueError, match=problem):
+            ros_parameter_argument(bad)
+
+
+def value_rcl_gives(name, argument):
+    """Return the value a node gets for `name` from the ROS argument `-p argument` (real rcl)."""
+    context = Context()
+    rclpy.init(args=['--ros-args', '-p', argument], context=context)
+    try:
+        node = rclpy.create_node('reader', context=context,
+                                 automatically_declare_parameters_from_overrides=True)
+        value = node.get_parameter(name).value
+        node.destroy_node()
+        return value
+    finally:
+        rclpy.try_shutdown(context=context)
+
+
+CONTROLLER_DEFAULTS = controller_node.default_parameter_values()
+PRINTABLE = st.text(max_size=24).filter(lambda text: text.isprintable())
+
+
+@settings(max_examples=40, deadline=None)
+@given(PRINTABLE)
+def test_a_string_set_on_the_command_line_reaches_the_node_as_given(text):
+    argument = ros_parameter_argument(f'schedule_file={text}', CONTROLLER_DEFAULTS,
+                                      '--controller-set')
+    assert value_rcl_gives('schedule_file', argument) == text.strip()
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=5),
+       st.booleans())
+def test_a_list_of_numbers_reaches_the_node_as_floats(values, brackets):
+    text = ', '.join(map(repr, values))
+    argument = ros_parameter_argument(
+        f'excitation_profile_times={"[" + text + "]" if brackets else text}')
+    assert list(value_rcl_gives('excitation_profile_times', argument)) == values
+
+
+def test_strings_and_lists_that_cannot_be_set_are_refused_naming_the_parameter():
+    for bad, problem in (('excitation_profile_times=', 'list of finite numbers'),
+                         ('excitation_profile_times=[0, x]', 'list of finite numbers'),
+                         ('excitation_profile_times=[0, .inf]', 'list of finite numbers'),
+                         ('excitation_profile_times=[true]', 'list of finite numbers'),
+                         ('gravity_reference=a\nb', 'printable text')):
         with pytest.raises(ValueError, match=problem):
             ros_parameter_argument(bad)
 
