@@ -45,6 +45,7 @@ the twin part runs once quiet and once beside them (default 2).
 """
 
 import argparse
+import math
 import os
 import statistics
 import sys
@@ -189,8 +190,10 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.busy is not None and args.busy < 0:
         parser.error(f'--busy needs a count >= 0, got {args.busy}')
-    if not args.duration > 0:
-        parser.error(f'--duration must be > 0 s, got {args.duration}')
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        parser.error(f'--duration must be a finite time > 0 s, got {args.duration}')
+    if args.repeats < 1:
+        parser.error(f'--repeats needs at least 1, got {args.repeats}')
     from .benchmark_twin import busy_processes
     with busy_processes(args.busy if args.busy and 'twin' not in (args.parts or []) else 0):
         return _run_parts(args)

@@ -169,3 +169,31 @@ def test_a_twin_namespace_is_one_rclpy_takes_or_refused_in_one_line(capsys, name
         return
     if options.namespace:
         assert validate_namespace(options.namespace)
+
+
+# analyze and rotor-impact-bench: options that would be ignored or never end
+
+
+def test_a_number_for_bifurcation_clearance_and_a_schedule_are_refused_together(capsys):
+    from rotor_impact_sim.analysis.cli import main
+    code = main(['bifurcation', '--omegas', '100,110', '--clearance', '0.004', '--schedule',
+                 'config/clearance_schedule_symmetric.yaml', '--no-progress'])
+    assert code == 2
+    assert '--schedule is read only with --clearance optimal' in capsys.readouterr().err
+
+
+@given(st.lists(st.integers(1, 9), min_size=1, max_size=8))
+def test_a_comma_list_is_sorted_without_repeats(values):
+    from rotor_impact_sim.analysis.cli import parse_range
+    parsed = parse_range(','.join(map(str, values)), 'omegas')
+    assert parsed.tolist() == sorted({float(value) for value in values})
+
+
+@pytest.mark.parametrize('argv, problem', [
+    (['core', '--duration', 'inf'], '--duration must be a finite time'),
+    (['core', '--repeats', '0'], '--repeats needs at least 1')])
+def test_the_benchmark_refuses_a_run_that_would_not_end_or_not_run(capsys, argv, problem):
+    from rotor_impact_sim.benchmark import main
+    with pytest.raises(SystemExit) as refused:
+        main(argv)
+    assert refused.value.code == 2 and problem in capsys.readouterr().err

@@ -43,7 +43,10 @@ OPTIMAL_SEARCH_CLEARANCES = '0.001:0.020:0.001'  # [m] --clearance optimal witho
 
 
 def parse_range(text, name):
-    """'a:b:step' (inclusive of b) or 'a,b,c' -> sorted float array; errors name the option."""
+    """'a:b:step' (inclusive of b) or 'a,b,c' -> sorted float array without repeats.
+
+    Errors name the option.
+    """
     try:
         if ':' in text:
             parts = [float(v) for v in text.split(':')]
@@ -67,7 +70,7 @@ def parse_range(text, name):
             count = math.floor(spans + 1e-9) + 1
             values = start + step * np.arange(count)
         else:
-            values = np.array([float(v) for v in text.split(',') if v.strip()])
+            values = np.unique([float(v) for v in text.split(',') if v.strip()])
     except ValueError:
         raise argparse.ArgumentTypeError(
             f'{name}: {text!r} is not START:STOP:STEP or a comma list of numbers') from None
@@ -282,6 +285,9 @@ def _fixed_parameters(args):
 def _bifurcation_clearances(args, base):
     """c_1 = c_2 [m] per omega for `bifurcation`, or None when they are to be computed."""
     if args.clearance != 'optimal':
+        if args.schedule:
+            raise ValueError(f'--schedule is read only with --clearance optimal, and '
+                             f'--clearance is {args.clearance!r}: give one of the two')
         try:
             clearance = float(args.clearance)
         except ValueError:
