@@ -55,6 +55,7 @@ from .core.config import read_ros_parameters
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
 from .ros_start import StopRequest
+from .simulator_parameters import configuration_from
 
 PACKAGE = 'rotor_impact_sim'
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
@@ -109,14 +110,13 @@ def default_params_file():
     return None
 
 
-def ros_parameter_argument(assignment, defaults=None, option='--set'):
-    """Turn 'name=value' into the ROS argument 'name:=value' typed like the parameter.
+def typed_assignment(assignment, defaults=None, option='--set'):
+    """Turn 'name=value' into (name, value) typed like the node's parameter of that name.
 
     defaults: {name: default value} of the node (default: the simulator's). ROS parameters are
-    strictly typed and rcl reads the value as YAML: '20' would be an integer and refused by a
-    double parameter, so numbers are written as floats (integers stay integers), a list of
-    numbers ('0,60' or '[0, 60]') as floats too, and a string quoted (so that '', 'true' or
-    '[1' stay strings). Raises ValueError naming the problem.
+    strictly typed: '20' for a double parameter is 20.0, a list of numbers ('0,60' or
+    '[0, 60]') is a list of floats, a boolean is true or false. Raises ValueError naming the
+    problem.
     """
     name, separator, text = assignment.partition('=')
     name, text = name.strip(), text.strip()
@@ -131,10 +131,10 @@ def ros_parameter_argument(assignment, defaults=None, option='--set'):
         lowered = text.lower()
         if lowered not in ('true', 'false'):
             raise ValueError(f'{name} needs true or false, got {text!r}')
-        return f'{name}:={lowered}'
+        return name, lowered == 'true'
     if isinstance(default, int):
         try:
-            return f'{name}:={int(text)}'
+            return name, int(text)
         except ValueError:
             raise ValueError(f'{name} needs an integer, got {text!r}') from None
     if isinstance(default, float):
@@ -142,12 +142,34 @@ def ros_parameter_argument(assignment, defaults=None, option='--set'):
             value = float(text)
         except ValueError:
             raise ValueError(f'{name} needs a number, got {text!r}') from None
-        if not math.isfinite(value):
-            raise ValueError(f'{name} needs a finite number, got {text!r}')
-        return f'{name}:={value!r}'
+        if not _passable(value):
+            raise ValueError(f'{name} needs a finite number, not below {sys.float_info.min:g} '
+                             f'in size unless 0, got {text!r}')
+        return name, value
     if isinstance(default, list):
-        return f'{name}:=[{", ".join(map(repr, _numbers(name, text)))}]'
-    return f'{name}:={_yaml_string(name, text)}'
+        return name, _numbers(name, text)
+    if not text.isprintable():
+        raise ValueError(f'{name} needs printable text, got {text!r}')
+    return name, text
+
+
+def ros_parameter_argument(assignment, defaults=None, option='--set'):
+    """Turn 'name=value' into the ROS argument 'name:=value' typed like the parameter.
+
+    rcl reads the value as YAML, so floats keep their decimal point or exponent, lists are
+    written out, and a string is quoted: rcl's own typing would read 'N', 'on' or '1e3' as a
+    boolean or a number, and '' or '[1' not at all. Raises ValueError naming the problem.
+    """
+    name, value = typed_assignment(assignment, defaults, option)
+    if isinstance(value, bool):
+        text = 'true' if value else 'false'
+    elif isinstance(value, (int, float)):
+        text = repr(value)
+    elif isinstance(value, list):
+        text = f'[{", ".join(map(repr, value))}]'
+    else:
+        text = "'" + value.replace("'", "''") + "'"
+    return f'{name}:={text}'
 
 
 def _numbers(name, text):
@@ -157,21 +179,30 @@ def _numbers(name, text):
         values = [float(item) for item in inner.split(',')]
     except ValueError:
         values = []
-    if not values or not all(math.isfinite(value) for value in values):
+    if not values or not all(map(_passable, values)):
         raise ValueError(f'{name} needs a list of finite numbers such as 0,60 or [0, 60], got '
                          f'{text!r}')
     return values
 
 
-def _yaml_string(name, text):
-    """text quoted as YAML, which rcl reads as that very string.
+def _passable(value):
+    """Whether rcl reads the number back: finite, and not subnormal (strtod's ERANGE)."""
+    return math.isfinite(value) and (value == 0.0 or abs(value) >= sys.float_info.min)
 
-    Always quoted: rcl's own YAML typing would read 'N', 'on' or '1e3' as a boolean or a
-    number, and '' or '[1' not at all.
+
+def check_simulator_configuration(params_file, overrides, namespace=''):
+    """Refuse, naming the problem, a simulator configuration the simulator would refuse.
+
+    The defaults, then the parameters file's sections for the simulator, then the overrides
+    ('name=value'), checked as the simulator checks them at start-up: so that a bad value
+    ends the twin before the recorder has begun a bag. Raises ValueError.
     """
-    if not text.isprintable():
-        raise ValueError(f'{name} needs printable text, got {text!r}')
-    return "'" + text.replace("'", "''") + "'"
+    values = simulator_node.default_parameter_values()
+    if params_file:
+        values.update(read_ros_parameters(Path(params_file),
+                                          f'{namespace.rstrip("/")}/{simulator_node.NODE_NAME}'))
+    values.update(typed_assignment(assignment) for assignment in overrides)
+    configuration_from(values)  # ParameterError is a ValueError
 
 
 def node_commands(options):
@@ -189,6 +220,7 @@ def node_commands(options):
         overrides.append(f'real_time_factor={options.real_time_factor}')
     for assignment in overrides:
         parameter_arguments += ['-p', ros_parameter_argument(assignment)]
+    check_simulator_configuration(options.params, overrides, options.namespace)
     own_arguments = {'recorder': ['-p', f'output:={options.bag}'],
                      'foxglove_relay': ['-p', f'port:={options.foxglove_port}',
                                         '-p', f'address:={options.foxglove_address}']}

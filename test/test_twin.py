@@ -166,8 +166,8 @@ def test_a_string_set_on_the_command_line_reaches_the_node_as_given(text):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=1, max_size=5),
-       st.booleans())
+@given(st.lists(st.floats(allow_nan=False, allow_infinity=False, allow_subnormal=False),
+                min_size=1, max_size=5), st.booleans())
 def test_a_list_of_numbers_reaches_the_node_as_floats(values, brackets):
     text = ', '.join(map(repr, values))
     argument = ros_parameter_argument(
@@ -180,9 +180,30 @@ def test_strings_and_lists_that_cannot_be_set_are_refused_naming_the_parameter()
                          ('excitation_profile_times=[0, x]', 'list of finite numbers'),
                          ('excitation_profile_times=[0, .inf]', 'list of finite numbers'),
                          ('excitation_profile_times=[true]', 'list of finite numbers'),
+                         ('excitation_profile_times=5e-324', 'list of finite numbers'),
+                         ('impact_mass=5e-324', 'not below'),
                          ('gravity_reference=a\nb', 'printable text')):
         with pytest.raises(ValueError, match=problem):
             ros_parameter_argument(bad)
+
+
+@pytest.mark.parametrize('argv, problem', [
+    (['--set', 'impact_mass=-1'], 'impact_mass (m_t) must be > 0 kg'),
+    (['--real-time-factor', '-1'], 'real_time_factor must be finite and >= 0'),
+    (['--set', 'excitation_profile=ramp', '--set', 'excitation_profile_times=0,10,20'],
+     "excitation_profile 'ramp' needs times"),
+    (['--params', 'PARAMS'], 'impact_mass (m_t) must be > 0 kg')])
+def test_a_simulator_configuration_it_would_refuse_ends_the_twin_before_any_bag(
+        tmp_path, capsys, argv, problem):
+    params = tmp_path / 'params.yaml'
+    params.write_text('/**:\n  ros__parameters:\n    impact_mass: -2.0\n', encoding='utf-8')
+    bag = tmp_path / 'bag'
+    with pytest.raises(SystemExit) as refused:
+        parse_arguments([str(params) if a == 'PARAMS' else a for a in argv]
+                        + ['--bag', str(bag)])
+    assert refused.value.code == 2
+    assert problem in capsys.readouterr().err
+    assert not bag.exists()
 
 
 def test_nodes_do_not_import_modules_from_the_working_directory(tmp_path):
@@ -217,7 +238,7 @@ def test_controller_settings_and_no_controller():
                                'estimator.half_periods=6'])
     (_, _), (controller, argv) = node_commands(options)
     assert controller.name == 'controller'
-    assert argv[-6:] == ['-p', 'mode:=extremum_seeking', '-p', 'max_rate:=1.0',
+    assert argv[-6:] == ['-p', "mode:='extremum_seeking'", '-p', 'max_rate:=1.0',
                          '-p', 'estimator.half_periods:=6']
     names = [node.name for node, _ in node_commands(parse_arguments(['--no-record',
                                                                     '--no-controller']))]
@@ -290,13 +311,14 @@ def test_twin_stops_its_nodes_on_sigterm_with_exit_code_0():
 
 @pytest.mark.ros
 def test_twin_exits_non_zero_when_a_node_fails():
+    # A schedule file is read by the controller only: the twin cannot refuse it beforehand.
     process = start_twin('--duration', '2', '--namespace', '/twin_failure',
-                         '--set', 'impact_mass=-1')
+                         '--controller-set', 'schedule_file=/no/such/schedule.yaml')
     code, lines = finish(process, TWIN_TIMEOUT)
     output = '\n'.join(lines)
     assert code != 0, output
-    assert 'simulator failed with exit code 2' in output
-    assert 'impact_mass' in output
+    assert 'controller failed with exit code 2' in output
+    assert '/no/such/schedule.yaml' in output
 
 
 @pytest.mark.ros
