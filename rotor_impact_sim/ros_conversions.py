@@ -72,21 +72,6 @@ def answered_stamp_nanoseconds(message):
     return None
 
 
-COMMAND_TEXT_VALUES = 6  # values of a refused command shown in its log line
-
-
-def command_text(values) -> str:
-    """Return a command's data for a log line: in full up to COMMAND_TEXT_VALUES, then cut.
-
-    A refused command of a million values must not make a line of megabytes.
-    """
-    values = list(values)
-    if len(values) <= COMMAND_TEXT_VALUES:
-        return repr(values)
-    shown = ', '.join(map(repr, values[:COMMAND_TEXT_VALUES]))
-    return f'[{shown}, ... ({len(values)} values)]'
-
-
 class ClearanceCommandError(ValueError):
     """A clearance command was refused; the message says why."""
 

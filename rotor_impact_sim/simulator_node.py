@@ -58,6 +58,7 @@ from .core.periodic import PeriodicTasks
 from .core.realtime import (DIVERGED, FAILED, FINISHED, MonotonicClock, PAUSED,
                             RealTimeRunner, RUNNING)
 from .core.scheduling import REAL_TIME_SLICE
+from .core.text import list_text
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
 from .scene import build_scene
@@ -286,7 +287,7 @@ class SimulatorNode(Node):
             self._last_refusal = str(error)
             params = self._runner.params
             self.get_logger().warning(
-                f'refused clearance command {conv.command_text(message.data)}: {error}; keeping '
+                f'refused clearance command {list_text(message.data)}: {error}; keeping '
                 f'c_1 = {params.upper_clearance!r} m, c_2 = {params.lower_clearance!r} m',
                 throttle_duration_sec=WARNING_THROTTLE)
             return

@@ -51,6 +51,18 @@ def test_bad_profiles_are_refused_with_the_reason(kind, times, frequencies, prob
     assert problem in str(error.value)
 
 
+@pytest.mark.parametrize('kind, times, frequencies', [
+    ('points', [float(k) for k in range(9000)][::-1], [100.0] * 9000),  # decreasing times
+    ('points', [0.0, math.nan] * 4000, [100.0] * 8000),
+    ('ramp', [0.0] * 5000, [100.0, 101.0])])
+def test_a_refused_long_profile_is_named_in_a_short_line(kind, times, frequencies):
+    with pytest.raises(ValueError) as refused:
+        excitation_breakpoints(kind, times, frequencies)
+    message = str(refused.value)
+    assert len(message) < 300, message
+    assert 'values)' in message or 'got 5000 times' in message, message
+
+
 def test_omega_alone_cannot_change_under_a_profile():
     ramp = ExcitationProfile('ramp', 120.0, [0.0, 1.0], [90.0, 100.0])
     with pytest.raises(ValueError, match="set excitation_profile to 'constant' with it"):

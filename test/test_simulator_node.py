@@ -30,6 +30,7 @@ from rosgraph_msgs.msg import Clock as ClockMessage
 from rotor_impact_sim import ros_conversions as conv, topics
 from rotor_impact_sim.codec import split_stamp
 from rotor_impact_sim.core import ModelParameters, PARAMETER_SPECS, Simulation
+from rotor_impact_sim.core.text import list_text, SHOWN_VALUES
 from rotor_impact_sim.processes import stop_node
 from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_clearance_command
 from rotor_impact_sim.scene import (BODY_FREE_COLOR, BODY_SIDE, CASING_HEIGHT, CONTACT_COLOR,
@@ -279,11 +280,11 @@ def test_clearance_command_refusals_name_the_problem(data, problem):
 @settings(max_examples=examples(200), deadline=None)
 @given(data=st.lists(st.floats(allow_nan=True, allow_infinity=True), max_size=2000))
 def test_a_refused_command_is_shown_in_full_up_to_a_few_values_then_cut(data):
-    text = conv.command_text(data)
-    if len(data) <= conv.COMMAND_TEXT_VALUES:
+    text = list_text(data)
+    if len(data) <= SHOWN_VALUES:
         assert text == repr(data)
     else:
-        assert text.startswith(repr(data[:conv.COMMAND_TEXT_VALUES])[:-1] + ', ...')
+        assert text.startswith(repr(data[:SHOWN_VALUES])[:-1] + ', ...')
         assert text.endswith(f'({len(data)} values)]') and len(text) < 300
 
 

@@ -20,6 +20,7 @@ import math
 
 from .model import constant_profile, piecewise_linear_profile
 from .parameters import PARAMETER_SPECS
+from .text import list_text
 
 PROFILE_KINDS = ('constant', 'ramp', 'step', 'points')
 MAX_PROFILE_POINTS = 10000
@@ -39,10 +40,11 @@ def excitation_breakpoints(kind, times, frequencies):
     frequencies = [float(w) for w in frequencies]
     spec = PARAMETER_SPECS['excitation_frequency']
     if not all(math.isfinite(t) and t >= 0.0 for t in times):
-        raise ValueError(f'excitation_profile_times must be finite and >= 0 s, got {times}')
+        raise ValueError('excitation_profile_times must be finite and >= 0 s, got '
+                         f'{list_text(times)}')
     if not all(math.isfinite(w) and spec.minimum <= w <= spec.maximum for w in frequencies):
         raise ValueError(f'excitation_profile_frequencies must lie in [{spec.minimum:g}, '
-                         f'{spec.maximum:g}] rad/s, got {frequencies}')
+                         f'{spec.maximum:g}] rad/s, got {list_text(frequencies)}')
     if len(times) > MAX_PROFILE_POINTS or len(frequencies) > MAX_PROFILE_POINTS + 1:
         raise ValueError(f'excitation profile: at most {MAX_PROFILE_POINTS} points')
     counts = f'got {len(times)} times and {len(frequencies)} frequencies'
@@ -51,14 +53,16 @@ def excitation_breakpoints(kind, times, frequencies):
             raise ValueError(f"excitation_profile 'ramp' needs times [t_a, t_b] and "
                              f'frequencies [omega_a, omega_b], {counts}')
         if not times[1] > times[0]:
-            raise ValueError(f"excitation_profile 'ramp' needs t_b > t_a, got {times}")
+            raise ValueError("excitation_profile 'ramp' needs t_b > t_a, got "
+                             f'{list_text(times)}')
         return times, frequencies
     if kind == 'step':
         if not times or len(frequencies) != len(times) + 1:
             raise ValueError(f"excitation_profile 'step' needs n >= 1 step times and n + 1 "
                              f'frequencies (the first before t_1), {counts}')
         if any(b <= a for a, b in zip(times, times[1:])):
-            raise ValueError(f"excitation_profile 'step' needs increasing times, got {times}")
+            raise ValueError("excitation_profile 'step' needs increasing times, got "
+                             f'{list_text(times)}')
         return ([t for t in times for _ in (0, 1)],
                 [frequencies[0]] + [w for w in frequencies[1:-1] for _ in (0, 1)]
                 + [frequencies[-1]])
@@ -66,10 +70,11 @@ def excitation_breakpoints(kind, times, frequencies):
         raise ValueError(f"excitation_profile 'points' needs equally long, non-empty lists of "
                          f'times and frequencies, {counts}')
     if any(b < a for a, b in zip(times, times[1:])):
-        raise ValueError(f"excitation_profile 'points' needs non-decreasing times, got {times}")
+        raise ValueError("excitation_profile 'points' needs non-decreasing times, got "
+                         f'{list_text(times)}')
     if any(a == b == c for a, b, c in zip(times, times[1:], times[2:])):
         raise ValueError("excitation_profile 'points': at most two equal consecutive times "
-                         f'(a step), got {times}')
+                         f'(a step), got {list_text(times)}')
     return times, frequencies
 
 
@@ -80,7 +85,8 @@ def _numbers(name, values, unit):
             raise TypeError
         return tuple(_number(value) for value in values)
     except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a list of numbers [{unit}], got {values!r}') from None
+        given = list_text(values) if isinstance(values, (list, tuple)) else repr(values)
+        raise ValueError(f'{name} must be a list of numbers [{unit}], got {given}') from None
 
 
 def _number(value):
