@@ -203,6 +203,28 @@ def check_simulator_configuration(params_file, overrides, namespace=''):
                                           f'{namespace.rstrip("/")}/{simulator_node.NODE_NAME}'))
     values.update(typed_assignment(assignment) for assignment in overrides)
     configuration_from(values)  # ParameterError is a ValueError
+    return values
+
+
+def check_controller_configuration(assignments, simulator_values):
+    """Refuse, naming the problem, controller settings the controller would refuse.
+
+    Also refused: a controller max_clearance above the simulator's, whose commands in between
+    the simulator would refuse while the controller counts them as in force. Raises ValueError.
+    """
+    from .control import ControllerSettings, SETTINGS
+    from .controller_node import check_node_values, default_parameter_values
+    values = default_parameter_values()
+    values.update(typed_assignment(assignment, values, '--controller-set')
+                  for assignment in assignments)
+    check_node_values(values)
+    settings = ControllerSettings.from_parameters(
+        {setting.name: values[setting.name] for setting in SETTINGS})
+    limit = simulator_values['max_clearance']
+    if settings.max_clearance > limit:
+        raise ValueError(f"the controller's max_clearance {settings.max_clearance!r} m is above "
+                         f"the simulator's {limit!r} m: commands in between would be refused; "
+                         "lower --controller-set max_clearance or raise the simulator's")
 
 
 def node_commands(options):
@@ -220,7 +242,10 @@ def node_commands(options):
         overrides.append(f'real_time_factor={options.real_time_factor}')
     for assignment in overrides:
         parameter_arguments += ['-p', ros_parameter_argument(assignment)]
-    check_simulator_configuration(options.params, overrides, options.namespace)
+    simulator_values = check_simulator_configuration(options.params, overrides,
+                                                     options.namespace)
+    if not options.no_controller:
+        check_controller_configuration(options.controller_set or [], simulator_values)
     own_arguments = {'recorder': ['-p', f'output:={options.bag}'],
                      'foxglove_relay': ['-p', f'port:={options.foxglove_port}',
                                         '-p', f'address:={options.foxglove_address}']}

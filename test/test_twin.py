@@ -192,8 +192,12 @@ def test_strings_and_lists_that_cannot_be_set_are_refused_naming_the_parameter()
     (['--real-time-factor', '-1'], 'real_time_factor must be finite and >= 0'),
     (['--set', 'excitation_profile=ramp', '--set', 'excitation_profile_times=0,10,20'],
      "excitation_profile 'ramp' needs times"),
-    (['--params', 'PARAMS'], 'impact_mass (m_t) must be > 0 kg')])
-def test_a_simulator_configuration_it_would_refuse_ends_the_twin_before_any_bag(
+    (['--params', 'PARAMS'], 'impact_mass (m_t) must be > 0 kg'),
+    (['--controller-set', 'mode=auto'], 'mode must be one of'),
+    (['--controller-set', 'command_repeat_period=0'], 'command_repeat_period must lie in'),
+    (['--set', 'max_clearance=0.03'],
+     "the controller's max_clearance 0.05 m is above the simulator's 0.03 m")])
+def test_a_configuration_a_node_would_refuse_ends_the_twin_before_any_bag(
         tmp_path, capsys, argv, problem):
     params = tmp_path / 'params.yaml'
     params.write_text('/**:\n  ros__parameters:\n    impact_mass: -2.0\n', encoding='utf-8')
@@ -204,6 +208,15 @@ def test_a_simulator_configuration_it_would_refuse_ends_the_twin_before_any_bag(
     assert refused.value.code == 2
     assert problem in capsys.readouterr().err
     assert not bag.exists()
+
+
+def test_limits_that_agree_start_the_twin():
+    options = parse_arguments(['--no-record', '--set', 'max_clearance=0.03',
+                               '--controller-set', 'max_clearance=0.03',
+                               '--controller-set', 'inertia_clearance=0.03'])
+    assert options.commands
+    assert parse_arguments(['--no-record', '--no-controller',
+                            '--set', 'max_clearance=0.03']).commands
 
 
 def test_nodes_do_not_import_modules_from_the_working_directory(tmp_path):
