@@ -173,7 +173,7 @@ def ros_parameter_argument(assignment, defaults=None, option='--set'):
 
 
 def _numbers(name, text):
-    """The finite numbers of a list given as '0,60' or '[0, 60]', as floats."""
+    """Return the finite numbers of a list given as '0,60' or '[0, 60]', as floats."""
     inner = text[1:-1] if text.startswith('[') and text.endswith(']') else text
     try:
         values = [float(item) for item in inner.split(',')]
