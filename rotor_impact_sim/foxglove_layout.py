@@ -22,9 +22,6 @@ import re
 import sys
 from typing import Any
 
-from rclpy.exceptions import InvalidNamespaceException
-from rclpy.validate_namespace import validate_namespace
-
 from . import topics
 from .command_line import entry_point, EXIT_USAGE
 from .controller_node import NODE_NAME as CONTROLLER
@@ -49,12 +46,10 @@ def normalised_namespace(namespace: str) -> str:
 
     Raises ValueError naming the problem for a namespace ROS would refuse.
     """
-    absolute = '/' + namespace.strip().strip('/')
     try:
-        validate_namespace(absolute)
-    except InvalidNamespaceException as error:
+        return topics.absolute_namespace(namespace.strip().strip('/'))
+    except ValueError as error:
         raise ValueError(f'invalid namespace {namespace!r}: {error}') from None
-    return absolute
 
 
 def shipped_layout() -> dict:

@@ -12,6 +12,9 @@ a transform for it: a viewer uses it as its fixed frame, and two twins, each in 
 are placed side by side by whoever publishes transforms between them.
 """
 
+from rclpy.exceptions import InvalidNamespaceException
+from rclpy.validate_namespace import validate_namespace
+
 from . import ros_conversions as conv
 
 STATE_TOPICS = {conv.CASING: 'casing/state', conv.IMPACT_BODY: 'impact_body/state',
@@ -49,6 +52,21 @@ def is_twin_topic(name: str, namespace: str) -> bool:
     """
     return (namespace == '/' or name.startswith(namespace.rstrip('/') + '/')
             or name in (DIAGNOSTICS, CLOCK))
+
+
+def absolute_namespace(namespace: str) -> str:
+    """Return a namespace made absolute ('machine1' -> '/machine1'), as rcl would take it.
+
+    Raises ValueError with rclpy's reason for a namespace that ROS refuses.
+    """
+    absolute = namespace if namespace.startswith('/') else '/' + namespace
+    try:
+        validate_namespace(absolute)
+    except InvalidNamespaceException as error:
+        # rclpy's message spans three lines (the name and a caret under the fault).
+        reason = str(error).splitlines()[0].removeprefix('Invalid namespace: ').rstrip(':')
+        raise ValueError(f'{namespace!r} is not a ROS namespace: {reason}') from None
+    return absolute
 
 
 def scene_frame(namespace: str) -> str:

@@ -38,11 +38,9 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
-from rclpy.exceptions import InvalidNamespaceException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from rclpy.validate_namespace import validate_namespace
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 import yaml
@@ -419,12 +417,9 @@ def parse_arguments(argv=None):
         parser.error('--controller-set and --no-controller exclude each other')
     if options.namespace:
         try:
-            validate_namespace(options.namespace if options.namespace.startswith('/')
-                               else '/' + options.namespace)  # as it is used below
-        except InvalidNamespaceException as error:
-            # rclpy's message spans three lines (the name and a caret under the fault).
-            reason = str(error).splitlines()[0].removeprefix('Invalid namespace: ').rstrip(':')
-            parser.error(f'--namespace: {options.namespace!r} is not a ROS namespace: {reason}')
+            options.namespace = topics.absolute_namespace(options.namespace)
+        except ValueError as error:
+            parser.error(f'--namespace: {error}')
     # Recording: the simulator starts paused and the twin resumes it once the recorder has
     # subscribed to its states, so that the bag holds the run from t = 0. Unless the user
     # asked for start_paused, whose choice it then is to resume.
@@ -456,8 +451,6 @@ def parse_arguments(argv=None):
             text = ' '.join(str(error).split())
             parser.error(f'--params: {text}' if options.params in text
                          else f'--params: {options.params}: {text}')
-    if options.namespace and not options.namespace.startswith('/'):
-        options.namespace = '/' + options.namespace
     options.foxglove = (options.foxglove or options.foxglove_port is not None
                         or options.foxglove_address is not None)
     for option, check, default in (('port', check_port, DEFAULT_PORT),
