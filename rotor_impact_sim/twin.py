@@ -158,7 +158,11 @@ def ros_parameter_argument(assignment, defaults=None, option='--set'):
     written out, and a string is quoted: rcl's own typing would read 'N', 'on' or '1e3' as a
     boolean or a number, and '' or '[1' not at all. Raises ValueError naming the problem.
     """
-    name, value = typed_assignment(assignment, defaults, option)
+    return ros_argument(*typed_assignment(assignment, defaults, option))
+
+
+def ros_argument(name, value):
+    """Return the ROS argument 'name:=value' for a typed value (see ros_parameter_argument)."""
     if isinstance(value, bool):
         text = 'true' if value else 'false'
     elif isinstance(value, (int, float)):
@@ -192,29 +196,30 @@ def check_simulator_configuration(params_file, overrides, namespace=''):
     """Refuse, naming the problem, a simulator configuration the simulator would refuse.
 
     The defaults, then the parameters file's sections for the simulator, then the overrides
-    ('name=value'), checked as the simulator checks them at start-up: so that a bad value
-    ends the twin before the recorder has begun a bag. Raises ValueError.
+    ({name: typed value}), checked as the simulator checks them at start-up: so that a bad
+    value ends the twin before the recorder has begun a bag. Return the values; raises
+    ValueError.
     """
     values = simulator_node.default_parameter_values()
     if params_file:
         values.update(read_ros_parameters(Path(params_file),
                                           f'{namespace.rstrip("/")}/{simulator_node.NODE_NAME}'))
-    values.update(typed_assignment(assignment) for assignment in overrides)
+    values.update(overrides)
     configuration_from(values)  # ParameterError is a ValueError
     return values
 
 
-def check_controller_configuration(assignments, simulator_values):
+def check_controller_configuration(overrides, simulator_values):
     """Refuse, naming the problem, controller settings the controller would refuse.
 
-    Also refused: a controller max_clearance above the simulator's, whose commands in between
-    the simulator would refuse while the controller counts them as in force. Raises ValueError.
+    overrides: {name: typed value}. Also refused: a controller max_clearance above the
+    simulator's, whose commands in between the simulator would refuse while the controller
+    counts them as in force. Raises ValueError.
     """
     from .control import ControllerSettings, SETTINGS
     from .controller_node import check_node_values, default_parameter_values
     values = default_parameter_values()
-    values.update(typed_assignment(assignment, values, '--controller-set')
-                  for assignment in assignments)
+    values.update(overrides)
     check_node_values(values)
     settings = ControllerSettings.from_parameters(
         {setting.name: values[setting.name] for setting in SETTINGS})
@@ -238,22 +243,25 @@ def node_commands(options):
         overrides.append('start_paused=true')
     if options.real_time_factor is not None:
         overrides.append(f'real_time_factor={options.real_time_factor}')
-    for assignment in overrides:
-        parameter_arguments += ['-p', ros_parameter_argument(assignment)]
-    simulator_values = check_simulator_configuration(options.params, overrides,
+    simulator_overrides = dict(map(typed_assignment, overrides))
+    for name, value in simulator_overrides.items():
+        parameter_arguments += ['-p', ros_argument(name, value)]
+    simulator_values = check_simulator_configuration(options.params, simulator_overrides,
                                                      options.namespace)
-    if not options.no_controller:
-        check_controller_configuration(options.controller_set or [], simulator_values)
     own_arguments = {'recorder': ['-p', f'output:={options.bag}'],
                      'foxglove_relay': ['-p', f'port:={options.foxglove_port}',
                                         '-p', f'address:={options.foxglove_address}']}
-    if options.controller_set:
+    if not options.no_controller:
         from .controller_node import default_parameter_values as controller_defaults
         defaults = controller_defaults()
-        own_arguments['controller'] = []
-        for assignment in options.controller_set:
-            own_arguments['controller'] += [
-                '-p', ros_parameter_argument(assignment, defaults, '--controller-set')]
+        controller_overrides = dict(
+            typed_assignment(assignment, defaults, '--controller-set')
+            for assignment in options.controller_set or [])
+        check_controller_configuration(controller_overrides, simulator_values)
+        if controller_overrides:
+            own_arguments['controller'] = [
+                argument for name, value in controller_overrides.items()
+                for argument in ('-p', ros_argument(name, value))]
     commands = []
     for node in NODE_PROCESSES:
         if node.name == 'recorder' and options.bag is None:
