@@ -148,8 +148,9 @@ def draw(scenes, out: Path, title: str) -> list:
     """Draw each (stamp, markers) scene in a panel of its own into out; return types skipped."""
     figure = plt.figure(figsize=(4.8 * len(scenes), 5.4))
     skipped = set()
-    low = np.min([extent(markers)[0] for _, markers in scenes], axis=0)
-    high = np.max([extent(markers)[1] for _, markers in scenes], axis=0)
+    bounds = [extent(markers) for _, markers in scenes]
+    low = np.min([lowest for lowest, _ in bounds], axis=0)
+    high = np.max([highest for _, highest in bounds], axis=0)
     centre, half = (low + high) / 2, (high - low).max() / 2 * 1.05
     for index, (stamp, markers) in enumerate(scenes):
         # matplotlib sorts 3D shapes by their mean depth, which hides small parts in front
