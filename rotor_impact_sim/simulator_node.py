@@ -29,6 +29,7 @@ Exit codes: 0 after Ctrl-C, SIGTERM or `duration`; 1 after an internal error; 2 
 start-up configuration.
 """
 
+import math
 import sys
 import threading
 import time
@@ -124,7 +125,8 @@ class SimulatorNode(Node):
             self._views_thread = None
             self._p2p_publisher = self.create_publisher(Float64, topics.CASING_P2P, state_qos)
             self._casing_window = SlidingPeakToPeak(P2P_WINDOW)  # simulated time
-            self._casing_window_lock = threading.Lock()
+            self._casing_window_lock = threading.Lock()  # the views thread reads it
+            self._casing_time = -math.inf  # s, of the latest state in the window
 
             self._runner = RealTimeRunner(Simulation(params), settings, excitation,
                                           self._publish_tick, self._on_notice,
@@ -230,6 +232,9 @@ class SimulatorNode(Node):
             self._runner.stop()  # Ctrl-C or SIGTERM shut the context down: a normal end
             return
         with self._casing_window_lock:
+            if t <= self._casing_time:  # a ~/reset: the new run's times start again at 0
+                self._casing_window.reset()
+            self._casing_time = t
             self._casing_window.add(t, y)
         self._latest_tick = (row, self._runner.params)  # the clearances of this instant
 
@@ -300,9 +305,6 @@ class SimulatorNode(Node):
         params, _, excitation = configuration_from(self._parameter_values())
         response.success = True
         response.message = self._runner.reset(params, excitation)
-        # Only states of the new run are handed over from here on; their times start at 0.
-        with self._casing_window_lock:
-            self._casing_window.reset()
         self.get_logger().info(response.message)
         return response
 
