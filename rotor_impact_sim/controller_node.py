@@ -62,6 +62,16 @@ stays); after watchdog.timeout [s] it moves the command toward safe_clearance at
 (wall clock) and repeats it; when states arrive again it measures afresh and resumes on its
 own. A paused simulator therefore also gets the safe clearance.
 
+Commands not in force
+---------------------
+Each command is a rate-limited step from the one before, taken to be in force. The simulator
+reports the clearances in force on clearance/state; when two reports in a row are neither the
+latest command nor one sent within the second before (control.in_force), the commands are not
+what sets the stops: the simulator refuses them (its max_clearance lower than this
+controller's; it warns in its own log) or another node commands it. The controller then warns,
+counts it in its diagnostics (level WARN, clearance_mismatches) and continues from the
+clearances in force, so its steps and its own limits start from what the stops really are.
+
 Parameters
 ----------
 Every setting of control.controller.SETTINGS (mode, clearances, limits, rate, deadband,
@@ -100,6 +110,7 @@ from .codec import CdrError, NANOSECONDS_PER_SECOND, OneJointState
 from .control import (ClearanceController, ClearanceSchedule, ControllerSettings,
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, PAUSED, RUNNING, SAFE, WAITING
+from .control.in_force import InForceCheck
 from .core.config import share_file
 from .core.realtime import FINISHED
 from .core.scheduling import REAL_TIME_SLICE
@@ -222,6 +233,9 @@ class ControllerNode(Node):
             self._last_watchdog_wall = None
             self._reported_activity = None
             self._commands_published = 0
+            self._in_force = InForceCheck()
+            self._reported_clearance = None  # (c_1, c_2) [m] of the latest clearance/state
+            self._commands_in_force = True  # the latest reports agreed with the commands
             self._unusable_states = 0  # states (clearance/state too) with a non-finite value
             self._last_simulated_time = None  # ns on the node's clock at the last watchdog look
             self._simulation_ended = False  # the simulator reported its run 'finished'
@@ -361,11 +375,31 @@ class ControllerNode(Node):
     def _on_clearance_state(self, message):
         # A non-finite position would stay in the rate-limited command for good (every
         # step from NaN is NaN); the simulator repeats clearance/state every second.
-        if (not self._position_known and len(message.data) >= 1
-                and self._usable(topics.CLEARANCE_STATE, *message.data)):
-            data = [float(value) for value in message.data]
-            self._controller.start((data[0], data[1]) if len(data) >= 2 else data[0])
+        if len(message.data) < 1 or not self._usable(topics.CLEARANCE_STATE, *message.data):
+            return
+        data = [float(value) for value in message.data]
+        reported = (data[0], data[1]) if len(data) >= 2 else (data[0], data[0])
+        self._reported_clearance = reported
+        if not self._position_known:
+            self._controller.start(reported)
             self._position_known = True
+            return
+        if self._in_force.agrees(self._wall(), reported):
+            if self._last_published is not None and all(
+                    abs(x - y) <= COMMAND_RESOLUTION
+                    for x, y in zip(reported, self._last_published)):
+                self._commands_in_force = True
+            return
+        self._commands_in_force = False
+        commanded = self._last_published
+        self.get_logger().warning(
+            f'clearance/state reports c_1 = {reported[0]!r} m, c_2 = {reported[1]!r} m in force, '
+            f'not the commanded {commanded[0]!r} m, {commanded[1]!r} m: the simulator refuses '
+            "the commands (is its max_clearance below this controller's?) or another node "
+            'commands it; continuing from the clearances in force '
+            f'({self._in_force.mismatches} times so far)', throttle_duration_sec=WARNING_THROTTLE)
+        self._controller.start(reported)
+        self._in_force.reset()
 
     def _usable(self, topic, *values):
         """Return False (with a throttled warning) if a state carries a non-finite value.
@@ -468,6 +502,7 @@ class ControllerNode(Node):
         self._last_published = value
         self._last_publish_wall = now
         self._commands_published += 1
+        self._in_force.sent(now, value)
 
     def _republish(self):
         position = self._controller.position
@@ -555,6 +590,10 @@ class ControllerNode(Node):
         published = ((math.nan, math.nan) if self._last_published is None
                      else self._last_published)
         values['last_command_upper_m'], values['last_command_lower_m'] = published
+        values['clearance_mismatches'] = self._in_force.mismatches
+        values['commands_in_force'] = self._commands_in_force
+        reported = self._reported_clearance or (math.nan, math.nan)
+        values['reported_upper_m'], values['reported_lower_m'] = reported
         values['schedule_file'] = self._controller.schedule.source
         values['schedule_policy'] = self._controller.schedule.policy
         status = DiagnosticStatus(
@@ -562,6 +601,9 @@ class ControllerNode(Node):
             hardware_id=topics.hardware_id(self.get_namespace()))
         status.level = LEVELS.get(activity, DiagnosticStatus.WARN)
         status.message = f'{values["mode"]}: {activity}'
+        if not self._commands_in_force:
+            status.level = max(status.level, DiagnosticStatus.WARN)
+            status.message += ' (commands not in force: see clearance_mismatches)'
         status.values = conv.key_values(values)
         report = DiagnosticArray(status=[status])
         # The stamp of the latest state: simulated time, the twin's one time base.

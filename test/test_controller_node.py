@@ -14,7 +14,7 @@ import threading
 import time
 
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
 import rclpy
@@ -52,6 +52,7 @@ class ControllerProbe(Probe):
         self.estimates = []  # (receipt time, omega [rad/s])
         self.controller_status = []  # (receipt time, {key: value}, stamp [s])
         self.simulator_status = []  # (receipt time, {key: value})
+        self.controller_levels = []  # (level, message) of each controller status
         self.node.create_subscription(
             Float64MultiArray, 'clearance/command',
             lambda m: self._append(self.commands, (time.monotonic(), m.data[0])), 100)
@@ -69,6 +70,7 @@ class ControllerProbe(Probe):
                 self._append(self.controller_status, (time.monotonic(), values,
                                                       conv.seconds_from_stamp(
                                                           message.header.stamp)))
+                self._append(self.controller_levels, (status.level, status.message))
             elif topics.is_status_of(status.name, self.namespace, topics.SIMULATION_TASK):
                 self._append(self.simulator_status, (time.monotonic(), values))
 
@@ -487,6 +489,54 @@ def test_non_finite_sensors_end_in_the_safe_clearance_and_foreign_states_log_lit
     assert 1 <= log.count('non-finite value ignored') <= 2, log
     assert 'commanding the safe clearance 0.02 m' in log
     assert 1 <= log.count('simulated time went back') <= 2, log
+
+
+def test_commands_not_in_force_are_reported_and_control_continues_from_the_stops(tmp_path):
+    """clearance/state from a stand-in simulator that refuses every command, then applies them."""
+    namespace = '/in_force_case'
+    probe = ControllerProbe(namespace)
+    log_path = tmp_path / 'controller.log'
+    controller = start_controller(log_path, [('mode', 'fixed'), ('fixed_clearance', 0.004)],
+                                  namespace)
+    reports = probe.node.create_publisher(Float64MultiArray, 'clearance/state',
+                                          conv.latched_qos())
+    reports.publish(conv.clearance_message(0.006, 0.006))
+    states = StatePublisher(probe, lambda k: (k / 500.0, 1e-3 * math.sin(k / 5.0),
+                                              0.1 * math.cos(k / 5.0), 0.0))
+
+    def latest():
+        with probe.lock:
+            return probe.controller_status[-1][1] if probe.controller_status else {}
+
+    try:
+        assert wait_for(lambda: probe.activity() == 'running' or controller.poll() is not None,
+                        START_TIMEOUT), log_path.read_text()
+        # Refusing: the stops stay at 6 mm, reported once a second as the simulator does.
+        assert wait_for(lambda: reports.publish(conv.clearance_message(0.006, 0.006))
+                        or latest().get('commands_in_force') == 'False', 10.0, 1.0), latest()
+        assert int(latest()['clearance_mismatches']) >= 1
+        assert float(latest()['reported_upper_m']) == 0.006
+        assert wait_for(lambda: probe.series('controller_levels')[-1][0]
+                        == DiagnosticStatus.WARN, 3.0)
+        assert 'commands not in force' in probe.series('controller_levels')[-1][1]
+        # Continuing from the stops: after reaching 4 mm the steps start again at 6 mm.
+        commanded = [c for _, c in probe.series('commands')]
+        reached = next(k for k, c in enumerate(commanded) if c < 0.0041)
+        assert max(commanded[reached:]) > 0.0055, commanded
+        # Applying: each command reported as it arrives; the controller is in force again.
+        probe.node.create_subscription(
+            Float64MultiArray, 'clearance/command',
+            lambda m: reports.publish(conv.clearance_message(m.data[0], m.data[1])), 10)
+        assert wait_for(lambda: latest().get('commands_in_force') == 'True', 10.0), latest()
+        assert wait_for(lambda: probe.series('controller_levels')[-1][0]
+                        == DiagnosticStatus.OK, 3.0)
+    finally:
+        states.stop()
+        code = stop_process(controller)
+        probe.close()
+    log = log_path.read_text()
+    assert code == 0 and 'Traceback' not in log, log
+    assert 'not the commanded 0.004 m, 0.004 m: the simulator refuses the commands' in log, log
 
 
 def test_on_sim_time_a_paused_simulator_is_a_pause_and_a_stopped_one_a_fault(tmp_path):
