@@ -20,9 +20,10 @@ latency   simulator + controller over DDS: from a state's stamp to the command i
           force in the simulator, p99 against the 5 ms target (control/latency.py; not in the
           default set: `rotor-impact-bench latency --duration 30`).
 scenario  the controller's ramp scenario end to end: rotor-impact-twin in separate processes
-          at real time, scored from its bag, beside the same runs in one process
-          (control/end_to_end.py; not in the default set, about 7 minutes;
-          `rotor-impact-bench scenario --docs docs` writes docs/control_end_to_end.md).
+          at real time, scored from its bag, beside the same runs in one process, on the
+          model and on a plant with k_1 + 10 % (control/end_to_end.py; not in the default set,
+          about 12 minutes; `rotor-impact-bench scenario --docs docs` writes
+          docs/control_end_to_end.md).
 twin      what the whole twin costs at real time, 1 kHz, recording: each process's CPU in %
           of one core, skipped ticks and jitter, quiet and beside --busy busy processes, the
           middleware floor under them (the same traffic with no work, middleware_floor.py)

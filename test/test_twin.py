@@ -387,6 +387,43 @@ def test_end_to_end_scenario_runs_the_twin_and_scores_its_bag(tmp_path):
     assert f'| schedule | {run.mean * 1e3:.3f} | {run.worst * 1e3:.3f} |' in text
 
 
+def test_a_plant_that_is_not_the_model_reaches_the_twin_and_has_its_own_section():
+    from rotor_impact_sim.control import end_to_end
+    from rotor_impact_sim.control.plants import PLANTS
+    from rotor_impact_sim.control.scenario import SCENARIOS, scenario_parameters
+    plant = PLANTS['k_1 +10 %']
+    params = plant.parameters(scenario_parameters())
+    scenario = SCENARIOS['ramp']
+    argv = end_to_end.twin_command(scenario, params, 0.006, {}, plant=plant)
+    assert f'suspension_stiffness={params.suspension_stiffness!r}' in argv
+    assert params.suspension_stiffness == pytest.approx(1.65e6)
+    assert not any(a.startswith('suspension_stiffness=')
+                   for a in end_to_end.twin_command(scenario, params, 0.006, {}))
+
+    def row(plant_name, label, mean, worst):
+        run = end_to_end.EndToEndRun(label, mean, worst, 20.0, 60000, 60000, 75.0, 0, 70000,
+                                     1e-3, 0, 70000)
+        return {'plant': plant_name, 'label': label, 'in_process_mean': mean,
+                'in_process_worst': worst, 'in_process_worst_end': 20.0, 'end_to_end': run}
+
+    rows = [row('nominal', 'schedule', 1.9e-3, 6.9e-3), row('nominal', 'fixed 8 mm', 6e-3, 1e-2),
+            row('k_1 +10 %', 'schedule', 2.4e-3, 7.2e-3),
+            row('k_1 +10 %', 'schedule, not adaptive', 3.5e-3, 1.7e-2),
+            row('k_1 +10 %', 'fixed 6 mm', 5.2e-3, 1.4e-2),
+            row('k_1 +10 %', 'fixed 8 mm', 6e-3, 7.0e-3)]
+    text = end_to_end.markdown(scenario, rows, 1.0)
+    nominal, other = text.split('## A machine that is not the model: k_1 +10 %')
+    assert 'suspension_stiffness x 1.1' in other
+    assert '| schedule, not adaptive | 3.500 | 17.000 |' in other and 'not adaptive' not in nominal
+    assert 'End to end, the schedule beats the best fixed clearances in both numbers: yes.' \
+        in nominal
+    # On the plant a fixed 8 mm has the lower worst window: the verdict says so.
+    assert ('End to end on k_1 +10 %, the schedule beats the best fixed clearances in both '
+            'numbers: NO.') in other
+    assert ('End to end on k_1 +10 %, the adaptation lowers both numbers of the schedule as '
+            'computed: yes.') in other
+
+
 def test_published_ticks_are_read_from_the_simulators_last_line():
     from rotor_impact_sim.control.end_to_end import published_ticks
     log = ('[INFO] [1.0] [s.simulator]: running: real_time_factor 1\n'

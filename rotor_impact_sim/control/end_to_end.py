@@ -9,7 +9,9 @@ add (command latency in simulated time, the order states arrive in) and, where t
 sensitive, by how that difference grows.
 
     rotor-impact-bench scenario                 # ramp: schedule, extremum_seeking, inertia
-                                                # and the best fixed c_1 = c_2 (mean, worst)
+                                                # and the best fixed c_1 = c_2 (mean, worst);
+                                                # then the same ramp on PLANT, a machine
+                                                # that is not the model
     rotor-impact-bench scenario --docs docs     # also writes docs/control_end_to_end.md
 
 The DDS traffic stays on this machine, in a domain of this run's own (processes.py).
@@ -27,6 +29,7 @@ import time
 import numpy as np
 
 from .controller import as_pair, ControllerSettings
+from .plants import PLANTS
 from .scenario import (default_schedule, FIXED_CLEARANCES, fixed_rows, P2P_WINDOW,
                        run_controlled, run_fixed, scenario_parameters, SCENARIOS, score,
                        sliding_p2p, TICK)
@@ -34,6 +37,11 @@ from .. import topics
 from ..processes import isolated_environment
 
 WALL_MARGIN = 120.0  # s allowed beyond the scenario's duration for start-up and shutdown
+# The plant run end to end beside the model: the one whose resonance moves the most (5 rad/s),
+# where the schedule as computed fails and the adaptation has to find the shift.
+PLANT = 'k_1 +10 %'
+NOMINAL = 'nominal'
+NOT_ADAPTIVE = 'schedule, not adaptive'
 
 
 @dataclass(frozen=True)
@@ -55,18 +63,20 @@ class EndToEndRun:
 
 
 def twin_command(scenario, params, clearance, controller=None, bag=None, namespace='',
-                 real_time_factor=1.0):
+                 real_time_factor=1.0, plant=PLANTS[NOMINAL]):
     """Return the rotor-impact-twin argv for one configuration.
 
+    params: the scenario's model (scenario_parameters()), with plant's factors applied;
     clearance: c_1 = c_2 or (c_1, c_2) [m] at the start; controller: None (no controller) or
     {ROS parameter: value} for it ({} = its defaults).
     """
     upper, lower = as_pair(clearance)
-    values = {'impact_mass': params.impact_mass, 'coupling_damping': params.coupling_damping,
-              'upper_clearance': upper, 'lower_clearance': lower,
-              'excitation_profile': 'ramp',
-              'excitation_profile_times': list(scenario.times),
-              'excitation_profile_frequencies': list(scenario.omegas)}
+    values = {'impact_mass': params.impact_mass, 'coupling_damping': params.coupling_damping}
+    values.update((name, getattr(params, name)) for name, _ in plant.factors)
+    values.update({'upper_clearance': upper, 'lower_clearance': lower,
+                   'excitation_profile': 'ramp',
+                   'excitation_profile_times': list(scenario.times),
+                   'excitation_profile_frequencies': list(scenario.omegas)})
     argv = [sys.executable, '-m', 'rotor_impact_sim.twin', '--duration', repr(scenario.t_end),
             '--real-time-factor', repr(real_time_factor)]
     for name, value in values.items():
@@ -130,8 +140,8 @@ def published_ticks(log_text):
 
 
 def run_end_to_end(label, scenario, params, clearance, controller, workdir, index,
-                   real_time_factor=1.0, log=None):
-    """Run one configuration through the twin; return an EndToEndRun.
+                   real_time_factor=1.0, log=None, plant=PLANTS[NOMINAL]):
+    """Run one configuration through the twin (params: plant's); return an EndToEndRun.
 
     A run that times out, fails or leaves no usable states is returned with NaN scores (and
     its exit code, -1 for a timeout) rather than raised: the other configurations go on.
@@ -140,7 +150,7 @@ def run_end_to_end(label, scenario, params, clearance, controller, workdir, inde
     log_path = Path(workdir) / f'run_{index}.log'
     namespace = f'/scenario_{index}'
     argv = twin_command(scenario, params, clearance, controller, bag, namespace,
-                        real_time_factor)
+                        real_time_factor, plant)
     lo, hi = scenario.evaluate
     expected = int(round((hi - lo) / TICK))
     started = time.monotonic()
@@ -173,23 +183,28 @@ def run_end_to_end(label, scenario, params, clearance, controller, workdir, inde
                        published)
 
 
-def configurations(params, scenario, settings):
+def configurations(params, scenario, settings, nominal=True):
     """In-process runs of the compared configurations; return {label: (run, start, controller)}.
 
-    The fixed clearances are all c_1 = c_2 of 1-20 mm; only the best by mean and by worst
-    window go on to the twin (the pairs c_1 != c_2 are left to `analyze control`).
+    On the model (nominal): the schedule, extremum seeking and the inertia regime; on another
+    plant: the schedule (adaptive, the default) and the schedule as computed. The fixed
+    clearances are all c_1 = c_2 of 1-20 mm; only the best by mean and by worst window go on
+    to the twin (the pairs c_1 != c_2 are left to `analyze control`).
     """
     schedule = default_schedule(settings)
     start = (params.upper_clearance, params.lower_clearance)
-    chosen = {
-        'schedule': (run_controlled(params, scenario, settings, schedule, 'schedule'), start,
-                     {}),
-        'extremum_seeking': (run_controlled(
+    chosen = {'schedule': (run_controlled(params, scenario, settings, schedule, 'schedule'),
+                           start, {})}
+    if nominal:
+        chosen['extremum_seeking'] = (run_controlled(
             params, scenario, settings.replace(mode='extremum_seeking'), None,
-            'extremum_seeking'), start, {'mode': 'extremum_seeking'}),
-        'inertia': (run_fixed(params, scenario, settings.inertia_clearance, 'inertia'),
-                    settings.inertia_clearance, None),
-    }
+            'extremum_seeking'), start, {'mode': 'extremum_seeking'})
+        chosen['inertia'] = (run_fixed(params, scenario, settings.inertia_clearance,
+                                       'inertia'), settings.inertia_clearance, None)
+    else:
+        chosen[NOT_ADAPTIVE] = (run_controlled(
+            params, scenario, settings.replace(schedule_adaptation='off'), schedule,
+            NOT_ADAPTIVE), start, {'schedule_adaptation': 'off'})
     table = {}
     fixed = {}
     for clearance in FIXED_CLEARANCES:
@@ -205,27 +220,35 @@ def configurations(params, scenario, settings):
     return chosen
 
 
-def compare(scenario_name='ramp', real_time_factor=1.0, workdir=None, log=print):
-    """Run every configuration in-process and through the twin; return the rows (dicts)."""
+def compare(scenario_name='ramp', real_time_factor=1.0, workdir=None, log=print,
+            plants=(NOMINAL, PLANT)):
+    """Run every configuration in-process and through the twin; return the rows (dicts).
+
+    Each row names its plant (PLANTS); the controller is always the default one, computed
+    for the nominal model.
+    """
     scenario = SCENARIOS[scenario_name]
-    params = scenario_parameters()
     settings = ControllerSettings()
-    chosen = configurations(params, scenario, settings)
     rows = []
     with tempfile.TemporaryDirectory(prefix='rotor_scenario_') as scratch:
         workdir = Path(workdir or scratch)
         workdir.mkdir(parents=True, exist_ok=True)
-        for index, (label, (run, clearance, controller)) in enumerate(chosen.items()):
-            mean, worst, worst_end = score(run, scenario)
-            log(f'{label}: in-process {mean * 1e3:.3f} / {worst * 1e3:.3f} mm; running the '
-                f'twin for {scenario.t_end:g} s of simulated time ...')
-            e2e = run_end_to_end(label, scenario, params, clearance, controller, workdir,
-                                 index, real_time_factor, log)
-            log(f'{label}: end to end {e2e.mean * 1e3:.3f} / {e2e.worst * 1e3:.3f} mm, '
-                f'{e2e.states} of {e2e.expected_states} casing states, exit {e2e.exit_code}, '
-                f'{e2e.wall_seconds:.0f} s')
-            rows.append({'label': label, 'in_process_mean': mean, 'in_process_worst': worst,
-                         'in_process_worst_end': worst_end, 'end_to_end': e2e})
+        for name in plants:
+            plant = PLANTS[name]
+            params = plant.parameters(scenario_parameters())
+            chosen = configurations(params, scenario, settings, nominal=name == NOMINAL)
+            for label, (run, clearance, controller) in chosen.items():
+                mean, worst, worst_end = score(run, scenario)
+                log(f'{name}, {label}: in-process {mean * 1e3:.3f} / {worst * 1e3:.3f} mm; '
+                    f'running the twin for {scenario.t_end:g} s of simulated time ...')
+                e2e = run_end_to_end(label, scenario, params, clearance, controller, workdir,
+                                     len(rows), real_time_factor, log, plant)
+                log(f'{name}, {label}: end to end {e2e.mean * 1e3:.3f} / '
+                    f'{e2e.worst * 1e3:.3f} mm, {e2e.states} of {e2e.expected_states} casing '
+                    f'states, exit {e2e.exit_code}, {e2e.wall_seconds:.0f} s')
+                rows.append({'plant': name, 'label': label, 'in_process_mean': mean,
+                             'in_process_worst': worst, 'in_process_worst_end': worst_end,
+                             'end_to_end': e2e})
     return scenario, rows
 
 
@@ -244,32 +267,20 @@ def markdown(scenario, rows, real_time_factor):
         ' beside each the same configuration in one process (the runner of `analyze'
         ' control`).'
         ' Fixed clearances run without the controller; the two shown are the best c_1 = c_2'
-        ' of 1-20 mm in-process, by mean and by worst window.', '',
-        '| configuration | end to end: mean [mm] | worst [mm] | in one process: mean [mm] |'
-        ' worst [mm] | casing states in the bag | published by the simulator | ticks it'
-        ' skipped | ticks | first state in the bag [s] | twin exit code |',
-        '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
-    ticks = int(round(scenario.t_end / TICK))
-    for row in rows:
-        e2e = row['end_to_end']
-        lines.append(
-            f'| {row["label"]} | {e2e.mean * 1e3:.3f} | {e2e.worst * 1e3:.3f} |'
-            f' {row["in_process_mean"] * 1e3:.3f} | {row["in_process_worst"] * 1e3:.3f} |'
-            f' {e2e.states_in_bag} | {_count(e2e.published)} | {_count(e2e.skipped_ticks)} |'
-            f' {ticks} | {e2e.first_stamp:.3f} | {e2e.exit_code} |')
-    by_label = {row['label']: row['end_to_end'] for row in rows}
-    fixed = [row['end_to_end'] for row in rows if row['label'].startswith('fixed')]
-    lines += ['']
-    if 'schedule' in by_label and fixed:
-        schedule = by_label['schedule']
-        beaten = all(schedule.mean < f.mean and schedule.worst < f.worst for f in fixed)
-        lines.append(f'End to end, the schedule beats the best fixed clearances in both numbers:'
-                     f' {"yes" if beaten else "NO"}.')
-    if 'extremum_seeking' in by_label and 'inertia' in by_label:
-        es, inertia = by_label['extremum_seeking'], by_label['inertia']
-        beaten = es.mean < inertia.mean and es.worst < inertia.worst
-        lines.append(f'End to end, extremum_seeking beats the inertia regime in both numbers:'
-                     f' {"yes" if beaten else "NO"}.')
+        ' of 1-20 mm in-process, by mean and by worst window.']
+    plants = list(dict.fromkeys(row.get('plant', NOMINAL) for row in rows))
+    for name in plants:
+        own = [row for row in rows if row.get('plant', NOMINAL) == name]
+        if name != NOMINAL:
+            factors = ', '.join(f'{parameter} x {factor:g}'
+                                for parameter, factor in PLANTS[name].factors)
+            lines += ['', f'## A machine that is not the model: {name}', '',
+                      f'The same ramp on a twin with {factors}; the controller is the default'
+                      ' one, computed for the model (config/clearance_schedule.yaml) and never'
+                      ' told the plant. "schedule, not adaptive" is the same schedule with'
+                      ' schedule_adaptation off; the fixed clearances are the best for this'
+                      ' plant, chosen in hindsight.']
+        lines += [''] + _table(scenario, own) + [''] + _verdicts(name, own)
     runs = [row['end_to_end'] for row in rows]
     if all(run.published >= 0 for run in runs):
         lost = sum(run.published - run.states_in_bag for run in runs)
@@ -295,6 +306,47 @@ def markdown(scenario, rows, real_time_factor):
               ' another path; docs/control.md shows how far extremum seeking moves for starts'
               ' 0.01-0.1 mm apart. The inertia regime is linear and agrees to the last digit.']
     return '\n'.join(lines) + '\n'
+
+
+def _table(scenario, rows):
+    lines = ['| configuration | end to end: mean [mm] | worst [mm] | in one process: mean [mm] |'
+             ' worst [mm] | casing states in the bag | published by the simulator | ticks it'
+             ' skipped | ticks | first state in the bag [s] | twin exit code |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|']
+    ticks = int(round(scenario.t_end / TICK))
+    for row in rows:
+        e2e = row['end_to_end']
+        lines.append(
+            f'| {row["label"]} | {e2e.mean * 1e3:.3f} | {e2e.worst * 1e3:.3f} |'
+            f' {row["in_process_mean"] * 1e3:.3f} | {row["in_process_worst"] * 1e3:.3f} |'
+            f' {e2e.states_in_bag} | {_count(e2e.published)} | {_count(e2e.skipped_ticks)} |'
+            f' {ticks} | {e2e.first_stamp:.3f} | {e2e.exit_code} |')
+    return lines
+
+
+def _verdicts(plant, rows):
+    """Return the end-to-end comparisons that matter on this plant, one line each."""
+    by_label = {row['label']: row['end_to_end'] for row in rows}
+    fixed = [row['end_to_end'] for row in rows if row['label'].startswith('fixed')]
+    where = '' if plant == NOMINAL else f' on {plant}'
+    lines = []
+
+    def beats(a, b):
+        return a.mean < b.mean and a.worst < b.worst
+
+    if 'schedule' in by_label and fixed:
+        beaten = all(beats(by_label['schedule'], f) for f in fixed)
+        lines.append(f'End to end{where}, the schedule beats the best fixed clearances in both'
+                     f' numbers: {"yes" if beaten else "NO"}.')
+    if 'extremum_seeking' in by_label and 'inertia' in by_label:
+        beaten = beats(by_label['extremum_seeking'], by_label['inertia'])
+        lines.append(f'End to end{where}, extremum_seeking beats the inertia regime in both'
+                     f' numbers: {"yes" if beaten else "NO"}.')
+    if 'schedule' in by_label and NOT_ADAPTIVE in by_label:
+        beaten = beats(by_label['schedule'], by_label[NOT_ADAPTIVE])
+        lines.append(f'End to end{where}, the adaptation lowers both numbers of the schedule as'
+                     f' computed: {"yes" if beaten else "NO"}.')
+    return lines
 
 
 def _count(value):
