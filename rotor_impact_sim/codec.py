@@ -113,47 +113,12 @@ def decode_joint_state(data) -> tuple:
     position, velocity and effort are tuples of floats (empty for an empty field). Raises
     CdrError for bytes that are not a plain-CDR JointState.
     """
-    size = len(data)
-    order = _byte_order(data)
-    u32 = struct.Struct(order + 'I').unpack_from
-    try:
-        sec, nanosec = struct.unpack_from(order + 'iI', data, _HEADER)
-        position = _HEADER + 8
-
-        def text():
-            nonlocal position
-            position += -(position - _HEADER) % 4
-            length = u32(data, position)[0]
-            if length == 0 or position + 4 + length > size:
-                raise CdrError('bad string length')
-            value = bytes(data[position + 4:position + 3 + length]).decode('utf-8', 'replace')
-            position += 4 + length
-            return value
-
-        frame_id = text()
-        position += -(position - _HEADER) % 4
-        count = u32(data, position)[0]
-        position += 4
-        if count > size:
-            raise CdrError('bad name count')
-        names = tuple(text() for _ in range(count))
-        fields = []
-        for _ in range(3):
-            position += -(position - _HEADER) % 4
-            count = u32(data, position)[0]
-            position += 4
-            if count:
-                position += -(position - _HEADER) % 8
-                if position + 8 * count > size:
-                    raise CdrError('sequence runs past the message')
-                fields.append(struct.unpack_from(f'{order}{count}d', data, position))
-                position += 8 * count
-            else:
-                fields.append(())
-    except struct.error as error:
-        raise CdrError(f'message ends early ({error})') from None
-    return (sec * NANOSECONDS_PER_SECOND + nanosec, frame_id, names, fields[0], fields[1],
-            fields[2])
+    reader = _Reader(data)
+    stamp = reader.stamp()
+    frame_id = reader.string()
+    names = tuple(reader.string() for _ in range(reader.count(5)))  # 4 + at least 1 each
+    position, velocity, effort = (reader.doubles() for _ in range(3))
+    return stamp, frame_id, names, position, velocity, effort
 
 
 def _whole_message_struct(writer):
@@ -250,38 +215,12 @@ def decode_float64_multi_array(data) -> tuple:
     The layout (dimension labels, sizes, strides) is skipped. Raises CdrError for bytes that
     are not a plain-CDR Float64MultiArray.
     """
-    size = len(data)
-    order = _byte_order(data)
-    u32 = struct.Struct(order + 'I').unpack_from
-    position = _HEADER
-
-    def number():
-        nonlocal position
-        position += -(position - _HEADER) % 4
-        value = u32(data, position)[0]
-        position += 4
-        return value
-
-    try:
-        dimensions = number()
-        if dimensions > size:
-            raise CdrError('bad dimension count')
-        for _ in range(dimensions):
-            length = number()
-            if length == 0 or position + length > size:
-                raise CdrError('bad string length')
-            position += length
-            number()
-            number()
-        number()  # data_offset
-        count = number()
-        if count:
-            position += -(position - _HEADER) % 8
-        if position + 8 * count > size:
-            raise CdrError('sequence runs past the message')
-        return struct.unpack_from(f'{order}{count}d', data, position)
-    except struct.error as error:
-        raise CdrError(f'message ends early ({error})') from None
+    reader = _Reader(data)
+    for _ in range(reader.count(12)):  # label (4 + at least 1), size, stride
+        reader.string()
+        reader.take('II', 4)
+    reader.take('I', 4)  # data_offset
+    return reader.doubles()
 
 
 def encode_clock(stamp_ns: int) -> bytes:
@@ -445,6 +384,11 @@ class _Reader:
     def skip_bytes(self):
         length = self.count(1)  # read before the position it moves
         self.position += length
+
+    def doubles(self):
+        """Read a sequence of float64; an empty one has no alignment to 8."""
+        count = self.count(8)
+        return self.take(f'{count}d', 8) if count else ()
 
 
 def decode_marker_array(data) -> Tuple[Marker, ...]:
