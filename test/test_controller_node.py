@@ -453,18 +453,24 @@ class StatePublisher:
         self.thread.join(timeout=5.0)
 
 
-def test_non_finite_sensors_end_in_the_safe_clearance_and_foreign_states_log_little(tmp_path):
-    namespace = '/sensor_case'
+def sensor_state(k, offset=0.0):
+    """The k-th of 500 states a second from sensors on a 100-rad/s excitation (StatePublisher)."""
+    t = offset + k / 500.0
+    return t, 1e-3 * math.sin(100.0 * t), 0.1 * math.cos(100.0 * t), 0.0
+
+
+def start_fixed_controller(tmp_path, namespace):
+    """Return (probe, its log path, the process) of a controller in mode fixed at 4 mm."""
     probe = ControllerProbe(namespace)
     log_path = tmp_path / 'controller.log'
     controller = start_controller(log_path, [('mode', 'fixed'), ('fixed_clearance', 0.004)],
                                   namespace)
+    return probe, log_path, controller
 
-    def good(k, offset=0.0):
-        t = offset + k / 500.0
-        return t, 1e-3 * math.sin(100.0 * t), 0.1 * math.cos(100.0 * t), 0.0
 
-    states = StatePublisher(probe, good)
+def test_non_finite_sensors_end_in_the_safe_clearance_and_foreign_states_log_little(tmp_path):
+    probe, log_path, controller = start_fixed_controller(tmp_path, '/sensor_case')
+    states = StatePublisher(probe, sensor_state)
     try:
         assert wait_for(lambda: probe.activity() == 'running' or controller.poll() is not None,
                         START_TIMEOUT), log_path.read_text()
@@ -477,7 +483,7 @@ def test_non_finite_sensors_end_in_the_safe_clearance_and_foreign_states_log_lit
                                     probe.series('commands') if r > silenced), 3.0)
 
         # Two publishers' time bases interleaved: a restart per message, a log line per 5 s.
-        states.source = lambda k: good(k // 2, offset=20.0 if k % 2 else 100.0)
+        states.source = lambda k: sensor_state(k // 2, offset=20.0 if k % 2 else 100.0)
         assert wait_for(lambda: probe.activity() == 'running', 3.0), probe.activity()
         time.sleep(2.0)
     finally:
@@ -493,16 +499,11 @@ def test_non_finite_sensors_end_in_the_safe_clearance_and_foreign_states_log_lit
 
 def test_commands_not_in_force_are_reported_and_control_continues_from_the_stops(tmp_path):
     """clearance/state from a stand-in simulator that refuses every command, then applies them."""
-    namespace = '/in_force_case'
-    probe = ControllerProbe(namespace)
-    log_path = tmp_path / 'controller.log'
-    controller = start_controller(log_path, [('mode', 'fixed'), ('fixed_clearance', 0.004)],
-                                  namespace)
+    probe, log_path, controller = start_fixed_controller(tmp_path, '/in_force_case')
     reports = probe.node.create_publisher(Float64MultiArray, 'clearance/state',
                                           conv.latched_qos())
     reports.publish(conv.clearance_message(0.006, 0.006))
-    states = StatePublisher(probe, lambda k: (k / 500.0, 1e-3 * math.sin(k / 5.0),
-                                              0.1 * math.cos(k / 5.0), 0.0))
+    states = StatePublisher(probe, sensor_state)
 
     def latest():
         with probe.lock:
