@@ -54,7 +54,7 @@ import time
 
 import numpy as np
 
-from .command_line import entry_point
+from .command_line import entry_point, path_argument
 from .core import ModelParameters, simulate, Simulation
 from .core.model import initial_state
 from .core.reference import reference_rhs
@@ -183,7 +183,7 @@ def main(argv=None):
     parser.add_argument('--duration', type=float, default=60.0,
                         help='wall seconds of the real-time part (default 60)')
     parser.add_argument('--repeats', type=int, default=5, help='repeats of each timed run')
-    parser.add_argument('--docs', type=str, default=None,
+    parser.add_argument('--docs', type=path_argument, default=None,
                         help='scenario: also write control_end_to_end.md into this folder')
     parser.add_argument('--busy', type=int, default=None, metavar='N',
                         help='run beside N busy processes (twin: quiet, then beside N; '

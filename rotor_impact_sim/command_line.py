@@ -1,4 +1,4 @@
-"""One error path for every command-line entry point of the package.
+"""One error path for every command-line entry point of the package, and their shared types.
 
 Bad input is each tool's to name (exit 2, EXIT_USAGE). What escapes a tool is handled here
 alike for all: Ctrl-C that the tool did not handle ends with one line and exit 130, and an
@@ -6,8 +6,10 @@ unexpected error with one line naming it and exit 1, without a traceback unless 
 asks for one (--debug where a tool has it, or ROTOR_IMPACT_DEBUG=1 for any).
 """
 
+import argparse
 import functools
 import os
+from pathlib import Path
 import sys
 from typing import Callable, Optional, Sequence
 
@@ -15,6 +17,16 @@ DEBUG_VARIABLE = 'ROTOR_IMPACT_DEBUG'
 EXIT_INTERNAL = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
+
+
+def path_argument(text: str) -> Path:
+    """Return text as a Path for argparse; refuse the empty string.
+
+    Path('') is the working directory: an empty --docs or --out would write there unasked.
+    """
+    if not text:
+        raise argparse.ArgumentTypeError("an empty path (give '.' for the working directory)")
+    return Path(text)
 
 
 def debug_requested(argv: Optional[Sequence[str]] = None) -> bool:

@@ -197,3 +197,19 @@ def test_the_benchmark_refuses_a_run_that_would_not_end_or_not_run(capsys, argv,
     with pytest.raises(SystemExit) as refused:
         main(argv)
     assert refused.value.code == 2 and problem in capsys.readouterr().err
+
+
+@pytest.mark.parametrize('module, argv', [
+    ('rotor_impact_sim.analysis.cli', ['control', '--docs', '']),
+    ('rotor_impact_sim.analysis.cli', ['map', '--out', '']),
+    ('rotor_impact_sim.analysis.cli', ['calibrate', 'bag', '--out', '']),
+    ('rotor_impact_sim.analysis.cli', ['bag', '']),
+    ('rotor_impact_sim.analysis.calibration_study', ['--docs', '']),
+    ('rotor_impact_sim.benchmark', ['scenario', '--docs', ''])])
+def test_an_empty_path_is_refused_not_taken_as_the_working_directory(capsys, module, argv):
+    import importlib
+    main = importlib.import_module(module).main
+    with pytest.raises(SystemExit) as refused:
+        main(argv)
+    assert refused.value.code == 2
+    assert "an empty path (give '.' for the working directory)" in capsys.readouterr().err

@@ -28,6 +28,7 @@ import time
 import numpy as np
 
 from . import calibration
+from ..command_line import path_argument
 from ..core.config import load_model_parameters, read_ros_parameters, share_file
 from ..core.excitation import ExcitationProfile
 from ..core.parameters import ModelParameters
@@ -323,9 +324,10 @@ def main(argv=None) -> int:
                         help='record this plant with the real twin (repeatable)')
     parser.add_argument('--coverage', type=int, default=COVERAGE_SEEDS,
                         help=f'noise draws of the coverage study ({COVERAGE_SEEDS}; 0: none)')
-    parser.add_argument('--docs', type=Path, help='write the tables into DOCS/calibration.md')
-    parser.add_argument('--keep', type=Path, help='keep the bags in this new folder')
-    parser.add_argument('--recorded', type=Path,
+    parser.add_argument('--docs', type=path_argument,
+                        help='write the tables into DOCS/calibration.md')
+    parser.add_argument('--keep', type=path_argument, help='keep the bags in this new folder')
+    parser.add_argument('--recorded', type=path_argument,
                         help='fit the bags a run with --keep left in this folder instead')
     args = parser.parse_args(argv)
     if args.recorded:

@@ -32,7 +32,7 @@ from . import calibration, figures, studies
 from .clearance_path import check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD
 from .output import prepare_directory, prepare_file, replace_atomically
 from .runner import check_plan, Interrupted, MAX_RUNS, Runner, RunSettings
-from ..command_line import entry_point
+from ..command_line import entry_point, path_argument
 from ..control import cli as control_cli
 from ..core.config import load_model_parameters
 from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
@@ -87,7 +87,8 @@ def _range_type(name):
 
 def _add_model_options(parser):
     model = parser.add_argument_group('model parameters (SI; default config/params.yaml)')
-    model.add_argument('--params', type=Path, help='a ROS parameters YAML file to start from')
+    model.add_argument('--params', type=path_argument,
+                       help='a ROS parameters YAML file to start from')
     for name, spec in PARAMETER_SPECS.items():
         model.add_argument('--' + name.replace('_', '-'), dest=name, type=float,
                            metavar=spec.unit.replace(' ', ''),
@@ -104,7 +105,7 @@ def _add_common(parser):
                      help='p2p is read over [window start, t_end] [s] (8)')
     run.add_argument('--rtol', type=float, default=1e-6, help='relative tolerance (1e-6)')
     run.add_argument('--atol', type=float, default=1e-9, help='absolute tolerance (1e-9)')
-    run.add_argument('--out', type=Path, help='output folder (default results/<command>)')
+    run.add_argument('--out', type=path_argument, help='output folder (default results/<command>)')
     run.add_argument('--scheduler', metavar='ADDRESS',
                      help='send the runs to this Dask scheduler instead of local cores')
     run.add_argument('--no-progress', action='store_true', help='no progress bar')
@@ -150,7 +151,7 @@ def build_parser():
                    default=parse_range('60:190:2', 'omegas'), help='[rad/s]')
     p.add_argument('--clearances', type=_range_type('--clearances'),
                    default=parse_range('0.001:0.020:0.001', 'clearances'), help='[m]')
-    p.add_argument('--schedule', type=Path,
+    p.add_argument('--schedule', type=path_argument,
                    help='write the schedule YAML here (default <out>/schedule.yaml)')
     p.add_argument('--independent-stops', action='store_true',
                    help='search c_1 x c_2 (the paper: c_1 = c_2) and write a schedule of '
@@ -169,7 +170,7 @@ def build_parser():
                    default=parse_range('60:190:1', 'omegas'), help='[rad/s]')
     p.add_argument('--clearance', default='optimal',
                    help="c_1 = c_2 [m], or 'optimal' (from --schedule, else computed)")
-    p.add_argument('--schedule', type=Path, help='schedule YAML for --clearance optimal')
+    p.add_argument('--schedule', type=path_argument, help='schedule YAML for --clearance optimal')
     p.add_argument('--periods', type=int, default=40, help='stroboscopic points per omega')
 
     p = sub.add_parser(
@@ -183,7 +184,8 @@ def build_parser():
     p = sub.add_parser(
         'bag', allow_abbrev=False,
         help='casing p2p over time, portrait and spectrum of a recorded run (rosbag2 MCAP)')
-    p.add_argument('bag', type=Path, help='bag directory or .mcap file written by the recorder')
+    p.add_argument('bag', type=path_argument,
+                   help='bag directory or .mcap file written by the recorder')
     p.add_argument('--namespace', default='', help="the twin's namespace, if any")
     p.add_argument('--window', type=float, default=1.0, help='p2p window [s] (1)')
     p.add_argument('--last', type=float, default=2.0,
@@ -192,11 +194,11 @@ def build_parser():
     calibrate = sub.add_parser(
         'calibrate', allow_abbrev=False,
         help='fit k_1, b, k_t, m_t (or --fit ...) to a recorded run, with 95 %% intervals')
-    calibrate.add_argument('bag', type=Path,
+    calibrate.add_argument('bag', type=path_argument,
                            help='bag directory or .mcap file of a run from rest, best a ramp '
                            'of omega through the resonances (docs/calibration.md)')
     calibrate.add_argument('--namespace', default='', help="the twin's namespace, if any")
-    calibrate.add_argument('--out', type=Path,
+    calibrate.add_argument('--out', type=path_argument,
                            help='the fitted parameters file (default '
                            'results/calibrate/fitted_params.yaml)')
     calibrate.add_argument('--fit', type=_names_type,
@@ -215,7 +217,7 @@ def build_parser():
     p = sub.add_parser(
         'reproduce', allow_abbrev=False,
         help='regenerate docs/REPRODUCTION.md and its figures')
-    p.add_argument('--docs', type=Path, default=Path('docs'), help='docs folder (docs)')
+    p.add_argument('--docs', type=path_argument, default=Path('docs'), help='docs folder (docs)')
     control_cli.add_parser(sub)
     for name, p in sub.choices.items():
         if name != 'calibrate':

@@ -17,6 +17,7 @@ from .plants import PLANTS
 from .scenario import (default_schedule, run_scenarios, scenario_parameters, SCENARIOS,
                        write_numbers)
 from ..analysis.output import prepare_directory
+from ..command_line import path_argument
 
 
 def add_parser(subparsers):
@@ -26,11 +27,11 @@ def add_parser(subparsers):
         help='closed-loop scenarios: schedule, extremum seeking, fixed, inertia -> docs/')
     parser.add_argument('--scenarios', default=','.join(SCENARIOS),
                         help=f'comma list of {", ".join(SCENARIOS)} (default all)')
-    parser.add_argument('--docs', type=Path, default=Path('docs'),
+    parser.add_argument('--docs', type=path_argument, default=Path('docs'),
                         help='where control.md and figures/control_*.png go (docs)')
     parser.add_argument('--processes', type=int, default=None,
                         help='worker processes (default: one per core)')
-    parser.add_argument('--schedule', type=Path, default=None,
+    parser.add_argument('--schedule', type=path_argument, default=None,
                         help='schedule YAML (default the shipped config/clearance_schedule.yaml)')
     parser.add_argument('--plants', default=None,
                         help="instead: the default controller on perturbed plants ('all' or a "
