@@ -233,12 +233,18 @@ def _names_type(text):
         raise argparse.ArgumentTypeError(f'--fit: {error}') from None
 
 
-def base_parameters(args, **fixed):
-    """Model parameters from --params, the per-parameter options and fixed values."""
+def parameter_options(args):
+    """Return {model parameter: value} of the per-parameter options given (--impact-mass ...)."""
     overrides = {name: getattr(args, name) for name in PARAMETER_SPECS
                  if getattr(args, name, None) is not None}
     if getattr(args, 'gravity_reference', None):
         overrides['gravity_reference'] = args.gravity_reference
+    return overrides
+
+
+def base_parameters(args, **fixed):
+    """Model parameters from --params, the per-parameter options and fixed values."""
+    overrides = parameter_options(args)
     overrides.update({k: v for k, v in fixed.items() if v is not None})
     if args.params is None:
         return load_model_parameters(**overrides)
@@ -586,10 +592,7 @@ def base_parameter_values(args):
     from ..simulator_node import NODE_NAME
     path = args.params or share_file('config/params.yaml')
     values = read_ros_parameters(path, NODE_NAME)
-    values.update({name: getattr(args, name) for name in PARAMETER_SPECS
-                   if getattr(args, name, None) is not None})
-    if getattr(args, 'gravity_reference', None):
-        values['gravity_reference'] = args.gravity_reference
+    values.update(parameter_options(args))
     return values, path
 
 
