@@ -143,8 +143,8 @@ class SimulatorNode(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
             self._views.set_rate('casing_p2p', CASING_P2P_RATE,
                                  self._sending(self._publish_casing_p2p))
-            self._views.set_rate('scene', values['scene_rate'],
-                                 self._sending(self._publish_scene))
+            self._scene_view = self._sending(self._publish_scene)
+            self._views.set_rate('scene', values['scene_rate'], self._scene_view)
             self.finished_guard = self.create_guard_condition(lambda: None)
             self._thread = None
             self._publish_clearance_state()
@@ -186,8 +186,7 @@ class SimulatorNode(Node):
         if names & set(CLEARANCE_NAMES):
             self._publish_clearance_state()
         if 'scene_rate' in names:
-            self._views.set_rate('scene', values['scene_rate'],
-                                 self._sending(self._publish_scene))
+            self._views.set_rate('scene', values['scene_rate'], self._scene_view)
 
     def _switch_optional_topics(self, values):
         """Publish /clock and joint_states or not; a publisher is made when first needed."""
