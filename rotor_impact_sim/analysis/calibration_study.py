@@ -16,6 +16,7 @@ into docs/calibration.md between its markers with --docs; --keep DIR keeps the b
 """
 
 import argparse
+import functools
 import math
 import os
 from pathlib import Path
@@ -171,8 +172,14 @@ def record_with_twin(directory: Path, params: ModelParameters, profile: Excitati
     return directory
 
 
+@functools.lru_cache(maxsize=None)
+def _recording(bag):
+    """Read a bag once: the coverage draws and the tables fit the same bags many times."""
+    return calibration.read_recording(bag)[0]
+
+
 def _fit(bag, base, noise, seed):
-    recording, _ = calibration.read_recording(bag)
+    recording = _recording(bag)
     if noise:
         recording = calibration.with_sensor_noise(recording, noise, seed)
     return recording, calibration.calibrate(recording, base)
@@ -263,8 +270,7 @@ def not_identifiable_rows(directory: Path, nominal_bag: Path, base: ModelParamet
     _, result = _fit(high, base, SENSOR_NOISE, 0)
     rows.append(f'| ramp 70 -> 160 rad/s, 60 s (misses the lower mode) | k_1, b, k_t, m_t | '
                 f'{_interval_text(result)} |')
-    recording, _ = calibration.read_recording(nominal_bag)
-    recording = calibration.with_sensor_noise(recording, SENSOR_NOISE, 0)
+    recording = calibration.with_sensor_noise(_recording(nominal_bag), SENSOR_NOISE, 0)
     for names in (('casing_mass', 'rotor_mass'), ('coupling_stiffness', 'contact_stiffness')):
         result = calibration.calibrate(recording, base, names)
         symbols = ', '.join(calibration.PARAMETER_SPECS[n].symbol for n in names)
