@@ -598,3 +598,33 @@ def test_runner_closes_the_loop_with_one_tick_of_delay():
                            initial_clearance=[0.003, 0.015])
     assert apart.clearance[0] == pytest.approx([0.003, 0.015])
     assert apart.clearance[-1] == pytest.approx([0.004, 0.004])
+
+
+def test_the_worst_window_after_each_step_is_that_steps_and_the_report_says_so():
+    from rotor_impact_sim.control.report import _shortcomings
+    from rotor_impact_sim.control.scenario import (FASTER_STOPS_LABEL, Run,
+                                                   worst_after_steps)
+    scenario = Scenario('two steps', (4.0, 4.0, 8.0, 8.0), (100.0, 130.0, 130.0, 100.0),
+                        (1.0, 12.0), 'two steps')
+    t = 1e-3 * np.arange(1, 12001)
+    amplitude = np.full(t.shape, 1e-3)
+    amplitude[(t > 4.0) & (t < 4.5)] = 3e-3  # a kick of 6 mm p2p after the first step
+    amplitude[(t > 8.0) & (t < 8.5)] = 2e-3  # and of 4 mm after the second
+    amplitude[(t > 10.5) & (t < 11.0)] = 5e-3  # later, and not the steps' doing
+    casing = amplitude * np.sin(2 * np.pi * 20.0 * t)
+    run = Run('schedule', t, casing, np.zeros_like(t), np.zeros((t.size, 2)),
+              np.full(t.shape, np.nan), 0)
+    kicks = worst_after_steps(run, scenario)
+    assert [step for step, _ in kicks] == [4.0, 8.0]
+    assert [worst for _, worst in kicks] == pytest.approx([6e-3, 4e-3], rel=5e-3)  # sampled
+
+    row = {'mean': 2e-3, 'worst': 8e-3, 'worst_end_s': 40.3, 'worst_end_omega_rad_s': 105.0,
+           'impacts': 1}
+    table = {'step': {'schedule': row, FASTER_STOPS_LABEL: dict(row, worst=7.9e-3),
+                      'fixed 4 mm': dict(row, mean=3e-3, worst=6e-3),
+                      'fixed 4/3 mm': dict(row, mean=4e-3, worst=5.4e-3)}}
+    kicks = [(4.0, 6e-3), (8.0, 4e-3)]
+    text = '\n'.join(_shortcomings(table, {'schedule': kicks, FASTER_STOPS_LABEL: kicks}))
+    assert 'best fixed pair (fixed 4/3 mm, 5.40 mm)' in text
+    assert '6.00 mm after the step at t = 4 s, 4.00 mm after the step at t = 8 s' in text
+    assert 'the rate limit does not make the kicks' in text

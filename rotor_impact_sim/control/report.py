@@ -15,10 +15,11 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 
 from .controller import ControllerSettings, SETTINGS  # noqa: E402
 from .plants import kept_section  # noqa: E402
-from .scenario import (ES_SPREAD_GOAL, ES_UNSCANNED, ES_VARIANT_PREFIX,  # noqa: E402
-                       fixed_rows, is_later_command, LATER_COMMAND_SUFFIX, LATER_COMMANDS,
-                       P2P_STRIDE, P2P_WINDOW, SCENARIOS, seeker_rows, sliding_p2p, summary,
-                       TICK, tracking_after_steps)
+from .scenario import (AFTER_STEP, ES_SPREAD_GOAL, ES_UNSCANNED,  # noqa: E402
+                       ES_VARIANT_PREFIX, FASTER_STOPS, FASTER_STOPS_LABEL, fixed_rows,
+                       is_later_command, LATER_COMMAND_SUFFIX, LATER_COMMANDS, P2P_STRIDE,
+                       P2P_WINDOW, SCENARIOS, seeker_rows, sliding_p2p, summary, TICK,
+                       tracking_after_steps, worst_after_steps)
 
 MM = 1e3
 CONTROLLERS = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
@@ -108,6 +109,7 @@ def _table_markdown(rows):
     variants = [k for k in rows if k.startswith(ES_VARIANT_PREFIX)]
     variants += [k for k in rows if k.startswith(ES_UNSCANNED)]
     variants += [k for k in rows if is_later_command(k)]
+    variants += [k for k in rows if k == FASTER_STOPS_LABEL]
     order = ([k for k in CONTROLLERS if k in rows] + variants + ['inertia']
              + list(fixed_rows(rows)))
     pairs = fixed_rows(rows, pairs=True)
@@ -242,27 +244,48 @@ def _schedule_explained(table):
         '']
 
 
-def _shortcomings(table):
+def _after_steps_text(kicks):
+    return ', '.join(f'{worst * MM:.2f} mm after the step at t = {t:g} s' for t, worst in kicks)
+
+
+def _shortcomings(table, after_steps=None):
+    """after_steps: {label: worst_after_steps(...)} of the step scenario's runs."""
     lines = ['## Where the controllers fall short', '']
     step = table.get('step')
+    after_steps = after_steps or {}
     if step is not None:
         _, best_worst = _best_fixed(step)
+        _, best_pair_worst = _best_fixed(step, pairs=True)
         schedule = step['schedule']
         fixed = {**fixed_rows(step), **fixed_rows(step, pairs=True)}
         lowest = all(schedule['mean'] < v['mean'] for v in fixed.values())
         one = step.get('fixed 1 mm')
-        lines.append(
+        text = (
             f'- step: the schedule\'s worst window ({schedule["worst"] * MM:.2f} mm, ending at'
             f' t = {schedule["worst_end_s"]:.2f} s) is above that of the best fixed c_1 = c_2'
-            f' there ({best_worst}, {step[best_worst]["worst"] * MM:.2f} mm); its mean'
-            f' ({schedule["mean"] * MM:.2f} mm) is'
-            f' {"below" if lowest else "not below"} that of every fixed setting. The window'
-            ' ends a fraction of a second after the step down to 105 rad/s, before the'
-            ' estimate (0.1-0.2 s) and the stops (20 mm/s) can follow: the kick comes from the'
-            ' stops of the 135-rad/s entry (1 mm each) meeting 105 rad/s'
-            + (f' (fixed 1 mm: {one["worst"] * MM:.2f} mm, ending at t ='
-               f' {one["worst_end_s"]:.2f} s)' if one else '')
-            + '. No target is set for the step.')
+            f' there ({best_worst}, {step[best_worst]["worst"] * MM:.2f} mm) and of the best'
+            f' fixed pair ({best_pair_worst}, {step[best_pair_worst]["worst"] * MM:.2f} mm); its'
+            f' mean ({schedule["mean"] * MM:.2f} mm) is'
+            f' {"below" if lowest else "not below"} that of every fixed setting.')
+        if 'schedule' in after_steps:
+            text += (' Its worst windows just after the steps (ending within'
+                     f' {AFTER_STEP:g} s of them): {_after_steps_text(after_steps["schedule"])}.')
+        if FASTER_STOPS_LABEL in after_steps and FASTER_STOPS_LABEL in step:
+            faster = step[FASTER_STOPS_LABEL]
+            text += (
+                f' With the stops {FASTER_STOPS:g} times faster than max_rate (the row'
+                f' "{FASTER_STOPS_LABEL}": {faster["mean"] * MM:.2f} /'
+                f' {faster["worst"] * MM:.2f} mm) they are'
+                f' {_after_steps_text(after_steps[FASTER_STOPS_LABEL])}: the rate limit'
+                ' does not make the kicks. The estimate follows a step within 0.13-0.15 s'
+                ' (below); in that time the stops are those set for the omega before the'
+                ' step, and the casing is kicked from the motion they leave: at the step down,'
+                " the 135-rad/s entry's 1/1 mm meeting 105 rad/s"
+                + (f' (fixed 1 mm: {one["worst"] * MM:.2f} mm, ending at t ='
+                   f' {one["worst_end_s"]:.2f} s)' if one else '')
+                + '. Winning the step needs pairs chosen for how they take a jump of omega,'
+                ' not only for their steady state from rest.')
+        lines.append(text)
     ramp = table.get('ramp')
     if ramp is not None:
         unscanned = seeker_rows(ramp, scanned=False)
@@ -308,6 +331,11 @@ def write_report(results, docs, params, settings=None, out=None):
     for name, runs in results.items():
         scenario_figure(name, runs, table[name], docs / 'figures' / f'control_{name}.png')
     summary_figure(table, docs / 'figures' / 'control_summary.png')
+    after_steps = {}
+    if 'step' in results:
+        by_label = _by_label(results['step'])
+        after_steps = {label: worst_after_steps(by_label[label], SCENARIOS['step'])
+                       for label in ('schedule', FASTER_STOPS_LABEL) if label in by_label}
     tracking = {}
     for name, runs in results.items():
         steps = tracking_after_steps(_by_label(runs)['schedule'], SCENARIOS[name])
@@ -360,7 +388,7 @@ def write_report(results, docs, params, settings=None, out=None):
     if 'ramp' in table:
         text += _acceptance(table['ramp'], verdicts, settings)
     text += _schedule_explained(table)
-    text += _shortcomings(table)
+    text += _shortcomings(table, after_steps)
     page = docs / 'control.md'
     # The plants section comes from `analyze control --plants`: kept as it is.
     kept = kept_section(page.read_text(encoding='utf-8')) if page.exists() else []

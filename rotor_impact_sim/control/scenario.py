@@ -43,6 +43,9 @@ ES_SPREAD_GOAL = 0.1  # (largest - smallest mean over the starts) / their mean
 LATER_COMMANDS = (2, 3)  # ticks from a state to its command's effect, beside the default 1
 LATER_COMMAND_SUFFIX = ', command {} ticks later'
 STEP_TOLERANCE = 0.01  # relative error of the omega estimate counted as tracking
+FASTER_STOPS = 100.0  # max_rate times this: whether the rate limit makes a step's kick
+FASTER_STOPS_LABEL = f'schedule, stops {FASTER_STOPS:g} times faster'
+AFTER_STEP = 2.0  # s: windows ending this long after a step of omega are that step's
 
 
 @dataclass(frozen=True)
@@ -221,6 +224,20 @@ def tracking_after_steps(run, scenario, tolerance=STEP_TOLERANCE):
     return results
 
 
+def worst_after_steps(run, scenario, within=AFTER_STEP):
+    """Return, per step of omega, (step time [s], worst casing p2p [m] just after it).
+
+    Just after: the windows that end within `within` [s] after the step.
+    """
+    times = np.asarray(scenario.times)
+    steps = [float(a) for a, b in zip(times, times[1:]) if a == b]
+    result = []
+    for t_step in steps:
+        ends, values = sliding_p2p(run.t, run.casing, span=(t_step - P2P_WINDOW, t_step + within))
+        result.append((t_step, float(values[ends > t_step].max())))
+    return result
+
+
 def scenario_omega(scenario, t):
     """Return the scenario's omega [rad/s] at t [s], as the model has it."""
     return float(excitation_phase(t, *piecewise_linear_profile(scenario.times,
@@ -282,6 +299,11 @@ def configurations(settings=None):
                             ('extremum_seeking', seeking)):
             entries.append((f'{label}{LATER_COMMAND_SUFFIX.format(delay)}', 'controller',
                             (base, None, delay)))
+    # The stops moving 100 times faster than max_rate (2 m/s, no real actuator): what is left
+    # of a kick after a step of omega is not the rate limit's doing.
+    entries.append((FASTER_STOPS_LABEL, 'controller',
+                    (settings.replace(mode='schedule',
+                                      max_rate=settings.max_rate * FASTER_STOPS), None)))
     entries += [
         ('inertia', 'fixed', settings.inertia_clearance),
     ]
