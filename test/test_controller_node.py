@@ -454,7 +454,7 @@ class StatePublisher:
 
 
 def sensor_state(k, offset=0.0):
-    """The k-th of 500 states a second from sensors on a 100-rad/s excitation (StatePublisher)."""
+    """Return the k-th of 500 states a second from sensors on a 100-rad/s excitation."""
     t = offset + k / 500.0
     return t, 1e-3 * math.sin(100.0 * t), 0.1 * math.cos(100.0 * t), 0.0
 

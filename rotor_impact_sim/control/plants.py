@@ -215,7 +215,8 @@ ADAPTATION_EXPLAINED = [
     ' worse; its three constants were picked on these very plants, so it is not used either.',
     '- The step fails on every plant, the nominal one included: the worst window follows the'
     ' step down to 105 rad/s, when the stops of the 135-rad/s entry (1/1 mm) meet 105 rad/s'
-    ' before the estimate and the rate-limited stops follow (see the shortcomings above).',
+    ' before the estimate follows; stops 100 times faster do not remove it (see the'
+    ' shortcomings above).',
     '- m_t -15 % is not a shift its free response shows (the estimate stays near 0.7 rad/s,'
     ' within the deadzone), yet the schedule fails on it; forced shifts give +2 rad/s: 2.40 /'
     ' 7.37 mm, +4: 2.85 / 12.34 mm on the ramp (runs not repeated here): no shift is robust'
