@@ -100,7 +100,7 @@ def default_params_file():
         installed = Path(get_package_share_directory(PACKAGE)) / 'config' / 'params.yaml'
         if installed.is_file():
             return str(installed)
-    except (ImportError, LookupError, ValueError):
+    except (ImportError, LookupError, ValueError, OSError):  # OSError: no AMENT_PREFIX_PATH
         pass
     pip_installed = Path(sys.prefix) / 'share' / PACKAGE / 'config' / 'params.yaml'
     if pip_installed.is_file():

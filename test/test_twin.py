@@ -424,6 +424,15 @@ def test_a_plant_that_is_not_the_model_reaches_the_twin_and_has_its_own_section(
             'computed: yes.') in other
 
 
+def test_the_default_parameters_file_is_found_without_an_ament_environment(monkeypatch):
+    from rotor_impact_sim import twin
+    monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
+    # As if installed: no source checkout beside the module, so the ament index is asked.
+    monkeypatch.setattr(twin, '__file__', '/nonexistent/rotor_impact_sim/twin.py')
+    found = twin.default_params_file()
+    assert found is None or Path(found).is_file()
+
+
 def test_published_ticks_are_read_from_the_simulators_last_line():
     from rotor_impact_sim.control.end_to_end import published_ticks
     log = ('[INFO] [1.0] [s.simulator]: running: real_time_factor 1\n'
