@@ -558,11 +558,15 @@ class RecorderNode(Node):
         elif code == EXIT_OK:
             self.get_logger().info(summary)
         else:
-            self.get_logger().error(
-                f'{summary}; {received} received, {lost} lost in the failed write; '
-                + ('the files are finalised' if finalised else
-                   f'not finalised: run rotor-impact-bag-repair {self.bag.directory} once '
-                   'there is space'))
+            if finalised:
+                state = 'the files are finalised'
+            elif not self.bag.directory.is_dir():
+                state = 'the bag directory is gone, and what was recorded with it'
+            else:
+                state = (f'not finalised: run rotor-impact-bag-repair {self.bag.directory} '
+                         'once there is space')
+            self.get_logger().error(f'{summary}; {received} received, {lost} lost in the '
+                                    f'failed write; {state}')
         return code
 
 

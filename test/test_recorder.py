@@ -13,6 +13,7 @@ import json
 import os
 from pathlib import Path
 import re
+import shutil
 import signal
 import sys
 import time
@@ -261,6 +262,23 @@ def test_full_disk_ends_with_a_clear_error_and_a_finalised_bag(
     assert bag_metadata(bag)['ros_distro'] == running_ros_distro() != ''
     assert sum(len(v) for v in read_with_rosbags(bag, decode=False).values()) == sum(
         len(v) for v in recorded.values())
+
+
+def test_a_bag_directory_removed_while_recording_stops_the_recorder_saying_so(tmp_path):
+    bag = tmp_path / 'removed'
+    log_path = tmp_path / 'recorder.log'
+    recorder = start(RECORDER, recorder_arguments(bag, topics=['/removed/a'], flush_period=0.1),
+                     log_path)
+    try:
+        assert wait_for_log(log_path, r'recording to', START_TIMEOUT), log_path.read_text()
+        shutil.rmtree(bag)
+        recorder.wait(timeout=30)
+    finally:
+        stop(recorder, signal.SIGKILL)
+    output = log_path.read_text()
+    assert recorder.returncode == 1, output
+    assert 'recording stopped' in output and 'removed while recording' in output, output
+    assert 'internal error' not in output and 'repair' not in output, output
 
 
 def test_refuses_an_existing_output_and_invalid_parameters(tmp_path):

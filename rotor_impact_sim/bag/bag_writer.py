@@ -265,8 +265,16 @@ class BagWriter:
         return [self.directory / f.path for f, _ in self._closed_files] + [self.file_path]
 
     def free_space(self):
-        """Bytes available to this process on the bag's file system."""
-        stat = os.statvfs(self.directory)
+        """Bytes available to this process on the bag's file system.
+
+        Raises BagWriteError if the bag directory is gone (removed while recording): what is
+        written after that is lost, and the recording must stop saying so.
+        """
+        try:
+            stat = os.statvfs(self.directory)
+        except OSError as error:
+            raise BagWriteError(error.errno, f'the bag directory {self.directory} is gone '
+                                f'({error.strerror}): it was removed while recording') from None
         return stat.f_bavail * stat.f_frsize
 
     # --- files --------------------------------------------------------------------------
