@@ -370,14 +370,26 @@ def _number(text, style, scale=1.0):
 
 
 def _stop_children(children):
-    """SIGINT every running child (last started first), kill those that do not end in time."""
+    """SIGINT every running child (last started first), kill those that do not end in time.
+
+    SIGINT is sent again every LOOP_PERIOD: a child still loading its modules ignores it
+    (_prepare_child) until it has its own handler.
+    """
+    deadline = time.monotonic() + STOP_TIMEOUT
     for _, process in reversed(children):
         if process.poll() is None:
             process.send_signal(signal.SIGINT)
-    deadline = time.monotonic() + STOP_TIMEOUT
     for node, process in reversed(children):
         try:
-            process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            while True:
+                try:
+                    process.wait(timeout=max(0.0, min(LOOP_PERIOD,
+                                                      deadline - time.monotonic())))
+                    break
+                except subprocess.TimeoutExpired:
+                    if time.monotonic() >= deadline:
+                        raise
+                    process.send_signal(signal.SIGINT)
         except subprocess.TimeoutExpired:
             print(f'[twin] {node.name} did not stop within {STOP_TIMEOUT:g} s: killing it',
                   file=sys.stderr, flush=True)
@@ -475,8 +487,20 @@ def parse_arguments(argv=None):
     return options
 
 
+def _prepare_child():
+    """Run in each child before exec: SIGINT ignored, and SIGTERM when the twin dies.
+
+    A node installs its own SIGINT handler once its modules are loaded (ros_start.StopRequest),
+    a second or more after its start; a SIGINT before that would end it in a KeyboardInterrupt
+    traceback and exit code -2. Ignored, it stays ignored across exec until then, and
+    _stop_children repeats it.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
+
+
 def _die_with_parent():
-    """Run in each child before exec: SIGTERM it if the twin dies, so no node is orphaned."""
+    """SIGTERM this process if the twin dies, so no node is orphaned (Linux)."""
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
@@ -491,9 +515,8 @@ def start_children(commands):
     Each child gets a session of its own so that a Ctrl-C in the terminal reaches the twin
     only, which then stops the children in order.
     """
-    linux = sys.platform.startswith('linux')
     return [(node, subprocess.Popen(argv, env=child_environment(), start_new_session=True,
-                                    preexec_fn=_die_with_parent if linux else None))
+                                    preexec_fn=_prepare_child))
             for node, argv in commands]
 
 

@@ -323,6 +323,26 @@ def test_twin_stops_its_nodes_on_sigterm_with_exit_code_0():
 
 
 @pytest.mark.ros
+def test_ctrl_c_while_the_nodes_load_their_modules_is_a_clean_end(tmp_path):
+    process = start_twin('--duration', '0', '--namespace', '/twin_early_stop',
+                         '--bag', str(tmp_path / 'bag'))
+    try:
+        deadline = time.monotonic() + TWIN_TIMEOUT
+        while len(children_of(process.pid)) < 3:  # just started: still importing
+            assert process.poll() is None and time.monotonic() < deadline, process.lines
+            time.sleep(0.01)
+        process.send_signal(signal.SIGINT)
+        code, lines = finish(process, 30.0)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    output = '\n'.join(lines)
+    assert code == 0, output
+    assert 'Traceback' not in output and 'KeyboardInterrupt' not in output, output
+    assert 'exit code' not in output and 'killing' not in output, output
+
+
+@pytest.mark.ros
 def test_twin_exits_non_zero_when_a_node_fails():
     # A schedule file is read by the controller only: the twin cannot refuse it beforehand.
     process = start_twin('--duration', '2', '--namespace', '/twin_failure',
