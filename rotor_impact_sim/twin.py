@@ -372,29 +372,24 @@ def _number(text, style, scale=1.0):
 def _stop_children(children):
     """SIGINT every running child (last started first), kill those that do not end in time.
 
-    SIGINT is sent again every LOOP_PERIOD: a child still loading its modules ignores it
-    (_prepare_child) until it has its own handler.
+    SIGINT is sent again every LOOP_PERIOD to every child still running: one still loading its
+    modules ignores it (_prepare_child) until it has its own handler.
     """
     deadline = time.monotonic() + STOP_TIMEOUT
-    for _, process in reversed(children):
-        if process.poll() is None:
+    running = [(node, process) for node, process in reversed(children)
+               if process.poll() is None]
+    while running and time.monotonic() < deadline:
+        for _, process in running:
             process.send_signal(signal.SIGINT)
-    for node, process in reversed(children):
-        try:
-            while True:
-                try:
-                    process.wait(timeout=max(0.0, min(LOOP_PERIOD,
-                                                      deadline - time.monotonic())))
-                    break
-                except subprocess.TimeoutExpired:
-                    if time.monotonic() >= deadline:
-                        raise
-                    process.send_signal(signal.SIGINT)
-        except subprocess.TimeoutExpired:
-            print(f'[twin] {node.name} did not stop within {STOP_TIMEOUT:g} s: killing it',
-                  file=sys.stderr, flush=True)
-            process.kill()
-            process.wait()
+        end = min(deadline, time.monotonic() + LOOP_PERIOD)
+        while running and time.monotonic() < end:
+            time.sleep(HOLD_POLL)
+            running = [(node, process) for node, process in running if process.poll() is None]
+    for node, process in running:
+        print(f'[twin] {node.name} did not stop within {STOP_TIMEOUT:g} s: killing it',
+              file=sys.stderr, flush=True)
+        process.kill()
+        process.wait()
 
 
 def parse_arguments(argv=None):
