@@ -71,16 +71,17 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'simulator = rotor_impact_sim.simulator_node:main',
-            'controller = rotor_impact_sim.controller_node:main',
-            'rotor-impact-twin = rotor_impact_sim.twin:main',
-            'rotor-impact-bench = rotor_impact_sim.benchmark:main',
-            'analyze = rotor_impact_sim.analysis.cli:main',
-            'recorder = rotor_impact_sim.recorder_node:main',
-            'replay = rotor_impact_sim.replay_node:main',
-            'rotor-impact-bag-repair = rotor_impact_sim.bag.repair:main',
-            'foxglove_relay = rotor_impact_sim.foxglove_relay_node:main',
-            'rotor-impact-foxglove-layout = rotor_impact_sim.foxglove_layout:main',
+            # Through entry_points: a Ctrl-C while a tool's modules load ends it cleanly.
+            'simulator = rotor_impact_sim.entry_points:simulator',
+            'controller = rotor_impact_sim.entry_points:controller',
+            'rotor-impact-twin = rotor_impact_sim.entry_points:twin',
+            'rotor-impact-bench = rotor_impact_sim.entry_points:bench',
+            'analyze = rotor_impact_sim.entry_points:analyze',
+            'recorder = rotor_impact_sim.entry_points:recorder',
+            'replay = rotor_impact_sim.entry_points:replay',
+            'rotor-impact-bag-repair = rotor_impact_sim.entry_points:bag_repair',
+            'foxglove_relay = rotor_impact_sim.entry_points:foxglove_relay',
+            'rotor-impact-foxglove-layout = rotor_impact_sim.entry_points:foxglove_layout',
         ],
     },
 )

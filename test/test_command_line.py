@@ -39,3 +39,29 @@ def test_the_traceback_is_there_when_asked_for(monkeypatch, argv, variable):
     monkeypatch.setenv(DEBUG_VARIABLE, variable)
     with pytest.raises(RuntimeError, match='inconsistent'):
         failing(argv)
+
+
+@pytest.mark.parametrize('tool, argv, code', [
+    ('analyze', ['map', '--omega', '100', '--out', '{tmp}'], 130),
+    ('twin', ['--no-record', '--duration', '5', '--namespace', '/loading'], 0),
+    ('simulator', ['--ros-args', '-r', '__ns:=/loading'], 0)])
+def test_ctrl_c_while_a_tool_loads_its_modules_ends_it_without_a_traceback(tmp_path, tool, argv,
+                                                                           code):
+    import os
+    from pathlib import Path
+    import signal
+    import subprocess
+    import sys
+    import time
+    root = Path(__file__).resolve().parent.parent
+    argv = [tool] + [a.replace('{tmp}', str(tmp_path / 'out')) for a in argv]
+    process = subprocess.Popen(
+        [sys.executable, '-c', f'import sys; sys.argv = {argv!r}; '
+         f'from rotor_impact_sim import entry_points; sys.exit(entry_points.{tool}())'],
+        cwd=tmp_path, stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ, PYTHONPATH=str(root)))
+    time.sleep(0.5)  # the interpreter is up; the tool's imports (numpy, rclpy ...) under way
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)
+    assert process.returncode == code, err
+    assert 'Traceback' not in err, err
