@@ -17,6 +17,7 @@ DEBUG_VARIABLE = 'ROTOR_IMPACT_DEBUG'
 EXIT_INTERNAL = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
+EXIT_STOPPED = 0  # a node's or the twin's Ctrl-C: the normal way to end it, as launch expects
 
 
 def path_argument(text: str) -> Path:
@@ -41,8 +42,12 @@ def internal_error_line(name: str, error: BaseException) -> str:
             f'(set {DEBUG_VARIABLE}=1 for the traceback)')
 
 
-def entry_point(name: str) -> Callable:
-    """Decorate a tool's main(argv=None) -> exit code with the shared error path."""
+def entry_point(name: str, interrupted: int = EXIT_INTERRUPTED) -> Callable:
+    """Decorate a tool's main(argv=None) -> exit code with the shared error path.
+
+    interrupted: the exit code of a Ctrl-C the tool did not handle (EXIT_STOPPED for the nodes
+    and the twin, whose own handlers are not installed yet in the first moments).
+    """
     def decorate(main: Callable) -> Callable:
         @functools.wraps(main)
         def guarded(argv=None):
@@ -50,7 +55,7 @@ def entry_point(name: str) -> Callable:
                 return main(argv)
             except KeyboardInterrupt:
                 print(f'\n{name}: interrupted', file=sys.stderr)
-                return EXIT_INTERRUPTED
+                return interrupted
             except Exception as error:
                 if debug_requested(argv):
                     raise

@@ -3,17 +3,15 @@
 A tool's module imports numpy, numba, rclpy and the rest before its main() runs; that takes
 seconds, and a Ctrl-C then would end the program in a KeyboardInterrupt traceback. Here only
 the standard library is loaded first, and a Ctrl-C during the import ends the program as the
-tool would have: the nodes and rotor-impact-twin with exit code 0 (a stop asked for), the
-offline tools with one line and exit code 130 (command_line.EXIT_INTERRUPTED).
+tool would have: the nodes and rotor-impact-twin with exit code 0 (EXIT_STOPPED), the offline
+tools with one line and exit code 130 (EXIT_INTERRUPTED).
 """
 
 import importlib
 import sys
 from typing import Callable
 
-from .command_line import EXIT_INTERRUPTED
-
-STOPPED = 0  # the nodes' and the twin's exit code for a Ctrl-C: the run was asked to end
+from .command_line import EXIT_INTERRUPTED, EXIT_STOPPED
 
 
 def run_tool(module: str, name: str, interrupted: int = EXIT_INTERRUPTED) -> int:
@@ -28,32 +26,32 @@ def run_tool(module: str, name: str, interrupted: int = EXIT_INTERRUPTED) -> int
 
 def simulator() -> int:
     """Run the simulator node (`ros2 run rotor_impact_sim simulator`)."""
-    return run_tool('rotor_impact_sim.simulator_node', 'simulator', STOPPED)
+    return run_tool('rotor_impact_sim.simulator_node', 'simulator', EXIT_STOPPED)
 
 
 def controller() -> int:
     """Run the controller node."""
-    return run_tool('rotor_impact_sim.controller_node', 'controller', STOPPED)
+    return run_tool('rotor_impact_sim.controller_node', 'controller', EXIT_STOPPED)
 
 
 def recorder() -> int:
     """Run the recorder node."""
-    return run_tool('rotor_impact_sim.recorder_node', 'recorder', STOPPED)
+    return run_tool('rotor_impact_sim.recorder_node', 'recorder', EXIT_STOPPED)
 
 
 def replay() -> int:
     """Run the replay node."""
-    return run_tool('rotor_impact_sim.replay_node', 'replay', STOPPED)
+    return run_tool('rotor_impact_sim.replay_node', 'replay', EXIT_STOPPED)
 
 
 def foxglove_relay() -> int:
     """Run the Foxglove relay node."""
-    return run_tool('rotor_impact_sim.foxglove_relay_node', 'foxglove_relay', STOPPED)
+    return run_tool('rotor_impact_sim.foxglove_relay_node', 'foxglove_relay', EXIT_STOPPED)
 
 
 def twin() -> int:
     """Run rotor-impact-twin."""
-    return run_tool('rotor_impact_sim.twin', 'rotor-impact-twin', STOPPED)
+    return run_tool('rotor_impact_sim.twin', 'rotor-impact-twin', EXIT_STOPPED)
 
 
 def bench() -> int:

@@ -48,7 +48,7 @@ from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
 from rotor_impact_sim import topics
 from rotor_impact_sim.bag import message_definitions
 from rotor_impact_sim.bag.qos import QosProfile, subscription_policies
-from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
+from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 from rotor_impact_sim.foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS,
                                              DEFAULT_PORT, Relay, RelayConfigurationError,
                                              RelayStartError)
@@ -263,7 +263,7 @@ class FoxgloveRelayNode(Node):
         self._executor.shutdown()
 
 
-@entry_point(NODE_NAME)
+@entry_point(NODE_NAME, EXIT_STOPPED)
 def main(args=None):
     """Run the relay; return the exit code (0 ok, 1 cannot listen, 2 configuration)."""
     return run_own_loop(NODE_NAME, FoxgloveRelayNode, StopRequest(), args, [

@@ -69,7 +69,7 @@ from rotor_impact_sim.bag import message_definitions
 from rotor_impact_sim.bag.bag_writer import BagPathError, BagWriter, default_bag_directory
 from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
 from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
-from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
+from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 from rotor_impact_sim.raw_messages import queued_messages
 from rotor_impact_sim.ros_start import rcl_error_text, run_own_loop, StopRequest
 
@@ -582,7 +582,7 @@ def _is_finalised(path):
         mcap_file.close()
 
 
-@entry_point('recorder')
+@entry_point('recorder', EXIT_STOPPED)
 def main(args=None):
     """Run the recorder; returns the exit code (0 ok, 1 recording failed, 2 configuration)."""
     return run_own_loop(NODE_NAME, RecorderNode, RecorderStopRequest(), args,

@@ -32,7 +32,7 @@ from rotor_impact_sim.bag.message_definitions import import_message_class
 from rotor_impact_sim.bag.qos import publisher_policies
 from rotor_impact_sim.bag.reader import BagReader
 from rotor_impact_sim.codec import CdrError, header_stamp
-from rotor_impact_sim.command_line import entry_point, EXIT_USAGE
+from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 
 NODE_NAME = 'replay'
 DEFAULT_CLOCK_RATE = 40.0  # Hz, ros2 bag play's default
@@ -241,7 +241,7 @@ def without_ros_arguments(argv):
     return result
 
 
-@entry_point('replay')
+@entry_point('replay', EXIT_STOPPED)
 def main(argv=None):
     """Replay a bag; returns the exit code."""
     argv = sys.argv if argv is None else argv

@@ -47,7 +47,7 @@ import yaml
 
 from . import ros_conversions as conv
 from . import simulator_node, topics
-from .command_line import entry_point
+from .command_line import entry_point, EXIT_STOPPED
 from .core import ParameterError
 from .core.config import read_ros_parameters
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
@@ -515,7 +515,7 @@ def start_children(commands):
             for node, argv in commands]
 
 
-@entry_point('rotor-impact-twin')
+@entry_point('rotor-impact-twin', EXIT_STOPPED)
 def main(argv=None):
     """Run the twin; return 0 after a clean end, non-zero if a node failed."""
     options = parse_arguments(argv)

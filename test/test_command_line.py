@@ -2,7 +2,7 @@
 
 import pytest
 from rotor_impact_sim.command_line import (DEBUG_VARIABLE, entry_point, EXIT_INTERNAL,
-                                           EXIT_INTERRUPTED)
+                                           EXIT_INTERRUPTED, EXIT_STOPPED)
 
 
 @entry_point('tool')
@@ -32,6 +32,17 @@ def test_ctrl_c_that_escapes_a_tool_is_exit_130_with_one_line(capsys):
     assert interrupted([]) == EXIT_INTERRUPTED
     assert capsys.readouterr().err.strip() == 'tool: interrupted'
     assert succeeding([]) == 0
+
+
+def test_ctrl_c_that_escapes_a_node_or_the_twin_is_the_normal_stop(monkeypatch):
+    stopped = entry_point('node', EXIT_STOPPED)(interrupted.__wrapped__)
+    assert stopped([]) == EXIT_STOPPED == 0
+    from rotor_impact_sim import twin
+
+    def interrupt(argv=None):
+        raise KeyboardInterrupt  # as if during the twin's checks, before any child starts
+    monkeypatch.setattr(twin, 'parse_arguments', interrupt)
+    assert twin.main([]) == 0
 
 
 @pytest.mark.parametrize('argv, variable', [(['--debug'], ''), ([], '1')])
