@@ -482,6 +482,16 @@ def parse_arguments(argv=None):
     return options
 
 
+def how_it_ended(returncode: int) -> str:
+    """Return 'exit code 2' or, for a child a signal ended, 'killed by SIGKILL'."""
+    if returncode < 0:
+        try:
+            return f'killed by {signal.Signals(-returncode).name}'
+        except ValueError:
+            return f'killed by signal {-returncode}'
+    return f'exit code {returncode}'
+
+
 def _prepare_child():
     """Run in each child before exec: SIGINT ignored, and SIGTERM when the twin dies.
 
@@ -561,14 +571,14 @@ def main(argv=None):
             for node, process in children:
                 if node.optional and node not in left and process.poll() is not None:
                     left.add(node)
-                    print(f'[twin] {node.name} ended (exit code {process.returncode}); the '
+                    print(f'[twin] {node.name} ended ({how_it_ended(process.returncode)}); the '
                           'twin runs on without it', file=sys.stderr, flush=True)
             ended = [(node, process.returncode) for node, process in children
                      if not node.optional and process.poll() is not None]
             if ended:
                 failed = [(node, code) for node, code in ended if code != 0]
                 for node, code in failed:
-                    print(f'[twin] {node.name} failed with exit code {code}',
+                    print(f'[twin] {node.name} failed ({how_it_ended(code)})',
                           file=sys.stderr, flush=True)
                     exit_code = code if code > 0 else 1
                 if not failed:

@@ -350,7 +350,7 @@ def test_twin_exits_non_zero_when_a_node_fails():
     code, lines = finish(process, TWIN_TIMEOUT)
     output = '\n'.join(lines)
     assert code != 0, output
-    assert 'controller failed with exit code 2' in output
+    assert 'controller failed (exit code 2)' in output
     assert '/no/such/schedule.yaml' in output
 
 
@@ -453,13 +453,21 @@ def test_the_default_parameters_file_is_found_without_an_ament_environment(monke
     assert found is None or Path(found).is_file()
 
 
+def test_a_child_a_signal_ended_is_said_to_be_killed_not_to_have_a_negative_exit_code():
+    from rotor_impact_sim.twin import how_it_ended
+    assert how_it_ended(-9) == 'killed by SIGKILL'
+    assert how_it_ended(-15) == 'killed by SIGTERM'
+    assert how_it_ended(-200) == 'killed by signal 200'
+    assert how_it_ended(2) == 'exit code 2'
+
+
 def test_published_ticks_are_read_from_the_simulators_last_line():
     from rotor_impact_sim.control.end_to_end import published_ticks
     log = ('[INFO] [1.0] [s.simulator]: running: real_time_factor 1\n'
            '[INFO] [2.0] [s.simulator]: duration reached at t = 70.000000 s: exiting (69389 '
            'ticks published, 611 skipped)\n[twin] simulator finished\n')
     assert published_ticks(log) == (69389, 611)
-    assert published_ticks('[twin] simulator failed with exit code 1\n') is None
+    assert published_ticks('[twin] simulator failed (exit code 1)\n') is None
 
 
 @pytest.mark.ros
