@@ -11,7 +11,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 
 from .core import ModelParameters, PARAMETER_SPECS, ParameterError
 from .core.excitation import ExcitationProfile, PROFILE_KINDS
-from .core.realtime import RunSettings
+from .core.realtime import RunSettings, SMALLEST_RATE
 
 MODEL_PARAMETER_NAMES = tuple(PARAMETER_SPECS) + ('gravity_reference',)
 CLEARANCE_NAMES = ('upper_clearance', 'lower_clearance')
@@ -98,6 +98,8 @@ def run_parameter_descriptor(name):
     return ParameterDescriptor(
         name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
         additional_constraints=(f'> 0, <= {high:g}' if name == 'max_clearance'
+                                else f'0 or >= {SMALLEST_RATE:g}, <= {high:g}'
+                                if name in ('real_time_factor', 'publish_rate')
                                 else f'>= {low:g}, <= {high:g}'),
         floating_point_range=[FloatingPointRange(
             from_value=float(low), to_value=float(high), step=0.0)])

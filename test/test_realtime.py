@@ -8,7 +8,7 @@ skip and stamp is known to the microsecond and no test depends on how busy the m
 import math
 
 from fuzz_examples import examples
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 import pytest
 from rotor_impact_sim.core import ModelParameters, Simulation, SimulationDiverged
 from rotor_impact_sim.core.excitation import ExcitationProfile
@@ -304,6 +304,24 @@ def test_run_settings_refuse_bad_values_by_name():
         for value in (-1.0, math.nan, math.inf):
             with pytest.raises(ValueError, match=name):
                 RunSettings(**{name: value})
+
+
+@settings(max_examples=examples(60), deadline=None)
+@given(factor=st.floats(0.0, 1000.0), rate=st.floats(0.0, 10000.0))
+@example(factor=5e-324, rate=250.0)
+@example(factor=1.0, rate=5e-324)
+@example(factor=5e-324, rate=0.0)
+def test_any_accepted_pace_ticks_at_finite_deadlines(factor, rate):
+    # Tiny positive rates (subnormals) make 1 / rate overflow or factor / rate round to 0.
+    try:
+        settings_ = RunSettings(factor, rate, 1e-3)
+    except ValueError as error:
+        assert 'must be 0 or >=' in str(error)
+        return
+    harness = Harness(settings_)
+    harness.run(steps=3)
+    assert math.isfinite(harness.clock.t)
+    assert all(level == 'info' for level, _ in harness.notices)
 
 
 @settings(max_examples=examples(60), deadline=None)

@@ -637,6 +637,8 @@ def test_valid_parameter_change_takes_effect_continuously(probe, simulator):
     ('max_clearance', 0.004, 'exceeds max_clearance'),
     ('gravity_reference', 'sideways', 'gravity_reference'),
     ('real_time_factor', -1.0, 'real_time_factor'),
+    ('real_time_factor', 5e-324, 'real_time_factor must be 0 or >= 1e-06'),
+    ('publish_rate', 5e-324, 'publish_rate must be 0 or >= 1e-06'),
     ('scene_rate', -1.0, 'scene_rate'),
     ('scene_rate', 1000.0, 'scene_rate'),
     ('scene_rate', math.nan, 'scene_rate'),

@@ -70,6 +70,9 @@ IDLE_WAIT = 0.05  # s between looks while not running (a change wakes the runner
 WAKE_SLICE = 0.02  # s, the longest a wait sleeps before it looks for a wake-up
 DURATION_TOLERANCE = 1e-12  # s; a run this close to its duration has reached it
 TICK_TOLERANCE = 1e-9  # of a tick: rounding, not a tick, when counting ticks to the duration
+# The smallest positive real_time_factor and publish_rate: below it a tick's period or span
+# (1 / rate, factor / rate) can overflow or round to 0, which the pacing cannot divide by.
+SMALLEST_RATE = 1e-6
 STAMP_MEMORY = 4096  # handed-over ticks remembered for matching a command to its state
 LATENCY_BIN = 5e-5  # s: the run's command latencies are counted in bins this wide ...
 LATENCY_BINS = 2000  # ... up to 0.1 s, for an exact-to-a-bin p99 over the whole run
@@ -122,6 +125,10 @@ class RunSettings:
             value = getattr(self, item.name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
                 raise ValueError(f'{item.name} must be finite and >= 0, got {value!r}')
+        for name in ('real_time_factor', 'publish_rate'):
+            value = getattr(self, name)
+            if 0.0 < value < SMALLEST_RATE:
+                raise ValueError(f'{name} must be 0 or >= {SMALLEST_RATE:g}, got {value!r}')
 
     @property
     def limit(self) -> float:
