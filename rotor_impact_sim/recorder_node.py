@@ -317,7 +317,8 @@ class RecorderNode(Node):
     def _declare_parameters(self):
         values = {}
         for name, (default, description) in PARAMETERS.items():
-            descriptor = ParameterDescriptor(description=description)
+            # Read once at start-up: a change accepted later would say what is not in force.
+            descriptor = ParameterDescriptor(description=description, read_only=True)
             try:
                 if default == []:
                     self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)

@@ -20,6 +20,11 @@ import time
 from fuzz_examples import examples
 from hypothesis import given, settings, strategies as st
 import pytest
+from rcl_interfaces.srv import SetParameters
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rotor_impact_sim.bag import message_definitions
 from rotor_impact_sim.bag.bag_writer import running_ros_distro
@@ -284,6 +289,28 @@ def test_refuses_an_existing_output_and_invalid_parameters(tmp_path):
         assert 'invalid configuration' in output and problem in output, output
     assert sorted(os.listdir(existing)) == ['keep.txt']
     assert sorted(p.name for p in tmp_path.iterdir() if p.is_dir()) == ['existing']
+
+
+def test_parameters_are_read_only_once_recording(tmp_path):
+    # They are read at start-up; a change accepted later would not be what the recorder does.
+    recorder = start(RECORDER, recorder_arguments(tmp_path / 'bag'), tmp_path / 'recorder.log')
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('parameter_probe', context=context)
+        client = node.create_client(SetParameters, 'recorder/set_parameters')
+        assert client.wait_for_service(timeout_sec=START_TIMEOUT)
+        request = SetParameters.Request(parameters=[
+            Parameter('flush_period', value=5.0).to_parameter_msg()])
+        future = client.call_async(request)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        result = future.result().results[0]
+        assert not result.successful and 'read-only' in result.reason.lower(), result.reason
+    finally:
+        rclpy.try_shutdown(context=context)
+        stop(recorder)
 
 
 def test_a_publisher_of_another_type_on_a_recorded_topic_is_named_not_dropped_silently(
