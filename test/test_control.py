@@ -442,6 +442,8 @@ def test_settings_table_matches_the_dataclass_and_refuses_bad_values():
                             ({'extremum_seeking.window': 2.0}, 'must be shorter'),
                             ({'extremum_seeking.scan_from': 0.08}, 'outside [min_clearance'),
                             ({'watchdog.hold_after': 5.0}, 'must not exceed'),
+                            ({'extremum_seeking.scan_step': 5e-324}, 'scan levels'),
+                            ({'extremum_seeking.scan_step': 1e-12}, 'scan levels'),
                             ({'gain': 1.0}, 'unknown controller settings: gain')):
         with pytest.raises(ValueError, match=problem.replace('[', r'\[')):
             ControllerSettings.from_parameters(values)

@@ -44,6 +44,9 @@ from .signals import FrequencyEstimator, SlidingPeakToPeak
 MODES = ('schedule', 'extremum_seeking', 'fixed', 'inertia')
 SCHEDULE_POLICIES = ('file', 'cliff_aware', 'linear')
 ADAPTATIONS = ('omega_shift', 'off')
+# Most clearances an opening scan may try: the scan builds them all at once, and a tiny
+# scan_step (1e-12 m) would take the node's memory and time for what never ends in seeking.
+MAX_SCAN_LEVELS = 1000
 
 # Watchdog states, also the controller's reported activity when not running.
 WAITING = 'waiting'  # no state received yet
@@ -212,6 +215,13 @@ class ControllerSettings:
             raise ValueError(f'extremum_seeking.window ({self.extremum_seeking_window!r} s) '
                              f'must be shorter than extremum_seeking.half_period '
                              f'({self.extremum_seeking_half_period!r} s)')
+        scan_span = self.extremum_seeking_scan_from - self.min_clearance
+        step = self.extremum_seeking_scan_step
+        if step > 0.0 and scan_span / step > MAX_SCAN_LEVELS:
+            raise ValueError(f'extremum_seeking.scan_step {step!r} m gives more than '
+                             f'{MAX_SCAN_LEVELS} scan levels from scan_from down to '
+                             f'min_clearance: use 0 (no scan) or at least '
+                             f'{scan_span / MAX_SCAN_LEVELS:.3g} m')
         if not self.watchdog_hold_after <= self.watchdog_timeout:
             raise ValueError('watchdog.hold_after must not exceed watchdog.timeout')
 
