@@ -587,19 +587,35 @@ def test_good_clearance_command_takes_effect(probe, simulator):
 def test_valid_parameter_change_takes_effect_continuously(probe, simulator):
     result = probe.set_parameter('excitation_frequency', 120.0)
     assert result.successful, result.reason
+    # The probe's latest state when the answer came: on a loaded machine the probe lags the
+    # simulator, so where the change took effect is read off the states themselves.
     changed_at = probe.latest_stamp('baseplate')
-    assert wait_for_stamp(probe, changed_at + 0.5, 3.0, 'baseplate')
+
+    def explained():
+        """(stamps, explained by 100 rad/s, by 120 rad/s) of the states since the change."""
+        window = probe.snapshot('baseplate')
+        window = window[window[:, 1] > changed_at - 0.2]
+        # y_z = A r sin(theta), dy_z = A (alpha (1 - r) sin(theta) + r omega cos(theta)), with
+        # r the rise: at the omega in force sin^2 + cos^2 is 1 at every sample, whatever phase.
+        t, y, dy = window[:, 1], window[:, 2], window[:, 3]
+        rise = 1.0 - np.exp(-ALPHA * t)
+        sine = y / (A * rise)
+
+        def at(omega):
+            cosine = (dy - A * ALPHA * (1.0 - rise) * sine) / (A * rise * omega)
+            return np.abs(sine ** 2 + cosine ** 2 - 1.0) <= 1e-9
+        return t, at(100.0), at(120.0)
+
+    assert wait_for(lambda: np.any(explained()[2][-50:]), 10.0), 'the change never took effect'
+    assert wait_for_stamp(probe, probe.latest_stamp('baseplate') + 0.2, 3.0, 'baseplate')
     base = probe.snapshot('baseplate')
-    after = base[base[:, 1] > changed_at + 0.05]
-    # y_z = A r sin(theta), dy_z = A (alpha (1 - r) sin(theta) + r omega cos(theta)), r = rise:
-    # with omega = 120 rad/s sin^2 + cos^2 is 1 at every sample whatever the phase.
-    t, y, dy = after[:, 1], after[:, 2], after[:, 3]
-    rise = 1.0 - np.exp(-ALPHA * t)
-    sine = y / (A * rise)
-    cosine = (dy - A * ALPHA * (1.0 - rise) * sine) / (A * rise * 120.0)
-    np.testing.assert_allclose(sine ** 2 + cosine ** 2, 1.0, atol=1e-9)
+    t, old, new = explained()
+    switch = int(np.argmax(new & ~old))  # the first state only 120 rad/s explains
+    assert new[switch] and not old[switch]
+    assert np.all(old[:switch]) and np.all(new[switch:]), 'not one lasting change'
     # The excitation stays continuous through the change: no step between samples.
-    around = base[(base[:, 1] > changed_at - 0.2) & (base[:, 1] < changed_at + 0.2)]
+    switched_at = t[switch]
+    around = base[(base[:, 1] > switched_at - 0.2) & (base[:, 1] < switched_at + 0.2)]
     step_bound = A * 120.0 * np.diff(around[:, 1]) * 1.05
     assert np.all(np.abs(np.diff(around[:, 2])) <= step_bound)
 
