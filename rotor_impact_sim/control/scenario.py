@@ -202,14 +202,19 @@ def score(run, scenario):
     return float(values.mean()), float(values[worst]), float(ends[worst])
 
 
+def step_times(scenario):
+    """Return the times [s] of the scenario's steps of omega (two breakpoints at one time)."""
+    times = scenario.times
+    return [float(a) for a, b in zip(times, times[1:]) if a == b]
+
+
 def tracking_after_steps(run, scenario, tolerance=STEP_TOLERANCE):
     """Return, for each step of omega, how well the estimate followed it.
 
     Per step: the seconds until the estimate stays within tolerance (relative), and the
     largest relative error from 2 s after the step to the next step (or the end).
     """
-    times = np.asarray(scenario.times)
-    steps = [float(a) for a, b in zip(times, times[1:]) if a == b]
+    steps = step_times(scenario)
     results = []
     for index, t_step in enumerate(steps):
         until = steps[index + 1] if index + 1 < len(steps) else run.t[-1]
@@ -229,8 +234,7 @@ def worst_after_steps(run, scenario, within=AFTER_STEP):
 
     Just after: the windows that end within `within` [s] after the step.
     """
-    times = np.asarray(scenario.times)
-    steps = [float(a) for a, b in zip(times, times[1:]) if a == b]
+    steps = step_times(scenario)
     result = []
     for t_step in steps:
         ends, values = sliding_p2p(run.t, run.casing, span=(t_step - P2P_WINDOW, t_step + within))
