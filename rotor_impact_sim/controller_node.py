@@ -385,10 +385,7 @@ class ControllerNode(Node):
             self._position_known = True
             return
         if self._in_force.agrees(self._wall(), reported):
-            if self._last_published is not None and all(
-                    abs(x - y) <= COMMAND_RESOLUTION
-                    for x, y in zip(reported, self._last_published)):
-                self._commands_in_force = True
+            self._commands_in_force |= self._in_force.is_latest(reported)
             return
         self._commands_in_force = False
         commanded = self._last_published

@@ -71,3 +71,11 @@ def test_the_latest_command_always_agrees_whenever_it_is_reported(steps, later):
     for k in range(STRIKES + 1):
         assert check.agrees(now + later + k * REPORT_LAG, (upper, lower))
     assert check.mismatches == 0
+
+
+def test_only_the_latest_command_is_the_latest():
+    check = InForceCheck()
+    assert not check.is_latest(0.004)
+    check.sent(0.0, 0.004)
+    check.sent(0.01, (0.0042, 0.004))
+    assert check.is_latest((0.0042, 0.004)) and not check.is_latest(0.004)

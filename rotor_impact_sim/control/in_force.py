@@ -60,6 +60,10 @@ class InForceCheck:
         self.mismatches += 1
         return False
 
+    def is_latest(self, clearance) -> bool:
+        """Whether clearance (c_1, c_2) is the latest command sent, to the tolerance."""
+        return bool(self._sent) and self._close(as_pair(clearance), self._sent[-1][1])
+
     def _close(self, a, b):
         return all(abs(x - y) <= self.tolerance for x, y in zip(a, b))
 
