@@ -83,6 +83,47 @@ def test_estimator_follows_a_step_within_1_percent_well_inside_2_s():
     assert np.all(error[down_t > 1.3] < 0.01)
 
 
+@pytest.mark.parametrize('omegas', [(100.0, 130.0), (135.0, 105.0), (105.0, 135.0)])
+def test_estimator_sees_a_step_from_its_last_period_within_a_period_and_a_half(omegas):
+    # At 13 phases of the step: within 1 % after 0.05-0.09 s; the history alone (a threshold
+    # no step reaches) takes twice as long. In between the estimate stays between the two.
+    def settling(estimator, t_step):
+        t, y, omega = baseplate([t_step, t_step], omegas, t_step + 1.0)
+        found = estimates(t, y, estimator)
+        after = t > t_step
+        bad = after & ~(np.abs(found / omega - 1) < 0.01)
+        inside = found[after & ~np.isnan(found)]
+        assert np.all((inside > 0.99 * min(omegas)) & (inside < 1.01 * max(omegas)))
+        return t[np.nonzero(bad)[0][-1]] - t_step
+    steps = np.linspace(1.0, 1.0 + 2 * math.pi / min(omegas), 13)
+    fast = [settling(FrequencyEstimator(), t_step) for t_step in steps]
+    slow = [settling(FrequencyEstimator(step_threshold=1e9), t_step) for t_step in steps]
+    assert max(fast) < 1.5 * 2 * math.pi / min(omegas) + 0.005
+    assert min(slow) > 1.4 * max(fast)
+
+
+@pytest.mark.parametrize('silence, seen_early', [(0.3, True), (1.5, False)])
+def test_a_step_seen_from_the_last_period_needs_a_trusted_estimate_shortly_before(
+        silence, seen_early):
+    # 100 rad/s, then no signal for `silence` s, then 130 rad/s: within step_memory (1 s) of
+    # the last trusted estimate the new omega counts as a step and is seen after one period;
+    # later the estimator waits for two agreeing periods, as at start-up.
+    estimator = FrequencyEstimator()
+    t, y, _ = baseplate([0.0], [100.0], 1.0)
+    estimates(t, y, estimator)
+    quiet = 1.0 + TICK * np.arange(1, int(round(silence / TICK)) + 1)
+    estimates(quiet, np.zeros(quiet.size), estimator)
+    restart = quiet[-1]
+    t, y, omega = baseplate([0.0], [130.0], 0.3, rise=1e3)
+    found = estimates(restart + t, y, estimator)
+    period = 2 * math.pi / 130.0
+    early = t < 1.9 * period
+    assert np.any(np.abs(found[early] / 130.0 - 1) < 0.01) == seen_early
+    assert np.all(np.abs(found[t > 0.25] / 130.0 - 1) < 1e-3)
+    with pytest.raises(ValueError, match='step_threshold'):
+        FrequencyEstimator(step_threshold=0.0)
+
+
 def test_estimator_follows_the_scenario_ramp():
     t, y, omega = baseplate([1.0, 61.0], [90.0, 160.0], 61.0)
     error = np.abs(estimates(t, y) / omega - 1)
@@ -630,3 +671,11 @@ def test_the_worst_window_after_each_step_is_that_steps_and_the_report_says_so()
     assert 'best fixed pair (fixed 4/3 mm, 5.40 mm)' in text
     assert '6.00 mm after the step at t = 4 s, 4.00 mm after the step at t = 8 s' in text
     assert 'the rate limit does not make the kicks' in text
+    faster = [(4.0, 4e-3), (8.0, 3e-3)]
+    tracking = {'step': [{'step_time_s': 20.0, 'settling_time_s': 0.071},
+                         {'step_time_s': 40.0, 'settling_time_s': 0.083}]}
+    text = '\n'.join(_shortcomings(table, {'schedule': kicks, FASTER_STOPS_LABEL: faster},
+                                   tracking))
+    assert 'the rate limit makes part of the kicks (the faster stops lower the worst' in text
+    assert 'by 33 %), not all of them' in text
+    assert 'The estimate follows a step to 1 % within 0.07-0.08 s (below).' in text

@@ -248,7 +248,26 @@ def _after_steps_text(kicks):
     return ', '.join(f'{worst * MM:.2f} mm after the step at t = {t:g} s' for t, worst in kicks)
 
 
-def _shortcomings(table, after_steps=None):
+def _rate_limit_text(limited, faster):
+    """Return whether the rate limit makes the kicks after the steps, from both runs' kicks."""
+    worst_limited = max(worst for _, worst in limited)
+    worst_faster = max(worst for _, worst in faster)
+    if worst_faster >= 0.9 * worst_limited:
+        return 'the rate limit does not make the kicks.'
+    return (f'the rate limit makes part of the kicks (the faster stops lower the worst of them'
+            f' by {(1 - worst_faster / worst_limited) * 100:.0f} %), not all of them.')
+
+
+def _following_text(tracking):
+    """Return the sentence on how soon the estimate follows the steps, from the tracking."""
+    settling = [step['settling_time_s'] for steps in (tracking or {}).values() for step in steps]
+    if not settling:
+        return ''
+    return (f' The estimate follows a step to 1 % within {min(settling):.2f}-'
+            f'{max(settling):.2f} s (below).')
+
+
+def _shortcomings(table, after_steps=None, tracking=None):
     """after_steps: {label: worst_after_steps(...)} of the step scenario's runs."""
     lines = ['## Where the controllers fall short', '']
     step = table.get('step')
@@ -276,9 +295,10 @@ def _shortcomings(table, after_steps=None):
                 f' With the stops {FASTER_STOPS:g} times faster than max_rate (the row'
                 f' "{FASTER_STOPS_LABEL}": {faster["mean"] * MM:.2f} /'
                 f' {faster["worst"] * MM:.2f} mm) they are'
-                f' {_after_steps_text(after_steps[FASTER_STOPS_LABEL])}: the rate limit'
-                ' does not make the kicks. The estimate follows a step within 0.13-0.15 s'
-                ' (below); in that time the stops are those set for the omega before the'
+                f' {_after_steps_text(after_steps[FASTER_STOPS_LABEL])}: '
+                + _rate_limit_text(after_steps['schedule'], after_steps[FASTER_STOPS_LABEL])
+                + _following_text(tracking)
+                + ' In that time the stops are those set for the omega before the'
                 ' step, and the casing is kicked from the motion they leave: at the step down,'
                 " the 135-rad/s entry's 1/1 mm meeting 105 rad/s"
                 + (f' (fixed 1 mm: {one["worst"] * MM:.2f} mm, ending at t ='
@@ -375,8 +395,9 @@ def write_report(results, docs, params, settings=None, out=None):
         text += ['## Frequency estimate after a step', '',
                  'Zero crossings of the baseplate displacement, located by the cubic through'
                  ' displacement and velocity, counted by half-period index, with hysteresis;'
-                 ' the mean over the last 4 half-periods (control/signals.py; schedule-mode'
-                 ' run). The target is 1 % within 2 s.', '',
+                 ' the mean over the last 4 half-periods, and after a step (the last period'
+                 ' more than 10 % off) the last period alone until that mean has caught up'
+                 ' (control/signals.py; schedule-mode run). The target is 1 % within 2 s.', '',
                  '| scenario | step at [s] | within 1 % after [s] | worst error 2 s after'
                  ' the step, until the next |', '|---|---:|---:|---:|']
         for name, steps in tracking.items():
@@ -388,7 +409,7 @@ def write_report(results, docs, params, settings=None, out=None):
     if 'ramp' in table:
         text += _acceptance(table['ramp'], verdicts, settings)
     text += _schedule_explained(table)
-    text += _shortcomings(table, after_steps)
+    text += _shortcomings(table, after_steps, tracking)
     page = docs / 'control.md'
     # The plants section comes from `analyze control --plants`: kept as it is.
     kept = kept_section(page.read_text(encoding='utf-8')) if page.exists() else []

@@ -39,10 +39,22 @@ class FrequencyEstimator:
     On exact signals a step of omega by less than about 30 % is fully seen after
     half_periods / 2 + 1 periods; a larger one breaks the history, and two periods later the
     estimate is back.
+
+    A step is reported sooner, from the last period alone: the three latest crossings, one
+    after the other with none missed. If its two half-periods agree to 5 % and it differs from
+    the latest trusted estimate (made at most step_memory [s] before) by more than
+    step_threshold (relative) but less than a factor of 2, it is the estimate until the
+    history has caught up. On exact signals a step of 100 -> 130 or 135 -> 105 rad/s is then
+    seen to 1 % within 0.05-0.09 s, against 0.12-0.17 s. The checks are for spurious
+    crossings, which come in quick succession near a true one (unequal halves, or a
+    frequency many times too high); an offset of the signal makes the halves unequal too, and
+    then steps are seen only by the history. The ramps the controller meets change omega by
+    0.1 % per period, far below the threshold.
     """
 
     def __init__(self, half_periods=4, hysteresis=0.1, min_amplitude=1e-5, envelope_time=1.0,
-                 max_phase_step=None, phase_tolerance=0.25, max_skip=8):
+                 max_phase_step=None, phase_tolerance=0.25, max_skip=8, step_threshold=0.1,
+                 step_memory=1.0):
         if not (isinstance(half_periods, int) and half_periods >= 2 and half_periods % 2 == 0):
             raise ValueError(f'half_periods must be an even integer >= 2, got {half_periods!r}')
         if not 0.0 <= hysteresis < 1.0:
@@ -52,6 +64,8 @@ class FrequencyEstimator:
         if not ((max_phase_step is None or max_phase_step > 0.0) and 0.0 < phase_tolerance < 0.5
                 and max_skip >= 1):
             raise ValueError('need max_phase_step > 0, 0 < phase_tolerance < 0.5, max_skip >= 1')
+        if not (step_threshold > 0.0 and step_memory >= 0.0):
+            raise ValueError('need step_threshold > 0 and step_memory >= 0 s')
         self.half_periods = half_periods
         self.hysteresis = hysteresis
         self.min_amplitude = min_amplitude
@@ -59,6 +73,8 @@ class FrequencyEstimator:
         self.max_phase_step = max_phase_step
         self.phase_tolerance = phase_tolerance
         self.max_skip = max_skip
+        self.step_threshold = step_threshold
+        self.step_memory = step_memory
         self.reset()
 
     def reset(self):
@@ -69,6 +85,9 @@ class FrequencyEstimator:
         self._side = 0  # +1 / -1: the side of the last threshold passed; 0 = none yet
         self._candidate = {1: None, -1: None}  # latest zero crossing upward / downward [s]
         self._nominal_dt = math.inf  # smallest sample spacing seen [s]
+        self._run = deque(maxlen=3)  # latest crossings [s], one after the other, none missed
+        self._reference = None  # (t [s], omega [rad/s]): the latest trusted estimate
+        self._step = None  # omega [rad/s] after a step the history has not caught up with
         self.envelope = 0.0
         self.last_time = None
         self.breaks = 0  # histories started afresh
@@ -106,6 +125,8 @@ class FrequencyEstimator:
                 if crossing is not None and self.envelope >= self.min_amplitude:
                     self._accept(crossing, side)
                     accepted = True
+                else:
+                    self._run.clear()
                 self._candidate = {1: None, -1: None}
                 self._side = side
         self._previous = (t, value, rate)
@@ -149,6 +170,24 @@ class FrequencyEstimator:
             history.append((crossing, 0, direction))
         if not self._trusted:
             self._trusted = self._straight()
+        self._run.append(crossing)
+        self._step = self._stepped(crossing)
+
+    def _stepped(self, crossing):
+        """Return omega from the latest two periods if they show a step, else None."""
+        trusted = self._current()
+        if trusted is not None:
+            self._reference = (crossing, trusted)
+        if len(self._run) < 3 or self._reference is None:
+            return None
+        t_reference, reference = self._reference
+        first, second = (self._run[1] - self._run[0], self._run[2] - self._run[1])
+        if (crossing - t_reference > self.step_memory or min(first, second) <= 0.0
+                or abs(first / second - 1.0) > 0.05):
+            return None
+        omega = 2.0 * math.pi / (first + second)
+        ratio = omega / reference
+        return omega if abs(ratio - 1.0) > self.step_threshold and 0.5 < ratio < 2.0 else None
 
     def _straight(self):
         """Tell whether the history is two periods long and regular.
@@ -205,7 +244,11 @@ class FrequencyEstimator:
         """Return omega [rad/s] at time t (default: the last sample), or None (see class)."""
         if t is None:
             t = self.last_time
-        if not self._trusted or self.envelope < self.min_amplitude:
+        if self.envelope < self.min_amplitude:
+            return None
+        if self._step is not None and t - self._run[-1] <= 3.0 * math.pi / self._step:
+            return self._step
+        if not self._trusted:
             return None
         omega = self._provisional()
         if omega is None or t - self._history[-1][0] > 3.0 * math.pi / omega:
