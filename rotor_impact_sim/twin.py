@@ -49,13 +49,12 @@ from . import ros_conversions as conv
 from . import simulator_node, topics
 from .command_line import entry_point, EXIT_STOPPED
 from .core import ParameterError
-from .core.config import read_ros_parameters
+from .core.config import read_ros_parameters, share_file
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
 from .ros_start import StopRequest
 from .simulator_parameters import configuration_from
 
-PACKAGE = 'rotor_impact_sim'
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
 RECORDER_WAIT = 20.0  # s the paused simulator waits for the recorder's subscriptions
 RECORDER_NODE = 'recorder'  # the recorder's node name (recorder_node.NODE_NAME)
@@ -91,21 +90,11 @@ NODE_PROCESSES = (
 
 
 def default_params_file():
-    """config/params.yaml: of the source checkout this module runs from, else the installed one."""
-    source_tree = Path(__file__).resolve().parent.parent / 'config' / 'params.yaml'
-    if source_tree.is_file():
-        return str(source_tree)
+    """Return config/params.yaml as share_file finds it, or None if it is nowhere."""
     try:
-        from ament_index_python.packages import get_package_share_directory
-        installed = Path(get_package_share_directory(PACKAGE)) / 'config' / 'params.yaml'
-        if installed.is_file():
-            return str(installed)
-    except (ImportError, LookupError, ValueError, OSError):  # OSError: no AMENT_PREFIX_PATH
-        pass
-    pip_installed = Path(sys.prefix) / 'share' / PACKAGE / 'config' / 'params.yaml'
-    if pip_installed.is_file():
-        return str(pip_installed)
-    return None
+        return str(share_file(os.path.join('config', 'params.yaml')))
+    except FileNotFoundError:
+        return None
 
 
 def typed_assignment(assignment, defaults=None, option='--set'):

@@ -446,11 +446,24 @@ def test_a_plant_that_is_not_the_model_reaches_the_twin_and_has_its_own_section(
 
 def test_the_default_parameters_file_is_found_without_an_ament_environment(monkeypatch):
     from rotor_impact_sim import twin
+    from rotor_impact_sim.core import config
     monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
     # As if installed: no source checkout beside the module, so the ament index is asked.
-    monkeypatch.setattr(twin, '__file__', '/nonexistent/rotor_impact_sim/twin.py')
+    monkeypatch.setattr(config, '__file__', '/nonexistent/rotor_impact_sim/core/config.py')
     found = twin.default_params_file()
     assert found is None or Path(found).is_file()
+
+
+def test_shared_files_come_from_the_source_checkout_the_code_runs_from(tmp_path, monkeypatch):
+    from rotor_impact_sim.core import config
+    module = tmp_path / 'rotor_impact_sim' / 'core' / 'config.py'
+    (tmp_path / 'config').mkdir()
+    (tmp_path / 'config' / 'params.yaml').write_text('{}\n')
+    monkeypatch.setattr(config, '__file__', str(module))
+    assert config.share_file('config/params.yaml') == tmp_path / 'config' / 'params.yaml'
+    with pytest.raises(FileNotFoundError, match='config/missing.yaml not found in: '
+                       + str(tmp_path / 'config' / 'missing.yaml')):
+        config.share_file('config/missing.yaml')
 
 
 def test_a_child_a_signal_ended_is_said_to_be_killed_not_to_have_a_negative_exit_code():

@@ -20,19 +20,19 @@ PACKAGE = 'rotor_impact_sim'
 
 
 def share_file(relative):
-    """Path of a file installed under share/rotor_impact_sim (or in this source checkout).
+    """Path of a file of the package's share/rotor_impact_sim, e.g. 'config/params.yaml'.
 
-    Looks, in order: the ament index (a colcon or ROS install), the Python prefix's share/
-    (a pip install), the source tree this module sits in.
+    Looks, in order: the source checkout this module runs from (so that code and data come
+    from one tree), the ament index (a colcon or ROS install), the Python prefix's share/ (a
+    pip install). Raises FileNotFoundError naming every place looked in.
     """
-    candidates = []
+    candidates = [Path(__file__).resolve().parents[2] / relative]
     try:
         from ament_index_python.packages import get_package_share_directory
         candidates.append(Path(get_package_share_directory(PACKAGE)) / relative)
-    except Exception:  # not a ROS environment, or the package is not in the index
+    except Exception:  # not a ROS environment (no AMENT_PREFIX_PATH), or not in the index
         pass
     candidates.append(Path(sys.prefix) / 'share' / PACKAGE / relative)
-    candidates.append(Path(__file__).resolve().parents[2] / relative)
     for path in candidates:
         if path.is_file():
             return path
