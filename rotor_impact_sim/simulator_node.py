@@ -161,8 +161,10 @@ class SimulatorNode(Node):
             return SetParametersResult(successful=True)  # already in force
         try:
             current = self._parameter_values()
-            _, _, excitation = configuration_from(self._parameter_values(changes))
+            _, settings, excitation = configuration_from(self._parameter_values(changes))
             excitation.check_change_from(configuration_from(current)[2])
+            if any(parameter.name == 'duration' for parameter in changes):
+                self._runner.check_settings(settings)
         except (ParameterError, ValueError, TypeError) as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)

@@ -99,7 +99,7 @@ def run_parameter_descriptor(name):
         name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
         additional_constraints=(f'> 0, <= {high:g}' if name == 'max_clearance'
                                 else f'0 or >= {SMALLEST_RATE:g}, <= {high:g}'
-                                if name in ('real_time_factor', 'publish_rate')
+                                if name in ('real_time_factor', 'publish_rate', 'scene_rate')
                                 else f'>= {low:g}, <= {high:g}'),
         floating_point_range=[FloatingPointRange(
             from_value=float(low), to_value=float(high), step=0.0)])
@@ -144,9 +144,11 @@ def configuration_from(values):
     if not (math.isfinite(max_clearance) and max_clearance > 0.0):
         raise ValueError(f'max_clearance must be > 0 m, got {max_clearance!r}')
     scene_rate, highest_scene_rate = values['scene_rate'], RUN_PARAMETERS['scene_rate'][2]
-    if not (math.isfinite(scene_rate) and 0.0 <= scene_rate <= highest_scene_rate):
-        raise ValueError(f'scene_rate must be >= 0 Hz and <= {highest_scene_rate:g} Hz '
-                         f'(0 = no scene), got {scene_rate!r}')
+    # A positive rate below SMALLEST_RATE would be a scene drawn once in more than 11 days.
+    if not (math.isfinite(scene_rate) and (scene_rate == 0.0 or SMALLEST_RATE <= scene_rate
+                                           <= highest_scene_rate)):
+        raise ValueError(f'scene_rate must be 0 (no scene) or >= {SMALLEST_RATE:g} Hz and <= '
+                         f'{highest_scene_rate:g} Hz, got {scene_rate!r}')
     for name in CLEARANCE_NAMES:
         if values[name] > max_clearance:
             raise ValueError(f'{name} = {values[name]!r} m exceeds max_clearance = '

@@ -97,6 +97,23 @@ def test_on_time_each_tick_goes_out_at_its_deadline_with_its_stamp():
         'info', 'duration reached at t = 0.500000 s: exiting (500 ticks published, 0 skipped)')
 
 
+def test_a_duration_already_past_is_refused_and_a_later_one_ends_the_run_there():
+    harness = Harness(RunSettings(1.0, 1000.0, 0.0))
+    harness.run(steps=300)
+    now = harness.simulation.t
+    assert now > 0.25
+    with pytest.raises(ValueError, match=f'duration 0.25 s is already past: the simulated '
+                                         f'time is {now:.3f} s'):
+        harness.runner.check_settings(RunSettings(1.0, 1000.0, 0.25))
+    harness.runner.check_settings(RunSettings(1.0, 1000.0, 0.0))  # no limit
+    later = RunSettings(1.0, 1000.0, round(now + 0.1, 3))
+    harness.runner.check_settings(later)
+    harness.runner.configure(later)
+    harness.run()
+    assert harness.runner.state == FINISHED
+    assert harness.simulation.t == pytest.approx(later.duration)
+
+
 def test_a_stall_skips_the_missed_ticks_and_sends_no_burst():
     # Publishing tick 100 takes 10.5 ms: ticks 101-110 are past due, 111 is the next ahead.
     harness = Harness(RunSettings(1.0, 1000.0, 0.2), publish_costs={100: 0.0105})

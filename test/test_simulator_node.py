@@ -658,6 +658,7 @@ def test_valid_parameter_change_takes_effect_continuously(probe, simulator):
     ('scene_rate', -1.0, 'scene_rate'),
     ('scene_rate', 1000.0, 'scene_rate'),
     ('scene_rate', math.nan, 'scene_rate'),
+    ('scene_rate', 5e-324, 'scene_rate must be 0 (no scene) or >= 1e-06 Hz'),
 ])
 def test_invalid_parameter_is_refused_with_a_reason(probe, simulator, name, value, reason):
     before = probe.get_parameter(name)
@@ -665,6 +666,16 @@ def test_invalid_parameter_is_refused_with_a_reason(probe, simulator, name, valu
     assert not result.successful
     assert reason in result.reason
     assert probe.get_parameter(name) == before
+    assert simulator.poll() is None
+
+
+def test_a_duration_already_past_is_refused_and_the_run_goes_on(probe, simulator):
+    before = probe.get_parameter('duration')
+    assert wait_for_stamp(probe, 0.01, timeout=10.0)  # the simulated time is past 1 ms
+    result = probe.set_parameter('duration', 0.001)
+    assert not result.successful
+    assert 'duration 0.001 s is already past: the simulated time is' in result.reason
+    assert probe.get_parameter('duration') == before
     assert simulator.poll() is None
 
 

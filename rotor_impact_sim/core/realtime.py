@@ -359,6 +359,18 @@ class RealTimeRunner:
                 self._excitation = excitation
                 self._sim.apply_excitation(excitation)
 
+    def check_settings(self, settings: RunSettings) -> None:
+        """Refuse settings that would end the run the moment they took effect.
+
+        A duration at or before the simulated time reached would end it at once: most likely a
+        slip of the pen, and the rest of the run would be lost. Raises ValueError saying so.
+        """
+        with self._lock:
+            now = self._sim.t
+        if 0.0 < settings.duration <= now:
+            raise ValueError(f'duration {settings.duration:g} s is already past: the simulated '
+                             f'time is {now:.3f} s; set a later time, or 0 for no limit')
+
     def configure(self, settings: RunSettings) -> None:
         """Pace anew: the next tick continues from the last deadline at the new rate."""
         with self._lock:
