@@ -24,6 +24,9 @@ from .text import list_text
 
 PROFILE_KINDS = ('constant', 'ramp', 'step', 'points')
 MAX_PROFILE_POINTS = 10000
+# s: the latest breakpoint, as the simulator's longest duration. Much later ones make the
+# phase omega x t overflow (1e308 s) or lose its precision.
+MAX_PROFILE_TIME = 1e9
 
 
 def excitation_breakpoints(kind, times, frequencies):
@@ -39,9 +42,9 @@ def excitation_breakpoints(kind, times, frequencies):
     times = [float(t) for t in times]
     frequencies = [float(w) for w in frequencies]
     spec = PARAMETER_SPECS['excitation_frequency']
-    if not all(math.isfinite(t) and t >= 0.0 for t in times):
-        raise ValueError('excitation_profile_times must be finite and >= 0 s, got '
-                         f'{list_text(times)}')
+    if not all(0.0 <= t <= MAX_PROFILE_TIME for t in times):
+        raise ValueError(f'excitation_profile_times must lie in [0, {MAX_PROFILE_TIME:g}] s, '
+                         f'got {list_text(times)}')
     if not all(math.isfinite(w) and spec.minimum <= w <= spec.maximum for w in frequencies):
         raise ValueError(f'excitation_profile_frequencies must lie in [{spec.minimum:g}, '
                          f'{spec.maximum:g}] rad/s, got {list_text(frequencies)}')
