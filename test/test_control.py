@@ -678,4 +678,4 @@ def test_the_worst_window_after_each_step_is_that_steps_and_the_report_says_so()
                                    tracking))
     assert 'the rate limit makes part of the kicks (the faster stops lower the worst' in text
     assert 'by 33 %), not all of them' in text
-    assert 'The estimate follows a step to 1 % within 0.07-0.08 s (below).' in text
+    assert 'The estimate follows a step to 1 % within 0.071-0.083 s (below).' in text

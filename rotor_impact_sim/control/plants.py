@@ -213,10 +213,21 @@ ADAPTATION_EXPLAINED = [
     ' nominal rows as they are and fixed the k_1 +10 % ramp down (2.53 / 7.86 mm), but made'
     ' the k_t -15 % ramp down (2.66 / 9.49 mm) and the k_1 -10 % step (1.87 / 7.37 mm)'
     ' worse; its three constants were picked on these very plants, so it is not used either.',
-    '- The step fails on every plant, the nominal one included: the worst window follows the'
-    ' step down to 105 rad/s, when the stops of the 135-rad/s entry (1/1 mm) meet 105 rad/s'
-    ' before the estimate follows; stops 100 times faster do not remove it (see the'
-    ' shortcomings above).',
+    '- The step fails on every plant, the nominal one included: the worst window ends within'
+    ' a quarter second after the step down to 105 rad/s, while the stops of the 135-rad/s'
+    ' entry (1/1 mm) still meet 105 rad/s. Taking a step of omega from the last period (the'
+    ' estimate within 1 % after 0.06 s, against 0.13-0.15 s) lowered the worst window on'
+    ' seven plants and left k_t -15 % as it was. What winning would take, from runs outside'
+    ' this table (not repeated here): with the stops set at once, no rate limit, to the'
+    " schedule's pair for the new omega a fixed time after the step, the nominal worst window"
+    ' is 4.84-5.33 mm for 0.02-0.05 s (5.37 needed), 5.47 mm for 0.06 s and 7.15-8.15 mm for'
+    ' 0.08-0.1 s (6.09 mm for 0.01 s: the timing within a period matters); so omega within'
+    ' about one period and stops more than ten times faster than max_rate. Even so k_1 +10 %'
+    ' stays at 9.4-10.3 mm: its 105-rad/s entry is wrong for that plant, and the step meets no'
+    ' free entry to learn the shift from. A transition pair held for 1 s after the step'
+    ' (11 pairs of 2-6 mm) was worse on every plant, and no choice of one pair per omega,'
+    ' even with omega known at once, meets the nominal, b x2 and k_1 -10 % plants together'
+    ' (the best is 6.8 % over one of them).',
     '- m_t -15 % is not a shift its free response shows (the estimate stays near 0.7 rad/s,'
     ' within the deadzone), yet the schedule fails on it; forced shifts give +2 rad/s: 2.40 /'
     ' 7.37 mm, +4: 2.85 / 12.34 mm on the ramp (runs not repeated here): no shift is robust'

@@ -263,8 +263,9 @@ def _following_text(tracking):
     settling = [step['settling_time_s'] for steps in (tracking or {}).values() for step in steps]
     if not settling:
         return ''
-    return (f' The estimate follows a step to 1 % within {min(settling):.2f}-'
-            f'{max(settling):.2f} s (below).')
+    span = (f'{min(settling):.3f} s' if round(min(settling), 3) == round(max(settling), 3)
+            else f'{min(settling):.3f}-{max(settling):.3f} s')
+    return f' The estimate follows a step to 1 % within {span} (below).'
 
 
 def _shortcomings(table, after_steps=None, tracking=None):
