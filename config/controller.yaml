@@ -23,6 +23,7 @@
       half_periods: 4             # zero-crossing half-periods averaged (even)
       hysteresis: 0.1             # fraction of the amplitude a crossing must pass
       min_amplitude: 1.0e-5       # [m] no estimate below this baseplate amplitude
+      step_threshold: 0.1         # a period this far off is a step of omega at once; 0 = off
     extremum_seeking:
       initial_clearance: 0.006    # [m] center at start-up if there is no scan
       scan_from: 0.008            # [m] the opening scan: from here down to min_clearance,

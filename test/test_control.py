@@ -85,8 +85,8 @@ def test_estimator_follows_a_step_within_1_percent_well_inside_2_s():
 
 @pytest.mark.parametrize('omegas', [(100.0, 130.0), (135.0, 105.0), (105.0, 135.0)])
 def test_estimator_sees_a_step_from_its_last_period_within_a_period_and_a_half(omegas):
-    # At 13 phases of the step: within 1 % after 0.05-0.09 s; the history alone (a threshold
-    # no step reaches) takes twice as long. In between the estimate stays between the two.
+    # At 13 phases of the step: within 1 % after 0.05-0.09 s; the history alone
+    # (step_threshold 0) takes twice as long. In between the estimate stays between the two.
     def settling(estimator, t_step):
         t, y, omega = baseplate([t_step, t_step], omegas, t_step + 1.0)
         found = estimates(t, y, estimator)
@@ -97,9 +97,42 @@ def test_estimator_sees_a_step_from_its_last_period_within_a_period_and_a_half(o
         return t[np.nonzero(bad)[0][-1]] - t_step
     steps = np.linspace(1.0, 1.0 + 2 * math.pi / min(omegas), 13)
     fast = [settling(FrequencyEstimator(), t_step) for t_step in steps]
-    slow = [settling(FrequencyEstimator(step_threshold=1e9), t_step) for t_step in steps]
+    slow = [settling(FrequencyEstimator(step_threshold=0.0), t_step) for t_step in steps]
     assert max(fast) < 1.5 * 2 * math.pi / min(omegas) + 0.005
     assert min(slow) > 1.4 * max(fast)
+
+
+@pytest.mark.parametrize('seed', range(12))
+def test_a_step_seen_from_the_last_period_survives_dropped_states(seed):
+    # 250 Hz states, gaps of 1-6 missing ticks now and then, around steps 105 -> 135 -> 105:
+    # a crossing lost in a gap must neither fail the estimator nor give a wrong value.
+    t, samples, omega = baseplate([1.0, 1.0, 2.0, 2.0], [105.0, 135.0, 135.0, 105.0], 3.0,
+                                  tick=4e-3, rates=True)
+    generator = np.random.default_rng(seed)
+    keep = np.ones(t.size, dtype=bool)
+    for start in generator.choice(t.size, 30, replace=False):
+        keep[start:start + generator.integers(1, 7)] = False
+    found = estimates(t[keep], (samples[0][keep], samples[1][keep]))
+    t, omega = t[keep], omega[keep]
+    valid = ~np.isnan(found) & (t > 0.5)
+    near_a_step = (np.abs(t - 1.0) < 0.2) | (np.abs(t - 2.0) < 0.2)
+    assert np.all(np.abs(found[valid & ~near_a_step] / omega[valid & ~near_a_step] - 1) < 0.01)
+    assert np.all((found[valid] > 0.99 * 105.0) & (found[valid] < 1.01 * 135.0))
+
+
+@pytest.mark.parametrize('half_periods', [4, 8, 20])
+def test_a_step_stands_until_the_mean_holds_only_crossings_after_it(half_periods):
+    # A step of 15 % leaves the history whole; the longer the history, the longer its mean
+    # mixes both omegas. The last period stands for it until then: within 1 % after
+    # 1.5 periods of 115 rad/s, and never off again.
+    t, y, omega = baseplate([1.0, 1.0], [100.0, 115.0], 2.0)
+    found = estimates(t, y, FrequencyEstimator(half_periods=half_periods))
+    after = t > 1.0
+    bad = after & ~(np.abs(found / omega - 1) < 0.01)
+    assert t[np.nonzero(bad)[0][-1]] - 1.0 < 1.5 * 2 * math.pi / 100.0 + 0.005
+    alone = FrequencyEstimator(half_periods=half_periods, step_threshold=0.0)
+    bad = after & ~(np.abs(estimates(t, y, alone) / omega - 1) < 0.01)
+    assert t[np.nonzero(bad)[0][-1]] - 1.0 > 0.1
 
 
 @pytest.mark.parametrize('silence, seen_early', [(0.3, True), (1.5, False)])
@@ -121,7 +154,7 @@ def test_a_step_seen_from_the_last_period_needs_a_trusted_estimate_shortly_befor
     assert np.any(np.abs(found[early] / 130.0 - 1) < 0.01) == seen_early
     assert np.all(np.abs(found[t > 0.25] / 130.0 - 1) < 1e-3)
     with pytest.raises(ValueError, match='step_threshold'):
-        FrequencyEstimator(step_threshold=0.0)
+        FrequencyEstimator(step_threshold=1.0)
 
 
 def test_estimator_follows_the_scenario_ramp():

@@ -451,7 +451,9 @@ def test_the_default_parameters_file_is_found_without_an_ament_environment(monke
     # As if installed: no source checkout beside the module, so the ament index is asked.
     monkeypatch.setattr(config, '__file__', '/nonexistent/rotor_impact_sim/core/config.py')
     found = twin.default_params_file()
-    assert found is None or Path(found).is_file()
+    # The venv is a pip install: its share/ holds the file (AMENT_PREFIX_PATH or not).
+    installed = Path(sys.prefix) / 'share' / 'rotor_impact_sim' / 'config' / 'params.yaml'
+    assert found == (str(installed) if installed.is_file() else None)
 
 
 def test_shared_files_come_from_the_source_checkout_the_code_runs_from(tmp_path, monkeypatch):
@@ -461,8 +463,8 @@ def test_shared_files_come_from_the_source_checkout_the_code_runs_from(tmp_path,
     (tmp_path / 'config' / 'params.yaml').write_text('{}\n')
     monkeypatch.setattr(config, '__file__', str(module))
     assert config.share_file('config/params.yaml') == tmp_path / 'config' / 'params.yaml'
-    with pytest.raises(FileNotFoundError, match='config/missing.yaml not found in: '
-                       + str(tmp_path / 'config' / 'missing.yaml')):
+    with pytest.raises(FileNotFoundError, match=re.escape(
+            'config/missing.yaml not found in: ' + str(tmp_path / 'config' / 'missing.yaml'))):
         config.share_file('config/missing.yaml')
 
 

@@ -115,6 +115,10 @@ SETTINGS = (
             'fraction of the baseplate amplitude a zero crossing must pass to count'),
     Setting('estimator.min_amplitude', 1e-5, 1e-12, 1.0, 'm',
             'baseplate amplitude below which there is no estimate'),
+    Setting('estimator.step_threshold', 0.1, 0.0, 0.9, '',
+            'a single period this far (relative) off the estimate is taken as a step of '
+            'omega at once; 0 = steps are seen by the half-period mean alone (for sensor noise '
+            'above about 15 % of the baseplate amplitude)'),
     Setting('extremum_seeking.initial_clearance', 0.006, 1e-4, 1.0, 'm',
             'center of the perturbation at start-up without a scan (switching to '
             'extremum_seeking later starts from the clearances in force, their mean)'),
@@ -168,6 +172,7 @@ class ControllerSettings:
     estimator_half_periods: int = 4
     estimator_hysteresis: float = 0.1
     estimator_min_amplitude: float = 1e-5
+    estimator_step_threshold: float = 0.1
     extremum_seeking_initial_clearance: float = 0.006
     extremum_seeking_scan_from: float = 0.008
     extremum_seeking_scan_step: float = 1e-3
@@ -345,7 +350,8 @@ class ClearanceController:
     def _new_measurements(self):
         s = self.settings
         self.estimator = FrequencyEstimator(s.estimator_half_periods, s.estimator_hysteresis,
-                                            s.estimator_min_amplitude)
+                                            s.estimator_min_amplitude,
+                                            step_threshold=s.estimator_step_threshold)
         self.feedback = SlidingPeakToPeak(s.feedback_window)
         self.seeker_window = SlidingPeakToPeak(s.extremum_seeking_window)
 

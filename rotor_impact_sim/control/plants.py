@@ -217,7 +217,8 @@ ADAPTATION_EXPLAINED = [
     ' a quarter second after the step down to 105 rad/s, while the stops of the 135-rad/s'
     ' entry (1/1 mm) still meet 105 rad/s. Taking a step of omega from the last period (the'
     ' estimate within 1 % after 0.06 s, against 0.13-0.15 s) lowered the worst window on'
-    ' seven plants and left k_t -15 % as it was. What winning would take, from runs outside'
+    ' seven plants and left k_t -15 % as it was; the mean of k_1 +10 % rose from 2.13 to'
+    ' 2.50 mm, still below every fixed setting. What winning would take, from runs outside'
     ' this table (not repeated here): with the stops set at once, no rate limit, to the'
     " schedule's pair for the new omega a fixed time after the step, the nominal worst window"
     ' is 4.84-5.33 mm for 0.02-0.05 s (5.37 needed), 5.47 mm for 0.06 s and 7.15-8.15 mm for'

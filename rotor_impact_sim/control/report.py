@@ -248,11 +248,14 @@ def _after_steps_text(kicks):
     return ', '.join(f'{worst * MM:.2f} mm after the step at t = {t:g} s' for t, worst in kicks)
 
 
+SAME_KICK = 0.9  # faster stops' worst kick at least this fraction of it: the same kick
+
+
 def _rate_limit_text(limited, faster):
     """Return whether the rate limit makes the kicks after the steps, from both runs' kicks."""
     worst_limited = max(worst for _, worst in limited)
     worst_faster = max(worst for _, worst in faster)
-    if worst_faster >= 0.9 * worst_limited:
+    if worst_faster >= SAME_KICK * worst_limited:
         return 'the rate limit does not make the kicks.'
     return (f'the rate limit makes part of the kicks (the faster stops lower the worst of them'
             f' by {(1 - worst_faster / worst_limited) * 100:.0f} %), not all of them.')

@@ -8,6 +8,10 @@ from collections import deque
 import math
 
 
+# Trusted estimates remembered, for the one from before the latest period (3 crossings).
+REFERENCES = 4
+
+
 class FrequencyEstimator:
     """Excitation frequency [rad/s] from the zero crossings of the baseplate displacement.
 
@@ -41,15 +45,21 @@ class FrequencyEstimator:
     estimate is back.
 
     A step is reported sooner, from the last period alone: the three latest crossings, one
-    after the other with none missed. If its two half-periods agree to 5 % and it differs from
-    the latest trusted estimate (made at most step_memory [s] before) by more than
-    step_threshold (relative) but less than a factor of 2, it is the estimate until the
-    history has caught up. On exact signals a step of 100 -> 130 or 135 -> 105 rad/s is then
-    seen to 1 % within 0.05-0.09 s, against 0.12-0.17 s. The checks are for spurious
-    crossings, which come in quick succession near a true one (unequal halves, or a
-    frequency many times too high); an offset of the signal makes the halves unequal too, and
-    then steps are seen only by the history. The ramps the controller meets change omega by
-    0.1 % per period, far below the threshold.
+    after the other with none missed, whose two half-periods agree to 5 %. A period more than
+    step_threshold (relative) but less than a factor 2 off the trusted estimate from before it
+    began (made at most step_memory [s] before) starts a step: from then on the latest such
+    period is the estimate, until the history holds only crossings from after the step's
+    first period (and is trusted), or step_memory has passed. On exact signals a step of
+    100 -> 130 or 135 -> 105 rad/s is then seen to 1 % within 0.05-0.09 s, against
+    0.12-0.17 s by the history alone, and a step that leaves the history whole is not
+    averaged with the omega before it, however long the history.
+    The checks are for spurious crossings, which come in quick succession near a true one
+    (unequal halves, or a frequency many times too high); an offset of the signal makes the
+    halves unequal too, and then steps are seen only by the history. Single periods are as
+    noisy as the crossings: with noise above about 15 % of the amplitude on the signal they
+    can be 10-20 % off, where the history gives none (step_threshold = 0: steps are seen by
+    the history alone). The ramps the controller meets change omega by 0.1 % per period, far
+    below the threshold.
     """
 
     def __init__(self, half_periods=4, hysteresis=0.1, min_amplitude=1e-5, envelope_time=1.0,
@@ -64,8 +74,8 @@ class FrequencyEstimator:
         if not ((max_phase_step is None or max_phase_step > 0.0) and 0.0 < phase_tolerance < 0.5
                 and max_skip >= 1):
             raise ValueError('need max_phase_step > 0, 0 < phase_tolerance < 0.5, max_skip >= 1')
-        if not (step_threshold > 0.0 and step_memory >= 0.0):
-            raise ValueError('need step_threshold > 0 and step_memory >= 0 s')
+        if not (0.0 <= step_threshold < 1.0 and step_memory >= 0.0):
+            raise ValueError('need 0 <= step_threshold < 1 and step_memory >= 0 s')
         self.half_periods = half_periods
         self.hysteresis = hysteresis
         self.min_amplitude = min_amplitude
@@ -86,8 +96,11 @@ class FrequencyEstimator:
         self._candidate = {1: None, -1: None}  # latest zero crossing upward / downward [s]
         self._nominal_dt = math.inf  # smallest sample spacing seen [s]
         self._run = deque(maxlen=3)  # latest crossings [s], one after the other, none missed
-        self._reference = None  # (t [s], omega [rad/s]): the latest trusted estimate
+        # (crossing [s], omega [rad/s]): the latest trusted estimates, outside steps
+        self._references = deque(maxlen=REFERENCES)
         self._step = None  # omega [rad/s] after a step the history has not caught up with
+        self._step_time = None  # s: the crossing that ended the period self._step is from
+        self._step_since = None  # s: the first crossing of the period that showed the step
         self.envelope = 0.0
         self.last_time = None
         self.breaks = 0  # histories started afresh
@@ -171,23 +184,46 @@ class FrequencyEstimator:
         if not self._trusted:
             self._trusted = self._straight()
         self._run.append(crossing)
-        self._step = self._stepped(crossing)
+        self._follow_step(crossing)
 
-    def _stepped(self, crossing):
-        """Return omega from the latest two periods if they show a step, else None."""
-        trusted = self._current()
-        if trusted is not None:
-            self._reference = (crossing, trusted)
-        if len(self._run) < 3 or self._reference is None:
+    def _last_period(self):
+        """Return omega [rad/s] from the latest period if its two halves agree, else None."""
+        if len(self._run) < 3:
             return None
-        t_reference, reference = self._reference
-        first, second = (self._run[1] - self._run[0], self._run[2] - self._run[1])
-        if (crossing - t_reference > self.step_memory or min(first, second) <= 0.0
-                or abs(first / second - 1.0) > 0.05):
+        first, second = self._run[1] - self._run[0], self._run[2] - self._run[1]
+        if min(first, second) <= 0.0 or abs(first / second - 1.0) > 0.05:
             return None
-        omega = 2.0 * math.pi / (first + second)
-        ratio = omega / reference
-        return omega if abs(ratio - 1.0) > self.step_threshold and 0.5 < ratio < 2.0 else None
+        return 2.0 * math.pi / (first + second)
+
+    def _reference_before(self, t):
+        """Return the latest trusted (crossing [s], omega) from before t, or None."""
+        earlier = [reference for reference in self._references if reference[0] < t]
+        return earlier[-1] if earlier else None
+
+    def _follow_step(self, crossing):
+        """Start, follow or end a step of omega at an accepted crossing (see the class)."""
+        period = self._last_period()
+        # The estimate from before the period began: later ones hold part of it already.
+        reference = self._reference_before(self._run[0]) if period is not None else None
+        ratio = None
+        if reference is not None:
+            ratio = period / reference[1]
+            if not 0.5 < ratio < 2.0:
+                ratio = period = None
+        if self._step is not None:
+            if period is not None:
+                self._step, self._step_time = period, crossing
+            caught_up = self._trusted and self._history[0][0] >= self._step_since
+            if caught_up or crossing - self._step_since > self.step_memory:
+                self._step = None
+        elif (ratio is not None and self.step_threshold > 0.0
+              and crossing - reference[0] <= self.step_memory
+              and abs(ratio - 1.0) > self.step_threshold):
+            self._step, self._step_time, self._step_since = period, crossing, self._run[0]
+        if self._step is None:
+            trusted = self._current()
+            if trusted is not None:
+                self._references.append((crossing, trusted))
 
     def _straight(self):
         """Tell whether the history is two periods long and regular.
@@ -246,7 +282,7 @@ class FrequencyEstimator:
             t = self.last_time
         if self.envelope < self.min_amplitude:
             return None
-        if self._step is not None and t - self._run[-1] <= 3.0 * math.pi / self._step:
+        if self._step is not None and t - self._step_time <= 3.0 * math.pi / self._step:
             return self._step
         if not self._trusted:
             return None
