@@ -498,6 +498,9 @@ class ModelResponse:
         self.recording = recording
         self.profile = excitation.profile()
         self.spectrum = spectrum
+        # The model's baseplate moves as recorded whatever the fitted values (the excitation
+        # is measured, never fitted): its transform is taken once.
+        self._baseplate_transform = None
         self.runs = 0
         self.last_impacts = 0
         self.start = np.array([getattr(self.base, n) for n in self.names])
@@ -524,7 +527,10 @@ class ModelResponse:
     def ratios(self, log_change: np.ndarray) -> np.ndarray:
         """Return the model's H for the fitted parameters at start * exp(log_change)."""
         casing, baseplate = self.run(self.parameters(log_change))
-        return self.spectrum.ratios(self.recording.t, casing, baseplate)
+        t = self.recording.t
+        if self._baseplate_transform is None:
+            self._baseplate_transform = self.spectrum.transform(t, baseplate)
+        return self.spectrum.transform(t, casing) / self._baseplate_transform
 
 
 def noise_weights(spectrum: Spectrum, t: np.ndarray, excitation: Excitation,
