@@ -18,8 +18,10 @@ that the node subscribes on the first client subscription and unsubscribes on th
 its own thread.
 
 A latched topic (transient_local, e.g. clearance/state) changes rarely: a client that
-subscribes while the relay already receives it gets the last message at once, sent to that
-client alone, as a late-joining ROS subscriber would.
+subscribes while the relay holds its last message gets it at once, sent to that client alone,
+as a late-joining ROS subscriber would. The relay holds it from the message's arrival until the
+node unsubscribes; whether other clients are subscribed does not tell, since one may leave and
+another join (or one client subscribe again) before the node notices either.
 """
 
 from dataclasses import dataclass
@@ -108,9 +110,11 @@ class RelayedTopic:
 
     def forward(self, data: bytes, log_time: int) -> None:
         """Send one serialized message to every client subscribed; log_time in ns."""
-        self.channel.log(data, log_time=log_time)
         if self.latched:
+            # Before sending: a client that subscribes in between is owed it rather than
+            # missing it (it may then get it twice; never not at all).
             self.last = (data, log_time)
+        self.channel.log(data, log_time=log_time)
 
 
 class Relay:
@@ -197,10 +201,10 @@ class Relay:
     def client_subscribed(self, client_id: int, channel_id: int) -> None:
         """Note a client's subscription to a channel, and wake the node."""
         with self._lock:
-            clients = self._demand.setdefault(channel_id, set())
-            if clients:  # the relay already receives it: the client missed a latched message
+            self._demand.setdefault(channel_id, set()).add(client_id)
+            if any(topic.last is not None for topic in self._topics.values()
+                   if topic.channel.id() == channel_id):
                 self._late.add((channel_id, client_id))
-            clients.add(client_id)
         self._wake()
 
     def client_unsubscribed(self, client_id: int, channel_id: int) -> None:

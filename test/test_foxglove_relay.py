@@ -230,6 +230,29 @@ def test_a_late_joiner_of_a_latched_topic_gets_its_last_message_alone(relay):
     late.close()
 
 
+def test_a_client_subscribing_again_before_the_node_notices_gets_the_latched_message(relay):
+    # Unsubscribed and subscribed again (or one client leaving as another joins) before the
+    # node handles the first change: the relay never stopped receiving the topic, so the
+    # transient_local publisher sends nothing new, and the client is owed the last message.
+    topic = '/fox/clearance/state'
+    relay.add_topic(topic, 'std_msgs/msg/Float64MultiArray', latched=True)
+    client = FoxgloveClient(relay.url)
+    first = client.subscribe(topic)
+    assert wait_for(lambda: relay.wanted_topics() == {topic}, RECEIVE_TIMEOUT)
+    relay.serve_late_joiners()  # as the node does on subscribing: nothing received yet
+    data = b'\x00\x01\x00\x00latched'
+    relay.topic(topic).forward(data, 7)
+    assert client.frames(1) == [(first, 7, data)]
+    woken = len(relay.wakes)
+    client.unsubscribe(first)
+    second = client.subscribe(topic)
+    assert wait_for(lambda: len(relay.wakes) >= woken + 2, RECEIVE_TIMEOUT)
+    assert relay.wanted_topics() == {topic}
+    relay.serve_late_joiners()
+    assert client.frames(1) == [(second, 7, data)]
+    client.close()
+
+
 def test_a_port_in_use_is_one_line_naming_it():
     with socket.socket() as taken:
         taken.bind(('127.0.0.1', 0))
