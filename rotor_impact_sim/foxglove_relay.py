@@ -22,6 +22,12 @@ subscribes while the relay holds its last message gets it at once, sent to that 
 as a late-joining ROS subscriber would. The relay holds it from the message's arrival until the
 node unsubscribes; whether other clients are subscribed does not tell, since one may leave and
 another join (or one client subscribe again) before the node notices either.
+
+Stopping: the SDK's server, stopping, waits for every connection to take its closing frame,
+with no limit, and a connection that takes nothing (one that never completes its handshake,
+`nc host 8765`; a client that stopped reading, its TCP buffers full) would hold the relay
+forever. It waits STOP_TIMEOUT; the port is free by then, and the rest of the SDK's shutdown
+is left to a daemon thread, which ends with the connection or with the process.
 """
 
 from dataclasses import dataclass
@@ -38,6 +44,7 @@ from .bag import message_definitions
 DEFAULT_PORT = 8765  # foxglove_bridge's
 DEFAULT_ADDRESS = '127.0.0.1'  # this machine only; 0.0.0.0 opens it to the network
 MESSAGE_ENCODING = 'cdr'
+STOP_TIMEOUT = 1.0  # s the clients get to take the closing frame (a twin's child gets 5 s)
 _HOSTNAME_LABEL = re.compile(r'^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$')
 _BIND_ERROR_PREFIX = re.compile(r'^(?:FoxgloveError: )?(?:Failed to bind port: )?')
 
@@ -192,10 +199,13 @@ class Relay:
                 topic.channel.log(data, log_time=log_time, sink_id=client_id)
 
     def stop(self) -> None:
-        """Close every channel and stop the server."""
+        """Close every channel and stop the server, within STOP_TIMEOUT (module docstring)."""
         for name in self.topic_names():
             self.remove_topic(name)
-        self.server.stop()
+        stopping = threading.Thread(target=self.server.stop, name='foxglove server stop',
+                                    daemon=True)
+        stopping.start()
+        stopping.join(STOP_TIMEOUT)
 
     # --- the server's thread ------------------------------------------------------------
     def client_subscribed(self, client_id: int, channel_id: int) -> None:

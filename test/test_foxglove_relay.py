@@ -47,8 +47,9 @@ RECEIVE_TIMEOUT = 10.0  # s for any one expected message
 class FoxgloveClient:
     """A WebSocket client of a Foxglove server: its serverInfo, channels and message frames."""
 
-    def __init__(self, url, subprotocols=(SUBPROTOCOL,)):
-        self.connection = connect(url, subprotocols=list(subprotocols), open_timeout=10)
+    def __init__(self, url, subprotocols=(SUBPROTOCOL,), **options):
+        self.connection = connect(url, subprotocols=list(subprotocols), open_timeout=10,
+                                  **options)
         self.channels = {}  # topic -> advertised channel (JSON object)
         self.server_info = self._next_text('serverInfo')
         self._next_subscription = 1
@@ -251,6 +252,40 @@ def test_a_client_subscribing_again_before_the_node_notices_gets_the_latched_mes
     relay.serve_late_joiners()
     assert client.frames(1) == [(second, 7, data)]
     client.close()
+
+
+def silent_connection(relay):
+    """A TCP connection that never completes the WebSocket handshake (`nc host port`)."""
+    return socket.create_connection(('127.0.0.1', relay.port), timeout=RECEIVE_TIMEOUT)
+
+
+def stalled_client(relay):
+    """A client subscribed to a state that has stopped reading, its TCP buffers full."""
+    stalled = socket.create_connection(('127.0.0.1', relay.port), timeout=RECEIVE_TIMEOUT)
+    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    # The client's own queue holds one frame; then it leaves the socket unread, and sends no
+    # keepalive ping whose failure would close it.
+    FoxgloveClient(relay.url, sock=stalled, max_queue=1, ping_interval=None).subscribe(CASING)
+    assert wait_for(lambda: relay.wanted_topics() == {CASING}, RECEIVE_TIMEOUT)
+    message = bytes(65536)
+    for log_time in range(200):  # 13 MB, more than both ends' TCP buffers hold
+        relay.topic(CASING).forward(message, log_time)
+    return stalled
+
+
+@pytest.mark.parametrize('open_connection', [silent_connection, stalled_client])
+def test_the_relay_stops_with_a_client_that_takes_nothing(open_connection):
+    relay = Relay('stopping', '127.0.0.1', 0)
+    relay.add_topic(CASING, JOINT_STATE, latched=False)
+    connection = open_connection(relay)
+    stopping = threading.Thread(target=relay.stop, daemon=True)
+    stopping.start()
+    stopping.join(foxglove_relay.STOP_TIMEOUT + START_TIMEOUT)
+    stopped = not stopping.is_alive()
+    connection.close()  # which ends the SDK's wait for it, if it still waits
+    assert stopped
+    # The port is free at once: a relay started again right away listens on it.
+    Relay('again', '127.0.0.1', relay.port).stop()
 
 
 def test_a_port_in_use_is_one_line_naming_it():
@@ -468,6 +503,20 @@ def test_a_port_in_use_ends_the_relay_with_one_line_and_exit_1():
     assert code == 1, output
     assert len(output.splitlines()) == 1, output
     assert f'cannot listen on 127.0.0.1:{port}' in output and 'in use' in output.lower()
+
+
+@pytest.mark.ros
+def test_a_stop_signal_ends_the_relay_with_a_connection_that_never_handshakes(tmp_path):
+    log_path = tmp_path / 'relay.log'
+    relay = start_relay(log_path)
+    try:
+        found = wait_for_log(log_path, r'server at ws://127\.0\.0\.1:(\d+)', START_TIMEOUT)
+        assert found, log_path.read_text()
+        with socket.create_connection(('127.0.0.1', int(found.group(1)))):
+            code = stop_process(relay, timeout=foxglove_relay.STOP_TIMEOUT + START_TIMEOUT)
+    finally:
+        stop_process(relay)
+    assert code == 0, log_path.read_text()
 
 
 @pytest.mark.parametrize('option, value, named', [
