@@ -255,12 +255,12 @@ def test_a_client_subscribing_again_before_the_node_notices_gets_the_latched_mes
 
 
 def silent_connection(relay):
-    """A TCP connection that never completes the WebSocket handshake (`nc host port`)."""
+    """Open a TCP connection that never completes the WebSocket handshake (`nc host port`)."""
     return socket.create_connection(('127.0.0.1', relay.port), timeout=RECEIVE_TIMEOUT)
 
 
 def stalled_client(relay):
-    """A client subscribed to a state that has stopped reading, its TCP buffers full."""
+    """Open a client subscribed to a state that stops reading once its TCP buffers are full."""
     stalled = socket.create_connection(('127.0.0.1', relay.port), timeout=RECEIVE_TIMEOUT)
     stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
     # The client's own queue holds one frame; then it leaves the socket unread, and sends no
