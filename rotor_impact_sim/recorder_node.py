@@ -30,9 +30,11 @@ info (a callback with two parameters fails inside the executor), and the bag nee
 node's own services are served by the same executor, graph discovery and flushing by the loop.
 
 Loss: a message the middleware dropped on the way (a queue that overflowed) leaves a gap in
-its publisher's sequence numbers. On a topic with one publisher (the message info names none,
-so with several the numbers interleave) the recorder counts the gaps, warns while recording
-(throttled) and names the topics and counts in its final line.
+its publisher's sequence numbers. The message info names the publisher (its endpoint GID), so
+the recorder counts the gaps of each publisher of a topic apart, warns while recording
+(throttled) and names the topics and counts in its final line. The numbers of two publishers
+on one topic (a second twin, a replay beside the simulator) interleave; taken as one series
+they would be gaps of thousands that no one lost.
 
 Durability: the bag is flushed every flush_period (whole chunks handed to the OS), so SIGKILL
 loses at most about that much (default 0.5 s); `rotor-impact-bag-repair BAG` finalises such a
@@ -52,6 +54,7 @@ import re
 import signal
 import sys
 import time
+from typing import Optional
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
@@ -247,18 +250,22 @@ class RecordedTopic:
     durability: str
     publishers: set = field(default_factory=set)  # endpoint GIDs seen
     messages: int = 0
-    last_sequence: int = 0  # publication sequence number of the latest message (0: none)
+    # Publication sequence number of each publisher's latest message, by endpoint GID.
+    last_sequences: dict = field(default_factory=dict)
     lost: int = 0  # messages missing between consecutive sequence numbers
 
-    def note_sequence(self, sequence: int) -> int:
+    def note_sequence(self, sequence: int, publisher: Optional[bytes] = None) -> int:
         """Count the messages missing before this one; return how many (0 if unknown).
 
-        The message info names no publisher, so gaps are counted only while the topic has
-        one: with several, their sequence numbers interleave. A number that does not grow is
-        a new publisher, or a restarted one, and starts the count afresh.
+        publisher: the endpoint GID the message info names. Each publisher's numbers are
+        counted apart. Without one (a middleware that does not say) the numbers of several
+        publishers would interleave, so gaps are then counted only while the topic has one.
+        A number that does not grow is a restarted publisher and starts the count afresh.
         """
-        previous, self.last_sequence = self.last_sequence, sequence
-        if not (previous and sequence > previous + 1 and len(self.publishers) == 1):
+        previous = self.last_sequences.get(publisher, 0)
+        self.last_sequences[publisher] = sequence
+        if not (previous and sequence > previous + 1
+                and (publisher is not None or len(self.publishers) == 1)):
             return 0
         self.lost += sequence - previous - 1
         return sequence - previous - 1
@@ -437,9 +444,10 @@ class RecorderNode(Node):
             for data, info in queued_messages(topic.subscription, topic.msg_type, taken):
                 log_time = info['received_timestamp'] or time.time_ns()
                 sequence = info.get('publication_sequence_number') or 0
+                publisher = info.get('publisher_gid')
                 if sequence >= UNSUPPORTED_SEQUENCE:
                     sequence = 0
-                elif topic.note_sequence(sequence):
+                elif topic.note_sequence(sequence, publisher['data'] if publisher else None):
                     self.get_logger().warning(
                         f'{topic.name}: messages were lost before they reached the recorder '
                         f'({topic.lost} so far, from gaps in the sequence numbers)',

@@ -427,9 +427,56 @@ def test_the_gaps_in_one_publishers_sequence_numbers_are_counted_as_lost(start, 
     assert topic.lost == sum(steps) - len(steps)
     # A number that does not grow is a new (or restarted) publisher: no loss, a new count.
     assert topic.note_sequence(1) == 0 and topic.note_sequence(3) == 1
-    # With two publishers the numbers interleave and say nothing.
+    # Two publishers the message info does not name: their numbers interleave, say nothing.
     topic.publishers.add(b'another')
     assert topic.note_sequence(100) == 0
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(series=st.lists(st.lists(st.integers(1, 50), max_size=40), min_size=2, max_size=4),
+       order=st.randoms(use_true_random=False))
+def test_the_gaps_of_publishers_sharing_a_topic_are_counted_apart(series, order):
+    """Interleaved publishers, as the message info names them: only their own gaps count."""
+    topic = RecordedTopic('/t', 'std_msgs/msg/String', object, 1, None, 'reliable',
+                          'volatile', {f'gid {k}'.encode() for k in range(len(series))})
+    pending = [(f'gid {k}'.encode(), list(steps)) for k, steps in enumerate(series)]
+    numbers = {gid: 1000 * k + 1 for k, (gid, _) in enumerate(pending)}
+    for gid, number in numbers.items():
+        assert topic.note_sequence(number, gid) == 0
+    while any(steps for _, steps in pending):
+        gid, steps = order.choice([item for item in pending if item[1]])
+        step = steps.pop(0)
+        numbers[gid] += step
+        assert topic.note_sequence(numbers[gid], gid) == step - 1
+    assert topic.lost == sum(step - 1 for steps in series for step in steps)
+
+
+def test_a_second_publisher_joining_a_recorded_topic_is_not_taken_for_loss(tmp_path):
+    """Two publishers on one topic (a replay beside a twin): every message, none called lost."""
+    bag = tmp_path / 'bag'
+    first = traffic(tmp_path / 'first.log', ['/shared:JointState'], '--rate', '500',
+                    '--count', '2500')
+    # The graph names the second publisher only at the next poll: its first messages come
+    # in before the recorder knows there are two.
+    recorder = start(RECORDER, recorder_arguments(bag, topics=['/shared'], discovery_period=2.0),
+                     tmp_path / 'recorder.log')
+    try:
+        assert wait_for_log(tmp_path / 'recorder.log', 'recording /shared', START_TIMEOUT), \
+            (tmp_path / 'recorder.log').read_text()
+        second = traffic(tmp_path / 'second.log', ['/shared:JointState'], '--rate', '500',
+                         '--count', '1000', '--settle', '0', '--node-name', 'second')
+        sent = [traffic_result(process, log, timeout=120.0)
+                for process, log in ((second, tmp_path / 'second.log'),
+                                     (first, tmp_path / 'first.log'))]
+        code = stop(recorder, signal.SIGINT)
+    finally:
+        for process in (first, recorder):
+            if process.poll() is None:
+                stop(process, signal.SIGKILL)
+    output = (tmp_path / 'recorder.log').read_text()
+    assert code == 0 and 'lost' not in output, output
+    messages = read_with_mcap(bag, decode=False)['/shared']
+    assert len(messages) == sum(result['published']['/shared'] for result in sent), sent
 
 
 def recorder_values(**changes):
