@@ -72,6 +72,16 @@ controller's; it warns in its own log) or another node commands it. The controll
 counts it in its diagnostics (level WARN, clearance_mismatches) and continues from the
 clearances in force, so its steps and its own limits start from what the stops really are.
 
+One source of states
+--------------------
+Every second the node asks the graph who publishes the states. Two publishers of a state
+topic (a second twin in this namespace, a replay of a bag beside the simulator) interleave two
+machines' states: simulated time then goes back at every other state, and the estimate and the
+commands follow neither machine. The node warns naming the publishers when that begins, and
+reports level ERROR with them (state_sources) until it ends; it keeps controlling, from what
+it gets. A mismatch of the stops also names the other publishers of clearance/command (a
+second controller).
+
 Parameters
 ----------
 Every setting of control.controller.SETTINGS (mode, clearances, limits, rate, deadband,
@@ -239,6 +249,7 @@ class ControllerNode(Node):
             self._unusable_states = 0  # states (clearance/state too) with a non-finite value
             self._last_simulated_time = None  # ns on the node's clock at the last watchdog look
             self._simulation_ended = False  # the simulator reported its run 'finished'
+            self._state_sources = {}  # state topic -> its publishers, if more than one
 
             state_qos = conv.reliable_qos(STATE_QUEUE)
             command_qos = conv.reliable_qos(10)
@@ -252,8 +263,9 @@ class ControllerNode(Node):
             # 40 % less CPU than rclpy's full decoding at 2 x 1000 states per second.
             self._baseplate_codec = OneJointState(conv.BASEPLATE)
             self._casing_codec = OneJointState(conv.CASING)
-            self.create_subscription(JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos,
-                                     raw=True)
+            self._baseplate_topic = self.create_subscription(
+                JointState, BASEPLATE_TOPIC, self._on_baseplate, state_qos,
+                raw=True).topic_name
             self._casing_topic = self.create_subscription(
                 JointState, CASING_TOPIC, self._on_casing, state_qos, raw=True).topic_name
             self.create_subscription(Float64MultiArray, topics.CLEARANCE_STATE,
@@ -264,7 +276,7 @@ class ControllerNode(Node):
             self.add_post_set_parameters_callback(self._apply_parameter_change)
             # Steady clock: the watchdog must run when simulated time (/clock) has stopped.
             self.create_timer(WATCHDOG_PERIOD, self._on_watchdog_timer, clock=self._steady_clock)
-            self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics,
+            self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics_timer,
                               clock=self._steady_clock)
             self.get_logger().info(
                 f"mode '{settings.mode}', schedule {schedule.source} ({len(schedule.omegas)} "
@@ -393,10 +405,35 @@ class ControllerNode(Node):
             f'clearance/state reports c_1 = {reported[0]!r} m, c_2 = {reported[1]!r} m in force, '
             f'not the commanded {commanded[0]!r} m, {commanded[1]!r} m: the simulator refuses '
             "the commands (is its max_clearance below this controller's?) or another node "
-            'commands it; continuing from the clearances in force '
+            f'commands it{self._other_commanders()}; continuing from the clearances in force '
             f'({self._in_force.mismatches} times so far)', throttle_duration_sec=WARNING_THROTTLE)
         self._controller.start(reported)
         self._in_force.reset()
+
+    def _other_commanders(self):
+        """Return ' (clearance/command is also published by ...)', or '' if by no other node."""
+        names = topics.publisher_names(self, self._command_publisher.topic_name)
+        if self.get_fully_qualified_name() in names:
+            names.remove(self.get_fully_qualified_name())
+        return f' (clearance/command is also published by {", ".join(names)})' if names else ''
+
+    def _check_state_sources(self):
+        """Warn when a state topic gains a second publisher; say when it is one again."""
+        sources = {}
+        for topic in (self._baseplate_topic, self._casing_topic):
+            names = topics.publisher_names(self, topic)
+            if len(names) > 1:
+                sources[topic] = names
+        for topic, names in sources.items():
+            if self._state_sources.get(topic) != names:
+                self.get_logger().warning(
+                    f'{topic} has {len(names)} publishers ({", ".join(names)}): the states of '
+                    'two sources are mixed, and the estimate and the commands follow neither; '
+                    'give each twin a namespace of its own, and replay a bag only where no '
+                    'simulator publishes')
+        if self._state_sources and not sources:
+            self.get_logger().info('the states have one publisher again')
+        self._state_sources = sources
 
     def _usable(self, topic, *values):
         """Return False (with a throttled warning) if a state carries a non-finite value.
@@ -556,6 +593,13 @@ class ControllerNode(Node):
             self._report_failure('watchdog failed', 5.0)
 
     # --- diagnostics ------------------------------------------------------------------
+    def _on_diagnostics_timer(self):
+        try:
+            self._check_state_sources()
+        except Exception:  # a node leaving the graph mid-query: looked at again in a second
+            self._report_failure('looking at the publishers of the states failed', 10.0)
+        self._publish_diagnostics()
+
     def _report_activity_change(self):
         activity = self._activity()
         if activity != self._reported_activity:
@@ -593,6 +637,8 @@ class ControllerNode(Node):
         values['reported_upper_m'], values['reported_lower_m'] = reported
         values['schedule_file'] = self._controller.schedule.source
         values['schedule_policy'] = self._controller.schedule.policy
+        values['state_sources'] = '; '.join(f'{topic}: {", ".join(names)}'
+                                            for topic, names in self._state_sources.items())
         status = DiagnosticStatus(
             name=topics.status_name(self.get_fully_qualified_name(), topics.CONTROL_TASK),
             hardware_id=topics.hardware_id(self.get_namespace()))
@@ -601,6 +647,9 @@ class ControllerNode(Node):
         if not self._commands_in_force:
             status.level = max(status.level, DiagnosticStatus.WARN)
             status.message += ' (commands not in force: see clearance_mismatches)'
+        if self._state_sources:
+            status.level = DiagnosticStatus.ERROR
+            status.message += ' (states from several publishers: see state_sources)'
         status.values = conv.key_values(values)
         report = DiagnosticArray(status=[status])
         # The stamp of the latest state: simulated time, the twin's one time base.

@@ -75,6 +75,16 @@ def scene_frame(namespace: str) -> str:
     return f'{prefix}/{SCENE_FRAME}' if prefix else SCENE_FRAME
 
 
+def publisher_names(node, topic: str) -> list:
+    """Return the fully qualified names of the nodes publishing `topic`, one per publisher.
+
+    Sorted; a name twice is two nodes of that name (a second twin in the same namespace) or
+    one node with two publishers. `topic` is fully qualified.
+    """
+    return sorted(f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+                  for info in node.get_publishers_info_by_topic(topic))
+
+
 def is_status_of(name: str, namespace: str, task: str) -> bool:
     """Whether a status name is of `task` run by a node directly in `namespace`."""
     node, separator, status_task = name.partition(': ')

@@ -570,3 +570,47 @@ def test_on_sim_time_a_paused_simulator_is_a_pause_and_a_stopped_one_a_fault(tmp
         probe.close()
     log = (tmp_path / 'controller.log').read_text()
     assert code == 0 and 'Traceback' not in log, log
+
+
+def test_states_from_two_publishers_are_named_and_reported_as_an_error(tmp_path):
+    """A second machine's states on the same topics (a second twin, a replay) is said aloud."""
+    namespace = '/two_sources_case'
+    probe, log_path, controller = start_fixed_controller(tmp_path, namespace)
+    states = StatePublisher(probe, sensor_state)
+    second = None
+
+    def latest():
+        with probe.lock:
+            return (probe.controller_levels[-1], probe.controller_status[-1][1]) \
+                if probe.controller_status else ((None, ''), {})
+
+    try:
+        assert wait_for(lambda: probe.activity() == 'running' or controller.poll() is not None,
+                        START_TIMEOUT), log_path.read_text()
+        assert wait_for(lambda: latest()[0][0] == DiagnosticStatus.OK, 3.0), latest()
+        assert latest()[1]['state_sources'] == ''
+        second = StatePublisher(probe, lambda k: sensor_state(k, offset=50.0))
+        assert wait_for(lambda: latest()[0][0] == DiagnosticStatus.ERROR, 5.0), latest()
+        (_, message), values = latest()
+        assert 'states from several publishers' in message, message
+        probe_name = f'{namespace}/test_probe'
+        assert values['state_sources'] == '; '.join(
+            f'{namespace}/{joint}/state: {probe_name}, {probe_name}'
+            for joint in ('baseplate', 'casing')), values
+        # The second source goes: one publisher again, level OK again.
+        second.stop()
+        for publisher in second.publishers.values():
+            probe.node.destroy_publisher(publisher)
+        assert wait_for(lambda: latest()[0][0] == DiagnosticStatus.OK, 5.0), latest()
+        assert latest()[1]['state_sources'] == ''
+    finally:
+        states.stop()
+        if second is not None:
+            second.stop()
+        code = stop_process(controller)
+        probe.close()
+    log = log_path.read_text()
+    assert code == 0 and 'Traceback' not in log, log
+    assert (f'{namespace}/baseplate/state has 2 publishers ({probe_name}, {probe_name}): the '
+            'states of two sources are mixed') in log, log
+    assert 'the states have one publisher again' in log, log
