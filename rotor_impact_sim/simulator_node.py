@@ -471,6 +471,8 @@ def main(args=None):
         node.warm_up()
         node.get_logger().info(f'model ready in {time.perf_counter() - started:.1f} s')
         node.get_logger().info(node.describe_run())
+        # At once, not a period later: rotor-impact-twin resumes a paused start on this report.
+        node.publish_diagnostics()
         node.start()
         while not node.finished:
             executor.spin_once(timeout_sec=DIAGNOSTICS_PERIOD)

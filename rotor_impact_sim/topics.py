@@ -31,6 +31,8 @@ SIMULATION_TASK = 'simulation'  # the simulator's diagnostic task
 CONTROL_TASK = 'control'  # the controller's
 HARDWARE = 'rotor_impact_sim'
 SCENE_FRAME = 'base'  # see scene_frame
+RMW_UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's node name for an endpoint not yet placed
+UNNAMED_PUBLISHER = 'a node not yet named'
 
 
 def status_name(node_name: str, task: str) -> str:
@@ -79,9 +81,11 @@ def publisher_names(node, topic: str) -> list:
     """Return the fully qualified names of the nodes publishing `topic`, one per publisher.
 
     Sorted; a name twice is two nodes of that name (a second twin in the same namespace) or
-    one node with two publishers. `topic` is fully qualified.
+    one node with two publishers. `topic` is fully qualified. The graph learns of a publisher
+    a moment before it learns its node's name: such a one is UNNAMED_PUBLISHER.
     """
-    return sorted(f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+    return sorted(UNNAMED_PUBLISHER if info.node_name == RMW_UNKNOWN_NODE
+                  else f'{info.node_namespace.rstrip("/")}/{info.node_name}'
                   for info in node.get_publishers_info_by_topic(topic))
 
 

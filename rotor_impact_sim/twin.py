@@ -18,6 +18,14 @@ simulator's 1-Hz diagnostics and clearance/state: the twin reads none of the 1-k
 that watching costs next to nothing. Its executor (a SingleThreadedExecutor, which leaves the
 twin's own SIGINT / SIGTERM handling alone) is spun only a few times a second.
 
+One twin per namespace: its nodes' names, topics and services are the same in every twin, so
+two in one namespace would command each other's stops, record each other's states and resume
+each other's simulator. A twin that finds another publisher of its namespace's casing/state
+before it resumes its simulator says so and ends (exit code 2); one that finds it later, while
+running, warns naming the publishers. It resumes only once a simulator has reported that it
+waits (paused): by then its own is in the graph, and the resume cannot be taken by another
+twin's simulator, running beside its own still paused.
+
 It ends when the simulator reaches --duration (exit code 0), on Ctrl-C or SIGTERM (children are
 stopped with SIGINT, then killed if they do not end within STOP_TIMEOUT; exit code 0 if they
 all ended cleanly), or when any child fails (the others are stopped; exit code non-zero). The
@@ -47,9 +55,10 @@ import yaml
 
 from . import ros_conversions as conv
 from . import simulator_node, topics
-from .command_line import entry_point, EXIT_STOPPED
+from .command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 from .core import ParameterError
 from .core.config import read_ros_parameters, share_file
+from .core.realtime import PAUSED
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
 from .ros_start import StopRequest
@@ -299,6 +308,12 @@ class TwinMonitor(Node):
         self._resume_request = None
         self.clearances = None
         self.diagnostics = {}  # key -> value (text) of the simulator's latest status
+        self.simulator_waiting = False  # a simulator of the namespace has reported 'paused'
+
+    def state_publishers(self):
+        """Return the nodes publishing the namespace's casing/state (one per publisher)."""
+        return topics.publisher_names(
+            self, f'{self._namespace}/{topics.STATE_TOPICS[conv.CASING]}')
 
     def recorder_subscribed(self):
         """Return True once the recorder subscribes to every state topic of the simulator."""
@@ -327,6 +342,7 @@ class TwinMonitor(Node):
                                    topics.SIMULATION_TASK):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.diagnostics['message'] = status.message
+                self.simulator_waiting |= self.diagnostics.get('state') == PAUSED
 
     def summary(self) -> str:
         """One line: sim time, achieved RTF, casing p2p, impacts/s, clearances."""
@@ -535,20 +551,38 @@ def main(argv=None):
         said_waiting = False
         left = set()  # optional nodes that have ended (and been reported)
         hold_until = time.monotonic() + RECORDER_WAIT if options.hold_for_recorder else None
+        shared_with = []  # the publishers of casing/state last warned about
         while stop.signal is None:
             # Python runs the signal handler only when the wait returns: LOOP_PERIOD bounds it.
             longest = HOLD_POLL if hold_until is not None else LOOP_PERIOD
             executor.spin_once(timeout_sec=min(longest,
                                                max(0.0, next_summary - time.monotonic())))
             if hold_until is not None:
+                publishers = monitor.state_publishers()
+                if len(publishers) > 1:
+                    print(f"[twin] namespace '{options.namespace or '/'}' is in use: "
+                          f'{", ".join(publishers)} publish its casing/state (another twin, '
+                          'simulator or replay publishes there), and two twins in one '
+                          'namespace mix their states, commands and bags; start this one with '
+                          '--namespace NAME',
+                          file=sys.stderr, flush=True)
+                    exit_code = EXIT_USAGE
+                    break
                 ready = monitor.recorder_subscribed()
-                if (ready or time.monotonic() > hold_until) and monitor.resume_simulator():
+                if (monitor.simulator_waiting and (ready or time.monotonic() > hold_until)
+                        and monitor.resume_simulator()):
                     if not ready:
                         print(f'[twin] the recorder did not subscribe within {RECORDER_WAIT:g}'
                               ' s: starting the simulation anyway', file=sys.stderr, flush=True)
                     hold_until = None
             if time.monotonic() >= next_summary:
                 next_summary += SUMMARY_PERIOD
+                publishers = monitor.state_publishers()
+                if len(publishers) > 1 and publishers != shared_with:
+                    print(f'[twin] {", ".join(publishers)} publish casing/state in this '
+                          "twin's namespace: the summary, the controller and the bag mix "
+                          'their states', file=sys.stderr, flush=True)
+                shared_with = publishers if len(publishers) > 1 else []
                 if monitor.diagnostics:
                     print(monitor.summary(), flush=True)
                 elif not said_waiting:  # once: the first start compiles for a while

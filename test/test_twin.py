@@ -17,12 +17,14 @@ import threading
 import time
 
 from hypothesis import given, settings, strategies as st
+import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
 from rotor_impact_sim import controller_node
 from rotor_impact_sim.twin import (child_environment, node_commands, parse_arguments,
                                    ros_parameter_argument)
+from test_bag_support import wait_for
 
 REPOSITORY = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = REPOSITORY / 'launch' / 'twin.launch.py'
@@ -509,3 +511,30 @@ def test_two_namespaced_twins_started_together_each_record_their_own(tmp_path):
                         for status in deserialize_message(message.data,
                                                           DiagnosticArray).status}
         assert statuses[f'{namespace}/simulator: simulation'] == 'rotor_impact_sim' + namespace
+
+
+@pytest.mark.ros
+def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_on(tmp_path):
+    from rotor_impact_sim.bag import read_joint_states
+    (tmp_path / 'first').mkdir()
+    (tmp_path / 'second').mkdir()
+    first = start_twin('--duration', '15', '--namespace', '/shared_rig',
+                       cwd=str(tmp_path / 'first'))
+    try:
+        assert wait_for(lambda: any(SUMMARY_LINE.match(line) for line in first.lines)
+                        or first.poll() is not None, TWIN_TIMEOUT), '\n'.join(first.lines)
+        second = start_twin('--duration', '10', '--namespace', '/shared_rig',
+                            cwd=str(tmp_path / 'second'))
+        code, lines = finish(second, TWIN_TIMEOUT)
+    finally:
+        first_code, first_lines = finish(first, TWIN_TIMEOUT)
+    output = '\n'.join(lines)
+    assert code == 2, output
+    [refusal] = [line for line in lines if "[twin] namespace '/shared_rig' is in use: " in line]
+    assert '/shared_rig/simulator' in refusal and 'publish its casing/state' in refusal, output
+    assert 'Traceback' not in output, output
+    assert first_code == 0, '\n'.join(first_lines)
+    [bag] = (tmp_path / 'first').glob('rotor_impact_sim_*')
+    casing = read_joint_states(str(bag))['/shared_rig/casing/state'].joint('casing')
+    assert casing.t[-1] == pytest.approx(15.0)
+    assert (np.diff(casing.t) > 0).all()  # one machine's states, in time order
