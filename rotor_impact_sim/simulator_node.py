@@ -25,6 +25,11 @@ the kind, or set all three atomically.
 A clearance command goes straight to the runner; the clearance parameters then mirror what is
 in force, so that `ros2 param get` stays true.
 
+Other publishers: every second the node asks the graph who else publishes its casing/state
+(a second simulator in the namespace, a replay of a bag) and, while it publishes it, /clock
+(another twin's simulator): their readers then get two machines' states or two time bases.
+It warns naming them when that begins and reports level WARN with them (shared_topics).
+
 Exit codes: 0 after Ctrl-C, SIGTERM or `duration`; 1 after an internal error; 2 for an invalid
 start-up configuration.
 """
@@ -139,8 +144,9 @@ class SimulatorNode(Node):
             self.add_post_set_parameters_callback(self._apply_parameter_change)
             # The steady clock: the node is the source of simulated time and must keep
             # reporting while paused or when someone sets use_sim_time.
-            self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics,
+            self.create_timer(DIAGNOSTICS_PERIOD, self._on_diagnostics_timer,
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self._shared_topics = {}  # topic -> the other nodes publishing it
             self._views.set_rate('casing_p2p', CASING_P2P_RATE,
                                  self._sending(self._publish_casing_p2p))
             self._scene_view = self._sending(self._publish_scene)
@@ -340,6 +346,37 @@ class SimulatorNode(Node):
         self._clearance_publisher.publish(
             conv.clearance_message(params.upper_clearance, params.lower_clearance))
 
+    def _on_diagnostics_timer(self):
+        try:
+            self._check_shared_topics()
+        except Exception as error:  # a node leaving the graph mid-query: again in a second
+            self.get_logger().warning(f'looking at the graph failed ({error})',
+                                      throttle_duration_sec=10.0)
+        self.publish_diagnostics()
+
+    def _check_shared_topics(self):
+        """Warn when another node begins to publish casing/state (or /clock, while ours)."""
+        watched = [publisher.topic_name for publisher, codec in self._state_publishers
+                   if codec.name == conv.CASING]
+        if self._publish_clock:
+            watched.append(self._clock_publisher.topic_name)
+        shared = {}
+        for topic in watched:
+            names = topics.publisher_names(self, topic)
+            if self.get_fully_qualified_name() in names:
+                names.remove(self.get_fully_qualified_name())
+            if names:
+                shared[topic] = names
+        for topic, names in shared.items():
+            if self._shared_topics.get(topic) != names:
+                self.get_logger().warning(
+                    f'{topic} is also published by {", ".join(names)}: its readers get the '
+                    "messages of both (two machines' states, or two time bases); give each "
+                    'twin a namespace of its own and publish_clock to one simulator at most')
+        if self._shared_topics and not shared:
+            self.get_logger().info('no other node publishes these topics now')
+        self._shared_topics = shared
+
     def publish_diagnostics(self):
         """Publish clearance/state and the diagnostics (every second, and at the end)."""
         self._publish_clearance_state()
@@ -393,6 +430,8 @@ class SimulatorNode(Node):
             'command_latency_count_total': latency['count_total'],
             'command_latency_p99_total_s': latency['p99_total'],
             'command_latency_max_total_s': latency['max_total'],
+            'shared_topics': '; '.join(f'{topic}: {", ".join(names)}'
+                                       for topic, names in self._shared_topics.items()),
         }
         status = DiagnosticStatus(
             name=topics.status_name(self.get_fully_qualified_name(), topics.SIMULATION_TASK),
@@ -406,6 +445,9 @@ class SimulatorNode(Node):
                               f'slips in the last {wall:.1f} s')
         else:
             status.message = report.state
+        if self._shared_topics and status.level == DiagnosticStatus.OK:
+            status.level = DiagnosticStatus.WARN
+            status.message += ' (other nodes publish its topics: see shared_topics)'
         status.values = conv.key_values(values)
         diagnostics = DiagnosticArray(status=[status])
         # Simulated time, the time base of everything the twin publishes (see the README).

@@ -867,6 +867,40 @@ def test_ctrl_c_and_duration_end_the_node_with_exit_code_0(tmp_path):
     assert fast < 10.0  # 20 s of simulated time, as fast as possible
 
 
+def test_another_twins_clock_and_a_foreign_casing_state_are_named(tmp_path):
+    """Two simulators with publish_clock, and a second publisher of casing/state, said aloud."""
+    namespace = '/shared_clock_a'
+    probe = Probe(namespace=namespace)
+    simulators = [start_simulator(tmp_path / f'{name}.log',
+                                  [('publish_rate', 100.0), ('publish_clock', True)],
+                                  namespace=f'/shared_clock_{name}') for name in ('a', 'b')]
+    foreign = None
+
+    def shared():
+        latest = probe.latest_diagnostics()
+        return (None, None) if latest is None else (latest[0], latest[2]['shared_topics'])
+
+    try:
+        clock = '/clock: /shared_clock_b/simulator'
+        assert wait_for(lambda: shared() == (DiagnosticStatus.WARN, clock), START_TIMEOUT), \
+            shared()
+        assert 'other nodes publish its topics' in probe.latest_diagnostics()[1]
+        foreign = probe.node.create_publisher(JointState, 'casing/state', 10)
+        both = f'{namespace}/casing/state: {namespace}/test_probe; {clock}'
+        assert wait_for(lambda: shared() == (DiagnosticStatus.WARN, both), 5.0), shared()
+        stop_process(simulators[1])
+        probe.node.destroy_publisher(foreign)
+        assert wait_for(lambda: shared() == (DiagnosticStatus.OK, ''), 5.0), shared()
+    finally:
+        codes = [stop_process(process) for process in simulators]
+        probe.close()
+    log = (tmp_path / 'a.log').read_text()
+    assert codes == [0, 0] and 'Traceback' not in log, log
+    assert '/clock is also published by /shared_clock_b/simulator: its readers get' in log, log
+    assert (f'{namespace}/casing/state is also published by {namespace}/test_probe') in log, log
+    assert 'no other node publishes these topics now' in log, log
+
+
 @pytest.mark.parametrize('parameter, problem', [
     (('impact_mass', '-1.0'), 'impact_mass'),
     (('impact_mass', '25'), 'impact_mass'),
