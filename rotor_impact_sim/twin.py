@@ -21,10 +21,13 @@ twin's own SIGINT / SIGTERM handling alone) is spun only a few times a second.
 One twin per namespace: its nodes' names, topics and services are the same in every twin, so
 two in one namespace would command each other's stops, record each other's states and resume
 each other's simulator. A twin that finds another publisher of its namespace's casing/state
-before it resumes its simulator says so and ends (exit code 2); one that finds it later, while
-running, warns naming the publishers. It resumes only once a simulator has reported that it
-waits (paused): by then its own is in the graph, and the resume cannot be taken by another
-twin's simulator, running beside its own still paused.
+while it holds its simulator or in its first NAMESPACE_CHECK seconds says so and ends (exit
+code 2); one that finds it later warns naming the publishers and runs on. It resumes its
+simulator once a simulator has reported that it waits (paused), by when its own is in the
+graph, unless another twin was holding its simulator meanwhile: then the resume can have
+reached only the other's, and the other may end (the same window) before both are seen
+together. So, in that window, a simulator first heard after the resume that still reports
+only 'paused' is asked again, once a second: the twin never waits for ever.
 
 It ends when the simulator reaches --duration (exit code 0), on Ctrl-C or SIGTERM (children are
 stopped with SIGINT, then killed if they do not end within STOP_TIMEOUT; exit code 0 if they
@@ -66,11 +69,15 @@ from .simulator_parameters import configuration_from
 
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
 RECORDER_WAIT = 20.0  # s the paused simulator waits for the recorder's subscriptions
+# s from the start in which another publisher of the namespace's casing/state ends the twin:
+# its own simulator's node is in the graph by then (it is made before the model is loaded).
+NAMESPACE_CHECK = 20.0
 RECORDER_NODE = 'recorder'  # the recorder's node name (recorder_node.NODE_NAME)
 SUMMARY_PERIOD = 1.0  # s of wall clock between summary lines
 P2P_WINDOW = simulator_node.DIAGNOSTICS_PERIOD  # s of wall clock each casing_p2p_m covers
 LOOP_PERIOD = 0.25  # s at most between looks at the signals and the children
 HOLD_POLL = 0.05  # s between looks at the recorder's subscriptions while the simulator waits
+HOLD_REPEAT = 1.0  # s between repeated resume requests to a simulator still waiting
 FINAL_REPORT_WAIT = 0.2  # s the twin listens after the end for the simulator's last report
 PR_SET_PDEATHSIG = 1  # Linux prctl option: signal a process when its parent dies
 
@@ -305,7 +312,10 @@ class TwinMonitor(Node):
         self._namespace = (namespace or '').rstrip('/')
         self._pause_client = self.create_client(
             SetBool, f'{self._namespace}/{simulator_node.NODE_NAME}/pause')
-        self._resume_request = None
+        self._resumed_at = None  # monotonic time of the first resume request
+        self._asked_at = None  # and of the latest
+        # Publisher GID of each simulator status heard -> (first heard, only 'paused' so far).
+        self._reporters = {}
         self.clearances = None
         self.diagnostics = {}  # key -> value (text) of the simulator's latest status
         self.simulator_waiting = False  # a simulator of the namespace has reported 'paused'
@@ -325,24 +335,46 @@ class TwinMonitor(Node):
 
     def resume_simulator(self):
         """Ask the (paused) simulator to run; return True once the request is sent."""
-        if self._resume_request is not None:
+        if self._resumed_at is not None:
             return True
         if not self._pause_client.service_is_ready():
             return False
-        self._resume_request = self._pause_client.call_async(SetBool.Request(data=False))
+        self._pause_client.call_async(SetBool.Request(data=False))
+        self._resumed_at = self._asked_at = time.monotonic()
         return True
+
+    def resume_latecomer(self):
+        """Ask again, once a second, while a simulator first heard after the resume waits.
+
+        A request reaches the simulators in the graph when it is sent: one sent on another
+        twin's simulator's report of waiting, before this twin's own was in the graph, left
+        this one paused while the other twin ended.
+        """
+        now = time.monotonic()
+        if (self._resumed_at is None or now - self._asked_at < HOLD_REPEAT
+                or not self._pause_client.service_is_ready()):
+            return
+        if any(paused_only and heard > self._resumed_at
+               for heard, paused_only in self._reporters.values()):
+            self._pause_client.call_async(SetBool.Request(data=False))
+            self._asked_at = now
 
     def _on_clearance(self, message):
         if len(message.data) == 2:
             self.clearances = (message.data[0], message.data[1])
 
-    def _on_diagnostics(self, message):
+    def _on_diagnostics(self, message, info):
         for status in message.status:
             if topics.is_status_of(status.name, self._namespace or '/',
                                    topics.SIMULATION_TASK):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
                 self.diagnostics['message'] = status.message
-                self.simulator_waiting |= self.diagnostics.get('state') == PAUSED
+                paused = self.diagnostics.get('state') == PAUSED
+                self.simulator_waiting |= paused
+                publisher = info.get('publisher_gid')
+                key = bytes(publisher['data']) if publisher else None
+                heard, paused_only = self._reporters.get(key, (time.monotonic(), True))
+                self._reporters[key] = (heard, paused_only and paused)
 
     def summary(self) -> str:
         """One line: sim time, achieved RTF, casing p2p, impacts/s, clearances."""
@@ -551,23 +583,31 @@ def main(argv=None):
         said_waiting = False
         left = set()  # optional nodes that have ended (and been reported)
         hold_until = time.monotonic() + RECORDER_WAIT if options.hold_for_recorder else None
+        own_namespace_until = time.monotonic() + NAMESPACE_CHECK
         shared_with = []  # the publishers of casing/state last warned about
         while stop.signal is None:
             # Python runs the signal handler only when the wait returns: LOOP_PERIOD bounds it.
             longest = HOLD_POLL if hold_until is not None else LOOP_PERIOD
             executor.spin_once(timeout_sec=min(longest,
                                                max(0.0, next_summary - time.monotonic())))
+            publishers = monitor.state_publishers()
+            if len(publishers) > 1 and (hold_until is not None
+                                        or time.monotonic() < own_namespace_until):
+                print(f"[twin] namespace '{options.namespace or '/'}' is in use: "
+                      f'{", ".join(publishers)} publish its casing/state (another twin, '
+                      'simulator or replay publishes there), and two twins in one namespace '
+                      'mix their states, commands and bags; start this one with --namespace '
+                      'NAME', file=sys.stderr, flush=True)
+                exit_code = EXIT_USAGE
+                break
+            if len(publishers) > 1 and publishers != shared_with:
+                print(f'[twin] {", ".join(publishers)} publish casing/state in this '
+                      "twin's namespace: the summary, the controller and the bag mix "
+                      'their states', file=sys.stderr, flush=True)
+            shared_with = publishers if len(publishers) > 1 else []
+            if hold_until is None and time.monotonic() < own_namespace_until:
+                monitor.resume_latecomer()
             if hold_until is not None:
-                publishers = monitor.state_publishers()
-                if len(publishers) > 1:
-                    print(f"[twin] namespace '{options.namespace or '/'}' is in use: "
-                          f'{", ".join(publishers)} publish its casing/state (another twin, '
-                          'simulator or replay publishes there), and two twins in one '
-                          'namespace mix their states, commands and bags; start this one with '
-                          '--namespace NAME',
-                          file=sys.stderr, flush=True)
-                    exit_code = EXIT_USAGE
-                    break
                 ready = monitor.recorder_subscribed()
                 if (monitor.simulator_waiting and (ready or time.monotonic() > hold_until)
                         and monitor.resume_simulator()):
@@ -577,12 +617,6 @@ def main(argv=None):
                     hold_until = None
             if time.monotonic() >= next_summary:
                 next_summary += SUMMARY_PERIOD
-                publishers = monitor.state_publishers()
-                if len(publishers) > 1 and publishers != shared_with:
-                    print(f'[twin] {", ".join(publishers)} publish casing/state in this '
-                          "twin's namespace: the summary, the controller and the bag mix "
-                          'their states', file=sys.stderr, flush=True)
-                shared_with = publishers if len(publishers) > 1 else []
                 if monitor.diagnostics:
                     print(monitor.summary(), flush=True)
                 elif not said_waiting:  # once: the first start compiles for a while

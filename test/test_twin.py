@@ -17,7 +17,6 @@ import threading
 import time
 
 from hypothesis import given, settings, strategies as st
-import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -289,7 +288,10 @@ def test_twin_prints_a_live_summary_and_exits_0():
     assert len(summaries) >= 2, output
     last = summaries[-1]
     assert float(last.group(1)) == pytest.approx(8.0, abs=0.02)  # ran to --duration
-    assert float(last.group(2)) == pytest.approx(2.0, rel=0.1)  # at --real-time-factor
+    # At --real-time-factor, over a whole report period: the last report's covers only what
+    # was left of a period when the run ended, a few ticks in tens of milliseconds.
+    whole = [match for match in summaries if float(match.group(1)) < 7.5][-1]
+    assert float(whole.group(2)) == pytest.approx(2.0, rel=0.1)
     assert 0.0 < float(last.group(3)) < 20.0  # casing p2p [mm]
     assert (last.group(5), last.group(6)) == ('1.00', '1.00')  # --set reached the simulator
     assert 'simulator finished' in output
@@ -513,28 +515,69 @@ def test_two_namespaced_twins_started_together_each_record_their_own(tmp_path):
         assert statuses[f'{namespace}/simulator: simulation'] == 'rotor_impact_sim' + namespace
 
 
+def refusal(lines, namespace):
+    """Return the line of a twin that ended because its namespace is in use (or fail)."""
+    [line] = [line for line in lines if f"[twin] namespace '{namespace}' is in use: " in line]
+    assert f'{namespace}/simulator' in line and 'publish its casing/state' in line, line
+    return line
+
+
+@pytest.mark.ros
+def test_twins_started_together_in_one_namespace_end_saying_so_and_none_waits_for_ever(
+        tmp_path):
+    # The second starts while the first holds its simulator: its resume can reach only the
+    # first's, which may end before the two are seen together. Each that sees both ends
+    # saying so; one that does not runs alone.
+    twins = []
+    for name in ('first', 'second'):
+        (tmp_path / name).mkdir()
+        twins.append(start_twin('--duration', '5', '--namespace', '/crowded_rig',
+                                cwd=str(tmp_path / name)))
+        time.sleep(1.0)
+    codes = []
+    for process in twins:
+        code, lines = finish(process, TWIN_TIMEOUT)
+        output = '\n'.join(lines)
+        assert code in (0, 2) and 'Traceback' not in output, output
+        if code == 2:
+            refusal(lines, '/crowded_rig')
+        else:
+            assert 'simulator finished' in output, output
+        codes.append(code)
+    assert 2 in codes
+
+
 @pytest.mark.ros
 def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_on(tmp_path):
-    from rotor_impact_sim.bag import read_joint_states
+    from rotor_impact_sim.bag import BagReader, read_joint_states
+    from rotor_impact_sim.twin import NAMESPACE_CHECK
     (tmp_path / 'first').mkdir()
     (tmp_path / 'second').mkdir()
-    first = start_twin('--duration', '15', '--namespace', '/shared_rig',
+    first = start_twin('--duration', '40', '--namespace', '/shared_rig',
                        cwd=str(tmp_path / 'first'))
+
+    def simulated():  # s the first twin has run (at real time: less than it has been up)
+        times = [float(match.group(1)) for match in map(SUMMARY_LINE.match, first.lines)
+                 if match]
+        return times[-1] if times else 0.0
     try:
-        assert wait_for(lambda: any(SUMMARY_LINE.match(line) for line in first.lines)
-                        or first.poll() is not None, TWIN_TIMEOUT), '\n'.join(first.lines)
+        assert wait_for(lambda: simulated() > NAMESPACE_CHECK or first.poll() is not None,
+                        TWIN_TIMEOUT), '\n'.join(first.lines)
         second = start_twin('--duration', '10', '--namespace', '/shared_rig',
                             cwd=str(tmp_path / 'second'))
         code, lines = finish(second, TWIN_TIMEOUT)
     finally:
         first_code, first_lines = finish(first, TWIN_TIMEOUT)
     output = '\n'.join(lines)
-    assert code == 2, output
-    [refusal] = [line for line in lines if "[twin] namespace '/shared_rig' is in use: " in line]
-    assert '/shared_rig/simulator' in refusal and 'publish its casing/state' in refusal, output
-    assert 'Traceback' not in output, output
-    assert first_code == 0, '\n'.join(first_lines)
+    assert code == 2 and 'Traceback' not in output, output
+    refusal(lines, '/shared_rig')
+    first_output = '\n'.join(first_lines)
+    assert first_code == 0, first_output
+    assert ("publish casing/state in this twin's namespace: the summary, the controller and "
+            'the bag mix their states') in first_output, first_output
     [bag] = (tmp_path / 'first').glob('rotor_impact_sim_*')
     casing = read_joint_states(str(bag))['/shared_rig/casing/state'].joint('casing')
-    assert casing.t[-1] == pytest.approx(15.0)
-    assert (np.diff(casing.t) > 0).all()  # one machine's states, in time order
+    assert casing.t[-1] == pytest.approx(40.0)
+    with BagReader(str(bag)) as reader:  # one publisher's sequence numbers, none twice
+        sequences = [m.sequence for m in reader.messages(['/shared_rig/casing/state'])]
+    assert len(set(sequences)) == len(sequences) == len(casing.t)
