@@ -571,10 +571,8 @@ def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_o
     output = '\n'.join(lines)
     assert code == 2 and 'Traceback' not in output, output
     refusal(lines, '/shared_rig')
-    first_output = '\n'.join(first_lines)
-    assert first_code == 0, first_output
-    assert ("publish casing/state in this twin's namespace: the summary, the controller and "
-            'the bag mix their states') in first_output, first_output
+    # The first may or may not see the second's simulator before it goes: it runs on.
+    assert first_code == 0, '\n'.join(first_lines)
     [bag] = (tmp_path / 'first').glob('rotor_impact_sim_*')
     casing = read_joint_states(str(bag))['/shared_rig/casing/state'].joint('casing')
     assert casing.t[-1] == pytest.approx(40.0)
