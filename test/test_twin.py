@@ -529,11 +529,12 @@ def test_twins_started_together_in_one_namespace_end_saying_so_and_none_waits_fo
         tmp_path):
     # The second starts while the first holds its simulator: its resume can reach only the
     # first's, which may end before the two are seen together. Each that sees both ends
-    # saying so; one that does not runs alone.
+    # saying so; one that does not runs alone. 15 s, so that on a busy machine, where each
+    # takes seconds to load, the two runs surely overlap.
     twins = []
     for name in ('first', 'second'):
         (tmp_path / name).mkdir()
-        twins.append(start_twin('--duration', '5', '--namespace', '/crowded_rig',
+        twins.append(start_twin('--duration', '15', '--namespace', '/crowded_rig',
                                 cwd=str(tmp_path / name)))
         time.sleep(1.0)
     codes = []
