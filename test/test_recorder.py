@@ -392,7 +392,9 @@ def test_on_sim_time_every_state_of_the_simulator_is_recorded(tmp_path):
     try:
         assert wait_for(lambda: (tmp_path / 'recorder.log').read_text().count('recording /')
                         == 5, START_TIMEOUT), (tmp_path / 'recorder.log').read_text()
-        time.sleep(3.0)
+        # 6 s: beside two busy processes the simulator skipped three ticks in four, and 3 s
+        # gave 753 states; what is recorded must still be every state published.
+        time.sleep(6.0)
         code = stop(recorder, signal.SIGINT)
     finally:
         stop_process(simulator)

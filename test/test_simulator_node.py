@@ -638,7 +638,11 @@ def test_valid_parameter_change_takes_effect_continuously(probe, simulator):
     with probe.lock:
         clock = list(probe.clock)
     assert np.all(np.diff(clock) > 0)
-    assert abs(clock[-1] - probe.latest_stamp()) < 0.1
+    # /clock is the states' time: its latest value is a state's stamp (the probe's states may
+    # lag its /clock on a busy machine, so it waits for them first).
+    assert wait_for_stamp(probe, clock[-1], 3.0)
+    stamps = probe.snapshot('casing')[:, 1]
+    assert np.min(np.abs(stamps - clock[-1])) < 1e-6
     for name, value in (('publish_clock', False), ('real_time_factor', 1.0),
                         ('excitation_frequency', 100.0)):
         assert probe.set_parameter(name, value).successful
