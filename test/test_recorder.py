@@ -458,15 +458,16 @@ def test_a_second_publisher_joining_a_recorded_topic_is_not_taken_for_loss(tmp_p
     bag = tmp_path / 'bag'
     first = traffic(tmp_path / 'first.log', ['/shared:JointState'], '--rate', '500',
                     '--count', '2500')
-    # The graph names the second publisher only at the next poll: its first messages come
-    # in before the recorder knows there are two.
+    # The graph names the second publisher only at the next poll (2 s): its first messages
+    # come in before the recorder knows there are two. It settles 0.3 s after matching, as
+    # DDS may drop what a writer sends before the reader has matched it in turn.
     recorder = start(RECORDER, recorder_arguments(bag, topics=['/shared'], discovery_period=2.0),
                      tmp_path / 'recorder.log')
     try:
         assert wait_for_log(tmp_path / 'recorder.log', 'recording /shared', START_TIMEOUT), \
             (tmp_path / 'recorder.log').read_text()
         second = traffic(tmp_path / 'second.log', ['/shared:JointState'], '--rate', '500',
-                         '--count', '1000', '--settle', '0', '--node-name', 'second')
+                         '--count', '1000', '--settle', '0.3', '--node-name', 'second')
         sent = [traffic_result(process, log, timeout=120.0)
                 for process, log in ((second, tmp_path / 'second.log'),
                                      (first, tmp_path / 'first.log'))]
