@@ -46,6 +46,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Callable, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
@@ -79,6 +80,9 @@ LOOP_PERIOD = 0.25  # s at most between looks at the signals and the children
 HOLD_POLL = 0.05  # s between looks at the recorder's subscriptions while the simulator waits
 HOLD_REPEAT = 1.0  # s between repeated resume requests to a simulator still waiting
 FINAL_REPORT_WAIT = 0.2  # s the twin listens after the end for the simulator's last report
+# s a second publisher of casing/state may stay unnamed before the twin speaks of it: the graph
+# learns a node's name a moment after its endpoints, and later still on a busy machine.
+NAME_WAIT = 3.0
 PR_SET_PDEATHSIG = 1  # Linux prctl option: signal a process when its parent dies
 
 
@@ -397,6 +401,51 @@ class TwinMonitor(Node):
         return ' | '.join(parts)
 
 
+class NamespaceWatch:
+    """Decides when other publishers of the namespace's casing/state end the twin or are told of.
+
+    Another publisher seen while the twin holds its simulator, or in its first NAMESPACE_CHECK
+    s, ends it (REFUSE); one seen later is told of once per set of publishers (WARN). Either
+    waits up to NAME_WAIT s for the graph to name the nodes, so that the message names them.
+    """
+
+    REFUSE = 'refuse'
+    WARN = 'warn'
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
+        self._clock = clock
+        self._check_until = clock() + NAMESPACE_CHECK
+        self._crowded_since = None  # clock time since which others publish too
+        self._refuse = False  # whether that began while others end the twin
+        self._told = []  # the publishers last warned of
+
+    def checking(self) -> bool:
+        """Whether the twin is still in its first NAMESPACE_CHECK s."""
+        return self._clock() < self._check_until
+
+    def look(self, publishers: list, holding: bool) -> Optional[str]:
+        """Return REFUSE, WARN or None for the publishers of casing/state seen now.
+
+        `holding`: the twin holds its simulator for the recorder.
+        """
+        now = self._clock()
+        if len(publishers) < 2:
+            self._crowded_since = None
+            self._told = []
+            return None
+        if self._crowded_since is None:
+            self._crowded_since = now
+            self._refuse = holding or now < self._check_until
+        if topics.UNNAMED_PUBLISHER in publishers and now < self._crowded_since + NAME_WAIT:
+            return None
+        if self._refuse:
+            return self.REFUSE
+        if publishers == self._told:
+            return None
+        self._told = list(publishers)
+        return self.WARN
+
+
 def _number(text, style, scale=1.0):
     """Format a diagnostics value (text) times scale; '-' if missing or not a finite number."""
     try:
@@ -583,16 +632,15 @@ def main(argv=None):
         said_waiting = False
         left = set()  # optional nodes that have ended (and been reported)
         hold_until = time.monotonic() + RECORDER_WAIT if options.hold_for_recorder else None
-        own_namespace_until = time.monotonic() + NAMESPACE_CHECK
-        shared_with = []  # the publishers of casing/state last warned about
+        watch = NamespaceWatch()
         while stop.signal is None:
             # Python runs the signal handler only when the wait returns: LOOP_PERIOD bounds it.
             longest = HOLD_POLL if hold_until is not None else LOOP_PERIOD
             executor.spin_once(timeout_sec=min(longest,
                                                max(0.0, next_summary - time.monotonic())))
             publishers = monitor.state_publishers()
-            if len(publishers) > 1 and (hold_until is not None
-                                        or time.monotonic() < own_namespace_until):
+            verdict = watch.look(publishers, holding=hold_until is not None)
+            if verdict == watch.REFUSE:
                 print(f"[twin] namespace '{options.namespace or '/'}' is in use: "
                       f'{", ".join(publishers)} publish its casing/state (another twin, '
                       'simulator or replay publishes there), and two twins in one namespace '
@@ -600,12 +648,11 @@ def main(argv=None):
                       'NAME', file=sys.stderr, flush=True)
                 exit_code = EXIT_USAGE
                 break
-            if len(publishers) > 1 and publishers != shared_with:
+            if verdict == watch.WARN:
                 print(f'[twin] {", ".join(publishers)} publish casing/state in this '
                       "twin's namespace: the summary, the controller and the bag mix "
                       'their states', file=sys.stderr, flush=True)
-            shared_with = publishers if len(publishers) > 1 else []
-            if hold_until is None and time.monotonic() < own_namespace_until:
+            if hold_until is None and watch.checking():
                 monitor.resume_latecomer()
             if hold_until is not None:
                 ready = monitor.recorder_subscribed()

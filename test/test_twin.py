@@ -21,7 +21,9 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rotor_impact_sim import controller_node
-from rotor_impact_sim.twin import (child_environment, node_commands, parse_arguments,
+from rotor_impact_sim.topics import UNNAMED_PUBLISHER
+from rotor_impact_sim.twin import (child_environment, NAME_WAIT, NAMESPACE_CHECK,
+                                   NamespaceWatch, node_commands, parse_arguments,
                                    ros_parameter_argument)
 from test_bag_support import wait_for
 
@@ -517,6 +519,67 @@ def test_two_namespaced_twins_started_together_each_record_their_own(tmp_path):
         assert statuses[f'{namespace}/simulator: simulation'] == 'rotor_impact_sim' + namespace
 
 
+class Seconds:
+    """A clock that moves only when the test says."""
+
+    def __init__(self):
+        self.t = 50.0
+
+    def __call__(self):
+        return self.t
+
+
+OWN = ['/rig/simulator']
+NAMED = ['/rig/simulator', '/rig/simulator']
+HALF_NAMED = sorted(['/rig/simulator', UNNAMED_PUBLISHER])
+
+
+def test_another_publisher_in_the_first_seconds_ends_the_twin_once_it_is_named():
+    clock = Seconds()
+    watch = NamespaceWatch(clock)
+    assert watch.look(OWN, holding=False) is None
+    clock.t += 1.0
+    assert watch.look(HALF_NAMED, holding=False) is None
+    clock.t += NAME_WAIT / 2
+    assert watch.look(NAMED, holding=False) == NamespaceWatch.REFUSE
+
+
+def test_a_publisher_left_unnamed_ends_the_twin_after_the_name_wait():
+    clock = Seconds()
+    watch = NamespaceWatch(clock)
+    assert watch.look(HALF_NAMED, holding=False) is None
+    clock.t += NAME_WAIT * 0.99
+    assert watch.look(HALF_NAMED, holding=False) is None
+    clock.t += NAME_WAIT * 0.02
+    assert watch.look(HALF_NAMED, holding=False) == NamespaceWatch.REFUSE
+
+
+def test_a_crowding_seen_in_the_first_seconds_ends_the_twin_though_named_later():
+    clock = Seconds()
+    watch = NamespaceWatch(clock)
+    clock.t += NAMESPACE_CHECK - 0.1
+    assert watch.look(HALF_NAMED, holding=False) is None
+    clock.t += 1.0
+    assert not watch.checking()
+    assert watch.look(NAMED, holding=False) == NamespaceWatch.REFUSE
+
+
+def test_later_publishers_are_told_of_once_per_set_unless_the_twin_holds_its_simulator():
+    clock = Seconds()
+    watch = NamespaceWatch(clock)
+    assert watch.checking()
+    clock.t += NAMESPACE_CHECK
+    assert not watch.checking()
+    assert watch.look(NAMED, holding=False) == NamespaceWatch.WARN
+    assert watch.look(NAMED, holding=False) is None
+    third = NAMED + ['/rig/replay']
+    assert watch.look(third, holding=False) == NamespaceWatch.WARN
+    assert watch.look(OWN, holding=False) is None
+    assert watch.look(NAMED, holding=False) == NamespaceWatch.WARN  # back again: told again
+    assert watch.look(OWN, holding=True) is None
+    assert watch.look(NAMED, holding=True) == NamespaceWatch.REFUSE
+
+
 def refusal(lines, namespace):
     """Return the line of a twin that ended because its namespace is in use (or fail)."""
     [line] = [line for line in lines if f"[twin] namespace '{namespace}' is in use: " in line]
@@ -553,7 +616,6 @@ def test_twins_started_together_in_one_namespace_end_saying_so_and_none_waits_fo
 @pytest.mark.ros
 def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_on(tmp_path):
     from rotor_impact_sim.bag import BagReader, read_joint_states
-    from rotor_impact_sim.twin import NAMESPACE_CHECK
     (tmp_path / 'first').mkdir()
     (tmp_path / 'second').mkdir()
     first = start_twin('--duration', '40', '--namespace', '/shared_rig',
