@@ -412,9 +412,7 @@ class ControllerNode(Node):
 
     def _other_commanders(self):
         """Return ' (clearance/command is also published by ...)', or '' if by no other node."""
-        names = topics.publisher_names(self, self._command_publisher.topic_name)
-        if self.get_fully_qualified_name() in names:
-            names.remove(self.get_fully_qualified_name())
+        names = topics.other_publisher_names(self, self._command_publisher.topic_name)
         return f' (clearance/command is also published by {", ".join(names)})' if names else ''
 
     def _check_state_sources(self):

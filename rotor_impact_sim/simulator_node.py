@@ -362,9 +362,7 @@ class SimulatorNode(Node):
             watched.append(self._clock_publisher.topic_name)
         shared = {}
         for topic in watched:
-            names = topics.publisher_names(self, topic)
-            if self.get_fully_qualified_name() in names:
-                names.remove(self.get_fully_qualified_name())
+            names = topics.other_publisher_names(self, topic)
             if names:
                 shared[topic] = names
         for topic, names in shared.items():

@@ -89,6 +89,18 @@ def publisher_names(node, topic: str) -> list:
                   for info in node.get_publishers_info_by_topic(topic))
 
 
+def other_publisher_names(node, topic: str) -> list:
+    """Return publisher_names of `topic` without the asking node's own publisher.
+
+    One entry of the node's own name is taken out: another of that name is a second node of
+    that name (a second twin in the same namespace).
+    """
+    names = publisher_names(node, topic)
+    if node.get_fully_qualified_name() in names:
+        names.remove(node.get_fully_qualified_name())
+    return names
+
+
 def is_status_of(name: str, namespace: str, task: str) -> bool:
     """Whether a status name is of `task` run by a node directly in `namespace`."""
     node, separator, status_task = name.partition(': ')
