@@ -269,7 +269,11 @@ _COMMANDS = {
     'response': {'--omegas': _ranges, '--masses': _ranges, '--clearances': _ranges,
                  '--coupling-dampings': _ranges, '--no-stops': None},
     'optimal': {'--omegas': _ranges, '--clearances': _ranges, '--independent-stops': None,
-                '--neighbourhood': _numbers, '--change-penalty': _numbers},
+                '--neighbourhood': _numbers, '--change-penalty': _numbers,
+                '--robust-to': st.one_of(
+                    st.sampled_from(['impact_mass=0.9,1.1', 'impact_mass=1e9', 'bogus=1',
+                                     'upper_clearance=2', 'suspension_damping=']),
+                    st.text(max_size=12))},
     'bifurcation': {'--omegas': _ranges, '--clearance': st.one_of(_numbers, st.just('optimal')),
                     '--periods': _numbers, '--schedule': st.sampled_from(['missing', 'pairs'])},
     'portrait': {'--omega': _numbers, '--clearance': _numbers, '--transient': _numbers},

@@ -103,3 +103,68 @@ def test_pair_study_agrees_with_the_symmetric_study_on_the_diagonal():
     assert document['policy'] == 'linear'
     assert [e['upper_clearance'] for e in document['schedule']] == \
         pairs['best_upper_clearance'].tolist()
+
+
+def test_variants_score_each_pair_by_its_mean_p2p_over_the_models():
+    base = ModelParameters(impact_mass=25.0, coupling_damping=0.0)
+    settings = RunSettings(t_end=2.0, window_start=1.0)
+    omegas, clearances = [96.0, 104.0], [0.002, 0.004, 0.008]
+    runner = Runner()
+    variants = (('impact_mass', 0.85), ('suspension_stiffness', 1.1))
+    robust = studies.optimal_clearance_pairs(runner, base, omegas, clearances, settings,
+                                             neighbourhood=0, change_penalty=0.0,
+                                             variants=variants)
+    alone = [studies.optimal_clearance_pairs(runner, model, omegas, clearances, settings,
+                                             neighbourhood=0, change_penalty=0.0)
+             for model in [base] + studies.variant_parameters(base, variants)]
+    assert [model.impact_mass for model in studies.variant_parameters(base, variants)] == \
+        [25.0 * 0.85, 25.0]
+    # The entries describe the model; the choice is by the mean over the three.
+    np.testing.assert_array_equal(robust['p2p'], alone[0]['p2p'])
+    np.testing.assert_array_equal(robust['no_stop_p2p'], alone[0]['no_stop_p2p'])
+    design = np.mean([result['p2p'] for result in alone], axis=0)
+    np.testing.assert_allclose(robust['design_p2p'], design, rtol=1e-12)
+    cells = design.reshape(2, -1).argmin(axis=1)
+    chosen = [(clearances[c // 3], clearances[c % 3]) for c in cells]
+    assert list(zip(robust['best_upper_clearance'], robust['best_lower_clearance'])) == chosen
+    document = studies.pair_schedule_document(robust, base, settings)
+    assert document['selection']['robust_to'] == [{'impact_mass': 0.85},
+                                                  {'suspension_stiffness': 1.1}]
+    assert 'mean casing p2p over the model below and 2 variants' in document['description']
+    assert 'robust_to' not in studies.pair_schedule_document(alone[0], base,
+                                                             settings)['selection']
+
+
+NAMES = sorted(set(studies.PARAMETER_SPECS) - set(studies.GRID_PARAMETERS))
+FACTORS = st.floats(min_value=1e-6, max_value=1e6, allow_nan=False, allow_infinity=False)
+
+
+@given(st.sampled_from(NAMES), st.lists(FACTORS, min_size=1, max_size=4))
+def test_variants_parse_back_as_written(name, factors):
+    text = f'{name}=' + ','.join(repr(factor) for factor in factors)
+    assert studies.parse_variants(text) == tuple((name, factor) for factor in factors)
+
+
+@given(st.text(max_size=40))
+def test_variant_text_is_parsed_or_refused_naming_it(text):
+    try:
+        variants = studies.parse_variants(text)
+    except ValueError as error:
+        assert repr(text) in str(error)
+    else:
+        assert variants and all(name in NAMES and factor > 0 for name, factor in variants)
+
+
+@pytest.mark.parametrize('text, reason', [
+    ('impact_mass', 'expected NAME=FACTOR'),
+    ('mass=1.1', "'mass' is not a model parameter"),
+    ('upper_clearance=1.1', 'set by the grid'),
+    ('impact_mass=1.1,', "factor '' is not a number"),
+    ('impact_mass=-1', 'must be a finite number > 0'),
+    ('impact_mass=nan', 'must be a finite number > 0'),
+])
+def test_bad_variants_are_refused_saying_why(text, reason):
+    with pytest.raises(ValueError, match=reason):
+        studies.parse_variants(text)
+    with pytest.raises(ValueError, match='the variant impact_mass x 1e'):
+        studies.variant_parameters(ModelParameters(), [('impact_mass', 1e9)])

@@ -85,6 +85,18 @@ def _range_type(name):
     return lambda text: parse_range(text, name)
 
 
+def _variants_type(text):
+    try:
+        return studies.parse_variants(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _variants(args):
+    """Return the model variants --robust-to asks for: ((parameter name, factor), ...)."""
+    return tuple(variant for group in args.robust_to or () for variant in group)
+
+
 def _add_model_options(parser):
     model = parser.add_argument_group('model parameters (SI; default config/params.yaml)')
     model.add_argument('--params', type=path_argument,
@@ -162,6 +174,12 @@ def build_parser():
     p.add_argument('--change-penalty', type=float, default=None,
                    help='with --independent-stops: m of p2p per m of clearance moved between '
                    f'two omegas (default {DEFAULT_CHANGE_PENALTY:g})')
+    p.add_argument('--robust-to', metavar='NAME=FACTOR[,FACTOR...]', action='append',
+                   type=_variants_type, default=None,
+                   help='with --independent-stops: also run the grid for the model with this '
+                   'parameter times each factor (repeat for others; e.g. '
+                   'suspension_stiffness=0.9,1.1), and score each pair by its mean p2p over '
+                   'the model and these variants')
 
     p = sub.add_parser(
         'bifurcation', allow_abbrev=False,
@@ -320,9 +338,10 @@ def _planned_runs(args, base):
                  for v in (args.masses, args.coupling_dampings, args.clearances)]
         return sizes[0] * sizes[1] * (sizes[2] + int(args.no_stops)) * args.omegas.size
     if args.command == 'optimal':
-        per_omega = (args.clearances.size ** 2 if args.independent_stops
-                     else args.clearances.size) + 1  # + the no-stop reference
-        return args.omegas.size * per_omega
+        if args.independent_stops:  # each model's grid, + the no-stop reference
+            return args.omegas.size * (args.clearances.size ** 2 * (1 + len(_variants(args)))
+                                       + 1)
+        return args.omegas.size * (args.clearances.size + 1)
     if args.command == 'bifurcation':
         searched = 0
         if _bifurcation_clearances(args, base) is None:
@@ -355,9 +374,11 @@ def validate(args: argparse.Namespace) -> None:
                             else args.neighbourhood,
                             DEFAULT_CHANGE_PENALTY if args.change_penalty is None
                             else args.change_penalty)
+            studies.variant_parameters(base, _variants(args))  # in range, or refused
         else:
             for name, value in (('--neighbourhood', args.neighbourhood),
-                                ('--change-penalty', args.change_penalty)):
+                                ('--change-penalty', args.change_penalty),
+                                ('--robust-to', args.robust_to)):
                 if value is not None:
                     raise ValueError(f'{name} applies only with --independent-stops')
     if args.command == 'portrait':
@@ -502,7 +523,7 @@ def run_optimal_pairs(args, runner, out):
         args.change_penalty = DEFAULT_CHANGE_PENALTY
     result = studies.optimal_clearance_pairs(runner, base, args.omegas, args.clearances,
                                              settings, args.neighbourhood,
-                                             args.change_penalty)
+                                             args.change_penalty, _variants(args))
     _save_numbers(out / 'optimal_pairs.npz', **result)
     _write_table(out / 'optimal_pairs.csv',
                  ['omega_rad_s', 'upper_clearance_m', 'lower_clearance_m', 'casing_p2p_m',
@@ -519,7 +540,9 @@ def run_optimal_pairs(args, runner, out):
         stream.write(f'# Written by `analyze optimal --independent-stops` for omega '
                      f'{args.omegas[0]:g}-{args.omegas[-1]:g} rad/s and '
                      f'{args.clearances.size} clearances per stop, '
-                     f'{args.clearances[0]:g}-{args.clearances[-1]:g} m.\n')
+                     f'{args.clearances[0]:g}-{args.clearances[-1]:g} m'
+                     + ''.join(f', --robust-to {name}={factor:g}'
+                               for name, factor in _variants(args)) + '.\n')
         yaml.safe_dump(studies.pair_schedule_document(result, base, settings), stream,
                        sort_keys=False)
     _summary(out, {'schedule': str(schedule), 'entries': len(result['omega']),

@@ -14,7 +14,7 @@ import numpy as np
 from .clearance_path import (check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD,
                              neighbourhood_worst, smooth_path)
 from .runner import RunSettings
-from ..core.parameters import ModelParameters
+from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
 from ..core.simulation import Simulation
 from ..core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_STATUS,
                           METRIC_WINDOW_IMPACTS)
@@ -103,9 +103,53 @@ def optimal_clearance(runner, base, omegas, clearances, settings):
     return out
 
 
+GRID_PARAMETERS = ('excitation_frequency', 'upper_clearance', 'lower_clearance')
+
+
+def parse_variants(text: str) -> tuple:
+    """Parse 'NAME=FACTOR[,FACTOR...]' into ((NAME, FACTOR), ...); ValueError says what is wrong.
+
+    NAME is a model parameter (not one the pair grid sets); each FACTOR a finite number > 0.
+    """
+    name, separator, factors = text.partition('=')
+    name = name.strip()
+    if not separator or not name or not factors.strip():
+        raise ValueError(f'{text!r}: expected NAME=FACTOR[,FACTOR...], e.g. '
+                         'suspension_stiffness=0.9,1.1')
+    if name not in PARAMETER_SPECS:
+        raise ValueError(f'{text!r}: {name!r} is not a model parameter (one of '
+                         f'{", ".join(PARAMETER_SPECS)})')
+    if name in GRID_PARAMETERS:
+        raise ValueError(f'{text!r}: {name} is set by the grid of omegas and clearances')
+    variants = []
+    for item in factors.split(','):
+        try:
+            factor = float(item)
+        except ValueError:
+            raise ValueError(f'{text!r}: factor {item.strip()!r} is not a number') from None
+        if not (math.isfinite(factor) and factor > 0.0):
+            raise ValueError(f'{text!r}: factor {item.strip()!r} must be a finite number > 0')
+        variants.append((name, factor))
+    return tuple(variants)
+
+
+def variant_parameters(base, variants):
+    """Return base with each variant's parameters multiplied: [ModelParameters].
+
+    variants: ((model parameter name, factor), ...), one parameter changed per variant.
+    """
+    models = []
+    for name, factor in variants:
+        try:
+            models.append(base.replace(**{name: getattr(base, name) * factor}))
+        except ParameterError as error:
+            raise ParameterError(f'the variant {name} x {factor:g}: {error}') from None
+    return models
+
+
 def optimal_clearance_pairs(runner, base, omegas, clearances, settings,
                             neighbourhood=DEFAULT_NEIGHBOURHOOD,
-                            change_penalty=DEFAULT_CHANGE_PENALTY):
+                            change_penalty=DEFAULT_CHANGE_PENALTY, variants=()):
     """For each omega a pair (c_1, c_2) from independent stops, chosen to be robust.
 
     Runs every omega x c_1 x c_2 of the grid from rest (and the no-stop reference), then
@@ -113,31 +157,45 @@ def optimal_clearance_pairs(runner, base, omegas, clearances, settings,
     joined over omega by the smooth path (see that module). The paper fixes c_1 = c_2 "for
     simplicity"; a controller that sets each stop can do better, most of all below the
     resonance, where one stop alone damps and two make the motion violent.
+
+    variants ((parameter name, factor), ...): models the machine may be instead of base (a
+    parameter known to +/- 10 %, say). The grid is run for each as well, and a pair is scored
+    by its mean p2p over base and the variants: a cliff a few per cent of stiffness or mass
+    away moves the best cell of one model onto it, and the mean keeps the choice off it.
+    The entries' p2p, impacts and no-stop p2p stay those of base, the model the controller
+    reads them as.
     """
     check_selection(neighbourhood, change_penalty)  # before the runs, not after
+    models = [base] + variant_parameters(base, variants)
     clearances = np.asarray(clearances, float)
     n = clearances.size
+    k = len(omegas)
     grid = [{'excitation_frequency': w, 'upper_clearance': a, 'lower_clearance': b}
             for w in omegas for a in clearances for b in clearances]
-    grid += [{'excitation_frequency': w, 'upper_clearance': NO_STOPS,
-              'lower_clearance': NO_STOPS} for w in omegas]
-    metrics, _ = runner.run(rows_for(base, grid), settings, label='optimal clearance pairs')
-    k = len(omegas)
+    free = [{'excitation_frequency': w, 'upper_clearance': NO_STOPS,
+             'lower_clearance': NO_STOPS} for w in omegas]
+    rows = np.concatenate([rows_for(models[0], grid + free)]
+                          + [rows_for(model, grid) for model in models[1:]])
+    metrics, _ = runner.run(rows, settings, label='optimal clearance pairs')
     res = _unpack(metrics)
     p2p = res['casing_p2p'][:k * n * n].reshape(k, n, n)
     impacts = res['window_impacts'][:k * n * n].reshape(k, n, n)
-    robust = neighbourhood_worst(p2p, neighbourhood)
+    no_stop = res['casing_p2p'][k * n * n:k * n * n + k]
+    variant_p2p = res['casing_p2p'][k * n * n + k:].reshape(len(variants), k, n, n)
+    design = np.concatenate([p2p[np.newaxis], variant_p2p]).mean(axis=0)
+    robust = neighbourhood_worst(design, neighbourhood)
     upper, lower = smooth_path(robust, clearances, clearances, change_penalty)
     idx = np.arange(k)
     return {'omega': np.asarray(omegas, float), 'clearance': clearances, 'p2p': p2p,
-            'impacts': impacts, 'neighbourhood_worst_p2p': robust,
+            'impacts': impacts, 'design_p2p': design, 'neighbourhood_worst_p2p': robust,
             'best_upper_clearance': clearances[upper],
             'best_lower_clearance': clearances[lower],
             'best_p2p': p2p[idx, upper, lower],
             'best_neighbourhood_worst_p2p': robust[idx, upper, lower],
             'best_impacts': impacts[idx, upper, lower],
-            'no_stop_p2p': res['casing_p2p'][k * n * n:],
-            'neighbourhood': int(neighbourhood), 'change_penalty': float(change_penalty)}
+            'no_stop_p2p': no_stop,
+            'neighbourhood': int(neighbourhood), 'change_penalty': float(change_penalty),
+            'variants': tuple((str(name), float(factor)) for name, factor in variants)}
 
 
 def _settings_entry(settings):
@@ -157,20 +215,28 @@ def pair_schedule_document(result, base, settings):
                             float(result['best_neighbourhood_worst_p2p'][k]),
                         'impacts_in_window': int(result['best_impacts'][k]),
                         'no_stop_casing_p2p': float(result['no_stop_p2p'][k])})
+    variants = result.get('variants', ())
+    scored = ('casing p2p' if not variants else
+              f'mean casing p2p over the model below and {len(variants)} variants of it '
+              '(selection: robust_to)')
+    selection = {'neighbourhood': result['neighbourhood'],
+                 'change_penalty': result['change_penalty']}
+    if variants:
+        selection['robust_to'] = [{name: factor} for name, factor in variants]
     return {
         'description': 'Clearances c_1 (upper) and c_2 (lower) [m] for each excitation '
         'frequency omega [rad/s], the stops set independently: per omega the pair whose '
         'neighbourhood (+/- neighbourhood grid steps in c_1 and c_2) has the least worst '
-        'casing p2p, joined over omega by the path of least p2p + change_penalty x clearance '
-        'moved; p2p over the window below, from rest.',
+        f'{scored}, joined over omega by the path of least p2p + change_penalty x clearance '
+        "moved; p2p over the window below, from rest; each entry's p2p and impacts are the "
+        "model's.",
         'units': {'omega': 'rad/s', 'upper_clearance': 'm', 'lower_clearance': 'm',
                   'casing_p2p': 'm', 'change_penalty': 'm p2p per m moved'},
         'parameters': base.as_dict(),
         'settings': _settings_entry(settings),
         # Robust entries joined by a smooth path are meant to be interpolated.
         'policy': 'linear',
-        'selection': {'neighbourhood': result['neighbourhood'],
-                      'change_penalty': result['change_penalty']},
+        'selection': selection,
         'clearances_tried': [float(c) for c in result['clearance']],
         'schedule': entries}
 
