@@ -175,7 +175,7 @@ ADAPTATION_EXPLAINED = [
     "- The schedule file holds, per entry, the model's casing p2p without stop contact"
     ' (no_stop_casing_p2p). Below the resonance it rises steeply with omega (1.8 -> 18.5 mm'
     ' over 60-108 rad/s). Where the schedule leaves the body free in the model (60-92 rad/s:'
-    " 7/15 mm), the measured casing p2p p at omega (the estimator's, from the baseplate) reads"
+    " 7-10/17 mm), the measured casing p2p p at omega (the estimator's, from the baseplate) reads"
     " as the model's omega_p = P^-1(p) on that rising branch, and shift = omega - omega_p: > 0"
     " when the plant's resonance is higher. The schedule is then read at omega - shift. One"
     " parameter; the controller never sees the plant's parameters.",
@@ -186,53 +186,56 @@ ADAPTATION_EXPLAINED = [
     ' 90 rad/s is 5 time constants, and the beat of the start-up from rest is averaged.'
     ' adaptation.max_shift = 10 rad/s: twice the 5.1 rad/s by which k_1 +10 % moves the'
     ' resonance. adaptation.deadzone = 1.5 rad/s: an estimate within it is not applied; the'
-    " nominal ramp's start-up from rest reads up to 1.23 rad/s, and the schedule's entries"
+    " nominal ramp's start-up from rest reads up to 1.11 rad/s, and the schedule's entries"
     ' are 2 rad/s apart. The estimate is applied once settled (moved by less than half the'
     ' deadzone for a time constant): applying it moves where the schedule is read, and for a'
     ' plant with its resonance lower that is into the impacting entries, which ends the free'
-    ' response it is measured from (applied at once, k_1 -10 % stopped at -2 rad/s and its'
-    ' ramp worst window rose to 11.7 mm).',
+    ' response it is measured from (applied at once, with the schedule of the model alone,'
+    ' k_1 -10 % stopped at -2 rad/s and its ramp worst window rose to 11.7 mm).',
     '- Only rising branches: above the resonance (156-190 rad/s) the free p2p is ten times'
-    " flatter and the model's 1/1-mm pair there barely stays free; k_1 +10 % read there as"
+    " flatter and the model's 1/2-mm pair there barely stays free; k_1 +10 % read there as"
     ' -10 rad/s, the wrong sign.',
+    '',
+    'What the schedule and the adaptation each do:',
+    '',
+    '- The schedule is designed for the model and for variants of it with the parameters of'
+    ' these plants (see "The schedule: two stops set independently" above), so this table is'
+    ' also the test of that choice; the schedule computed for the model alone (`analyze'
+    ' optimal --independent-stops` without `--robust-to`) met the goal in 12 of these 24'
+    ' cases: m_t -15 % then failed all three scenarios (ramp 3.38 / 16.06 mm, ramp down'
+    ' 3.37 / 16.53 mm: at 94-101 rad/s the one-sided pair 3/15 and 1/14 mm falls into a'
+    ' violent regime on that plant), and the ramp down failed on k_1 +10 % (3.99 / 16.57 mm).'
+    ' Both sets of runs are outside this table and are not repeated here.',
+    '- With that schedule the adaptation matters less, but still wins a case: on k_1 -10 %'
+    ' it takes the ramp from 1.69 / 8.63 mm to 1.37 / 4.75 mm (the best pair: 7.32 mm). On'
+    ' k_1 +10 % and b x2 the ramp meets the goal without it and it costs a little there'
+    ' (k_1 +10 %: 2.35 / 7.14 against 2.31 / 6.96 mm; b x2: 1.88 / 6.74 against 1.77 / 6.26'
+    ' mm).',
     '',
     'What it does not reach:',
     '',
-    '- The ramp down and the step start at 160 and 105 rad/s and meet no free entry below'
-    ' the resonance before they pass it, so there the adaptive rows equal the non-adaptive'
-    ' ones until the end of the ramp down. With the shift known, the ramp down would meet the'
-    ' goal on k_1 +-10 % (forced shift +4 rad/s on k_1 +10 %: 2.47 / 7.11 mm; -4 rad/s on'
-    ' k_1 -10 %: 1.91 / 6.15 mm; runs not repeated here). Above the resonance, in the'
+    '- The ramp down on k_1 -10 %: its worst window (7.96 mm) is above that of the best pair'
+    ' (15/2 mm, 6.90 mm). The ramp down and the step start at 160 and 105 rad/s and meet no'
+    ' free entry below the resonance before they pass it, so there the adaptive rows equal'
+    ' the non-adaptive ones until the end of the ramp down. Above the resonance, in the'
     " impacting entries, the measured p2p against the schedule's casing_p2p carries the sign"
-    ' of the shift (ramp down, 117-123 rad/s: k_1 +10 % 1.3-1.7 times the model, k_1 -10 %'
-    ' 0.7, nominal 1.0-1.17); a prototype converting that ratio with the slope of the free'
-    ' response gave k_1 -10 % 1.99 / 5.50 mm but over-estimated k_1 +10 % (+8.2 rad/s, 12.25'
-    ' mm worst) and moved the nominal schedule, so it is not used. A second one, a sign'
-    ' integrator (0.5 rad/s per s toward the side the ratio points to while it lies beyond'
-    ' 1.3, against the median casing_p2p of the impacting entries within 4 rad/s), left the'
-    ' nominal rows as they are and fixed the k_1 +10 % ramp down (2.53 / 7.86 mm), but made'
-    ' the k_t -15 % ramp down (2.66 / 9.49 mm) and the k_1 -10 % step (1.87 / 7.37 mm)'
-    ' worse; its three constants were picked on these very plants, so it is not used either.',
+    ' of the shift; two prototypes that read a shift from it (a conversion with the slope of'
+    ' the free response, and a sign integrator) each fixed one plant and made another worse,'
+    ' with constants picked on these very plants, so neither is used (runs with the schedule'
+    ' of the model alone, not repeated here).',
     '- The step fails on every plant, the nominal one included: the worst window ends within'
     ' a quarter second after the step down to 105 rad/s, while the stops of the 135-rad/s'
-    ' entry (1/1 mm) still meet 105 rad/s. Taking a step of omega from the last period (the'
-    ' estimate within 1 % after 0.06 s, against 0.13-0.15 s) lowered the worst window on'
-    ' seven plants and left k_t -15 % as it was; the mean of k_1 +10 % rose from 2.13 to'
-    ' 2.50 mm, still below every fixed setting. What winning would take, from runs outside'
-    ' this table (not repeated here): with the stops set at once, no rate limit, to the'
-    " schedule's pair for the new omega a fixed time after the step, the nominal worst window"
-    ' is 4.84-5.33 mm for 0.02-0.05 s (5.37 needed), 5.47 mm for 0.06 s and 7.15-8.15 mm for'
-    ' 0.08-0.1 s (6.09 mm for 0.01 s: the timing within a period matters); so omega within'
-    ' about one period and stops more than ten times faster than max_rate. Even so k_1 +10 %'
-    ' stays at 9.4-10.3 mm: its 105-rad/s entry is wrong for that plant, and the step meets no'
-    ' free entry to learn the shift from. A transition pair held for 1 s after the step'
-    ' (11 pairs of 2-6 mm) was worse on every plant, and no choice of one pair per omega,'
-    ' even with omega known at once, meets the nominal, b x2 and k_1 -10 % plants together'
-    ' (the best is 6.8 % over one of them).',
-    '- m_t -15 % is not a shift its free response shows (the estimate stays near 0.7 rad/s,'
-    ' within the deadzone), yet the schedule fails on it; forced shifts give +2 rad/s: 2.40 /'
-    ' 7.37 mm, +4: 2.85 / 12.34 mm on the ramp (runs not repeated here): no shift is robust'
-    ' there. Its ramp down ends in a violent regime at 90-91 rad/s whatever the shift.',
+    ' entry (1/2 mm) still meet 105 rad/s. The estimate follows the step within 0.06 s; the'
+    ' stops, at max_rate, take longer. What winning would take, from runs outside this'
+    ' table with the schedule of the model alone (not repeated here): with the stops set at'
+    " once, no rate limit, to the schedule's pair for the new omega a fixed time after the"
+    ' step, the nominal worst window is 4.84-5.33 mm for 0.02-0.05 s (5.37 needed), 5.47 mm'
+    ' for 0.06 s and 7.15-8.15 mm for 0.08-0.1 s (6.09 mm for 0.01 s: the timing within a'
+    ' period matters); so omega within about one period and stops more than ten times faster'
+    ' than max_rate. A transition pair held for 1 s after the step (11 pairs of 2-6 mm) was'
+    ' worse on every plant, and no choice of one pair per omega, even with omega known at'
+    ' once, meets the nominal, b x2 and k_1 -10 % plants together (the best is 6.8 % over one'
+    ' of them).',
     '']
 
 

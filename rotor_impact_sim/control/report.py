@@ -15,10 +15,11 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first
 
 from .controller import ControllerSettings, SETTINGS  # noqa: E402
 from .plants import kept_section  # noqa: E402
-from .scenario import (AFTER_STEP, ES_SPREAD_GOAL, ES_UNSCANNED,  # noqa: E402
-                       ES_VARIANT_PREFIX, FASTER_STOPS, FASTER_STOPS_LABEL, fixed_rows,
-                       is_later_command, LATER_COMMAND_SUFFIX, LATER_COMMANDS, P2P_STRIDE,
-                       P2P_WINDOW, SCENARIOS, seeker_rows, sliding_p2p, summary, TICK,
+from .scenario import (AFTER_STEP, default_schedule, ES_SPREAD_GOAL,  # noqa: E402
+                       ES_UNSCANNED, ES_VARIANT_PREFIX, FASTER_STOPS, FASTER_STOPS_LABEL,
+                       fixed_label, fixed_rows, is_later_command, LATER_COMMAND_SUFFIX,
+                       LATER_COMMANDS, P2P_STRIDE, P2P_WINDOW, scenario_omega, SCENARIOS,
+                       seeker_rows, sliding_p2p, step_times, summary, TICK,
                        tracking_after_steps, worst_after_steps)
 
 MM = 1e3
@@ -199,32 +200,57 @@ def _schedule_explained(table):
             return 'not run'
         return f'{ramp[label]["mean"] * MM:.2f} / {ramp[label]["worst"] * MM:.2f} mm'
 
+    cliff_aware_worse = not all(
+        label in ramp and ramp['schedule, cliff_aware reading'][key] <= ramp['schedule'][key]
+        for label in ('schedule', 'schedule, cliff_aware reading') for key in ('mean', 'worst'))
+
     return [
         '## The schedule: two stops set independently', '',
         'The paper fixes c_1 = c_2 "for simplicity"; the actuator here sets each stop, and the'
         ' shipped config/clearance_schedule.yaml uses that (`analyze optimal'
-        ' --independent-stops`, figure below). It runs every omega (60-190 rad/s, every 2) x'
-        ' c_1 x c_2 (1-20 mm each) from rest and picks per omega a pair by two rules:',
+        ' --independent-stops --robust-to ...`, its first line gives the whole command; figure'
+        ' below). It runs every omega (60-190 rad/s, every 2) x c_1 x c_2 (1-20 mm each) from'
+        ' rest, for the model and for seven variants of it, and picks per omega a pair by three'
+        ' rules:',
         '',
-        '- robust, not best: each pair is scored by the worst casing p2p of its neighbourhood'
-        ' (c_1 and c_2 each +/- 1 mm), because the best cell of a map from rest often lies'
-        ' next to a cliff (the impact regime lost, or a violent one started) that a ramp, a'
-        ' step or a command 1 mm off falls over;',
+        '- for the machine, not the model: a pair is scored by its mean casing p2p over the'
+        ' model and the variants k_1 x 0.9 and x 1.1, k_t and m_t x 0.85 and x 1.15, and b x 2'
+        ' (one parameter changed in each), because the best cell of the model often lies a'
+        ' few per cent of stiffness or mass from a cliff: on m_t -15 % the 3/15 mm that is best'
+        ' for the model at 94 rad/s gives 15.8 mm, and 5/15 mm gives 2.1 mm (both from rest);',
+        '- robust, not best: each pair is scored by the worst of that score over its'
+        ' neighbourhood (c_1 and c_2 each +/- 1 mm), because the best cell of a map from rest'
+        ' often lies next to a cliff (the impact regime lost, or a violent one started) that a'
+        ' ramp, a step or a command 1 mm off falls over;',
         '- smooth: the pairs are joined over omega by the path of least total score plus 1 mm'
         ' of p2p per mm of clearance moved (dynamic programming over all 400 pairs, the same'
         ' path whichever way omega is swept).',
         '',
-        'The result is one-sided at 94-108 rad/s, through the resonance: one stop at 1-3 mm,'
-        ' the other at 14-15 mm, damps the casing to 1.2-3.2 mm from rest, while at 92-96'
-        ' rad/s any c_1 = c_2 that lets the body impact is violent (15-20 mm) and the best'
-        ' c_1 = c_2 is the free motion (6.5-8.3 mm). At 100-130 rad/s the robust pairs give up'
-        ' some steady p2p against the best c_1 = c_2 from rest (1.2-2.9 mm against 0.5-2.2'
-        ' mm), the price of standing on a plateau. The penalty was chosen from a sweep of the'
-        ' path on the ramp, the ramp down, the step and ramps of 30 s and 120 s, open loop'
-        ' (omega known, the stops rate-limited, no estimator): 0.6-2.0 mm per mm gave worst'
-        ' windows of 6.7-7.7 mm in every one of them; 0.1, 0.3 and 3.0 gave 9-12 mm in some.'
-        ' That sweep is not rerun by this command; closed loop, with the estimator, the'
-        ' numbers are the tables above (the step is worse, see below).',
+        'The result is one-sided at 94-112 rad/s, through the resonance: one stop at 1-4 mm,'
+        " the other at 17 mm, damps the model's casing to 1.2-3.2 mm from rest, while at"
+        ' 92-96 rad/s any c_1 = c_2 that lets the body impact is violent (15-20 mm) and the'
+        ' best c_1 = c_2 is the free motion (6.5-8.3 mm). At 100-130 rad/s the robust pairs'
+        ' give up some steady p2p on the model against the best c_1 = c_2 from rest (1.2-2.7'
+        ' mm against 0.5-2.2 mm), the price of standing on a plateau that the variants share.'
+        ' The penalty was chosen, for the schedule of the model alone, from a sweep of the path'
+        ' on the ramp, the ramp down, the step and ramps of 30 s and 120 s, open loop (omega'
+        ' known, the stops rate-limited, no estimator): 0.6-2.0 mm per mm gave worst windows of'
+        ' 6.7-7.7 mm in every one of them; 0.1, 0.3 and 3.0 gave 9-12 mm in some. That sweep'
+        ' is not rerun by this command; closed loop, with the estimator, the numbers are the'
+        ' tables above (the step is worse, see below).',
+        '',
+        'The variants are the plants of the table "Plants that are not the model" below, so'
+        ' that table is their own test; the mean rather than the worst over the variants was'
+        ' chosen on it too (the worst lost the ramp on k_t -15 %: 12.01 mm). So the schedule'
+        ' was also run, against the schedule of the model alone (`analyze optimal'
+        ' --independent-stops`), on eight plants outside that set: k_1 +/-5 %, k_t +8 %,'
+        ' m_t -8 %, b x 1.5, and k_1 +5 % with m_t -10 %, k_1 -5 % with k_t +10 %, m_t +10 %'
+        ' with b x 1.5 (runs outside this report, not repeated here). In the 24 plant x'
+        ' scenario runs its mean was lower in 23; its worst window was lower in 17, the same in'
+        ' 2 and higher in 5, by 0.44 mm at most (b x 1.5, ramp down: 6.76 against 6.32 mm),'
+        ' while the falls were up to 9 mm (m_t -8 %, ramp down: 6.93 against 16.38 mm; k_1 -5'
+        ' %, ramp: 7.27 against 13.57 mm). One of them stays bad: k_1 +5 % with m_t -10 %, ramp'
+        ' down, 16.34 mm (16.43 mm with the schedule of the model alone).',
         '',
         '![optimal pairs](figures/optimal_pairs.png)',
         '',
@@ -234,8 +260,12 @@ def _schedule_explained(table):
         f' the c_1 = c_2 rule of control/schedule.py ({row("schedule, cliff_aware reading")}'
         f' on the ramp against {row("schedule")}): between an entry without impacts and one'
         ' with, it takes the latter at once, so on the way up it closes a stop to the next'
-        " entry's optimum up to 2 rad/s before that optimum holds (see where its worst window"
-        ' ends). The row "schedule, c_1 = c_2" is the paper\'s kind of'
+        " entry's optimum up to 2 rad/s before that optimum holds"
+        + (' (see where its worst window ends)' if cliff_aware_worse else
+           '; on this schedule that does as well or better on the ramp, and the default'
+           " stays the file's linear reading, which the plants table below was run with")
+        + '.'
+        ' The row "schedule, c_1 = c_2" is the paper\'s kind of'
         ' schedule (config/clearance_schedule_symmetric.yaml, from `analyze reproduce`, read'
         f' cliff_aware): {row("schedule, c_1 = c_2")} on the ramp. Its worst window is the'
         ' passage of the resonance at 96-99 rad/s, where the body starts impacting from a large'
@@ -282,7 +312,13 @@ def _shortcomings(table, after_steps=None, tracking=None):
         schedule = step['schedule']
         fixed = {**fixed_rows(step), **fixed_rows(step, pairs=True)}
         lowest = all(schedule['mean'] < v['mean'] for v in fixed.values())
-        one = step.get('fixed 1 mm')
+        # The pair in force when omega steps down: the schedule's for the omega before.
+        step_down = step_times(SCENARIOS['step'])[-1]
+        omega_before = scenario_omega(SCENARIOS['step'], step_down - TICK)
+        omega_after = scenario_omega(SCENARIOS['step'], step_down + TICK)
+        before = default_schedule(ControllerSettings()).clearances(omega_before)
+        held = fixed_label(before)
+        one = step.get(held)
         text = (
             f'- step: the schedule\'s worst window ({schedule["worst"] * MM:.2f} mm, ending at'
             f' t = {schedule["worst_end_s"]:.2f} s) is above that of the best fixed c_1 = c_2'
@@ -304,8 +340,9 @@ def _shortcomings(table, after_steps=None, tracking=None):
                 + _following_text(tracking)
                 + ' In that time the stops are those set for the omega before the'
                 ' step, and the casing is kicked from the motion they leave: at the step down,'
-                " the 135-rad/s entry's 1/1 mm meeting 105 rad/s"
-                + (f' (fixed 1 mm: {one["worst"] * MM:.2f} mm, ending at t ='
+                f" the {omega_before:g}-rad/s entry's {held[len('fixed '):]} meeting"
+                f' {omega_after:g} rad/s'
+                + (f' ({held}: {one["worst"] * MM:.2f} mm, ending at t ='
                    f' {one["worst_end_s"]:.2f} s)' if one else '')
                 + '. Winning the step needs pairs chosen for how they take a jump of omega,'
                 ' not only for their steady state from rest.')
