@@ -279,7 +279,7 @@ def test_the_recorder_starts_first_with_the_bag_directory(tmp_path):
 def test_twin_prints_a_live_summary_and_exits_0():
     started = time.monotonic()
     # 4 s of wall clock: room for a DDS discovery that takes a few seconds on a loaded machine.
-    # The twin's controller sets the clearance from its schedule: 1 mm at 140 rad/s.
+    # The twin's controller sets the clearances from its schedule at 140 rad/s.
     process = start_twin('--duration', '8', '--real-time-factor', '2',
                          '--namespace', '/twin_summary', '--set', 'excitation_frequency=140')
     code, lines = finish(process, TWIN_TIMEOUT)
@@ -295,7 +295,11 @@ def test_twin_prints_a_live_summary_and_exits_0():
     whole = [match for match in summaries if float(match.group(1)) < 7.5][-1]
     assert float(whole.group(2)) == pytest.approx(2.0, rel=0.1)
     assert 0.0 < float(last.group(3)) < 20.0  # casing p2p [mm]
-    assert (last.group(5), last.group(6)) == ('1.00', '1.00')  # --set reached the simulator
+    from rotor_impact_sim.control import ClearanceSchedule
+    scheduled = ClearanceSchedule.from_file(
+        REPOSITORY / 'config' / 'clearance_schedule.yaml').clearances(140.0)
+    # --set reached the simulator, and the controller's command the stops.
+    assert (last.group(5), last.group(6)) == tuple(f'{c * 1e3:.2f}' for c in scheduled)
     assert 'simulator finished' in output
     assert sum("waiting for the simulator's first diagnostics" in line for line in lines) <= 1
     assert time.monotonic() - started < TWIN_TIMEOUT
