@@ -94,3 +94,14 @@ def test_fastest_rate_counts_the_forcing_frequencies():
     assert light_rotor.fastest_rate() == pytest.approx(100.0 / 1e-6)
     assert base.replace(motor_slope=0.0).fastest_rate() == math.inf
     assert base.replace(motor_slope=0.0, motor_torque=0.0).fastest_rate() < 2e3
+
+
+def test_scaled_multiplies_the_values_named_and_validates_the_result():
+    base = ModelParameters()
+    scaled = base.scaled(impact_mass=0.85, suspension_stiffness=1.1)
+    assert scaled.impact_mass == base.impact_mass * 0.85
+    assert scaled.suspension_stiffness == base.suspension_stiffness * 1.1
+    assert scaled.replace(impact_mass=base.impact_mass,
+                          suspension_stiffness=base.suspension_stiffness) == base
+    with pytest.raises(ParameterError, match='impact_mass'):
+        base.scaled(impact_mass=1e9)

@@ -141,7 +141,7 @@ def variant_parameters(base, variants):
     models = []
     for name, factor in variants:
         try:
-            models.append(base.replace(**{name: getattr(base, name) * factor}))
+            models.append(base.scaled(**{name: factor}))
         except ParameterError as error:
             raise ParameterError(f'the variant {name} x {factor:g}: {error}') from None
     return models
@@ -215,7 +215,7 @@ def pair_schedule_document(result, base, settings):
                             float(result['best_neighbourhood_worst_p2p'][k]),
                         'impacts_in_window': int(result['best_impacts'][k]),
                         'no_stop_casing_p2p': float(result['no_stop_p2p'][k])})
-    variants = result.get('variants', ())
+    variants = result['variants']
     scored = ('casing p2p' if not variants else
               f'mean casing p2p over the model below and {len(variants)} variants of it '
               '(selection: robust_to)')

@@ -29,8 +29,7 @@ class Plant:
 
     def parameters(self, nominal):
         """Return the nominal ModelParameters with this plant's factors applied."""
-        return nominal.replace(**{name: getattr(nominal, name) * factor
-                                  for name, factor in self.factors})
+        return nominal.scaled(**dict(self.factors))
 
 
 PLANTS = {plant.name: plant for plant in (

@@ -154,6 +154,11 @@ class ModelParameters:
         """Return a validated copy with some values changed."""
         return self.from_mapping({**self.as_dict(), **changes})
 
+    def scaled(self, **factors):
+        """Return a validated copy with some values multiplied by the factors given."""
+        return self.replace(**{name: getattr(self, name) * factor
+                               for name, factor in factors.items()})
+
     def as_dict(self):
         """Return all parameters as a plain dict."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
