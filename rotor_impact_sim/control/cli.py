@@ -64,7 +64,7 @@ def run(args, params):
     results = run_scenarios(names, params, settings, args.schedule, args.processes)
     write_numbers(results, out)
     table, verdicts, tracking = write_report(results, args.docs, scenario_parameters(params),
-                                             settings, out)
+                                             settings, out, args.schedule)
     print(f'{sum(len(r) for r in results.values())} runs in '
           f'{time.perf_counter() - started:.0f} s; wrote {args.docs / "control.md"}')
     for name, rows in table.items():

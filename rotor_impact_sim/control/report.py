@@ -200,9 +200,9 @@ def _schedule_explained(table):
             return 'not run'
         return f'{ramp[label]["mean"] * MM:.2f} / {ramp[label]["worst"] * MM:.2f} mm'
 
-    cliff_aware_worse = not all(
-        label in ramp and ramp['schedule, cliff_aware reading'][key] <= ramp['schedule'][key]
-        for label in ('schedule', 'schedule, cliff_aware reading') for key in ('mean', 'worst'))
+    linear, cliff_aware = ramp.get('schedule'), ramp.get('schedule, cliff_aware reading')
+    cliff_aware_worse = not (linear and cliff_aware and all(
+        cliff_aware[key] <= linear[key] for key in ('mean', 'worst')))
 
     return [
         '## The schedule: two stops set independently', '',
@@ -301,8 +301,11 @@ def _following_text(tracking):
     return f' The estimate follows a step to 1 % within {span} (below).'
 
 
-def _shortcomings(table, after_steps=None, tracking=None):
-    """after_steps: {label: worst_after_steps(...)} of the step scenario's runs."""
+def _shortcomings(table, after_steps=None, tracking=None, schedule_used=None):
+    """after_steps: {label: worst_after_steps(...)} of the step scenario's runs.
+
+    schedule_used: the ClearanceSchedule the runs read (default: the shipped one).
+    """
     lines = ['## Where the controllers fall short', '']
     step = table.get('step')
     after_steps = after_steps or {}
@@ -316,7 +319,8 @@ def _shortcomings(table, after_steps=None, tracking=None):
         step_down = step_times(SCENARIOS['step'])[-1]
         omega_before = scenario_omega(SCENARIOS['step'], step_down - TICK)
         omega_after = scenario_omega(SCENARIOS['step'], step_down + TICK)
-        before = default_schedule(ControllerSettings()).clearances(omega_before)
+        schedule_used = schedule_used or default_schedule(ControllerSettings())
+        before = schedule_used.clearances(omega_before)
         held = fixed_label(before)
         one = step.get(held)
         text = (
@@ -383,8 +387,11 @@ def _shortcomings(table, after_steps=None, tracking=None):
     return lines + ['']
 
 
-def write_report(results, docs, params, settings=None, out=None):
-    """Write docs/control.md, docs/figures/control_*.png (and out/summary.json); return table."""
+def write_report(results, docs, params, settings=None, out=None, schedule_path=None):
+    """Write docs/control.md, docs/figures/control_*.png (and out/summary.json); return table.
+
+    schedule_path: the schedule file the runs read (default: the shipped one).
+    """
     settings = settings or ControllerSettings()
     docs = Path(docs)
     (docs / 'figures').mkdir(parents=True, exist_ok=True)
@@ -450,7 +457,8 @@ def write_report(results, docs, params, settings=None, out=None):
     if 'ramp' in table:
         text += _acceptance(table['ramp'], verdicts, settings)
     text += _schedule_explained(table)
-    text += _shortcomings(table, after_steps, tracking)
+    text += _shortcomings(table, after_steps, tracking,
+                          default_schedule(settings, schedule_path))
     page = docs / 'control.md'
     # The plants section comes from `analyze control --plants`: kept as it is.
     kept = kept_section(page.read_text(encoding='utf-8')) if page.exists() else []
