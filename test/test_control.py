@@ -258,6 +258,25 @@ def test_sliding_p2p_equals_brute_force_and_waits_for_a_full_window():
         assert value == pytest.approx(inside.max() - inside.min())
 
 
+@given(st.lists(st.floats(1e-4, 2e-3), min_size=2, max_size=400), st.integers(0, 2**32 - 1),
+       st.floats(0.01, 0.2), st.floats(0.005, 0.1))
+def test_sliding_p2p_is_exactly_the_max_minus_min_of_each_window(steps, seed, window, stride):
+    t = np.cumsum(steps)
+    y = np.random.default_rng(seed).normal(size=t.size)
+    if t[-1] - t[0] < window:
+        return
+    ends, values = sliding_p2p(t, y, window=window, stride=stride)
+    for end, value in zip(ends, values):
+        inside = y[(t >= end - window - 1e-12) & (t <= end + 1e-12)]
+        assert value == inside.max() - inside.min()
+
+
+def test_sliding_p2p_refuses_a_window_without_samples():
+    with pytest.raises(ValueError, match='holds no sample'):
+        sliding_p2p(np.array([0.0, 1.0, 5.0]), np.zeros(3), window=0.5, stride=1.0,
+                    span=(0.0, 5.0))
+
+
 # --- schedule -------------------------------------------------------------------------------
 @pytest.mark.parametrize('name, policy, independent', [
     ('clearance_schedule.yaml', 'linear', True),

@@ -21,6 +21,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from .controller import as_pair, ClearanceController, ControllerSettings
 from .schedule import ClearanceSchedule
@@ -184,11 +185,20 @@ def sliding_p2p(t, y, window=P2P_WINDOW, stride=P2P_STRIDE, span=None):
     """Return (window end times [s], max - min of y over each window) within span."""
     lo, hi = span if span is not None else (t[0], t[-1])
     ends = np.arange(lo + window, hi + 1e-9, stride)
-    values = np.empty(ends.size)
     left = np.searchsorted(t, ends - window - 1e-12, side='left')
     right = np.searchsorted(t, ends + 1e-12, side='right')
-    for i, (a, b) in enumerate(zip(left, right)):
-        values[i] = y[a:b].max() - y[a:b].min()
+    widths = right - left
+    if ends.size and widths.min() < 1:
+        raise ValueError(f'the {window:g}-s window ending at {ends[np.argmin(widths)]:g} s '
+                         'holds no sample')
+    values = np.empty(ends.size)
+    # A running max and min per window width, in C: a scored run has thousands of windows of
+    # a thousand samples each, and the regular ticks give them one or two widths.
+    for width in np.unique(widths):
+        chosen = widths == width
+        centre = left[chosen] + width // 2  # the filters' window [centre - width // 2, ...)
+        values[chosen] = (maximum_filter1d(y, width)[centre]
+                          - minimum_filter1d(y, width)[centre])
     return ends, values
 
 
