@@ -38,6 +38,10 @@ def add_parser(subparsers):
                         f"comma list of {', '.join(PLANTS).replace('%', '%%')}) against the best "
                         "fixed settings for each -> the section 'Plants that are not the model' "
                         'of control.md')
+    parser.add_argument('--step-pairs', default=None, metavar='PLANTS',
+                        help='instead: every choice of one pair per omega on the step scenario,'
+                        " on these plants ('all' or a comma list, as --plants) -> the section"
+                        " 'What the step allows a schedule' of control.md")
     return parser
 
 
@@ -54,8 +58,12 @@ def run(args, params):
     if args.processes is not None and args.processes < 1:
         raise ValueError(f'--processes must be >= 1, got {args.processes}')
     out = args.out or Path('results') / 'control'
+    if args.plants is not None and args.step_pairs is not None:
+        raise ValueError('--plants and --step-pairs: one at a time, each writes its own section')
     if args.plants is not None:
         return _run_plants(args, params, names, out)
+    if args.step_pairs is not None:
+        return _run_step_pairs(args, params, out)
     settings = ControllerSettings()
     if args.schedule is not None:
         default_schedule(settings, args.schedule)  # refused now, not after the runs
@@ -91,14 +99,20 @@ def _prepare_outputs(docs, out):
     prepare_directory(out)
 
 
-def _run_plants(args, params, names, out):
-    from .plants import run_plants, section_markdown, write_section
-    plants = (list(PLANTS) if args.plants.strip() == 'all'
-              else [name.strip() for name in args.plants.split(',') if name.strip()])
+def _plant_names(text, option):
+    """Return the plants a comma list names ('all': every one); refuse an unknown name."""
+    plants = (list(PLANTS) if text.strip() == 'all'
+              else [name.strip() for name in text.split(',') if name.strip()])
     unknown = [name for name in plants if name not in PLANTS]
     if unknown or not plants:
-        raise ValueError(f'--plants: unknown {", ".join(repr(n) for n in unknown) or "(empty)"};'
+        raise ValueError(f'{option}: unknown {", ".join(repr(n) for n in unknown) or "(empty)"};'
                          f' known: all, {", ".join(PLANTS)}')
+    return plants
+
+
+def _run_plants(args, params, names, out):
+    from .plants import run_plants, section_markdown, write_section
+    plants = _plant_names(args.plants, '--plants')
     if args.schedule is not None:
         raise ValueError('--schedule: the plants comparison runs the shipped schedule only')
     _prepare_outputs(args.docs, out)
@@ -116,4 +130,31 @@ def _run_plants(args, params, names, out):
     print('\n'.join(line for line in lines if line.startswith(('|', 'The goal'))))
     print(f'{sum(len(r) for r in table.values())} runs in {seconds:.0f} s; wrote '
           f'{args.docs / "control.md"} (section) and {out / "plants.json"}')
+    return 0
+
+
+def _run_step_pairs(args, params, out):
+    from .plants import write_section
+    from .step_pairs import run_study, SECTION, section_markdown
+    plants = _plant_names(args.step_pairs, '--step-pairs')
+    if args.schedule is not None:
+        raise ValueError('--schedule: the step study runs no schedule, only pairs')
+    if args.scenarios != ','.join(SCENARIOS):
+        raise ValueError('--scenarios: the step study runs the step scenario only')
+    _prepare_outputs(args.docs, out)
+    processes = args.processes or os.cpu_count() or 1
+    started = time.perf_counter()
+    result = run_study(plants, params, processes=processes)
+    seconds = time.perf_counter() - started
+    lines = section_markdown(result, seconds, processes)
+    write_section(args.docs / 'control.md', lines, SECTION)
+    (out / 'step_pairs.json').write_text(json.dumps(
+        [{'plant': plant, 'first': list(first), 'second': list(second), 'mean': mean,
+          'worst': worst}
+         for plant, entry in result.items()
+         for (first, second), (mean, worst) in entry['choices'].items()], indent=0),
+        encoding='utf-8')
+    print('\n'.join(line for line in lines if line.startswith(('|', 'Over'))))
+    print(f'{sum(len(e["choices"]) for e in result.values())} choices in {seconds:.0f} s; wrote '
+          f'{args.docs / "control.md"} (section) and {out / "step_pairs.json"}')
     return 0

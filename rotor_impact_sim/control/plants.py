@@ -250,18 +250,18 @@ def _short(label):
     return label.replace('fixed ', '').replace(' mm', '')
 
 
-def kept_section(text):
-    """Return the plants section (lines) found in a control.md text, or []."""
-    start, end = text.find(SECTION_START), text.find(SECTION_END)
+def kept_section(text, markers=(SECTION_START, SECTION_END)):
+    """Return the section between markers (start, end) found in a control.md text, or []."""
+    start, end = text.find(markers[0]), text.find(markers[1])
     if start < 0 or end < start:
         return []
-    return text[start:end + len(SECTION_END)].split('\n')
+    return text[start:end + len(markers[1])].split('\n')
 
 
-def write_section(path, lines):
-    """Put the section into the page at path, replacing the one there or appended."""
+def write_section(path, lines, markers=(SECTION_START, SECTION_END)):
+    """Put the section (between markers) into the page at path, replacing it or appended."""
     text = path.read_text(encoding='utf-8') if path.exists() else ''
-    old = kept_section(text)
+    old = kept_section(text, markers)
     block = '\n'.join(lines)
     if old:
         text = text.replace('\n'.join(old), block)

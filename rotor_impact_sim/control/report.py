@@ -21,6 +21,7 @@ from .scenario import (AFTER_STEP, default_schedule, ES_SPREAD_GOAL,  # noqa: E4
                        LATER_COMMANDS, P2P_STRIDE, P2P_WINDOW, scenario_omega, SCENARIOS,
                        seeker_rows, sliding_p2p, step_times, summary, TICK,
                        tracking_after_steps, worst_after_steps)
+from .step_pairs import SECTION as STEP_PAIRS_SECTION  # noqa: E402
 
 MM = 1e3
 CONTROLLERS = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
@@ -349,7 +350,8 @@ def _shortcomings(table, after_steps=None, tracking=None, schedule_used=None):
                 + (f' ({held}: {one["worst"] * MM:.2f} mm, ending at t ='
                    f' {one["worst_end_s"]:.2f} s)' if one else '')
                 + '. Winning the step needs pairs chosen for how they take a jump of omega,'
-                ' not only for their steady state from rest.')
+                ' not only for their steady state from rest; how far one pair per omega can'
+                ' go on the plants is the section "What the step allows a schedule" below.')
         lines.append(text)
     ramp = table.get('ramp')
     if ramp is not None:
@@ -460,8 +462,9 @@ def write_report(results, docs, params, settings=None, out=None, schedule_path=N
     text += _shortcomings(table, after_steps, tracking,
                           default_schedule(settings, schedule_path))
     page = docs / 'control.md'
-    # The plants section comes from `analyze control --plants`: kept as it is.
-    kept = kept_section(page.read_text(encoding='utf-8')) if page.exists() else []
+    # The sections of `analyze control --plants` and `--step-pairs`: kept as they are.
+    before = page.read_text(encoding='utf-8') if page.exists() else ''
+    kept = kept_section(before) + kept_section(before, STEP_PAIRS_SECTION)
     page.write_text('\n'.join(text + kept).rstrip('\n') + '\n', encoding='utf-8')
     if out is not None:
         out = Path(out)

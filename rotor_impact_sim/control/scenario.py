@@ -115,7 +115,8 @@ def scenario_parameters(base=None):
     return base.replace(impact_mass=25.0, coupling_damping=0.0)
 
 
-def _simulation(params, scenario, clearance):
+def scenario_simulation(params, scenario, clearance):
+    """Return a Simulation of params from rest at clearance [m], omega(t) the scenario's."""
     upper, lower = as_pair(clearance)
     sim = Simulation(params.replace(upper_clearance=upper, lower_clearance=lower))
     sim.set_excitation_profile(*piecewise_linear_profile(scenario.times, scenario.omegas))
@@ -124,7 +125,7 @@ def _simulation(params, scenario, clearance):
 
 def run_fixed(params, scenario, clearance, label=None, tick=TICK):
     """Run the scenario with clearance [m] (c_1 = c_2, or a pair) throughout; return a Run."""
-    sim = _simulation(params, scenario, clearance)
+    sim = scenario_simulation(params, scenario, clearance)
     ticks = tick * np.arange(1, int(round(scenario.t_end / tick)) + 1)
     trajectory = sim.advance(scenario.t_end, ticks)
     omega = np.array([sim.excitation_frequency_now(t) for t in ticks])
@@ -147,7 +148,7 @@ def run_controlled(params, scenario, settings, schedule=None, label=None, tick=T
                          f'{command_delay!r}')
     in_force = as_pair((params.upper_clearance, params.lower_clearance)
                        if initial_clearance is None else initial_clearance)
-    sim = _simulation(params, scenario, in_force)
+    sim = scenario_simulation(params, scenario, in_force)
     controller = ClearanceController(settings, schedule)
     controller.start(in_force)
     count = int(round(scenario.t_end / tick))
