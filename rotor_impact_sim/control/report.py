@@ -264,7 +264,9 @@ def _schedule_explained(table):
         " entry's optimum up to 2 rad/s before that optimum holds"
         + (' (see where its worst window ends)' if cliff_aware_worse else
            '; on this schedule that does as well or better on the ramp, and the default'
-           " stays the file's linear reading, which the plants table below was run with")
+           " stays the file's linear reading, which the plants table below was run with (read"
+           ' cliff_aware, the shipped schedule loses the ramp down on k_1 +10 % and on m_t -15'
+           ' %: 16.87 and 16.74 mm, from runs outside this report)')
         + '.'
         ' The row "schedule, c_1 = c_2" is the paper\'s kind of'
         ' schedule (config/clearance_schedule_symmetric.yaml, from `analyze reproduce`, read'
