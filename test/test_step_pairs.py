@@ -5,8 +5,9 @@ import pytest
 from rotor_impact_sim.control.controller import ControllerSettings
 from rotor_impact_sim.control.scenario import (run_fixed, Scenario, scenario_parameters,
                                                SCENARIOS, score)
-from rotor_impact_sim.control.step_pairs import (choice_run, closest_choice, goal,
-                                                 section_markdown, STEP_DELAY, two_levels)
+from rotor_impact_sim.control.step_pairs import (choice_run, closest_choice, first_stretch,
+                                                 goal, section_markdown, STEP_DELAY,
+                                                 two_levels)
 
 SHORT_STEP = Scenario('step', (1.0, 1.0, 2.0, 2.0), (105.0, 135.0, 135.0, 105.0), (0.5, 3.0),
                       'a short step there and back')
@@ -44,6 +45,16 @@ def test_a_choice_of_one_pair_twice_is_the_fixed_run_of_that_pair():
     assert np.array_equal(run.t, fixed.t)
     assert np.allclose(run.casing, fixed.casing, rtol=0, atol=1e-7)
     assert score(run, SHORT_STEP)[:2] == pytest.approx(score(fixed, SHORT_STEP)[:2], rel=1e-3)
+
+
+def test_choices_that_share_a_first_stretch_do_not_disturb_each_other():
+    params = scenario_parameters()
+    start = first_stretch(params, SHORT_STEP, (0.005, 0.006))
+    alone = choice_run(params, SHORT_STEP, (0.005, 0.006), (0.004, 0.003))
+    choice_run(params, SHORT_STEP, (0.005, 0.006), (0.001, 0.02), start=start)
+    shared = choice_run(params, SHORT_STEP, (0.005, 0.006), (0.004, 0.003), start=start)
+    assert np.array_equal(alone.casing, shared.casing)
+    assert np.array_equal(alone.clearance, shared.clearance)
 
 
 def _row(mean, worst):

@@ -77,7 +77,7 @@ def _advance(sim, until, tick):
 def _segments(sim, pairs, until, tick):
     """Run sim to `until` through (from time [s], pair) segments; return (t, Y, pair) parts."""
     parts = []
-    for (start, pair), end in zip(pairs, [p[0] for p in pairs[1:]] + [until]):
+    for (_, pair), end in zip(pairs, [p[0] for p in pairs[1:]] + [until]):
         sim.set_clearances(*pair)
         t, y = _advance(sim, end, tick)
         parts.append((t, y, np.tile(pair, (t.size, 1))))
@@ -91,25 +91,28 @@ def _moves(held, target, t_step, delay, settings):
     now, target = np.array(held, float), np.array(target, float)
     limit = settings.max_rate * settings.control_period
     while np.any(now != target):
-        now = now + np.clip(target - now, -limit, limit)
+        # The last move lands on target itself, not on a sum within an ulp of it.
+        now = np.where(np.abs(target - now) <= limit, target,
+                       now + np.clip(target - now, -limit, limit))
         plan.append((t, (float(now[0]), float(now[1]))))
         t += settings.control_period
     return plan
 
 
 def choice_run(params, scenario, first, second, settings=None, delay=STEP_DELAY, tick=TICK,
-               _prefix=None):
+               start=None):
     """Run the scenario with `first` at its starting omega and `second` at the other.
 
     params: the plant's ModelParameters; first, second: (c_1, c_2) [m]; delay [s]: from each
-    step to the stops' first move. Returns a ChoiceRun.
+    step to the stops' first move; start: first_stretch's result for these params and
+    `first`, to share among choices of the same first pair. Returns a ChoiceRun.
     """
     settings = settings or ControllerSettings()
     start_omega, other_omega, steps = two_levels(scenario)
     pair_for = {start_omega: tuple(first), other_omega: tuple(second)}
-    if _prefix is None:
-        _prefix = _first_stretch(params, scenario, first, tick)
-    sim, head = copy.deepcopy(_prefix[0]), _prefix[1]
+    if start is None:
+        start = first_stretch(params, scenario, first, tick)
+    sim, head = copy.deepcopy(start[0]), start[1]
     parts = [head]
     in_force = tuple(first)
     for index, t_step in enumerate(steps):
@@ -123,7 +126,7 @@ def choice_run(params, scenario, first, second, settings=None, delay=STEP_DELAY,
     return ChoiceRun(t, y, clearance)
 
 
-def _first_stretch(params, scenario, first, tick):
+def first_stretch(params, scenario, first, tick=TICK):
     """Run up to the first step with `first`; return (the simulation, its (t, Y, pair))."""
     sim = scenario_simulation(params, scenario, first)
     t, y = _advance(sim, step_times(scenario)[0], tick)
@@ -134,10 +137,10 @@ def _scores_for_first(job):
     """Score every second pair after one first pair (their runs share the first stretch)."""
     params, first, seconds, settings = job
     scenario = SCENARIOS[STEP_SCENARIO]
-    prefix = _first_stretch(params, scenario, first, TICK)
+    start = first_stretch(params, scenario, first)
     scores = []
     for second in seconds:
-        run = choice_run(params, scenario, first, second, settings, _prefix=prefix)
+        run = choice_run(params, scenario, first, second, settings, start=start)
         mean, worst, _ = score(run, scenario)
         scores.append((mean, worst))
     return scores
