@@ -223,18 +223,16 @@ ADAPTATION_EXPLAINED = [
     ' with constants picked on these very plants, so neither is used (runs with the schedule'
     ' of the model alone, not repeated here).',
     '- The step fails on every plant, the nominal one included: the worst window ends within'
-    ' a quarter second after the step down to 105 rad/s, while the stops of the 135-rad/s'
-    ' entry (1/2 mm) still meet 105 rad/s. The estimate follows the step within 0.06 s; the'
-    ' stops, at max_rate, take longer. What winning would take, from runs outside this'
-    ' table with the schedule of the model alone (not repeated here): with the stops set at'
-    " once, no rate limit, to the schedule's pair for the new omega a fixed time after the"
-    ' step, the nominal worst window is 4.84-5.33 mm for 0.02-0.05 s (5.37 needed), 5.47 mm'
-    ' for 0.06 s and 7.15-8.15 mm for 0.08-0.1 s (6.09 mm for 0.01 s: the timing within a'
-    ' period matters); so omega within about one period and stops more than ten times faster'
-    ' than max_rate. A transition pair held for 1 s after the step (11 pairs of 2-6 mm) was'
-    ' worse on every plant, and no choice of one pair per omega, even with omega known at'
-    ' once, meets the nominal, b x2 and k_1 -10 % plants together (the best is 6.8 % over one'
-    ' of them).',
+    ' a quarter second after a step, while the stops of the entry for the omega before it'
+    ' still meet the new one (at the step down, the 135-rad/s entry meets 105 rad/s). The'
+    ' estimate follows the step within 0.06 s; the stops, at max_rate, take longer. The'
+    ' section "What the step allows a schedule" below runs every choice of one pair per omega'
+    ' on four of these plants (`analyze control --step-pairs`): each plant has choices that'
+    ' win its step, and none wins it on all four. So no schedule of one pair per omega,'
+    ' whatever rule computes it, wins the step on every plant. A controller that did would'
+    ' have to tell the plants apart before the step, from 20 s at one omega and one pair, and'
+    ' then hold pairs computed for that plant; computing them takes minutes on 2 cores (the'
+    ' pair map 75 s, that study about 7 minutes a plant), not seconds.',
     '']
 
 
