@@ -397,8 +397,10 @@ def test_the_end_of_a_simulated_run_is_not_reported_as_a_lost_sensor(tmp_path):
     controller = start_controller(tmp_path / 'controller.log',
                                   [('mode', 'fixed'), ('fixed_clearance', 0.004)], namespace)
     # Paused until the controller listens: on a loaded machine discovery can outlast the run.
+    # The simulator's own view of the graph can still lag the probe's, so its first states
+    # may miss the controller: the run lasts long enough for some to arrive all the same.
     simulator = start_simulator(tmp_path / 'simulator.log',
-                                [('publish_rate', 250.0), ('duration', 1.0),
+                                [('publish_rate', 250.0), ('duration', 4.0),
                                  ('start_paused', True)], namespace)
     try:
         assert wait_for(lambda: probe.node.count_subscribers(f'{namespace}/casing/state') >= 2,
