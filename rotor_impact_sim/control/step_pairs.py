@@ -28,9 +28,9 @@ import os
 import numpy as np
 
 from .controller import ControllerSettings
-from .plants import best_fixed, PAIR_GRID, PAIRS, PLANTS, SYMMETRIC_GRID
-from .scenario import (fixed_label, run_fixed, scenario_parameters, scenario_simulation,
-                       SCENARIOS, score, step_times, TICK)
+from .plants import best_fixed, PAIR_GRID, PLANTS, run_plants
+from .scenario import (fixed_rows, scenario_parameters, scenario_simulation, SCENARIOS, score,
+                       step_times, TICK)
 
 STEP_SCENARIO = 'step'
 STEP_DELAY = 0.065  # s from a step to the stops' first move
@@ -146,39 +146,29 @@ def _scores_for_first(job):
     return scores
 
 
-def _fixed_row(job):
-    params, clearance = job
-    run = run_fixed(params, SCENARIOS[STEP_SCENARIO], clearance)
-    mean, worst, end = score(run, SCENARIOS[STEP_SCENARIO])
-    return {'mean': mean, 'worst': worst, 'worst_end_s': end, 'impacts': run.impacts}
-
-
 def run_study(plant_names, params=None, settings=None, pairs=CHOICE_PAIRS, processes=None):
     """Run every choice and the fixed settings on each plant.
 
     Returns {plant: {'choices': {(first, second): (mean, worst)}, 'fixed': {label: row}}},
-    casing p2p [m]; the fixed rows are those of the plants table (run_fixed, same grids).
+    casing p2p [m]; the fixed rows are the plants table's own (plants.run_plants).
     """
     settings = settings or ControllerSettings()
     nominal = scenario_parameters(params)
     choice_jobs = [(plant, (PLANTS[plant].parameters(nominal), first, pairs, settings))
                    for plant in plant_names for first in pairs]
-    fixed_jobs = [(plant, (PLANTS[plant].parameters(nominal), clearance))
-                  for plant in plant_names for clearance in SYMMETRIC_GRID + PAIRS]
     processes = processes or os.cpu_count() or 1
     if processes > 1:
         with get_context('spawn').Pool(processes) as pool:
             choice_scores = pool.map(_scores_for_first, [j for _, j in choice_jobs])
-            fixed_rows = pool.map(_fixed_row, [j for _, j in fixed_jobs], chunksize=4)
     else:
         choice_scores = [_scores_for_first(j) for _, j in choice_jobs]
-        fixed_rows = [_fixed_row(j) for _, j in fixed_jobs]
-    result = {plant: {'choices': {}, 'fixed': {}} for plant in plant_names}
+    table = run_plants(plant_names, (STEP_SCENARIO,), params, processes)
+    result = {plant: {'choices': {}, 'fixed': {
+        **fixed_rows(table[plant, STEP_SCENARIO]),
+        **fixed_rows(table[plant, STEP_SCENARIO], pairs=True)}} for plant in plant_names}
     for (plant, (_, first, seconds, _)), scores in zip(choice_jobs, choice_scores):
         for second, value in zip(seconds, scores):
             result[plant]['choices'][(first, second)] = value
-    for (plant, (_, clearance)), row in zip(fixed_jobs, fixed_rows):
-        result[plant]['fixed'][fixed_label(clearance)] = row
     return result
 
 
