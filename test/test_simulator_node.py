@@ -402,10 +402,17 @@ def test_publishes_four_joint_states_stamped_with_simulation_time(probe, simulat
     asked = time.monotonic()
     assert wait_for(lambda: probe.latest_diagnostics(after=asked + 0.2) is not None, 5.0)
     p2p = float(probe.latest_diagnostics()[2]['casing_p2p_m'])
-    casing = probe.snapshot('casing')[:, 2]
+    received = probe.snapshot('casing')
+    casing = received[:, 2]
     runs = [np.ptp(np.lib.stride_tricks.sliding_window_view(casing, n), axis=1)
             for n in range(int(0.8 * PUBLISH_RATE), int(1.2 * PUBLISH_RATE))]
-    assert min(np.min(np.abs(run - p2p)) for run in runs) <= 1e-5 * p2p, p2p
+    nearest = min(np.min(np.abs(run - p2p)) for run in runs)
+    if nearest > 1e-5 * p2p:
+        # On a loaded machine this probe can lose states (a gap in their stamps), one of
+        # which may hold the extreme the simulator saw: then only close, not exact.
+        recent = received[received[:, 1] > received[-1, 1] - 2.0, 1]
+        assert np.any(np.diff(recent) > 1.5 / PUBLISH_RATE), (nearest, p2p)
+        assert nearest <= 0.02 * p2p, (nearest, p2p)
 
 
 def test_joint_states_carries_the_four_joints_as_their_own_topics_do(probe, simulator):
