@@ -123,9 +123,10 @@ from .control.controller import HOLDING, PAUSED, RUNNING, SAFE, WAITING
 from .control.in_force import InForceCheck
 from .core.config import share_file
 from .core.realtime import FINISHED
-from .core.scheduling import REAL_TIME_SLICE
+from .core.scheduling import SchedulingInForce
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
+from .scheduling_parameters import declare_scheduling_parameters, DEFAULT_PRIORITIES
 
 NODE_NAME = 'controller'
 BASEPLATE_TOPIC = topics.STATE_TOPICS[conv.BASEPLATE]
@@ -222,6 +223,9 @@ class ControllerNode(Node):
         super().__init__(NODE_NAME, **node_options)
         with destroyed_on_failure(self):
             self._declare_parameters()
+            self.scheduling_request = declare_scheduling_parameters(
+                self, DEFAULT_PRIORITIES[NODE_NAME])
+            self.scheduling = None  # what is in force, once the process is scheduled
             install_parameter_checks(self)
             values = self._parameter_values()
             settings = ControllerSettings.from_parameters(self._setting_values(values))
@@ -612,6 +616,10 @@ class ControllerNode(Node):
             return state
         return self._controller.activity
 
+    def on_scheduled(self, in_force: SchedulingInForce) -> None:
+        """Note what the process runs with (node_main), for the diagnostics."""
+        self.scheduling = in_force
+
     def _publish_diagnostics(self):
         try:
             self._diagnostics_publisher.publish(self._diagnostics())
@@ -637,6 +645,8 @@ class ControllerNode(Node):
         values['schedule_policy'] = self._controller.schedule.policy
         values['state_sources'] = '; '.join(f'{topic}: {", ".join(names)}'
                                             for topic, names in self._state_sources.items())
+        if self.scheduling is not None:
+            values.update(self.scheduling.diagnostics())
         status = DiagnosticStatus(
             name=topics.status_name(self.get_fully_qualified_name(), topics.CONTROL_TASK),
             hardware_id=topics.hardware_id(self.get_namespace()))
@@ -668,7 +678,7 @@ def main(args=None):
         return 0
 
     return run_node(NODE_NAME, ControllerNode, run, args=args, number_example='0.006',
-                    executor_class=EventsExecutor, time_slice=REAL_TIME_SLICE)
+                    executor_class=EventsExecutor)
 
 
 if __name__ == '__main__':

@@ -18,9 +18,9 @@ from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from .command_line import debug_requested, EXIT_INTERNAL, EXIT_USAGE, internal_error_line
-from .core.scheduling import request_time_slice
 from .parameter_checks import type_hint, warn_about_unknown_overrides
 from .ros_start import ignore_stop_signals, init_ros, RosArgumentError, StopRequest
+from .scheduling_parameters import schedule_process
 
 EXIT_CONFIGURATION = EXIT_USAGE  # a refused configuration is bad input
 
@@ -40,7 +40,7 @@ def destroyed_on_failure(node):
 
 
 def run_node(name, build, run, close=None, args=None, number_example='0.006',
-             executor_class=SingleThreadedExecutor, time_slice=None):
+             executor_class=SingleThreadedExecutor, prepare=None):
     """Build a node with build(), run(node, executor) -> exit code; return the exit code.
 
     close(node) -> exit code, if given, runs at the end whatever happened (the simulator
@@ -50,16 +50,15 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
     parameter was given the wrong type.
     executor_class: what serves the node, called without arguments (the controller's is
     rclpy.experimental.EventsExecutor).
-    time_slice: if given [s], the time slice asked for (core.scheduling) before rclpy starts,
-    so that every thread of the process, the middleware's included, has it: the simulator and
-    the controller ask for a short one to be woken on time beside CPU-bound work.
+    prepare(node), if given, runs after build() and before the process is scheduled as the
+    node's scheduling parameters say (scheduling_parameters.schedule_process): work that is
+    not paced, such as the simulator's compile, must not run real-time.
     """
     node = None
     executor = None
     exit_code = 0
     stop_request = StopRequest()
     stop_request.install()
-    scheduling = request_time_slice(time_slice) if time_slice else None
     try:
         try:
             init_ros(args)
@@ -68,8 +67,6 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
             return EXIT_CONFIGURATION
         if stop_request.signal is not None:
             return 0  # stopped before rclpy was there to end the run
-        if scheduling is not None:
-            rclpy.logging.get_logger(name).info(f'scheduling: {scheduling}')
         try:
             node = build()
         except (ValueError, ParameterException) as error:
@@ -86,6 +83,9 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
         # executor.
         executor = executor_class()
         executor.add_node(node)
+        if prepare is not None:
+            prepare(node)
+        schedule_process(node)
         exit_code = run(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # Ctrl-C or SIGTERM: a normal way to end

@@ -58,7 +58,7 @@ from typing import Optional
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
-                              ParameterUninitializedException)
+                              ParameterException, ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
@@ -75,6 +75,8 @@ from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subs
 from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 from rotor_impact_sim.raw_messages import queued_messages
 from rotor_impact_sim.ros_start import rcl_error_text, run_own_loop, StopRequest
+from rotor_impact_sim.scheduling_parameters import (declare_scheduling_parameters,
+                                                    DEFAULT_PRIORITIES)
 
 NODE_NAME = 'recorder'
 EXIT_OK = 0
@@ -292,6 +294,11 @@ class RecorderNode(Node):
         try:
             self.config = check_configuration(self._declare_parameters(), self.get_name(),
                                               self.get_namespace())
+            try:
+                self.scheduling_request = declare_scheduling_parameters(
+                    self, DEFAULT_PRIORITIES[NODE_NAME])
+            except (ValueError, ParameterException) as error:
+                raise ConfigurationError(str(error)) from None
         except ConfigurationError:
             # Now, while the context lives: left to the garbage collector after rclpy's
             # shutdown, a half-built node can crash the process (SIGSEGV) as it ends.

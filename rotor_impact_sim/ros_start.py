@@ -16,6 +16,7 @@ import rclpy
 from rclpy.signals import SignalHandlerOptions
 
 from .command_line import EXIT_USAGE
+from .scheduling_parameters import schedule_process
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -100,6 +101,7 @@ def run_own_loop(name: str, build: Callable, stop: StopRequest, args=None,
                                 if isinstance(error, classes))
             print(f'[{name}] {prefix}{error}', file=sys.stderr, flush=True)
             return code
+        schedule_process(node)
         return node.run(stop)
     finally:
         if node is not None:

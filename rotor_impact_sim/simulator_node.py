@@ -63,11 +63,12 @@ from .core.excitation import ExcitationProfile
 from .core.periodic import PeriodicTasks
 from .core.realtime import (DIVERGED, FAILED, FINISHED, MonotonicClock, PAUSED,
                             RealTimeRunner, RUNNING)
-from .core.scheduling import REAL_TIME_SLICE
+from .core.scheduling import SchedulingInForce, ThreadPolicy
 from .core.text import list_text
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
 from .scene import build_scene
+from .scheduling_parameters import declare_scheduling_parameters, DEFAULT_PRIORITIES
 from .simulator_parameters import (ALL_PARAMETER_NAMES, CLEARANCE_NAMES, configuration_from,
                                    default_parameter_values, descriptor, PROFILE_PARAMETERS)
 
@@ -93,6 +94,10 @@ class SimulatorNode(Node):
         with destroyed_on_failure(self):
             for name, default in default_parameter_values().items():
                 self.declare_parameter(name, default, descriptor(name))
+            self.scheduling_request = declare_scheduling_parameters(
+                self, DEFAULT_PRIORITIES[NODE_NAME])
+            self.scheduling = None  # what is in force, once the process is scheduled
+            self._thread_policy = None
             install_parameter_checks(self)
             values = self._parameter_values()
             params, settings, excitation = configuration_from(values)
@@ -135,7 +140,8 @@ class SimulatorNode(Node):
 
             self._runner = RealTimeRunner(Simulation(params), settings, excitation,
                                           self._publish_tick, self._on_notice,
-                                          paused=values['start_paused'])
+                                          paused=values['start_paused'],
+                                          on_pacing=self._on_pacing)
             self.create_subscription(Float64MultiArray, topics.CLEARANCE_COMMAND,
                                      self._on_clearance_command, state_qos)
             self.create_service(Trigger, '~/reset', self._on_reset)
@@ -154,6 +160,20 @@ class SimulatorNode(Node):
             self.finished_guard = self.create_guard_condition(lambda: None)
             self._thread = None
             self._publish_clearance_state()
+
+    # --- scheduling -------------------------------------------------------------------
+    def on_scheduled(self, in_force: SchedulingInForce) -> None:
+        """Note what the process runs with (node_main), for the diagnostics and the pacing."""
+        self.scheduling = in_force
+        self._thread_policy = ThreadPolicy('simulation', in_force)
+
+    def _on_pacing(self, paced: bool) -> None:
+        """Runner's thread: leave real-time while it runs unpaced (real_time_factor 0)."""
+        if self._thread_policy is None:
+            return
+        note = self._thread_policy.restore() if paced else self._thread_policy.ordinary()
+        if note:
+            self.get_logger().info(f'scheduling: {note}')
 
     # --- parameters -------------------------------------------------------------------
     def _parameter_values(self, changes=()):
@@ -431,6 +451,8 @@ class SimulatorNode(Node):
             'shared_topics': '; '.join(f'{topic}: {", ".join(names)}'
                                        for topic, names in self._shared_topics.items()),
         }
+        if self.scheduling is not None:
+            values.update(self.scheduling.diagnostics())
         status = DiagnosticStatus(
             name=topics.status_name(self.get_fully_qualified_name(), topics.SIMULATION_TASK),
             hardware_id=topics.hardware_id(self.get_namespace()))
@@ -504,12 +526,15 @@ def main(args=None):
     """Run the simulator node until Ctrl-C, SIGTERM or `duration`; return the exit code."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
 
-    def run(node, executor):
+    def prepare(node):
+        # Before the process is scheduled: a compile must not run real-time.
         node.get_logger().info('loading the compiled model (the first start after an install '
                                'compiles it, which can take a while; later starts are quick)')
         started = time.perf_counter()
         node.warm_up()
         node.get_logger().info(f'model ready in {time.perf_counter() - started:.1f} s')
+
+    def run(node, executor):
         node.get_logger().info(node.describe_run())
         # At once, not a period later: rotor-impact-twin resumes a paused start on this report.
         node.publish_diagnostics()
@@ -524,7 +549,7 @@ def main(args=None):
         return node.exit_code
 
     return run_node(NODE_NAME, SimulatorNode, run, close, args, number_example='25.0',
-                    time_slice=REAL_TIME_SLICE)
+                    prepare=prepare)
 
 
 if __name__ == '__main__':

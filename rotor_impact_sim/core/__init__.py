@@ -1,8 +1,23 @@
-"""The ROS-free core: parameters, compiled model and integrator, analysis helpers."""
+"""The ROS-free core: parameters, compiled model and integrator, analysis helpers.
 
-from .parameters import ModelParameters, PARAMETER_SPECS, ParameterError
-from .simulation import (IntegrationFailed, peak_to_peak, simulate, Simulation,
-                         SimulationDiverged, Trajectory)
+The names below load on first use (PEP 562), so that a process that needs only a light
+module of the core (core.scheduling, core.text) does not load numba and the compiled model.
+"""
 
-__all__ = ['ModelParameters', 'PARAMETER_SPECS', 'ParameterError', 'IntegrationFailed',
-           'peak_to_peak', 'simulate', 'Simulation', 'SimulationDiverged', 'Trajectory']
+import importlib
+
+_EXPORTS = {'ModelParameters': 'parameters', 'PARAMETER_SPECS': 'parameters',
+            'ParameterError': 'parameters', 'IntegrationFailed': 'simulation',
+            'peak_to_peak': 'simulation', 'simulate': 'simulation', 'Simulation': 'simulation',
+            'SimulationDiverged': 'simulation', 'Trajectory': 'simulation'}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name):
+    """Load an exported name from its module on first use."""
+    if name not in _EXPORTS:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    value = getattr(importlib.import_module(f'.{_EXPORTS[name]}', __name__), name)
+    globals()[name] = value
+    return value

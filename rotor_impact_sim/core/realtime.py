@@ -247,20 +247,26 @@ class RealTimeRunner:
 
     on_tick(sample) receives each tick's sample (a row of TICK_COLUMNS, reused: copy what
     is kept). on_notice(level, text) hears of slips ('warning'), divergence ('error'), the
-    end ('info') and internal failures ('fatal'). Every method may be called from any thread;
-    run() loops in the caller's thread until stop() or the end.
+    end ('info') and internal failures ('fatal'). on_pacing(paced) is called in the runner's
+    thread before the first tick and whenever the run starts or stops waiting for deadlines
+    (real_time_factor 0 is unpaced), so that a real-time thread can leave its policy while it
+    never sleeps. Every method may be called from any thread; run() loops in the caller's
+    thread until stop() or the end.
     """
 
     def __init__(self, simulation: Simulation, settings: RunSettings,
                  excitation: ExcitationProfile, on_tick: Callable[[np.ndarray], None],
                  on_notice: Callable[[str, str], None] = lambda level, text: None,
-                 clock=None, paused: bool = False):
+                 clock=None, paused: bool = False,
+                 on_pacing: Callable[[bool], None] = lambda paced: None):
         self._sim = simulation
         self._settings = settings
         self._excitation = excitation
         self._sim.apply_excitation(excitation)
         self._on_tick = on_tick
         self._on_notice = on_notice
+        self._on_pacing = on_pacing
+        self._paced = None  # whether the last tick waited for a deadline
         self._clock = clock or MonotonicClock()
         self._lock = threading.Lock()
         self._state = PAUSED if paused else RUNNING
@@ -464,6 +470,9 @@ class RealTimeRunner:
             return
         publishing = settings.publish_rate > 0.0
         rtf = settings.real_time_factor
+        if (rtf > 0.0) is not self._paced:
+            self._paced = rtf > 0.0
+            self._on_pacing(self._paced)
         if rtf == 0.0:
             span = 1.0 / settings.publish_rate if publishing else UNPUBLISHED_CHUNK
             period = 0.0
