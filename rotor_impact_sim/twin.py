@@ -66,6 +66,7 @@ from .core.realtime import PAUSED
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
 from .ros_start import StopRequest
+from .scheduling_parameters import DEFAULT_PRIORITIES, twin_priorities, TWIN_PRIORITY_STEP
 from .simulator_parameters import configuration_from
 
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
@@ -260,6 +261,9 @@ def node_commands(options):
     own_arguments = {'recorder': ['-p', f'output:={options.bag}'],
                      'foxglove_relay': ['-p', f'port:={options.foxglove_port}',
                                         '-p', f'address:={options.foxglove_address}']}
+    if options.realtime_priority is not None:
+        for name, priority in twin_priorities(options.realtime_priority).items():
+            own_arguments.setdefault(name, []).extend(['-p', f'realtime_priority:={priority}'])
     if not options.no_controller:
         from .controller_node import default_parameter_values as controller_defaults
         defaults = controller_defaults()
@@ -267,10 +271,9 @@ def node_commands(options):
             typed_assignment(assignment, defaults, '--controller-set')
             for assignment in options.controller_set or [])
         check_controller_configuration(controller_overrides, simulator_values)
-        if controller_overrides:
-            own_arguments['controller'] = [
-                argument for name, value in controller_overrides.items()
-                for argument in ('-p', ros_argument(name, value))]
+        own_arguments.setdefault('controller', []).extend(
+            argument for name, value in controller_overrides.items()
+            for argument in ('-p', ros_argument(name, value)))
     commands = []
     for node in NODE_PROCESSES:
         if node.name == 'recorder' and options.bag is None:
@@ -322,6 +325,7 @@ class TwinMonitor(Node):
         self._reporters = {}
         self.clearances = None
         self.diagnostics = {}  # key -> value (text) of the simulator's latest status
+        self.controller_diagnostics = {}  # and of the controller's
         self.simulator_waiting = False  # a simulator of the namespace has reported 'paused'
 
     def state_publishers(self):
@@ -369,6 +373,8 @@ class TwinMonitor(Node):
 
     def _on_diagnostics(self, message, info):
         for status in message.status:
+            if topics.is_status_of(status.name, self._namespace or '/', topics.CONTROL_TASK):
+                self.controller_diagnostics = {kv.key: kv.value for kv in status.values}
             if topics.is_status_of(status.name, self._namespace or '/',
                                    topics.SIMULATION_TASK):
                 self.diagnostics = {kv.key: kv.value for kv in status.values}
@@ -390,6 +396,8 @@ class TwinMonitor(Node):
             parts.append(f'casing p2p {_number(values.get("casing_p2p_m"), "{:.3f}", 1e3)} mm '
                          f'(last {P2P_WINDOW:g} s)')
             parts.append(f'impacts {_number(values.get("impacts_per_second"), "{:.1f}")}/s')
+            skipped = _share(values.get('overruns'), values.get('published_ticks'))
+            parts.append(f'ticks skipped {skipped}')
         else:
             parts.append(f'no diagnostics from the simulator on {topics.DIAGNOSTICS}')
         if self.clearances is not None:
@@ -399,6 +407,44 @@ class TwinMonitor(Node):
         if state and state not in ('running', 'finished'):
             parts.append(f'{state}: {values.get("message", "")}')
         return ' | '.join(parts)
+
+    def final_lines(self) -> list:
+        """The run's totals: the ticks skipped, and how each node was scheduled."""
+        lines = []
+        values = self.diagnostics
+        if 'overruns_total' in values:
+            published, skipped = values['published_ticks_total'], values['overruns_total']
+            lines.append(f'[twin] ticks: {published} published, {skipped} skipped '
+                         f'({_share(skipped, published)}); command latency p99 '
+                         f'{_number(values.get("command_latency_p99_total_s"), "{:.2f}", 1e3)}'
+                         ' ms')
+        scheduled = [f'{name} {_scheduling(found)}' for name, found in
+                     (('simulator', values), ('controller', self.controller_diagnostics))
+                     if 'scheduling_policy' in found]
+        if scheduled:
+            lines.append('[twin] scheduling: ' + '; '.join(scheduled))
+        return lines
+
+
+def _share(part, published):
+    """'0.2 %': part of part + published (diagnostics texts); '-' if not numbers."""
+    try:
+        part, total = float(part), float(part) + float(published)
+    except (TypeError, ValueError):
+        return '-'
+    return f'{100.0 * part / total:.1f} %' if total > 0 else '-'
+
+
+def _scheduling(values: dict) -> str:
+    """'SCHED_FIFO 50, memory locked' from a node's diagnostics."""
+    policy = values.get('scheduling_policy', '?')
+    text = policy if policy == 'SCHED_OTHER' else f'{policy} {values.get("realtime_priority")}'
+    if values.get('scheduling_origin') == 'outside':
+        text += ' (set from outside)'
+    elif values.get('scheduling_origin') == 'refused':
+        text += ' (real-time not permitted)'
+    text += ', memory locked' if values.get('memory_locked') == 'True' else ''
+    return text
 
 
 class NamespaceWatch:
@@ -503,6 +549,14 @@ def parse_arguments(argv=None):
                         'mode=extremum_seeking (repeatable)')
     parser.add_argument('--no-controller', action='store_true',
                         help='run without the controller (the clearances stay as set)')
+    parser.add_argument('--realtime-priority', type=int, default=None, metavar='N',
+                        help='SCHED_FIFO priority of the simulator, where the system permits '
+                             f'it; the controller and the recorder {TWIN_PRIORITY_STEP} and '
+                             f'{2 * TWIN_PRIORITY_STEP} lower; 0 = ordinary scheduling '
+                             "(default: each node's own, "
+                             + ', '.join(f'{name} {priority}'
+                                         for name, priority in DEFAULT_PRIORITIES.items())
+                             + ')')
     parser.add_argument('--foxglove', action='store_true',
                         help='also start the Foxglove relay: the twin live in Foxglove at '
                              f'ws://{DEFAULT_ADDRESS}:{DEFAULT_PORT} (Open connection, '
@@ -537,6 +591,9 @@ def parse_arguments(argv=None):
             options.bag = str(validate_output_directory(options.bag))
         except BagPathError as error:
             parser.error(f'--bag: {error}')
+    if options.realtime_priority is not None and not 0 <= options.realtime_priority <= 99:
+        parser.error(f'--realtime-priority must be 0 (ordinary scheduling) or 1-99, got '
+                     f'{options.realtime_priority}')
     if not (math.isfinite(options.duration) and options.duration >= 0.0):
         parser.error(f'--duration must be >= 0 s, got {options.duration}')
     if options.params is None:
@@ -704,6 +761,8 @@ def main(argv=None):
             executor.shutdown()  # now, not in its finaliser once the context is gone
         if monitor is not None:
             print(monitor.summary(), flush=True)
+            for line in monitor.final_lines():
+                print(line, flush=True)
             monitor.destroy_node()
         if options.bag is not None and Path(options.bag).is_dir():
             print(f'[twin] bag: {options.bag} (replay {options.bag}; analyze bag '
