@@ -1,17 +1,24 @@
-"""What the real-time twin costs: CPU per process, skipped ticks and jitter, quiet and loaded.
+"""What the real-time twin costs and how it keeps time: quiet and loaded, ordinary and real-time.
 
-    rotor-impact-bench twin                   # 60 s quiet, then 60 s beside two busy processes
+    rotor-impact-bench twin                   # 4 runs of 60 s: quiet and beside two busy
+                                              # processes, each with ordinary and real-time
     rotor-impact-bench twin --duration 20 --busy 1
 
 `rotor-impact-twin` runs (recorder, simulator, controller, and the launcher with its console
-monitor) at real time, publishing at 1 kHz, recording. Over the steady part of the run (from
-WARM_UP s after the first summary line to SETTLE s before the end) each process's CPU time is
-read from /proc/<pid>/stat and given in % of one core. Skipped ticks are the simulator's own
-count at its end ("N ticks published, M skipped"). The publish-interval jitter is read from the
-bag: the recorder is a subscriber in another process, and each message's log time is the
-middleware's receive time there, so the jitter is the recorder's view with no probe of ours
-adding load. "Busy" runs start that many `python -c 'while True: pass'` processes at normal
-priority beside the twin, so that the twin competes for the cores.
+monitor) at real time, publishing at 1 kHz, recording: once with ordinary scheduling
+(--realtime-priority 0) and once with the nodes' default real-time priorities, each quiet and
+beside the busy processes. Over the steady part of the run (from WARM_UP s after the first
+summary line to SETTLE s before the end) each process's CPU time is read from
+/proc/<pid>/stat and given in % of one core, and its resident memory (VmRSS) at the end of
+that span. Skipped ticks are the simulator's own count at its end ("N ticks published, M
+skipped"). The publish-interval jitter is read from the bag: the recorder is a subscriber in
+another process, and each message's log time is the middleware's receive time there, so the
+jitter is the recorder's view with no probe of ours adding load. The state stamp -> command in
+force p99 is the simulator's own measure over the run (the twin's final line): from the
+deadline of the state a command answers to the moment its clearances are in the simulation.
+Messages lost are the casing states published that the bag does not hold. "Busy" runs start
+that many `python -c 'while True: pass'` processes at normal priority beside the twin, so that
+the twin competes for the cores.
 
 The middleware floor runs middleware_floor.py's three roles on a quiet machine: the twin's
 traffic with none of its work, so the twin's CPU can be read against what rclpy and Fast DDS
@@ -108,6 +115,17 @@ def label(pid: int) -> str:
     return 'other'
 
 
+def resident_memory(pid: int) -> float:
+    """VmRSS [bytes] of a process (0 once it has gone)."""
+    try:
+        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
+            if line.startswith('VmRSS:'):
+                return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return 0.0
+
+
 def run_twin(duration: float, workdir: Path, twin_arguments=()) -> dict:
     """Run rotor-impact-twin for duration [s] of simulated time; return what was measured.
 
@@ -133,18 +151,25 @@ def run_twin(duration: float, workdir: Path, twin_arguments=()) -> dict:
         start_cpu = {pid: cpu_seconds(pid) for pid in pids}
         time.sleep(max(1.0, duration - WARM_UP - SETTLE - 2.0))
         wall = time.monotonic() - start_wall
-        cpu = {}
+        cpu, memory = {}, {}
         for pid, name in pids.items():
             if name not in ('other', 'gone'):
                 cpu[name] = cpu.get(name, 0.0) + (cpu_seconds(pid) - start_cpu[pid]) / wall
+                memory[name] = memory.get(name, 0.0) + resident_memory(pid)
         twin.wait(timeout=duration + 60.0)
     finally:
         stop_node(twin)
     text = log_path.read_text()
     counts = re.findall(r'exiting \((\d+) ticks published, (\d+) skipped\)', text)
     published, skipped = (int(v) for v in counts[-1]) if counts else (-1, -1)
-    return {'cpu': cpu, 'wall': wall, 'published': published, 'skipped': skipped,
-            'jitter': bag_jitter(bag), 'exit_code': twin.returncode}
+    latency = re.findall(r'command latency p99 ([0-9.]+) ms', text)
+    scheduling = re.findall(r'^\[twin\] scheduling: (.*)$', text, re.M)
+    jitter = bag_jitter(bag)
+    return {'cpu': cpu, 'memory': memory, 'wall': wall, 'published': published,
+            'skipped': skipped, 'jitter': jitter, 'exit_code': twin.returncode,
+            'command_latency_p99': float(latency[-1]) * 1e-3 if latency else float('nan'),
+            'lost': published - jitter['states'] if jitter and published >= 0 else -1,
+            'scheduling': scheduling[-1] if scheduling else '?'}
 
 
 def bag_jitter(bag: Path, period: float = 1e-3) -> dict:
@@ -199,40 +224,77 @@ def report_run(title: str, result: dict) -> None:
     print(f'  {title}: CPU in % of one core over {result["wall"]:.1f} s: '
           + ', '.join(f'{name} {share * 100:.1f}' for name, share in sorted(cpu.items()))
           + f'; the twin {total * 100:.1f}')
-    ticks = result['published'] + result['skipped']
-    share = result['skipped'] / ticks * 100 if ticks > 0 else float('nan')
+    if result.get('memory'):
+        print('    resident memory [MB]: ' + ', '.join(
+            f'{name} {size / 1e6:.0f}' for name, size in sorted(result['memory'].items())))
     print(f'    ticks: {result["published"]} published, {result["skipped"]} skipped '
-          f'({share:.2f} %); twin exit code {result["exit_code"]}')
+          f'({skipped_share(result) * 100:.2f} %); twin exit code {result["exit_code"]}')
     jitter = result['jitter']
     if jitter:
         print(f'    publish-interval jitter at the recorder (receive time, '
               f'{jitter["states"]} casing states): p50 {jitter["p50"] * 1e3:.3f} ms, '
               f'p99 {jitter["p99"] * 1e3:.3f} ms, max {jitter["max"] * 1e3:.1f} ms')
+    if 'command_latency_p99' in result:
+        print(f'    state stamp -> command in force p99 '
+              f'{result["command_latency_p99"] * 1e3:.2f} ms; casing states lost in the bag '
+              f'{result["lost"]}; scheduling: {result["scheduling"]}')
+
+
+def skipped_share(result: dict) -> float:
+    """Skipped ticks as a share of all ticks of a run (nan if unknown)."""
+    ticks = result['published'] + result['skipped']
+    return result['skipped'] / ticks if ticks > 0 and result['skipped'] >= 0 else float('nan')
+
+
+SCHEDULING_RUNS = (('ordinary', ('--realtime-priority', '0')), ('real-time', ()))
 
 
 def bench_twin(duration: float = 60.0, busy_counts=(0, 2)) -> bool:
-    """Run the twin quiet and beside busy processes; print CPU, skips, jitter and speed."""
+    """Run the twin quiet and loaded, ordinary and real-time; print CPU, skips, jitter, speed."""
     print(f'twin: rotor-impact-twin, real time, 1 kHz, recording, {duration:g} s per run, '
           f'{os.cpu_count()} cores')
-    ok, quiet_total = True, None
+    ok, results = True, {}
     for count in busy_counts:
-        with busy_processes(count), tempfile.TemporaryDirectory() as workdir:
-            result = run_twin(duration, Path(workdir))
-        report_run('quiet' if count == 0 else f'{count} busy processes beside it', result)
-        if count == 0:
-            quiet_total = sum(result['cpu'].values())
-        ok &= result['exit_code'] == 0
+        for scheduling, arguments in SCHEDULING_RUNS:
+            with busy_processes(count), tempfile.TemporaryDirectory() as workdir:
+                result = run_twin(duration, Path(workdir), arguments)
+            load = 'quiet' if count == 0 else f'{count} busy'
+            results[(load, scheduling)] = result
+            report_run(f'{load}, {scheduling} scheduling', result)
+            ok &= result['exit_code'] == 0
     floor = middleware_floor()
     floor_total = sum(floor.values())
     print('  middleware floor, the same traffic with no work (middleware_floor.py, quiet): '
           + ', '.join(f'{name} {share * 100:.1f}' for name, share in floor.items())
           + f'; together {floor_total * 100:.1f} % of one core')
-    if quiet_total is not None and floor_total > 0:
-        print(f'    the quiet twin costs x{quiet_total / floor_total:.2f} the floor')
+    print_table(results, floor_total)
     speed = as_fast_as_possible()
     print(f'  as fast as possible (real_time_factor 0, states every simulated 1 ms, nobody '
           f'subscribed): x{speed:.1f} real time')
     return ok
+
+
+def print_table(results: dict, floor_total: float) -> None:
+    """The runs side by side, as the README's table shows them."""
+    columns = list(results)
+    rows = (
+        ('ticks skipped [%]', lambda r: f'{skipped_share(r) * 100:.2f}'),
+        ('jitter p99 at the recorder [ms]',
+         lambda r: f'{r["jitter"]["p99"] * 1e3:.2f}' if r['jitter'] else '-'),
+        ('state stamp -> command in force p99 [ms]',
+         lambda r: f'{r["command_latency_p99"] * 1e3:.2f}'),
+        ('casing states lost in the bag', lambda r: f'{r["lost"]}'),
+        ('CPU of the twin [% of one core]', lambda r: f'{sum(r["cpu"].values()) * 100:.1f}'),
+        ('... against the middleware floor',
+         lambda r: f'x{sum(r["cpu"].values()) / floor_total:.2f}' if floor_total > 0 else '-'),
+        ('resident memory of the twin [MB]',
+         lambda r: f'{sum(r.get("memory", {}).values()) / 1e6:.0f}'))
+    print('  | | ' + ' | '.join(f'{load}, {scheduling}' for load, scheduling in columns)
+          + ' |')
+    print('  |---|' + '---|' * len(columns))
+    for title, cell in rows:
+        print(f'  | {title} | ' + ' | '.join(cell(results[column]) for column in columns)
+              + ' |')
 
 
 def bench_option(duration: float, twin_arguments, what: str) -> bool:
