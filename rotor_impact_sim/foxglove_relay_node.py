@@ -19,12 +19,11 @@ definition is not installed here is left out with a warning: Foxglove could not 
 The subscription asks what every publisher can serve (reliable / transient_local only if all
 offer it, as rosbag2 and the recorder do), so that clearance/state, latched, arrives at once.
 
-Taking messages: rclpy's SingleThreadedExecutor, with a callback on each raw subscription that
-receives the message info (its receive time), in batches as rotor_impact_sim.raw_messages says
-(the recorder's way): each callback sends its message and then what else is queued on its
-subscription, and each round, one turn of the executor, ends with every subscription emptied.
-While it sends, the loop lets messages queue for BATCH_PERIOD between rounds; a client sees
-them in bursts of that length, shorter than a frame of its display.
+Taking messages: the loop takes every subscription's queue itself, with the message info (its
+receive time), in batches as rotor_impact_sim.raw_messages says (the recorder's way), every
+BATCH_PERIOD: a client sees them in bursts of that length, shorter than a frame of its
+display. Between takes it waits on rclpy's SingleThreadedExecutor, which serves only the
+node's services (its parameters) and answers each request as it arrives.
 
 Parameters (read-only: a relay on another port is another relay): port (default 8765, as
 foxglove_bridge; 0: any free port), address (default 127.0.0.1: this machine only),
@@ -33,7 +32,6 @@ discovery_period [s]. Exit codes: 0 after SIGINT or SIGTERM; 1 if the server can
 Each failure is one line naming the problem.
 """
 
-import functools
 import math
 import sys
 import time
@@ -52,7 +50,8 @@ from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 from rotor_impact_sim.foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS,
                                              DEFAULT_PORT, Relay, RelayConfigurationError,
                                              RelayStartError)
-from rotor_impact_sim.raw_messages import queued_messages
+from rotor_impact_sim.raw_messages import (DrainedByTheLoop, not_dispatched, queued_messages,
+                                           serve_ready)
 from rotor_impact_sim.ros_start import run_own_loop, StopRequest
 
 NODE_NAME = 'foxglove_relay'
@@ -61,7 +60,7 @@ EXIT_CANNOT_LISTEN = 1
 EXIT_CONFIGURATION = EXIT_USAGE
 
 QUEUE_DEPTH = 1000  # messages queued per subscription: 1 s of a 1-kHz state
-BATCH_PERIOD = 0.02  # s between rounds while messages flow (a display frame is 17-33 ms)
+BATCH_PERIOD = 0.02  # s between two takes of the queues (a display frame is 17-33 ms)
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 
 # name -> (default, description)
@@ -113,6 +112,7 @@ class FoxgloveRelayNode(Node):
             # shutdown, a half-built node can crash the process as it ends.
             self.destroy_node()
             raise
+        self._drained = DrainedByTheLoop()  # the subscriptions: the loop takes them
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self)
         self._wake = self.create_guard_condition(self._update_subscriptions)
@@ -208,22 +208,18 @@ class FoxgloveRelayNode(Node):
             return  # gone since discovery, which unadvertises it next
         message_class = message_definitions.import_message_class(topic.type_name)
         subscription = self.create_subscription(
-            message_class, name, functools.partial(self._forward, name),
-            subscription_qos(publishers), raw=True)
+            message_class, name, not_dispatched, subscription_qos(publishers), raw=True,
+            callback_group=self._drained)
         self._receiving[name] = (subscription, message_class)
         self.get_logger().info(f'{name}: a client subscribed, subscribed')
 
-    def _forward(self, name, data, info):
-        """Executor callback: send the message it took, then the others queued."""
-        self._forward_queued(name, (data, info))
-
-    def _forward_queued(self, name, taken=None):
-        """Send `taken` (a message and its info), then what is queued, up to a batch."""
+    def _forward_queued(self, name):
+        """Send what is queued on a topic's subscription, up to a batch."""
         subscription, message_class = self._receiving[name]
         forward = self.relay.topic(name).forward
         sent = 0
         try:
-            for data, info in queued_messages(subscription, message_class, taken):
+            for data, info in queued_messages(subscription, message_class):
                 forward(data, info['received_timestamp'] or time.time_ns())
                 sent += 1
         finally:
@@ -232,21 +228,18 @@ class FoxgloveRelayNode(Node):
     # --- the loop -----------------------------------------------------------------------
     def run(self, stop):
         """Relay until stop.signal is set; return the exit code."""
-        next_discovery = time.monotonic()
+        next_discovery = next_take = time.monotonic()
         while stop.signal is None:
             now = time.monotonic()
             if now >= next_discovery:
                 self._guarded(self.discover)
                 next_discovery = now + self._discovery_period
-            round_start = time.monotonic()
-            before = self._forwarded
-            # One turn of the executor (it may run a callback not ours), then every topic.
-            self._executor.spin_once(timeout_sec=min(MAX_WAIT, max(0.0, next_discovery - now)))
-            for name in list(self._receiving):
-                self._forward_queued(name)
-            pause = BATCH_PERIOD - (time.monotonic() - round_start)
-            if self._forwarded != before and pause > 0:
-                time.sleep(pause)
+            if now >= next_take:
+                for name in list(self._receiving):
+                    self._forward_queued(name)
+                next_take = now + BATCH_PERIOD
+            wait = min(next_discovery, next_take) - time.monotonic()
+            serve_ready(self._executor, min(MAX_WAIT, max(0.0, wait)))
         return EXIT_OK
 
     def _guarded(self, action):

@@ -17,17 +17,17 @@ offered when recording started (offered_qos_profiles) and the type hash (topic_t
 subscription asks for what all of them can serve (reliable / transient_local only if all offer
 it, as rosbag2 does) with a deep queue (queue_depth) so a busy moment does not drop data.
 
-Taking messages: rclpy's SingleThreadedExecutor, with a callback on each raw subscription that
-receives the message info (receive time, source time, sequence number), in batches as
-rotor_impact_sim.raw_messages says: each callback writes its message and then what else is
-queued on its subscription, and each round of the loop, one turn of the executor, ends with
-every recorded subscription emptied. The loop lets messages queue for BATCH_PERIOD between
-rounds: at the twin's 4 topics x 1 kHz that is about 9 % of one core all told, DDS threads
-included, the same as draining a wait set of our own (rotor_impact_sim.bag.benchmark
-measures it). rclpy.experimental.EventsExecutor, cheaper per
-message, cannot be used: in this rclpy its subscription callbacks cannot receive the message
-info (a callback with two parameters fails inside the executor), and the bag needs it. The
-node's own services are served by the same executor, graph discovery and flushing by the loop.
+Taking messages: the loop takes every recorded subscription's queue itself, with the message
+info (receive time, source time, sequence number), in batches as rotor_impact_sim.raw_messages
+says, and lets messages queue for BATCH_PERIOD between two takes: at the twin's 4 topics x
+1 kHz that is about 9 % of one core all told, DDS threads included, the same as draining a wait
+set of our own (rotor_impact_sim.bag.benchmark measures it). Between takes it waits on rclpy's
+SingleThreadedExecutor, which serves only the node's services (its parameters among them) and
+use_sim_time's /clock: a request is answered as soon as it arrives, however busy the topics.
+rclpy.experimental.EventsExecutor, cheaper per message, cannot be used for the topics: in
+this rclpy its subscription callbacks cannot receive the message info (a callback with two
+parameters fails inside the executor), and the bag needs it. Graph discovery and flushing are
+the loop's.
 
 Loss: a message the middleware dropped on the way (a queue that overflowed) leaves a gap in
 its publisher's sequence numbers. The message info names the publisher (its endpoint GID), so
@@ -48,7 +48,6 @@ output is never overwritten or added to.
 
 from dataclasses import dataclass, field
 import errno
-import functools
 import math
 import re
 import signal
@@ -73,7 +72,8 @@ from rotor_impact_sim.bag.bag_writer import BagPathError, BagWriter, default_bag
 from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
 from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
 from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
-from rotor_impact_sim.raw_messages import queued_messages
+from rotor_impact_sim.raw_messages import (DrainedByTheLoop, not_dispatched, queued_messages,
+                                           serve_ready)
 from rotor_impact_sim.ros_start import rcl_error_text, run_own_loop, StopRequest
 from rotor_impact_sim.scheduling_parameters import (declare_scheduling_parameters,
                                                     DEFAULT_PRIORITIES)
@@ -314,8 +314,9 @@ class RecorderNode(Node):
         self.topics = {}  # name -> RecordedTopic
         self._ignored = set()  # topics not selected, or not recordable (warned once)
         self._warned = set()
-        self._written = 0  # messages written by _record, to tell whether a turn took any
-        self._largest_take = 0  # most messages one _record call wrote in the current round
+        self._written = 0  # messages written, to tell whether a take found any
+        self._largest_take = 0  # most messages one topic's take wrote in the current round
+        self._drained = DrainedByTheLoop()  # the recorded subscriptions: the loop takes them
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self)
         self.failure = None
@@ -409,7 +410,7 @@ class RecorderNode(Node):
         topic = RecordedTopic(name, type_name, msg_type, channel_id, None, reliability,
                               durability, {bytes(p.endpoint_gid) for p in publishers})
         topic.subscription = self.create_subscription(
-            msg_type, name, functools.partial(self._record, topic), qos, raw=True)
+            msg_type, name, not_dispatched, qos, raw=True, callback_group=self._drained)
         self.topics[name] = topic
         self.get_logger().info(f'recording {name} [{type_name}] from {len(publishers)} '
                                f'publisher(s), subscribed {reliability}/{durability}')
@@ -438,17 +439,13 @@ class RecorderNode(Node):
                     'recorded by this subscription; restart the recorder to include it')
 
     # --- taking messages ------------------------------------------------------------------
-    def _record(self, topic, data, info):
-        """Executor callback: write the message it took, then the others queued."""
-        self._take_queued(topic, (data, info))
-
-    def _take_queued(self, topic, taken=None):
-        """Write `taken` (a message and its info), then what is queued, up to a batch."""
+    def _take_queued(self, topic):
+        """Write what is queued on a recorded topic's subscription, up to a batch."""
         write = self.bag.write
         channel_id = topic.channel_id
         written = 0
         try:
-            for data, info in queued_messages(topic.subscription, topic.msg_type, taken):
+            for data, info in queued_messages(topic.subscription, topic.msg_type):
                 log_time = info['received_timestamp'] or time.time_ns()
                 sequence = info.get('publication_sequence_number') or 0
                 publisher = info.get('publisher_gid')
@@ -471,15 +468,10 @@ class RecorderNode(Node):
         """Shut the node's executor down now, not in its finaliser after the context."""
         self._executor.shutdown()
 
-    def take(self, timeout):
-        """Wait up to timeout [s], serve what is ready; return the number of messages written.
-
-        The turn of the executor waits and runs one callback: a recorded topic's, a service's,
-        or one the recorder does not own (use_sim_time's /clock). Then every recorded
-        subscription is emptied directly, so that no topic waits for the executor's order.
-        """
+    def take(self):
+        """Write what is queued on every recorded subscription; the number of messages."""
         before = self._written
-        self._executor.spin_once(timeout_sec=timeout)
+        self._largest_take = 0
         for topic in list(self.topics.values()):
             self._take_queued(topic)
         return self._written - before
@@ -492,6 +484,7 @@ class RecorderNode(Node):
         deadline = started + config.duration if config.duration > 0 else math.inf
         next_discovery = started
         next_flush = started + config.flush_period
+        next_take = started
         try:
             while stop.signal is None:
                 now = time.monotonic()
@@ -505,15 +498,13 @@ class RecorderNode(Node):
                     self.bag.flush()
                     self._check_free_space()
                     next_flush = max(next_flush + config.flush_period, now)
-                round_start = time.monotonic()
-                wait = min(next_discovery, next_flush, deadline) - round_start
-                self._largest_take = 0
-                self.take(min(MAX_WAIT, max(0.0, wait)))
-                # After every round, not only those that wrote: a wait set can wake for a
-                # topic whose messages an earlier callback has already taken.
-                pause = BATCH_PERIOD - (time.monotonic() - round_start)
-                if pause > 0 and self._largest_take < BUSY_FILL * config.queue_depth:
-                    time.sleep(pause)
+                if now >= next_take:
+                    self.take()
+                    # A queue a quarter full after BATCH_PERIOD is taken again at once.
+                    busy = self._largest_take >= BUSY_FILL * config.queue_depth
+                    next_take = now if busy else now + BATCH_PERIOD
+                wait = min(next_take, next_discovery, next_flush, deadline) - time.monotonic()
+                serve_ready(self._executor, min(MAX_WAIT, max(0.0, wait)))
             if stop.signal is not None:
                 self.get_logger().info(f'{signal.Signals(stop.signal).name}: finalising the bag')
             self._drain_all()
