@@ -259,15 +259,15 @@ def test_the_time_slice_reaches_the_thread_and_its_new_threads():
     assert seen['own'] == seen['child'] == 250_000
 
 
-SCHEDULE_IN_A_CHILD = '''
+SCHEDULE_IN_A_CHILD = """
 import json, os
 from rotor_impact_sim.core import scheduling
-in_force = scheduling.apply(scheduling.SchedulingRequest(int(os.environ["PRIORITY"])))
-policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir("/proc/self/task")}
-print(json.dumps({"origin": in_force.origin, "policy": in_force.policy,
-                  "locked": in_force.memory_locked, "policies": sorted(set(policies.values())),
-                  "notes": in_force.notes}))
-'''
+in_force = scheduling.apply(scheduling.SchedulingRequest(int(os.environ['PRIORITY'])))
+policies = {int(t): os.sched_getscheduler(int(t)) for t in os.listdir('/proc/self/task')}
+print(json.dumps({'origin': in_force.origin, 'policy': in_force.policy,
+                  'locked': in_force.memory_locked, 'policies': sorted(set(policies.values())),
+                  'notes': in_force.notes}))
+"""
 
 
 def _schedule_in_child(priority, prefix=()):
@@ -309,3 +309,57 @@ def test_a_real_process_under_chrt_keeps_its_policy():
 def _which(command):
     from shutil import which
     return which(command) is not None
+
+
+# --- a node process ---------------------------------------------------------------------------
+def _node_threads_policies(prefix=(), parameters=()):
+    """Start the simulator under prefix; its threads' (policy, priority) while it runs, log."""
+    import time
+    from rotor_impact_sim.processes import isolated_environment
+    argv = [*prefix, sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args',
+            '-r', '__ns:=/scheduling_test', '-p', 'duration:=30.0', '-p', 'scene_rate:=0.0',
+            *[item for name, value in parameters for item in ('-p', f'{name}:={value}')]]
+    process = subprocess.Popen(argv, env=isolated_environment(), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.PIPE, text=True)
+    try:
+        log = []
+        deadline = time.monotonic() + 120.0
+        while not any('running:' in line for line in log):  # scheduled before it says so
+            assert process.poll() is None, ''.join(log) + process.stderr.read()
+            assert time.monotonic() < deadline, ''.join(log)
+            log.append(process.stderr.readline())
+        policies = set()
+        for task in os.listdir(f'/proc/{process.pid}/task'):
+            try:
+                policies.add((os.sched_getscheduler(int(task)),
+                              os.sched_getparam(int(task)).sched_priority))
+            except OSError:
+                pass  # a thread that ended meanwhile
+        return policies, ''.join(log)
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
+
+
+def test_a_node_started_under_chrt_keeps_sched_fifo_while_it_runs():
+    if not _can_use_sched_fifo() or not _which('chrt'):
+        pytest.skip('needs SCHED_FIFO permission and chrt (the tests run as root in CI)')
+    policies, log = _node_threads_policies(('chrt', '-f', '12'))
+    assert policies == {(SCHED_FIFO, 12)}, log
+    assert 'SCHED_FIFO priority 12 was set from outside' in log
+
+
+def test_a_node_runs_every_thread_at_its_real_time_priority_by_default():
+    if not _can_use_sched_fifo():
+        pytest.skip('SCHED_FIFO is not permitted to this user (the tests run as root in CI)')
+    policies, log = _node_threads_policies()
+    assert policies == {(SCHED_FIFO, DEFAULT_PRIORITIES['simulator'])}, log
+
+
+def test_a_node_without_the_privilege_runs_on_ordinary_scheduling_and_says_how_to_permit_it():
+    if os.geteuid() != 0 or not _which('setpriv'):
+        pytest.skip('needs root and setpriv to drop the capability for a child')
+    policies, log = _node_threads_policies(('setpriv', '--bounding-set', '-sys_nice,-ipc_lock',
+                                            '--inh-caps', '-sys_nice,-ipc_lock'))
+    assert {policy for policy, _ in policies} == {SCHED_OTHER}, log
+    assert 'not permitted' in log and 'limits.conf' in log
