@@ -41,6 +41,7 @@ import time
 import numpy as np
 
 from .processes import isolated_environment, stop_node
+from .scheduling_parameters import DEFAULT_PRIORITIES
 
 WARM_UP = 3.0  # s after the first summary line before CPU is measured
 SETTLE = 2.0  # s before the end at which the CPU measurement stops
@@ -197,9 +198,14 @@ def middleware_floor(seconds: float = 12.0) -> dict:
     """CPU share [1 = one core] of each middleware_floor role, over `seconds` of traffic."""
     environment = isolated_environment()
     module = [sys.executable, '-m', 'rotor_impact_sim.middleware_floor']
-    roles = {'4 topics drained': ['drain', str(seconds + 4.0), '4'],
-             '2 topics with a callback each': ['react', str(seconds + 4.0), '2'],
-             'publisher': ['publisher', str(seconds)]}
+    # Each role at the priority of the node whose share of the traffic it is.
+    roles = {'4 topics drained': ['drain', str(seconds + 4.0), '4', '--realtime-priority',
+                                  str(DEFAULT_PRIORITIES['recorder'])],
+             '2 topics with a callback each': ['react', str(seconds + 4.0), '2',
+                                               '--realtime-priority',
+                                               str(DEFAULT_PRIORITIES['controller'])],
+             'publisher': ['publisher', str(seconds), '--realtime-priority',
+                           str(DEFAULT_PRIORITIES['simulator'])]}
     processes = {}
     try:
         for name, arguments in roles.items():
@@ -264,7 +270,8 @@ def bench_twin(duration: float = 60.0, busy_counts=(0, 2)) -> bool:
             ok &= result['exit_code'] == 0
     floor = middleware_floor()
     floor_total = sum(floor.values())
-    print('  middleware floor, the same traffic with no work (middleware_floor.py, quiet): '
+    print('  middleware floor, the same traffic with no work (middleware_floor.py, quiet, '
+          'real-time): '
           + ', '.join(f'{name} {share * 100:.1f}' for name, share in floor.items())
           + f'; together {floor_total * 100:.1f} % of one core')
     print_table(results, floor_total)

@@ -12,7 +12,9 @@ recorder does; `react` runs a callback for each message as it arrives, on the Ev
 as the controller must. The publisher, a draining subscriber of four topics (the recorder's
 share) and a reacting one of two (the controller's) cost together what the middleware costs
 for the twin's traffic before any of the twin's own work: `rotor-impact-bench twin` measures
-it after the twin and prints the ratio.
+it after the twin and prints the ratio. Each role runs with the real-time priority of the node
+whose share it is (--realtime-priority, as core.scheduling applies it; 0 = ordinary), so that
+a busy machine does not make the floor look cheaper by delaying it into bursts.
 """
 
 import argparse
@@ -27,6 +29,7 @@ from sensor_msgs.msg import JointState
 
 from . import ros_conversions as conv
 from .codec import OneJointState
+from .core import scheduling
 from .topics import STATE_TOPICS
 
 TICK_PERIOD = 1e-3  # s, the twin's publish period at 1 kHz
@@ -85,9 +88,12 @@ def main(argv: list = None) -> int:
     parser.add_argument('topic_count', type=int, nargs='?', default=len(STATE_TOPICS),
                         choices=range(1, len(STATE_TOPICS) + 1),
                         help='subscribers: how many of the state topics to take')
+    parser.add_argument('--realtime-priority', type=int, default=0,
+                        help='SCHED_FIFO priority where permitted (0: ordinary scheduling)')
     args = parser.parse_args(argv)
     rclpy.init()
     node = Node(f'middleware_floor_{args.role}')  # no executor: discovery runs in DDS threads
+    scheduling.apply(scheduling.SchedulingRequest(args.realtime_priority))
     try:
         if args.role == 'publisher':
             publish(node, args.seconds)
