@@ -265,6 +265,30 @@ def test_controller_settings_and_no_controller():
             parse_arguments(['--no-record', *bad])
 
 
+def test_realtime_priority_sets_every_node_in_the_order_of_what_must_not_be_late(tmp_path):
+    options = parse_arguments(['--bag', str(tmp_path / 'run'), '--realtime-priority', '70'])
+    priorities = {}
+    for node, argv in node_commands(options):
+        settings = [argv[index + 1] for index, item in enumerate(argv) if item == '-p']
+        priorities[node.name] = [item for item in settings
+                                 if item.startswith('realtime_priority:=')]
+    assert priorities == {'recorder': ['realtime_priority:=60'],
+                          'simulator': ['realtime_priority:=70'],
+                          'controller': ['realtime_priority:=65']}
+    ordinary = parse_arguments(['--no-record', '--realtime-priority', '0'])
+    assert all('realtime_priority:=0' in argv for _, argv in node_commands(ordinary))
+    default = parse_arguments(['--no-record'])
+    assert not any('realtime_priority' in ' '.join(argv) for _, argv in node_commands(default))
+
+
+@pytest.mark.parametrize('value', ['100', '-1', 'high'])
+def test_a_realtime_priority_out_of_range_is_refused_by_name(capsys, value):
+    with pytest.raises(SystemExit) as refused:
+        parse_arguments(['--no-record', '--realtime-priority', value])
+    assert refused.value.code == 2
+    assert '--realtime-priority' in capsys.readouterr().err.strip().splitlines()[-1]
+
+
 def test_the_recorder_starts_first_with_the_bag_directory(tmp_path):
     options = parse_arguments(['--bag', str(tmp_path / 'run1')])
     (recorder, argv), *_ = node_commands(options)
