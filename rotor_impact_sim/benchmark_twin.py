@@ -117,7 +117,7 @@ def label(pid: int) -> str:
 
 
 def resident_memory(pid: int) -> float:
-    """VmRSS [bytes] of a process (0 once it has gone)."""
+    """Return the resident memory (VmRSS) [bytes] of a process, 0 once it has gone."""
     try:
         for line in Path(f'/proc/{pid}/status').read_text().splitlines():
             if line.startswith('VmRSS:'):
@@ -282,7 +282,7 @@ def bench_twin(duration: float = 60.0, busy_counts=(0, 2)) -> bool:
 
 
 def print_table(results: dict, floor_total: float) -> None:
-    """The runs side by side, as the README's table shows them."""
+    """Print the runs side by side, as the README's table shows them."""
     columns = list(results)
     rows = (
         ('ticks skipped [%]', lambda r: f'{skipped_share(r) * 100:.2f}'),

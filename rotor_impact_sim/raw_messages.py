@@ -39,7 +39,7 @@ class DrainedByTheLoop(CallbackGroup):
 
 
 def not_dispatched(*_) -> None:
-    """The callback rclpy requires of a subscription in DrainedByTheLoop: never called."""
+    """Stand in for the callback rclpy requires of a DrainedByTheLoop subscription."""
 
 
 def serve_ready(executor: Executor, timeout: float, limit: int = SERVE_LIMIT) -> int:

@@ -409,7 +409,7 @@ class TwinMonitor(Node):
         return ' | '.join(parts)
 
     def final_lines(self) -> list:
-        """The run's totals: the ticks skipped, and how each node was scheduled."""
+        """Return the run's totals: the ticks skipped, and how each node was scheduled."""
         lines = []
         values = self.diagnostics
         if 'overruns_total' in values:

@@ -78,10 +78,10 @@ class SystemCalls(Protocol):
     """What the scheduling decisions need from the system; thread ids are kernel tids."""
 
     def threads(self) -> List[int]:
-        """The ids of the calling process's threads."""
+        """Return the ids of the calling process's threads."""
 
     def current_thread(self) -> int:
-        """The id of the calling thread."""
+        """Return the id of the calling thread."""
 
     def policy(self, thread: int) -> Tuple[int, int]:
         """(policy, priority) of a thread."""
@@ -99,7 +99,7 @@ class SystemCalls(Protocol):
         """sched_setaffinity; OSError if refused (EINVAL: no such core online)."""
 
     def affinity(self, thread: int) -> Tuple[int, ...]:
-        """The cores a thread may run on."""
+        """Return the cores a thread may run on."""
 
 
 class LinuxSystemCalls:
@@ -116,7 +116,7 @@ class LinuxSystemCalls:
             return [self.current_thread()]
 
     def current_thread(self) -> int:
-        """The calling thread's kernel id (0 means 'the caller' to the calls below)."""
+        """Return the calling thread's kernel id."""
         import threading
         return threading.get_native_id()
 
@@ -153,7 +153,7 @@ class LinuxSystemCalls:
         os.sched_setaffinity(thread, set(cores))
 
     def affinity(self, thread: int) -> Tuple[int, ...]:
-        """sched_getaffinity(thread), sorted."""
+        """Return the cores the thread may run on (sched_getaffinity), sorted."""
         return tuple(sorted(os.sched_getaffinity(thread)))
 
 
