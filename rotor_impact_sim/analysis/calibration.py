@@ -114,18 +114,21 @@ def check_recording(recording: Recording) -> None:
         raise CalibrationError('the baseplate does not move: nothing excites the machine')
 
 
-def read_recording(path, namespace: str = '',
-                   clearances: Optional[tuple] = None) -> tuple:
+def read_recording(path, namespace: str = '', clearances: Optional[tuple] = None,
+                   run: Optional[int] = None) -> tuple:
     """Return (Recording, notes) from a bag of the twin or of a machine with its topics.
 
     Reads casing/state and baseplate/state (positions, at the stamps both have) and
     clearance/state; without that topic the clearances are `clearances` (c_1, c_2) [m].
+    A recording of several runs (recorded_runs.split_runs) gives run `run` (from 1) or else
+    its longest, and a note saying which.
     Raises CalibrationError naming what is missing or wrong, IncompleteBagError (a ValueError)
     for a damaged bag.
     """
     from ..bag import BagReader, read_joint_states
     from ..codec import CdrError, decode_float64_multi_array
     from ..topics import CLEARANCE_STATE, STATE_TOPICS
+    from .recorded_runs import choose_run, namespace_hint, split_runs
     prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
     casing_topic = prefix + STATE_TOPICS['casing']
     baseplate_topic = prefix + STATE_TOPICS['baseplate']
@@ -136,7 +139,8 @@ def read_recording(path, namespace: str = '',
             raise CalibrationError(
                 f'{path} has no {" and no ".join(missing)} (its topics: '
                 f'{", ".join(sorted(bag.topics)) or "none"}); calibration needs the casing '
-                'and baseplate states' + (' (--namespace?)' if not namespace else ''))
+                'and baseplate states'
+                + namespace_hint(bag.topics, missing[0], missing[0][len(prefix):]))
         settings = []
         if clearance_topic in bag.topics:
             for message in bag.messages([clearance_topic]):
@@ -170,9 +174,12 @@ def read_recording(path, namespace: str = '',
         baseplate = series[baseplate_topic].joint('baseplate')
     except KeyError as error:
         raise CalibrationError(error.args[0]) from None
-    t, at_casing, at_baseplate = np.intersect1d(casing.t, baseplate.t, return_indices=True)
-    return Recording(t, casing.position[at_casing], baseplate.position[at_baseplate],
-                     float(upper), float(lower)), notes
+    recorded, run_note = choose_run(split_runs({'casing': casing, 'baseplate': baseplate}),
+                                    run)
+    if run_note:
+        notes.append(run_note)
+    return Recording(recorded.t, recorded.joints['casing'].position,
+                     recorded.joints['baseplate'].position, float(upper), float(lower)), notes
 
 
 def check_sensor_noise(rms: float, seed: int) -> None:

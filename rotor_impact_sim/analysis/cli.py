@@ -115,8 +115,13 @@ def _add_common(parser):
     run.add_argument('--t-end', type=float, default=10.0, help='simulated time [s] (10)')
     run.add_argument('--window-start', type=float, default=8.0,
                      help='p2p is read over [window start, t_end] [s] (8)')
-    run.add_argument('--rtol', type=float, default=1e-6, help='relative tolerance (1e-6)')
-    run.add_argument('--atol', type=float, default=1e-9, help='absolute tolerance (1e-9)')
+    # Ten times the integrator's defaults (1e-7, 1e-10): a sweep runs thousands of runs, and
+    # map's convergence check reruns each at the integrator's defaults to show where it matters.
+    run.add_argument('--rtol', type=float, default=1e-6,
+                     help="relative tolerance (1e-6, ten times the simulator's 1e-7: sweeps "
+                     'are many runs; map checks each at 1e-7)')
+    run.add_argument('--atol', type=float, default=1e-9,
+                     help="absolute tolerance [m] (1e-9, ten times the simulator's 1e-10)")
     run.add_argument('--out', type=path_argument, help='output folder (default results/<command>)')
     run.add_argument('--scheduler', metavar='ADDRESS',
                      help='send the runs to this Dask scheduler instead of local cores')
@@ -208,6 +213,9 @@ def build_parser():
     p.add_argument('--window', type=float, default=1.0, help='p2p window [s] (1)')
     p.add_argument('--last', type=float, default=2.0,
                    help='seconds at the end for portrait, spectrum and section (2)')
+    p.add_argument('--run', type=int, default=None, metavar='N',
+                   help='of a recording that holds several runs (a reset, a restart, two '
+                   'simulators on one topic), read run N (from 1; default the longest)')
 
     calibrate = sub.add_parser(
         'calibrate', allow_abbrev=False,
@@ -216,6 +224,10 @@ def build_parser():
                            help='bag directory or .mcap file of a run from rest, best a ramp '
                            'of omega through the resonances (docs/calibration.md)')
     calibrate.add_argument('--namespace', default='', help="the twin's namespace, if any")
+    calibrate.add_argument('--run', type=int, default=None, metavar='N',
+                           help='of a recording that holds several runs (a reset, a restart, '
+                           'two simulators on one topic), fit to run N (from 1; default the '
+                           'longest)')
     calibrate.add_argument('--out', type=path_argument,
                            help='the fitted parameters file (default '
                            'results/calibrate/fitted_params.yaml)')
@@ -359,6 +371,8 @@ def validate(args: argparse.Namespace) -> None:
     if args.command in ('bag', 'calibrate'):
         if not args.bag.exists():
             raise FileNotFoundError(f'no bag at {args.bag}')
+        if args.run is not None and args.run < 1:
+            raise ValueError(f'--run {args.run}: runs are counted from 1')
         if args.command == 'calibrate':
             base_parameters(args)
             calibration.check_sensor_noise(args.add_sensor_noise, args.seed)
@@ -403,10 +417,25 @@ def _write_table(path, header, columns):
                    comments='')
 
 
+def _short(value):
+    """Return a value of the summary as a few characters: 4 significant digits."""
+    if isinstance(value, (float, np.floating)):
+        return f'{float(value):.4g}'
+    if isinstance(value, (list, tuple)):
+        if len(value) <= 4 and all(not isinstance(v, (dict, list, tuple)) for v in value):
+            return '[' + ', '.join(_short(v) for v in value) + ']'
+        return f'{len(value)} entries (summary.json)'
+    if isinstance(value, dict):
+        return ', '.join(f'{k} {_short(v)}' for k, v in value.items())
+    return str(value)
+
+
 def _summary(out, payload):
+    """Write payload to summary.json whole, and print it short: a line per entry."""
     with replace_atomically(out / 'summary.json', 'w', encoding='utf-8') as stream:
         json.dump(payload, stream, indent=2, default=float)
-    print(json.dumps(payload, indent=2, default=float))
+    for key, value in payload.items():
+        print(f'{key}: {_short(value)}')
 
 
 def run_map(args, runner, out):
@@ -589,6 +618,7 @@ def run_portrait(args, runner, out):
                             f'{base.upper_clearance * 1e3:g} mm')
     _summary(out, {'verdict': result['verdict'], 'period_count': result['period_count'],
                    'poincare_spread_m': result['section_spread'],
+                   'poincare_tolerance_m': result['section_tolerance'],
                    'lyapunov_per_s': result['lyapunov'],
                    'impacts_per_second': result['impacts_per_second'],
                    'casing_p2p_m': result['casing_p2p']})
@@ -597,16 +627,30 @@ def run_portrait(args, runner, out):
 def run_bag(args, runner, out):
     from ..bag import read_joint_states
     result = studies.recorded_motion(read_joint_states(args.bag), args.namespace,
-                                     window=args.window, last=args.last)
+                                     window=args.window, last=args.last, run=args.run)
     _save_numbers(out / 'bag.npz', **result)
     _write_table(out / 'casing_p2p.csv', ['window_end_s', 'casing_p2p_m'],
                  [result['window_end'], result['casing_p2p']])
-    figures.recorded_figure(result, out / 'bag.png', f'recorded run: {args.bag}')
-    _summary(out, {'bag': str(args.bag), 'states': result['states'],
-                   'omega_from_baseplate': result['omega'],
-                   'casing_p2p_last_window_m': float(result['casing_p2p'][-1]),
-                   'casing_p2p_max_m': float(np.max(result['casing_p2p'])),
-                   'verdict': result['verdict'], 'period_count': result['period_count']})
+    title = f'recorded run: {args.bag}' + (f' (run {result["run"]} of {result["runs"]})'
+                                           if result['runs'] > 1 else '')
+    figures.recorded_figure(result, out / 'bag.png', title)
+    p2p = result['casing_p2p']
+    read = np.isfinite(p2p)
+    payload = {'bag': str(args.bag), 'run': result['run'], 'runs': result['runs']}
+    if result['run_note']:
+        payload['run_note'] = result['run_note']
+    payload.update({
+        'states': result['states'], 'missing_states': result['missing_states'],
+        'missing_share': result['missing_share'], 'gaps': result['gaps_note'],
+        'omega_from_baseplate': result['omega'],
+        'casing_p2p_last_window_m': float(p2p[read][-1]),
+        'casing_p2p_max_m': float(np.max(p2p[read])),
+        'p2p_windows_read': f'{np.count_nonzero(read)} of {p2p.size} (the others hold a gap)',
+        'verdict': result['verdict'], 'period_count': result['period_count'],
+        'poincare_spread_m': result['section_spread'],
+        'poincare_tolerance_m': result['section_tolerance'],
+        'lyapunov': result['lyapunov_note']})
+    _summary(out, payload)
 
 
 def base_parameter_values(args):
@@ -627,7 +671,7 @@ def run_calibrate(args, out):
     """Fit, print the table and write the parameters file; return the Calibration."""
     base = base_parameters(args)
     recording, notes = calibration.read_recording(
-        args.bag, args.namespace, (base.upper_clearance, base.lower_clearance))
+        args.bag, args.namespace, (base.upper_clearance, base.lower_clearance), args.run)
     if args.add_sensor_noise > 0:
         recording = calibration.with_sensor_noise(recording, args.add_sensor_noise, args.seed)
         notes.append(f'added white noise of {args.add_sensor_noise:g} m rms to the positions '

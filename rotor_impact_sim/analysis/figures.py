@@ -3,12 +3,16 @@
 import matplotlib
 
 matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
+from matplotlib.colors import LogNorm  # noqa: E402  (the backend must be chosen first)
+import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import LogFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .output import replace_atomically  # noqa: E402
+from .studies import CONVERGENCE_LIMIT, SECTION_TOLERANCE  # noqa: E402
 
 MM = 1e3
+UM = 1e6
 
 
 def _save(fig, path):
@@ -30,11 +34,26 @@ def map_figure(result, omega, path):
         return _map_line_figure(result, omega, path)
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     p2p = result['casing_p2p'] * MM
-    image = left.pcolormesh(m, c, np.log10(p2p), shading='nearest', cmap='viridis')
-    fig.colorbar(image, ax=left, label='log10 casing p2p [mm]')
-    left.contour(m, c, p2p, levels=[0.5, 1.0, 2.0], colors='w', linewidths=0.8)
-    left.set(xlabel='impact mass m_t [kg]', ylabel='clearance c_1 = c_2 [mm]',
-             title=f'casing p2p, omega = {omega:g} rad/s')
+    shown = p2p[np.isfinite(p2p) & (p2p > 0)]
+    norm = LogNorm(shown.min(), shown.max()) if shown.size else None
+    image = left.pcolormesh(m, c, p2p, shading='nearest', cmap='viridis', norm=norm)
+    fig.colorbar(image, ax=left, label='casing p2p [mm] (log scale)',
+                 format=LogFormatter(labelOnlyBase=False))
+    contours = left.contour(m, c, p2p, levels=[0.5, 1.0, 2.0], colors='w', linewidths=0.8)
+    left.clabel(contours, fmt='%g mm', fontsize=7)
+    title = f'casing p2p, omega = {omega:g} rad/s'
+    if 'relative_change' in result:
+        # The cells whose p2p moved by more than the limit when the tolerances were tightened
+        # tenfold: chaos or a graze, where the number shown is not converged.
+        loose = ~(result['relative_change'] < CONVERGENCE_LIMIT)
+        mm_loose, cc_loose = np.meshgrid(m, c)
+        left.scatter(mm_loose[loose], cc_loose[loose], marker='x', c='tab:red', s=10,
+                     linewidths=0.7, label=f'not converged ({np.count_nonzero(loose)} of '
+                     f'{loose.size})')
+        if np.any(loose):
+            left.legend(loc='upper right', fontsize=7)
+        title += f'; x: p2p changes > {CONVERGENCE_LIMIT:.1%} at tolerances / 10'
+    left.set(xlabel='impact mass m_t [kg]', ylabel='clearance c_1 = c_2 [mm]', title=title)
     hits = result['window_impacts'] > 0
     mm_grid, cc_grid = np.meshgrid(m, c)
     right.scatter(mm_grid[hits], cc_grid[hits], marker='s', c='tab:red', s=14,
@@ -132,32 +151,93 @@ def bifurcation_figure(result, path, title):
     return _save(fig, path)
 
 
+def _gap_spans(ax, result):
+    """Shade the gaps of a recording (states it lost) on a time axis; return their count."""
+    starts, ends = result.get('gap_start', ()), result.get('gap_end', ())
+    for k, (start, end) in enumerate(zip(starts, ends)):
+        ax.axvspan(start, end, color='tab:red', alpha=0.25, lw=0,
+                   label='gap: no states (left out)' if k == 0 else None)
+    return len(starts)
+
+
+def _broken_at_gaps(result, *names):
+    """Return the named arrays with NaN put between the states either side of each gap."""
+    t = result['t']
+    starts = np.asarray(result.get('gap_start', ()))
+    at = np.nonzero(np.isin(t[:-1], starts))[0] + 1 if starts.size else np.empty(0, int)
+    return [np.insert(np.asarray(result[name], float), at, np.nan) for name in names]
+
+
 def recorded_figure(result, path, title):
-    """Plot a recorded run: casing p2p over time, and the portrait and spectrum of its end."""
-    fig = plt.figure(figsize=(11, 7.5))
+    """Plot a recorded run: casing p2p over time, and the portrait, spectrum and section of its end.
+
+    Gaps (stretches the recording lost) are shaded on the time axes and break the portrait;
+    no p2p window, spectrum or section point is read across one.
+    """
+    fig = plt.figure(figsize=(12, 8))
     top = fig.add_subplot(2, 1, 1)
-    top.plot(result['window_end'], result['casing_p2p'] * MM)
-    top.set(xlabel='time (stamp) [s]', ylabel='casing p2p over the last 1 s [mm]', title=title)
-    _portrait_axes(result, fig.add_subplot(2, 2, 3), fig.add_subplot(2, 2, 4), 'end of the run')
+    top.plot(result['window_end'], result['casing_p2p'] * MM, label='p2p of a window')
+    gaps = _gap_spans(top, result)
+    note = (f"{gaps} gaps, {result['missing_states']} states missing "
+            f"({result['missing_share']:.1%}); windows over a gap are left out"
+            if gaps else 'no gaps')
+    top.set(xlabel='time (stamp) [s]', ylabel='casing p2p over the last 1 s [mm]',
+            title=f'{title}\n{note}')
+    if gaps:
+        top.legend(fontsize=8, loc='upper right')
+    _portrait_axes(result, fig.add_subplot(2, 3, 4), fig.add_subplot(2, 3, 5),
+                   fig.add_subplot(2, 3, 6), 'end of the run')
     return _save(fig, path)
 
 
-def _portrait_axes(result, left, right, title):
-    left.plot(result['relative'] * MM, result['relative_rate'], lw=0.4, color='tab:blue')
+def _portrait_axes(result, left, middle, right, title):
+    relative, rate = _broken_at_gaps(result, 'relative', 'relative_rate')
+    left.plot(relative * MM, rate, lw=0.4, color='tab:blue')
     left.plot(result['section'] * MM, result['section_rate'], 'r.', ms=4,
-              label='once per period')
+              label='once per period (excitation phase 0)')
     left.set(xlabel='Y - Y_t [mm]', ylabel='d(Y - Y_t)/dt [m/s]', title=title)
-    left.legend(fontsize=8)
+    left.legend(fontsize=7, loc='upper right')
     keep = result['frequency'] <= 8 * result['omega']
-    right.semilogy(result['frequency'][keep], result['amplitude'][keep] * MM, lw=0.7)
+    middle.semilogy(result['frequency'][keep], result['amplitude'][keep] * MM, lw=0.7)
     for k in range(1, 9):
-        right.axvline(k * result['omega'], color='k', lw=0.4, ls=':')
-    right.set(xlabel='angular frequency [rad/s]', ylabel='amplitude of Y - Y_t [mm]',
-              title=f'{result["verdict"]}; Lyapunov {result["lyapunov"]:.2f} 1/s')
+        middle.axvline(k * result['omega'], color='k', lw=0.4, ls=':')
+    span = result.get('spectrum_span')
+    middle.set(xlabel='angular frequency [rad/s] (dotted: k omega)',
+               ylabel='amplitude of Y - Y_t [mm]',
+               title=f'spectrum, omega = {result["omega"]:.2f} rad/s'
+               + (f'\nof the longest {span:.2f} s without a gap' if span is not None else ''))
+    middle.title.set_fontsize(9)
+    _section_axes(result, right)
+
+
+def _section_axes(result, ax):
+    """The verdict's evidence: each section point against the one k periods before."""
+    section = np.asarray(result['section'], float)
+    k = int(result['period_count'])
+    shift = max(k, 1)
+    index = np.arange(shift, section.size)
+    change = (section[shift:] - section[:-shift]) * UM
+    tolerance = result['section_tolerance'] * UM
+    ax.plot(index, change, 'r.', ms=4)
+    ax.axhspan(-tolerance, tolerance, color='tab:green', alpha=0.2,
+               label=f'+/- {tolerance:.3g} um: {SECTION_TOLERANCE:.0%} of the motion\'s range '
+               f'{result["motion_range"] * MM:.3g} mm')
+    ax.axhline(0.0, color='k', lw=0.4)
+    ax.legend(fontsize=7, loc='upper right')
+    lyapunov = (f'Lyapunov {result["lyapunov"]:.2f} 1/s' if np.isfinite(result['lyapunov'])
+                else 'no Lyapunov exponent from a recording')
+    spread = result['section_spread']
+    ax.set(xlabel='period number n', ylabel=f'section(n) - section(n - {shift}) [um]',
+           title=f'{result["verdict"]}: spread {spread * UM:.3g} um\n{lyapunov}')
+    ax.title.set_fontsize(9)
 
 
 def portrait_figure(result, path, title):
-    """Phase portrait of Y - Y_t with Poincare points, and its spectrum (Figs. 15-18)."""
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
-    _portrait_axes(result, left, right, title)
+    """Phase portrait of Y - Y_t with Poincare points, its spectrum and the section's evidence.
+
+    Figs. 15-18; the right panel shows what the verdict rests on: how far each section point
+    lies from the one a period (k periods) before, against the tolerance.
+    """
+    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(14, 4.2))
+    _portrait_axes(result, left, middle, right, title)
     return _save(fig, path)

@@ -22,6 +22,10 @@ from ..core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_STATUS,
 NO_STOPS = 1.0  # m: the largest clearance allowed; the paper's "unlimited movement"
 CONVERGENCE_LIMIT = 5e-3  # relative change of p2p allowed when tolerances tighten tenfold
 PORTRAIT_SAMPLE_STEP = 2e-5  # s between the samples of motion_character's portrait
+SECTION_TOLERANCE = 1e-2  # a period repeats within this fraction of the motion's range
+# A recording's p2p window is left out if it holds a gap longer than this fraction of the
+# excitation period: a sine's extreme missed by up to half of it is within 1.2 % of the peak.
+P2P_GAP_LIMIT = 1 / 20
 
 
 def rows_for(base, changes):
@@ -280,23 +284,35 @@ def bifurcation(runner, base, omegas, clearances, settings):
     return out
 
 
-def poincare_period(points, relative_tolerance=1e-2):
+def poincare_period(points, relative_tolerance=SECTION_TOLERANCE, scale=None):
     """(k, spread): the smallest k such that the section repeats every k points.
 
-    Points repeat to within relative_tolerance of their range (the unbalance's small
-    12.5 rad/s modulation must not count as a new period). k = 0 if no period up to 12 fits.
+    points: the section, one per period in order; NaN for a period without a point (a gap
+    in a recording), so that points k apart stay k periods apart. Points repeat to within
+    relative_tolerance of scale [m], the motion's size (its range; default the section's own
+    range or largest magnitude): the unbalance's small 12.5 rad/s modulation must not count as
+    a new period, and a section taken where the motion passes near zero must not be held to
+    a fraction of that small value. k = 0 if no period up to 12 fits.
     """
     points = np.asarray(points, float)
-    points = points[np.isfinite(points)]
-    if points.size < 4:
+    finite = np.isfinite(points)
+    if np.count_nonzero(finite) < 4:
         return 0, math.inf
-    scale = max(np.ptp(points), 1e-12)
-    tolerance = relative_tolerance * max(scale, np.max(np.abs(points)))
+    if scale is None:
+        values = points[finite]
+        scale = max(np.ptp(values), np.max(np.abs(values)))
+    tolerance = relative_tolerance * max(scale, 1e-12)
     for k in range(1, min(13, points.size // 2 + 1)):
-        spread = np.max(np.abs(points[k:] - points[:-k]))
+        pairs = finite[k:] & finite[:-k]
+        if np.count_nonzero(pairs) < max(k, 2):
+            continue
+        spread = np.max(np.abs(points[k:][pairs] - points[:-k][pairs]))
         if spread <= tolerance:
             return k, float(spread)
-    return 0, float(np.max(np.abs(points[1:] - points[:-1])))
+    pairs = finite[1:] & finite[:-1]
+    if not np.any(pairs):
+        return 0, math.inf
+    return 0, float(np.max(np.abs(points[1:][pairs] - points[:-1][pairs])))
 
 
 def check_character_times(omega: float, t_end: float, transient: float) -> None:
@@ -322,9 +338,10 @@ def motion_character(base, t_end=40.0, transient=20.0, output_step=PORTRAIT_SAMP
     sim = Simulation(base, rtol=rtol, atol=atol)
     sim.advance(transient)
     samples = transient + np.arange(1, int((t_end - transient) / output_step) + 1) * output_step
-    strobe_count = int((t_end - transient) / period)
-    strobes = t_end - period * np.arange(strobe_count)[::-1]
-    strobes = strobes[strobes > transient]
+    # The section at the excitation's phase 0 (theta = omega t = 2 pi k), as for a recording.
+    strobes = period * np.arange(math.floor(transient / period) + 1,
+                                 math.floor(t_end / period) + 1)
+    strobes = strobes[(strobes > transient) & (strobes <= t_end)]
     all_times = np.union1d(samples, strobes)
     twin = Simulation(base, rtol=rtol, atol=atol)
     twin.set_state(sim.state + np.array([0, 0, lyapunov_delta, 0, 0, 0]), t=sim.t)
@@ -359,7 +376,8 @@ def motion_character(base, t_end=40.0, transient=20.0, output_step=PORTRAIT_SAMP
     rel_rate = states[:, 1] - states[:, 3]
     fine = np.isin(times, samples)
     section = rel[strobe_mask]
-    k, spread = poincare_period(section)
+    motion_range = float(np.ptp(rel[fine]))
+    k, spread = poincare_period(section, SECTION_TOLERANCE, motion_range)
     frequency, amplitude = spectrum(times[fine], rel[fine])
     if k > 0:
         verdict = f'{k}T periodic'
@@ -369,8 +387,9 @@ def motion_character(base, t_end=40.0, transient=20.0, output_step=PORTRAIT_SAMP
         verdict = 'quasi-periodic'
     return {'t': times[fine], 'relative': rel[fine], 'relative_rate': rel_rate[fine],
             'casing': states[fine, 0], 'section': section, 'section_rate': rel_rate[strobe_mask],
-            'period_count': k, 'section_spread': spread, 'lyapunov': lyapunov,
-            'frequency': frequency, 'amplitude': amplitude, 'verdict': verdict,
+            'period_count': k, 'section_spread': spread, 'motion_range': motion_range,
+            'section_tolerance': SECTION_TOLERANCE * motion_range, 'lyapunov': lyapunov,
+            'lyapunov_note': '', 'frequency': frequency, 'amplitude': amplitude, 'verdict': verdict,
             'impacts_per_second': onsets.size / (t_end - transient),
             'casing_p2p': float(np.ptp(states[fine, 0])), 'omega': omega}
 
@@ -403,68 +422,123 @@ def sliding_p2p(t, values, window=1.0, step=0.1):
     return ends, p2p
 
 
-def _frequency_from_crossings(t, y, last):
-    """Return omega [rad/s] from the zero crossings of y over its last `last` seconds.
+def _crossings(t, y, gaps, upward_only=False):
+    """Return (crossing times, indices i) of the zero crossings of y between t[i] and t[i+1].
+
+    Only crossings between two consecutive states count: a line across a gap is not motion.
+    Each time is located by linear interpolation between the two states.
+    """
+    below = np.signbit(y)
+    change = (below[:-1] & ~below[1:]) if upward_only else (below[:-1] != below[1:])
+    i = np.nonzero(change & ~gaps.overlaps(t[:-1], t[1:]))[0]
+    return t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i]), i
+
+
+def _frequency_from_crossings(crossings):
+    """Return omega [rad/s] from the zero crossings [s] of a sine over a stretch.
 
     A spectral peak over a 2-s record is only good to 2 pi / 2 s = 3 rad/s; counting half
-    periods between the first and last crossing (located by linear interpolation) is good to
-    a small fraction of a sample interval over the whole span.
+    periods between the first and last crossing is good to a small fraction of a sample
+    interval over the whole span. The count is the span over the usual half period, rounded,
+    so a crossing lost in a gap does not change it.
     """
-    keep = t >= t[-1] - last
-    t, y = t[keep], y[keep] - np.mean(y[keep])
-    sign_change = np.nonzero(np.signbit(y[:-1]) != np.signbit(y[1:]))[0]
-    if sign_change.size < 3:
+    if crossings.size < 3:
         raise ValueError('the baseplate record has too few zero crossings to read omega')
-    i = sign_change
-    crossings = t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
-    return float(math.pi * (crossings.size - 1) / (crossings[-1] - crossings[0]))
+    span = crossings[-1] - crossings[0]
+    half_periods = round(span / float(np.median(np.diff(crossings))))
+    return float(math.pi * half_periods / span)
 
 
-def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0):
+def _run_series(series_by_topic, prefix, topic, name):
+    from .recorded_runs import namespace_hint
+    key = prefix + topic
+    if key not in series_by_topic:
+        raise ValueError(f'the bag has no {key} (JointState topics: '
+                         f'{", ".join(sorted(series_by_topic)) or "none"})'
+                         + namespace_hint(series_by_topic, key, topic))
+    return series_by_topic[key].joint(name)
+
+
+def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0, run=None):
     """Read a recorded run offline: p2p over time, portrait, spectrum and section.
 
     series_by_topic: {topic: JointStateSeries} as bag.read_joint_states returns it, with the
-    simulator's casing/state, impact_body/state and baseplate/state. omega is read off the
-    baseplate's zero crossings; the portrait, spectrum and section use the last `last` seconds.
+    simulator's casing/state, impact_body/state and baseplate/state. A recording of several
+    runs (recorded_runs.split_runs) is read in run `run` (from 1) or else its longest, and
+    'run_note' says so. Stretches without states (dropped ticks) are 'gaps' and are read as
+    nothing: a p2p window that holds one is NaN, the portrait is broken there, the spectrum is
+    that of the longest stretch between gaps, and no section point is taken across one.
+    omega is read off the baseplate's zero crossings; the portrait, spectrum and section use
+    the last `last` seconds. The section is taken at the excitation's phase 0 (the baseplate's
+    upward zero crossings), so it does not depend on where the record happens to end.
     """
+    from .recorded_runs import choose_run, find_gaps, gap_free_stretches, split_runs
     prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
-
-    def joint(topic, name):
-        key = prefix + topic
-        if key not in series_by_topic:
-            raise ValueError(f'the bag has no {key} (JointState topics: '
-                             f'{", ".join(sorted(series_by_topic)) or "none"})')
-        return series_by_topic[key].joint(name)
-
-    casing = joint('casing/state', 'casing')
-    body = joint('impact_body/state', 'impact_body')
-    base = joint('baseplate/state', 'baseplate')
-    t, ci, bi = np.intersect1d(casing.t, body.t, return_indices=True)
+    runs = split_runs({'casing': _run_series(series_by_topic, prefix, 'casing/state', 'casing'),
+                       'impact_body': _run_series(series_by_topic, prefix,
+                                                  'impact_body/state', 'impact_body'),
+                       'baseplate': _run_series(series_by_topic, prefix, 'baseplate/state',
+                                                'baseplate')})
+    chosen, run_note = choose_run(runs, run)
+    t = chosen.t
     if t.size < 16:
-        raise ValueError(f'only {t.size} casing and impact-body states share a stamp')
-    rel = casing.position[ci] - body.position[bi]
-    rel_rate = casing.velocity[ci] - body.velocity[bi]
-    ends, p2p = sliding_p2p(t, casing.position[ci], window, max(window / 10, np.median(
-        np.diff(t))))
-    tail = t >= t[-1] - last
-    if np.ptp(np.diff(t[tail])) > 1e-6 * np.median(np.diff(t[tail])) + 1e-9:
-        # Gaps (dropped states): resample the tail uniformly for the spectrum.
-        uniform = np.linspace(t[tail][0], t[tail][-1], tail.sum())
-        frequency, amplitude = spectrum(uniform, np.interp(uniform, t[tail], rel[tail]))
+        raise ValueError(f'only {t.size} casing, impact-body and baseplate states share a '
+                         f'stamp in {chosen.describe()}')
+    casing, body, base = (chosen.joints[k] for k in ('casing', 'impact_body', 'baseplate'))
+    gaps = find_gaps(t)
+    rel = casing.position - body.position
+    rel_rate = casing.velocity - body.velocity
+    tail = np.nonzero(t >= t[-1] - last)[0]
+    t_tail = t[tail]
+    tail_gaps = find_gaps(t_tail, gaps.step)
+    baseplate = base.position[tail] - np.mean(base.position[tail])
+    omega = _frequency_from_crossings(_crossings(t_tail, baseplate, tail_gaps)[0])
+    period = 2 * math.pi / omega
+    ends, p2p = sliding_p2p(t, casing.position, window, max(window / 10, gaps.step))
+    # A window is left out if a gap in it could hide the extreme of a period.
+    long_gaps = gaps.longer_than(P2P_GAP_LIMIT * period)
+    p2p[long_gaps.overlaps(ends - window, ends)] = np.nan
+    if np.all(np.isnan(p2p)):
+        raise ValueError(f'every {window:g}-s window of {chosen.describe()} holds a gap '
+                         f'longer than {P2P_GAP_LIMIT:g} of a period ({gaps.describe()}): no '
+                         'p2p to read; try a shorter --window')
+    first, stop = max(gap_free_stretches(t_tail, tail_gaps), key=lambda ab: ab[1] - ab[0])
+    if stop - first < 16:
+        raise ValueError(f'the last {last:g} s of {chosen.describe()} have no stretch of 16 '
+                         f'states without a gap ({gaps.describe()})')
+    stretch = tail[first:stop]
+    frequency, amplitude = spectrum(t[stretch], rel[stretch])
+    strobes, at = _crossings(t_tail, baseplate, tail_gaps, upward_only=True)
+    fraction = (strobes - t_tail[at]) / (t_tail[at + 1] - t_tail[at])
+    # Each point at its period's place, NaN for a period whose crossing fell in a gap.
+    order = np.rint((strobes - strobes[:1]) / period).astype(int)
+    section = np.full(order[-1] + 1 if order.size else 0, np.nan)
+    section_rate = section.copy()
+    r, rr = rel[tail], rel_rate[tail]
+    section[order] = r[at] + fraction * (r[at + 1] - r[at])
+    section_rate[order] = rr[at] + fraction * (rr[at + 1] - rr[at])
+    motion_range = float(np.ptp(rel[stretch]))
+    k, spread = poincare_period(section, SECTION_TOLERANCE, motion_range)
+    points = np.count_nonzero(np.isfinite(section))
+    if k:
+        verdict = f'{k}T periodic'
+    elif points < 4:
+        verdict = f'unknown: {points} section points outside the gaps (4 needed)'
     else:
-        frequency, amplitude = spectrum(t[tail], rel[tail])
-    omega = _frequency_from_crossings(base.t, base.position, last)
-    period = 2 * math.pi / omega if omega > 0 else math.inf
-    strobes = t[-1] - period * np.arange(int(last / period))[::-1] if omega > 0 else t[:0]
-    section = np.interp(strobes, t, rel)
-    section_rate = np.interp(strobes, t, rel_rate)
-    k, spread = poincare_period(section)
-    return {'t': t[tail], 'relative': rel[tail], 'relative_rate': rel_rate[tail],
+        verdict = 'not periodic (no period up to 12T)'
+    return {'t': t_tail, 'relative': r, 'relative_rate': rr,
             'window_end': ends, 'casing_p2p': p2p, 'frequency': frequency,
             'amplitude': amplitude, 'omega': omega, 'section': section,
             'section_rate': section_rate, 'period_count': k, 'section_spread': spread,
-            'verdict': f'{k}T periodic' if k else 'not periodic (no period up to 12T)',
-            'lyapunov': math.nan, 'states': int(t.size)}
+            'motion_range': motion_range, 'section_tolerance': SECTION_TOLERANCE * motion_range,
+            'verdict': verdict, 'lyapunov': math.nan,
+            'lyapunov_note': 'none: a recording has no second run started nearby to '
+            'measure it by (analyze portrait computes one)',
+            'states': int(t.size), 'run': chosen.number, 'runs': len(runs),
+            'run_note': run_note or '', 'gap_start': gaps.start, 'gap_end': gaps.end,
+            'missing_states': gaps.missing, 'missing_share': gaps.share(t.size),
+            'gaps_note': gaps.describe(),
+            'spectrum_span': float(t[stretch][-1] - t[stretch][0])}
 
 
 def default_settings(**changes):
