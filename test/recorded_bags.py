@@ -26,7 +26,7 @@ EPOCH_NS = 1_700_000_000 * 10 ** 9
 @lru_cache(maxsize=None)
 def ticks(omega: float = 100.0, clearance: float = 0.006, seconds: float = 12.0,
           rise_rate: float = 5.0) -> np.ndarray:
-    """Return the simulator's ticks (TICK columns, 1 kHz, from t = 0) of one constant-omega run."""
+    """Return the simulator's rows (TICK columns) at 1 kHz from t = 0 of one constant-omega run."""
     params = ModelParameters().replace(excitation_frequency=omega, upper_clearance=clearance,
                                        lower_clearance=clearance,
                                        excitation_rise_rate=rise_rate)

@@ -101,8 +101,8 @@ def test_two_spans_of_one_steady_motion_get_one_verdict(tmp_path):
     assert verdicts == {'1T periodic'}
 
 
-def test_a_recording_with_gaps_reports_them_and_reads_nothing_across_them(steady, tmp_path,
-                                                                         capsys):
+def test_a_recording_with_gaps_reports_them_and_reads_nothing_across_them(
+        steady, tmp_path, capsys):
     whole = studies.recorded_motion(read_joint_states(write_bag(tmp_path / 'whole',
                                                                 [(steady[1:], 0.0)])))
     kept = np.ones(steady.shape[0] - 1, bool)

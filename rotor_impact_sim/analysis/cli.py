@@ -472,12 +472,13 @@ def run_map(args, runner, out):
         change = result['relative_change']
         payload['convergence'] = {
             'limit': studies.CONVERGENCE_LIMIT,
-            'converged_fraction': float(np.mean(change < 5e-3)),
+            'converged_fraction': float(np.mean(change < studies.CONVERGENCE_LIMIT)),
             'max_relative_change': float(np.nanmax(change)),
             'not_converged': [{'clearance': float(result['clearance'][i]),
                                'impact_mass': float(result['impact_mass'][j]),
                                'relative_change': float(change[i, j])}
-                              for i, j in zip(*np.nonzero(~(change < 5e-3)))][:50]}
+                              for i, j in zip(*np.nonzero(
+                                  ~(change < studies.CONVERGENCE_LIMIT)))][:50]}
     _summary(out, payload)
 
 

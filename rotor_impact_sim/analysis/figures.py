@@ -5,7 +5,6 @@ import matplotlib
 matplotlib.use('Agg')
 from matplotlib.colors import LogNorm  # noqa: E402  (the backend must be chosen first)
 import matplotlib.pyplot as plt  # noqa: E402
-from matplotlib.ticker import LogFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .output import replace_atomically  # noqa: E402
@@ -37,8 +36,12 @@ def map_figure(result, omega, path):
     shown = p2p[np.isfinite(p2p) & (p2p > 0)]
     norm = LogNorm(shown.min(), shown.max()) if shown.size else None
     image = left.pcolormesh(m, c, p2p, shading='nearest', cmap='viridis', norm=norm)
-    fig.colorbar(image, ax=left, label='casing p2p [mm] (log scale)',
-                 format=LogFormatter(labelOnlyBase=False))
+    bar = fig.colorbar(image, ax=left, label='casing p2p [mm] (log scale)')
+    if shown.size:
+        steps = np.outer(10.0 ** np.arange(-3, 4), [1, 2, 5]).ravel()
+        bar.set_ticks(steps[(steps >= shown.min()) & (steps <= shown.max())])
+        bar.set_ticklabels([f'{v:g}' for v in bar.get_ticks()])
+        bar.ax.minorticks_off()
     contours = left.contour(m, c, p2p, levels=[0.5, 1.0, 2.0], colors='w', linewidths=0.8)
     left.clabel(contours, fmt='%g mm', fontsize=7)
     title = f'casing p2p, omega = {omega:g} rad/s'
@@ -48,11 +51,10 @@ def map_figure(result, omega, path):
         loose = ~(result['relative_change'] < CONVERGENCE_LIMIT)
         mm_loose, cc_loose = np.meshgrid(m, c)
         left.scatter(mm_loose[loose], cc_loose[loose], marker='x', c='tab:red', s=10,
-                     linewidths=0.7, label=f'not converged ({np.count_nonzero(loose)} of '
-                     f'{loose.size})')
+                     linewidths=0.7, label=f'not converged: p2p moves > {CONVERGENCE_LIMIT:.1%}'
+                     f' at tolerances / 10 ({np.count_nonzero(loose)} of {loose.size})')
         if np.any(loose):
             left.legend(loc='upper right', fontsize=7)
-        title += f'; x: p2p changes > {CONVERGENCE_LIMIT:.1%} at tolerances / 10'
     left.set(xlabel='impact mass m_t [kg]', ylabel='clearance c_1 = c_2 [mm]', title=title)
     hits = result['window_impacts'] > 0
     mm_grid, cc_grid = np.meshgrid(m, c)
@@ -169,7 +171,7 @@ def _broken_at_gaps(result, *names):
 
 
 def recorded_figure(result, path, title):
-    """Plot a recorded run: casing p2p over time, and the portrait, spectrum and section of its end.
+    """Plot a recorded run: casing p2p over time; portrait, spectrum and section of its end.
 
     Gaps (stretches the recording lost) are shaded on the time axes and break the portrait;
     no p2p window, spectrum or section point is read across one.
@@ -211,7 +213,7 @@ def _portrait_axes(result, left, middle, right, title):
 
 
 def _section_axes(result, ax):
-    """The verdict's evidence: each section point against the one k periods before."""
+    """Draw the verdict's evidence: each section point against the one k periods before."""
     section = np.asarray(result['section'], float)
     k = int(result['period_count'])
     shift = max(k, 1)
@@ -220,7 +222,7 @@ def _section_axes(result, ax):
     tolerance = result['section_tolerance'] * UM
     ax.plot(index, change, 'r.', ms=4)
     ax.axhspan(-tolerance, tolerance, color='tab:green', alpha=0.2,
-               label=f'+/- {tolerance:.3g} um: {SECTION_TOLERANCE:.0%} of the motion\'s range '
+               label=f"+/- {tolerance:.3g} um: {SECTION_TOLERANCE:.0%} of the motion's range "
                f'{result["motion_range"] * MM:.3g} mm')
     ax.axhline(0.0, color='k', lw=0.4)
     ax.legend(fontsize=7, loc='upper right')

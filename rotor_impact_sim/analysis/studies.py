@@ -389,7 +389,8 @@ def motion_character(base, t_end=40.0, transient=20.0, output_step=PORTRAIT_SAMP
             'casing': states[fine, 0], 'section': section, 'section_rate': rel_rate[strobe_mask],
             'period_count': k, 'section_spread': spread, 'motion_range': motion_range,
             'section_tolerance': SECTION_TOLERANCE * motion_range, 'lyapunov': lyapunov,
-            'lyapunov_note': '', 'frequency': frequency, 'amplitude': amplitude, 'verdict': verdict,
+            'lyapunov_note': '', 'frequency': frequency, 'amplitude': amplitude,
+            'verdict': verdict,
             'impacts_per_second': onsets.size / (t_end - transient),
             'casing_p2p': float(np.ptp(states[fine, 0])), 'omega': omega}
 
