@@ -76,7 +76,12 @@ def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
     if skipped == 0:  # skipped ticks are gaps that the once-per-period section interpolates
         assert summary['verdict'] == '1T periodic'  # the paper's Fig. 15 case, c = 6 mm
     data = np.load(out / 'bag.npz')
-    assert data['casing_p2p'].size > 10 and np.all(data['casing_p2p'] > 0)
+    # Windows holding a gap (skipped ticks) are NaN; the others are read.
+    read = np.isfinite(data['casing_p2p'])
+    assert data['casing_p2p'].size > 10 and np.all(data['casing_p2p'][read] > 0)
+    assert summary['missing_states'] <= STATES - published  # ticks lost before the first
+    if skipped == 0:
+        assert np.all(read)
     assert (out / 'bag.png').stat().st_size > 0
 
 

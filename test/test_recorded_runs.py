@@ -136,3 +136,24 @@ def test_a_namespaced_bag_read_without_namespace_names_it(steady, tmp_path, caps
     assert main(['bag', str(bag), '--out', str(tmp_path / 'o')]) == 2
     err = capsys.readouterr().err
     assert '--namespace machine1' in err and err.count('\n') == 1, err
+
+
+def test_a_motion_whose_section_passes_near_zero_is_judged_against_the_motions_range():
+    # The paper's Fig. 18 case: a clean ellipse whose section lies near Y - Y_t = 0, where a
+    # tolerance of 1 % of the section's own values called it quasi-periodic.
+    base = studies.ModelParameters().replace(excitation_frequency=185.0,
+                                             upper_clearance=0.001, lower_clearance=0.001)
+    result = studies.motion_character(base, t_end=10.0, transient=5.0)
+    assert result['verdict'] == '1T periodic'
+    assert result['section_spread'] <= result['section_tolerance']
+    assert result['section_tolerance'] == pytest.approx(0.01 * result['motion_range'])
+
+
+def test_analyze_prints_a_short_summary_and_writes_the_whole_file(tmp_path, capsys):
+    out = tmp_path / 'map'
+    assert main(['map', '--omega', '100', '--clearances', '0.004', '--masses', '8,9',
+                 '--out', str(out), '--no-progress']) == 0
+    printed = capsys.readouterr().out
+    whole = json.loads((out / 'summary.json').read_text())
+    assert printed.count('\n') == len(whole) and '{' not in printed, printed
+    assert 'convergence: limit 0.005' in printed

@@ -644,8 +644,9 @@ def run_bag(args, runner, out):
         'states': result['states'], 'missing_states': result['missing_states'],
         'missing_share': result['missing_share'], 'gaps': result['gaps_note'],
         'omega_from_baseplate': result['omega'],
-        'casing_p2p_last_window_m': float(p2p[read][-1]),
-        'casing_p2p_max_m': float(np.max(p2p[read])),
+        # None when every window holds a long gap (a run that skipped many ticks).
+        'casing_p2p_last_window_m': float(p2p[read][-1]) if np.any(read) else None,
+        'casing_p2p_max_m': float(np.max(p2p[read])) if np.any(read) else None,
         'p2p_windows_read': f'{np.count_nonzero(read)} of {p2p.size} (the others hold a gap)',
         'verdict': result['verdict'], 'period_count': result['period_count'],
         'poincare_spread_m': result['section_spread'],

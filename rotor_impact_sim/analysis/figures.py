@@ -200,7 +200,11 @@ def _portrait_axes(result, left, middle, right, title):
     left.set(xlabel='Y - Y_t [mm]', ylabel='d(Y - Y_t)/dt [m/s]', title=title)
     left.legend(fontsize=7, loc='upper right')
     keep = result['frequency'] <= 8 * result['omega']
-    middle.semilogy(result['frequency'][keep], result['amplitude'][keep] * MM, lw=0.7)
+    if np.any(keep):
+        middle.semilogy(result['frequency'][keep], result['amplitude'][keep] * MM, lw=0.7)
+    else:
+        middle.text(0.5, 0.5, 'no spectrum: no stretch of 16 states\nwithout a gap',
+                    ha='center', va='center', transform=middle.transAxes)
     for k in range(1, 9):
         middle.axvline(k * result['omega'], color='k', lw=0.4, ls=':')
     span = result.get('spectrum_span')

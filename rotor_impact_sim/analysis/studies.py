@@ -468,7 +468,8 @@ def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0, run=Non
     runs (recorded_runs.split_runs) is read in run `run` (from 1) or else its longest, and
     'run_note' says so. Stretches without states (dropped ticks) are 'gaps' and are read as
     nothing: a p2p window that holds one is NaN, the portrait is broken there, the spectrum is
-    that of the longest stretch between gaps, and no section point is taken across one.
+    that of the longest stretch between gaps (none if it is shorter than 16 states), and no
+    section point is taken across one.
     omega is read off the baseplate's zero crossings; the portrait, spectrum and section use
     the last `last` seconds. The section is taken at the excitation's phase 0 (the baseplate's
     upward zero crossings), so it does not depend on where the record happens to end.
@@ -499,16 +500,14 @@ def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0, run=Non
     # A window is left out if a gap in it could hide the extreme of a period.
     long_gaps = gaps.longer_than(P2P_GAP_LIMIT * period)
     p2p[long_gaps.overlaps(ends - window, ends)] = np.nan
-    if np.all(np.isnan(p2p)):
-        raise ValueError(f'every {window:g}-s window of {chosen.describe()} holds a gap '
-                         f'longer than {P2P_GAP_LIMIT:g} of a period ({gaps.describe()}): no '
-                         'p2p to read; try a shorter --window')
     first, stop = max(gap_free_stretches(t_tail, tail_gaps), key=lambda ab: ab[1] - ab[0])
-    if stop - first < 16:
-        raise ValueError(f'the last {last:g} s of {chosen.describe()} have no stretch of 16 '
-                         f'states without a gap ({gaps.describe()})')
     stretch = tail[first:stop]
-    frequency, amplitude = spectrum(t[stretch], rel[stretch])
+    if stretch.size >= 16:
+        frequency, amplitude = spectrum(t[stretch], rel[stretch])
+        spectrum_span = float(t[stretch][-1] - t[stretch][0])
+    else:  # no stretch long enough to be uniformly sampled: no spectrum, and the figure says so
+        frequency = amplitude = np.empty(0)
+        spectrum_span = 0.0
     strobes, at = _crossings(t_tail, baseplate, tail_gaps, upward_only=True)
     fraction = (strobes - t_tail[at]) / (t_tail[at + 1] - t_tail[at])
     # Each point at its period's place, NaN for a period whose crossing fell in a gap.
@@ -518,7 +517,7 @@ def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0, run=Non
     r, rr = rel[tail], rel_rate[tail]
     section[order] = r[at] + fraction * (r[at + 1] - r[at])
     section_rate[order] = rr[at] + fraction * (rr[at + 1] - rr[at])
-    motion_range = float(np.ptp(rel[stretch]))
+    motion_range = float(np.ptp(rel[tail]))
     k, spread = poincare_period(section, SECTION_TOLERANCE, motion_range)
     points = np.count_nonzero(np.isfinite(section))
     if k:
@@ -539,7 +538,7 @@ def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0, run=Non
             'run_note': run_note or '', 'gap_start': gaps.start, 'gap_end': gaps.end,
             'missing_states': gaps.missing, 'missing_share': gaps.share(t.size),
             'gaps_note': gaps.describe(),
-            'spectrum_span': float(t[stretch][-1] - t[stretch][0])}
+            'spectrum_span': spectrum_span}
 
 
 def default_settings(**changes):
