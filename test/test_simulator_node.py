@@ -86,6 +86,23 @@ def stop_process(process, signum=signal.SIGINT, timeout=10.0):
     return stop_node(process, signum, timeout)
 
 
+PROBE_PRIORITY = 30  # below every node's default: the probe must not delay what it watches
+
+
+def keep_up_with_real_time_nodes(threads):
+    """Run a probe's threads (its executor's, its middleware's) SCHED_FIFO where permitted.
+
+    The nodes run real-time where the system permits it; a probe left with ordinary
+    scheduling beside them on a busy machine misses their states, and a test would then read
+    the machine's load as the node's behaviour. Elsewhere the probe runs as it is.
+    """
+    for thread in threads:
+        try:
+            os.sched_setscheduler(int(thread), os.SCHED_FIFO, os.sched_param(PROBE_PRIORITY))
+        except OSError:
+            return
+
+
 class Probe:
     """A node in this process that records what the simulator publishes and calls its services.
 
@@ -93,6 +110,7 @@ class Probe:
     """
 
     def __init__(self, namespace='/'):
+        threads_before = set(os.listdir('/proc/self/task'))
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node('test_probe', namespace=namespace, context=self.context)
@@ -133,6 +151,7 @@ class Probe:
         self._running = True
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+        keep_up_with_real_time_nodes(set(os.listdir('/proc/self/task')) - threads_before)
 
     def _on_diagnostics(self, message, namespace):
         """Keep the statuses of this namespace's simulator (/diagnostics is shared)."""

@@ -31,7 +31,8 @@ REPOSITORY = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = REPOSITORY / 'launch' / 'twin.launch.py'
 SUMMARY_LINE = re.compile(
     r'^t = +(\d+\.\d+) s \| RTF (\d+\.\d+) \| casing p2p (\d+\.\d+) mm \(last 1 s\)'
-    r' \| impacts (\d+\.\d+)/s \| c_1 (\d+\.\d+) mm, c_2 (\d+\.\d+) mm$')
+    r' \| impacts (\d+\.\d+)/s \| ticks skipped (?:\d+\.\d %|-)'
+    r' \| c_1 (\d+\.\d+) mm, c_2 (\d+\.\d+) mm$')
 TWIN_TIMEOUT = 90.0  # s; includes a possible first numba compilation
 
 
