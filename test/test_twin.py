@@ -647,7 +647,9 @@ def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_o
     from rotor_impact_sim.bag import BagReader, read_joint_states
     (tmp_path / 'first').mkdir()
     (tmp_path / 'second').mkdir()
-    first = start_twin('--duration', '40', '--namespace', '/shared_rig',
+    # The first runs until it is stopped: however long the second takes to start on a busy
+    # machine, the two overlap.
+    first = start_twin('--duration', '0', '--namespace', '/shared_rig',
                        cwd=str(tmp_path / 'first'))
 
     def simulated():  # s the first twin has run (at real time: less than it has been up)
@@ -660,7 +662,10 @@ def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_o
         second = start_twin('--duration', '10', '--namespace', '/shared_rig',
                             cwd=str(tmp_path / 'second'))
         code, lines = finish(second, TWIN_TIMEOUT)
+        first_ran = simulated()
     finally:
+        if first.poll() is None:
+            first.send_signal(signal.SIGINT)
         first_code, first_lines = finish(first, TWIN_TIMEOUT)
     output = '\n'.join(lines)
     assert code == 2 and 'Traceback' not in output, output
@@ -669,7 +674,7 @@ def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_o
     assert first_code == 0, '\n'.join(first_lines)
     [bag] = (tmp_path / 'first').glob('rotor_impact_sim_*')
     casing = read_joint_states(str(bag))['/shared_rig/casing/state'].joint('casing')
-    assert casing.t[-1] == pytest.approx(40.0)
+    assert casing.t[-1] >= first_ran > NAMESPACE_CHECK
     with BagReader(str(bag)) as reader:  # one publisher's sequence numbers, none twice
         sequences = [m.sequence for m in reader.messages(['/shared_rig/casing/state'])]
     assert len(set(sequences)) == len(sequences) == len(casing.t)
