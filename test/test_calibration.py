@@ -81,6 +81,8 @@ def test_the_phase_of_a_piecewise_linear_omega_is_the_models(steps, omegas, star
 def test_a_changed_plant_is_recovered_within_intervals_that_hold_the_truth(ticks):
     for seed in (1, 2):
         result = calibration.calibrate(recording(ticks, NOISE, seed), BASE)
+        assert result.verdict.explains and result.verdict.intervals_valid, result.verdict
+        assert 0.8 < result.verdict.residual_ratio < 1.25  # the noise's own level, estimated
         for parameter in result.parameters:
             true = truth_of(parameter.name)
             assert parameter.identifiable
@@ -94,7 +96,10 @@ def test_an_exact_record_gives_the_parameters_to_the_integrators_accuracy(ticks)
     result = calibration.calibrate(recording(ticks), BASE)
     for parameter in result.parameters:
         assert parameter.value == pytest.approx(truth_of(parameter.name), rel=1e-5)
+        assert parameter.status == calibration.NOT_VALID  # they would measure the integrator
     assert result.rms_residual < 1e-4 < result.initial_rms_residual
+    assert result.verdict.explains and not result.verdict.intervals_valid
+    assert 'noise-free' in result.verdict.text()
 
 
 def test_a_parameter_the_record_does_not_see_is_reported_not_identifiable(ticks):
@@ -103,9 +108,143 @@ def test_a_parameter_the_record_does_not_see_is_reported_not_identifiable(ticks)
                                    ('coupling_stiffness', 'contact_stiffness'))
     seen, blind = result.parameters
     assert seen.identifiable and seen.contains(truth_of(seen.name))
-    assert not blind.identifiable and (blind.low, blind.high) == (0.0, math.inf)
-    assert 'k_c (contact_stiffness)' in calibration.result_table(result)
-    assert 'not identifiable' in calibration.result_table(result)
+    assert blind.status == calibration.NOT_IDENTIFIABLE and not blind.has_interval
+    assert not blind.contains(blind.value)
+    table = calibration.result_table(result)
+    assert 'k_c (contact_stiffness)' in table and 'not identifiable' in table
+    assert any('contact_stiffness is not identifiable' in note for note in result.notes)
+
+
+# The verdict
+
+
+def _parts(values):
+    return np.concatenate((values.real, values.imag))
+
+
+@pytest.fixture(scope='module')
+def synthetic():
+    """Return (white residuals, their variance): complex normal, unequal variance per bin."""
+    generator = np.random.default_rng(7)
+    variance = np.linspace(0.5, 2.0, 1200) ** 2
+    white = (generator.standard_normal(1200) + 1j * generator.standard_normal(1200))
+    return white * np.sqrt(variance / 2), variance / 2
+
+
+def test_white_residuals_at_the_noise_level_are_what_the_noise_leaves(synthetic):
+    white, variance = synthetic
+    ratio, expected = calibration.noise_ratio(_parts(white), np.tile(variance, 2), 0)
+    assert ratio == pytest.approx(1.0, abs=0.05)
+    assert expected == pytest.approx(math.sqrt(np.mean(variance) + 1e-10), rel=1e-12)
+    assert calibration.whiteness_p_value(_parts(white), variance) > calibration.SIGNIFICANCE
+
+
+def test_residuals_above_the_noise_fail_the_comparison_but_stay_white(synthetic):
+    white, variance = synthetic
+    ratio, _ = calibration.noise_ratio(_parts(3 * white), np.tile(variance, 2), 0)
+    assert ratio == pytest.approx(3.0, abs=0.15) and ratio > calibration.LACK_OF_FIT_RATIO
+    assert calibration.whiteness_p_value(_parts(3 * white), variance) > calibration.SIGNIFICANCE
+
+
+def test_residuals_correlated_over_frequency_are_not_white(synthetic):
+    white, variance = synthetic
+    # A running mean over five bins: the same level, but neighbours move together.
+    correlated = np.convolve(white / np.sqrt(variance), np.ones(5) / math.sqrt(5), 'same')
+    correlated *= np.sqrt(variance)
+    ratio, _ = calibration.noise_ratio(_parts(correlated), np.tile(variance, 2), 0)
+    assert ratio < calibration.LACK_OF_FIT_RATIO
+    assert calibration.whiteness_p_value(_parts(correlated), variance) < 1e-6
+
+
+@settings(max_examples=20, deadline=None)
+@given(rms=st.floats(1e-7, 1e-4), seed=st.integers(0, 2 ** 31))
+def test_the_noise_of_a_record_is_read_off_its_samples(rms, seed):
+    t = np.arange(20000) / 1000.0
+    signal = 1e-3 * np.sin(100.0 * t + 0.1 * t ** 2)
+    noisy = signal + rms * np.random.default_rng(seed).standard_normal(t.size)
+    assert calibration.noise_level(noisy) == pytest.approx(rms, rel=0.1)
+
+
+@pytest.fixture(scope='module')
+def damped_ticks():
+    """Return the calibration run of a machine with b_t = 10 N s/m (BASE: 0)."""
+    return calibration_study.simulated_ticks(RUN.replace(coupling_damping=10.0), RAMP, SECONDS)
+
+
+def test_a_record_with_coupling_damping_is_not_explained_and_the_fit_to_use_is_named(
+        damped_ticks):
+    result = calibration.calibrate(recording(damped_ticks, NOISE, 1), BASE)
+    verdict = result.verdict
+    assert not verdict.explains and not verdict.intervals_valid
+    assert verdict.residual_ratio > 10 and verdict.whiteness_p < calibration.SIGNIFICANCE
+    assert verdict.held_out_ratio > calibration.LACK_OF_FIT_RATIO
+    assert all(p.status == calibration.NOT_VALID for p in result.parameters)
+    damping = {test.name: test for test in verdict.structure}['coupling_damping']
+    assert damping.significant and damping.value == pytest.approx(10.0, rel=0.02)
+    wider = ','.join(calibration.DEFAULT_FITTED + ('coupling_damping',))
+    assert f'--fit {wider} --coupling-damping' in verdict.text()
+    assert 'does NOT explain' in verdict.text()
+    # What it names explains the record, with every truth inside its interval.
+    refit = calibration.calibrate(recording(damped_ticks, NOISE, 1),
+                                  BASE.replace(coupling_damping=damping.value), wider.split(','))
+    assert refit.verdict.explains and refit.verdict.intervals_valid, refit.verdict
+    truth = RUN.replace(coupling_damping=10.0)
+    assert all(p.contains(getattr(truth, p.name)) for p in refit.parameters)
+
+
+def test_a_record_without_coupling_damping_finds_no_better_structure(ticks):
+    result = calibration.calibrate(recording(ticks, NOISE, 2), BASE)
+    tests = {test.name: test for test in result.verdict.structure}
+    assert sorted(tests) == sorted(calibration.STRUCTURE_CANDIDATES)
+    assert not any(test.significant for test in tests.values())
+    # No impacts: the contact's parameters do not act on the record at all.
+    assert not tests['contact_stiffness'].seen and not tests['contact_damping'].seen
+    assert tests['coupling_damping'].seen
+
+
+@pytest.fixture(scope='module')
+def overdamped():
+    """Return the fit of a machine with b 5.2 times BASE's, beyond the search bound."""
+    rows = calibration_study.simulated_ticks(RUN.replace(suspension_damping=7800.0), RAMP,
+                                             SECONDS)
+    return calibration.calibrate(recording(rows, NOISE, 3), BASE)
+
+
+def test_a_parameter_at_the_bound_gets_no_interval_and_the_model_is_not_trusted(overdamped):
+    damping = overdamped.by_name()['suspension_damping']
+    assert damping.status == calibration.AT_BOUND and not damping.has_interval
+    assert damping.value == pytest.approx(4 * BASE.suspension_damping)
+    assert not overdamped.verdict.explains
+    assert not any(p.has_interval for p in overdamped.parameters)
+    assert 'at the bound' in calibration.result_table(overdamped)
+
+
+def _comments(text):
+    lines = text.split('\n')
+    head = [line[2:] for line in lines[:lines.index('/**:')]]
+    return ' '.join(head)
+
+
+def test_the_verdict_and_each_note_reach_the_written_file(overdamped):
+    extra = ['added white noise of 1e-06 m rms to the positions (seed 3)']
+    text = calibration.parameters_file_text(BASE.as_dict(), overdamped, 'the-bag',
+                                            'base.yaml', extra)
+    comments = _comments(text)
+    assert overdamped.notes
+    for note in extra + overdamped.notes:
+        assert f'note: {note}' in comments, note
+    assert overdamped.verdict.text() in comments
+    assert 'scale: displacements fix only the ratios' in comments
+    assert 'm + m_R = 140 kg' in comments
+    assert 'suspension_damping: 6000.0  # b [N s/m], fitted: at the bound' in text
+    assert 'fitted: no valid interval' in text
+    assert all(len(line) <= 100 for line in text.split('\n') if line.startswith('#'))
+    assert load_yaml(text)['/**']['ros__parameters']['suspension_damping'] == 6000.0
+
+
+def load_yaml(text):
+    import yaml
+    return yaml.safe_load(text)
 
 
 @pytest.mark.parametrize('names, words', [
@@ -194,9 +333,27 @@ def test_the_command_prints_the_table_and_writes_a_file_the_simulator_takes(tick
         assert getattr(fitted, name) == pytest.approx(truth_of(name), rel=1e-3)
     assert fitted.replace(**{n: getattr(BASE, n) for n in calibration.DEFAULT_FITTED}) == BASE
     assert 'fitted: [' in out.read_text()
+    assert 'VERDICT: the model explains this recording' in printed
+    assert '# VERDICT: the model explains this recording' in out.read_text()
     # Without noise the residuals are the integrator's error, and the output says so.
     assert main(['calibrate', str(tmp_path / 'bag'), '--out', str(out), '--no-progress']) == 0
     assert 'the record looks noise-free' in capsys.readouterr().out
+    assert 'fitted: no valid interval' in out.read_text()
+
+
+@pytest.mark.ros
+def test_a_record_the_model_does_not_explain_is_exit_code_3_with_the_file_saying_so(
+        damped_ticks, tmp_path, capsys):
+    out = tmp_path / 'fitted.yaml'
+    bag = _bag(tmp_path, damped_ticks)
+    assert main(['calibrate', str(bag), '--out', str(out), '--sensor-noise', '1e-6',
+                 '--add-sensor-noise', '1e-6', '--no-progress']) == 3
+    printed = capsys.readouterr().out
+    assert 'VERDICT: the model does NOT explain this recording' in printed
+    assert 'stated, with the added' in printed
+    written = _comments(out.read_text())
+    assert 'VERDICT: the model does NOT explain this recording' in written
+    assert '--coupling-damping' in written and 'note: added white noise' in written
 
 
 @pytest.mark.ros
@@ -232,8 +389,14 @@ def test_a_missing_bag_or_a_bad_option_is_exit_code_2(tmp_path, capsys):
         main(['calibrate', str(tmp_path), '--fit', 'k1'])
     assert stop.value.code == 2
     assert "--fit: 'k1' is not a model parameter" in capsys.readouterr().err
+    assert main(['calibrate', str(tmp_path), '--fit', 'impact_mass,coupling_damping']) == 2
+    assert ('--fit coupling_damping: it is 0 in the base parameters; the fit works on a log '
+            'scale and needs a positive start (--coupling-damping VALUE)'
+            in capsys.readouterr().err)
     for option, value, words in (('--add-sensor-noise', '-1e-6', 'a length >= 0 m'),
                                  ('--add-sensor-noise', 'nan', 'a length >= 0 m'),
+                                 ('--sensor-noise', '-1e-6', 'a length >= 0 m'),
+                                 ('--sensor-noise', 'inf', 'a length >= 0 m'),
                                  ('--seed', '-1', 'seed of the sensor noise must be >= 0')):
         assert main(['calibrate', str(tmp_path), f'{option}={value}']) == 2
         assert words in capsys.readouterr().err
@@ -245,3 +408,24 @@ def test_the_help_names_the_command_and_its_options(argv, capsys):
         main(argv)
     assert stop.value.code == 0
     assert 'calibrate' in capsys.readouterr().out
+
+
+def test_a_measured_stiffness_can_fix_the_scale_in_place_of_the_masses():
+    # The casing is 4 % heavier than BASE says: fitted with m + m_R as the anchor, every
+    # value comes out 2.8 % low inside intervals that exclude the truth, and only the scale
+    # note says why; with k_1 measured, m is fitted in its place and recovered.
+    truth = RUN.replace(casing_mass=104.0)
+    record = recording(calibration_study.simulated_ticks(truth, RAMP, SECONDS), NOISE, 4)
+    anchored = calibration.calibrate(record, BASE, ('suspension_stiffness',
+                                                    'suspension_damping',
+                                                    'coupling_stiffness', 'impact_mass'))
+    assert anchored.verdict.explains
+    ratio = BASE.suspended_mass / truth.suspended_mass
+    for p in anchored.parameters:
+        assert p.value / getattr(truth, p.name) == pytest.approx(ratio, rel=1e-3)
+    assert any('m + m_R = 140 kg' in note for note in anchored.notes)
+    names = ('casing_mass', 'suspension_damping', 'coupling_stiffness', 'impact_mass')
+    measured = calibration.calibrate(record, BASE, names)
+    assert measured.verdict.explains and measured.verdict.intervals_valid
+    assert all(p.contains(getattr(truth, p.name)) for p in measured.parameters)
+    assert any('k_1 = 1.5e+06 N/m' in note for note in measured.notes)

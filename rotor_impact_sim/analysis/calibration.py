@@ -31,6 +31,7 @@ SI units throughout: s, m, rad, rad/s, kg, N/m, N s/m.
 from dataclasses import dataclass, field
 import json
 import math
+import textwrap
 import time
 from typing import Callable, Optional, Sequence
 
@@ -58,6 +59,17 @@ SINGULAR = 1e-8  # singular values of J below this fraction of the largest count
 BAND_MARGIN = 2.0  # rad/s inside the swept band's ends, where the spectrum of a ramp frays
 MAX_EVALUATIONS_PER_PARAMETER = 40  # runs the optimiser may take per fitted parameter
 MIN_EXCITED = 0.3  # bins whose baseplate spectrum is below this fraction of the band's median
+NUMERICAL_FLOOR = 1e-5  # rms residual the model's and the twin's integration errors may leave
+LACK_OF_FIT_RATIO = 1.5  # rms residual / the noise's beyond which the model misses the record
+SIGNIFICANCE = 1e-3  # of the whiteness and the model structure tests
+WHITENESS_LAGS = 10  # bins of residual autocorrelation tested
+HELD_OUT_BLOCK = 4.0  # rad/s: the bands of bins held out of the validation fit ...
+HELD_OUT_EVERY = 4  # ... one in this many
+STRUCTURE_EVALUATIONS_PER_PARAMETER = 5  # of the fit with a candidate freed, from the optimum
+STRUCTURE_CANDIDATES = ('coupling_damping', 'eccentricity', 'contact_stiffness',
+                        'contact_damping')  # taken as known, and able to change the record
+STRUCTURE_STEP = 1e-2  # relative step of a candidate's column (of a reference when it is 0)
+STRUCTURE_UNSEEN = 1e-9  # a step moving no residual by this fraction of their rms: unseen
 
 
 class CalibrationError(ValueError):
@@ -244,6 +256,16 @@ def _phase_matrix(t, knots):
     return matrix
 
 
+def noise_level(y: np.ndarray) -> float:
+    """Return the rms of white noise in the samples y [their unit], from fourth differences.
+
+    At 1 kHz the fourth difference of the signal (below 160 rad/s) is about 1e-3 of its
+    amplitude, while that of white noise of rms s has the rms s sqrt(70); the median makes the
+    estimate indifferent to the few differences that straddle skipped ticks.
+    """
+    return float(np.median(np.abs(np.diff(y, 4))) / 0.6745 / math.sqrt(70.0))
+
+
 def _zero_crossings(t, y):
     """Return the zero crossings of y: times [s], +1 up / -1 down, and where some may be hidden.
 
@@ -254,7 +276,7 @@ def _zero_crossings(t, y):
     crossed: no crossing is read from it, and hidden[i] says whether one lies between
     crossings i and i + 1.
     """
-    noise = np.median(np.abs(np.diff(y, 4))) / 0.6745 / math.sqrt(70.0)
+    noise = noise_level(y)
     outside = np.nonzero(np.abs(y) > 3.0 * noise)[0]
     times, values = t[outside], y[outside]
     long = np.diff(times) > MAX_CHORD_STEPS * np.median(np.diff(t))
@@ -408,18 +430,45 @@ def modal_start(spectrum: Spectrum, ratios: np.ndarray, suspended_mass: float) -
             'impact_mass': k_t / w_a ** 2}
 
 
+def modal_start_from_stiffness(spectrum: Spectrum, ratios: np.ndarray,
+                               base: ModelParameters) -> dict:
+    """m, k_t, m_t of the undamped two-mass machine with the record's peaks, notch and k_1.
+
+    modal_start with the scale fixed by a known k_1 instead of m + m_R: the same peaks and
+    notch give M = k_1 w_a^2 / (w_1^2 w_2^2), and m = M - m_R.
+    """
+    probe = modal_start(spectrum, ratios, base.suspended_mass)
+    if not probe:
+        return {}
+    scale = base.suspension_stiffness / probe['suspension_stiffness']  # M / base M
+    casing = scale * base.suspended_mass - base.rotor_mass
+    if not casing > 0:
+        return {}
+    return {'casing_mass': casing, 'coupling_stiffness': scale * probe['coupling_stiffness'],
+            'impact_mass': scale * probe['impact_mass']}
+
+
 # --- the fit -----------------------------------------------------------------------------
+
+AT_BOUND = 'at the bound'
+NOT_IDENTIFIABLE = 'not identifiable'
+NOT_VALID = 'no valid interval'  # the model does not explain the record, or it is noise-free
+
 
 @dataclass(frozen=True)
 class FittedParameter:
-    """One fitted parameter: value, simultaneous 95 % interval ([0, inf): unbounded), sigma."""
+    """One fitted parameter: value, simultaneous 95 % interval, sigma, and why none if none.
+
+    status '' : [low, high] is the interval; AT_BOUND, NOT_IDENTIFIABLE or NOT_VALID: there is
+    none (low and high are NaN), and the status says why.
+    """
 
     name: str
     value: float
     low: float
     high: float
     relative_error: float  # one standard error of log(value), i.e. relative (sigma)
-    identifiable: bool
+    status: str = ''
 
     @property
     def symbol(self) -> str:
@@ -431,19 +480,106 @@ class FittedParameter:
         """The SI unit."""
         return PARAMETER_SPECS[self.name].unit
 
+    @property
+    def identifiable(self) -> bool:
+        """Whether the record fixes the value (it may still lack a valid interval)."""
+        return self.status not in (AT_BOUND, NOT_IDENTIFIABLE)
+
+    @property
+    def has_interval(self) -> bool:
+        """Whether [low, high] is a valid interval."""
+        return not self.status
+
     def contains(self, value: float) -> bool:
-        """Whether value lies in the interval."""
-        return self.low <= value <= self.high
+        """Whether the parameter has a valid interval and value lies in it."""
+        return self.has_interval and self.low <= value <= self.high
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """The rms of white noise on the casing's and the baseplate's positions [m], and whence.
+
+    source: 'stated' (given by the user), 'added' (added to the record, which had less),
+    'estimated' (from the record's fourth differences, noise_level).
+    """
+
+    casing: float
+    baseplate: float
+    source: str
+
+    def text(self) -> str:
+        """Return the levels as one phrase."""
+        levels = (f'{self.casing:.2g} m' if math.isclose(self.casing, self.baseplate, rel_tol=0.05)
+                  else f'{self.casing:.2g} m (casing), {self.baseplate:.2g} m (baseplate)')
+        return f'{levels} rms, {self.source}'
+
+
+def record_noise(recording: Recording) -> SensorNoise:
+    """Return the noise of the record's two positions, estimated from it (noise_level)."""
+    return SensorNoise(noise_level(recording.casing), noise_level(recording.baseplate),
+                       'estimated from the record')
+
+
+@dataclass(frozen=True)
+class StructureTest:
+    """Whether freeing one parameter taken as known explains the record significantly better.
+
+    rms_free: the rms residual with it fitted too (NaN when not tried: the record does not see
+    it, or the linearised step would make it negative); value: its fitted value then.
+    """
+
+    name: str
+    seen: bool
+    rms_free: float
+    value: float
+    p_value: float  # of the F test of the drop in the residuals' sum of squares (1: no drop)
+
+    @property
+    def significant(self) -> bool:
+        """Whether the drop is significant at SIGNIFICANCE."""
+        return self.p_value < SIGNIFICANCE
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether the model explains the record, and whether the intervals are then valid.
+
+    residual_ratio: rms residual / the rms the sensor noise alone would leave (with
+    NUMERICAL_FLOOR); whiteness_p: the Ljung-Box p-value of the residuals over frequency;
+    held_out_ratio: the same ratio on the bins held out of a second fit.
+    """
+
+    explains: bool
+    intervals_valid: bool
+    noise: SensorNoise
+    expected_rms: float
+    residual_ratio: float
+    whiteness_p: float
+    held_out_ratio: float
+    structure: tuple
+    reasons: tuple
+
+    def text(self) -> str:
+        """Return the verdict as one line."""
+        if not self.explains:
+            return ('VERDICT: the model does NOT explain this recording; the intervals are not '
+                    'valid: ' + '; '.join(self.reasons))
+        if not self.intervals_valid:
+            return ('VERDICT: the model explains this recording, but the intervals are not '
+                    'valid: ' + '; '.join(self.reasons))
+        return ('VERDICT: the model explains this recording: residuals at the noise level '
+                f'(x{self.residual_ratio:.2f}), white (p = {self.whiteness_p:.2g}), held-out '
+                f'bins x{self.held_out_ratio:.2f}; no parameter taken as known improves it')
 
 
 @dataclass
 class Calibration:
-    """The result of a fit: parameters, the fitted model and how well it fits."""
+    """The result of a fit: parameters, the fitted model, how well it fits and the verdict."""
 
     parameters: list
     fitted_model: ModelParameters
     excitation: Excitation
-    rms_residual: float  # rms of the residuals (log amplitude ratio, phase [rad])
+    rms_residual: float  # rms of the weighted residuals of H
     initial_rms_residual: float
     residual_count: int
     simulations: int
@@ -453,6 +589,9 @@ class Calibration:
     frequency_range: tuple  # rad/s of the bins fitted
     jacobian: np.ndarray  # of the residuals in the log parameters, at the optimum
     residuals: np.ndarray  # at the optimum
+    verdict: Verdict
+    frequency: np.ndarray  # rad/s of the bins, for the residuals' figure
+    noise_variance: np.ndarray  # of each part of each bin's residual, from the noise alone
     notes: list = field(default_factory=list)
 
     def by_name(self) -> dict:
@@ -496,6 +635,7 @@ class ModelResponse:
             raise CalibrationError(f'the recorded excitation or clearances: {error}') from None
         self.names = tuple(names)
         self.recording = recording
+        self.excitation = excitation
         self.profile = excitation.profile()
         self.spectrum = spectrum
         # The model's baseplate moves as recorded whatever the fitted values (the excitation
@@ -506,8 +646,9 @@ class ModelResponse:
         self.start = np.array([getattr(self.base, n) for n in self.names])
         for name, value in zip(self.names, self.start):
             if not value > 0:
-                raise CalibrationError(f'{name} is {value:g} in the base parameters; the fit '
-                                       'works on a log scale and needs a positive start')
+                raise CalibrationError(
+                    f'{name} is {value:g} in the base parameters; the fit works on a log scale '
+                    f'and needs a positive start (--{name.replace("_", "-")} VALUE)')
 
     def parameters(self, log_change: np.ndarray) -> ModelParameters:
         """Return the model with the fitted parameters at start * exp(log_change)."""
@@ -524,13 +665,17 @@ class ModelResponse:
         self.last_impacts = int(trajectory.onset_times.size)
         return trajectory.state[:, 0], trajectory.baseplate[:, 0]
 
-    def ratios(self, log_change: np.ndarray) -> np.ndarray:
-        """Return the model's H for the fitted parameters at start * exp(log_change)."""
-        casing, baseplate = self.run(self.parameters(log_change))
+    def spectrum_of(self, params: ModelParameters) -> np.ndarray:
+        """Return the model's H for the parameters."""
+        casing, baseplate = self.run(params)
         t = self.recording.t
         if self._baseplate_transform is None:
             self._baseplate_transform = self.spectrum.transform(t, baseplate)
         return self.spectrum.transform(t, casing) / self._baseplate_transform
+
+    def ratios(self, log_change: np.ndarray) -> np.ndarray:
+        """Return the model's H for the fitted parameters at start * exp(log_change)."""
+        return self.spectrum_of(self.parameters(log_change))
 
 
 def noise_weights(spectrum: Spectrum, t: np.ndarray, excitation: Excitation,
@@ -545,50 +690,216 @@ def noise_weights(spectrum: Spectrum, t: np.ndarray, excitation: Excitation,
     return weights / np.mean(weights)
 
 
+def expected_variance(spectrum: Spectrum, recording: Recording, recorded: np.ndarray,
+                      weights: np.ndarray, noise: SensorNoise) -> np.ndarray:
+    """Return, per bin, the variance white sensor noise alone gives each part of the residual.
+
+    The transform of white noise of rms s over the N points of the grid has E|n|^2 = N s^2 at
+    every bin, so the error (n_Y - H n_X) / X of H has the variance
+    N (s_Y^2 + |H|^2 s_X^2) / |X|^2, half of it in each part.
+    """
+    baseplate = np.abs(spectrum.transform(recording.t, recording.baseplate))
+    count = spectrum.grid.size
+    return (0.5 * count * weights ** 2 * (noise.casing ** 2
+                                          + np.abs(recorded) ** 2 * noise.baseplate ** 2)
+            / baseplate ** 2)
+
+
+def noise_ratio(residuals: np.ndarray, variance: np.ndarray, fitted: int) -> tuple:
+    """Return (rms residual / the rms noise alone leaves, that rms).
+
+    variance: of each residual from the noise alone (expected_variance, real parts then
+    imaginary); fitted: the parameters fitted to these residuals, which take that many of
+    their degrees of freedom. NUMERICAL_FLOOR is added in quadrature: below it the model's
+    and the twin's integration errors, not the machine, decide.
+    """
+    share = (residuals.size - fitted) / residuals.size
+    expected = math.sqrt(share * float(np.mean(variance)) + NUMERICAL_FLOOR ** 2)
+    return math.sqrt(float(np.mean(residuals ** 2))) / expected, expected
+
+
+def whiteness_p_value(residuals: np.ndarray, variance: np.ndarray,
+                      lags: int = WHITENESS_LAGS) -> float:
+    """Return the Ljung-Box p-value of the complex residuals of H, over frequency.
+
+    residuals: the real parts then the imaginary parts (as fitted); variance: each bin's
+    expected variance (expected_variance), which only standardises their scale. Noise leaves
+    the bins of a transform over the whole record independent; a model that misses a peak
+    or a width leaves residuals that run in the same direction over many neighbouring bins.
+    For circular complex white noise m |rho_k|^2 is exponential with mean 1, so
+    2 m (m + 2) sum |rho_k|^2 / (m - k) is chi-squared with 2 lags degrees of freedom.
+    """
+    m = residuals.size // 2
+    z = (residuals[:m] + 1j * residuals[m:]) / np.sqrt(variance)
+    z = z - np.mean(z)
+    power = float(np.real(np.vdot(z, z)))
+    lags = min(lags, m - 1)
+    if lags < 1 or power == 0:
+        return 1.0
+    rho = np.array([np.vdot(z[:-k], z[k:]) / power for k in range(1, lags + 1)])
+    statistic = 2 * m * (m + 2) * float(np.sum(np.abs(rho) ** 2 / (m - np.arange(1, lags + 1))))
+    return float(stats.chi2.sf(statistic, 2 * lags))
+
+
 def _residuals(model_ratios, recorded_ratios, weights):
     difference = (model_ratios - recorded_ratios) * weights
     return np.concatenate((difference.real, difference.imag))
 
 
-def _intervals(jacobian, residuals, estimate, names):
-    """Simultaneous 95 % intervals from s^2 (J^T J)^-1 in log parameters; unbounded if blind.
+def _intervals(jacobian, residuals, estimate, names, free):
+    """Simultaneous 95 % intervals from s^2 (J^T J)^-1 in log parameters, of the free ones.
 
-    Each interval is the shadow of the 95 % confidence region of all n parameters together
-    (the ellipsoid of s^2 (J^T J)^-1 scaled by sqrt(n F(n, m - n))): the fitted file sets them
-    together, so they hold together, all at once, with 95 %. For one parameter it is the
-    Student t interval.
+    Each interval is the shadow of the 95 % confidence region of all the free parameters
+    together (the ellipsoid of s^2 (J^T J)^-1 scaled by sqrt(n F(n, m - n))): the fitted file
+    sets them together, so they hold together, all at once, with 95 %. For one parameter it is
+    the Student t interval. s^2 is the residuals' own variance, so a misfit widens them; a
+    parameter at its search bound (free False) gets none, nor one the record does not see (a
+    direction of the parameters with a singular value of J next to nothing) or one it fixes
+    no better than a factor 2 either way.
     """
-    m, n = jacobian.shape
+    m = jacobian.shape[0]
+    columns = np.nonzero(free)[0]
+    n = columns.size
+    fitted = [FittedParameter(name, float(value), math.nan, math.nan, math.nan, AT_BOUND)
+              for name, value in zip(names, estimate)]
+    correlation = np.full((len(names), len(names)), math.nan)
+    if n == 0:
+        return fitted, correlation
     dof = m - n
     variance_unit = float(residuals @ residuals) / dof
-    _, singular, vt = np.linalg.svd(jacobian, full_matrices=False)
+    _, singular, vt = np.linalg.svd(jacobian[:, columns], full_matrices=False)
     blind = singular <= SINGULAR * singular[0]
     inverse = np.where(blind, 0.0, 1.0 / np.where(blind, 1.0, singular) ** 2)
     covariance = variance_unit * (vt.T * inverse) @ vt
     sees_blind = np.any(np.abs(vt[blind]) > 1e-6, axis=0)
     quantile = math.sqrt(n * float(stats.f.ppf(CONFIDENCE, n, dof)))
-    fitted = []
-    for i, name in enumerate(names):
+    for k, i in enumerate(columns):
         value = float(estimate[i])
-        error = math.inf if sees_blind[i] else math.sqrt(covariance[i, i])
+        error = math.inf if sees_blind[k] else math.sqrt(covariance[k, k])
         half = quantile * error
-        low, high = ((0.0, math.inf) if not math.isfinite(half)
-                     else (value * math.exp(-half), value * math.exp(half)))
-        # A 95 % interval wider than a factor 2 either way says nothing useful.
-        fitted.append(FittedParameter(name, value, low, high, error,
-                                      identifiable=half <= math.log(2.0)))
+        if half <= math.log(2.0):
+            fitted[i] = FittedParameter(names[i], value, value * math.exp(-half),
+                                        value * math.exp(half), error)
+        else:
+            fitted[i] = FittedParameter(names[i], value, math.nan, math.nan, error,
+                                        NOT_IDENTIFIABLE)
     scale = np.sqrt(np.diag(covariance))
     with np.errstate(invalid='ignore', divide='ignore'):
-        correlation = covariance / np.outer(scale, scale)
+        correlation[np.ix_(columns, columns)] = covariance / np.outer(scale, scale)
     return fitted, correlation
+
+
+def _least_squares(residuals, start, evaluations):
+    return optimize.least_squares(
+        residuals, start, jac='2-point', diff_step=DIFF_STEP,
+        bounds=(-LOG_BOUND, LOG_BOUND), x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-12,
+        max_nfev=evaluations)
+
+
+def held_out_bins(frequency: np.ndarray) -> np.ndarray:
+    """Return which bins a validation fit leaves out: a block of HELD_OUT_BLOCK in HELD_OUT_EVERY.
+
+    The ramp passes each frequency at its own time, so a block of bins is the part of the
+    record in which the ramp crossed that band.
+    """
+    block = np.floor((frequency - frequency[0]) / HELD_OUT_BLOCK).astype(int)
+    return block % HELD_OUT_EVERY == HELD_OUT_EVERY - 1
+
+
+def validation_step(jacobian: np.ndarray, residuals: np.ndarray, train: np.ndarray,
+                    log_estimate: np.ndarray) -> np.ndarray:
+    """Return the log parameters fitted to the training residuals alone (train).
+
+    One Gauss-Newton step from the optimum of all of them, within the search bounds.
+    From the optimum of the whole record, the fit to a part of it is one linear step away
+    (the residuals are nearly linear in the parameters that close); a model that explains the
+    record moves little, and the held-out residuals at the new values are then a test on data
+    the values were not fitted to.
+    """
+    step, *_ = np.linalg.lstsq(jacobian[train], -residuals[train], rcond=None)
+    return np.clip(log_estimate + step, -LOG_BOUND, LOG_BOUND)
+
+
+def _structure_reference(name, params):
+    """Return a value of the parameter's own scale, to step from when it is 0 in the model."""
+    if name == 'coupling_damping':  # the tuned body's critical damping
+        return 2 * math.sqrt(params.coupling_stiffness * params.impact_mass)
+    if name == 'contact_damping':
+        return 2 * math.sqrt(params.contact_stiffness * params.impact_mass)
+    return PARAMETER_SPECS[name].maximum * 1e-6
+
+
+def model_structure_tests(fit_model, residual_of, names, log_estimate, residuals, jacobian,
+                          free, noise_rms):
+    """Test whether freeing each of STRUCTURE_CANDIDATES not fitted lowers the residuals.
+
+    First the score test, linearised at the optimum: the candidate's column of the Jacobian,
+    less its projection on the fitted ones, gives the drop in the sum of squares one
+    Gauss-Newton step would make (one run per candidate). A column the record does not see
+    (no impacts: no contact parameter acts) ends the test there. Where the step is
+    significant by the F test, the parameter is freed and the whole fit repeated from the
+    optimum plus that step, and the F test of the drop it makes is the answer. The drop is
+    measured against the residuals' variance, or that of the noise (noise_rms, with the
+    NUMERICAL_FLOOR) where it is larger: below the noise no drop means anything.
+    """
+    fitted = fit_model.parameters(log_estimate)
+    sum_squares = float(residuals @ residuals)
+    m = residuals.size
+    dof = m - len(names) - 1
+    basis, _ = np.linalg.qr(jacobian[:, free]) if np.any(free) else (np.zeros((m, 0)), None)
+    tests = []
+    for name in STRUCTURE_CANDIDATES:
+        if name in names:
+            continue
+        value = getattr(fitted, name)
+        step = STRUCTURE_STEP * (value if value > 0 else _structure_reference(name, fitted))
+        try:
+            column = (residual_of(fitted.replace(**{name: value + step})) - residuals) / step
+        except ParameterError:
+            continue
+        column -= basis @ (basis.T @ column)
+        power = float(column @ column)
+        if power == 0 or (np.max(np.abs(column * step))
+                          < STRUCTURE_UNSEEN * math.sqrt(sum_squares / m)):
+            tests.append(StructureTest(name, False, math.nan, math.nan, 1.0))
+            continue
+        change = -float(column @ residuals) / power
+        drop = float(column @ residuals) ** 2 / power
+        start = value + change
+        f_linear = drop / max((sum_squares - drop) / dof, noise_rms ** 2, 1e-300)
+        if not (start > 0 and stats.f.sf(f_linear, 1, dof) < SIGNIFICANCE):
+            tests.append(StructureTest(name, True, math.nan, math.nan,
+                                       float(stats.f.sf(f_linear, 1, dof)) if start > 0
+                                       else 1.0))
+            continue
+        wider = ModelResponse(fitted.replace(**{name: start}), fit_model.recording,
+                              fit_model.excitation, fit_model.spectrum, names + (name,))
+        fit = _least_squares(lambda x: residual_of(wider.parameters(x)),
+                             np.zeros(len(names) + 1),
+                             STRUCTURE_EVALUATIONS_PER_PARAMETER * (len(names) + 1))
+        fit_model.runs += wider.runs
+        free_sum = float(fit.fun @ fit.fun)
+        f_value = max(sum_squares - free_sum, 0.0) / max(free_sum / dof, noise_rms ** 2,
+                                                         1e-300)
+        tests.append(StructureTest(name, True, math.sqrt(free_sum / m),
+                                   float(wider.start[-1] * math.exp(fit.x[-1])),
+                                   float(stats.f.sf(f_value, 1, dof))))
+    return tests
 
 
 def calibrate(recording: Recording, base: ModelParameters,
               names: Sequence[str] = DEFAULT_FITTED,
-              progress: Optional[Callable[[str], None]] = None) -> Calibration:
-    """Fit the named parameters of base to the recording; see the module for the method."""
+              progress: Optional[Callable[[str], None]] = None,
+              noise: Optional[SensorNoise] = None, structure: bool = True) -> Calibration:
+    """Fit the named parameters of base to the recording, and judge the fit (see the module).
+
+    noise: the sensors' noise; None: estimated from the record. structure: run the model
+    structure tests (model_structure_tests).
+    """
     names = check_fitted_names(names)
     started = time.perf_counter()
+    if noise is None:
+        noise = record_noise(recording)
     excitation = excitation_from_baseplate(recording.t, recording.baseplate)
     spectrum = response_spectrum(recording, excitation)
     if spectrum.bins.size < 2 * len(names):
@@ -600,12 +911,16 @@ def calibrate(recording: Recording, base: ModelParameters,
                                'response ratio is undefined')
     model = ModelResponse(base, recording, excitation, spectrum, names)
     weights = noise_weights(spectrum, recording.t, excitation, recorded)
+    failed = np.full(2 * spectrum.bins.size, 1e3)  # far from any fit: the step shrinks
+
+    def residual_of(params):
+        try:
+            return _residuals(model.spectrum_of(params), recorded, weights)
+        except (SimulationDiverged, IntegrationFailed):
+            return failed
 
     def residuals(log_change):
-        try:
-            values = _residuals(model.ratios(log_change), recorded, weights)
-        except (SimulationDiverged, IntegrationFailed):
-            return np.full(2 * spectrum.bins.size, 1e3)  # far from any fit: the step shrinks
+        values = residual_of(model.parameters(log_change))
         if progress is not None:
             progress(f'run {model.runs}: rms residual {np.sqrt(np.mean(values ** 2)):.3g}')
         return values
@@ -613,7 +928,10 @@ def calibrate(recording: Recording, base: ModelParameters,
     notes = []
     initial = residuals(np.zeros(len(names)))
     start = np.zeros(len(names))
-    guess = modal_start(spectrum, recorded, model.base.suspended_mass)
+    if 'casing_mass' in names and 'suspension_stiffness' not in names:
+        guess = modal_start_from_stiffness(spectrum, recorded, model.base)
+    else:
+        guess = modal_start(spectrum, recorded, model.base.suspended_mass)
     if guess and set(guess) <= set(names):
         candidate = np.array([math.log(guess[n] / s) if n in guess else 0.0
                               for n, s in zip(names, model.start)])
@@ -621,28 +939,68 @@ def calibrate(recording: Recording, base: ModelParameters,
         if np.mean(residuals(candidate) ** 2) < np.mean(initial ** 2):
             start = candidate
             notes.append('started from the peaks and the notch of the recorded spectrum')
-    fit = optimize.least_squares(
-        residuals, start, jac='2-point', diff_step=DIFF_STEP,
-        bounds=(-LOG_BOUND, LOG_BOUND), x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-12,
-        max_nfev=MAX_EVALUATIONS_PER_PARAMETER * len(names))
+    evaluations = MAX_EVALUATIONS_PER_PARAMETER * len(names)
+    fit = _least_squares(residuals, start, evaluations)
     estimate = model.start * np.exp(fit.x)
-    fitted, correlation = _intervals(fit.jac, fit.fun, estimate, names)
+    at_bound = np.abs(fit.x) >= LOG_BOUND * (1 - 1e-6)
+    fitted, correlation = _intervals(fit.jac, fit.fun, estimate, names, ~at_bound)
     fitted_model = model.parameters(fit.x)
     model.run(fitted_model)  # the impacts of the fitted run
+    impacts = model.last_impacts
     if fit.status <= 0:
         notes.append(f'the optimiser stopped without converging: {fit.message}')
-    at_bound = np.abs(fit.x) >= LOG_BOUND * (1 - 1e-6)
     for name in np.array(names)[at_bound]:
         notes.append(f'{name} stopped at the search bound (a factor {math.exp(LOG_BOUND):g} '
-                     'from its start): start closer (--params)')
+                     'from its start): it has no interval; start closer (--params)')
+    for p in fitted:
+        if p.status == NOT_IDENTIFIABLE:
+            notes.append(f'{p.name} is not identifiable from this record: it has no interval')
     rms = float(np.sqrt(np.mean(fit.fun ** 2)))
-    if rms < NOISE_FREE_RESIDUAL:
-        notes.append(f'the residuals (rms {rms:.2g}) are far below any sensor noise: the record '
-                     'looks noise-free (a twin record?), and the intervals then measure only '
-                     'the integration error, too narrowly (docs/calibration.md: noise-free '
-                     'records; --add-sensor-noise adds the noise of a sensor)')
-    if model.last_impacts:
-        notes.append(f'the fitted run has {model.last_impacts} impacts: with impacts the '
+
+    # The verdict: the residuals against the noise, their whiteness, held-out bins.
+    variance = expected_variance(spectrum, recording, recorded, weights, noise)
+    ratio, expected = noise_ratio(fit.fun, np.concatenate((variance, variance)), len(names))
+    reasons = []
+    if ratio > LACK_OF_FIT_RATIO:
+        reasons.append(f'the rms residual {rms:.3g} is {ratio:.3g} times what the sensor noise '
+                       f'({noise.text()}) leaves, {expected:.3g}')
+    whiteness = whiteness_p_value(fit.fun, variance)
+    if whiteness < SIGNIFICANCE and rms > NUMERICAL_FLOOR:
+        reasons.append(f'the residuals are not white over frequency (Ljung-Box p = '
+                       f'{whiteness:.2g}): the model misses a shape of the spectrum')
+    held_out = held_out_bins(spectrum.frequency)
+    train = np.concatenate((~held_out, ~held_out))
+    tested = residuals(validation_step(fit.jac, fit.fun, train, fit.x))[~train]
+    held_out_ratio, _ = noise_ratio(tested, np.concatenate((variance, variance))[~train], 0)
+    if held_out_ratio > LACK_OF_FIT_RATIO:
+        reasons.append(f'fitted without one band in {HELD_OUT_EVERY}, the model misses the '
+                       f'held-out bands by {held_out_ratio:.3g} times the noise')
+    tests = []
+    if structure:
+        tests = model_structure_tests(model, residual_of, names, fit.x, fit.fun, fit.jac,
+                                      ~at_bound, expected)
+    better = [test for test in tests if test.significant]
+    for test in sorted(better, key=lambda test: test.rms_free)[:1]:
+        wider = ','.join(names + (test.name,))
+        reasons.append(
+            f'freeing {test.name} ({PARAMETER_SPECS[test.name].symbol}), taken as known, '
+            f'lowers the rms residual from {rms:.3g} to {test.rms_free:.3g} (F test p = '
+            f'{test.p_value:.2g}): fit it too, --fit {wider} '
+            f'--{test.name.replace("_", "-")} {test.value:.4g}')
+    explains = not reasons
+    if explains and rms < NOISE_FREE_RESIDUAL:
+        reasons.append(f'the residuals (rms {rms:.2g}) are far below any sensor noise: the '
+                       'record looks noise-free (a twin record?), and the intervals would '
+                       'measure only the integration error (docs/calibration.md: noise-free '
+                       'records; --add-sensor-noise adds the noise of a sensor)')
+    verdict = Verdict(explains, not reasons, noise, expected, ratio, whiteness,
+                      held_out_ratio, tuple(tests), tuple(reasons))
+    if not verdict.intervals_valid:
+        fitted = [FittedParameter(p.name, p.value, math.nan, math.nan, p.relative_error,
+                                  p.status or NOT_VALID) for p in fitted]
+    notes.append(scale_note(names, fitted_model))
+    if impacts:
+        notes.append(f'the fitted run has {impacts} impacts: with impacts the '
                      'response depends sharply on the parameters; record with the stops wide '
                      'open for a cleaner fit')
     return Calibration(
@@ -650,10 +1008,41 @@ def calibrate(recording: Recording, base: ModelParameters,
         rms_residual=rms,
         initial_rms_residual=float(np.sqrt(np.mean(initial ** 2))),
         residual_count=int(fit.fun.size), simulations=model.runs,
-        wall_time=time.perf_counter() - started, impacts=model.last_impacts,
+        wall_time=time.perf_counter() - started, impacts=impacts,
         correlation=correlation,
         frequency_range=(float(spectrum.frequency.min()), float(spectrum.frequency.max())),
-        jacobian=fit.jac, residuals=fit.fun, notes=notes)
+        jacobian=fit.jac, residuals=fit.fun, verdict=verdict, frequency=spectrum.frequency,
+        noise_variance=variance, notes=notes)
+
+
+SCALED = ('casing_mass', 'rotor_mass', 'impact_mass', 'rotor_inertia', 'suspension_stiffness',
+          'suspension_damping', 'coupling_stiffness', 'coupling_damping', 'motor_torque',
+          'motor_slope', 'contact_stiffness', 'contact_damping')
+
+
+ANCHORS = ('suspension_stiffness', 'coupling_stiffness', 'impact_mass', 'suspension_damping',
+           'rotor_mass')  # which known value fixes the scale when a mass is fitted, by rank
+
+
+def scale_note(names: Sequence[str], params: ModelParameters) -> str:
+    """Say which known values fix the scale of the fitted ones (see the module's 'scale')."""
+    fitted = [n for n in names if n in SCALED]
+    if not fitted:
+        return 'no fitted value scales with the masses'
+    if 'casing_mass' not in names and 'rotor_mass' not in names:
+        anchor = f'm + m_R = {params.suspended_mass:.6g} kg'
+    else:
+        known = [n for n in ANCHORS if n not in names and getattr(params, n) > 0]
+        if not known:
+            return ('scale: every value that could fix the scale of masses, stiffnesses and '
+                    'dampings is fitted: the record cannot tell them (not identifiable)')
+        anchor = (f'{PARAMETER_SPECS[known[0]].symbol} = {getattr(params, known[0]):.6g} '
+                  f'{PARAMETER_SPECS[known[0]].unit}')
+    return (f'scale: displacements fix only the ratios of masses, stiffnesses and dampings; '
+            f'the scale is that of the values taken as known, {anchor}: every fitted '
+            f'{", ".join(PARAMETER_SPECS[n].symbol for n in fitted)} is proportional to it, '
+            'and an error in it is in no interval (measured another value, e.g. a static '
+            'k_1? fit casing_mass in its place with that value given: docs/calibration.md)')
 
 
 # --- the result as a parameters file and a table -------------------------------------------
@@ -685,20 +1074,37 @@ def _yaml_value(value) -> str:
     return json.dumps(value)
 
 
-def parameters_file_text(values: dict, result: Calibration, bag: str, base: str) -> str:
+def _comment_lines(text: str) -> list:
+    """Return text as YAML comment lines of at most 100 characters."""
+    return ['# ' + line for line in textwrap.wrap(text, 98, break_on_hyphens=False)]
+
+
+def _interval_text(parameter: FittedParameter) -> str:
+    if parameter.has_interval:
+        return f'[{parameter.low:.6g}, {parameter.high:.6g}]'
+    return parameter.status
+
+
+def parameters_file_text(values: dict, result: Calibration, bag: str, base: str,
+                         notes: Sequence[str] = ()) -> str:
     """Return the simulator's parameters (values, flat) with the fitted ones as a ROS file.
 
-    The layout of config/params.yaml: one '/**' section; each fitted line carries its
-    interval as a comment.
+    The layout of config/params.yaml: one '/**' section; the verdict and every note (notes:
+    those of reading the record, then the fit's own) head it as comments, and each fitted
+    line carries its interval, or why it has none, as a comment.
     """
     fitted = result.by_name()
-    lines = [f'# Fitted by `analyze calibrate` to {bag}: '
-             f'{", ".join(p.symbol for p in result.parameters)}; every other value as in '
-             f'{base}.',
-             f'# Simultaneous {100 * CONFIDENCE:g} % intervals in the comments; rms residual '
-             f'{result.rms_residual:.3g}, {result.frequency_range[0]:.1f}-'
-             f'{result.frequency_range[1]:.1f} rad/s (docs/calibration.md).',
-             '/**:', '  ros__parameters:']
+    lines = [*_comment_lines(f'Fitted by `analyze calibrate` to {bag}: '
+                             f'{", ".join(p.symbol for p in result.parameters)}; every other '
+                             f'value as in {base}.'),
+             *_comment_lines(f'Simultaneous {100 * CONFIDENCE:g} % intervals in the comments; '
+                             f'rms residual {result.rms_residual:.3g}, '
+                             f'{result.frequency_range[0]:.1f}-'
+                             f'{result.frequency_range[1]:.1f} rad/s (docs/calibration.md).'),
+             *_comment_lines(result.verdict.text())]
+    for note in [*notes, *result.notes]:
+        lines += _comment_lines('note: ' + note)
+    lines += ['/**:', '  ros__parameters:']
     merged = dict(values)
     merged.update({name: p.value for name, p in fitted.items()})
     for name, value in merged.items():
@@ -706,9 +1112,7 @@ def parameters_file_text(values: dict, result: Calibration, bag: str, base: str)
         if name in fitted:
             parameter = fitted[name]
             line += (f'{yaml_number(value, 7)}  # {parameter.symbol} [{parameter.unit}], '
-                     f'fitted: [{parameter.low:.6g}, {parameter.high:.6g}]')
-            if not parameter.identifiable:
-                line += ' NOT IDENTIFIABLE from this run'
+                     f'fitted: {_interval_text(parameter)}')
         else:
             line += _yaml_value(value)
         lines.append(line)
@@ -717,14 +1121,9 @@ def parameters_file_text(values: dict, result: Calibration, bag: str, base: str)
 
 def result_table(result: Calibration) -> str:
     """Return the fitted parameters as a text table: parameter, value, interval, unit."""
-    rows = [('parameter', 'fitted', f'{100 * CONFIDENCE:g} % interval (all together)', 'unit',
-             '')]
+    rows = [('parameter', 'fitted', f'{100 * CONFIDENCE:g} % interval (all together)', 'unit')]
     for p in result.parameters:
-        interval = (f'[{p.low:.6g}, {p.high:.6g}]' if math.isfinite(p.high)
-                    else '[0, inf): not identifiable')
-        rows.append((f'{p.symbol} ({p.name})', f'{p.value:.6g}', interval, p.unit,
-                     '' if p.identifiable or not math.isfinite(p.high)
-                     else 'not identifiable'))
-    widths = [max(len(row[i]) for row in rows) for i in range(5)]
+        rows.append((f'{p.symbol} ({p.name})', f'{p.value:.6g}', _interval_text(p), p.unit))
+    widths = [max(len(row[i]) for row in rows) for i in range(4)]
     return '\n'.join('  '.join(cell.ljust(width) for cell, width in zip(row, widths)).rstrip()
                      for row in rows)

@@ -39,6 +39,7 @@ from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
 
 # Parameters every rclpy node declares besides its own.
 ROS_NODE_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+MODEL_DOES_NOT_EXPLAIN = 3  # calibrate's exit code: written, but the model misses the record
 OPTIMAL_SEARCH_CLEARANCES = '0.001:0.020:0.001'  # [m] --clearance optimal without --schedule
 
 
@@ -227,6 +228,10 @@ def build_parser():
                            help='add white noise of M m rms to the recorded positions '
                            "first: a real machine's sensors on a twin's exact record")
     calibrate.add_argument('--seed', type=int, default=0, help='of the added noise (0)')
+    calibrate.add_argument('--sensor-noise', type=float, metavar='M',
+                           help="the rms noise of the machine's displacement sensors [m], if "
+                           'known (default: estimated from the record); the verdict compares '
+                           'the residuals with it')
     calibrate.add_argument('--no-progress', action='store_true', help='no progress line')
     calibrate.add_argument('--debug', action='store_true',
                            help='show the traceback of an error, not only its message')
@@ -360,8 +365,16 @@ def validate(args: argparse.Namespace) -> None:
         if not args.bag.exists():
             raise FileNotFoundError(f'no bag at {args.bag}')
         if args.command == 'calibrate':
-            base_parameters(args)
+            base = base_parameters(args)
+            for name in args.fit:
+                if not getattr(base, name) > 0:
+                    raise ValueError(
+                        f'--fit {name}: it is {getattr(base, name):g} in the base parameters; '
+                        'the fit works on a log scale and needs a positive start '
+                        f'(--{name.replace("_", "-")} VALUE)')
             calibration.check_sensor_noise(args.add_sensor_noise, args.seed)
+            if args.sensor_noise is not None:
+                calibration.check_sensor_noise(args.sensor_noise, 0)
         return
     if args.command == 'reproduce':
         return
@@ -628,17 +641,25 @@ def run_calibrate(args, out):
     base = base_parameters(args)
     recording, notes = calibration.read_recording(
         args.bag, args.namespace, (base.upper_clearance, base.lower_clearance))
+    if args.sensor_noise is None:
+        noise = calibration.record_noise(recording)
+    else:
+        noise = calibration.SensorNoise(args.sensor_noise, args.sensor_noise, 'stated')
     if args.add_sensor_noise > 0:
         recording = calibration.with_sensor_noise(recording, args.add_sensor_noise, args.seed)
         notes.append(f'added white noise of {args.add_sensor_noise:g} m rms to the positions '
                      f'(seed {args.seed})')
+        noise = calibration.SensorNoise(math.hypot(noise.casing, args.add_sensor_noise),
+                                        math.hypot(noise.baseplate, args.add_sensor_noise),
+                                        f'{noise.source}, with the added')
     show = not args.no_progress and sys.stderr.isatty()
     result = calibration.calibrate(recording, base, args.fit, progress=_progress_line if show
-                                   else None)
+                                   else None, noise=noise)
     if show:
         print(file=sys.stderr)
     values, base_path = base_parameter_values(args)
-    text = calibration.parameters_file_text(values, result, str(args.bag), str(base_path))
+    text = calibration.parameters_file_text(values, result, str(args.bag), str(base_path),
+                                            notes)
     with replace_atomically(out, 'w', encoding='utf-8') as stream:
         stream.write(text)
     excitation = result.excitation
@@ -654,6 +675,7 @@ def run_calibrate(args, out):
           f'{result.wall_time:.1f} s')
     for note in notes + result.notes:
         print(f'note: {note}')
+    print(result.verdict.text())
     return result
 
 
@@ -662,9 +684,9 @@ def _work(args, out):
     validate(args)
     if args.command == 'calibrate':
         prepare_file(out, '--out')
-        run_calibrate(args, out)
+        result = run_calibrate(args, out)
         print(f'wrote {out}', file=sys.stderr)
-        return 0
+        return 0 if result.verdict.explains else MODEL_DOES_NOT_EXPLAIN
     if args.command == 'control':
         return control_cli.run(args, base_parameters(args))
     progress = False if args.no_progress else None
@@ -694,7 +716,8 @@ def main(argv=None):
     """Entry point of `analyze` (console script and `ros2 run rotor_impact_sim analyze`).
 
     Exit 0 done, 2 bad input (the message names it), 130 Ctrl-C (finished runs are kept),
-    1 a file that could not be written or read during the work.
+    1 a file that could not be written or read during the work; calibrate: 3 fitted and
+    written, but the model does not explain the recording (MODEL_DOES_NOT_EXPLAIN).
     """
     parser = build_parser()
     args = parser.parse_args(argv)
