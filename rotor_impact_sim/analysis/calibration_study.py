@@ -51,6 +51,36 @@ PLANTS = (
     ('b x2', {'suspension_damping': 3000.0}),
 )
 MARKERS = ('<!-- recovery-study:begin -->', '<!-- recovery-study:end -->')
+# The verdict study: (bag name, how the plant differs from the base, its changes, recorder).
+# The first five are of the model's form (the fitted parameters changed); the others differ
+# in what the fit takes as known, or lie beyond the search bounds.
+VERDICT_PLANTS = (
+    ('form1', 'k_1 +7 %, k_t -11 %',
+     {'suspension_stiffness': 1.605e6, 'coupling_stiffness': 7.12e4}, 'offline'),
+    ('form2', 'k_1 -4 %, b +13 %, m_t -9 %',
+     {'suspension_stiffness': 1.44e6, 'suspension_damping': 1695.0, 'impact_mass': 22.75},
+     'twin'),
+    ('form3', 'k_1 -12 %, b -6 %, k_t +9 %, m_t +12 %',
+     {'suspension_stiffness': 1.32e6, 'suspension_damping': 1410.0,
+      'coupling_stiffness': 8.72e4, 'impact_mass': 28.0}, 'offline'),
+    ('form4', 'k_t +14 %, m_t +5 %', {'coupling_stiffness': 9.12e4, 'impact_mass': 26.25},
+     'twin'),
+    ('form5', 'k_1 +11 %, b -10 %, k_t -6 %, m_t -13 %',
+     {'suspension_stiffness': 1.665e6, 'suspension_damping': 1350.0,
+      'coupling_stiffness': 7.52e4, 'impact_mass': 21.75}, 'offline'),
+    ('form6', 'k_t +40 %, m_t -30 %', {'coupling_stiffness': 1.12e5, 'impact_mass': 17.5},
+     'offline'),
+    ('bt40', 'b_t = 40 N s/m (known: 0)', {'coupling_damping': 40.0}, 'twin'),
+    ('bt10', 'b_t = 10 N s/m (known: 0)', {'coupling_damping': 10.0}, 'twin'),
+    ('bt1', 'b_t = 1 N s/m (known: 0)', {'coupling_damping': 1.0}, 'offline'),
+    ('m104', 'm = 104 kg (known: 100)', {'casing_mass': 104.0}, 'twin'),
+    ('b_x5.2', 'b x5.2, beyond the search bound', {'suspension_damping': 7800.0}, 'twin'),
+    ('k1_x2.8', 'k_1 x2.8 (the upper mode above the band)',
+     {'suspension_stiffness': 4.2e6}, 'twin'),
+    ('eT_x3', 'e_T x3 (known: 2 mm)', {'eccentricity': 6e-3}, 'offline'),
+)
+VERDICT_MARKERS = ('<!-- verdict-study:begin -->', '<!-- verdict-study:end -->')
+FIGURES = {'form2': 'calibration_residuals_good.png', 'bt40': 'calibration_residuals_bad.png'}
 T0_NS = 1_700_000_000 * 10 ** 9  # receive times of an offline bag: an arbitrary epoch
 
 
@@ -244,9 +274,80 @@ def coverage_rows(bag, base: ModelParameters, seeds: int, noise: float) -> list:
 
 
 def _interval_text(result):
-    return '; '.join(f'{p.symbol} {_format(p.value)} [{_format(p.low)}, {_format(p.high)}]'
-                     + ('' if p.identifiable else ' not identifiable')
+    return '; '.join(f'{p.symbol} {_format(p.value)} '
+                     + (f'[{_format(p.low)}, {_format(p.high)}]' if p.has_interval
+                        else p.status)
                      for p in result.parameters)
+
+
+def known_noise(recording, added: float):
+    """Return the SensorNoise `analyze calibrate --add-sensor-noise added` assumes."""
+    own = calibration.record_noise(recording)
+    return calibration.SensorNoise(math.hypot(own.casing, added),
+                                   math.hypot(own.baseplate, added),
+                                   f'{own.source}, with the added')
+
+
+def verdict_rows(directory: Path, base: ModelParameters, figures_directory=None) -> list:
+    """Markdown rows: plant, bag, fitted values' errors, truth inside?, verdict, seconds.
+
+    Each bag of VERDICT_PLANTS in directory is fitted as `analyze calibrate
+    --add-sensor-noise 1e-6 --seed 0` fits it; a missing bag is recorded first, by the real
+    twin or offline as the plant says.
+    """
+    run, profile = calibration_run()
+    rows = []
+    for name, differs, changes, source in VERDICT_PLANTS:
+        bag = directory / name
+        if not bag.exists():
+            print(f'{name}: recording ({source})', file=sys.stderr)
+            (record_with_twin if source == 'twin' else write_run_bag)(
+                bag, run.replace(**changes), profile)
+        try:
+            recorded = _recording(bag)
+            noisy = calibration.with_sensor_noise(recorded, SENSOR_NOISE, 0)
+            result = calibration.calibrate(noisy, base,
+                                           noise=known_noise(recorded, SENSOR_NOISE))
+        except calibration.CalibrationError as error:
+            rows.append(f'| {differs} | {source} | refused: {error} | | |')
+            continue
+        truth = base.replace(**changes)
+        values = []
+        for p in result.parameters:
+            error = f'{100 * (p.value / getattr(truth, p.name) - 1):+.3g} %'
+            inside = ('in' if p.contains(getattr(truth, p.name)) else
+                      '**out**' if p.has_interval else
+                      p.status.replace('no valid interval', 'none'))
+            values.append(f'{p.symbol} {error} ({inside})')
+        verdict = result.verdict
+        said = ('explains' if verdict.explains else '**does not explain**') + (
+            f' (x{verdict.residual_ratio:.3g} the noise, whiteness p {verdict.whiteness_p:.2g}, '
+            f'held out x{verdict.held_out_ratio:.3g})')
+        better = [t for t in verdict.structure if t.significant]
+        if better:
+            best = min(better, key=lambda t: t.rms_free)
+            said += (f'; freeing {calibration.PARAMETER_SPECS[best.name].symbol} gives rms '
+                     f'{best.rms_free:.2g}, {calibration.PARAMETER_SPECS[best.name].symbol} = '
+                     f'{best.value:.4g}')
+        print(f'{name}: {result.simulations} runs, {result.wall_time:.1f} s: {said}',
+              file=sys.stderr)
+        gaps = float(np.mean(np.diff(recorded.t) > 1.5 / PUBLISH_RATE))
+        rows.append(f'| {differs} | {source}' + (f' ({100 * gaps:.1f} % skipped)'
+                                                 if source == 'twin' else '')
+                    + f' | {"; ".join(values)} | {said} | {result.wall_time:.0f} |')
+        if figures_directory is not None and name in FIGURES:
+            from .figures import calibration_residuals_figure
+            calibration_residuals_figure(result, figures_directory / FIGURES[name],
+                                         f'analyze calibrate: {differs}, {source} record, '
+                                         f'{SENSOR_NOISE:g} m noise added')
+    return rows
+
+
+def verdict_study(directory: Path, base: ModelParameters, figures_directory=None) -> str:
+    """Return the verdict study's table (verdict_rows) as Markdown."""
+    return '\n'.join([
+        '| plant | bag | fitted - true, and the truth in its interval? | verdict | s |',
+        '|---|---|---|---|---|', *verdict_rows(directory, base, figures_directory), ''])
 
 
 def _bag_of(directory, name, params, profile, duration=DURATION):
@@ -315,10 +416,10 @@ def study(directory: Path, twin_plants=(), coverage: int = COVERAGE_SEEDS,
     return '\n'.join(parts)
 
 
-def _replace_between_markers(path, text):
+def _replace_between_markers(path, text, markers=MARKERS):
     document = path.read_text(encoding='utf-8')
-    begin, end = (document.index(marker) for marker in MARKERS)
-    path.write_text(document[:begin + len(MARKERS[0])] + '\n' + text + document[end:],
+    begin, end = (document.index(marker) for marker in markers)
+    path.write_text(document[:begin + len(markers[0])] + '\n' + text + document[end:],
                     encoding='utf-8')
 
 
@@ -335,7 +436,18 @@ def main(argv=None) -> int:
     parser.add_argument('--keep', type=path_argument, help='keep the bags in this new folder')
     parser.add_argument('--recorded', type=path_argument,
                         help='fit the bags a run with --keep left in this folder instead')
+    parser.add_argument('--verdicts', type=path_argument, metavar='DIR',
+                        help='only the verdict study: fit the bags of its plants in DIR, '
+                        'recording those missing (the twin ones at real time)')
     args = parser.parse_args(argv)
+    if args.verdicts:
+        args.verdicts.mkdir(parents=True, exist_ok=True)
+        text = verdict_study(args.verdicts, ModelParameters(),
+                             args.docs / 'figures' if args.docs else None)
+        print(text)
+        if args.docs:
+            _replace_between_markers(args.docs / 'calibration.md', text, VERDICT_MARKERS)
+        return 0
     if args.recorded:
         text = study(args.recorded, coverage=args.coverage, recorded=True)
     elif args.keep:

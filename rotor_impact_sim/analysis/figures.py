@@ -161,3 +161,28 @@ def portrait_figure(result, path, title):
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
     _portrait_axes(result, left, right, title)
     return _save(fig, path)
+
+
+def calibration_residuals_figure(result, path, title):
+    """Draw the residuals of a calibration over frequency, in units of what the noise leaves.
+
+    result: a calibration.Calibration. A model that explains the record leaves a white band
+    within about +-3; one that does not leaves structure far outside it.
+    """
+    count = result.frequency.size
+    sigma = np.sqrt(result.noise_variance)
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.2), sharex=True)
+    for axis, part, name in zip(axes, (result.residuals[:count], result.residuals[count:]),
+                                ('real', 'imaginary')):
+        axis.plot(result.frequency, part / sigma, lw=0.6, color='tab:blue')
+        axis.axhspan(-3, 3, color='tab:green', alpha=0.15, label='+-3 noise sigma')
+        axis.set(ylabel=f'{name} part / sigma')
+        axis.grid(alpha=0.3)
+    axes[0].legend(loc='upper right')
+    axes[0].set_title(title, fontsize=9)
+    verdict = result.verdict
+    axes[1].set(xlabel='omega [rad/s]')
+    axes[1].text(0.01, 0.04, ('explains' if verdict.explains else 'does NOT explain')
+                 + f": rms x{verdict.residual_ratio:.3g} the noise's, Ljung-Box p = "
+                 f'{verdict.whiteness_p:.2g}', transform=axes[1].transAxes, fontsize=8)
+    return _save(fig, path)
