@@ -215,6 +215,9 @@ def test_a_parameter_at_the_bound_gets_no_interval_and_the_model_is_not_trusted(
     assert damping.status == calibration.AT_BOUND and not damping.has_interval
     assert damping.value == pytest.approx(4 * BASE.suspension_damping)
     assert not overdamped.verdict.explains
+    assert 'suspension_damping stopped at the search bound' in overdamped.verdict.text()
+    assert '--suspension-damping VALUE' in overdamped.verdict.text()
+    assert overdamped.verdict.structure == ()  # tested only from a fit that reached its optimum
     assert not any(p.has_interval for p in overdamped.parameters)
     assert 'at the bound' in calibration.result_table(overdamped)
 
@@ -346,8 +349,10 @@ def test_a_record_the_model_does_not_explain_is_exit_code_3_with_the_file_saying
         damped_ticks, tmp_path, capsys):
     out = tmp_path / 'fitted.yaml'
     bag = _bag(tmp_path, damped_ticks)
+    figure = tmp_path / 'residuals.png'
     assert main(['calibrate', str(bag), '--out', str(out), '--sensor-noise', '1e-6',
-                 '--add-sensor-noise', '1e-6', '--no-progress']) == 3
+                 '--add-sensor-noise', '1e-6', '--no-progress', '--figure', str(figure)]) == 3
+    assert figure.read_bytes().startswith(b'\x89PNG')
     printed = capsys.readouterr().out
     assert 'VERDICT: the model does NOT explain this recording' in printed
     assert 'stated, with the added' in printed

@@ -22,8 +22,13 @@ The method (docs/calibration.md argues each choice):
    s^2 (J^T J)^-1 of the Jacobian J at the optimum gives simultaneous 95 % intervals: the
    projections of the 95 % confidence region of all the fitted parameters together. A
    direction of the parameters the residuals do not see (a singular value of J next to
-   nothing) makes the parameters it involves not identifiable: their intervals are unbounded
-   and say so.
+   nothing), an interval wider than a factor 2 either way, or the search bound make a
+   parameter "not identifiable" or "at the bound": it gets no interval.
+5. The verdict: the rms residual against what the sensor noise alone leaves (stated, or
+   estimated from the record), the residuals' whiteness over frequency (Ljung-Box), the
+   residuals of bands held out of a refit, and the model structure tests (would freeing a
+   parameter taken as known, b_t, e_T, k_c, b_c, lower the residuals significantly?). If any
+   fails, the model does not explain the record and no interval is valid.
 
 SI units throughout: s, m, rad, rad/s, kg, N/m, N s/m.
 """
@@ -975,8 +980,13 @@ def calibrate(recording: Recording, base: ModelParameters,
     if held_out_ratio > LACK_OF_FIT_RATIO:
         reasons.append(f'fitted without one band in {HELD_OUT_EVERY}, the model misses the '
                        f'held-out bands by {held_out_ratio:.3g} times the noise')
+    bound_names = [str(name) for name in np.array(names)[at_bound]]
+    if bound_names:
+        reasons.append(f'{", ".join(bound_names)} stopped at the search bound: the others '
+                       'adjusted to where it stopped (start closer: '
+                       + ' '.join(f'--{n.replace("_", "-")} VALUE' for n in bound_names) + ')')
     tests = []
-    if structure:
+    if structure and not bound_names:  # first a fit that reaches its optimum
         tests = model_structure_tests(model, residual_of, names, fit.x, fit.fun, fit.jac,
                                       ~at_bound, expected)
     better = [test for test in tests if test.significant]

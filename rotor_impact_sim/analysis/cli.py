@@ -232,6 +232,9 @@ def build_parser():
                            help="the rms noise of the machine's displacement sensors [m], if "
                            'known (default: estimated from the record); the verdict compares '
                            'the residuals with it')
+    calibrate.add_argument('--figure', type=path_argument, metavar='PNG',
+                           help='also draw the residuals over frequency, in units of the '
+                           "noise's, into this PNG")
     calibrate.add_argument('--no-progress', action='store_true', help='no progress line')
     calibrate.add_argument('--debug', action='store_true',
                            help='show the traceback of an error, not only its message')
@@ -676,6 +679,9 @@ def run_calibrate(args, out):
     for note in notes + result.notes:
         print(f'note: {note}')
     print(result.verdict.text())
+    if args.figure:
+        figures.calibration_residuals_figure(result, args.figure,
+                                             f'analyze calibrate {args.bag}')
     return result
 
 
@@ -684,6 +690,8 @@ def _work(args, out):
     validate(args)
     if args.command == 'calibrate':
         prepare_file(out, '--out')
+        if args.figure:
+            prepare_file(args.figure, '--figure')
         result = run_calibrate(args, out)
         print(f'wrote {out}', file=sys.stderr)
         return 0 if result.verdict.explains else MODEL_DOES_NOT_EXPLAIN
