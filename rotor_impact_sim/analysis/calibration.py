@@ -55,7 +55,6 @@ MIN_START = 1.0  # s: the record must begin this close to the run's start (the m
 MAX_CHORD_STEPS = 3  # sample steps a zero crossing may be bracketed by
 MAX_EXCITATION_MISFIT = 0.05  # rms of baseplate - reconstruction, relative to the baseplate's
 CONFIDENCE = 0.95
-NOISE_FREE_RESIDUAL = 1e-5  # rms residual below which a record cannot hold a sensor's noise
 FIT_RTOL = 1e-9  # integration tolerances of the fit's runs: their error stays far below what
 FIT_ATOL = 1e-12  # a relative parameter step of DIFF_STEP changes in the features
 DIFF_STEP = 1e-4  # relative step of the finite-difference Jacobian (in log parameters)
@@ -64,7 +63,8 @@ SINGULAR = 1e-8  # singular values of J below this fraction of the largest count
 BAND_MARGIN = 2.0  # rad/s inside the swept band's ends, where the spectrum of a ramp frays
 MAX_EVALUATIONS_PER_PARAMETER = 40  # runs the optimiser may take per fitted parameter
 MIN_EXCITED = 0.3  # bins whose baseplate spectrum is below this fraction of the band's median
-NUMERICAL_FLOOR = 1e-5  # rms residual the model's and the twin's integration errors may leave
+NUMERICAL_FLOOR = 1e-5  # rms residual of the model's and the twin's integration errors, below
+# which a record cannot hold a sensor's noise
 LACK_OF_FIT_RATIO = 1.5  # rms residual / the noise's beyond which the model misses the record
 SIGNIFICANCE = 1e-3  # of the whiteness and the model structure tests
 WHITENESS_LAGS = 10  # bins of residual autocorrelation tested
@@ -998,7 +998,7 @@ def calibrate(recording: Recording, base: ModelParameters,
             f'{test.p_value:.2g}): fit it too, --fit {wider} '
             f'--{test.name.replace("_", "-")} {test.value:.4g}')
     explains = not reasons
-    if explains and rms < NOISE_FREE_RESIDUAL:
+    if explains and rms < NUMERICAL_FLOOR:
         reasons.append(f'the residuals (rms {rms:.2g}) are far below any sensor noise: the '
                        'record looks noise-free (a twin record?), and the intervals would '
                        'measure only the integration error (docs/calibration.md: noise-free '
