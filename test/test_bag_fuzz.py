@@ -115,6 +115,162 @@ def test_a_destroyed_chunk_is_skipped_to_the_next_valid_one(tmp_path):
         assert bag.finalised and sum(1 for _ in bag.messages()) == (len(complete) - 1) * per_chunk
 
 
+# --- chunk times outside the CRC -------------------------------------------------------------
+BIT_60 = 1 << 60  # a flip there moves a time of 2023 by 36.5 years
+
+
+def flip_start_time(data, chunk_start):
+    """Flip bit 60 of the message_start_time in the chunk record at chunk_start."""
+    damaged = bytearray(data)
+    field = chunk_start + rec.RECORD_PREFIX.size
+    value = struct.unpack_from('<Q', damaged, field)[0]
+    struct.pack_into('<Q', damaged, field, value ^ BIT_60)
+    return bytes(damaged)
+
+
+def test_a_flipped_chunk_start_time_is_replaced_by_its_messages_times(tmp_path, capsys):
+    path, data, complete, per_chunk = unfinalised_bag(tmp_path / 'bag')
+    with BagReader(path) as bag:
+        true_start, true_end = bag.start_time, bag.end_time
+    path.write_bytes(flip_start_time(data, complete[2][0]))
+    with BagReader(tmp_path / 'bag') as bag:
+        assert (bag.start_time, bag.end_time) == (true_start, true_end)
+        times = [m.log_time for m in bag.messages()]
+        assert len(times) == len(complete) * per_chunk and times == sorted(times)
+        flipped = struct.unpack_from('<Q', data, complete[2][0] + rec.RECORD_PREFIX.size)[0]
+        said = (f'the chunk at byte {complete[2][0]}: its header says its messages span '
+                f'{flipped ^ BIT_60} to')
+        assert any(said in problem and "indexed by its messages' times" in problem
+                   for problem in bag.problems), bag.problems
+    # The repair indexes the chunk by its messages' times, and says why.
+    assert repair_main([str(tmp_path / 'bag')]) == 0
+    output = capsys.readouterr().out
+    assert said in output, output
+    with BagReader(tmp_path / 'bag') as bag:
+        assert bag.finalised and not bag.problems
+        assert (bag.start_time, bag.end_time) == (true_start, true_end)
+    metadata = (tmp_path / 'bag' / 'metadata.yaml').read_text()
+    assert f'nanoseconds: {true_end - true_start}' in metadata, metadata
+    from mcap.reader import make_reader
+    with open(path, 'rb') as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary.statistics.message_start_time == true_start
+    assert min(c.message_start_time for c in summary.chunk_indexes) == true_start
+
+
+def test_replay_plays_a_bag_with_a_flipped_chunk_start_time_at_once(tmp_path):
+    path, data, complete, _ = unfinalised_bag(tmp_path / 'bag')
+    path.write_bytes(flip_start_time(data, complete[0][0]))
+    replay = subprocess.run(
+        [sys.executable, '-m', 'rotor_impact_sim.replay_node', str(tmp_path / 'bag'),
+         '--rate', '10'], capture_output=True, text=True, timeout=120, env=node_environment())
+    assert replay.returncode == 0, replay.stderr
+    assert f'chunk at byte {complete[0][0]}: its header says' in replay.stderr, replay.stderr
+    assert f'replayed {len(complete) * 100} messages' in replay.stderr, replay.stderr
+
+
+# --- finalised files: every chunk is checked ---------------------------------------------------
+def rewrite_summary(data, change):
+    """Apply change(bytearray, start, end) to each chunk index record; fix the footer CRC."""
+    data = bytearray(data)
+    footer_start = len(data) - rec.FOOTER_LENGTH
+    summary_start = rec.parse_footer(bytes(data[footer_start:]))[0]
+    for opcode, start, end in rec.iter_records(bytes(data), summary_start, footer_start):
+        if opcode == rec.OP_CHUNK_INDEX:
+            change(data, start, end)
+    crc_end = footer_start + rec.RECORD_PREFIX.size + 16
+    struct.pack_into('<I', data, crc_end, zlib.crc32(data[summary_start:crc_end]))
+    return bytes(data)
+
+
+def test_check_and_force_on_a_finalised_file_with_a_damaged_chunk(tmp_path, capsys):
+    write_random_bag(tmp_path / 'bag', count=900, flush_every=100, compression='none')
+    path = tmp_path / 'bag' / 'bag_0.mcap'
+    layout = chunk_layout(path)
+    data = bytearray(path.read_bytes())
+    data[layout[4][0] + 80] ^= 0xFF  # inside the records: the chunk's CRC no longer matches
+    damaged = bytes(data)
+    path.write_bytes(damaged)
+    for arguments in (['--check'], []):
+        assert repair_main(arguments + [str(tmp_path / 'bag')]) == 1, arguments
+        output = capsys.readouterr().out
+        assert (f'NOT repaired: the chunk at byte {layout[4][0]} is damaged (chunk CRC '
+                'mismatch); 800 messages in 8 good chunks are readable') in output, output
+        assert path.read_bytes() == damaged
+    assert repair_main(['--check', '--force', str(tmp_path / 'bag')]) == 1
+    output = capsys.readouterr().out
+    assert f'needs a rewrite: 800 messages in its good chunks indexed, 1 damaged chunk (at ' \
+           f'byte {layout[4][0]}) left out' in output, output
+    assert path.read_bytes() == damaged
+    assert repair_main(['--force', str(tmp_path / 'bag')]) == 0
+    output = capsys.readouterr().out
+    assert 'rewritten: 800 messages' in output and 'bag_0.mcap.damaged' in output, output
+    assert (tmp_path / 'bag' / 'bag_0.mcap.damaged').read_bytes() == damaged
+    assert sum(len(v) for v in read_with_mcap(tmp_path / 'bag', decode=False).values()) == 800
+    assert sum(len(v) for v in read_with_rosbags(tmp_path / 'bag', decode=False).values()) == 800
+    with BagReader(tmp_path / 'bag') as bag:
+        assert sum(1 for _ in bag.messages()) == 800 and bag.message_count == 800
+        bag.check_complete()
+    metadata = (tmp_path / 'bag' / 'metadata.yaml').read_text()
+    assert 'message_count: 800' in metadata
+    assert repair_main(['--check', str(tmp_path / 'bag')]) == 0
+    assert 'every chunk checks out' in capsys.readouterr().out
+
+
+def test_a_finalised_index_whose_times_disagree_with_its_chunk_is_said_and_rewritten(
+        tmp_path, capsys):
+    write_random_bag(tmp_path / 'bag', count=900, flush_every=100, compression='lz4')
+    path = tmp_path / 'bag' / 'bag_0.mcap'
+    layout = chunk_layout(path)
+    with BagReader(path) as bag:
+        true_start = bag.start_time
+    chunk = [0]
+
+    def flip_third(data, start, end):
+        chunk[0] += 1
+        if chunk[0] == 3:
+            struct.pack_into('<Q', data, start, struct.unpack_from('<Q', data, start)[0] ^ BIT_60)
+    path.write_bytes(rewrite_summary(path.read_bytes(), flip_third))
+    said = f'the chunk at byte {layout[2][0]}: its index says its messages span'
+    with BagReader(tmp_path / 'bag') as bag:
+        assert bag.finalised and sum(1 for _ in bag.messages()) == 900
+        assert any(said in problem for problem in bag.problems), bag.problems
+        with pytest.raises(ValueError, match='its index says'):
+            bag.check_complete()
+    assert repair_main(['--check', str(tmp_path / 'bag')]) == 1
+    assert said in capsys.readouterr().out
+    assert repair_main(['--force', str(tmp_path / 'bag')]) == 0
+    assert said in capsys.readouterr().out
+    with BagReader(tmp_path / 'bag') as bag:
+        assert sum(1 for _ in bag.messages()) == 900 and not bag.problems
+        assert bag.start_time == true_start
+    assert repair_main(['--check', str(tmp_path / 'bag')]) == 0
+
+
+def test_repair_says_it_rebuilds_complete_message_indexes(tmp_path, capsys):
+    write_random_bag(tmp_path / 'bag', count=900, flush_every=100, compression='zstd')
+    path = tmp_path / 'bag' / 'bag_0.mcap'
+    from mcap.reader import make_reader
+    with open(path, 'rb') as stream:
+        last = max(make_reader(stream).get_summary().chunk_indexes,
+                   key=lambda c: c.chunk_start_offset)
+    # Killed after the last chunk and its message indexes were written, whole.
+    indexes_end = last.chunk_start_offset + last.chunk_length + last.message_index_length
+    path.write_bytes(path.read_bytes()[:indexes_end])
+    assert repair_main([str(tmp_path / 'bag')]) == 0
+    output = capsys.readouterr().out
+    assert 'the 3 complete message indexes of the last chunk rebuilt' in output, output
+    assert 'incomplete' not in output and 'dropped' not in output, output
+    # Cut inside a message index: that one is incomplete, and said so.
+    shutil.rmtree(tmp_path / 'bag')
+    write_random_bag(tmp_path / 'bag', count=900, flush_every=100, compression='zstd')
+    path.write_bytes(path.read_bytes()[:indexes_end - 5])
+    assert repair_main([str(tmp_path / 'bag')]) == 0
+    output = capsys.readouterr().out
+    assert 'the 2 complete message indexes of the last chunk rebuilt' in output, output
+    assert 'bytes of an incomplete record at the end dropped' in output, output
+
+
 # --- crafted bags ---------------------------------------------------------------------------
 def crafted_chunk_file(path, claimed_size, records=None, finalised=False):
     """Write a file with one zstd chunk (a frame with no content size) claiming claimed_size.

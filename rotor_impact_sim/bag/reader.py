@@ -6,6 +6,12 @@ through its summary (chunk indexes); a file without a valid summary (a killed re
 scanned record by record up to its last complete chunk, and what was cut off is reported in
 `problems`. Only chunks that hold wanted messages are decompressed, one at a time as the
 merge reaches them.
+
+A chunk's message times (its header's, and its chunk index's) lie outside every CRC, so a flipped
+bit there would put a bag's start decades away from its messages. Each decompressed chunk is
+checked against its messages' own log times: a scan indexes the chunk by those (and says so), and
+a chunk whose index disagrees with its messages is reported when it is read (verify_chunks reads
+them all).
 """
 
 from dataclasses import dataclass
@@ -45,6 +51,14 @@ class _ChunkRef:
     message_start_time: int
     message_end_time: int
     index: rec.ChunkIndex = None  # as in the summary, or rebuilt by a scan
+    # Once the chunk has been decompressed: {channel id: messages}, and the (first, last) log
+    # time of its messages [ns] (None without messages).
+    channel_counts: dict = None
+    message_times: tuple = None
+
+    @property
+    def message_count(self):
+        return None if self.channel_counts is None else sum(self.channel_counts.values())
 
 
 class McapFile:
@@ -59,6 +73,9 @@ class McapFile:
         self.metadata = {}  # name -> mapping, of the metadata records
         self.finalised = False
         self.problems = []  # what made a scan stop early, if anything
+        # Of problems: the chunks a scan indexed by their messages' times, not their header's.
+        self.retimed_chunks = []
+        self.summary_start = None  # offset of the summary section of a finalised file
         self.end_of_valid_data = 0  # byte offset after the last complete record kept
         # [(start, end)] byte ranges a scan found damaged and read past (valid chunks follow).
         self.damaged = []
@@ -78,6 +95,7 @@ class McapFile:
             # No valid summary (struct.error: a summary record too short for its fields).
             self.schemas, self.channels, self.chunks = {}, {}, []
             self.metadata, self.metadata_records = {}, []
+            self.summary_start = None
             self.statistics = rec.Statistics()
             self._scan()
 
@@ -94,6 +112,7 @@ class McapFile:
         summary_start, _, summary_crc = rec.parse_footer(data[footer_start:])
         if not len(rec.MAGIC) < summary_start <= footer_start:
             raise rec.McapFormatError('no summary section')
+        self.summary_start = summary_start
         if summary_crc:
             crc = zlib.crc32(data[summary_start:footer_start + rec.RECORD_PREFIX.size + 16])
             if crc != summary_crc:
@@ -189,7 +208,8 @@ class McapFile:
         self.end_of_valid_data = position
         stats = self.statistics
         stats.message_count = sum(stats.channel_message_counts.values())
-        times = [(c.message_start_time, c.message_end_time) for c in self.chunks]
+        times = [(c.message_start_time, c.message_end_time) for c in self.chunks
+                 if c.message_count]
         if times:
             stats.message_start_time = min(t for t, _ in times)
             stats.message_end_time = max(t for _, t in times)
@@ -229,19 +249,25 @@ class McapFile:
         return None
 
     def _add_chunk(self, record_start, end, header, contents):
-        schemas, channels, counts = contents
+        schemas, channels, counts, times = contents
+        start_time, end_time = header.message_start_time, header.message_end_time
+        if times is not None and times != (start_time, end_time):
+            self.retimed_chunks.append(
+                f'{self.path.name}: the chunk at byte {record_start}: '
+                f'{_disagreement("its header", (start_time, end_time), times)}; '
+                "indexed by its messages' times")
+            self.problems.append(self.retimed_chunks[-1])
+            start_time, end_time = times
         self.schemas.update(schemas)
         self.channels.update(channels)
         totals = self.statistics.channel_message_counts
         for channel_id, count in counts.items():
             totals[channel_id] = totals.get(channel_id, 0) + count
         index = rec.ChunkIndex(
-            header.message_start_time, header.message_end_time, record_start,
-            end - record_start, {}, 0, header.compression, header.records_size,
-            header.uncompressed_size)
-        self.chunks.append(_ChunkRef(record_start + rec.RECORD_PREFIX.size, end,
-                                     header.message_start_time, header.message_end_time,
-                                     index))
+            start_time, end_time, record_start, end - record_start, {}, 0, header.compression,
+            header.records_size, header.uncompressed_size)
+        self.chunks.append(_ChunkRef(record_start + rec.RECORD_PREFIX.size, end, start_time,
+                                     end_time, index, counts, times))
         self.statistics.chunk_count += 1
         return index
 
@@ -272,9 +298,38 @@ class McapFile:
             'read up to there')
 
     # --- messages -----------------------------------------------------------------------
+    def read_chunk(self, chunk):
+        """Return the decompressed, CRC-checked records of a chunk; McapFormatError if damaged.
+
+        A chunk whose index (times, compression, sizes) disagrees with what it holds is read
+        all the same, and the disagreement is added to `problems` (once per chunk).
+        """
+        header, records = rec.chunk_records(self.data[chunk.content_start:chunk.content_end])
+        if chunk.channel_counts is None:
+            chunk.channel_counts, chunk.message_times = _message_counts_and_times(records)
+            disagreement = _index_disagreement(chunk, header, chunk.message_times)
+            if disagreement:
+                self.problems.append(f'{self.path.name}: the chunk at byte '
+                                     f'{chunk.content_start - rec.RECORD_PREFIX.size}: '
+                                     f'{disagreement}')
+        return records
+
+    def verify_chunks(self):
+        """Decompress every chunk; return [(chunk, error text)] of those that are damaged.
+
+        Disagreements between a readable chunk and its index go to `problems` (read_chunk).
+        """
+        damaged = []
+        for chunk in self.chunks:
+            try:
+                self.read_chunk(chunk)
+            except rec.McapFormatError as error:
+                damaged.append((chunk, str(error)))
+        return damaged
+
     def chunk_messages(self, chunk, channel_topics):
         """Return [(log time, position, BagMessage)] of a chunk's wanted channels, sorted."""
-        _, records = rec.chunk_records(self.data[chunk.content_start:chunk.content_end])
+        records = self.read_chunk(chunk)
         messages = []
         unpack = _MESSAGE_FIELDS.unpack_from
         for opcode, start, end in rec.iter_records(records):
@@ -301,11 +356,12 @@ class McapFile:
 
 
 def _chunk_contents(records):
-    """Return (schemas, channels, {channel id: message count}) of decompressed chunk records.
+    """Return (schemas, channels, {channel id: message count}, times) of decompressed records.
 
-    Nothing is taken in before the whole chunk has parsed, so a damaged chunk adds nothing.
+    times: (first, last) log time of the messages [ns], None without messages. Nothing is
+    taken in before the whole chunk has parsed, so a damaged chunk adds nothing.
     """
-    schemas, channels, counts = {}, {}, {}
+    schemas, channels = {}, {}
     for opcode, start, end in rec.iter_records(records):
         if opcode == rec.OP_SCHEMA:
             schema = rec.parse_schema(records[start:end])
@@ -313,10 +369,45 @@ def _chunk_contents(records):
         elif opcode == rec.OP_CHANNEL:
             channel = rec.parse_channel(records[start:end])
             channels[channel.channel_id] = channel
-        elif opcode == rec.OP_MESSAGE:
-            channel_id = rec.parse_message_header(records, start, end)[0]
+    return (schemas, channels) + _message_counts_and_times(records)
+
+
+def _message_counts_and_times(records):
+    """Return ({channel id: message count}, (first, last) log time [ns] or None) of records."""
+    counts = {}
+    first = last = None
+    for opcode, start, end in rec.iter_records(records):
+        if opcode == rec.OP_MESSAGE:
+            channel_id, _, log_time, _ = rec.parse_message_header(records, start, end)
             counts[channel_id] = counts.get(channel_id, 0) + 1
-    return schemas, channels, counts
+            if first is None or log_time < first:
+                first = log_time
+            if last is None or log_time > last:
+                last = log_time
+    return counts, (None if first is None else (first, last))
+
+
+def _disagreement(source, claimed, times):
+    """Say how a chunk's claimed message times [ns] disagree with its messages' times."""
+    return (f'{source} says its messages span {claimed[0]} to {claimed[1]} ns; they span '
+            f'{times[0]} to {times[1]} ns')
+
+
+def _index_disagreement(chunk, header, times):
+    """Return how a chunk's index disagrees with the chunk it points at ('' if it does not)."""
+    index = chunk.index
+    if index is not None and index.compression != header.compression:
+        return (f'it is compressed {header.compression or "none"!r}, its index says '
+                f'{index.compression or "none"!r}')
+    if index is not None and (index.uncompressed_size, index.compressed_size) != (
+            header.uncompressed_size, header.records_size):
+        return (f'it holds {header.records_size} bytes ({header.uncompressed_size} '
+                f'uncompressed), its index says {index.compressed_size} '
+                f'({index.uncompressed_size})')
+    claimed = (chunk.message_start_time, chunk.message_end_time)
+    if times is not None and claimed != times:
+        return _disagreement('its index', claimed, times)
+    return ''
 
 
 def _runs_past_end(data, position):

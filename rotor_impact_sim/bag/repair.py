@@ -17,6 +17,16 @@ checks out by its own lengths and CRC. Such a file is left untouched unless --fo
 with --force it is finalised around the damage: the damaged bytes stay where they are, not
 indexed, and every valid chunk before and after them is indexed, so nothing a reader can read
 is lost. Damaged bytes that no valid chunk follows are cut only with --force.
+
+A finalised file is checked too: every chunk is decompressed and its CRC verified, and its
+index compared with what it holds. A finalised file with a damaged chunk (or an index that
+disagrees with its chunk) is left untouched unless --force is given; with --force a readable
+copy is written in its place from the good chunks (their bytes and message indexes as they
+were, the damaged ones left in place but not indexed, every chunk indexed by its messages'
+times), and the original file is kept as it was, renamed to `<file>.damaged`.
+
+A scan indexes each chunk by its messages' own log times: a chunk header whose times disagree
+with its messages (the times lie outside the CRC) is said, and not written into the summary.
 """
 
 import argparse
@@ -33,6 +43,8 @@ from rotor_impact_sim.bag.reader import bag_files, channel_qos, check_regular_fi
 from rotor_impact_sim.command_line import entry_point
 
 _CRC_BLOCK = 16 * 1024 * 1024
+_COPY_BLOCK = 16 * 1024 * 1024
+DAMAGED_SUFFIX = '.damaged'  # added to the name of a finalised file replaced by a good copy
 
 
 class RepairError(RuntimeError):
@@ -44,22 +56,40 @@ class FileReport:
     path: Path
     finalised_before: bool
     messages: int
-    dropped_bytes: int = 0
     damaged_bytes: int = 0  # damaged bytes in the middle, kept in place (not indexed)
     problem: str = ''
     repaired: bool = False
+    tail: str = ''  # what the repair does with the bytes after the last chunk it keeps
+    notes: tuple = ()  # what else the repair corrects (chunk times), one text each
+    # A finalised file to be replaced by a copy of its good chunks: the chunks left out.
+    rewrite: tuple = None
+
+    @property
+    def needs_repair(self):
+        return not self.finalised_before or self.rewrite is not None
 
     def describe(self):
         if self.problem:
             return f'{self.path.name}: NOT repaired: {self.problem}'
+        notes = ''.join(f'; {note}' for note in self.notes)
+        if self.rewrite is not None:
+            verb = 'rewritten' if self.repaired else 'needs a rewrite'
+            count = len(self.rewrite)
+            left_out = (f', {count} damaged chunk{"s" if count > 1 else ""} (at byte '
+                        f'{", ".join(str(c) for c in self.rewrite)}) left out'
+                        if self.rewrite else '')
+            return (f'{self.path.name}: {verb}: {self.messages} messages in its good chunks '
+                    f'indexed{left_out}; the original is kept as '
+                    f'{self.path.name}{DAMAGED_SUFFIX}{notes}')
         if self.finalised_before:
-            return f'{self.path.name}: finalised, {self.messages} messages (left untouched)'
+            return (f'{self.path.name}: finalised, {self.messages} messages, every chunk '
+                    'checks out (left untouched)')
         verb = 'repaired' if self.repaired else 'needs repair'
         damage = (f', {self.damaged_bytes} damaged bytes in the middle left in place'
                   if self.damaged_bytes else '')
+        tail = f', {self.tail}' if self.tail else ''
         return (f'{self.path.name}: {verb}: {self.messages} messages in complete chunks kept'
-                f'{damage}, {self.dropped_bytes} bytes of an incomplete record at the end '
-                'dropped')
+                f'{damage}{tail}{notes}')
 
 
 def _bag_info(scans, problems):
@@ -131,18 +161,50 @@ def _cut_offset(scan):
     return _end_of_header(scan.data)
 
 
-def _finalise(scan, info):
-    """Cut the scanned (unfinalised) file after its last valid chunk and close it."""
+def _tail_description(scan, cut):
+    """Say what becomes of the bytes of the scanned file from cut on ('' if there are none)."""
     data = scan.data
-    cut = _cut_offset(scan)
-    last = scan.chunks[-1].index if scan.chunks else None
-    # Keep the metadata records before the cut, except an old `rosbag2` record: a new one
-    # describing the repaired bag is written.
-    metadata_indexes = [m for m in scan.metadata_records
-                        if m.offset + m.length <= cut and m.name != 'rosbag2']
+    parts = []
+    counts = {}
+    for opcode, start, end in rec.iter_records(data, cut, scan.end_of_valid_data):
+        if opcode == rec.OP_METADATA and rec.parse_metadata(data[start:end])[0] == 'rosbag2':
+            opcode = 'rosbag2'  # written anew, describing the repaired bag (_closing_records)
+        counts[opcode] = counts.get(opcode, 0) + 1
+    indexes = counts.pop(rec.OP_MESSAGE_INDEX, 0)
+    if indexes:
+        parts.append(f'the {indexes} complete message indexes of the last chunk rebuilt')
+    if counts.pop('rosbag2', 0):
+        parts.append('its rosbag2 metadata record rewritten')
+    data_end = counts.pop(rec.OP_DATA_END, 0)
+    if data_end:
+        parts.append('its data end record and what followed it (no valid summary) replaced')
+    other = sum(counts.values())
+    if other:
+        parts.append(f'{other} other records after the last chunk dropped')
+    rest = len(data) - scan.end_of_valid_data
+    if rest and not data_end:
+        if scan.stop_kind == 'damaged':
+            parts.append(f'{rest} damaged bytes at the end dropped')
+        elif not data[scan.end_of_valid_data:].strip(b'\0'):
+            parts.append(f'{rest} zero bytes at the end dropped')
+        else:
+            parts.append(f'{rest} bytes of an incomplete record at the end dropped')
+    return ', '.join(parts)
+
+
+def _closing_records(scan, info, cut, statistics, chunk_indexes, metadata_indexes,
+                     rebuild_last=False):
+    """Return what is written from cut on: [message indexes], metadata, data end, summary.
+
+    rebuild_last: write new message indexes for the last chunk (those of a killed recorder's
+    file may be missing or cut).
+    """
+    data = scan.data
     tail = bytearray()
-    if last is not None:
-        _, records = rec.chunk_records(data[last.chunk_start_offset + rec.RECORD_PREFIX.size:cut])
+    if rebuild_last and chunk_indexes:
+        last = chunk_indexes[-1]
+        _, records = rec.chunk_records(data[last.chunk_start_offset + rec.RECORD_PREFIX.size:
+                                            last.chunk_start_offset + last.chunk_length])
         entries = {}
         for opcode, start, end in rec.iter_records(records):
             if opcode == rec.OP_MESSAGE:
@@ -154,18 +216,30 @@ def _finalise(scan, info):
             last.message_index_offsets[channel_id] = cut + len(tail)
             tail += rec.message_index_record(channel_id, sorted(entries[channel_id]))
         last.message_index_length = len(tail)
+    # Keep the metadata records before the cut, except an old `rosbag2` record: a new one
+    # describing the repaired bag is written.
+    metadata_indexes = [m for m in metadata_indexes
+                        if m.offset + m.length <= cut and m.name != 'rosbag2']
     metadata = rec.metadata_record('rosbag2', {
         'serialized_metadata': bag_metadata.serialized_metadata(info)})
     metadata_indexes.append(rec.MetadataIndex(cut + len(tail), len(metadata), 'rosbag2'))
     tail += metadata
     data_crc = zlib.crc32(tail, _data_crc(data, cut))
     tail += rec.data_end_record(data_crc)
-    statistics = scan.statistics
     statistics.metadata_count = len(metadata_indexes)
     tail += rec.summary_and_footer(
         cut + len(tail), [scan.schemas[k] for k in sorted(scan.schemas)],
-        [scan.channels[k] for k in sorted(scan.channels)], statistics,
-        [chunk.index for chunk in scan.chunks], metadata_indexes)
+        [scan.channels[k] for k in sorted(scan.channels)], statistics, chunk_indexes,
+        metadata_indexes)
+    return bytes(tail)
+
+
+def _finalise(scan, info):
+    """Cut the scanned (unfinalised) file after its last valid chunk and close it."""
+    cut = _cut_offset(scan)
+    tail = _closing_records(scan, info, cut, scan.statistics,
+                            [chunk.index for chunk in scan.chunks], scan.metadata_records,
+                            rebuild_last=True)
     scan.close()
     with open(scan.path, 'r+b') as stream:
         stream.truncate(cut)
@@ -175,12 +249,113 @@ def _finalise(scan, info):
         os.fsync(stream.fileno())
 
 
+def _check_finalised(scan):
+    """Verify every chunk of a finalised file; return (damaged chunks, index disagreements)."""
+    damaged = scan.verify_chunks()
+    return damaged, list(scan.problems)
+
+
+def _plan_rewrite(scan, damaged):
+    """Make the scan describe the copy of its good chunks (chunks, statistics) in memory."""
+    left_out = {id(chunk) for chunk, _ in damaged}
+    good = [chunk for chunk in scan.chunks if id(chunk) not in left_out]
+    statistics = rec.Statistics(schema_count=len(scan.schemas),
+                                channel_count=len(scan.channels))
+    counts = statistics.channel_message_counts
+    for chunk in good:
+        index = chunk.index
+        if chunk.message_times is not None:
+            # The messages' own times: an index that disagrees is not copied.
+            index.message_start_time, index.message_end_time = chunk.message_times
+            chunk.message_start_time, chunk.message_end_time = chunk.message_times
+        for channel_id, count in chunk.channel_counts.items():
+            counts[channel_id] = counts.get(channel_id, 0) + count
+    timed = [chunk.message_times for chunk in good if chunk.message_times is not None]
+    if timed:
+        statistics.message_start_time = min(t for t, _ in timed)
+        statistics.message_end_time = max(t for _, t in timed)
+    statistics.message_count = sum(counts.values())
+    statistics.chunk_count = len(good)
+    scan.chunks = good
+    scan.statistics = statistics
+
+
+def _data_end_offset(scan):
+    """Return where the data end record of a finalised file starts (just before its summary)."""
+    size = rec.RECORD_PREFIX.size + 4
+    start = scan.summary_start - size
+    if start < len(rec.MAGIC) or rec.RECORD_PREFIX.unpack_from(scan.data, start) != (
+            rec.OP_DATA_END, 4):
+        raise RepairError(f'{scan.path.name}: no data end record before the summary at byte '
+                          f'{scan.summary_start}; left as it is')
+    return start
+
+
+def _rewrite(scan, info):
+    """Replace a finalised file by a copy indexing its good chunks; keep the original aside.
+
+    The copy holds the original's data section byte for byte (damaged chunks stay in place,
+    not indexed), then a new `rosbag2` metadata record, data end and summary. It is written
+    next to the file and renamed over it; the original is kept as <file>.damaged.
+    """
+    kept = scan.path.with_name(scan.path.name + DAMAGED_SUFFIX)
+    cut = _data_end_offset(scan)
+    tail = _closing_records(scan, info, cut, scan.statistics,
+                            [chunk.index for chunk in scan.chunks], scan.metadata_records)
+    partial = scan.path.with_name(scan.path.name + '.repairing')
+    try:
+        with open(partial, 'xb') as stream:
+            for start in range(0, cut, _COPY_BLOCK):
+                stream.write(scan.data[start:min(cut, start + _COPY_BLOCK)])
+            stream.write(tail)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.link(scan.path, kept)  # the original, under its new name, before it is replaced
+    except OSError:
+        _remove(partial)
+        raise
+    scan.close()
+    os.replace(partial, scan.path)
+
+
+def _remove(path):
+    try:
+        os.unlink(path)
+    except FileNotFoundError:
+        pass
+
+
 def _end_of_header(data):
     for opcode, _, end in rec.iter_records(data, len(rec.MAGIC)):
         if opcode == rec.OP_HEADER:
             return end
         break
     raise RepairError('the file has no complete header record: nothing to keep')
+
+
+def _review_finalised(scan, report, force):
+    """Verify a finalised file's chunks; plan its rewrite or say why it is left as it is."""
+    damaged, disagreements = _check_finalised(scan)
+    if not damaged and not disagreements:
+        return
+    readable = sum(chunk.message_count for chunk in scan.chunks
+                   if chunk.message_count is not None)
+    found = '; '.join(
+        [f'the chunk at byte {chunk.content_start - rec.RECORD_PREFIX.size} is damaged '
+         f'({error})' for chunk, error in damaged] + disagreements)
+    kept = scan.path.name + DAMAGED_SUFFIX
+    if not force:
+        report.problem = (f'{found}; {readable} messages in {len(scan.chunks) - len(damaged)} '
+                          f'good chunks are readable; left as it is (use --force to write a '
+                          f'readable copy from the good chunks, keeping the original as {kept})')
+        return
+    if scan.path.with_name(kept).exists():
+        report.problem = f'{found}; {kept} exists already: move it away to rewrite the file'
+        return
+    report.rewrite = tuple(chunk.content_start - rec.RECORD_PREFIX.size for chunk, _ in damaged)
+    report.notes = tuple(disagreements)
+    _plan_rewrite(scan, damaged)
+    report.messages = scan.statistics.message_count
 
 
 def repair(path, check_only=False, force=False):
@@ -209,20 +384,31 @@ def repair(path, check_only=False, force=False):
             scans.append(McapFile(file_path))
         except (OSError, ValueError) as error:
             reports.append(FileReport(file_path, False, 0, problem=str(error)))
+    scan_reports = []
+    for scan in scans:
+        report = FileReport(scan.path, scan.finalised, scan.statistics.message_count)
+        scan_reports.append(report)
+        if scan.finalised:
+            _review_finalised(scan, report, force)
     problems = {}
     info = _bag_info(scans, problems)
-    for scan in scans:
-        report = FileReport(scan.path, scan.finalised, scan.statistics.message_count,
-                            problem=problems.get(scan.path, ''))
+    for scan, report in zip(scans, scan_reports):
         reports.append(report)
-        if scan.finalised or report.problem:
-            continue
-        report.damaged_bytes = sum(end - start for start, end in scan.damaged)
-        report.problem = _refusal(scan, force)
-        if report.problem:
+        report.problem = report.problem or problems.get(scan.path, '')
+        if report.problem or not report.needs_repair:
             continue
         try:
-            report.dropped_bytes = len(scan.data) - _cut_offset(scan)
+            if report.rewrite is not None:
+                if not check_only:
+                    _rewrite(scan, info)
+                    report.repaired = True
+                continue
+            report.damaged_bytes = sum(end - start for start, end in scan.damaged)
+            report.problem = _refusal(scan, force)
+            if report.problem:
+                continue
+            report.tail = _tail_description(scan, _cut_offset(scan))
+            report.notes = tuple(scan.retimed_chunks)
             if not check_only:
                 _finalise(scan, info)
                 report.repaired = True
@@ -233,8 +419,7 @@ def repair(path, check_only=False, force=False):
     metadata_needed = False
     if path.is_dir() and not any(r.problem for r in reports):
         existing = path / bag_metadata.METADATA_FILE
-        metadata_needed = (not existing.is_file()
-                           or any(not r.finalised_before for r in reports))
+        metadata_needed = (not existing.is_file() or any(r.needs_repair for r in reports))
         if not metadata_needed:
             try:
                 listed = [Path(f.path).name for f in bag_metadata.read_metadata(path).files]
@@ -280,7 +465,7 @@ def main(argv=None):
     if options.check:
         if metadata_needed:
             print(f'{metadata_path}: needs to be written (missing or out of date)')
-        return 1 if metadata_needed or any(not r.finalised_before for r in reports) else 0
+        return 1 if metadata_needed or any(r.needs_repair for r in reports) else 0
     if metadata_needed:
         print(f'{metadata_path}: written for {sum(r.messages for r in reports)} messages in '
               f'{len(reports)} files')
