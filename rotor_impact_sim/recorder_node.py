@@ -42,12 +42,11 @@ bag. SIGINT and SIGTERM: the node stops subscribing, drains what the middleware 
 received, finalises the bag (summary, metadata.yaml) and exits 0. Exit code 1: the recording
 failed (a full disk: the file is cut back to its last complete chunk and closed, metadata.yaml
 written, the error says so; a disk with less than min_free_space left is treated as full before
-it is). Exit code 2: invalid parameters or output path (nothing is created); an existing
-output is never overwritten or added to.
+it is). Exit code 2: invalid parameters or output path, or less than min_free_space free when
+it starts (nothing is created); an existing output is never overwritten or added to.
 """
 
 from dataclasses import dataclass, field
-import errno
 import math
 import re
 import signal
@@ -308,7 +307,8 @@ class RecorderNode(Node):
             self.bag = BagWriter(
                 self.config.output, compression=self.config.compression,
                 chunk_size=self.config.chunk_size, max_file_size=self.config.max_bag_size,
-                max_file_duration=int(round(self.config.max_bag_duration * 1e9)))
+                max_file_duration=int(round(self.config.max_bag_duration * 1e9)),
+                min_free_space=self.config.min_free_space)
         except (BagPathError, ValueError, OSError) as error:
             raise ConfigurationError(f'output: {error}') from None
         self.topics = {}  # name -> RecordedTopic
@@ -496,7 +496,7 @@ class RecorderNode(Node):
                     next_discovery = now + config.discovery_period
                 if now >= next_flush:
                     self.bag.flush()
-                    self._check_free_space()
+                    self.bag.check_free_space()
                     next_flush = max(next_flush + config.flush_period, now)
                 if now >= next_take:
                     self.take()
@@ -522,13 +522,6 @@ class RecorderNode(Node):
         except Exception as error:  # e.g. a node leaving the graph mid-query
             self.get_logger().warning(f'{what} failed ({type(error).__name__}: {error}); '
                                       'trying again', throttle_duration_sec=10.0)
-
-    def _check_free_space(self):
-        free = self.bag.free_space()
-        if free < self.config.min_free_space:
-            raise BagWriteError(
-                errno.ENOSPC, f'disk nearly full: {free} bytes free on the file system of '
-                f'{self.bag.directory}, less than min_free_space = {self.config.min_free_space}')
 
     def _drain_all(self):
         """After a stop request: write what the middleware has already received, then stop.

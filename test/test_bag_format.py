@@ -390,6 +390,56 @@ def test_full_disk_is_a_clear_error_that_closes_what_is_written(tmp_path):
     assert metadata['rosbag2_bagfile_information']['message_count'] == len(by_mcap)
 
 
+# A split whose closing file meets a full disk. Every write after the first splits
+# (max_file_size 1 byte); the first message is larger than a page, and so is the summary (30
+# topics), so neither fits in the slack of the file's last page once a filler has taken every
+# free page.
+SPLIT_ON_FULL_DISK_SCRIPT = """
+import os, sys
+from rotor_impact_sim.bag import BagWriter, BagWriteError, QosProfile
+directory = sys.argv[1]
+bag = BagWriter(directory, compression='none', max_file_size=1)
+topics = [bag.add_topic(f'/split/topic_{i:02d}_' + 'x' * 100, 'std_msgs/msg/String',
+                        [QosProfile()]) for i in range(30)]
+bag.write(topics[0], 10**18, 10**18, b'\\x00\\x01\\x00\\x00' + bytes(100_000), 0)  # buffered
+with open(os.path.join(os.path.dirname(directory), 'filler'), 'wb', buffering=0) as filler:
+    for block in (1 << 16, 1 << 12, 1):  # every free page
+        try:
+            while True:
+                filler.write(bytes(block))
+        except OSError:
+            pass
+try:
+    bag.write(topics[1], 10**18 + 1, 10**18 + 1, b'\\x00\\x01\\x00\\x00', 1)  # splits
+except BagWriteError as error:
+    print('WRITE ERROR', error)
+try:
+    bag.close()
+except BagWriteError as error:
+    print('CLOSE REPORTS', error)
+"""
+
+
+def test_a_full_disk_at_a_split_still_ends_in_a_finalised_bag(tmp_path):
+    result = run_on_small_disk('2m', tmp_path / 'disk', tmp_path / 'out',
+                               [sys.executable, '-c', SPLIT_ON_FULL_DISK_SCRIPT,
+                                str(tmp_path / 'disk' / 'split')])
+    if result is None:
+        pytest.skip('this machine cannot mount a small file system in a mount namespace')
+    output = result.stdout + result.stderr
+    assert result.returncode == 0 and 'WRITE ERROR' in output and 'disk full' in output, output
+    bag = tmp_path / 'out' / 'split'
+    files = sorted(p.name for p in bag.iterdir())
+    assert files == ['metadata.yaml', 'split_0.mcap'], files  # no empty file after it
+    with BagReader(bag) as reader:
+        assert reader.finalised, reader.problems
+        assert reader.message_count == sum(1 for _ in reader.messages())
+        reader.check_complete()
+    assert sum(len(v) for v in read_with_mcap(bag, decode=False).values()) == (
+        yaml.safe_load((bag / 'metadata.yaml').read_text())
+        ['rosbag2_bagfile_information']['message_count'])
+
+
 # --- repair -------------------------------------------------------------------------------
 def test_repair_keeps_every_complete_chunk_of_a_cut_file(tmp_path):
     expected, _ = write_random_bag(tmp_path / 'whole', compression='zstd', count=1500,

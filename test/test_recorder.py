@@ -269,6 +269,20 @@ def test_full_disk_ends_with_a_clear_error_and_a_finalised_bag(
         len(v) for v in recorded.values())
 
 
+def test_too_little_free_space_at_the_start_is_refused_before_anything_is_created(tmp_path):
+    disk = tmp_path / 'disk'
+    result = run_on_small_disk('2m', disk, tmp_path / 'out', [
+        sys.executable, '-m', RECORDER] + recorder_arguments(
+            disk / 'bag', topics=['/small/a'], min_free_space=4 * 2 ** 20), timeout=60.0)
+    if result is None:
+        pytest.skip('this machine cannot mount a small file system in a mount namespace')
+    output = result.stdout + result.stderr
+    assert result.returncode == 2, output
+    assert 'less than min_free_space = 4194304' in output and 'nothing was created' in output
+    assert 'Traceback' not in output, output
+    assert os.listdir(tmp_path / 'out') == [], os.listdir(tmp_path / 'out')
+
+
 def test_a_bag_directory_removed_while_recording_stops_the_recorder_saying_so(tmp_path):
     bag = tmp_path / 'removed'
     log_path = tmp_path / 'recorder.log'

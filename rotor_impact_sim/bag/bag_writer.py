@@ -17,6 +17,7 @@ every complete chunk. The error is raised after that (BagWriteError).
 """
 
 from dataclasses import dataclass
+import errno
 import importlib.metadata
 import os
 from pathlib import Path
@@ -114,11 +115,14 @@ class BagWriter:
     """A bag being recorded. Use add_topic(), write(), flush(), close().
 
     compression: 'none', 'zstd' or 'lz4' MCAP chunk compression. max_file_size [bytes] and
-    max_file_duration [ns] split the bag into several files (0 = no limit).
+    max_file_duration [ns] split the bag into several files (0 = no limit). min_free_space
+    [bytes]: the file system must have this much free, or the bag is not created
+    (BagPathError) and, once recording, check_free_space() fails.
     """
 
     def __init__(self, directory, compression='zstd', chunk_size=DEFAULT_CHUNK_SIZE,
-                 max_file_size=0, max_file_duration=0, ros_distro=None, custom_data=None):
+                 max_file_size=0, max_file_duration=0, ros_distro=None, custom_data=None,
+                 min_free_space=0):
         if compression not in ('none', '', 'zstd', 'lz4'):
             raise ValueError(f'unknown compression {compression!r}; use none, zstd or lz4')
         if int(max_file_size) < 0 or int(max_file_duration) < 0:
@@ -126,6 +130,12 @@ class BagWriter:
         if int(chunk_size) <= 0:
             raise ValueError('chunk_size must be > 0 bytes')
         self.directory = validate_output_directory(directory)
+        self.min_free_space = int(min_free_space)
+        free = _free_space(self.directory.parent)
+        if free < self.min_free_space:
+            raise BagPathError(f'{self.directory}: '
+                               f'{_too_little(free, self.directory.parent, self.min_free_space)};'
+                               ' nothing was created')
         self.name = self.directory.name
         self.compression = compression
         self.chunk_size = int(chunk_size)
@@ -271,11 +281,17 @@ class BagWriter:
         written after that is lost, and the recording must stop saying so.
         """
         try:
-            stat = os.statvfs(self.directory)
+            return _free_space(self.directory)
         except OSError as error:
             raise BagWriteError(error.errno, f'the bag directory {self.directory} is gone '
                                 f'({error.strerror}): it was removed while recording') from None
-        return stat.f_bavail * stat.f_frsize
+
+    def check_free_space(self):
+        """Raise BagWriteError (ENOSPC) if the file system has less than min_free_space left."""
+        free = self.free_space()
+        if free < self.min_free_space:
+            raise BagWriteError(errno.ENOSPC, 'disk nearly full: '
+                                + _too_little(free, self.directory, self.min_free_space))
 
     # --- files --------------------------------------------------------------------------
     def _open_file(self):
@@ -295,7 +311,11 @@ class BagWriter:
         self._ensure_reserve()
 
     def _close_file(self):
-        """Finalise the current file: its `rosbag2` metadata record, summary and footer."""
+        """Finalise the current file: its `rosbag2` metadata record, summary and footer.
+
+        If the summary does not fit (a full disk), the reserve is given up for it: a file is
+        never left unfinalised while the reserve still holds room.
+        """
         writer = self._file
         if writer.closed:
             return  # a failed split already closed it
@@ -307,8 +327,16 @@ class BagWriter:
         except BagWriteError:
             pass  # close() reports it after trying to write the summary
         try:
-            writer.close()
+            try:
+                writer.close()
+            except BagWriteError:
+                if writer.closed or not self._reserve_size:
+                    raise
+                self._release_reserve()
+                writer.close()  # raises the first error again, now with the file finalised
         finally:
+            if not writer.closed:
+                writer.abort()  # no room even so: cut at its last chunk, for repair
             self._closed_files.append((bag_metadata.file_info(writer.path, writer.statistics),
                                        dict(writer.statistics.channel_message_counts)))
 
@@ -392,6 +420,17 @@ class BagWriter:
             self.close()
         except BagWriteError:
             pass
+
+
+def _free_space(path):
+    """Bytes available to this process on the file system of path."""
+    status = os.statvfs(path)
+    return status.f_bavail * status.f_frsize
+
+
+def _too_little(free, path, min_free_space):
+    return (f'{free} bytes free on the file system of {path}, less than min_free_space = '
+            f'{min_free_space}')
 
 
 def _allocate(descriptor, start, end):

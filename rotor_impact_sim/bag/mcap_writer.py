@@ -65,7 +65,14 @@ class McapFileWriter:
         self.closed = False
         self.lost_messages = 0  # buffered messages a failed write could not save
         self._reset_chunk()
-        self._write(rec.MAGIC + rec.header_record(profile, library))
+        try:
+            self._write(rec.MAGIC + rec.header_record(profile, library))
+        except BagWriteError:
+            # No room for even the header: leave no empty file behind.
+            os.close(self._fd)
+            self.closed = True
+            os.unlink(self.path)
+            raise
 
     # --- chunk buffer -------------------------------------------------------------------
     def _reset_chunk(self):
@@ -187,23 +194,26 @@ class McapFileWriter:
         """Flush, write data end, summary and footer, fsync and close.
 
         After a failed write the summary is still attempted (cutting the failed chunk freed
-        its space); if that fails too, the file is left cut at its last complete chunk, which
-        `repair` finalises. Raises the BagWriteError in both cases after closing the file.
+        its space). If the summary cannot be written either, the file stays open, cut at its
+        last complete chunk, so that close() can try again once there is room (abort() gives
+        up: `repair` finalises such a file). Raises the first BagWriteError in every case.
         """
         if self.closed:
             return
         error = self.failed
+        if error is None:
+            try:
+                self.flush()
+            except BagWriteError as flush_error:
+                error = flush_error
+        self.failed = None  # allow the summary attempt
         try:
-            if error is None:
-                try:
-                    self.flush()
-                except BagWriteError as flush_error:
-                    error = flush_error
-            self.failed = None  # allow the summary attempt
             self._write_summary()
-            os.fsync(self._fd)
         except BagWriteError as summary_error:
-            error = error or summary_error
+            self.failed = error or summary_error
+            raise self.failed from None
+        try:
+            os.fsync(self._fd)
         finally:
             os.close(self._fd)
             self.closed = True
