@@ -29,6 +29,7 @@ from rotor_impact_sim.bag.repair import main as repair_main, repair
 from rotor_impact_sim.codec import encode_joint_state
 from test_bag_format import write_random_bag
 from test_bag_support import node_environment, read_with_mcap, read_with_rosbags
+import yaml
 
 MEMORY_CAP = 64 * 2 ** 20  # bytes a reader or repair may allocate for these small bags
 SAMPLE_PERIOD = 1_000_000  # ns between the simulator's states in the analysis bag
@@ -508,3 +509,97 @@ def test_repair_never_leaves_fewer_readable_messages(sample_bags, tmp_path, data
         assert path.read_bytes() == damaged  # not repaired: left untouched
     elif path.read_bytes() != damaged:  # repaired: independent readers read as much as ours
         assert sum(len(v) for v in read_with_mcap(case, decode=False).values()) >= before
+
+
+# --- chunk headers whose fields disagree with their messages ---------------------------------
+CHUNK_FIELDS = ('message_start_time', 'message_end_time', 'uncompressed_size', 'crc',
+                'compression')
+
+
+def disagreeing_chunk(data, draw, layout):
+    """Return (bytes, chunk start, field) with one header field of one chunk changed."""
+    start, end = layout[draw(st.integers(0, len(layout) - 1))]
+    field = draw(st.sampled_from(CHUNK_FIELDS))
+    content = start + rec.RECORD_PREFIX.size
+    data = bytearray(data)
+    if field == 'compression':
+        name_length = struct.unpack_from('<I', data, content + rec.CHUNK_FIXED.size)[0]
+        name_end = content + rec.CHUNK_FIXED.size + 4 + name_length
+        old = bytes(data[name_end - name_length:name_end]).decode()
+        new = draw(st.sampled_from([c for c in rec.COMPRESSIONS if c != old]))
+        chunk = (bytes(data[content:content + rec.CHUNK_FIXED.size]) + rec.pack_string(new)
+                 + bytes(data[name_end:end]))
+        return bytes(data[:start]) + rec.record(rec.OP_CHUNK, chunk) + bytes(data[end:]), \
+            start, field
+    offset, size = {'message_start_time': (0, 8), 'message_end_time': (8, 8),
+                    'uncompressed_size': (16, 8), 'crc': (24, 4)}[field]
+    old = int.from_bytes(data[content + offset:content + offset + size], 'little')
+    new = draw(st.integers(0, 2 ** (8 * size) - 1).filter(lambda value: value != old)
+               | st.sampled_from([0, (old ^ BIT_60) % 2 ** (8 * size), 2 ** (8 * size) - 1])
+               .filter(lambda value: value != old))
+    data[content + offset:content + offset + size] = new.to_bytes(size, 'little')
+    return bytes(data), start, field
+
+
+def read_all(path):
+    """Return (messages, start time, end time, problems) as our reader gives them."""
+    with BagReader(path) as bag:
+        messages = list(bag.messages())
+        return messages, bag.start_time, bag.end_time, bag.problems
+
+
+@FUZZ_SETTINGS
+@given(st.data(), st.sampled_from(['none', 'zstd', 'lz4']), st.booleans())
+def test_reader_takes_a_chunks_times_from_its_messages_and_loses_nothing_silently(
+        sample_bags, tmp_path, data, compression, finalised):
+    whole, unfinalised, layout = sample_bags[compression]
+    original = whole if finalised else unfinalised
+    path = tmp_path / f'{compression}_{finalised}.mcap'
+    path.write_bytes(original)
+    truth, true_start, true_end, _ = read_all(path)
+    changed, _, field = disagreeing_chunk(original, data.draw, layout)
+    path.write_bytes(changed)
+    try:
+        messages, start, end, problems = read_all(path)
+    except ValueError:
+        return  # refused with a message: nothing read, nothing wrong said
+    times = [m.log_time for m in messages]
+    assert times == sorted(times)
+    assert {(m.topic, m.log_time, m.data) for m in messages} <= {
+        (m.topic, m.log_time, m.data) for m in truth}
+    if messages:  # the bag's times are its messages' times, whatever a header says
+        assert true_start <= start <= times[0] and times[-1] <= end <= true_end, field
+    assert len(messages) == len(truth) or problems, field
+
+
+@FUZZ_SETTINGS
+@given(st.data(), st.sampled_from(['none', 'zstd', 'lz4']), st.booleans(), st.booleans())
+def test_repair_writes_no_time_a_chunk_header_made_up(sample_bags, tmp_path, data,
+                                                      compression, finalised, force):
+    whole, unfinalised, layout = sample_bags[compression]
+    original = whole if finalised else unfinalised
+    case = tmp_path / f'case_{compression}_{finalised}_{force}'
+    shutil.rmtree(case, ignore_errors=True)
+    case.mkdir()
+    path = case / 'case_0.mcap'
+    path.write_bytes(original)
+    truth, true_start, true_end, _ = read_all(path)
+    changed, _, field = disagreeing_chunk(original, data.draw, layout)
+    path.write_bytes(changed)
+    before = messages_readable(path)
+    code = repair_main((['--force'] if force else []) + [str(case)])
+    assert code in (0, 1), field
+    if code == 1:
+        assert path.read_bytes() == changed  # not repaired: left untouched
+        return
+    messages, start, end, problems = read_all(case)
+    assert not problems and len(messages) >= before, (field, problems)
+    if messages:
+        assert (start, end) == (messages[0].log_time, max(m.log_time for m in messages))
+        assert true_start <= start and end <= true_end
+    metadata = yaml.safe_load((case / 'metadata.yaml').read_text())
+    information = metadata['rosbag2_bagfile_information']
+    assert information['message_count'] == len(messages)
+    assert information['duration']['nanoseconds'] <= true_end - true_start
+    if path.read_bytes() != changed:  # rewritten: an independent reader agrees
+        assert sum(len(v) for v in read_with_mcap(case, decode=False).values()) == len(messages)

@@ -306,13 +306,17 @@ class McapFile:
         """
         header, records = rec.chunk_records(self.data[chunk.content_start:chunk.content_end])
         if chunk.channel_counts is None:
-            chunk.channel_counts, chunk.message_times = _message_counts_and_times(records)
-            disagreement = _index_disagreement(chunk, header, chunk.message_times)
-            if disagreement:
-                self.problems.append(f'{self.path.name}: the chunk at byte '
-                                     f'{chunk.content_start - rec.RECORD_PREFIX.size}: '
-                                     f'{disagreement}')
+            self._take_stock(chunk, header, *_message_counts_and_times(records))
         return records
+
+    def _take_stock(self, chunk, header, channel_counts, message_times):
+        """Note what a chunk holds, the first time it is read; say if its index disagrees."""
+        chunk.channel_counts, chunk.message_times = channel_counts, message_times
+        disagreement = _index_disagreement(chunk, header, message_times)
+        if disagreement:
+            self.problems.append(f'{self.path.name}: the chunk at byte '
+                                 f'{chunk.content_start - rec.RECORD_PREFIX.size}: '
+                                 f'{disagreement}')
 
     def verify_chunks(self):
         """Decompress every chunk; return [(chunk, error text)] of those that are damaged.
@@ -328,8 +332,14 @@ class McapFile:
         return damaged
 
     def chunk_messages(self, chunk, channel_topics):
-        """Return [(log time, position, BagMessage)] of a chunk's wanted channels, sorted."""
-        records = self.read_chunk(chunk)
+        """Return [(log time, position, BagMessage)] of a chunk's wanted channels, sorted.
+
+        The first read of a chunk also takes stock of all its messages (see read_chunk), in
+        the same pass.
+        """
+        header, records = rec.chunk_records(self.data[chunk.content_start:chunk.content_end])
+        counts = {} if chunk.channel_counts is None else None
+        first = last = None
         messages = []
         unpack = _MESSAGE_FIELDS.unpack_from
         for opcode, start, end in rec.iter_records(records):
@@ -338,11 +348,19 @@ class McapFile:
             if end - start < rec.MESSAGE_FIXED:
                 raise rec.McapFormatError(f'message record at {start} too short')
             channel_id, sequence, log_time, publish_time = unpack(records, start)
+            if counts is not None:
+                counts[channel_id] = counts.get(channel_id, 0) + 1
+                if first is None or log_time < first:
+                    first = log_time
+                if last is None or log_time > last:
+                    last = log_time
             topic = channel_topics.get(channel_id)
             if topic is not None:
                 messages.append((log_time, start, BagMessage(
                     topic, log_time, publish_time, sequence,
                     records[start + rec.MESSAGE_FIXED:end])))
+        if counts is not None:
+            self._take_stock(chunk, header, counts, None if first is None else (first, last))
         messages.sort(key=lambda item: item[:2])
         return messages
 

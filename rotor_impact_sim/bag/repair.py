@@ -8,8 +8,8 @@ chunk, and the bag without metadata.yaml. Repair works in place and keeps every 
 byte for byte: it cuts the file after its last complete chunk (only an incomplete record, which
 no reader could use, is dropped), rebuilds that chunk's message indexes, and appends a `rosbag2`
 metadata record, the data end record, the summary (schemas, channels, statistics, chunk and
-metadata indexes) and the footer. Files that are already finalised are left untouched. Then
-metadata.yaml is written for what the files hold.
+metadata indexes) and the footer. Finalised files whose chunks all check out (see below) are
+left untouched. Then metadata.yaml is written for what the files hold.
 
 A file damaged in the middle (bytes that are not a valid record, such as a chunk with a wrong
 length or CRC, followed by more data) is read past: the scan resumes at the next chunk that
@@ -263,9 +263,13 @@ def _plan_rewrite(scan, damaged):
                                 channel_count=len(scan.channels))
     counts = statistics.channel_message_counts
     for chunk in good:
+        # The chunk's own header says how it is stored: an index that disagrees is not copied.
+        header = rec.parse_chunk_header(scan.data[chunk.content_start:chunk.content_end])
         index = chunk.index
+        index.compression = header.compression
+        index.compressed_size = header.records_size
+        index.uncompressed_size = header.uncompressed_size
         if chunk.message_times is not None:
-            # The messages' own times: an index that disagrees is not copied.
             index.message_start_time, index.message_end_time = chunk.message_times
             chunk.message_start_time, chunk.message_end_time = chunk.message_times
         for channel_id, count in chunk.channel_counts.items():
