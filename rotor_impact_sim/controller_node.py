@@ -55,7 +55,10 @@ a baseplate state makes sees the casing state of the same tick.
 Timing
 ------
 The control core runs on the states' stamps (simulated time): a control update at every
-control_period of stamps, answering the baseplate state that completes it. The watchdog runs
+control_period of stamps, answering the baseplate state that completes it. Each move of the
+stops is also bounded by max_rate times the wall time since the update before, so a state
+stamped far ahead (or behind) cannot step them; states that come late and in a burst leave the
+stops behind rather than catching up faster than max_rate. The watchdog runs
 on the steady wall clock (WATCHDOG_PERIOD): when states stop arriving, simulated time stops
 with them. After watchdog.hold_after [s] of silence it reports holding (the last command
 stays); after watchdog.timeout [s] it moves the command toward safe_clearance at max_rate
@@ -107,7 +110,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import Executor
+from rclpy.executors import Executor, ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.task import Future
@@ -230,7 +233,9 @@ class ControllerNode(Node):
                 schedule = load_schedule(values['schedule_file'], settings)
             except ScheduleError as error:
                 raise ValueError(f'schedule_file: {error}') from None
-            self._controller = ClearanceController(settings, schedule)
+            # The wall clock bounds every move too: a state stamped far ahead must not step
+            # the stops (see control.controller, "Times").
+            self._controller = ClearanceController(settings, schedule, clock=self._wall)
             self._repeat_period = values['command_repeat_period']
             self._every_update = values['command_every_update']
             self._pending = None  # (settings, schedule) validated, waiting for the post callback
@@ -501,8 +506,10 @@ class ControllerNode(Node):
                 self._position_known = True  # start from the first target instead
             command = self._controller.control(t)
             if command is not None:
-                answered = Time(sec=stamp // NANOSECONDS_PER_SECOND,
-                                nanosec=stamp % NANOSECONDS_PER_SECOND)
+                # The command names its state (an unsigned second count): not one stamped
+                # before 1970, which only a foreign publisher sends.
+                answered = None if stamp < 0 else Time(sec=stamp // NANOSECONDS_PER_SECOND,
+                                                       nanosec=stamp % NANOSECONDS_PER_SECOND)
                 self._publish_command(command, answered, force=self._every_update)
                 estimate = self._controller.omega_estimate()
                 if estimate is not None:
@@ -514,8 +521,19 @@ class ControllerNode(Node):
     def spin(self, executor: Executor) -> None:
         """Serve the node until the context shuts down (see "Threads" in the module docstring)."""
         while rclpy.ok(context=self.context):
-            # A future of its own per slice: the executor keeps a callback on it.
-            executor.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE)
+            try:
+                # A future of its own per slice: the executor keeps a callback on it.
+                executor.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE)
+            except ExternalShutdownException:
+                raise
+            except Exception as error:
+                # The node's own callbacks catch what they raise, so this came from rclpy's
+                # handling of an input: its time source takes /clock on use_sim_time, and a
+                # /clock before 1970 (negative seconds) raises there. One bad message must not
+                # end the control.
+                if self.context.ok():
+                    self.get_logger().error(f'a message refused by rclpy was ignored: {error}',
+                                            throttle_duration_sec=WARNING_THROTTLE)
 
     # --- commands ---------------------------------------------------------------------
     def _publish_command(self, value, answers_stamp=None, force=False):

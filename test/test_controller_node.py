@@ -616,3 +616,64 @@ def test_states_from_two_publishers_are_named_and_reported_as_an_error(tmp_path)
     assert (f'{namespace}/baseplate/state has 2 publishers ({probe_name}, {probe_name}): the '
             'states of two sources are mixed') in log, log
     assert 'the states have one publisher again' in log, log
+
+
+def test_states_stamped_far_ahead_or_behind_never_step_the_stops(tmp_path):
+    """One state, clock tick and diagnostics report from a second publisher out of time."""
+    from rosgraph_msgs.msg import Clock
+    namespace = '/stamp_case'
+    max_rate = 1e-4  # m/s: a slow ramp from 6 mm toward 20 mm
+    probe = ControllerProbe(namespace)
+    log_path = tmp_path / 'controller.log'
+    reports = probe.node.create_publisher(Float64MultiArray, 'clearance/state',
+                                          conv.latched_qos())
+    reports.publish(conv.clearance_message(0.006, 0.006))
+    clock = probe.node.create_publisher(Clock, '/clock', 10)
+    diagnostics = probe.node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+    launched = time.monotonic()
+    controller = start_controller(log_path, [('mode', 'fixed'), ('fixed_clearance', 0.02),
+                                             ('max_rate', max_rate), ('use_sim_time', 'true')],
+                                  namespace)
+
+    def stamp(seconds):
+        whole = math.floor(seconds)
+        return Time(sec=int(whole), nanosec=min(int((seconds - whole) * 1e9), 999999999))
+
+    def in_step(k):
+        t, position, rate, casing = sensor_state(k)
+        clock.publish(Clock(clock=stamp(t)))
+        return t, position, rate, casing
+
+    states = StatePublisher(probe, in_step)
+    try:
+        assert wait_for(lambda: probe.activity() == 'running' or controller.poll() is not None,
+                        START_TIMEOUT), log_path.read_text()
+        assert wait_for(lambda: probe.series('commands'), 5.0)
+        for far in (1e6, -1e6):  # ahead, then behind
+            shifted = states.source
+            states.source = lambda k: (lambda s: (s[0] + far,) + s[1:])(in_step(k))
+            time.sleep(0.01)  # a few states out of time
+            states.source = shifted
+            late = DiagnosticArray(status=[DiagnosticStatus(
+                name=topics.status_name(f'{namespace}/simulator', topics.SIMULATION_TASK),
+                message='running')])
+            late.header.stamp = stamp(far)
+            diagnostics.publish(late)
+            clock.publish(Clock(clock=stamp(far)))
+            time.sleep(1.0)
+        # rclpy refuses a /clock before 1970 inside its time source; the node goes on. (Its
+        # /clock queue keeps one message: sent until it is seen between the regular ones.)
+        assert wait_for(lambda: clock.publish(Clock(clock=stamp(-1e6)))
+                        or 'refused by rclpy was ignored: Seconds value' in log_path.read_text(),
+                        10.0, 0.2), log_path.read_text()
+        assert wait_for(lambda: probe.activity() == 'running', 3.0), probe.activity()
+    finally:
+        states.stop()
+        code = stop_process(controller)
+        probe.close()
+    elapsed = time.monotonic() - launched  # the most wall time the stops could move in
+    commanded = [c for _, c in probe.series('commands')]
+    log = log_path.read_text()
+    assert code == 0 and 'Traceback' not in log, log
+    # The stamps alone would have allowed the whole 14 mm at once.
+    assert max(commanded) <= 0.006 + max_rate * elapsed + 1e-9, (elapsed, commanded)

@@ -124,3 +124,69 @@ def test_any_finite_sensor_stream_gives_commands_within_the_actuators_range(mode
             assert all(settings_.min_clearance - 1e-12 <= value
                        <= settings_.max_clearance + 1e-12 for value in command), command
     assert controller.status()['activity'] in ('running', 'no_estimate', 'holding')
+
+
+class FakeClock:
+    """A wall clock [s] that moves only when the test says so."""
+
+    def __init__(self):
+        self.now = 0.0
+
+    def __call__(self):
+        return self.now
+
+
+REGULAR_PERIOD = 1.0 / 500.0  # s between two sensor states, as the node tests send them
+# How a state's stamp relates to the regular stream: in step, far ahead, far behind, anywhere.
+STAMP = st.one_of(st.just(0.0), st.floats(1.0, 1e9), st.floats(-1e9, -1.0),
+                  st.floats(-1e12, 1e12))
+EVENT = st.one_of(
+    st.tuples(st.just('baseplate'), STAMP, SENSOR_VALUE, SENSOR_VALUE),
+    st.tuples(st.just('casing'), STAMP, SENSOR_VALUE),
+    st.tuples(st.just('clearance_state'), st.floats(1e-3, 0.05), st.floats(1e-3, 0.05)),
+    st.tuples(st.just('mode'), st.sampled_from(['schedule', 'extremum_seeking', 'fixed',
+                                                'inertia'])))
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(mode=st.sampled_from(['schedule', 'extremum_seeking', 'fixed', 'inertia']),
+       max_rate=st.sampled_from([1e-6, 1e-4, 0.02, 10.0]),
+       events=st.lists(st.tuples(EVENT, st.floats(0.0, 0.05)), min_size=1, max_size=300))
+def test_stamps_far_ahead_or_behind_never_move_the_stops_faster_than_max_rate(
+        mode, max_rate, events):
+    # Every input of the core (the two state topics' stamps and values, clearance/state, a
+    # mode change) in any order, each after its own wall-clock delay: every move of the stops
+    # is within max_rate times the wall time and times the simulated time since the move
+    # before, whichever is shorter.
+    settings_ = ControllerSettings(mode=mode, max_rate=max_rate, fixed_clearance=0.02,
+                                   inertia_clearance=0.05)
+    wall = FakeClock()
+    controller = ClearanceController(settings_, schedule_for('schedule'), clock=wall)
+    controller.start(0.006)
+    regular = 0.0  # s, the stamp of the regular stream
+    previous = None  # (stamp [s], wall [s]) of the last control update
+    for event, delay in events:
+        wall.now += delay
+        kind = event[0]
+        if kind == 'clearance_state':
+            controller.start(event[1:])
+            continue
+        if kind == 'mode':
+            controller.configure(settings_.replace(mode=event[1]))
+            continue
+        regular += REGULAR_PERIOD
+        t = regular + event[1]
+        if kind == 'casing':
+            controller.observe(t, casing=event[2])
+            continue
+        before = controller.position
+        controller.observe(t, baseplate=event[2], baseplate_rate=event[3])
+        command = controller.control(t)
+        if command is None:
+            continue
+        if previous is not None and before is not None:
+            elapsed = min(max(t - previous[0], 0.0), wall.now - previous[1])
+            for old, new in zip(before, command):
+                assert abs(new - old) <= max_rate * elapsed * (1 + 1e-9) + 1e-15, (
+                    old, new, t, previous, wall.now)
+        previous = (t, wall.now)

@@ -9,9 +9,14 @@ The controller node and the offline scenario runner drive the same ClearanceCont
     command = controller.fail_safe(dt)  # while the watchdog says 'safe', dt [s] wall clock
 
 Times: the samples' stamps (simulated time) drive estimation, control instants and the rate
-limit, so the controller behaves the same whether the twin runs in real time or as fast as
-possible. The watchdog runs on the wall clock (class Watchdog): when states stop arriving,
-simulated time stops with them.
+limit. The stamps are input, though, and one from far ahead (another publisher, a corrupt
+sensor) must not let the stops jump: given a wall clock (`clock`, as the node does), each move
+of the stops is bounded by max_rate times the simulated time AND the wall time since the
+previous control update, whichever is shorter. States that arrive late and in a burst
+therefore leave the stops behind by what they would have moved in the delay: the actuator
+never catches up faster than max_rate. Without a clock (the offline scenarios, whose stamps
+are the simulation's own time) the stamps alone bound the moves. The watchdog runs on the wall
+clock (class Watchdog): when states stop arriving, simulated time stops with them.
 
 Modes (settings.mode, changeable at any time):
 
@@ -36,6 +41,7 @@ stops chatter) and a maximum rate of change max_rate [m/s].
 
 from dataclasses import dataclass, replace
 import math
+from typing import Callable, Optional
 
 from .adaptation import ResonanceShiftEstimator
 from .extremum import ExtremumSeeker, scan_levels
@@ -318,8 +324,11 @@ class Watchdog:
 class ClearanceController:
     """Turns baseplate and casing samples into clearance commands; see the module docstring."""
 
-    def __init__(self, settings=None, schedule=None):
+    def __init__(self, settings=None, schedule=None,
+                 clock: Optional[Callable[[], float]] = None):
+        """Set up; clock() [s], a monotonic wall clock, also bounds every move (see above)."""
         self.settings = settings or ControllerSettings()
+        self.clock = clock
         self.schedule = schedule
         if self.settings.mode == 'schedule' and schedule is None:
             raise ValueError("mode 'schedule' needs a schedule")
@@ -333,6 +342,7 @@ class ClearanceController:
         self.last_time = None
         self._casing_time = None  # s, of the latest casing sample
         self._last_control = None
+        self._last_control_wall = None  # clock() [s] at the last control update
         self._next_control = None
         self.activity = WAITING
         self.restarts = 0  # times the time base went backwards (simulator reset / restart)
@@ -491,6 +501,11 @@ class ClearanceController:
         self._next_control = (math.floor(t / period + 1e-9) + 1) * period
         dt = 0.0 if self._last_control is None else t - self._last_control
         self._last_control = t
+        if self.clock is not None:
+            wall = self.clock()
+            dt = 0.0 if self._last_control_wall is None else min(
+                dt, wall - self._last_control_wall)
+            self._last_control_wall = wall
         target = self._target(t)
         if target is None:
             if self.position is None:
