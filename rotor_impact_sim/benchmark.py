@@ -42,7 +42,8 @@ scene     what scene/markers and casing/p2p cost the simulator at real time, 1 k
           set, `rotor-impact-bench scene --duration 30`).
 
 --busy N runs the chosen parts beside N CPU-bound processes (`python -c 'while True: pass'`);
-the twin part runs once quiet and once beside them (default 2).
+the twin part runs once quiet and once beside them (default 2). N is at most MAX_BUSY, and the
+busy processes end with this one, however it ends.
 """
 
 import argparse
@@ -63,6 +64,9 @@ from .core.simulation import state_based_rhs
 CORE_CASE = {'excitation_frequency': 115.0, 'upper_clearance': 4e-3, 'lower_clearance': 4e-3,
              'impact_mass': 25.0, 'coupling_damping': 0.0}
 WINDOW = (8.0, 10.0)
+# Most busy processes: enough to load any machine this runs on many times over, few enough
+# that a typo (--busy 100000) cannot fork-bomb it.
+MAX_BUSY = 64
 
 
 def _window_samples(step=1e-4):
@@ -189,8 +193,8 @@ def main(argv=None):
                         help='run beside N busy processes (twin: quiet, then beside N; '
                         'default 2)')
     args = parser.parse_args(argv)
-    if args.busy is not None and args.busy < 0:
-        parser.error(f'--busy needs a count >= 0, got {args.busy}')
+    if args.busy is not None and not 0 <= args.busy <= MAX_BUSY:
+        parser.error(f'--busy needs a count from 0 to {MAX_BUSY}, got {args.busy}')
     if not (args.duration > 0 and math.isfinite(args.duration)):
         parser.error(f'--duration must be a finite time > 0 s, got {args.duration}')
     if args.repeats < 1:

@@ -19,7 +19,7 @@ import time
 
 from . import topics
 from .benchmark_twin import cpu_seconds
-from .processes import isolated_environment, stop_node
+from .processes import isolated_environment, spawn, stop_node
 
 START_TIMEOUT = 60.0  # s; the first start may compile the model
 SETTLE = 1.0  # s after subscribing before the measurement starts
@@ -98,8 +98,8 @@ def bench_foxglove(duration: float = 10.0) -> bool:
             for parameter in parameters:
                 argv += ['-p', parameter]
             with open(directory / f'{name}.log', 'w') as log:
-                processes[name] = subprocess.Popen(argv, env=environment, stdout=log,
-                                                   stderr=subprocess.STDOUT)
+                processes[name] = spawn(argv, env=environment, stdout=log,
+                                        stderr=subprocess.STDOUT)
         url = _wait_for(directory / 'relay.log', r'server at (ws://\S+:\d+)',
                         processes['relay']).group(1)
         state_topics = ['/' + name for name in topics.STATE_TOPICS.values()]

@@ -26,6 +26,7 @@ from contextlib import contextmanager
 import os
 from pathlib import Path
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -33,7 +34,7 @@ import time
 
 import numpy as np
 
-from .processes import isolated_environment, stop_node
+from .processes import isolated_environment, spawn, stop_node
 
 WARM_UP = 3.0  # s after the first summary line before CPU is measured
 SETTLE = 2.0  # s before the end at which the CPU measurement stops
@@ -49,7 +50,9 @@ BUSY_LOOP = 'while True: pass'
 @contextmanager
 def busy_processes(count: int):
     """Run `count` CPU-bound Python processes (normal priority) for the duration of the block."""
-    busy = [subprocess.Popen([sys.executable, '-c', BUSY_LOOP]) for _ in range(count)]
+    # SIGKILL when this process ends, however: a loop has nothing to save.
+    busy = [spawn([sys.executable, '-c', BUSY_LOOP], death_signal=signal.SIGKILL)
+            for _ in range(count)]
     try:
         yield busy
     finally:
@@ -117,7 +120,7 @@ def run_twin(duration: float, workdir: Path, twin_arguments=()) -> dict:
     log_path = workdir / 'twin.log'
     environment = isolated_environment()
     with open(log_path, 'w') as log:
-        twin = subprocess.Popen(
+        twin = spawn(
             [sys.executable, '-m', 'rotor_impact_sim.twin', '--duration', str(duration),
              '--bag', str(bag), *twin_arguments], stdout=log, stderr=subprocess.STDOUT,
             env=environment)
@@ -178,8 +181,8 @@ def middleware_floor(seconds: float = 12.0) -> dict:
     processes = {}
     try:
         for name, arguments in roles.items():
-            processes[name] = subprocess.Popen(module + arguments, env=environment,
-                                               stdout=subprocess.DEVNULL)
+            processes[name] = spawn(module + arguments, env=environment,
+                                    stdout=subprocess.DEVNULL)
         time.sleep(WARM_UP)
         start_wall = time.monotonic()
         start_cpu = {name: cpu_seconds(process.pid) for name, process in processes.items()}

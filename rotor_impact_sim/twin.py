@@ -37,13 +37,11 @@ use, say) it says why in one line and the twin runs on without it.
 """
 
 import argparse
-import ctypes
 from dataclasses import dataclass
 import math
 import os
 from pathlib import Path
 import signal
-import subprocess
 import sys
 import time
 from typing import Callable, Optional
@@ -65,6 +63,7 @@ from .core.config import read_ros_parameters, share_file
 from .core.realtime import PAUSED
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
+from .processes import spawn
 from .ros_start import StopRequest
 from .simulator_parameters import configuration_from
 
@@ -83,7 +82,6 @@ FINAL_REPORT_WAIT = 0.2  # s the twin listens after the end for the simulator's 
 # s a second publisher of casing/state may stay unnamed before the twin speaks of it: the graph
 # learns a node's name a moment after its endpoints, and later still on a busy machine.
 NAME_WAIT = 3.0
-PR_SET_PDEATHSIG = 1  # Linux prctl option: signal a process when its parent dies
 
 
 @dataclass(frozen=True)
@@ -579,7 +577,7 @@ def how_it_ended(returncode: int) -> str:
 
 
 def _prepare_child():
-    """Run in each child before exec: SIGINT ignored, and SIGTERM when the twin dies.
+    """Run in each child before exec (after processes.spawn's SIGTERM-when-the-twin-dies).
 
     A node installs its own SIGINT handler once its modules are loaded (ros_start.StopRequest),
     a second or more after its start; a SIGINT before that would end it in a KeyboardInterrupt
@@ -587,16 +585,6 @@ def _prepare_child():
     _stop_children repeats it.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
-
-
-def _die_with_parent():
-    """SIGTERM this process if the twin dies, so no node is orphaned (Linux)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
-    except (OSError, AttributeError):
-        pass  # not Linux: the children are still stopped on a normal end
 
 
 def start_children(commands):
@@ -606,8 +594,8 @@ def start_children(commands):
     Each child gets a session of its own so that a Ctrl-C in the terminal reaches the twin
     only, which then stops the children in order.
     """
-    return [(node, subprocess.Popen(argv, env=child_environment(), start_new_session=True,
-                                    preexec_fn=_prepare_child))
+    return [(node, spawn(argv, env=child_environment(), start_new_session=True,
+                         before_exec=_prepare_child))
             for node, argv in commands]
 
 

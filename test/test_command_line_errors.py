@@ -191,7 +191,9 @@ def test_a_comma_list_is_sorted_without_repeats(values):
 
 @pytest.mark.parametrize('argv, problem', [
     (['core', '--duration', 'inf'], '--duration must be a finite time'),
-    (['core', '--repeats', '0'], '--repeats needs at least 1')])
+    (['core', '--repeats', '0'], '--repeats needs at least 1'),
+    (['core', '--busy', '100000'], '--busy needs a count from 0 to 64, got 100000'),
+    (['core', '--busy', '-1'], '--busy needs a count from 0 to 64, got -1')])
 def test_the_benchmark_refuses_a_run_that_would_not_end_or_not_run(capsys, argv, problem):
     from rotor_impact_sim.benchmark import main
     with pytest.raises(SystemExit) as refused:

@@ -6,7 +6,10 @@ land inside its teardown: the exit code is still 0, and no traceback is printed.
 """
 
 import os
+from pathlib import Path
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
@@ -45,3 +48,46 @@ def test_stop_signals_in_the_teardown_end_with_exit_0_and_no_traceback(tmp_path,
     assert '[ERROR]' not in text, text
     if 'recorder' in module:
         assert (tmp_path / 'bag' / 'metadata.yaml').is_file(), text  # finalised
+
+
+def _children(pid):
+    """Return the pids of a process's children (all its threads'), [] once it has gone."""
+    children = []
+    for task in Path(f'/proc/{pid}/task').glob('*'):
+        try:
+            children += [int(c) for c in (task / 'children').read_text().split()]
+        except OSError:
+            pass
+    return children
+
+
+def _alive(pid):
+    """Whether pid runs (a zombie awaiting its parent does not)."""
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0] != 'Z'
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGHUP, signal.SIGKILL])
+def test_the_benchmarks_busy_processes_end_with_it_however_it_ends(signum):
+    # The busy processes start before the part does; the part (core) runs for seconds more.
+    bench = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.benchmark', 'core',
+                              '--busy', '2'], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    busy = []
+    try:
+        assert wait_for(lambda: len(_children(bench.pid)) >= 2 or bench.poll() is not None,
+                        START_TIMEOUT)
+        busy = _children(bench.pid)
+        assert len(busy) == 2 and bench.poll() is None
+        bench.send_signal(signum)
+        bench.wait(timeout=30.0)
+        assert wait_for(lambda: not any(_alive(pid) for pid in busy), 10.0), busy
+    finally:
+        if bench.poll() is None:
+            bench.kill()
+            bench.wait()
+        for pid in busy:  # do not leave them to the next test, whatever failed
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)

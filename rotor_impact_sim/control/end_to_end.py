@@ -34,7 +34,7 @@ from .scenario import (default_schedule, FIXED_CLEARANCES, fixed_rows, P2P_WINDO
                        run_controlled, run_fixed, scenario_parameters, SCENARIOS, score,
                        sliding_p2p, TICK)
 from .. import topics
-from ..processes import isolated_environment
+from ..processes import isolated_environment, spawn
 
 WALL_MARGIN = 120.0  # s allowed beyond the scenario's duration for start-up and shutdown
 # The plant run end to end beside the model: the one whose resonance moves the most (5 rad/s),
@@ -154,13 +154,19 @@ def run_end_to_end(label, scenario, params, clearance, controller, workdir, inde
     lo, hi = scenario.evaluate
     expected = int(round((hi - lo) / TICK))
     started = time.monotonic()
+    with open(log_path, 'w', encoding='utf-8') as output:
+        twin = spawn(argv, env=isolated_environment(), stdout=output, stderr=subprocess.STDOUT)
     try:
-        with open(log_path, 'w', encoding='utf-8') as output:
-            exit_code = subprocess.run(
-                argv, env=isolated_environment(), stdout=output, stderr=subprocess.STDOUT,
-                timeout=scenario.t_end / max(real_time_factor, 1e-3) + WALL_MARGIN).returncode
+        exit_code = twin.wait(timeout=scenario.t_end / max(real_time_factor, 1e-3)
+                              + WALL_MARGIN)
     except subprocess.TimeoutExpired:
-        exit_code = -1  # subprocess.run has killed the twin; its nodes die with it
+        twin.kill()  # its nodes die with it
+        twin.wait()
+        exit_code = -1
+    finally:
+        if twin.poll() is None:  # interrupted while waiting
+            twin.kill()
+            twin.wait()
     wall = time.monotonic() - started
     failed = EndToEndRun(label, math.nan, math.nan, math.nan, 0, expected, wall, exit_code)
     try:
