@@ -6,8 +6,10 @@
 
 core      one 10-s run (omega = 115 rad/s, c = 4 mm, m_t = 25 kg, b_t = 0) against scipy's
           solve_ivp RK45 (rtol 1e-6, max_step 1 ms) on the same compiled right-hand side with
-          the contact conditions evaluated the paper's way; p2p over [8, 10] s must agree to
-          0.5 %.
+          the contact conditions evaluated the paper's way. Our p2p over [8, 10] s must agree
+          to 0.5 % with a converged reference: solve_ivp DOP853 at rtol 1e-10, itself checked
+          against our rtol-1e-9 answer (two integrators, REFERENCE_AGREEMENT). The baseline's
+          own error (about 0.5 % at rtol 1e-6) is printed, not used as the yardstick.
 capacity  the simulator's integration capacity: simulated seconds per wall second when
           advancing tick by tick as the node does (1 kHz ticks), with nothing published,
           both in-process and as the real node with real_time_factor 0 and publishing off.
@@ -67,6 +69,11 @@ WINDOW = (8.0, 10.0)
 # Most busy processes: enough to load any machine this runs on many times over, few enough
 # that a typo (--busy 100000) cannot fork-bomb it.
 MAX_BUSY = 64
+P2P_AGREEMENT = 5e-3  # relative: ours against the converged reference
+# Relative: the reference and our tightest run, two integrators, must agree this closely (a
+# tenth of P2P_AGREEMENT) for the reference to count as converged.
+REFERENCE_AGREEMENT = 5e-4
+REFERENCE_OPTIONS = {'method': 'DOP853', 'rtol': 1e-10, 'atol': 1e-13, 'max_step': 1e-3}
 
 
 def _window_samples(step=1e-4):
@@ -105,6 +112,11 @@ def bench_core(repeats=5):
     for label, median, p2p, nfev in baselines:
         print(f'  baseline solve_ivp RK45 rtol 1e-6 max_step 1e-3, {label}: '
               f'{median * 1e3:.1f} ms (median), {nfev} evaluations, p2p {p2p * 1e3:.5f} mm')
+    reference = float(np.ptp(solve_ivp(state_based_rhs(params), (0.0, 10.0),
+                                       initial_state(params), t_eval=samples,
+                                       **REFERENCE_OPTIONS).y[0]))
+    print(f'  reference solve_ivp DOP853 rtol 1e-10 atol 1e-13 max_step 1e-3: p2p '
+          f'{reference * 1e3:.5f} mm')
     base_median, base_p2p = baselines[0][1], baselines[0][2]
     slow_median = baselines[1][1]
     rows = []
@@ -115,14 +127,17 @@ def bench_core(repeats=5):
         p2p = float(np.ptp(run.state[:, 0]))
         rows.append((label, median, p2p))
         print(f'  ours {label:31s}: {median * 1e3:8.2f} ms (median of {repeats}), '
-              f'p2p {p2p * 1e3:.5f} mm, differs from baseline by '
-              f'{abs(p2p / base_p2p - 1) * 100:.3f} %, speed-up x{base_median / median:.0f} '
+              f'p2p {p2p * 1e3:.5f} mm, differs from the reference by '
+              f'{abs(p2p / reference - 1) * 100:.4f} %, speed-up x{base_median / median:.0f} '
               f'(x{slow_median / median:.0f} against the plain-Python RHS)')
-    reference = rows[-1][2]
-    print(f'  baseline p2p differs from our rtol-1e-9 answer by '
+    print(f'  baseline p2p differs from the reference by '
           f'{abs(base_p2p / reference - 1) * 100:.3f} % (its own error)')
-    ok = all(abs(p2p / base_p2p - 1) < 5e-3 for _, _, p2p in rows)
-    print(f'  p2p agreement within 0.5 %: {"yes" if ok else "NO"}')
+    converged = abs(rows[-1][2] / reference - 1) < REFERENCE_AGREEMENT
+    print(f'  reference and our rtol-1e-9 answer agree within {REFERENCE_AGREEMENT * 100:g} %: '
+          f'{"yes" if converged else "NO (the reference is not converged)"}')
+    ok = converged and all(abs(p2p / reference - 1) < P2P_AGREEMENT for _, _, p2p in rows)
+    print(f'  p2p agreement with the reference within {P2P_AGREEMENT * 100:g} %: '
+          f'{"yes" if ok else "NO"}')
     return ok
 
 

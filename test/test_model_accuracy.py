@@ -126,3 +126,12 @@ def test_energy_is_conserved_through_impacts(gravity_reference):
     assert run.onset_times.size > 100  # the test is only meaningful with many impacts
     drift = np.max(np.abs(energy(run.state, p) - e0)) / e0
     assert drift < 1e-6
+
+
+def test_the_core_benchmark_passes_its_own_check_against_a_converged_reference(capsys):
+    # The check must not take a baseline less accurate than its threshold as the truth.
+    from rotor_impact_sim.benchmark import bench_core
+    passed = bench_core(repeats=1)
+    output = capsys.readouterr().out
+    assert passed, output
+    assert 'p2p agreement with the reference within 0.5 %: yes' in output, output
