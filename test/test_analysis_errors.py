@@ -1,10 +1,12 @@
 """`analyze` under bad input and faults: refused before work with a reason, never a traceback."""
 
+from contextlib import contextmanager
 import os
 import signal
 import subprocess
 import sys
 import time
+import warnings
 
 from fuzz_examples import examples
 from hypothesis import event, given, HealthCheck, settings, strategies as st
@@ -116,6 +118,42 @@ def test_a_map_along_one_axis_is_drawn_and_written(tmp_path, capsys, clearances,
     assert code == 0, err
     for name in ('summary.json', 'map.npz', 'map.csv', 'map.png'):
         assert (out / name).stat().st_size > 0
+
+
+# Physical inputs that no run can integrate
+
+
+@contextmanager
+def warnings_as_errors():
+    """Turn a stray RuntimeWarning (numpy's on NaN) into a failure of the test."""
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', RuntimeWarning)
+        yield
+
+
+@pytest.mark.parametrize('argv, words', [
+    (['map', '--omega', '100', '--clearances', '0.004', '--masses', '1e-300'],
+     ['impact_mass (m_t) = 1e-300 kg is too small', 'use a larger mass']),
+    (['response', '--omegas', '100', '--masses', '25', '--casing-mass', '1e-300',
+      '--rotor-mass', '1e-300'], ['casing_mass + rotor_mass (m + m_R) = 2e-300 kg']),
+    (['response', '--omegas', '100', '--excitation-amplitude', '1.0'],
+     ['1 of 1 runs of the response gave no result: 1 diverged',
+      'excitation_amplitude (A) 1 m'])])
+def test_inputs_no_run_can_integrate_are_named_with_the_reason(tmp_path, capsys, argv, words):
+    with warnings_as_errors():
+        code, err = outcome(capsys, [*argv, '--out', str(tmp_path / 'o'), '--no-progress'])
+    assert_refused(code, err, *words)
+    assert 'NaN' not in err and 'RuntimeWarning' not in err, err
+
+
+def test_runs_that_fail_among_others_are_named_and_the_rest_kept(tmp_path, capsys):
+    # At the resonance the amplified motion leaves the model's range; off it, it does not.
+    with warnings_as_errors():
+        code, err = outcome(capsys, ['response', '--omegas', '60,100,150',
+                                     '--excitation-amplitude', '0.15', '--out',
+                                     str(tmp_path / 'o'), '--no-progress'])
+    assert code == 0, err
+    assert 'warning: 1 of 3 runs of the response gave no result: 1 diverged' in err, err
 
 
 # Other faults

@@ -483,9 +483,12 @@ def run_response(args, runner, out):
         columns += [result['casing_p2p'][i], result['body_p2p'][i], result['window_impacts'][i]]
     _write_table(out / 'response.csv', header, columns)
     figures.response_figure(result, out / 'response.png', 'p2p against omega')
-    payload = {'series': [{'label': label, 'min_casing_p2p': float(np.nanmin(row)),
-                           'at_omega': float(result['omega'][np.nanargmin(row)])}
-                          for label, row in zip(result['labels'], result['casing_p2p'])]}
+    # A series whose every run failed (said on stderr by the runner) has no minimum: None.
+    payload = {'series': [{'label': label,
+                           'min_casing_p2p': float(np.nanmin(row)) if ran else None,
+                           'at_omega': float(result['omega'][np.nanargmin(row)]) if ran else None}
+                          for label, row in zip(result['labels'], result['casing_p2p'])
+                          for ran in [bool(np.any(np.isfinite(row)))]]}
     _summary(out, payload)
 
 

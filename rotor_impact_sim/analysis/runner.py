@@ -24,7 +24,16 @@ import numba
 import numpy as np
 
 from .output import replace_atomically
-from ..core.sweep import N_METRICS, run_rows
+from ..core import integrator
+from ..core.parameters import INDEX
+from ..core.sweep import METRIC_STATUS, N_METRICS, run_rows
+
+# Why a run gave no result, by the integrator's status.
+FAILURES = {
+    integrator.DIVERGED: f'diverged (|Y| or |Y_t| beyond {integrator.DIVERGENCE_LIMIT:g} m, or '
+                         'not finite: the excitation drives the motion out of the model\'s range)',
+    integrator.STEP_UNDERFLOW: 'stopped on a step size underflow (motion too fast to follow)',
+    integrator.STEP_LIMIT: 'stopped at the step limit (motion too fast to follow)'}
 
 # Refused before starting: more memory than this for the results and the samples of the runs
 # in flight, or more runs than this (hours of work on a few cores, and the grid's rows alone
@@ -258,6 +267,7 @@ class Runner:
                 self._run_local(rows, settings, pending, metrics, sections, progress)
         except KeyboardInterrupt:
             raise Interrupted(self._interrupted_message(progress)) from None
+        _report_failures(rows, metrics, label)
         return metrics, sections
 
     def _interrupted_message(self, progress):
@@ -294,3 +304,31 @@ class Runner:
         except KeyboardInterrupt:
             client.cancel(list(futures))
             raise
+
+
+def failures_line(rows: np.ndarray, metrics: np.ndarray, label: str) -> str:
+    """Return one line saying which runs gave no result and why, or '' if all did."""
+    status = metrics[:, METRIC_STATUS]
+    failed = status != integrator.DONE
+    if not np.any(failed):
+        return ''
+    reasons = []
+    for code in np.unique(status[failed]):
+        count = int(np.count_nonzero(status == code))
+        reasons.append(f'{count} {FAILURES.get(int(code), f"failed (status {int(code)})")}')
+    amplitudes = np.unique(rows[failed, INDEX['excitation_amplitude']])
+    eccentricities = np.unique(rows[failed, INDEX['eccentricity']])
+    return (f'{int(np.count_nonzero(failed))} of {rows.shape[0]} runs of the {label} gave no '
+            f'result: {"; ".join(reasons)}; their excitation: excitation_amplitude (A) '
+            f'{", ".join(f"{a:g}" for a in amplitudes[:5])} m, eccentricity (e_T) '
+            f'{", ".join(f"{e:g}" for e in eccentricities[:5])} m')
+
+
+def _report_failures(rows, metrics, label):
+    """Refuse (ValueError) if no run gave a result; warn on stderr if some did not."""
+    line = failures_line(rows, metrics, label)
+    if not line:
+        return
+    if np.all(metrics[:, METRIC_STATUS] != integrator.DONE):
+        raise ValueError(line)
+    print(f'warning: {line}; their values are NaN', file=sys.stderr, flush=True)

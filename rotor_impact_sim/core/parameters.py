@@ -12,6 +12,11 @@ import numpy as np
 GRAVITY = 9.81  # m/s^2, standard gravity rounded (the paper gives no value)
 
 GRAVITY_REFERENCES = ('equilibrium', 'absolute')
+# 1/s: the fastest rate of the casing / impact-body motion (masses against their springs and
+# dampers) that an integration can follow. A 1-s run needs at least this many steps, which is
+# what one run may take at most (the sweep's step budget, 1e8): beyond it nothing can come out,
+# the step underflows or the budget runs out, so such masses are refused before any run.
+MAX_MOTION_RATE = 1e8
 
 
 @dataclass(frozen=True)
@@ -138,6 +143,24 @@ class ModelParameters:
             raise ParameterError(
                 f'gravity_reference must be one of {", ".join(GRAVITY_REFERENCES)}, '
                 f'got {self.gravity_reference!r}')
+        self._check_motion_rate()
+
+    def _check_motion_rate(self):
+        """Refuse a mass too small for the springs and dampers on it (see MAX_MOTION_RATE)."""
+        link_stiffness = self.coupling_stiffness + self.contact_stiffness
+        link_damping = self.coupling_damping + self.contact_damping
+        for what, mass, stiffness, damping in (
+                ('impact_mass (m_t)', self.impact_mass, link_stiffness, link_damping),
+                ('casing_mass + rotor_mass (m + m_R)', self.suspended_mass,
+                 self.suspension_stiffness + link_stiffness,
+                 self.suspension_damping + link_damping)):
+            rate = max(math.sqrt(stiffness / mass), damping / mass)
+            if rate > MAX_MOTION_RATE:
+                raise ParameterError(
+                    f'{what} = {mass!r} kg is too small for the springs and dampers on it: its '
+                    f'motion would have a rate of {rate:.3g} 1/s, above the '
+                    f'{MAX_MOTION_RATE:.0e} 1/s '
+                    'an integration can follow; use a larger mass')
 
     @classmethod
     def from_mapping(cls, values):
