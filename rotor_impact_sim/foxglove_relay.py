@@ -23,6 +23,12 @@ as a late-joining ROS subscriber would. The relay holds it from the message's ar
 node unsubscribes; whether other clients are subscribed does not tell, since one may leave and
 another join (or one client subscribe again) before the node notices either.
 
+What a client makes the SDK log is bounded per client (ClientLogThrottle): the SDK writes a
+line for each thing a client asked for that cannot be (a subscribe message naming thousands of
+unknown channels is thousands of lines), so at most LOG_BURST lines of one kind from one
+client host get through per LOG_PERIOD (a client that reconnects is the same host), and the
+next one that does says how many were left out.
+
 Stopping: the SDK's server, stopping, waits for every connection to take its closing frame,
 with no limit, and a connection that takes nothing (one that never completes its handshake,
 `nc host 8765`; a client that stopped reading, its TCP buffers full) would hold the relay
@@ -32,8 +38,10 @@ is left to a daemon thread, which ends with the connection or with the process.
 
 from dataclasses import dataclass
 import ipaddress
+import logging
 import re
 import threading
+import time
 from typing import Callable, Dict, Optional, Set, Tuple
 
 import foxglove
@@ -47,6 +55,61 @@ MESSAGE_ENCODING = 'cdr'
 STOP_TIMEOUT = 1.0  # s the clients get to take the closing frame (a twin's child gets 5 s)
 _HOSTNAME_LABEL = re.compile(r'^(?!-)[A-Za-z0-9-]{1,63}(?<!-)$')
 _BIND_ERROR_PREFIX = re.compile(r'^(?:FoxgloveError: )?(?:Failed to bind port: )?')
+# The SDK's loggers (Rust module paths) that report on what a client sent.
+CLIENT_LOGGERS = ('foxglove.websocket.connected_client', 'foxglove.websocket.server')
+LOG_BURST = 5  # lines of one kind from one client host let through per LOG_PERIOD
+LOG_PERIOD = 10.0  # s
+LOG_KEYS = 1000  # (client host, kind) pairs remembered; the oldest are forgotten beyond
+_CLIENT = re.compile(r'^Client (\S+):\d+ ')  # its host, without the port
+_NUMBER = re.compile(r'\d+')
+
+
+class ClientLogThrottle(logging.Filter):
+    """Let through LOG_BURST lines of each kind per client host per LOG_PERIOD; count the rest.
+
+    A line's client is the host of its leading 'Client <host:port>' (a reconnection has a new
+    port); its kind, the text with every number replaced (the channel ids it names). Lines
+    that name no client pass. clock() [s] is monotonic (a fake one in tests).
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
+        super().__init__()
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._seen: Dict[Tuple[str, str], list] = {}  # key -> [period start, passed, dropped]
+
+    def filter(self, record: logging.LogRecord) -> bool:  # noqa: A003 (logging's name)
+        """Return whether the record is written; may add the count of those left out."""
+        message = record.getMessage()
+        client = _CLIENT.match(message)
+        if client is None:
+            return True
+        key = (client.group(1), _NUMBER.sub('#', message))
+        now = self._clock()
+        with self._lock:
+            entry = self._seen.pop(key, None)  # re-inserted last: the dict is oldest-first
+            if entry is None or now - entry[0] >= LOG_PERIOD:
+                dropped = 0 if entry is None else entry[2]
+                entry = [now, 0, 0]
+            else:
+                dropped = 0
+            self._seen[key] = entry
+            while len(self._seen) > LOG_KEYS:
+                del self._seen[next(iter(self._seen))]
+            if entry[1] >= LOG_BURST:
+                entry[2] += 1
+                return False
+            entry[1] += 1
+        if entry[1] == LOG_BURST:
+            message += f' (further such lines from {key[0]}: at most {LOG_BURST} per ' \
+                       f'{LOG_PERIOD:g} s)'
+        if dropped:
+            message += f' ({dropped} such lines from {key[0]} left out before)'
+        record.msg, record.args = message, ()
+        return True
+
+
+_CLIENT_LOG_THROTTLE = ClientLogThrottle()
 
 
 class RelayConfigurationError(ValueError):
@@ -138,6 +201,9 @@ class Relay:
         self._topics: Dict[str, RelayedTopic] = {}
         self._demand: Dict[int, Set[int]] = {}  # channel id -> ids of the clients subscribed
         self._late: Set[Tuple[int, int]] = set()  # (channel id, client id) owed the last message
+        for logger in CLIENT_LOGGERS:  # once per process, however many relays
+            if _CLIENT_LOG_THROTTLE not in logging.getLogger(logger).filters:
+                logging.getLogger(logger).addFilter(_CLIENT_LOG_THROTTLE)
         self._context = foxglove.Context()
         try:
             self.server = foxglove.start_server(

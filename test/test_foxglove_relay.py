@@ -8,6 +8,7 @@ what a ROS subscriber in this process receives from the simulator.
 
 import ipaddress
 import json
+import logging
 import socket
 import struct
 import subprocess
@@ -30,7 +31,7 @@ from rotor_impact_sim.twin import parse_arguments
 from sensor_msgs.msg import JointState
 from test_bag_support import wait_for, wait_for_log
 from test_simulator_node import start_node_logged, start_simulator, stop_process
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
 SUBPROTOCOL = 'foxglove.sdk.v1'
@@ -175,6 +176,52 @@ def relay():
     made.wakes = wakes
     yield made
     made.stop()
+
+
+def _client_line(text):
+    return logging.LogRecord('foxglove.websocket.connected_client', logging.ERROR, __file__, 1,
+                             text, (), None)
+
+
+def test_what_a_client_makes_the_sdk_log_is_bounded_per_client_host():
+    now = [0.0]
+    throttle = foxglove_relay.ClientLogThrottle(clock=lambda: now[0])
+
+    def passed(text):
+        record = _client_line(text)
+        return record.getMessage() if throttle.filter(record) else None
+
+    burst = foxglove_relay.LOG_BURST
+    first = [passed(f'Client 10.0.0.1:{40000 + k % 3} attempted to subscribe to unknown '
+                    f'channel: {k}') for k in range(1000)]  # reconnecting: new ports
+    assert sum(line is not None for line in first) == burst
+    assert 'at most 5 per 10 s' in first[burst - 1]
+    # Another client, and lines that name none, are not held back by it.
+    assert passed('Client 10.0.0.2:5000 attempted to subscribe to unknown channel: 1')
+    assert passed('Server listening on 127.0.0.1:8765') == 'Server listening on 127.0.0.1:8765'
+    now[0] += foxglove_relay.LOG_PERIOD
+    again = passed('Client 10.0.0.1:40001 attempted to subscribe to unknown channel: 7')
+    assert again.endswith(f'({1000 - burst} such lines from 10.0.0.1 left out before)'), again
+
+
+def test_a_subscribe_to_thousands_of_unknown_channels_logs_a_few_lines(relay):
+    lines = []
+    handler = logging.Handler()
+    handler.emit = lambda record: lines.append(record.getMessage())
+    logger = logging.getLogger('foxglove.websocket.connected_client')
+    logger.addHandler(handler)
+    try:
+        for _ in range(2):  # and again, from a new connection
+            client = FoxgloveClient(relay.url)
+            client.connection.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                {'id': k, 'channelId': 100000 + k} for k in range(5000)]}))  # ~170 kB
+            with pytest.raises(ConnectionClosed):  # the SDK drops such a client
+                while True:
+                    client.connection.recv(timeout=RECEIVE_TIMEOUT)
+    finally:
+        logger.removeHandler(handler)
+    unknown = [line for line in lines if 'unknown channel' in line]
+    assert 1 <= len(unknown) <= foxglove_relay.LOG_BURST, lines
 
 
 def test_only_foxglove_sdk_v1_is_spoken(relay):
