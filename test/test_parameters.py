@@ -1,12 +1,13 @@
 """The parameter object: MODEL.md's defaults, and errors that name the bad value."""
 
 import math
+import re
 
 import numpy as np
 import pytest
 
 from rotor_impact_sim.core import ModelParameters, PARAMETER_SPECS, ParameterError
-from rotor_impact_sim.core.parameters import I_ABSOLUTE_GRAVITY, INDEX
+from rotor_impact_sim.core.parameters import I_ABSOLUTE_GRAVITY, INDEX, MAX_MOTION_RATE
 
 
 def test_defaults_are_model_md_table_1_with_corrected_k1():
@@ -77,14 +78,24 @@ def test_fastest_rate_of_one_dominant_spring_is_its_natural_frequency():
     assert params.fastest_rate() == pytest.approx(expected, rel=1e-3)
 
 
-def test_fastest_rate_grows_with_stiffness_and_damping_and_is_infinite_for_no_mass():
+def test_fastest_rate_grows_with_stiffness_and_damping():
     base = ModelParameters()
     assert 1e3 < base.fastest_rate() < 2e3  # the paper's machine: contact at about 1.4e3 1/s
     stiffer = base.replace(contact_stiffness=4e9)  # 100 times: 10 times as fast
     assert stiffer.fastest_rate() == pytest.approx(10 * base.fastest_rate(), rel=0.01)
     overdamped = base.replace(contact_damping=1e9)
     assert overdamped.fastest_rate() == pytest.approx(1e9 * (1 / 25 + 1 / 140), rel=1e-3)
-    assert base.replace(impact_mass=1e-320).fastest_rate() == math.inf
+
+
+@pytest.mark.parametrize('changes, named', [
+    ({'impact_mass': 1e-320}, 'impact_mass (m_t) = 1e-320 kg is too small'),
+    ({'impact_mass': 1e-9}, 'impact_mass (m_t) = 1e-09 kg is too small'),
+    ({'casing_mass': 1e-300, 'rotor_mass': 1e-300}, 'casing_mass + rotor_mass (m + m_R)'),
+    ({'contact_damping': 1e9, 'impact_mass': 1.0}, 'impact_mass (m_t) = 1.0 kg is too small')])
+def test_a_mass_too_small_for_its_springs_and_dampers_is_refused_by_name(changes, named):
+    with pytest.raises(ParameterError, match=re.escape(named)) as refused:
+        ModelParameters(**changes)
+    assert f'above the {MAX_MOTION_RATE:.0e} 1/s an integration can follow' in str(refused.value)
 
 
 def test_fastest_rate_counts_the_forcing_frequencies():

@@ -31,7 +31,7 @@ from ..core.sweep import METRIC_STATUS, N_METRICS, run_rows
 # Why a run gave no result, by the integrator's status.
 FAILURES = {
     integrator.DIVERGED: f'diverged (|Y| or |Y_t| beyond {integrator.DIVERGENCE_LIMIT:g} m, or '
-                         'not finite: the excitation drives the motion out of the model\'s range)',
+                         "not finite: the excitation drives the motion out of the model's range)",
     integrator.STEP_UNDERFLOW: 'stopped on a step size underflow (motion too fast to follow)',
     integrator.STEP_LIMIT: 'stopped at the step limit (motion too fast to follow)'}
 
