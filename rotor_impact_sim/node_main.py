@@ -4,11 +4,14 @@ Start-up, a refused configuration (exit code 2, one fatal line naming the proble
 and the end: Ctrl-C or SIGTERM is a normal end (exit code 0), and whatever happens the
 executor, the node and the context are taken down in that order.
 
-A stop signal never raises. Under `ros2 launch` a node gets SIGINT twice, from the terminal's
-process group and from launch, and a KeyboardInterrupt raised by the second one inside the
-teardown would end in a traceback and a non-zero exit code. So the Python handler of SIGINT
-and SIGTERM only notes the request: rclpy's own handler, which runs first, shuts the context
-down, and that ends the run (ExternalShutdownException) however many signals follow.
+Once the node runs, a stop signal never raises. Under `ros2 launch` a node gets SIGINT twice,
+from the terminal's process group and from launch, and a KeyboardInterrupt raised by the second
+one inside the teardown would end in a traceback and a non-zero exit code. So the Python
+handler of SIGINT and SIGTERM only notes the request: rclpy's own handler, which runs first,
+shuts the context down, and that ends the run (ExternalShutdownException) however many signals
+follow. While the node starts (rclpy, the node, `prepare`: the simulator's first numba
+compile, seconds on a loaded machine) the first stop signal raises KeyboardInterrupt, so that
+the start ends at once and the teardown runs as after any stop.
 """
 
 from contextlib import contextmanager
@@ -40,7 +43,7 @@ def destroyed_on_failure(node):
 
 
 def run_node(name, build, run, close=None, args=None, number_example='0.006',
-             executor_class=SingleThreadedExecutor, time_slice=None):
+             executor_class=SingleThreadedExecutor, time_slice=None, prepare=None):
     """Build a node with build(), run(node, executor) -> exit code; return the exit code.
 
     close(node) -> exit code, if given, runs at the end whatever happened (the simulator
@@ -53,11 +56,13 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
     time_slice: if given [s], the time slice asked for (core.scheduling) before rclpy starts,
     so that every thread of the process, the middleware's included, has it: the simulator and
     the controller ask for a short one to be woken on time beside CPU-bound work.
+    prepare(node), if given, is the rest of the start (the simulator's warm-up), which a stop
+    signal interrupts at once.
     """
     node = None
     executor = None
     exit_code = 0
-    stop_request = StopRequest()
+    stop_request = StopRequest(interrupt_start=True)
     stop_request.install()
     scheduling = request_time_slice(time_slice) if time_slice else None
     try:
@@ -86,6 +91,9 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
         # executor.
         executor = executor_class()
         executor.add_node(node)
+        if prepare is not None:
+            prepare(node)
+        stop_request.started()
         exit_code = run(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # Ctrl-C or SIGTERM: a normal way to end

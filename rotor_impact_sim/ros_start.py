@@ -50,13 +50,27 @@ def init_ros(args, **init_options) -> None:
 
 
 class StopRequest:
-    """The Python handler of SIGINT and SIGTERM: notes the signal and raises nothing."""
+    """The Python handler of SIGINT and SIGTERM: notes the signal.
 
-    def __init__(self):
+    With interrupt_start, the first stop signal before started() also raises
+    KeyboardInterrupt, so that a start that takes seconds (rclpy, the node, the first numba
+    compile) ends at once rather than when it is done; later signals only note, so that none
+    can raise inside the teardown that follows.
+    """
+
+    def __init__(self, interrupt_start: bool = False):
         self.signal = None  # the last stop signal received, if any
+        self._interrupting = interrupt_start
 
     def __call__(self, signum, frame):
         self.signal = signum
+        if self._interrupting:
+            self._interrupting = False
+            raise KeyboardInterrupt
+
+    def started(self) -> None:
+        """From now on only note the signals: the run ends itself on them."""
+        self._interrupting = False
 
     def install(self) -> dict:
         """Become the handler of the stop signals; return the handlers it replaced."""

@@ -504,12 +504,14 @@ def main(args=None):
     """Run the simulator node until Ctrl-C, SIGTERM or `duration`; return the exit code."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
 
-    def run(node, executor):
+    def prepare(node):
         node.get_logger().info('loading the compiled model (the first start after an install '
                                'compiles it, which can take a while; later starts are quick)')
         started = time.perf_counter()
         node.warm_up()
         node.get_logger().info(f'model ready in {time.perf_counter() - started:.1f} s')
+
+    def run(node, executor):
         node.get_logger().info(node.describe_run())
         # At once, not a period later: rotor-impact-twin resumes a paused start on this report.
         node.publish_diagnostics()
@@ -524,7 +526,7 @@ def main(args=None):
         return node.exit_code
 
     return run_node(NODE_NAME, SimulatorNode, run, close, args, number_example='25.0',
-                    time_slice=REAL_TIME_SLICE)
+                    time_slice=REAL_TIME_SLICE, prepare=prepare)
 
 
 if __name__ == '__main__':

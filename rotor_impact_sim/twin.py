@@ -86,7 +86,7 @@ NAME_WAIT = 3.0
 
 @dataclass(frozen=True)
 class NodeProcess:
-    """One node of the twin, run as `python -m <module> --ros-args ...`."""
+    """One node of the twin, run as `python -m rotor_impact_sim.entry_points <module> ...`."""
 
     name: str
     module: str
@@ -277,7 +277,9 @@ def node_commands(options):
             continue
         if node.name == 'foxglove_relay' and not options.foxglove:
             continue
-        argv = [sys.executable, '-m', node.module, '--ros-args']
+        # Through entry_points: a Ctrl-C during the node's imports is a clean end too.
+        argv = [sys.executable, '-m', 'rotor_impact_sim.entry_points', node.module,
+                '--ros-args']
         if options.namespace:
             argv += ['-r', f'__ns:={options.namespace}']
         if node.takes_parameters:

@@ -107,6 +107,34 @@ def test_ctrl_c_says_what_was_kept_and_exits_130(tmp_path):
     assert list(out.glob('.cache/*.npz'))
 
 
+# Ctrl-C at any moment of the start: the interpreter is left half made by an import that a
+# KeyboardInterrupt cut; finalising it aborted it, rarely (rc 134, "Fatal Python error").
+START_RACE_TRIES = 8  # moments spread evenly over the start, each run once
+
+
+def test_ctrl_c_at_any_moment_of_the_start_is_130_and_one_line(tmp_path):
+    command = [sys.executable, '-c', 'import sys; from rotor_impact_sim.entry_points import '
+               'analyze; sys.exit(analyze())', 'map', '--omega', '100', '--clearances', '0.004',
+               '--masses', '25', *SHORT, '--out', str(tmp_path / 'o')]
+    started = time.monotonic()
+    quiet = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert quiet.returncode == 0, quiet.stderr
+    start = time.monotonic() - started  # s, the whole run: import, compile or cache, work
+    for k in range(START_RACE_TRIES):
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                   text=True)
+        time.sleep(start * (k + 0.5) / START_RACE_TRIES)
+        process.send_signal(signal.SIGINT)
+        try:
+            err = process.communicate(timeout=120)[1]
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+        assert process.returncode in (0, 130), (k, process.returncode, err)
+        assert 'Fatal Python error' not in err and 'Traceback' not in err, (k, err)
+
+
 # One clearance or one mass
 
 

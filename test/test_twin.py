@@ -333,19 +333,28 @@ def test_twin_stops_its_nodes_on_sigterm_with_exit_code_0():
 
 
 @pytest.mark.ros
-def test_ctrl_c_while_the_nodes_load_their_modules_is_a_clean_end(tmp_path):
-    process = start_twin('--duration', '0', '--namespace', '/twin_early_stop',
-                         '--bag', str(tmp_path / 'bag'))
-    try:
-        deadline = time.monotonic() + TWIN_TIMEOUT
-        while len(children_of(process.pid)) < 3:  # just started: still importing
-            assert process.poll() is None and time.monotonic() < deadline, process.lines
-            time.sleep(0.01)
-        process.send_signal(signal.SIGINT)
-        code, lines = finish(process, 30.0)
-    finally:
-        if process.poll() is None:
-            process.kill()
+@pytest.mark.parametrize('moment', ['imports', 'first numba compile'])
+def test_ctrl_c_while_the_nodes_load_their_modules_is_a_clean_end(tmp_path, monkeypatch,
+                                                                  moment):
+    # Beside two busy processes, as on a loaded machine; for the compile, with a numba cache
+    # of its own, empty, so that the simulator compiles its model from scratch.
+    from rotor_impact_sim.benchmark_twin import busy_processes
+    if moment == 'first numba compile':
+        monkeypatch.setenv('NUMBA_CACHE_DIR', str(tmp_path / 'numba_cache'))
+    with busy_processes(2):
+        process = start_twin('--duration', '0', '--namespace', '/twin_early_stop',
+                             '--bag', str(tmp_path / 'bag'))
+        try:
+            deadline = time.monotonic() + TWIN_TIMEOUT
+            while (len(children_of(process.pid)) < 3 if moment == 'imports'  # just started
+                   else not any('loading the compiled model' in line for line in process.lines)):
+                assert process.poll() is None and time.monotonic() < deadline, process.lines
+                time.sleep(0.01)
+            process.send_signal(signal.SIGINT)
+            code, lines = finish(process, 30.0)
+        finally:
+            if process.poll() is None:
+                process.kill()
     output = '\n'.join(lines)
     assert code == 0, output
     assert 'Traceback' not in output and 'KeyboardInterrupt' not in output, output
