@@ -4,11 +4,14 @@ Start-up, a refused configuration (exit code 2, one fatal line naming the proble
 and the end: Ctrl-C or SIGTERM is a normal end (exit code 0), and whatever happens the
 executor, the node and the context are taken down in that order.
 
-A stop signal never raises. Under `ros2 launch` a node gets SIGINT twice, from the terminal's
-process group and from launch, and a KeyboardInterrupt raised by the second one inside the
-teardown would end in a traceback and a non-zero exit code. So the Python handler of SIGINT
-and SIGTERM only notes the request: rclpy's own handler, which runs first, shuts the context
-down, and that ends the run (ExternalShutdownException) however many signals follow.
+Once the node runs, a stop signal never raises. Under `ros2 launch` a node gets SIGINT twice,
+from the terminal's process group and from launch, and a KeyboardInterrupt raised by the second
+one inside the teardown would end in a traceback and a non-zero exit code. So the Python
+handler of SIGINT and SIGTERM only notes the request: rclpy's own handler, which runs first,
+shuts the context down, and that ends the run (ExternalShutdownException) however many signals
+follow. While the node starts (rclpy, the node, `prepare`: the simulator's first numba
+compile, seconds on a loaded machine) the first stop signal raises KeyboardInterrupt, so that
+the start ends at once and the teardown runs as after any stop.
 """
 
 from contextlib import contextmanager
@@ -53,11 +56,12 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
     prepare(node), if given, runs after build() and before the process is scheduled as the
     node's scheduling parameters say (scheduling_parameters.schedule_process): work that is
     not paced, such as the simulator's compile, must not run real-time.
+    A stop signal ends the start (build, prepare) at once.
     """
     node = None
     executor = None
     exit_code = 0
-    stop_request = StopRequest()
+    stop_request = StopRequest(interrupt_start=True)
     stop_request.install()
     try:
         try:
@@ -86,6 +90,7 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
         if prepare is not None:
             prepare(node)
         schedule_process(node)
+        stop_request.started()
         exit_code = run(node, executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass  # Ctrl-C or SIGTERM: a normal way to end
