@@ -5,6 +5,7 @@
   ros__parameters:
     mode: schedule                # schedule | extremum_seeking | fixed | inertia
     schedule_file: ''             # '' = the shipped config/clearance_schedule.yaml
+    learned_schedule_file: ''     # '' = pairs learnt at steady speeds kept for this run only
     schedule_policy: file         # the schedule file's own 'policy'; or cliff_aware | linear
     fixed_clearance: 0.006        # [m] in mode fixed
     inertia_clearance: 0.05       # [m] in mode inertia: the body never reaches a stop
@@ -37,6 +38,17 @@
       max_shift: 10.0             # [rad/s] largest shift of the schedule's omega axis
       deadzone: 1.5               # [rad/s] a smaller estimate is not applied
       omega_band: 2.0             # [rad/s] p2p windows count only if omega stayed this close
+    refinement:                   # schedule mode, at a steady omega (control/refine.py)
+      mode: search                # search | 'off': look around the scheduled pair, keep the best
+      settle_time: 3.0            # [s] omega steady and the stops at the schedule first
+      omega_band: 1.0             # [rad/s] omega leaving it ends the search
+      step: 0.001                 # [m] first probe step of each stop
+      min_step: 0.0005            # [m] the step halves after a failed round; below: converged
+      transient: 0.5              # [s] wait after the stops reach a probe
+      window: 2.0                 # [s] casing p2p window of a probe
+      margin: 0.03                # a probe must be this fraction below the best
+      lost_ratio: 1.3             # best pair above this x its p2p and the schedule's: violent
+      max_escapes: 3              # escapes per visit; after the last one the best is held
     watchdog:
       hold_after: 0.1             # [s] wall clock without states: holding
       timeout: 1.0                # [s] wall clock without states: safe_clearance

@@ -85,8 +85,11 @@ second controller).
 Parameters
 ----------
 Every setting of control.controller.SETTINGS (mode, clearances, limits, rate, deadband,
-estimator.*, extremum_seeking.*, watchdog.*), plus schedule_file (default '': the shipped
-config/clearance_schedule.yaml), command_repeat_period and command_every_update (publish at
+estimator.*, extremum_seeking.*, adaptation.*, refinement.*, watchdog.*), plus schedule_file
+(default '': the shipped config/clearance_schedule.yaml), learned_schedule_file (default '':
+what the refinement learns per omega is kept for this run only; a path: read at start-up if
+the file exists, rewritten within a second of each change and at the end), command_repeat_period
+and command_every_update (publish at
 every control update, changed or not: for the latency benchmark). All are validated together; a
 refused change returns the reason and changes nothing; an accepted one applies from the next
 update, the command continuing from where it is (bumpless, rate-limited). A bad schedule file
@@ -97,6 +100,7 @@ Exit codes: 0 after Ctrl-C or SIGTERM; 2 for an invalid start-up configuration.
 
 import math
 import os
+from pathlib import Path
 import sys
 import time
 import traceback
@@ -121,6 +125,7 @@ from .control import (ClearanceController, ClearanceSchedule, ControllerSettings
                       ScheduleError, SETTINGS, Watchdog)
 from .control.controller import HOLDING, PAUSED, RUNNING, SAFE, WAITING
 from .control.in_force import InForceCheck
+from .control.refine import LearnedPairs
 from .core.config import share_file
 from .core.realtime import FINISHED
 from .core.scheduling import REAL_TIME_SLICE
@@ -147,6 +152,10 @@ NODE_PARAMETERS = {
     'schedule_file': ('', None, None,
                       "clearance schedule YAML (from `analyze optimal`); '' = the shipped "
                       'config/clearance_schedule.yaml'),
+    'learned_schedule_file': ('', None, None,
+                              'YAML where the pairs the refinement finds at steady speeds are '
+                              'kept across runs: read at start-up if it exists, rewritten '
+                              "within a second of a change; '' = kept for this run only"),
     'command_repeat_period': (1.0, 0.01, 3600.0,
                               '[s] (wall clock) between repeats of an unchanged command'),
     'command_every_update': (False, None, None,
@@ -204,6 +213,23 @@ def load_schedule(path_value, settings):
     return ClearanceSchedule.from_file(path, policy=settings.schedule_policy)
 
 
+def load_learned(path_value, settings):
+    """Return the LearnedPairs of the file (empty if it does not exist yet, or for '').
+
+    Raises ValueError naming the problem: an unreadable or invalid file, or a directory that
+    does not exist (the file could never be written).
+    """
+    learned = LearnedPairs(settings.refinement_omega_band)
+    if not path_value:
+        return learned
+    path = Path(os.path.expanduser(path_value))
+    if path.exists():
+        return LearnedPairs.read(path, settings.refinement_omega_band)
+    if not path.parent.is_dir():
+        raise ValueError(f'learned_schedule_file: the directory of {path} does not exist')
+    return learned
+
+
 def check_node_values(values):
     """Raise ValueError naming the problem if a node-only parameter is bad."""
     if not isinstance(values['command_every_update'], bool):
@@ -230,10 +256,17 @@ class ControllerNode(Node):
                 schedule = load_schedule(values['schedule_file'], settings)
             except ScheduleError as error:
                 raise ValueError(f'schedule_file: {error}') from None
-            self._controller = ClearanceController(settings, schedule)
+            try:
+                learned = load_learned(values['learned_schedule_file'], settings)
+            except ValueError as error:
+                raise ValueError(f'learned_schedule_file: {error}') from None
+            self._controller = ClearanceController(settings, schedule, learned)
+            self._learned_path = values['learned_schedule_file']
+            self._learned_written = learned.version
             self._repeat_period = values['command_repeat_period']
             self._every_update = values['command_every_update']
-            self._pending = None  # (settings, schedule) validated, waiting for the post callback
+            # (settings, schedule, learned) validated, waiting for the post callback
+            self._pending = None
             self._watchdog = Watchdog(settings.watchdog_hold_after, settings.watchdog_timeout)
             self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
             self._position_known = False
@@ -322,9 +355,15 @@ class ControllerNode(Node):
             schedule = None
             if names & {'schedule_file', 'schedule_policy'}:
                 schedule = load_schedule(values['schedule_file'], settings)
+            learned = None
+            if 'learned_schedule_file' in names:
+                try:
+                    learned = load_learned(values['learned_schedule_file'], settings)
+                except ValueError as error:
+                    raise ValueError(f'learned_schedule_file: {error}') from None
         except (ValueError, TypeError) as error:
             return SetParametersResult(successful=False, reason=str(error))
-        self._pending = (settings, schedule)
+        self._pending = (settings, schedule, learned)
         return SetParametersResult(successful=True)
 
     def _apply_parameter_change(self, changes):
@@ -332,10 +371,16 @@ class ControllerNode(Node):
         try:
             if self._pending is None:
                 return
-            settings, schedule = self._pending
+            settings, schedule, learned = self._pending
             self._pending = None
             old_mode = self._controller.settings.mode
             self._controller.configure(settings, schedule)
+            if learned is not None:
+                # A file that exists brings what it holds; a new one gets what is known now.
+                if learned.entries:
+                    self._controller.use_learned(learned)
+                self._learned_path = self.get_parameter('learned_schedule_file').value
+                self._learned_written = None
             self._watchdog.hold_after = settings.watchdog_hold_after
             self._watchdog.timeout = settings.watchdog_timeout
             self._repeat_period = self.get_parameter('command_repeat_period').value
@@ -513,9 +558,12 @@ class ControllerNode(Node):
 
     def spin(self, executor: Executor) -> None:
         """Serve the node until the context shuts down (see "Threads" in the module docstring)."""
-        while rclpy.ok(context=self.context):
-            # A future of its own per slice: the executor keeps a callback on it.
-            executor.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE)
+        try:
+            while rclpy.ok(context=self.context):
+                # A future of its own per slice: the executor keeps a callback on it.
+                executor.spin_until_future_complete(Future(), timeout_sec=SPIN_SLICE)
+        finally:
+            self._write_learned()  # what the last second learnt, too
 
     # --- commands ---------------------------------------------------------------------
     def _publish_command(self, value, answers_stamp=None, force=False):
@@ -596,7 +644,21 @@ class ControllerNode(Node):
             self._check_state_sources()
         except Exception:  # a node leaving the graph mid-query: looked at again in a second
             self._report_failure('looking at the publishers of the states failed', 10.0)
+        self._write_learned()
         self._publish_diagnostics()
+
+    def _write_learned(self):
+        """Write the learned pairs to learned_schedule_file if they changed since last time."""
+        learned = self._controller.learned
+        if not self._learned_path or not learned.entries or (
+                learned.version == self._learned_written):
+            return
+        try:
+            learned.write(os.path.expanduser(self._learned_path))
+            self._learned_written = learned.version
+        except OSError as error:  # a full disk or a removed directory: say so, keep controlling
+            self.get_logger().error(f'learned_schedule_file: cannot write {self._learned_path}:'
+                                    f' {error.strerror or error}', throttle_duration_sec=30.0)
 
     def _report_activity_change(self):
         activity = self._activity()

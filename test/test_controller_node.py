@@ -22,6 +22,7 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rotor_impact_sim import ros_conversions as conv, topics
 from rotor_impact_sim.control import ClearanceSchedule
+from rotor_impact_sim.control.refine import LearnedPairs
 from rotor_impact_sim.control.scenario import run_fixed, Scenario
 from rotor_impact_sim.core import ModelParameters
 from sensor_msgs.msg import JointState
@@ -327,6 +328,46 @@ def test_controller_tracks_a_ramp_and_lowers_the_casing_p2p(tmp_path):
     assert int(last['command_latency_count_total']) > 10
     assert int(last['command_latency_unmatched_total']) == 0
     assert 0.0 < float(last['command_latency_p99_total_s']) < 1.0
+
+
+def test_at_a_steady_omega_the_controller_refines_the_schedule_and_keeps_what_it_learnt(
+        tmp_path):
+    """Omega held at 123 rad/s: the search beats the scheduled pair and the file keeps it."""
+    namespace = '/steady_case'
+    learned_path = tmp_path / 'learned.yaml'
+    probe = ControllerProbe(namespace)
+    controller = start_controller(
+        tmp_path / 'controller.log',
+        [('refinement.settle_time', 1.0), ('learned_schedule_file', str(learned_path))],
+        namespace)
+    simulator = None
+    try:
+        assert wait_for_log(tmp_path / 'controller.log', 'mode .schedule.', START_TIMEOUT), \
+            (tmp_path / 'controller.log').read_text()
+        simulator = start_simulator(
+            tmp_path / 'simulator.log',
+            [('real_time_factor', 2.0), ('publish_rate', 500.0), ('duration', 24.0),
+             ('excitation_frequency', 123.0)], namespace)
+        simulator.wait(timeout=START_TIMEOUT + 40.0)
+        assert simulator.returncode == 0, (tmp_path / 'simulator.log').read_text()
+        time.sleep(0.3)
+    finally:
+        if simulator is not None:
+            stop_process(simulator)
+        controller_code = stop_process(controller, signal.SIGTERM)
+        statuses = probe.series('controller_status')
+        probe.close()
+    log = (tmp_path / 'controller.log').read_text()
+    assert controller_code == 0 and 'Traceback' not in log, log
+    phases = {values['refinement_phase'] for _, values, _ in statuses}
+    assert 'probing' in phases, phases
+    # The file is written as the pairs are learnt (and at the end): a pair better than the
+    # schedule's at this omega, read back through the schedule reader's checks.
+    learned = LearnedPairs.read(learned_path)
+    omega, entry = learned.nearest(123.0)
+    assert entry['casing_p2p'] < 0.8 * entry['schedule_p2p'], entry
+    schedule = ClearanceSchedule.from_file(REPOSITORY / 'config' / 'clearance_schedule.yaml')
+    assert np.abs(np.subtract(entry['pair'], schedule.clearances(omega))).max() >= 5e-4
 
 
 def test_controller_holds_goes_safe_and_resumes_when_the_simulator_dies(tmp_path):

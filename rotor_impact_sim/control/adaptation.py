@@ -67,7 +67,11 @@ class ResonanceShiftEstimator:
         self.estimate = 0.0
         self.shift = 0.0  # applied [rad/s]
         self.updates = 0
+        # converged: the estimate has moved by less than SETTLED over a time_constant (finer
+        # than the settling that applies it: within half the deadzone).
+        self.converged = False
         self._settling = (None, 0.0)  # (t [s], estimate [rad/s]) it has stayed near since
+        self._converging = (None, 0.0)  # the same, to SETTLED
         self.restart()
 
     def restart(self):
@@ -77,6 +81,7 @@ class ResonanceShiftEstimator:
         self._moved_at = None  # t [s] the clearances last moved
         self._position = None
         self._settling = (None, self.estimate)
+        self._converging = (None, self.estimate)
 
     def update(self, t, omega, p2p, position):
         """Take omega [rad/s], the casing p2p [m] over the window and the clearances at t [s].
@@ -101,7 +106,17 @@ class ResonanceShiftEstimator:
             self._settling = (t, self.estimate)
         elif t - since >= self.time_constant:
             self.shift = self.estimate if abs(self.estimate) > self.deadzone else 0.0
+        since, near = self._converging
+        if since is None or abs(self.estimate - near) > SETTLED:
+            self._converging = (t, self.estimate)
+            self.converged = False
+        elif t - since >= self.time_constant:
+            self.converged = True
         return self.shift
+
+    def measures_at(self, omega):
+        """Whether a p2p at omega [rad/s] would count (the model's body free where read)."""
+        return self._free_at(omega - self.shift)
 
     def _measure(self, omega, p2p):
         """Return the shift p2p says at omega, or None where it says nothing."""

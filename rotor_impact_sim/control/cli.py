@@ -16,6 +16,7 @@ from .controller import ControllerSettings
 from .plants import PLANTS
 from .scenario import (default_schedule, run_scenarios, scenario_parameters, SCENARIOS,
                        write_numbers)
+from .steady import STEADY_OMEGAS
 from ..analysis.output import prepare_directory
 from ..command_line import path_argument
 
@@ -38,6 +39,14 @@ def add_parser(subparsers):
                         f"comma list of {', '.join(PLANTS).replace('%', '%%')}) against the best "
                         "fixed settings for each -> the section 'Plants that are not the model' "
                         'of control.md')
+    parser.add_argument('--steady', default=None, metavar='PLANTS',
+                        help='instead: omega held from rest at each of --steady-omegas, the '
+                        'default controller against the best fixed pair in hindsight, on these'
+                        " plants ('all' or a comma list, as --plants) -> the section 'Steady "
+                        "speeds' of control.md")
+    parser.add_argument('--steady-omegas', default=None, metavar='OMEGAS',
+                        help='with --steady: comma list of omega [rad/s], each within 60-190 '
+                        '(default: ' + ','.join(f'{w:g}' for w in STEADY_OMEGAS) + ')')
     parser.add_argument('--step-pairs', default=None, metavar='PLANTS',
                         help='instead: every choice of one pair per omega on the step scenario,'
                         " on these plants ('all' or a comma list, as --plants) -> the section"
@@ -58,8 +67,15 @@ def run(args, params):
     if args.processes is not None and args.processes < 1:
         raise ValueError(f'--processes must be >= 1, got {args.processes}')
     out = args.out or Path('results') / 'control'
-    if args.plants is not None and args.step_pairs is not None:
-        raise ValueError('--plants and --step-pairs: one at a time, each writes its own section')
+    studies = [option for option, value in (('--plants', args.plants),
+                                            ('--step-pairs', args.step_pairs),
+                                            ('--steady', args.steady)) if value is not None]
+    if len(studies) > 1:
+        raise ValueError(f'{" and ".join(studies)}: one at a time, each writes its own section')
+    if args.steady_omegas is not None and args.steady is None:
+        raise ValueError('--steady-omegas: only with --steady')
+    if args.steady is not None:
+        return _run_steady(args, params, out)
     if args.plants is not None:
         return _run_plants(args, params, names, out)
     if args.step_pairs is not None:
@@ -130,6 +146,49 @@ def _run_plants(args, params, names, out):
     print('\n'.join(line for line in lines if line.startswith(('|', 'The goal'))))
     print(f'{sum(len(r) for r in table.values())} runs in {seconds:.0f} s; wrote '
           f'{args.docs / "control.md"} (section) and {out / "plants.json"}')
+    return 0
+
+
+def _steady_omegas(text):
+    """Return the omegas [rad/s] of --steady-omegas; refuse what is not a number in 60-190."""
+    if text is None:
+        return STEADY_OMEGAS
+    omegas = []
+    for item in text.split(','):
+        try:
+            omega = float(item)
+        except ValueError:
+            raise ValueError(f'--steady-omegas: {item.strip()!r} is not a number') from None
+        if not 60.0 <= omega <= 190.0:
+            raise ValueError(f'--steady-omegas: {omega:g} rad/s lies outside 60-190 rad/s (the '
+                             "schedule's range)")
+        omegas.append(omega)
+    return tuple(omegas)
+
+
+def _run_steady(args, params, out):
+    from .plants import write_section
+    from .steady import run_steady, SECTION, section_markdown
+    plants = _plant_names(args.steady, '--steady')
+    omegas = _steady_omegas(args.steady_omegas)
+    if args.schedule is not None:
+        raise ValueError('--schedule: the steady study runs the shipped schedule only')
+    if args.scenarios != ','.join(SCENARIOS):
+        raise ValueError('--scenarios: the steady study runs its own held omegas')
+    _prepare_outputs(args.docs, out)
+    processes = args.processes or os.cpu_count() or 1
+    started = time.perf_counter()
+    table = run_steady(plants, omegas, params, processes)
+    seconds = time.perf_counter() - started
+    lines = section_markdown(table, seconds, processes)
+    write_section(args.docs / 'control.md', lines, SECTION)
+    (out / 'steady.json').write_text(json.dumps(
+        [{'plant': plant, 'omega': omega,
+          'rows': {label: vars(row) for label, row in rows.items()}}
+         for (plant, omega), rows in table.items()], indent=0), encoding='utf-8')
+    print('\n'.join(line for line in lines if line.startswith(('|', 'The goal'))))
+    print(f'{sum(len(r) for r in table.values())} runs in {seconds:.0f} s; wrote '
+          f'{args.docs / "control.md"} (section) and {out / "steady.json"}')
     return 0
 
 

@@ -39,11 +39,13 @@ import math
 
 from .adaptation import ResonanceShiftEstimator
 from .extremum import ExtremumSeeker, scan_levels
+from .refine import LearnedPairs, RefinerSettings, SteadyRefiner
 from .signals import FrequencyEstimator, SlidingPeakToPeak
 
 MODES = ('schedule', 'extremum_seeking', 'fixed', 'inertia')
 SCHEDULE_POLICIES = ('file', 'cliff_aware', 'linear')
 ADAPTATIONS = ('omega_shift', 'off')
+REFINEMENTS = ('search', 'off')
 # Most clearances an opening scan may try: the scan builds them all at once, and a tiny
 # scan_step (1e-12 m) would take the node's memory and time for what never ends in seeking.
 MAX_SCAN_LEVELS = 1000
@@ -107,6 +109,34 @@ SETTINGS = (
             'schedule as it is)'),
     Setting('adaptation.omega_band', 2.0, 0.0, 100.0, 'rad/s',
             'a p2p window counts for the shift only if omega stayed within this band over it'),
+    Setting('refinement.mode', 'search',
+            description="schedule mode: 'search' (at a steady omega, search around the "
+            'scheduled pair for a lower casing p2p and keep the best; see control/refine.py) '
+            "or 'off'",
+            choices=REFINEMENTS),
+    Setting('refinement.settle_time', 3.0, 0.0, 3600.0, 's',
+            'omega steady (within refinement.omega_band) this long, and the stops at the '
+            'scheduled pair, before the search starts'),
+    Setting('refinement.omega_band', 1.0, 0.0, 100.0, 'rad/s',
+            'omega leaving this band around where it settled ends the search (the schedule '
+            'again); learned pairs this close to omega are tried first'),
+    Setting('refinement.step', 1e-3, 1e-5, 0.05, 'm',
+            'first probe step of each stop around the best pair'),
+    Setting('refinement.min_step', 5e-4, 1e-5, 0.05, 'm',
+            'the step halves after a round of probes without a better pair; below this the '
+            'search has converged (> deadband)'),
+    Setting('refinement.transient', 0.5, 0.0, 60.0, 's',
+            'wait after the stops reach a probe before measuring'),
+    Setting('refinement.window', 2.0, 1e-3, 60.0, 's',
+            'casing p2p window of each probe (long enough to see a violent regime that '
+            'takes a few seconds to build up)'),
+    Setting('refinement.margin', 0.03, 0.0, 0.9, '',
+            'a probe must be below the best p2p by this fraction to be taken'),
+    Setting('refinement.lost_ratio', 1.3, 1.0, 100.0, '',
+            'the best pair measured above this times its p2p (and above the scheduled '
+            "pair's) is on a violent branch: escape through the scheduled pair"),
+    Setting('refinement.max_escapes', 3, 0, 100, '',
+            'escapes per visit to a steady omega, after which the scheduled pair is held'),
     Setting('feedback_window', 1.0, 1e-3, 60.0, 's',
             'window of the casing p2p the controller reports'),
     Setting('estimator.half_periods', 4, 2, 1000, '',
@@ -168,6 +198,16 @@ class ControllerSettings:
     adaptation_max_shift: float = 10.0
     adaptation_deadzone: float = 1.5
     adaptation_omega_band: float = 2.0
+    refinement_mode: str = 'search'
+    refinement_settle_time: float = 3.0
+    refinement_omega_band: float = 1.0
+    refinement_step: float = 1e-3
+    refinement_min_step: float = 5e-4
+    refinement_transient: float = 0.5
+    refinement_window: float = 2.0
+    refinement_margin: float = 0.03
+    refinement_lost_ratio: float = 1.3
+    refinement_max_escapes: int = 3
     feedback_window: float = 1.0
     estimator_half_periods: int = 4
     estimator_hysteresis: float = 0.1
@@ -227,6 +267,12 @@ class ControllerSettings:
                              f'{MAX_SCAN_LEVELS} scan levels from scan_from down to '
                              f'min_clearance: use 0 (no scan) or at least '
                              f'{scan_span / MAX_SCAN_LEVELS:.3g} m')
+        if not self.refinement_min_step <= self.refinement_step:
+            raise ValueError(f'refinement.min_step {self.refinement_min_step!r} m must not '
+                             f'exceed refinement.step {self.refinement_step!r} m')
+        if not self.refinement_min_step > self.deadband:
+            raise ValueError(f'refinement.min_step {self.refinement_min_step!r} m must exceed '
+                             f'deadband {self.deadband!r} m, or the stops would not take a probe')
         if not self.watchdog_hold_after <= self.watchdog_timeout:
             raise ValueError('watchdog.hold_after must not exceed watchdog.timeout')
 
@@ -318,7 +364,7 @@ class Watchdog:
 class ClearanceController:
     """Turns baseplate and casing samples into clearance commands; see the module docstring."""
 
-    def __init__(self, settings=None, schedule=None):
+    def __init__(self, settings=None, schedule=None, learned=None):
         self.settings = settings or ControllerSettings()
         self.schedule = schedule
         if self.settings.mode == 'schedule' and schedule is None:
@@ -328,6 +374,9 @@ class ClearanceController:
         self.seeker = self._seeker(s, s.extremum_seeking_initial_clearance)
         self._new_measurements()
         self.adapter = self._adapter(self.settings, schedule)
+        # What the refinement finds per omega outlives a refiner (settings changed, restarts).
+        self.learned = learned if learned is not None else LearnedPairs(s.refinement_omega_band)
+        self.refiner = self._refiner(s, self.learned)
         self.omega_used = None
         self.target = None
         self.last_time = None
@@ -346,6 +395,12 @@ class ClearanceController:
                               scan_levels(settings.extremum_seeking_scan_from,
                                           settings.extremum_seeking_scan_step,
                                           settings.min_clearance))
+
+    def use_learned(self, learned):
+        """Take learned (LearnedPairs, e.g. read from a file) as what is known per omega."""
+        self.learned = learned
+        if self.refiner is not None:
+            self.refiner = self._refiner(self.settings, learned)
 
     def _new_measurements(self):
         s = self.settings
@@ -391,6 +446,26 @@ class ClearanceController:
         if (schedule is not old_schedule
                 or any(getattr(old, f) != getattr(settings, f) for f in adaptation_fields)):
             self.adapter = self._adapter(settings, schedule)
+        refiner_fields = [f for f in settings.__dataclass_fields__
+                          if f.startswith('refinement')
+                          or f in ('min_clearance', 'max_clearance')]
+        if (schedule is not old_schedule or settings.mode != old.mode
+                or any(getattr(old, f) != getattr(settings, f) for f in refiner_fields)):
+            self.refiner = self._refiner(settings, self.learned)
+
+    @staticmethod
+    def _refiner(settings, learned):
+        """Return a SteadyRefiner, or None if refinement is off."""
+        if settings.refinement_mode == 'off':
+            return None
+        learned.omega_band = settings.refinement_omega_band
+        return SteadyRefiner(RefinerSettings(
+            settings.refinement_settle_time, settings.refinement_omega_band,
+            settings.refinement_step, settings.refinement_min_step,
+            settings.refinement_transient, settings.refinement_window,
+            settings.refinement_margin, settings.refinement_lost_ratio,
+            settings.refinement_max_escapes, settings.min_clearance, settings.max_clearance),
+            learned)
 
     @staticmethod
     def _adapter(settings, schedule):
@@ -453,6 +528,8 @@ class ClearanceController:
             self._casing_time = t
             self.feedback.add(t, casing)
             self.seeker_window.add(t, casing)
+            if self.refiner is not None:
+                self.refiner.observe(t, casing)
 
     def _restart_time_base(self):
         """Measure afresh: simulated time went backwards (~/reset, or a new simulator)."""
@@ -463,6 +540,8 @@ class ClearanceController:
         self.seeker.restart()
         if self.adapter is not None:
             self.adapter.restart()
+        if self.refiner is not None:
+            self.refiner.restart()
 
     def resume(self):
         """Continue after a silence of the states: the old measurements are stale."""
@@ -472,6 +551,8 @@ class ClearanceController:
         self.seeker.restart()
         if self.adapter is not None:
             self.adapter.restart()
+        if self.refiner is not None:
+            self.refiner.restart()
         self.activity = RUNNING
 
     def omega_estimate(self):
@@ -512,17 +593,33 @@ class ClearanceController:
             return s.inertia_clearance
         if s.mode == 'extremum_seeking':
             return self.seeker.update(t, self.seeker_window.value())
-        omega = self.estimator.estimate(t)
+        measured = omega = self.estimator.estimate(t)
         if omega is None:
             self.activity = 'no_estimate'
             self.omega_used = None
+            if self.refiner is not None:
+                self.refiner.restart()
             return None
         if self.adapter is not None:
-            # The clearances in force (position) are what the measured p2p answers to.
-            omega = omega - self.adapter.update(t, omega, self.feedback.value(), self.position)
+            # The clearances in force (position) are what the measured p2p answers to; while
+            # the refinement probes, they are not the schedule's, so the p2p says nothing of
+            # the model's free response.
+            probing = self.refiner is not None and self.refiner.active
+            omega = omega - self.adapter.update(t, omega,
+                                                None if probing else self.feedback.value(),
+                                                self.position)
+            self.learned.resonance_shift = self.adapter.shift
         if self.omega_used is None or abs(omega - self.omega_used) > s.omega_hysteresis:
             self.omega_used = omega
-        return self.schedule.clearances(self.omega_used, self.goal)
+        scheduled = self.schedule.clearances(self.omega_used, self.goal)
+        if self.refiner is None:
+            return scheduled
+        # The search waits for the adaptation where that measures the free response: probing
+        # would end the free response it reads.
+        ready = (self.adapter is None or self.adapter.converged
+                 or not self.adapter.measures_at(measured))
+        refined = self.refiner.update(t, measured, self.position, scheduled, ready)
+        return scheduled if refined is None else refined
 
     def fail_safe(self, dt):
         """States have stopped for the watchdog timeout: move toward safe_clearance for dt [s].
@@ -555,6 +652,7 @@ class ClearanceController:
             'es_estimates': self.seeker.estimates,
             'estimator_breaks': self.estimator.breaks,
             'time_base_restarts': self.restarts,
+            **(SteadyRefiner.idle_status() if self.refiner is None else self.refiner.status()),
         }
 
 

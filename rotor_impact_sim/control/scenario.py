@@ -135,8 +135,11 @@ def run_fixed(params, scenario, clearance, label=None, tick=TICK):
 
 
 def run_controlled(params, scenario, settings, schedule=None, label=None, tick=TICK,
-                   initial_clearance=None, command_delay=1):
+                   initial_clearance=None, command_delay=1, controller=None):
     """Run the scenario closed loop, the controller updated at every tick; return a Run.
+
+    controller: the ClearanceController to run (default: a new one of settings and schedule),
+    for a caller that reads what it learnt or recorded.
 
     The simulator starts at initial_clearance [m] (c_1 = c_2 or a pair; default: the model
     parameters' c_1 and c_2), the controller is told so (as the node learns it from
@@ -149,7 +152,7 @@ def run_controlled(params, scenario, settings, schedule=None, label=None, tick=T
     in_force = as_pair((params.upper_clearance, params.lower_clearance)
                        if initial_clearance is None else initial_clearance)
     sim = scenario_simulation(params, scenario, in_force)
-    controller = ClearanceController(settings, schedule)
+    controller = controller or ClearanceController(settings, schedule)
     controller.start(in_force)
     count = int(round(scenario.t_end / tick))
     t = np.empty(count)

@@ -1,0 +1,520 @@
+"""At a steady omega, refine the scheduled clearances on the machine; remember what was found.
+
+The schedule is robust: chosen to do well on the model and on variants of it, it leaves 2-5
+times the casing p2p of the plant's own best pair at some steady speeds. A machine spends most
+of its time at a steady speed, so there the controller tries pairs around the scheduled one and
+keeps the best it measures (SteadyRefiner), and keeps it per omega for the next visit
+(LearnedPairs, written to a file like `analyze optimal`'s schedules).
+
+The search, a compass (pattern) search on (c_1, c_2):
+
+- It starts once omega has stayed within omega_band of where it was for settle_time and the
+  stops have reached the scheduled pair; it measures that pair first (the reference).
+- A probe moves the stops to the best pair so far +/- step on one stop (the move itself is the
+  caller's, within max_rate), waits `transient` after they arrive, and measures the casing p2p
+  over `window`. A probe is accepted if its p2p is below the best's by more than the relative
+  margin; the search then goes on from it, in the same direction first. Since max - min over a
+  window can only grow as the window fills, a probe is rejected as soon as its running p2p can
+  no longer win: a worse pair costs little more than its transient.
+- After the four probes around the best fail, the step halves; below min_step the search has
+  converged, and the best pair is held (and monitored) until omega moves.
+- When omega leaves the band, the search ends and the schedule takes over again.
+
+Coexisting solutions and hysteresis: the impact regimes are multi-stable, so coming back to
+the best pair after a probe need not bring back the branch that was measured there. So:
+
+- after every failed round of probes (and whenever the best pair is held) the best pair is
+  measured again (confirmed); a p2p above lost_ratio x its recorded p2p and above the
+  scheduled pair's means the machine is on a violent branch there (a milder one, still better
+  than the schedule, is taken as the best's p2p from then on);
+- then it escapes: the stops go back to the scheduled pair (from where the best was first
+  reached), wait a transient, and return to the best pair to confirm again;
+- after max_escapes escapes in one visit it gives up: the scheduled pair is commanded until
+  omega moves.
+
+So a violent branch entered by probing is left within the rest of a round of probes, a
+confirmation and the escape's stay at the scheduled pair (at most 7 x (move + transient +
+window)), and at most max_escapes + 1 times per visit; RefinerSettings.bound() returns that
+time: 26 s with the defaults, most of it windows that a violent branch cuts short (a probe is
+dropped as soon as its running p2p passes the best's). The search never moves a stop by
+more than step at once and stays within [lower, upper].
+
+Learning: each accepted pair and each converged search is kept per omega (LearnedPairs). At the
+next visit to an omega within omega_band of one learned, the learned pair is tried first (after
+the reference), and the search goes on from it with min_step; the resonance shift the schedule's
+adaptation found is kept with them. Times in s, omega in rad/s, clearances and p2p in m.
+"""
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+from typing import Dict, Optional, Tuple
+
+import yaml
+
+Pair = Tuple[float, float]
+
+# Phases of the search (SteadyRefiner.phase).
+OFF = 'off'  # omega not steady yet: the schedule is commanded
+REFERENCE = 'reference'  # measuring the scheduled pair
+PROBING = 'probing'
+CONFIRMING = 'confirming'  # measuring the best pair again
+ESCAPING = 'escaping'  # back at the scheduled pair after the best pair's branch was lost
+HOLDING = 'holding'  # converged: the best pair is commanded and monitored
+GAVE_UP = 'gave_up'  # max_escapes reached: the scheduled pair until omega moves
+
+DIRECTIONS = ((0, 1), (0, -1), (1, 1), (1, -1))  # (stop index, sign): c_1 +/-, c_2 +/-
+EXPANSION = 4  # a repeated winning move grows up to this times the first step
+EARLY = 0.25  # fraction of the window after which a probe that cannot win is dropped
+
+
+@dataclass(frozen=True)
+class RefinerSettings:
+    """The search's constants; see the module docstring. lower/upper: the actuator's range [m]."""
+
+    settle_time: float = 3.0
+    omega_band: float = 1.0
+    step: float = 1e-3
+    min_step: float = 5e-4
+    transient: float = 0.5
+    window: float = 2.0
+    margin: float = 0.03
+    lost_ratio: float = 1.3
+    max_escapes: int = 3
+    lower: float = 0.001
+    upper: float = 0.05
+
+    def bound(self, max_rate: float) -> float:
+        """Return the longest time [s] a probe can leave the machine on a worse branch.
+
+        Per event: the rest of a round (at most five probes), a confirmation and the
+        escape's stay at the scheduled pair, each a move of at most (EXPANSION + 1) x step at
+        max_rate [m/s], a transient and a window; there are at most max_escapes + 1 such
+        events per visit to a steady omega.
+        """
+        move = (EXPANSION + 1) * self.step / max_rate
+        probe = move + self.transient + self.window
+        return (len(DIRECTIONS) + 3) * probe
+
+
+class _Measurement:
+    """max - min of the casing over [start, start + window], its running value as it fills."""
+
+    def __init__(self, start: float, window: float):
+        self.start = start
+        self.end = start + window
+        self.high = -math.inf
+        self.low = math.inf
+
+    def add(self, t: float, value: float) -> None:
+        if self.start <= t <= self.end + 1e-9:
+            self.high = max(self.high, value)
+            self.low = min(self.low, value)
+
+    def running(self) -> float:
+        return self.high - self.low if self.high >= self.low else 0.0
+
+    def done(self, t: float) -> bool:
+        return t >= self.end - 1e-9 and self.high >= self.low
+
+
+class LearnedPairs:
+    """The best pairs found per omega, and the resonance shift; a YAML file like a schedule's."""
+
+    def __init__(self, omega_band: float = 1.0):
+        self.omega_band = float(omega_band)
+        self.entries: Dict[float, dict] = {}  # omega -> {'pair', 'casing_p2p', 'schedule_p2p'}
+        self.resonance_shift = 0.0  # rad/s, as the schedule's adaptation last applied it
+        self.version = 0  # counts the changes of the entries (a writer compares it)
+
+    def nearest(self, omega: float) -> Optional[Tuple[float, dict]]:
+        """Return (omega, entry) of the learned omega nearest to omega within the band, or None."""
+        near = [w for w in self.entries if abs(w - omega) <= self.omega_band]
+        if not near:
+            return None
+        best = min(near, key=lambda w: abs(w - omega))
+        return best, self.entries[best]
+
+    def learn(self, omega: float, pair: Pair, casing_p2p: float,
+              schedule_p2p: float) -> None:
+        """Keep pair [m] with its p2p [m] at omega [rad/s]; it replaces one within the band."""
+        found = self.nearest(omega)
+        if found is not None:
+            del self.entries[found[0]]
+        self.version += 1
+        self.entries[float(omega)] = {'pair': (float(pair[0]), float(pair[1])),
+                                      'casing_p2p': float(casing_p2p),
+                                      'schedule_p2p': float(schedule_p2p)}
+
+    def document(self) -> dict:
+        """Return the YAML document: a schedule (omega, upper/lower_clearance) of the pairs."""
+        entries = [{'omega': omega, 'upper_clearance': entry['pair'][0],
+                    'lower_clearance': entry['pair'][1], 'casing_p2p': entry['casing_p2p'],
+                    'schedule_casing_p2p': entry['schedule_p2p']}
+                   for omega, entry in sorted(self.entries.items())]
+        return {
+            'description': 'Clearances c_1 (upper) and c_2 (lower) [m] the controller found on '
+                           'the machine at steady omega [rad/s], each with the casing p2p it '
+                           'measured there and that of the scheduled pair; resonance_shift: '
+                           "the shift of the schedule's omega axis its adaptation applied.",
+            'units': {'omega': 'rad/s', 'upper_clearance': 'm', 'lower_clearance': 'm',
+                      'casing_p2p': 'm', 'schedule_casing_p2p': 'm', 'resonance_shift': 'rad/s'},
+            'policy': 'linear',
+            'omega_band': self.omega_band,
+            'resonance_shift': float(self.resonance_shift),
+            'schedule': entries,
+        }
+
+    def write(self, path) -> None:
+        """Write the file atomically (a temporary file renamed over it)."""
+        path = Path(path)
+        temporary = path.with_name(path.name + '.tmp')
+        with open(temporary, 'w', encoding='utf-8') as stream:
+            stream.write('# Learned by the clearance controller at steady speeds.\n')
+            yaml.safe_dump(self.document(), stream, sort_keys=False)
+        temporary.replace(path)
+
+    @classmethod
+    def read(cls, path, omega_band: float = 1.0) -> 'LearnedPairs':
+        """Read a file written by write(); ValueError names the file and the problem.
+
+        The file is read as a clearance schedule (the same checks), plus its p2p columns.
+        """
+        from .schedule import ClearanceSchedule, ScheduleError
+        schedule = ClearanceSchedule.from_file(path, policy='linear')
+        with open(path, encoding='utf-8') as stream:
+            document = yaml.safe_load(stream)
+        learned = cls(omega_band)
+        try:
+            learned.resonance_shift = _finite(document.get('resonance_shift', 0.0))
+            for index, entry in enumerate(document['schedule']):
+                learned.entries[float(schedule.omegas[index])] = {
+                    'pair': (float(schedule.upper[index]), float(schedule.lower[index])),
+                    'casing_p2p': _finite(entry['casing_p2p']),
+                    'schedule_p2p': _finite(entry['schedule_casing_p2p'])}
+        except (KeyError, TypeError, ValueError):
+            raise ScheduleError(f'{path}: not a learned schedule: every entry needs the numbers '
+                                'casing_p2p and schedule_casing_p2p') from None
+        return learned
+
+
+def _finite(value) -> float:
+    if isinstance(value, bool):
+        raise ValueError(value)
+    number = float(value)
+    if not math.isfinite(number):
+        raise ValueError(value)
+    return number
+
+
+class SteadyRefiner:
+    """The search of the module docstring; update() says what to command, None: the schedule.
+
+    Feed every casing sample to observe(); call update() at every control instant.
+    """
+
+    def __init__(self, settings: RefinerSettings, learned: Optional[LearnedPairs] = None):
+        self.settings = settings
+        self.learned = learned if learned is not None else LearnedPairs(settings.omega_band)
+        self.probes = 0  # probes measured, since the start
+        self.escapes_total = 0
+        self._anchor = None  # (t, omega) since which omega stayed within the band
+        self._end_visit()
+
+    def _end_visit(self):
+        self.phase = OFF
+        self.scheduled = None  # the scheduled pair the visit started from
+        self.best = None
+        self.best_p2p = math.nan
+        self.reference_p2p = math.nan
+        self.step = self.settings.step
+        self.target = None
+        self.escapes = 0
+        self.settled_at = None  # t the search converged (phase holding)
+        self._measure = None
+        self._arrived_at = None
+        self._candidates = []
+        self._last_direction = None
+        self._learned_try = None
+        self._after_confirm = None  # what follows a confirmation: 'halve', 'round' or HOLDING
+        self._accepted = []  # [(pair, p2p)]: the reference, then each pair taken, in order
+        self._banned = set()  # pairs whose branch was lost: not probed again this visit
+        self._round_probes = []  # the pairs probed since the round began
+        self._probe_move = None  # m, the move of the probe under way from the best
+        self._winning_move = None  # m, that of the last probe taken, until one is refused
+        self._culprit = None  # the violent probe the confirmation under way follows, if any
+        self._violent = set()  # probes found violent this visit: nor is anything beyond them
+
+    def restart(self) -> None:
+        """Forget the visit (a gap in the samples or a new time base); keep what was learned."""
+        self._anchor = None
+        self._end_visit()
+
+    @property
+    def active(self) -> bool:
+        """Whether the command is the search's rather than the schedule's."""
+        return self.phase not in (OFF, GAVE_UP)
+
+    def observe(self, t: float, casing: float) -> None:
+        """Take one casing sample Y [m] at t [s]."""
+        if self._measure is not None:
+            self._measure.add(t, casing)
+
+    def update(self, t: float, omega: Optional[float], position: Optional[Pair],
+               scheduled: Optional[Pair], ready: bool = True) -> Optional[Pair]:
+        """Return the pair to command at t, or None for the scheduled one.
+
+        omega: the estimate [rad/s] (None: none); position: the stops now; scheduled: the pair
+        the schedule gives now; ready: whether a search may start now (False while the
+        schedule's adaptation still measures the free response at this omega).
+        """
+        s = self.settings
+        if omega is None or position is None or scheduled is None:
+            self.restart()
+            return None
+        if self._anchor is None or abs(omega - self._anchor[1]) > s.omega_band:
+            self._anchor = (t, omega)
+            self._end_visit()
+            return None
+        if self.phase == GAVE_UP:
+            return None
+        if self.phase == OFF:
+            if (not ready or t - self._anchor[0] < s.settle_time
+                    or not self._at(position, scheduled)):
+                return None
+            self.scheduled = (float(scheduled[0]), float(scheduled[1]))
+            self.phase = REFERENCE
+            self._go(t, self.scheduled, position)
+        if not self._at(position, self.target):
+            self._arrived_at = None
+            return self.target
+        if self._arrived_at is None:
+            self._arrived_at = t
+        if t - self._arrived_at < s.transient:
+            return self.target
+        if self._measure is None:
+            self._measure = _Measurement(t, s.window)
+            return self.target
+        return self._advance(t, position)
+
+    def _advance(self, t, position):
+        """Act on the (running) value of the measurement under way at the target."""
+        s = self.settings
+        measured = self._measure.running()
+        done = self._measure.done(t)
+        violent = measured > max(s.lost_ratio * self.best_p2p, self.reference_p2p)
+        if self.phase == PROBING:
+            # A losing probe is dropped early, but not before a quarter of the window: by
+            # then (several periods) its p2p shows whether it is also violent.
+            early = t - self._measure.start >= EARLY * s.window
+            if violent:
+                self._violent_probe(t, position)
+            elif measured >= self.best_p2p * (1.0 - s.margin) and (early or done):
+                self._reject(t, position)  # it cannot win any more
+            elif done:
+                self._accept(t, position, measured)
+            return self.target
+        if self.phase in (CONFIRMING, HOLDING) and violent:
+            self._lost(t, position)
+            return self.target
+        if not done:
+            return self.target
+        if self.phase == REFERENCE:
+            self.reference_p2p = self.best_p2p = measured
+            self.best = self.target
+            self._accepted = [(self.best, measured)]
+            self._learned_start()
+            self._start_round(t, position)
+        elif self.phase == CONFIRMING:
+            # What the best gives now (another, milder branch than it was taken on, maybe):
+            # the probes must beat that.
+            self.best_p2p = measured
+            self._confirmed(t, position)
+        elif self.phase == ESCAPING:
+            self.phase = CONFIRMING
+            self._go(t, self.best, position)
+        elif self.phase == HOLDING:
+            self._measure = _Measurement(t, s.window)  # keep watching
+        return self.target
+
+    def _learned_start(self):
+        """Queue the learned pair of this omega (if any) as the first probe."""
+        found = self.learned.nearest(self._anchor[1])
+        if found is None:
+            return
+        pair = self._clamp(found[1]['pair'])
+        if pair != self.best:
+            self._learned_try = pair
+            self.step = self.settings.min_step
+
+    def _accept(self, t, position, measured):
+        self.probes += 1
+        self.best, self.best_p2p = self.target, measured
+        self._winning_move = self._probe_move
+        self._accepted.append((self.best, measured))
+        self.learned.learn(self._anchor[1], self.best, measured, self.reference_p2p)
+        self._start_round(t, position)  # around the new best, its direction first
+
+    def _reject(self, t, position):
+        self.probes += 1
+        self._winning_move = None
+        self._next_probe(t, position)
+
+    def _violent_probe(self, t, position):
+        """Drop a probe on a violent branch (for this visit); back to the best, to confirm."""
+        self.probes += 1
+        self._winning_move = None
+        self._banned.add(self.target)
+        self._violent.add(self.target)
+        self._culprit = self.target
+        self._after_confirm = 'round'
+        self.phase = CONFIRMING
+        self._go(t, self.best, position)
+
+    def _lost(self, t, position):
+        """Escape (or give up): the best pair no longer gives its p2p, another branch does.
+
+        Just after a probe found violent (and dropped at once), that probe is the cause and the
+        best is kept. Otherwise either the best pair itself (its violent regime took longer
+        than a window to build up) or a probe of the round since led there, and the search
+        cannot tell which: none of them is tried again this visit, and the pair taken before
+        the best becomes the best again. The escape leads through the scheduled pair (the
+        reference's branch) back to the best, which is confirmed; after the last escape the
+        search holds it instead of probing again.
+        """
+        if self.escapes >= self.settings.max_escapes:
+            self.phase = GAVE_UP
+            self.target = None
+            self._measure = None
+            return
+        self.escapes += 1
+        self.escapes_total += 1
+        # After a violent probe the machine kept its branch at the best: the best is not to
+        # blame (unless it is lost again after the escape).
+        if self._culprit is None and len(self._accepted) > 1:
+            self._banned.update(self._round_probes)
+            self._banned.add(self._accepted.pop()[0])
+            self.best, self.best_p2p = self._accepted[-1]
+            self.learned.learn(self._anchor[1], self.best, self.best_p2p, self.reference_p2p)
+        self._culprit = None
+        last = self.escapes >= self.settings.max_escapes
+        self._after_confirm = HOLDING if self.phase == HOLDING or last else 'round'
+        self.phase = ESCAPING
+        self._go(t, self.scheduled, position)
+
+    def _confirmed(self, t, position):
+        """Go on as planned before the confirmation: the best pair gave its p2p again."""
+        then, self._after_confirm = self._after_confirm, None
+        self._culprit = None
+        if then == HOLDING:
+            self._hold(t, position)
+        elif then == 'halve':
+            self.step *= 0.5
+            if self.step < self.settings.min_step - 1e-12:
+                self._hold(t, position)
+            else:
+                self._start_round(t, position)
+        else:
+            self._start_round(t, position)
+
+    def _hold(self, t, position):
+        self.phase = HOLDING
+        if self.settled_at is None:
+            self.settled_at = t
+        self.learned.learn(self._anchor[1], self.best, self.best_p2p, self.reference_p2p)
+        self._go(t, self.best, position)
+
+    def _start_round(self, t, position):
+        if self._learned_try is not None:
+            pair, self._learned_try = self._learned_try, None
+            self._candidates = [(None, pair, None)]
+        else:
+            self._candidates = self._round()
+        self._round_probes = []
+        self._next_probe(t, position)
+
+    def _next_probe(self, t, position):
+        """Go to the next candidate; after a failed round, confirm the best (then halve)."""
+        if self._candidates:
+            direction, pair, self._probe_move = self._candidates.pop(0)
+            self.phase = PROBING
+            self._last_direction = direction
+            self._round_probes.append(pair)
+            self._go(t, pair, position)
+            return
+        # The round ended without a winner (a learned pair tried first only opens the search).
+        self._after_confirm = 'round' if self._last_direction is None else 'halve'
+        if not self._round_probes:  # nothing left to probe at this step: nothing to confirm
+            self._after_confirm = 'halve'
+            self._confirmed(t, position)
+            return
+        self.phase = CONFIRMING
+        self._go(t, self.best, position)
+
+    def _round(self):
+        """Return the probes around the best, the last winning direction first.
+
+        After a winning probe the same direction is tried first with twice its move (at most
+        EXPANSION x step): a pair far from the schedule's is reached in a few probes.
+        """
+        order = list(DIRECTIONS)
+        moves = [(direction, self.step) for direction in order]
+        if self._last_direction in order:
+            moves.remove((self._last_direction, self.step))
+            moves.insert(0, (self._last_direction, self.step))
+            if self._winning_move is not None:
+                longer = min(2.0 * self._winning_move, EXPANSION * self.settings.step)
+                if longer > self.step + 1e-12:
+                    moves.insert(0, (self._last_direction, longer))
+        probes = []
+        for direction, move in moves:
+            index, sign = direction
+            pair = list(self.best)
+            pair[index] += sign * move
+            pair = self._clamp(pair)
+            if (pair != self.best and pair not in self._banned
+                    and not self._beyond_violent(pair, direction)
+                    and pair not in (p for _, p, _ in probes)):
+                probes.append((direction, pair, move))
+        return probes
+
+    def _beyond_violent(self, pair, direction):
+        """Whether a violent probe lies on the way from the best to pair (same line, nearer)."""
+        index, sign = direction
+        other = 1 - index
+        return any(v[other] == pair[other] and (pair[index] - v[index]) * sign >= 0.0
+                   and (v[index] - self.best[index]) * sign > 0.0 for v in self._violent)
+
+    def _clamp(self, pair):
+        s = self.settings
+        return tuple(round(min(max(float(c), s.lower), s.upper), 9) for c in pair)
+
+    def _go(self, t, pair, position):
+        self.target = (float(pair[0]), float(pair[1]))
+        self._measure = None
+        self._arrived_at = t if self._at(position, self.target) else None
+
+    @staticmethod
+    def _at(position, pair, tolerance=1e-9):
+        return all(abs(a - b) <= tolerance for a, b in zip(position, pair))
+
+    @staticmethod
+    def idle_status() -> dict:
+        """Return status() of a search that is off."""
+        return {'refinement_phase': OFF, 'refinement_best_upper_m': math.nan,
+                'refinement_best_lower_m': math.nan, 'refinement_best_p2p_m': math.nan,
+                'refinement_schedule_p2p_m': math.nan, 'refinement_probes': 0,
+                'refinement_escapes': 0, 'refinement_learned': 0}
+
+    def status(self) -> dict:
+        """Return what the search does now (SI units), for diagnostics."""
+        return {
+            'refinement_phase': self.phase,
+            'refinement_best_upper_m': math.nan if self.best is None else self.best[0],
+            'refinement_best_lower_m': math.nan if self.best is None else self.best[1],
+            'refinement_best_p2p_m': self.best_p2p,
+            'refinement_schedule_p2p_m': self.reference_p2p,
+            'refinement_probes': self.probes,
+            'refinement_escapes': self.escapes_total,
+            'refinement_learned': len(self.learned.entries),
+        }

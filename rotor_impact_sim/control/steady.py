@@ -1,0 +1,172 @@
+"""Steady speeds: omega held from rest, the controller against the best fixed pair in hindsight.
+
+For each omega of the set and each plant of the plants table (control/plants.py), omega is held
+for HOLD s from rest and the mean casing p2p over the sliding 1-s windows of SCORED is scored,
+for the default controller (refinement.mode search), the same without refinement (the
+schedule alone, adapted), and every fixed pair (c_1, c_2) of the plants' pair grid, c_1 = c_2
+included. The best fixed pair is chosen in hindsight, per plant and omega. Also reported,
+from the refinement's own record: the settling time (from the start of the run to the search
+converging), the probing cost (the mean p2p of the windows that end during the search) and
+the number of probes and escapes.
+
+    analyze control --steady all                   # -> the 'Steady speeds' section
+    analyze control --steady nominal --steady-omegas 117,123
+"""
+
+from dataclasses import dataclass
+import math
+from multiprocessing import get_context
+
+import numpy as np
+
+from .controller import ClearanceController, ControllerSettings
+from .plants import PAIR_GRID, PLANTS
+from .refine import HOLDING
+from .scenario import (default_schedule, fixed_label, run_controlled, run_fixed, Scenario,
+                       scenario_parameters, score, sliding_p2p)
+
+STEADY_OMEGAS = (65.0, 95.0, 105.0, 117.0, 129.0, 150.0, 180.0)  # rad/s
+HOLD = 60.0  # s, from rest
+SCORED = (30.0, 60.0)  # s: after the search (settling times below)
+GRID_PAIRS = tuple((a, b) for a in PAIR_GRID for b in PAIR_GRID)  # c_1 = c_2 included
+GOAL = 1.2  # the controller's mean at most this times the best fixed pair's
+CONTROLLERS = (('default controller', {}), ('refinement off', {'refinement_mode': 'off'}))
+
+
+def steady_scenario(omega: float) -> Scenario:
+    """Return the scenario: omega [rad/s] from rest for HOLD s, scored over SCORED."""
+    return Scenario(f'steady {omega:g}', (0.0,), (float(omega),), SCORED,
+                    f'omega {omega:g} rad/s held for {HOLD:g} s from rest; scored over '
+                    f't = {SCORED[0]:g}-{SCORED[1]:g} s')
+
+
+@dataclass(frozen=True)
+class SteadyRow:
+    """The scores of one run (casing p2p [m]) and, for a controller, its refinement record."""
+
+    label: str
+    mean: float
+    settled_s: float = math.nan  # t the search converged [s]; nan: it did not
+    probing_mean: float = math.nan  # mean p2p of the windows ending during the search [m]
+    probing_span: tuple = (math.nan, math.nan)  # (start, end) of the search [s]
+    schedule_p2p: float = math.nan  # the scheduled pair's p2p, measured by the search [m]
+    probes: int = 0
+    escapes: int = 0
+
+
+class _Recording(ClearanceController):
+    """The controller, noting when its search starts and converges."""
+
+    search_started = None
+    search_ended = None
+
+    def control(self, t):
+        command = super().control(t)
+        refiner = self.refiner
+        if refiner is not None:
+            if refiner.active and self.search_started is None:
+                self.search_started = t
+            if refiner.phase == HOLDING and self.search_ended is None:
+                self.search_ended = t
+        return command
+
+
+def _run_one(job):
+    params, omega, label, kind, argument = job
+    scenario = steady_scenario(omega)
+    if kind == 'fixed':
+        run = run_fixed(params, scenario, argument, label)
+        return SteadyRow(label, score(run, scenario)[0])
+    settings = ControllerSettings().replace(**argument)
+    schedule = default_schedule(settings)
+    controller = _Recording(settings, schedule)
+    run = run_controlled(params, scenario, settings, schedule, label, controller=controller)
+    started, ended = controller.search_started, controller.search_ended
+    row = {'label': label, 'mean': score(run, scenario)[0]}
+    if controller.refiner is not None and started is not None:
+        until = ended if ended is not None else HOLD
+        ends, values = sliding_p2p(run.t, run.casing, span=(max(started - 1.0, 0.0), until))
+        during = values[ends >= started]
+        row.update(settled_s=math.nan if ended is None else ended,
+                   probing_mean=float(during.mean()) if during.size else math.nan,
+                   probing_span=(started, until), probes=controller.refiner.probes,
+                   schedule_p2p=controller.refiner.reference_p2p,
+                   escapes=controller.refiner.escapes_total)
+    return SteadyRow(**row)
+
+
+def jobs(plant_names, omegas, params=None):
+    """Return the runs: (plant, omega, job) for every plant x omega x configuration."""
+    nominal = scenario_parameters(params)
+    entries = [(label, 'controller', changes) for label, changes in CONTROLLERS]
+    entries += [(fixed_label(pair), 'fixed', pair) for pair in GRID_PAIRS]
+    return [(plant, omega, (PLANTS[plant].parameters(nominal), omega, label, kind, argument))
+            for plant in plant_names for omega in omegas for label, kind, argument in entries]
+
+
+def run_steady(plant_names=tuple(PLANTS), omegas=STEADY_OMEGAS, params=None, processes=1):
+    """Run every configuration; return {(plant, omega): {label: SteadyRow}}."""
+    work = jobs(plant_names, omegas, params)
+    if processes > 1:
+        with get_context('spawn').Pool(processes) as pool:
+            rows = pool.map(_run_one, [job for _, _, job in work], chunksize=4)
+    else:
+        rows = [_run_one(job) for _, _, job in work]
+    table = {}
+    for (plant, omega, _), row in zip(work, rows):
+        table.setdefault((plant, omega), {})[row.label] = row
+    return table
+
+
+def best_fixed(rows):
+    """Return the label of the fixed pair of least mean."""
+    fixed = {k: v for k, v in rows.items() if k.startswith('fixed ')}
+    return min(fixed, key=lambda k: fixed[k].mean)
+
+
+SECTION = ('<!-- steady: written by `analyze control --steady` -->', '<!-- /steady -->')
+
+
+def section_markdown(table, seconds, processes, schedule_means=None):
+    """Return the 'Steady speeds' section of docs/control.md (lines)."""
+    lines = [SECTION[0], '## Steady speeds', '',
+             'Generated by `analyze control --steady all` (rotor_impact_sim/control/steady.py):'
+             f' {len(table)} plant x omega cases, {sum(len(r) for r in table.values())} runs in'
+             f' {seconds:.0f} s on {processes} processes. Omega is held for {HOLD:g} s from rest'
+             f' and the mean casing p2p over the 1-s windows of t = {SCORED[0]:g}-{SCORED[1]:g}'
+             ' s is scored. "controller": the default controller (refinement.mode search);'
+             ' "refinement off": the same with refinement.mode off (the adapted schedule'
+             ' alone). The best'
+             ' fixed pair is chosen in hindsight per plant and omega from'
+             f' {", ".join(f"{c * 1e3:g}" for c in PAIR_GRID)} mm for each stop'
+             f' ({len(GRID_PAIRS)} pairs, c_1 = c_2 included). Goal: the controller at most'
+             f' {GOAL:g} x the best fixed pair. "settled": t at which the search converged;'
+             ' "probing": the mean p2p of the windows that end between the start of the search'
+             " and its convergence, against the scheduled pair's as the search measured it"
+             ' first; probes / escapes: as counted by the search.', '',
+             '| plant | omega [rad/s] | controller [mm] | refinement off [mm] | best fixed pair'
+             ' [mm] | ratio | settled [s] | probing (schedule) [mm] | probes / escapes | goal |',
+             '|---|---:|---:|---:|---:|---:|---:|---:|---:|:---:|']
+    met = 0
+    ratios = []
+    for (plant, omega), rows in table.items():
+        controller = rows['default controller']
+        best = best_fixed(rows)
+        ratio = controller.mean / rows[best].mean
+        ratios.append(ratio)
+        ok = ratio <= GOAL
+        met += ok
+        settled = '-' if math.isnan(controller.settled_s) else f'{controller.settled_s:.1f}'
+        probing = ('-' if math.isnan(controller.probing_mean)
+                   else f'{controller.probing_mean * 1e3:.2f}'
+                   f' ({controller.schedule_p2p * 1e3:.2f})')
+        lines.append(
+            f'| {plant} | {omega:g} | {controller.mean * 1e3:.3f} |'
+            f' {rows["refinement off"].mean * 1e3:.3f} |'
+            f' {rows[best].mean * 1e3:.3f} ({best.replace("fixed ", "").replace(" mm", "")}) |'
+            f' {ratio:.2f} | {settled} | {probing} | {controller.probes} / {controller.escapes} |'
+            f' {"yes" if ok else "NO"} |')
+    lines += ['', f'The goal is met in {met} of {len(table)} cases; the largest ratio is'
+              f' {max(ratios):.2f}, the median {float(np.median(ratios)):.2f}.', '',
+              SECTION[1]]
+    return lines
