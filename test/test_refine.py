@@ -190,3 +190,31 @@ def test_controller_keeps_what_it_learnt_across_a_change_of_refinement_settings(
     controller.configure(ControllerSettings(refinement_mode='off'))
     assert controller.refiner is None
     assert controller.status()['refinement_phase'] == OFF
+
+
+@pytest.mark.parametrize('argv, problem', [
+    (['--steady', 'nominal', '--plants', 'all'], '--plants and --steady: one at a time'),
+    (['--steady', 'k_1 +11 %'], "--steady: unknown 'k_1 +11 %'"),
+    (['--steady', 'nominal', '--steady-omegas', '117,50'], '50 rad/s lies outside 60-190'),
+    (['--steady', 'nominal', '--steady-omegas', '117,fast'], "'fast' is not a number"),
+    (['--steady-omegas', '117'], '--steady-omegas: only with --steady'),
+    (['--steady', 'nominal', '--scenarios', 'ramp'], 'runs its own held omegas')])
+def test_analyze_control_refuses_a_steady_study_it_cannot_run(capsys, tmp_path, argv, problem):
+    from rotor_impact_sim.analysis.cli import main
+    code = main(['control', '--docs', str(tmp_path), '--out', str(tmp_path / 'out')] + argv)
+    assert code == 2 and problem in capsys.readouterr().err
+    assert not (tmp_path / 'control.md').exists()
+
+
+def test_the_steady_section_reports_each_case_against_its_best_fixed_pair():
+    from rotor_impact_sim.control.steady import section_markdown, SteadyRow
+    rows = {'default controller': SteadyRow(
+                'default controller', 5.9e-4, settled_s=31.5, probing_mean=9e-4,
+                probing_span=(3.0, 31.5), schedule_p2p=2.3e-3, probes=20, escapes=1),
+            'refinement off': SteadyRow('refinement off', 2.3e-3),
+            'fixed 4/6 mm': SteadyRow('fixed 4/6 mm', 5e-4),
+            'fixed 1/3 mm': SteadyRow('fixed 1/3 mm', 2.0e-3)}
+    text = '\n'.join(section_markdown({('nominal', 117.0): rows}, 10.0, 1))
+    assert ('| nominal | 117 | 0.590 | 2.300 | 0.500 (4/6) | 1.18 | 31.5 | 0.90 (2.30) |'
+            ' 20 / 1 | yes |') in text
+    assert 'The goal is met in 1 of 1 cases' in text

@@ -167,6 +167,63 @@ def section_markdown(table, seconds, processes, schedule_means=None):
             f' {ratio:.2f} | {settled} | {probing} | {controller.probes} / {controller.escapes} |'
             f' {"yes" if ok else "NO"} |')
     lines += ['', f'The goal is met in {met} of {len(table)} cases; the largest ratio is'
-              f' {max(ratios):.2f}, the median {float(np.median(ratios)):.2f}.', '',
-              SECTION[1]]
-    return lines
+              f' {max(ratios):.2f}, the median {float(np.median(ratios)):.2f}.', '']
+    return lines + REFINEMENT_EXPLAINED + [SECTION[1]]
+
+
+# Fixed text: how the search works and the workflow around it; the numbers are the table's.
+REFINEMENT_EXPLAINED = [
+    '### The search at a steady omega', '',
+    "The mode 'schedule' refines its own pair (setting refinement.mode = search, the default;"
+    " 'off' gives the schedule alone); control/refine.py, SteadyRefiner:", '',
+    '- Once omega has stayed within refinement.omega_band = 1 rad/s for refinement.settle_time'
+    ' = 3 s, the stops are at the scheduled pair and the adaptation has converged where it'
+    " measures (its free-response readings need the schedule's stops), the scheduled pair is"
+    ' measured (the reference), then a compass search: the best pair so far +/-'
+    ' refinement.step = 1 mm on one stop, each probe held for refinement.transient = 0.5 s and'
+    ' measured over refinement.window = 2 s, taken if its p2p is lower by refinement.margin ='
+    ' 3 %; a move that won is tried again twice as long (up to 4 mm), the step halves after a'
+    ' round without a winner, and below refinement.min_step = 0.5 mm the best is held (and'
+    ' watched). A probe that cannot win any more (max - min only grows as the window fills)'
+    ' is dropped after a quarter of its window. When omega leaves the band the schedule takes'
+    ' over again. The stops always move through the actuator model, at max_rate.',
+    '- Coexisting branches: the impact regimes are multi-stable, and coming back to a pair'
+    ' need not bring back the branch measured there. A probe whose running p2p passes'
+    " refinement.lost_ratio = 1.3 x the best's and the scheduled pair's is violent: it is"
+    ' dropped at once, never tried again in that visit, nor anything beyond it on its line, and'
+    ' the best pair is confirmed. A confirmation (after every failed round, and all along while'
+    ' holding) that finds the machine violent at the best pair sends the stops back through the'
+    ' scheduled pair, whose branch the search started from, and back (an escape); a best pair'
+    ' lost without a violent probe just before is itself given up for the pair taken before'
+    ' it. After refinement.max_escapes = 3 escapes in a visit the search holds its best'
+    ' without probing, and if that too is lost it commands the schedule until omega moves.'
+    ' So a violent branch that probing enters is left within the rest of a round, a'
+    ' confirmation and an escape: at most 7 x (move + transient + window), 26 s with the'
+    ' defaults (RefinerSettings.bound; most of it windows that a violent branch cuts short),'
+    ' at most max_escapes + 1 times a visit. test/test_refine.py checks that bound on a'
+    ' synthetic machine with two branches and hysteresis.',
+    '- Learning: each pair taken and each converged search is kept per omega (LearnedPairs);'
+    ' at the next visit within refinement.omega_band of a learned omega the learned pair is'
+    ' tried first, and the search goes on from it with the smallest step. The node keeps them'
+    ' across runs in learned_schedule_file (read at start-up, rewritten within a second of a'
+    ' change and at the end) as YAML that the schedule reader also reads: omega,'
+    ' upper_clearance, lower_clearance, the measured casing_p2p and schedule_casing_p2p, and'
+    ' the resonance shift the adaptation applied.',
+    '', '### Robust by default, optimal once identified', '',
+    'The shipped schedule is robust: chosen for the model and seven variants of it, it gives'
+    ' up steady p2p on any one machine to stand where they all do well. The search above'
+    ' recovers part of that on the machine itself, by trying. When the machine has been'
+    ' identified, the schedule can be made for it instead:', '',
+    '1. record a calibration run and fit the model to it: `rotor-impact-twin --params'
+    ' config/calibration_run.yaml --duration 60 --bag calibration_run --no-controller`, then'
+    ' `analyze calibrate calibration_run --out fitted.yaml` (docs/calibration.md: k_1, b, k_t'
+    ' and m_t to within a fraction of a per cent on the twin);',
+    '2. compute the pairs of that model: `analyze optimal --params fitted.yaml'
+    ' --independent-stops --schedule fitted_schedule.yaml` (the model alone, without'
+    ' --robust-to: the machine is now known; about 75 s on 2 cores);',
+    '3. run the controller with it: `schedule_file:=fitted_schedule.yaml` (and'
+    ' `learned_schedule_file:=learned.yaml` to keep what the search still finds on top).',
+    '',
+    "The search then starts from the fitted model's own optimum rather than from the robust"
+    ' pair.',
+    '']
