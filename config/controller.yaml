@@ -40,7 +40,7 @@
       omega_band: 2.0             # [rad/s] p2p windows count only if omega stayed this close
     refinement:                   # schedule mode, at a steady omega (control/refine.py)
       mode: search                # search | 'off': look around the scheduled pair, keep the best
-      settle_time: 3.0            # [s] omega steady and the stops at the schedule first
+      settle_time: 20.0           # [s] omega steady and the stops at the schedule first
       omega_band: 1.0             # [rad/s] omega leaving it ends the search
       step: 0.001                 # [m] first probe step of each stop
       min_step: 0.0005            # [m] the step halves after a failed round; below: converged

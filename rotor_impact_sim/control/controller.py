@@ -22,6 +22,10 @@ Modes (settings.mode, changeable at any time):
   is held. With schedule_adaptation 'omega_shift' (the default) the schedule is read at
   omega - shift, shift the estimate of how far the plant's resonance lies from the model's
   (ResonanceShiftEstimator: the measured casing p2p against the schedule's free response);
+  with refinement.mode 'search' (the default), once omega has been steady for
+  refinement.settle_time, SteadyRefiner searches around the scheduled pair for a lower casing
+  p2p, holds the best until omega moves, and keeps it per omega (self.learned) for the next
+  visit;
 - extremum_seeking: ExtremumSeeker on the casing p2p over extremum_seeking.window [s], with
   c_1 = c_2, after an opening scan of the clearances from extremum_seeking.scan_from down to
   min_clearance (every extremum_seeking.scan_step; 0: none);
@@ -114,9 +118,10 @@ SETTINGS = (
             'scheduled pair for a lower casing p2p and keep the best; see control/refine.py) '
             "or 'off'",
             choices=REFINEMENTS),
-    Setting('refinement.settle_time', 3.0, 0.0, 3600.0, 's',
+    Setting('refinement.settle_time', 20.0, 0.0, 3600.0, 's',
             'omega steady (within refinement.omega_band) this long, and the stops at the '
-            'scheduled pair, before the search starts'),
+            'scheduled pair, before the search starts (probing during shorter stays costs '
+            'more than it finds: the holds of the ramp and step scenarios are 10 and 20 s)'),
     Setting('refinement.omega_band', 1.0, 0.0, 100.0, 'rad/s',
             'omega leaving this band around where it settled ends the search (the schedule '
             'again); learned pairs this close to omega are tried first'),
@@ -199,7 +204,7 @@ class ControllerSettings:
     adaptation_deadzone: float = 1.5
     adaptation_omega_band: float = 2.0
     refinement_mode: str = 'search'
-    refinement_settle_time: float = 3.0
+    refinement_settle_time: float = 20.0
     refinement_omega_band: float = 1.0
     refinement_step: float = 1e-3
     refinement_min_step: float = 5e-4

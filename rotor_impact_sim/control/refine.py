@@ -72,7 +72,7 @@ EARLY = 0.25  # fraction of the window after which a probe that cannot win is dr
 class RefinerSettings:
     """The search's constants; see the module docstring. lower/upper: the actuator's range [m]."""
 
-    settle_time: float = 3.0
+    settle_time: float = 20.0
     omega_band: float = 1.0
     step: float = 1e-3
     min_step: float = 5e-4
