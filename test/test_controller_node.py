@@ -159,7 +159,10 @@ def test_parameter_changes_are_validated_with_a_reason(tmp_path):
                 ('schedule_file', str(bad_schedule), 'clearances are in m'),
                 ('schedule_file', str(tmp_path / 'none.yaml'), 'cannot read'),
                 ('extremum_seeking.window', 5.0, 'must be shorter'),
-                ('schedule_policy', 'spline', 'schedule_policy must be one of')):
+                ('schedule_policy', 'spline', 'schedule_policy must be one of'),
+                ('refinement.min_step', 1e-4, 'must exceed deadband'),
+                ('learned_schedule_file', str(bad_schedule), 'learned_schedule_file: '),
+                ('learned_schedule_file', str(tmp_path / 'no' / 'l.yaml'), 'does not exist')):
             result = node.set_parameters([Parameter(name, value=value)])[0]
             assert not result.successful and reason in result.reason, (name, result.reason)
         assert node.get_parameter('mode').value == 'schedule'
@@ -170,6 +173,16 @@ def test_parameter_changes_are_validated_with_a_reason(tmp_path):
         assert node._controller.settings.mode == 'fixed'
         assert node._controller.settings.fixed_clearance == 0.004
         assert node._controller.schedule.policy == 'linear'
+        # A learned file that exists brings its pairs; one that does not yet is written later.
+        learned = LearnedPairs()
+        learned.learn(117.0, (0.004, 0.006), 5e-4, 2.3e-3)
+        learned.write(tmp_path / 'learned.yaml')
+        for path in (tmp_path / 'learned.yaml', tmp_path / 'new.yaml'):
+            result = node.set_parameters([Parameter('learned_schedule_file', value=str(path))])[0]
+            assert result.successful, result.reason
+            assert node._controller.learned.nearest(117.0)[1]['pair'] == (0.004, 0.006)
+        node._write_learned()
+        assert LearnedPairs.read(tmp_path / 'new.yaml').entries == learned.entries
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
