@@ -172,6 +172,16 @@ def test_a_file_that_is_not_a_learned_schedule_is_refused_by_name(tmp_path):
         LearnedPairs.read(path)
 
 
+def test_a_scheduled_pair_within_the_deadband_of_the_stops_counts_as_reached():
+    """The schedule wanders with the omega estimate; the stops take it up past the deadband."""
+    refiner = SteadyRefiner(RefinerSettings(settle_time=1.0))
+    stops = (0.002, 0.003)
+    wandering = (0.00215, 0.00288)  # 0.15 and 0.12 mm off: within the 0.2-mm deadband
+    for k in range(1, 1200):
+        refiner.update(1e-3 * k, 120.0, stops, wandering)
+    assert refiner.phase != OFF
+
+
 def test_controller_settings_refuse_a_min_step_the_deadband_would_swallow():
     with pytest.raises(ValueError, match='refinement.min_step .* must exceed deadband'):
         ControllerSettings(refinement_min_step=1e-4)

@@ -469,8 +469,8 @@ class ClearanceController:
             settings.refinement_step, settings.refinement_min_step,
             settings.refinement_transient, settings.refinement_window,
             settings.refinement_margin, settings.refinement_lost_ratio,
-            settings.refinement_max_escapes, settings.min_clearance, settings.max_clearance),
-            learned)
+            settings.refinement_max_escapes, settings.min_clearance, settings.max_clearance,
+            settings.deadband), learned)
 
     @staticmethod
     def _adapter(settings, schedule):

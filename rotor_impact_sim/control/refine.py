@@ -83,6 +83,9 @@ class RefinerSettings:
     max_escapes: int = 3
     lower: float = 0.001
     upper: float = 0.05
+    # The stops count as at a pair within this [m]: the actuator's deadband, which keeps a
+    # wandering scheduled pair from being taken up exactly.
+    tolerance: float = 2e-4
 
     def bound(self, max_rate: float) -> float:
         """Return the longest time [s] a probe can leave the machine on a worse branch.
@@ -494,9 +497,8 @@ class SteadyRefiner:
         self._measure = None
         self._arrived_at = t if self._at(position, self.target) else None
 
-    @staticmethod
-    def _at(position, pair, tolerance=1e-9):
-        return all(abs(a - b) <= tolerance for a, b in zip(position, pair))
+    def _at(self, position, pair):
+        return all(abs(a - b) <= self.settings.tolerance + 1e-9 for a, b in zip(position, pair))
 
     @staticmethod
     def idle_status() -> dict:
