@@ -105,6 +105,7 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
             rclpy.logging.get_logger(name).fatal(internal_error_line(name, error))
             exit_code = EXIT_INTERNAL
     finally:
+        stop_request.started()  # no signal may raise inside the teardown
         if executor is not None:
             # Now, not in its finaliser: after the context is gone that raises (and prints
             # "Exception ignored ... InvalidHandle").

@@ -53,10 +53,12 @@ def init_ros(args, **init_options) -> None:
 class StopRequest:
     """The Python handler of SIGINT and SIGTERM: notes the signal.
 
-    With interrupt_start, the first stop signal before started() also raises
-    KeyboardInterrupt, so that a start that takes seconds (rclpy, the node, the first numba
-    compile) ends at once rather than when it is done; later signals only note, so that none
-    can raise inside the teardown that follows.
+    With interrupt_start, a stop signal before started() also raises KeyboardInterrupt, so
+    that a start that takes seconds (rclpy, the node, the first numba compile) ends at once
+    rather than when it is done. Every signal until then raises: one that lands in a
+    finaliser (numba's compiler has them) is ignored by Python, and the next one must still
+    end the start. Whoever catches the interrupt calls started(), so that no later signal
+    raises inside the teardown that follows.
     """
 
     def __init__(self, interrupt_start: bool = False):
@@ -66,7 +68,6 @@ class StopRequest:
     def __call__(self, signum, frame):
         self.signal = signum
         if self._interrupting:
-            self._interrupting = False
             raise KeyboardInterrupt
 
     def started(self) -> None:

@@ -238,9 +238,12 @@ def test_command_lines_pass_the_params_file_and_overrides():
                                '--real-time-factor', '0', '--namespace', 'rig', '--no-record'])
     (node, argv), (controller, controller_argv) = node_commands(options)
     assert node.name == 'simulator' and controller.name == 'controller'
-    assert controller_argv == [sys.executable, '-m', 'rotor_impact_sim.controller_node',
-                               '--ros-args', '-r', '__ns:=/rig']  # its defaults, no --set
-    assert argv[:4] == [sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args']
+    # Through entry_points, which ends a node at once on Ctrl-C while its modules load.
+    assert controller_argv == [sys.executable, '-m', 'rotor_impact_sim.entry_points',
+                               'rotor_impact_sim.controller_node', '--ros-args', '-r',
+                               '__ns:=/rig']  # its defaults, no --set
+    assert argv[:5] == [sys.executable, '-m', 'rotor_impact_sim.entry_points',
+                        'rotor_impact_sim.simulator_node', '--ros-args']
     assert argv[argv.index('--params-file') + 1] == str(REPOSITORY / 'config' / 'params.yaml')
     assert '__ns:=/rig' in argv
     for assignment in ('impact_mass:=22.0', 'duration:=2.5', 'real_time_factor:=0.0'):
