@@ -11,7 +11,7 @@ import functools
 import os
 from pathlib import Path
 import sys
-from typing import Callable, Optional, Sequence
+from typing import Callable, List, Optional, Sequence
 
 DEBUG_VARIABLE = 'ROTOR_IMPACT_DEBUG'
 EXIT_INTERNAL = 1
@@ -28,6 +28,20 @@ def path_argument(text: str) -> Path:
     if not text:
         raise argparse.ArgumentTypeError("an empty path (give '.' for the working directory)")
     return Path(text)
+
+
+def without_ros_arguments(argv: Sequence[str]) -> List[str]:
+    """Return argv without its --ros-args ... [--] sections, which are rcl's to read."""
+    result = []
+    inside = False
+    for argument in argv:
+        if argument == '--ros-args':
+            inside = True
+        elif inside and argument == '--':
+            inside = False
+        elif not inside:
+            result.append(argument)
+    return result
 
 
 def debug_requested(argv: Optional[Sequence[str]] = None) -> bool:

@@ -181,6 +181,26 @@ def setting_descriptor(setting):
     return descriptor
 
 
+def parameter_declarations():
+    """(name, default, ParameterDescriptor) of every parameter, as the node declares them."""
+    declarations = [(setting.name, setting.default, setting_descriptor(setting))
+                    for setting in SETTINGS]
+    for name, (default, low, high, description) in NODE_PARAMETERS.items():
+        if isinstance(default, str):
+            descriptor = ParameterDescriptor(
+                name=name, type=ParameterType.PARAMETER_STRING, description=description)
+        elif isinstance(default, bool):
+            descriptor = ParameterDescriptor(
+                name=name, type=ParameterType.PARAMETER_BOOL, description=description)
+        else:
+            descriptor = ParameterDescriptor(
+                name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
+                floating_point_range=[FloatingPointRange(from_value=low, to_value=high,
+                                                         step=0.0)])
+        declarations.append((name, default, descriptor))
+    return declarations
+
+
 def default_parameter_values():
     """Built-in defaults of every parameter of the node (= config/controller.yaml)."""
     values = ControllerSettings().as_parameters()
@@ -285,20 +305,7 @@ class ControllerNode(Node):
 
     # --- parameters -------------------------------------------------------------------
     def _declare_parameters(self):
-        for setting in SETTINGS:
-            self.declare_parameter(setting.name, setting.default, setting_descriptor(setting))
-        for name, (default, low, high, description) in NODE_PARAMETERS.items():
-            if isinstance(default, str):
-                descriptor = ParameterDescriptor(
-                    name=name, type=ParameterType.PARAMETER_STRING, description=description)
-            elif isinstance(default, bool):
-                descriptor = ParameterDescriptor(
-                    name=name, type=ParameterType.PARAMETER_BOOL, description=description)
-            else:
-                descriptor = ParameterDescriptor(
-                    name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
-                    floating_point_range=[FloatingPointRange(from_value=low, to_value=high,
-                                                             step=0.0)])
+        for name, default, descriptor in parameter_declarations():
             self.declare_parameter(name, default, descriptor)
 
     def _parameter_values(self, changes=()):
@@ -668,7 +675,8 @@ def main(args=None):
         return 0
 
     return run_node(NODE_NAME, ControllerNode, run, args=args, number_example='0.006',
-                    executor_class=EventsExecutor, time_slice=REAL_TIME_SLICE)
+                    executor_class=EventsExecutor, time_slice=REAL_TIME_SLICE,
+                    summary=__doc__.splitlines()[0], declarations=parameter_declarations)
 
 
 if __name__ == '__main__':

@@ -77,6 +77,12 @@ class ConfigurationError(ValueError):
     """Invalid parameters; the message says which and why."""
 
 
+def parameter_declarations():
+    """(name, default, ParameterDescriptor) of every parameter, as the node declares them."""
+    return [(name, default, ParameterDescriptor(description=description, read_only=True))
+            for name, (default, description) in PARAMETERS.items()]
+
+
 def check_discovery_period(value) -> float:
     """Return the discovery period [s]; ConfigurationError unless 0 < value <= 60."""
     if not (isinstance(value, float) and math.isfinite(value) and 0.0 < value <= 60.0):
@@ -131,10 +137,9 @@ class FoxgloveRelayNode(Node):
 
     def _declare_parameters(self):
         values = {}
-        for name, (default, description) in PARAMETERS.items():
+        for name, default, descriptor in parameter_declarations():
             try:
-                self.declare_parameter(name, default, ParameterDescriptor(
-                    description=description, read_only=True))
+                self.declare_parameter(name, default, descriptor)
             except InvalidParameterTypeException as error:
                 raise ConfigurationError(f'{name}: {error}') from None
             values[name] = self.get_parameter(name).value
@@ -269,7 +274,8 @@ def main(args=None):
     return run_own_loop(NODE_NAME, FoxgloveRelayNode, StopRequest(), args, [
         ((ConfigurationError, RelayConfigurationError), 'invalid configuration: ',
          EXIT_CONFIGURATION),
-        ((RelayStartError,), '', EXIT_CANNOT_LISTEN)])
+        ((RelayStartError,), '', EXIT_CANNOT_LISTEN)],
+        summary=__doc__.splitlines()[0], declarations=parameter_declarations)
 
 
 if __name__ == '__main__':

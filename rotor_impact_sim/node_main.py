@@ -12,6 +12,7 @@ down, and that ends the run (ExternalShutdownException) however many signals fol
 """
 
 from contextlib import contextmanager
+from typing import Callable, Iterable
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException
@@ -19,6 +20,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from .command_line import debug_requested, EXIT_INTERNAL, EXIT_USAGE, internal_error_line
 from .core.scheduling import request_time_slice
+from .node_help import check_command_line, Declaration
 from .parameter_checks import type_hint, warn_about_unknown_overrides
 from .ros_start import ignore_stop_signals, init_ros, RosArgumentError, StopRequest
 
@@ -40,7 +42,8 @@ def destroyed_on_failure(node):
 
 
 def run_node(name, build, run, close=None, args=None, number_example='0.006',
-             executor_class=SingleThreadedExecutor, time_slice=None):
+             executor_class=SingleThreadedExecutor, time_slice=None,
+             *, summary: str, declarations: Callable[[], Iterable[Declaration]]):
     """Build a node with build(), run(node, executor) -> exit code; return the exit code.
 
     close(node) -> exit code, if given, runs at the end whatever happened (the simulator
@@ -53,7 +56,12 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
     time_slice: if given [s], the time slice asked for (core.scheduling) before rclpy starts,
     so that every thread of the process, the middleware's included, has it: the simulator and
     the controller ask for a short one to be woken on time beside CPU-bound work.
+    summary, declarations: what the node is and the parameters it declares, for --help
+    (node_help, which also refuses what is neither a ROS argument nor an option).
     """
+    ended = check_command_line(name, args, summary, declarations)
+    if ended is not None:
+        return ended
     node = None
     executor = None
     exit_code = 0

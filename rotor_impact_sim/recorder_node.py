@@ -56,7 +56,7 @@ import sys
 import time
 from typing import Optional
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
                               ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
@@ -123,6 +123,17 @@ PARAMETERS = {
 
 class ConfigurationError(ValueError):
     """Invalid parameters; the message says which and why."""
+
+
+def parameter_declarations():
+    """(name, default, ParameterDescriptor) of every parameter; a default of [] is string[].
+
+    Read-only: read once at start-up, a change accepted later would say what is not in force.
+    """
+    return [(name, default, ParameterDescriptor(
+        description=description, read_only=True,
+        type=ParameterType.PARAMETER_STRING_ARRAY if default == [] else 0))
+        for name, (default, description) in PARAMETERS.items()]
 
 
 @dataclass
@@ -323,9 +334,7 @@ class RecorderNode(Node):
 
     def _declare_parameters(self):
         values = {}
-        for name, (default, description) in PARAMETERS.items():
-            # Read once at start-up: a change accepted later would say what is not in force.
-            descriptor = ParameterDescriptor(description=description, read_only=True)
+        for name, default, descriptor in parameter_declarations():
             try:
                 if default == []:
                     self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
@@ -595,7 +604,8 @@ def _is_finalised(path):
 def main(args=None):
     """Run the recorder; returns the exit code (0 ok, 1 recording failed, 2 configuration)."""
     return run_own_loop(NODE_NAME, RecorderNode, RecorderStopRequest(), args,
-                        [((ConfigurationError,), 'invalid configuration: ', EXIT_CONFIGURATION)])
+                        [((ConfigurationError,), 'invalid configuration: ', EXIT_CONFIGURATION)],
+                        summary=__doc__.splitlines()[0], declarations=parameter_declarations)
 
 
 if __name__ == '__main__':

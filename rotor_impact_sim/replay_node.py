@@ -32,7 +32,9 @@ from rotor_impact_sim.bag.message_definitions import import_message_class
 from rotor_impact_sim.bag.qos import publisher_policies
 from rotor_impact_sim.bag.reader import BagReader
 from rotor_impact_sim.codec import CdrError, header_stamp
-from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
+from rotor_impact_sim.node_help import interface_text
+from rotor_impact_sim.command_line import (entry_point, EXIT_STOPPED, EXIT_USAGE,
+                                           without_ros_arguments)
 
 NODE_NAME = 'replay'
 DEFAULT_CLOCK_RATE = 40.0  # Hz, ros2 bag play's default
@@ -47,7 +49,8 @@ EXIT_OK = 0
 def parse_arguments(argv):
     """Parse the command line without its ROS arguments; exits 2 on bad usage."""
     parser = argparse.ArgumentParser(
-        prog='replay', description='Play a rosbag2 bag (directory or .mcap) to its topics.')
+        prog='replay', description=__doc__.splitlines()[0],
+        epilog=interface_text(NODE_NAME), formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('bag', help='bag directory or .mcap file')
     parser.add_argument('--rate', type=float, default=1.0,
                         help='playback speed factor (2 = twice as fast; default 1)')
@@ -225,20 +228,6 @@ class Player:
             publishers.append(self.clock_publisher)  # the last /clock is the end of the bag
         for publisher in publishers:
             publisher.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
-
-
-def without_ros_arguments(argv):
-    """Drop the --ros-args ... [--] sections (rclpy reads them; rclpy loads slowly)."""
-    result = []
-    inside = False
-    for argument in argv:
-        if argument == '--ros-args':
-            inside = True
-        elif inside and argument == '--':
-            inside = False
-        elif not inside:
-            result.append(argument)
-    return result
 
 
 @entry_point('replay', EXIT_STOPPED)

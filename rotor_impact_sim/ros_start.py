@@ -10,12 +10,13 @@ and replay, which start here too, do not load the model's package.
 import re
 import signal
 import sys
-from typing import Callable, Sequence, Tuple
+from typing import Callable, Iterable, Sequence, Tuple
 
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 
 from .command_line import EXIT_USAGE
+from .node_help import check_command_line, Declaration
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -75,15 +76,19 @@ def ignore_stop_signals() -> None:
 
 
 def run_own_loop(name: str, build: Callable, stop: StopRequest, args=None,
-                 refusals: Sequence[Tuple[tuple, str, int]] = ()) -> int:
+                 refusals: Sequence[Tuple[tuple, str, int]] = (),
+                 *, summary: str, declarations: Callable[[], Iterable[Declaration]]) -> int:
     """Run a node that owns its loop, as the recorder and the Foxglove relay do; exit code.
 
     The stop signals go to `stop` (installed here, before rclpy, which gets none of them);
     build() makes the node, node.run(stop) returns the exit code, node.close() releases what
     must go while rclpy lives. refusals: (exception classes, prefix, exit code) for what
     build() may raise: one line '[name] <prefix><error>' and that code. ROS arguments that rcl
-    refuses are exit code 2.
+    refuses are exit code 2. summary, declarations: for --help, as in node_main.run_node.
     """
+    ended = check_command_line(name, args, summary, declarations)
+    if ended is not None:
+        return ended
     stop.install()
     try:
         init_ros(sys.argv if args is None else args,

@@ -69,7 +69,7 @@ from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
 from .scene import build_scene
 from .simulator_parameters import (ALL_PARAMETER_NAMES, CLEARANCE_NAMES, configuration_from,
-                                   default_parameter_values, descriptor, PROFILE_PARAMETERS)
+                                   parameter_declarations, PROFILE_PARAMETERS)
 
 NODE_NAME = 'simulator'
 
@@ -91,8 +91,8 @@ class SimulatorNode(Node):
     def __init__(self, **node_options):
         super().__init__(NODE_NAME, **node_options)
         with destroyed_on_failure(self):
-            for name, default in default_parameter_values().items():
-                self.declare_parameter(name, default, descriptor(name))
+            for name, default, parameter_descriptor in parameter_declarations():
+                self.declare_parameter(name, default, parameter_descriptor)
             install_parameter_checks(self)
             values = self._parameter_values()
             params, settings, excitation = configuration_from(values)
@@ -524,7 +524,8 @@ def main(args=None):
         return node.exit_code
 
     return run_node(NODE_NAME, SimulatorNode, run, close, args, number_example='25.0',
-                    time_slice=REAL_TIME_SLICE)
+                    time_slice=REAL_TIME_SLICE,
+                    summary=__doc__.splitlines()[0], declarations=parameter_declarations)
 
 
 if __name__ == '__main__':

@@ -200,3 +200,9 @@ def descriptor(name):
     if name in RUN_PARAMETERS:
         return run_parameter_descriptor(name)
     return profile_parameter_descriptor(name)
+
+
+def parameter_declarations():
+    """(name, default, ParameterDescriptor) of every parameter, as the node declares them."""
+    return [(name, default, descriptor(name))
+            for name, default in default_parameter_values().items()]

@@ -10,7 +10,13 @@ The scene (scene/markers) is drawn in a frame of the twin's own, `<namespace>/ba
 the root namespace): the machine's site, fixed to the ground at rest, z up. Nothing publishes
 a transform for it: a viewer uses it as its fixed frame, and two twins, each in its own frame,
 are placed side by side by whoever publishes transforms between them.
+
+What each node publishes, subscribes to and serves is said here too (INTERFACES), for its
+--help; test/test_node_help.py holds that to what the running nodes show the graph.
 """
+
+from dataclasses import dataclass
+from typing import Tuple
 
 from rclpy.exceptions import InvalidNamespaceException
 from rclpy.validate_namespace import validate_namespace
@@ -33,6 +39,73 @@ HARDWARE = 'rotor_impact_sim'
 SCENE_FRAME = 'base'  # see scene_frame
 RMW_UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's node name for an endpoint not yet placed
 UNNAMED_PUBLISHER = 'a node not yet named'
+RESET_SERVICE = '~/reset'  # the simulator's
+PAUSE_SERVICE = '~/pause'
+
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+ARRAY_TYPE = 'std_msgs/msg/Float64MultiArray'
+FLOAT_TYPE = 'std_msgs/msg/Float64'
+DIAGNOSTICS_TYPE = 'diagnostic_msgs/msg/DiagnosticArray'
+CLOCK_TYPE = 'rosgraph_msgs/msg/Clock'
+MARKERS_TYPE = 'visualization_msgs/msg/MarkerArray'
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A topic or service of a node: its name as the node gives it, its type, and a note."""
+
+    name: str  # relative names resolve in the node's namespace, ~/ in the node's name
+    type_name: str
+    note: str = ''  # when it exists or what it carries, if the name does not say
+
+
+@dataclass(frozen=True)
+class NodeInterface:
+    """What a node publishes, subscribes to and serves, besides what every ROS node has."""
+
+    publishes: Tuple[Endpoint, ...] = ()
+    subscribes: Tuple[Endpoint, ...] = ()
+    services: Tuple[Endpoint, ...] = ()
+
+
+_STATES = tuple(Endpoint(name, JOINT_STATE_TYPE, f'the {joint} joint, at publish_rate')
+                for joint, name in STATE_TOPICS.items())
+_TWIN_TOPICS = Endpoint('(the twin\'s topics)', '(each its own type)',
+                        'those of the node\'s namespace, /diagnostics and /clock, as found in '
+                        'the graph')
+INTERFACES = {
+    'simulator': NodeInterface(
+        publishes=_STATES + (
+            Endpoint(CLEARANCE_STATE, ARRAY_TYPE, 'the clearances in force [m], latched'),
+            Endpoint(SCENE_MARKERS, MARKERS_TYPE, 'at scene_rate, latched'),
+            Endpoint(CASING_P2P, FLOAT_TYPE, 'casing peak-to-peak [m]'),
+            Endpoint(DIAGNOSTICS, DIAGNOSTICS_TYPE, 'once a second'),
+            Endpoint(CLOCK, CLOCK_TYPE, 'simulated time, when publish_clock'),
+            Endpoint(JOINT_STATES, JOINT_STATE_TYPE, 'all four joints, when '
+                     'publish_joint_states')),
+        subscribes=(Endpoint(CLEARANCE_COMMAND, ARRAY_TYPE, 'the clearances to set [m]'),),
+        services=(Endpoint(RESET_SERVICE, 'std_srvs/srv/Trigger', 'start again from rest'),
+                  Endpoint(PAUSE_SERVICE, 'std_srvs/srv/SetBool', 'pause (true) or resume'))),
+    'controller': NodeInterface(
+        publishes=(Endpoint(CLEARANCE_COMMAND, ARRAY_TYPE, 'the clearances to set [m]'),
+                   Endpoint(EXCITATION_ESTIMATE, FLOAT_TYPE, 'estimated omega [rad/s]'),
+                   Endpoint(DIAGNOSTICS, DIAGNOSTICS_TYPE, 'once a second')),
+        subscribes=(Endpoint(STATE_TOPICS[conv.BASEPLATE], JOINT_STATE_TYPE),
+                    Endpoint(STATE_TOPICS[conv.CASING], JOINT_STATE_TYPE),
+                    Endpoint(CLEARANCE_STATE, ARRAY_TYPE),
+                    Endpoint(DIAGNOSTICS, DIAGNOSTICS_TYPE, "the simulator's end of a run"))),
+    'recorder': NodeInterface(subscribes=(
+        Endpoint(_TWIN_TOPICS.name, _TWIN_TOPICS.type_name,
+                 'by default ' + _TWIN_TOPICS.note + ' (the whole graph in the root '
+                 'namespace); topics, include and exclude choose others'),)),
+    'foxglove_relay': NodeInterface(subscribes=(
+        Endpoint(_TWIN_TOPICS.name, _TWIN_TOPICS.type_name,
+                 _TWIN_TOPICS.note + ', each only while a Foxglove client wants it'),)),
+    'replay': NodeInterface(publishes=(
+        Endpoint('(the bag\'s topics)', '(each its recorded type)',
+                 'with the QoS they were recorded with'),
+        Endpoint(CLOCK, CLOCK_TYPE, 'with --clock'))),
+}
 
 
 def status_name(node_name: str, task: str) -> str:
