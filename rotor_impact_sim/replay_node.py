@@ -32,9 +32,9 @@ from rotor_impact_sim.bag.message_definitions import import_message_class
 from rotor_impact_sim.bag.qos import publisher_policies
 from rotor_impact_sim.bag.reader import BagReader
 from rotor_impact_sim.codec import CdrError, header_stamp
-from rotor_impact_sim.node_help import interface_text
 from rotor_impact_sim.command_line import (entry_point, EXIT_STOPPED, EXIT_USAGE,
                                            without_ros_arguments)
+from rotor_impact_sim.node_help import interface_text
 
 NODE_NAME = 'replay'
 DEFAULT_CLOCK_RATE = 40.0  # Hz, ros2 bag play's default

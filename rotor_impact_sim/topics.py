@@ -70,9 +70,7 @@ class NodeInterface:
 
 _STATES = tuple(Endpoint(name, JOINT_STATE_TYPE, f'the {joint} joint, at publish_rate')
                 for joint, name in STATE_TOPICS.items())
-_TWIN_TOPICS = Endpoint('(the twin\'s topics)', '(each its own type)',
-                        'those of the node\'s namespace, /diagnostics and /clock, as found in '
-                        'the graph')
+_THE_TWINS = "those of the node's namespace, /diagnostics and /clock, as found in the graph"
 INTERFACES = {
     'simulator': NodeInterface(
         publishes=_STATES + (
@@ -95,14 +93,14 @@ INTERFACES = {
                     Endpoint(CLEARANCE_STATE, ARRAY_TYPE),
                     Endpoint(DIAGNOSTICS, DIAGNOSTICS_TYPE, "the simulator's end of a run"))),
     'recorder': NodeInterface(subscribes=(
-        Endpoint(_TWIN_TOPICS.name, _TWIN_TOPICS.type_name,
-                 'by default ' + _TWIN_TOPICS.note + ' (the whole graph in the root '
-                 'namespace); topics, include and exclude choose others'),)),
+        Endpoint("(the twin's topics)", '(each its own type)',
+                 f'by default {_THE_TWINS} (the whole graph in the root namespace); topics, '
+                 'include and exclude choose others'),)),
     'foxglove_relay': NodeInterface(subscribes=(
-        Endpoint(_TWIN_TOPICS.name, _TWIN_TOPICS.type_name,
-                 _TWIN_TOPICS.note + ', each only while a Foxglove client wants it'),)),
+        Endpoint("(the twin's topics)", '(each its own type)',
+                 f'{_THE_TWINS}, each only while a Foxglove client wants it'),)),
     'replay': NodeInterface(publishes=(
-        Endpoint('(the bag\'s topics)', '(each its recorded type)',
+        Endpoint("(the bag's topics)", '(each its recorded type)',
                  'with the QoS they were recorded with'),
         Endpoint(CLOCK, CLOCK_TYPE, 'with --clock'))),
 }
