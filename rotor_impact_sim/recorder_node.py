@@ -54,7 +54,7 @@ import re
 import signal
 import sys
 import time
-from typing import Optional
+from typing import Callable, Optional
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
@@ -89,6 +89,9 @@ BATCH_PERIOD = 0.05
 BUSY_FILL = 0.25
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 LOSS_WARNING_THROTTLE = 5.0  # s between warnings about messages lost on the way
+# s: stop signals this soon after the first are one request (launch passes a Ctrl-C on within
+# milliseconds; a person pressing it again takes longer).
+SAME_REQUEST = 1.0
 UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
 # The deepest queue rclpy can hand to the middleware (its QoS depth is a C int): a deeper one
 # made every subscription fail, and the recorder record nothing while it warned.
@@ -283,13 +286,24 @@ class RecordedTopic:
 
 
 class RecorderStopRequest(StopRequest):
-    """A stop request that says, at a second signal, that the bag is still being finalised.
+    """A stop request that says, at a second request, that the bag is still being finalised.
 
-    Installed before rclpy starts, so that none is missed.
+    Signals within SAME_REQUEST of the first are that same request: under `ros2 launch` one
+    Ctrl-C reaches the node twice, from the terminal (to the whole process group) and from
+    launch passing it on. clock() [s] is monotonic. Installed before rclpy starts, so that
+    none is missed.
     """
 
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
+        super().__init__()
+        self._clock = clock
+        self._first = None  # clock() at the first stop signal
+
     def __call__(self, signum, frame):
-        if self.signal is not None:
+        now = self._clock()
+        if self._first is None:
+            self._first = now
+        elif now - self._first > SAME_REQUEST:
             print(f'[{NODE_NAME}] {signal.Signals(signum).name} again: still finalising the '
                   'bag, please wait', file=sys.stderr, flush=True)
         super().__call__(signum, frame)
@@ -350,7 +364,12 @@ class RecorderNode(Node):
         return values
 
     def _selection_text(self):
-        parts = [', '.join(self.config.topics) if self.config.topics else 'all']
+        if self.config.topics:
+            parts = [', '.join(self.config.topics)]
+        elif self.config.include or self.config.namespace == '/':
+            parts = ['all']
+        else:  # as selected() chooses them
+            parts = [f'those in {self.config.namespace}, {topics.DIAGNOSTICS} and {topics.CLOCK}']
         if self.config.include:
             parts.append('include ' + ' | '.join(p.pattern for p in self.config.include))
         if self.config.exclude:
