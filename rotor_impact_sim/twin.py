@@ -46,7 +46,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Callable, Optional
+from typing import Callable, Optional, TextIO
 
 from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
@@ -66,7 +66,7 @@ from .core.realtime import PAUSED
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
 from .ros_start import StopRequest
-from .simulator_parameters import configuration_from
+from .simulator_parameters import configuration_from, default_parameter_values
 
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
 RECORDER_WAIT = 20.0  # s the paused simulator waits for the recorder's subscriptions
@@ -130,7 +130,7 @@ def typed_assignment(assignment, defaults=None, option='--set'):
     if not separator or not name:
         raise ValueError(f'{option} needs name=value, got {assignment!r}')
     if defaults is None:
-        defaults = simulator_node.default_parameter_values()
+        defaults = default_parameter_values()
     if name not in defaults:
         raise ValueError(f'unknown parameter {name!r}; known: {", ".join(sorted(defaults))}')
     default = defaults[name]
@@ -209,7 +209,7 @@ def check_simulator_configuration(params_file, overrides, namespace=''):
     value ends the twin before the recorder has begun a bag. Return the values; raises
     ValueError.
     """
-    values = simulator_node.default_parameter_values()
+    values = default_parameter_values()
     if params_file:
         values.update(read_ros_parameters(Path(params_file),
                                           f'{namespace.rstrip("/")}/{simulator_node.NODE_NAME}'))
@@ -399,6 +399,25 @@ class TwinMonitor(Node):
         if state and state not in ('running', 'finished'):
             parts.append(f'{state}: {values.get("message", "")}')
         return ' | '.join(parts)
+
+
+class SummaryLines:
+    """Prints the summary lines, leaving out one that repeats the line before it.
+
+    The end of a run would otherwise show its last line up to three times: the simulator's
+    final report in the loop, again before the twin notices that the simulator has ended,
+    and once more after the nodes are stopped.
+    """
+
+    def __init__(self, stream: TextIO = sys.stdout):
+        self._stream = stream
+        self._last = None
+
+    def show(self, line: str) -> None:
+        """Print line unless it is the line printed last."""
+        if line != self._last:
+            print(line, file=self._stream, flush=True)
+            self._last = line
 
 
 class NamespaceWatch:
@@ -622,6 +641,7 @@ def main(argv=None):
     children = start_children(options.commands)
     exit_code = 0
     monitor = None
+    summaries = SummaryLines()
     executor = None
     try:
         rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
@@ -665,7 +685,7 @@ def main(argv=None):
             if time.monotonic() >= next_summary:
                 next_summary += SUMMARY_PERIOD
                 if monitor.diagnostics:
-                    print(monitor.summary(), flush=True)
+                    summaries.show(monitor.summary())
                 elif not said_waiting:  # once: the first start compiles for a while
                     print(f"[twin] waiting for the simulator's first diagnostics on "
                           f'{topics.DIAGNOSTICS}: it loads its compiled model first (the first '
@@ -703,7 +723,7 @@ def main(argv=None):
         if executor is not None:
             executor.shutdown()  # now, not in its finaliser once the context is gone
         if monitor is not None:
-            print(monitor.summary(), flush=True)
+            summaries.show(monitor.summary())
             monitor.destroy_node()
         if options.bag is not None and Path(options.bag).is_dir():
             print(f'[twin] bag: {options.bag} (replay {options.bag}; analyze bag '

@@ -5,6 +5,7 @@ is no ros2 launch on the registry), so it is compiled and its structure checked.
 """
 
 import ast
+import io
 import os
 from pathlib import Path
 import py_compile
@@ -24,7 +25,7 @@ from rotor_impact_sim import controller_node
 from rotor_impact_sim.topics import UNNAMED_PUBLISHER
 from rotor_impact_sim.twin import (child_environment, NAME_WAIT, NAMESPACE_CHECK,
                                    NamespaceWatch, node_commands, parse_arguments,
-                                   ros_parameter_argument)
+                                   ros_parameter_argument, SummaryLines)
 from test_bag_support import wait_for
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -276,6 +277,14 @@ def test_the_recorder_starts_first_with_the_bag_directory(tmp_path):
 
 
 @pytest.mark.ros
+def test_a_summary_line_that_repeats_the_one_before_is_left_out():
+    stream = io.StringIO()
+    summaries = SummaryLines(stream)
+    for line in ['t = 1 s', 't = 2 s', 't = 2 s', 't = 2 s', 't = 3 s', 't = 2 s']:
+        summaries.show(line)
+    assert stream.getvalue().splitlines() == ['t = 1 s', 't = 2 s', 't = 3 s', 't = 2 s']
+
+
 def test_twin_prints_a_live_summary_and_exits_0():
     started = time.monotonic()
     # 4 s of wall clock: room for a DDS discovery that takes a few seconds on a loaded machine.
@@ -290,6 +299,7 @@ def test_twin_prints_a_live_summary_and_exits_0():
     assert len(summaries) >= 2, output
     last = summaries[-1]
     assert float(last.group(1)) == pytest.approx(8.0, abs=0.02)  # ran to --duration
+    assert lines.count(last.string) == 1, output  # the end of the run, said once
     # At --real-time-factor, over a whole report period: the last report's covers only what
     # was left of a period when the run ended, a few ticks in tens of milliseconds.
     whole = [match for match in summaries if float(match.group(1)) < 7.5][-1]
