@@ -7,7 +7,8 @@ node that ran regardless would start a run, a recording or a server that the use
 for, so it ends with exit code 2 naming the argument, before rclpy starts.
 
 The help is made from what the node declares: its parameters from the declarations it
-declares them with, its topics and services from topics.INTERFACES.
+declares them with and, for the nodes that have them, the scheduling parameters from
+scheduling_parameters; its topics and services from topics.INTERFACES.
 """
 
 import sys
@@ -17,6 +18,7 @@ from typing import Callable, Iterable, List, Optional, Sequence, Tuple
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 
 from .command_line import EXIT_USAGE, without_ros_arguments
+from .scheduling_parameters import DEFAULT_PRIORITIES, descriptors
 from .topics import Endpoint, INTERFACES
 
 HELP_OPTIONS = ('-h', '--help')
@@ -90,16 +92,27 @@ def interface_text(name: str) -> str:
     return '\n'.join(lines)
 
 
+def scheduling_declarations(name: str) -> List[Declaration]:
+    """Return the scheduling parameters node `name` declares (none for the other nodes)."""
+    if name not in DEFAULT_PRIORITIES:
+        return []
+    # An integer array without a default (cpu_affinity) is declared empty.
+    return [(parameter, [] if default is None else default, descriptor)
+            for parameter, (default, descriptor)
+            in descriptors(DEFAULT_PRIORITIES[name]).items()]
+
+
 def help_text(name: str, summary: str, declarations: Iterable[Declaration]) -> str:
     """Return the --help of node `name`: usage, summary, topics, services and parameters.
 
     summary: what the node is, in a sentence (its module's first docstring line).
+    declarations: the node's own; the scheduling parameters are added here.
     """
     lines = [f'usage: {name} [-h] [--debug] [--ros-args ...]', '', *_wrapped(summary), '',
              '  -h, --help  print this and exit',
              '  --debug     a traceback with an unexpected error (as ROTOR_IMPACT_DEBUG=1)',
              '', interface_text(name)]
-    declarations = list(declarations)
+    declarations = list(declarations) + scheduling_declarations(name)
     if declarations:
         lines += ['', 'Parameters:'] + _parameter_lines(declarations)
     return '\n'.join(lines) + '\n'

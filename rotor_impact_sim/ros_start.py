@@ -17,6 +17,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from .command_line import EXIT_USAGE
 from .node_help import check_command_line, Declaration
+from .scheduling_parameters import schedule_process
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -105,6 +106,7 @@ def run_own_loop(name: str, build: Callable, stop: StopRequest, args=None,
                                 if isinstance(error, classes))
             print(f'[{name}] {prefix}{error}', file=sys.stderr, flush=True)
             return code
+        schedule_process(node)
         return node.run(stop)
     finally:
         if node is not None:

@@ -15,7 +15,7 @@ from hypothesis import given, strategies as st
 import pytest
 from rotor_impact_sim import (controller_node, foxglove_relay_node, recorder_node,
                               simulator_parameters, topics)
-from rotor_impact_sim.node_help import check_command_line
+from rotor_impact_sim.node_help import check_command_line, scheduling_declarations
 from rotor_impact_sim.processes import isolated_environment
 
 DECLARATIONS = {'simulator': simulator_parameters.parameter_declarations,
@@ -44,7 +44,7 @@ def test_help_describes_the_node_and_starts_nothing(name, tmp_path):
     interface = topics.INTERFACES[name]
     for endpoint in interface.publishes + interface.subscribes + interface.services:
         assert endpoint.name in done.stdout and endpoint.type_name in done.stdout, endpoint
-    for parameter, default, descriptor in DECLARATIONS[name]():
+    for parameter, default, descriptor in DECLARATIONS[name]() + scheduling_declarations(name):
         assert f'  {parameter} (' in done.stdout, parameter
         # The first words of the description, which the help may wrap.
         assert ' '.join(descriptor.description.split()[:3]) in done.stdout, parameter
@@ -117,3 +117,40 @@ def test_help_outside_the_ros_sections_wins(before, other):
         argv += section + ['--']
     code, out, err = checked(argv + other + ['--help'])
     assert code == 0 and out.startswith('usage: recorder') and err == ''
+
+
+def node_classes():
+    from rotor_impact_sim.controller_node import ControllerNode
+    from rotor_impact_sim.foxglove_relay_node import FoxgloveRelayNode
+    from rotor_impact_sim.recorder_node import RecorderNode
+    from rotor_impact_sim.simulator_node import SimulatorNode
+    return {'simulator': SimulatorNode, 'controller': ControllerNode, 'recorder': RecorderNode,
+            'foxglove_relay': FoxgloveRelayNode}
+
+
+# What rclpy declares on every node itself.
+ROS_OWN_PARAMETERS = {'use_sim_time', 'start_type_description_service'}
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name', sorted(set(NODES) - {'replay'}))
+def test_the_help_lists_exactly_the_parameters_the_running_node_declares(name, tmp_path):
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    overrides = {'recorder': ['-p', f'output:={tmp_path / "bag"}'],
+                 'foxglove_relay': ['-p', 'port:=0']}.get(name, [])
+    rclpy.init(args=['node', '--ros-args', *overrides], context=context)
+    try:
+        node = node_classes()[name](context=context)
+        try:
+            declared = set(node.list_parameters([], 0).names)
+        finally:
+            if hasattr(node, 'close'):
+                node.close()
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    listed = {parameter for parameter, _, _ in
+              DECLARATIONS[name]() + scheduling_declarations(name)}
+    assert declared - ROS_OWN_PARAMETERS == listed

@@ -32,7 +32,8 @@ REPOSITORY = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = REPOSITORY / 'launch' / 'twin.launch.py'
 SUMMARY_LINE = re.compile(
     r'^t = +(\d+\.\d+) s \| RTF (\d+\.\d+) \| casing p2p (\d+\.\d+) mm \(last 1 s\)'
-    r' \| impacts (\d+\.\d+)/s \| c_1 (\d+\.\d+) mm, c_2 (\d+\.\d+) mm$')
+    r' \| impacts (\d+\.\d+)/s \| ticks skipped (?:\d+\.\d %|-)'
+    r' \| c_1 (\d+\.\d+) mm, c_2 (\d+\.\d+) mm$')
 TWIN_TIMEOUT = 90.0  # s; includes a possible first numba compilation
 
 
@@ -264,6 +265,30 @@ def test_controller_settings_and_no_controller():
                 ['--controller-set', 'mode=fixed', '--no-controller']):
         with pytest.raises(SystemExit):
             parse_arguments(['--no-record', *bad])
+
+
+def test_realtime_priority_sets_every_node_in_the_order_of_what_must_not_be_late(tmp_path):
+    options = parse_arguments(['--bag', str(tmp_path / 'run'), '--realtime-priority', '70'])
+    priorities = {}
+    for node, argv in node_commands(options):
+        settings = [argv[index + 1] for index, item in enumerate(argv) if item == '-p']
+        priorities[node.name] = [item for item in settings
+                                 if item.startswith('realtime_priority:=')]
+    assert priorities == {'recorder': ['realtime_priority:=60'],
+                          'simulator': ['realtime_priority:=70'],
+                          'controller': ['realtime_priority:=65']}
+    ordinary = parse_arguments(['--no-record', '--realtime-priority', '0'])
+    assert all('realtime_priority:=0' in argv for _, argv in node_commands(ordinary))
+    default = parse_arguments(['--no-record'])
+    assert not any('realtime_priority' in ' '.join(argv) for _, argv in node_commands(default))
+
+
+@pytest.mark.parametrize('value', ['100', '-1', 'high'])
+def test_a_realtime_priority_out_of_range_is_refused_by_name(capsys, value):
+    with pytest.raises(SystemExit) as refused:
+        parse_arguments(['--no-record', '--realtime-priority', value])
+    assert refused.value.code == 2
+    assert '--realtime-priority' in capsys.readouterr().err.strip().splitlines()[-1]
 
 
 def test_the_recorder_starts_first_with_the_bag_directory(tmp_path):
@@ -632,7 +657,9 @@ def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_o
     from rotor_impact_sim.bag import BagReader, read_joint_states
     (tmp_path / 'first').mkdir()
     (tmp_path / 'second').mkdir()
-    first = start_twin('--duration', '40', '--namespace', '/shared_rig',
+    # The first runs until it is stopped: however long the second takes to start on a busy
+    # machine, the two overlap.
+    first = start_twin('--duration', '0', '--namespace', '/shared_rig',
                        cwd=str(tmp_path / 'first'))
 
     def simulated():  # s the first twin has run (at real time: less than it has been up)
@@ -645,7 +672,10 @@ def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_o
         second = start_twin('--duration', '10', '--namespace', '/shared_rig',
                             cwd=str(tmp_path / 'second'))
         code, lines = finish(second, TWIN_TIMEOUT)
+        first_ran = simulated()
     finally:
+        if first.poll() is None:
+            first.send_signal(signal.SIGINT)
         first_code, first_lines = finish(first, TWIN_TIMEOUT)
     output = '\n'.join(lines)
     assert code == 2 and 'Traceback' not in output, output
@@ -654,7 +684,7 @@ def test_a_second_twin_in_a_namespace_in_use_ends_saying_so_and_the_first_runs_o
     assert first_code == 0, '\n'.join(first_lines)
     [bag] = (tmp_path / 'first').glob('rotor_impact_sim_*')
     casing = read_joint_states(str(bag))['/shared_rig/casing/state'].joint('casing')
-    assert casing.t[-1] == pytest.approx(40.0)
+    assert casing.t[-1] >= first_ran > NAMESPACE_CHECK
     with BagReader(str(bag)) as reader:  # one publisher's sequence numbers, none twice
         sequences = [m.sequence for m in reader.messages(['/shared_rig/casing/state'])]
     assert len(set(sequences)) == len(sequences) == len(casing.t)
