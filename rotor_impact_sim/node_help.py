@@ -50,8 +50,11 @@ def _parameter_lines(declarations: Iterable[Declaration]) -> List[str]:
     lines = []
     for name, default, descriptor in declarations:
         facts = [_type_name(default, descriptor), f'default {default!r}']
+        ranges = list(descriptor.integer_range) + list(descriptor.floating_point_range)
         if descriptor.additional_constraints:
             facts.append(descriptor.additional_constraints)
+        elif ranges:
+            facts.append(f'{ranges[0].from_value:g} to {ranges[0].to_value:g}')
         if descriptor.read_only:
             facts.append('read-only')
         lines += _wrapped(f'{name} ({", ".join(facts)})', '  ', '      ')
