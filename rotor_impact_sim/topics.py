@@ -12,7 +12,7 @@ a transform for it: a viewer uses it as its fixed frame, and two twins, each in 
 are placed side by side by whoever publishes transforms between them.
 
 What each node publishes, subscribes to and serves is said here too (INTERFACES), for its
---help; test/test_node_help.py holds that to what the running nodes show the graph.
+--help.
 """
 
 from dataclasses import dataclass
