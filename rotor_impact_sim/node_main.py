@@ -15,12 +15,14 @@ the start ends at once and the teardown runs as after any stop.
 """
 
 from contextlib import contextmanager
+from typing import Callable, Iterable
 
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from .command_line import debug_requested, EXIT_INTERNAL, EXIT_USAGE, internal_error_line
+from .node_help import check_command_line, Declaration
 from .parameter_checks import type_hint, warn_about_unknown_overrides
 from .ros_start import ignore_stop_signals, init_ros, RosArgumentError, StopRequest
 from .scheduling_parameters import schedule_process
@@ -43,7 +45,8 @@ def destroyed_on_failure(node):
 
 
 def run_node(name, build, run, close=None, args=None, number_example='0.006',
-             executor_class=SingleThreadedExecutor, prepare=None):
+             executor_class=SingleThreadedExecutor, prepare=None,
+             *, summary: str, declarations: Callable[[], Iterable[Declaration]]):
     """Build a node with build(), run(node, executor) -> exit code; return the exit code.
 
     close(node) -> exit code, if given, runs at the end whatever happened (the simulator
@@ -57,7 +60,12 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
     node's scheduling parameters say (scheduling_parameters.schedule_process): work that is
     not paced, such as the simulator's compile, must not run real-time.
     A stop signal ends the start (build, prepare) at once.
+    summary, declarations: what the node is and the parameters it declares, for --help
+    (node_help, which also refuses what is neither a ROS argument nor an option).
     """
+    ended = check_command_line(name, args, summary, declarations)
+    if ended is not None:
+        return ended
     node = None
     executor = None
     exit_code = 0

@@ -52,9 +52,9 @@ import re
 import signal
 import sys
 import time
-from typing import Optional
+from typing import Callable, Optional
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
                               ParameterException, ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
@@ -90,6 +90,9 @@ BATCH_PERIOD = 0.05
 BUSY_FILL = 0.25
 MAX_WAIT = 0.1  # s; the loop wakes at least this often (signals are handled between waits)
 LOSS_WARNING_THROTTLE = 5.0  # s between warnings about messages lost on the way
+# s: stop signals this soon after the first are one request (launch passes a Ctrl-C on within
+# milliseconds; a person pressing it again takes longer).
+SAME_REQUEST = 1.0
 UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
 # The deepest queue rclpy can hand to the middleware (its QoS depth is a C int): a deeper one
 # made every subscription fail, and the recorder record nothing while it warned.
@@ -124,6 +127,17 @@ PARAMETERS = {
 
 class ConfigurationError(ValueError):
     """Invalid parameters; the message says which and why."""
+
+
+def parameter_declarations():
+    """(name, default, ParameterDescriptor) of every parameter; a default of [] is string[].
+
+    Read-only: read once at start-up, a change accepted later would say what is not in force.
+    """
+    return [(name, default, ParameterDescriptor(
+        description=description, read_only=True,
+        type=ParameterType.PARAMETER_STRING_ARRAY if default == [] else 0))
+        for name, (default, description) in PARAMETERS.items()]
 
 
 @dataclass
@@ -273,13 +287,24 @@ class RecordedTopic:
 
 
 class RecorderStopRequest(StopRequest):
-    """A stop request that says, at a second signal, that the bag is still being finalised.
+    """A stop request that says, at a second request, that the bag is still being finalised.
 
-    Installed before rclpy starts, so that none is missed.
+    Signals within SAME_REQUEST of the first are that same request: under `ros2 launch` one
+    Ctrl-C reaches the node twice, from the terminal (to the whole process group) and from
+    launch passing it on. clock() [s] is monotonic. Installed before rclpy starts, so that
+    none is missed.
     """
 
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
+        super().__init__()
+        self._clock = clock
+        self._first = None  # clock() at the first stop signal
+
     def __call__(self, signum, frame):
-        if self.signal is not None:
+        now = self._clock()
+        if self._first is None:
+            self._first = now
+        elif now - self._first > SAME_REQUEST:
             print(f'[{NODE_NAME}] {signal.Signals(signum).name} again: still finalising the '
                   'bag, please wait', file=sys.stderr, flush=True)
         super().__call__(signum, frame)
@@ -331,9 +356,7 @@ class RecorderNode(Node):
 
     def _declare_parameters(self):
         values = {}
-        for name, (default, description) in PARAMETERS.items():
-            # Read once at start-up: a change accepted later would say what is not in force.
-            descriptor = ParameterDescriptor(description=description, read_only=True)
+        for name, default, descriptor in parameter_declarations():
             try:
                 if default == []:
                     self.declare_parameter(name, Parameter.Type.STRING_ARRAY, descriptor)
@@ -349,7 +372,12 @@ class RecorderNode(Node):
         return values
 
     def _selection_text(self):
-        parts = [', '.join(self.config.topics) if self.config.topics else 'all']
+        if self.config.topics:
+            parts = [', '.join(self.config.topics)]
+        elif self.config.include or self.config.namespace == '/':
+            parts = ['all']
+        else:  # as selected() chooses them
+            parts = [f'those in {self.config.namespace}, {topics.DIAGNOSTICS} and {topics.CLOCK}']
         if self.config.include:
             parts.append('include ' + ' | '.join(p.pattern for p in self.config.include))
         if self.config.exclude:
@@ -586,7 +614,8 @@ def _is_finalised(path):
 def main(args=None):
     """Run the recorder; returns the exit code (0 ok, 1 recording failed, 2 configuration)."""
     return run_own_loop(NODE_NAME, RecorderNode, RecorderStopRequest(), args,
-                        [((ConfigurationError,), 'invalid configuration: ', EXIT_CONFIGURATION)])
+                        [((ConfigurationError,), 'invalid configuration: ', EXIT_CONFIGURATION)],
+                        summary=__doc__.splitlines()[0], declarations=parameter_declarations)
 
 
 if __name__ == '__main__':

@@ -70,7 +70,7 @@ from .parameter_checks import install_parameter_checks
 from .scene import build_scene
 from .scheduling_parameters import declare_scheduling_parameters, DEFAULT_PRIORITIES
 from .simulator_parameters import (ALL_PARAMETER_NAMES, CLEARANCE_NAMES, configuration_from,
-                                   default_parameter_values, descriptor, PROFILE_PARAMETERS)
+                                   parameter_declarations, PROFILE_PARAMETERS)
 
 NODE_NAME = 'simulator'
 
@@ -92,8 +92,8 @@ class SimulatorNode(Node):
     def __init__(self, **node_options):
         super().__init__(NODE_NAME, **node_options)
         with destroyed_on_failure(self):
-            for name, default in default_parameter_values().items():
-                self.declare_parameter(name, default, descriptor(name))
+            for name, default, parameter_descriptor in parameter_declarations():
+                self.declare_parameter(name, default, parameter_descriptor)
             self.scheduling_request = declare_scheduling_parameters(
                 self, DEFAULT_PRIORITIES[NODE_NAME])
             self.scheduling = None  # what is in force, once the process is scheduled
@@ -549,7 +549,8 @@ def main(args=None):
         return node.exit_code
 
     return run_node(NODE_NAME, SimulatorNode, run, close, args, number_example='25.0',
-                    prepare=prepare)
+                    prepare=prepare,
+                    summary=__doc__.splitlines()[0], declarations=parameter_declarations)
 
 
 if __name__ == '__main__':
