@@ -15,6 +15,7 @@ the start ends at once and the teardown runs as after any stop.
 """
 
 from contextlib import contextmanager
+import threading
 from typing import Callable, Iterable
 
 import rclpy
@@ -42,6 +43,36 @@ def destroyed_on_failure(node):
     except BaseException:
         node.destroy_node()
         raise
+
+
+START_POLL = 0.05  # s between two looks of the main thread at a start running in another
+
+
+def run_interruptibly(work: Callable, node) -> None:
+    """Run work(node) in a thread of its own while this, the main thread, waits for it.
+
+    Python runs signal handlers in the main thread only, between two of its instructions: in
+    numba's compiler, a KeyboardInterrupt would be raised inside its callbacks and finalisers,
+    which print it and go on, and a long call into LLVM would hold it back for seconds. Waiting
+    here, the main thread takes a stop signal at once and leaves the work to end with the
+    process (its thread is a daemon).
+    """
+    failure = []
+    done = threading.Event()
+
+    def target():
+        try:
+            work(node)
+        except BaseException as error:  # noqa: B902 -- re-raised in the main thread
+            failure.append(error)
+        finally:
+            done.set()
+
+    threading.Thread(target=target, name='start', daemon=True).start()
+    while not done.wait(START_POLL):
+        pass
+    if failure:
+        raise failure[0]
 
 
 def run_node(name, build, run, close=None, args=None, number_example='0.006',
@@ -96,7 +127,7 @@ def run_node(name, build, run, close=None, args=None, number_example='0.006',
         executor = executor_class()
         executor.add_node(node)
         if prepare is not None:
-            prepare(node)
+            run_interruptibly(prepare, node)
         schedule_process(node)
         stop_request.started()
         exit_code = run(node, executor)
