@@ -12,7 +12,6 @@ default is worse than one that refuses, so the simulator and the controller:
 """
 
 import re
-import sys
 from typing import Iterable, List, Optional
 
 from rcl_interfaces.msg import ParameterType
@@ -20,7 +19,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 import yaml
 
-from .core.config import flatten_parameters, near_names, section_applies
+from .core.config import (flatten_parameters, near_names, read_yaml_file, section_applies,
+                          SpecialFileError)
+from .core.text import excerpt
+from .ros_start import ros_argument_values
 
 TYPE_NAMES = {ParameterType.PARAMETER_BOOL: ('a boolean', 'true'),
               ParameterType.PARAMETER_INTEGER: ('an integer', '3'),
@@ -71,7 +73,8 @@ def _checked(node: Node, parameters: List[Parameter]) -> List[Parameter]:
     for parameter in parameters:
         if not node.has_parameter(parameter.name):
             node.get_logger().warning(
-                f'refused: no parameter {parameter.name!r} on {node.get_fully_qualified_name()}'
+                f'refused: no parameter {excerpt(parameter.name)} on '
+                f'{node.get_fully_qualified_name()}'
                 f'{closest_name(parameter.name, _declared(node))}')
             checked.append(parameter)
             continue
@@ -86,7 +89,7 @@ def _checked(node: Node, parameters: List[Parameter]) -> List[Parameter]:
             kind, example = TYPE_NAMES[wanted]
             node.get_logger().warning(
                 f'refused: {parameter.name} must be {kind}, e.g. {parameter.name}:={example}; '
-                f'got {parameter.value!r}')
+                f'got {excerpt(parameter.value)}')
         checked.append(parameter)
     return checked
 
@@ -104,19 +107,18 @@ def override_names(args: Optional[List[str]], node_name: str) -> List[tuple]:
     prefix. Nested YAML keys are joined with '.', as ROS does.
     """
     found = []
-    for path in _ros_arguments(args, ('--params-file',)):
+    for path in ros_argument_values(args, ('--params-file',)):
         try:
-            with open(path, encoding='utf-8') as stream:
-                document = yaml.safe_load(stream)
-        except (OSError, UnicodeDecodeError, yaml.YAMLError):
-            continue  # rcl has refused it already, with the reason
+            document = read_yaml_file(path)
+        except (OSError, UnicodeDecodeError, SpecialFileError, yaml.YAMLError):
+            continue  # rcl has read it, so it has changed since; rcl's reading is in force
         if not isinstance(document, dict):
             continue
         for key, section in document.items():
             if (isinstance(section, dict) and isinstance(section.get('ros__parameters'), dict)
                     and section_applies('/' + str(key).lstrip('/'), node_name)):
                 found += [(name, path) for name in flatten_parameters(section['ros__parameters'])]
-    for rule in _ros_arguments(args, ('-p', '--param')):
+    for rule in ros_argument_values(args, ('-p', '--param')):
         target, separator, name = rule.partition(':=')[0].rpartition(':')
         if not separator or section_applies(target, node_name):
             found.append((name, f'-p {rule}'))
@@ -129,22 +131,5 @@ def warn_about_unknown_overrides(node: Node, args: Optional[List[str]]) -> None:
     for name, where in override_names(args, node.get_fully_qualified_name()):
         if name not in declared:
             node.get_logger().warning(
-                f'{where}: {node.get_fully_qualified_name()} has no parameter {name!r}'
+                f'{where}: {node.get_fully_qualified_name()} has no parameter {excerpt(name)}'
                 f'{closest_name(name, declared)}; it is ignored')
-
-
-def _ros_arguments(args: Optional[List[str]], flags: tuple) -> List[str]:
-    """Return the values after any of `flags` inside the --ros-args ... [--] parts of args."""
-    args = sys.argv if args is None else args
-    values, inside, expecting = [], False, False
-    for argument in args:
-        if argument == '--ros-args':
-            inside, expecting = True, False
-        elif argument == '--' and inside:
-            inside = False
-        elif inside and expecting:
-            values.append(argument)
-            expecting = False
-        elif inside:
-            expecting = argument in flags
-    return values

@@ -10,12 +10,13 @@ and replay, which start here too, do not load the model's package.
 import re
 import signal
 import sys
-from typing import Callable, Sequence, Tuple
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 
 from .command_line import EXIT_USAGE
+from .core.config import check_regular_file, SpecialFileError
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -38,8 +39,17 @@ def init_ros(args, **init_options) -> None:
 
     rcl refuses a malformed or missing --params-file, a bad -p or -r rule and the like with an
     RCLError that names the argument and the line, but nothing prints it unless the caller
-    does; this turns it into one sentence without rcl's source locations.
+    does; this turns it into one sentence without rcl's source locations. A --params-file
+    that is not a regular file is refused before rcl opens it: a FIFO would hold rcl's open
+    for ever, deaf to SIGINT and SIGTERM.
     """
+    for path in ros_argument_values(args, ('--params-file',)):
+        try:
+            check_regular_file(path)
+        except SpecialFileError as error:
+            raise RosArgumentError(f'invalid ROS arguments: --params-file {error}') from None
+        except OSError:
+            pass  # a missing or unreadable file is rcl's to name
     try:
         rclpy.init(args=args, **init_options)
     except RuntimeError as error:  # rclpy's RCLError, which rclpy does not export
@@ -47,6 +57,23 @@ def init_ros(args, **init_options) -> None:
         text = text.removeprefix('failed to initialize rcl: ')
         text = text.removesuffix('. Error: error not set')
         raise RosArgumentError(f'invalid ROS arguments: {text}') from None
+
+
+def ros_argument_values(args: Optional[List[str]], flags: tuple) -> List[str]:
+    """Return the values after any of `flags` inside the --ros-args ... [--] parts of args."""
+    args = sys.argv if args is None else args
+    values, inside, expecting = [], False, False
+    for argument in args:
+        if argument == '--ros-args':
+            inside, expecting = True, False
+        elif argument == '--' and inside:
+            inside = False
+        elif inside and expecting:
+            values.append(argument)
+            expecting = False
+        elif inside:
+            expecting = argument in flags
+    return values
 
 
 class StopRequest:

@@ -12,6 +12,7 @@ from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, Paramete
 from .core import ModelParameters, PARAMETER_SPECS, ParameterError
 from .core.excitation import ExcitationProfile, PROFILE_KINDS
 from .core.realtime import RunSettings, SMALLEST_RATE
+from .core.text import excerpt
 
 MODEL_PARAMETER_NAMES = tuple(PARAMETER_SPECS) + ('gravity_reference',)
 CLEARANCE_NAMES = ('upper_clearance', 'lower_clearance')
@@ -131,13 +132,13 @@ def configuration_from(values):
     for name, (default, *_) in RUN_PARAMETERS.items():
         value = values[name]
         if isinstance(default, bool) and not isinstance(value, bool):
-            raise ValueError(f'{name} must be true or false, got {value!r}')
+            raise ValueError(f'{name} must be true or false, got {excerpt(value)}')
         if not isinstance(default, bool) and (isinstance(value, bool)
                                               or not isinstance(value, (int, float))):
-            raise ValueError(f'{name} must be a number, got {value!r}')
+            raise ValueError(f'{name} must be a number, got {excerpt(value)}')
     if not isinstance(values['excitation_profile'], str):
         raise ValueError(f'excitation_profile must be one of {", ".join(PROFILE_KINDS)}, got '
-                         f'{values["excitation_profile"]!r}')
+                         f'{excerpt(values["excitation_profile"])}')
     params = ModelParameters(**{name: values[name] for name in MODEL_PARAMETER_NAMES})
     settings = RunSettings(**{name: values[name] for name in PACING_NAMES})
     max_clearance = values['max_clearance']

@@ -12,6 +12,8 @@ import os
 from pathlib import Path
 
 from rotor_impact_sim.bag.qos import profiles_from_yaml
+from rotor_impact_sim.core.config import load_yaml, read_yaml_file, SpecialFileError
+from rotor_impact_sim.core.text import excerpt
 import yaml
 
 VERSION = 9
@@ -143,7 +145,7 @@ def serialized_metadata(info):
 def load_serialized_metadata(text):
     """Parse the `serialized_metadata` of a `rosbag2` metadata record; ValueError if invalid."""
     try:
-        document = yaml.safe_load(text)
+        document = load_yaml(text)
     except yaml.YAMLError as error:
         # PyYAML's messages span lines (with a caret drawing); one line reads better in a report.
         raise ValueError('serialized_metadata is not valid YAML: '
@@ -183,7 +185,7 @@ def read_metadata(directory):
     """Read directory/metadata.yaml into a BagInfo; ValueError naming the problem."""
     path = Path(directory) / METADATA_FILE
     try:
-        document = yaml.safe_load(path.read_text(encoding='utf-8'))
+        document = read_yaml_file(path)
         data = document[ROOT_KEY]
         topics = [TopicInfo(
             name=_text(entry['topic_metadata']['name'], 'name'),
@@ -209,6 +211,8 @@ def read_metadata(directory):
                        compression_mode=data.get('compression_mode') or '',
                        version=int(data['version']),
                        storage_identifier=data.get('storage_identifier', ''))
+    except SpecialFileError as error:
+        raise ValueError(str(error)) from None
     # Any shape of document can be read, so every failure of its structure is caught here:
     # a mapping where a list was expected (AttributeError), .inf as a count (OverflowError).
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError,
@@ -221,5 +225,5 @@ def read_metadata(directory):
 def _text(value, key):
     """Return value if it is a string; TypeError naming key if not (names, paths are text)."""
     if not isinstance(value, str):
-        raise TypeError(f'{key} must be text, got {value!r}')
+        raise TypeError(f'{key} must be text, got {excerpt(value)}')
     return value

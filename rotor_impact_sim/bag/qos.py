@@ -11,6 +11,10 @@ forms are read.
 
 from dataclasses import asdict, dataclass
 
+from rotor_impact_sim.core.config import load_yaml
+from rotor_impact_sim.core.text import excerpt
+import yaml
+
 INFINITE_NANOSECONDS = 2 ** 63 - 1  # RMW_DURATION_INFINITE
 INFINITE = divmod(INFINITE_NANOSECONDS, 1_000_000_000)  # (9223372036, 854775807)
 
@@ -58,12 +62,12 @@ def duration_from_nanoseconds(nanoseconds):
 
 def _policy(value, names, field_name):
     if isinstance(value, bool):
-        raise ValueError(f'{field_name}: {value!r} is not a policy')
+        raise ValueError(f'{field_name}: {excerpt(value)} is not a policy')
     if isinstance(value, int):
         if 0 <= value < len(names):
             return names[value]
         return 'unknown'
-    text = str(value).strip().lower()
+    text = value.strip().lower() if isinstance(value, str) else ''
     return text if text in names else 'unknown'
 
 
@@ -72,7 +76,7 @@ def _duration(value):
         return int(value.get('sec', 0)), int(value.get('nsec', 0))
     if isinstance(value, (tuple, list)) and len(value) == 2:
         return int(value[0]), int(value[1])
-    raise ValueError(f'duration {value!r} is not {{sec, nsec}}')
+    raise ValueError(f'duration {excerpt(value)} is not {{sec, nsec}}')
 
 
 def profile_from_dict(data):
@@ -91,17 +95,26 @@ def profile_from_dict(data):
 
 
 def profiles_from_yaml(value):
-    """Parse [QosProfile] from a YAML sequence, its text (channel metadata), or '' / None."""
+    """Parse [QosProfile] from a YAML sequence, its text (channel metadata), or '' / None.
+
+    Raises ValueError naming the problem, whatever is wrong with the text or its structure.
+    """
     if value in (None, '', []):
         return []
     if isinstance(value, str):
-        import yaml
-        value = yaml.safe_load(value)
+        try:
+            value = load_yaml(value)
+        except yaml.YAMLError as error:
+            raise ValueError('offered_qos_profiles is not valid YAML: '
+                             + ' '.join(str(error).split())) from None
         if value is None:
             return []
-    if not isinstance(value, list):
-        raise ValueError('offered_qos_profiles is not a list')
-    return [profile_from_dict(item) for item in value]
+    if not isinstance(value, list) or not all(isinstance(item, dict) for item in value):
+        raise ValueError('offered_qos_profiles is not a list of mappings')
+    try:
+        return [profile_from_dict(item) for item in value]
+    except (TypeError, OverflowError) as error:  # int() of a list, of .inf
+        raise ValueError(f'offered_qos_profiles: {error}') from None
 
 
 def format_profiles_yaml(profiles):

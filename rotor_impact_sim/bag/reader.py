@@ -14,13 +14,13 @@ import mmap
 import os
 from pathlib import Path
 import re
-import stat
 import struct
 import zlib
 
 from rotor_impact_sim.bag import mcap_records as rec
 from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.qos import profiles_from_yaml
+from rotor_impact_sim.core.config import check_regular_file
 
 _MESSAGE_FIELDS = struct.Struct('<HIQQ')
 
@@ -339,18 +339,6 @@ def _map(path):
         os.close(descriptor)
 
 
-def check_regular_file(path, status=None):
-    """Refuse a path that is not a regular file (a FIFO, device, socket): ValueError.
-
-    Such a file would block a reader or never end. status: its os.stat result, if known.
-    """
-    status = os.stat(path) if status is None else status
-    if not stat.S_ISREG(status.st_mode):
-        kind = ('a FIFO' if stat.S_ISFIFO(status.st_mode)
-                else 'a directory' if stat.S_ISDIR(status.st_mode) else 'a special file')
-        raise ValueError(f'{path}: {kind}, not a regular file')
-
-
 _FILE_NUMBER = re.compile(r'_(\d+)\.mcap$')
 
 
@@ -375,7 +363,6 @@ class BagReader:
         if self.path.is_dir():
             metadata_path = self.path / bag_metadata.METADATA_FILE
             if metadata_path.exists():
-                check_regular_file(metadata_path)
                 self.info = bag_metadata.read_metadata(self.path)
                 paths = [self.path / Path(f.path).name for f in self.info.files]
                 missing = [str(p) for p in paths if not p.exists()]

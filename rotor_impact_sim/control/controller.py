@@ -40,6 +40,7 @@ import math
 from .adaptation import ResonanceShiftEstimator
 from .extremum import ExtremumSeeker, scan_levels
 from .signals import FrequencyEstimator, SlidingPeakToPeak
+from ..core.text import excerpt
 
 MODES = ('schedule', 'extremum_seeking', 'fixed', 'inertia')
 SCHEDULE_POLICIES = ('file', 'cliff_aware', 'linear')
@@ -189,17 +190,17 @@ class ControllerSettings:
             if setting.choices:
                 if value not in setting.choices:
                     raise ValueError(f'{setting.name} must be one of '
-                                     f'{", ".join(setting.choices)}, got {value!r}')
+                                     f'{", ".join(setting.choices)}, got {excerpt(value)}')
                 continue
             if isinstance(setting.default, int) and (isinstance(value, bool)
                                                      or not isinstance(value, int)):
-                raise ValueError(f'{setting.name} must be an integer, got {value!r}')
+                raise ValueError(f'{setting.name} must be an integer, got {excerpt(value)}')
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f'{setting.name} must be a number, got {value!r}')
+                raise ValueError(f'{setting.name} must be a number, got {excerpt(value)}')
             if not (math.isfinite(value) and setting.low <= value <= setting.high):
                 raise ValueError(f'{setting.name} must lie in [{setting.low:g}, '
                                  f'{setting.high:g}] {setting.unit}'.rstrip()
-                                 + f', got {value!r}')
+                                 + f', got {excerpt(value)}')
         if self.estimator_half_periods % 2:
             raise ValueError(f'estimator.half_periods must be even, got '
                              f'{self.estimator_half_periods}')

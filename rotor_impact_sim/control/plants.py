@@ -18,6 +18,7 @@ import os
 from .controller import ControllerSettings
 from .scenario import (default_schedule, fixed_label, run_controlled, run_fixed,
                        scenario_parameters, SCENARIOS, score, Scored)
+from ..core.config import read_text_file
 
 
 @dataclass(frozen=True)
@@ -258,7 +259,7 @@ def kept_section(text, markers=(SECTION_START, SECTION_END)):
 
 def write_section(path, lines, markers=(SECTION_START, SECTION_END)):
     """Put the section (between markers) into the page at path, replacing it or appended."""
-    text = path.read_text(encoding='utf-8') if path.exists() else ''
+    text = read_text_file(path) if path.exists() else ''
     old = kept_section(text, markers)
     block = '\n'.join(lines)
     if old:

@@ -22,6 +22,7 @@ from .scenario import (AFTER_STEP, default_schedule, ES_SPREAD_GOAL,  # noqa: E4
                        seeker_rows, sliding_p2p, step_times, summary, TICK,
                        tracking_after_steps, worst_after_steps)
 from .step_pairs import SECTION as STEP_PAIRS_SECTION  # noqa: E402
+from ..core.config import read_text_file  # noqa: E402
 
 MM = 1e3
 CONTROLLERS = ('schedule', 'schedule, cliff_aware reading', 'schedule, c_1 = c_2',
@@ -465,7 +466,7 @@ def write_report(results, docs, params, settings=None, out=None, schedule_path=N
                           default_schedule(settings, schedule_path))
     page = docs / 'control.md'
     # The sections of `analyze control --plants` and `--step-pairs`: kept as they are.
-    before = page.read_text(encoding='utf-8') if page.exists() else ''
+    before = read_text_file(page) if page.exists() else ''
     kept = kept_section(before) + kept_section(before, STEP_PAIRS_SECTION)
     page.write_text('\n'.join(text + kept).rstrip('\n') + '\n', encoding='utf-8')
     if out is not None:

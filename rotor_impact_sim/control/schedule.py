@@ -44,6 +44,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..core.config import read_yaml_file, SpecialFileError
+from ..core.text import excerpt
+
 POLICIES = ('cliff_aware', 'linear')
 FILE_POLICY = 'file'  # read the policy from the file's 'policy' key (default cliff_aware)
 MAX_CLEARANCE = 1.0  # m; a schedule value above this is surely not in metres
@@ -117,14 +120,15 @@ class ClearanceSchedule:
         """
         path = Path(path)
         try:
-            with open(path, encoding='utf-8') as stream:
-                document = yaml.safe_load(stream)
+            document = read_yaml_file(path)
         except OSError as error:
             raise ScheduleError(f'{path}: cannot read the schedule file: '
                                 f'{error.strerror or error}') from None
         except UnicodeDecodeError as error:
             raise ScheduleError(f'{path}: not UTF-8 text (byte {error.start}): not a schedule '
                                 'file') from None
+        except SpecialFileError as error:
+            raise ScheduleError(str(error)) from None
         except yaml.YAMLError as error:
             reason = ' '.join(str(error).split())  # one line: PyYAML's span lines
             raise ScheduleError(f'{path}: not valid YAML: {reason}') from None
@@ -134,12 +138,12 @@ class ClearanceSchedule:
         units = document.get('units')
         if units is not None:
             if not isinstance(units, dict):
-                raise ScheduleError(f'{path}: units must be a mapping, got {units!r}')
+                raise ScheduleError(f'{path}: units must be a mapping, got {excerpt(units)}')
             for key, unit in (('omega', 'rad/s'), ('clearance', 'm'),
                               ('upper_clearance', 'm'), ('lower_clearance', 'm')):
                 if key in units and units[key] != unit:
                     raise ScheduleError(f'{path}: {key} must be in {unit}, the file says '
-                                        f'{units[key]!r}')
+                                        f'{excerpt(units[key])}')
         if policy == FILE_POLICY:
             # Without a 'policy' key: pairs are read linearly (they come robust already),
             # c_1 = c_2 optima cliff-aware.
@@ -149,7 +153,7 @@ class ClearanceSchedule:
             policy = document.get('policy', 'linear' if pairs else 'cliff_aware')
             if policy not in POLICIES:
                 raise ScheduleError(f'{path}: policy must be one of {", ".join(POLICIES)}, the '
-                                    f'file says {policy!r}')
+                                    f'file says {excerpt(policy)}')
         entries = document['schedule']
         if not isinstance(entries, list) or not entries:
             raise ScheduleError(f'{path}: schedule must be a non-empty list of entries')
@@ -157,7 +161,7 @@ class ClearanceSchedule:
         for index, entry in enumerate(entries):
             if not isinstance(entry, dict):
                 raise ScheduleError(f'{path}: schedule entry {index} is not a mapping: '
-                                    f'{entry!r}')
+                                    f'{excerpt(entry)}')
             keys = _clearance_keys(entry)
             if keys is None:
                 raise ScheduleError(f"{path}: schedule entry {index} needs 'clearance' or "
@@ -178,7 +182,7 @@ class ClearanceSchedule:
                     free_p2p = None
             except (TypeError, ValueError, OverflowError):  # int(.inf) overflows
                 raise ScheduleError(f'{path}: schedule entry {index} has a value that is not a '
-                                    f'number: {entry!r}') from None
+                                    f'number: {excerpt(entry)}') from None
         return cls(omegas, upper, lower, impacts=impacts, free_p2p=free_p2p, source=str(path),
                    policy=policy)
 

@@ -2,6 +2,13 @@
 
 The same YAML the simulator node loads (`/**: ros__parameters: ...`) gives the offline tools
 their defaults, so a parameter changed there changes both.
+
+Every file the package reads is opened by open_regular_file (a FIFO, a device or a directory
+is refused before anything waits on it), and every YAML document, from a file or from a bag's
+records, is read by load_yaml: PyYAML's safe loader, with limits that no file of ours comes near
+but that a hostile one does. A few hundred bytes of nested aliases expand to billions of values
+that whoever walks them (a check, a message) never finishes with, and thousands of nested
+brackets exhaust Python's stack.
 """
 
 import difflib
@@ -9,12 +16,14 @@ import fnmatch
 import os
 from pathlib import Path
 import re
+import stat
 import sys
-from typing import Collection, Iterable
+from typing import Collection, IO, Iterable, Union
 
 import yaml
 
 from .parameters import ModelParameters, ParameterError
+from .text import excerpt
 
 PACKAGE = 'rotor_impact_sim'
 
@@ -40,19 +49,158 @@ def share_file(relative):
         f'{relative} not found in: ' + ', '.join(str(p) for p in candidates))
 
 
+# A value of a YAML document with its aliases expanded counts once, each key and value of a
+# mapping too. The largest file of ours (a bag's metadata.yaml of a thousand split files) holds
+# about twenty thousand; the alias bomb of nine anchors nine wide holds 9 ** 9.
+MAX_YAML_VALUES = 1_000_000
+# Levels of nesting in a YAML document. Ours have at most eight (a QoS duration in a bag's
+# metadata.yaml); Python's stack, which PyYAML's composer recurses on, holds some hundreds.
+MAX_YAML_DEPTH = 64
+
+
+class SpecialFileError(ValueError):
+    """A path names a FIFO, device, socket or directory where a regular file is wanted."""
+
+
+class YamlLimitError(yaml.YAMLError):
+    """A YAML document nests too deeply or expands, through its aliases, beyond any of ours."""
+
+
+def check_regular_file(path, status: Union[os.stat_result, None] = None) -> None:
+    """Refuse a path that is not a regular file (a FIFO, device, socket): SpecialFileError.
+
+    Such a file would block a reader or never end. status: its os.stat result, if known.
+    """
+    status = os.stat(path) if status is None else status
+    if not stat.S_ISREG(status.st_mode):
+        kind = ('a FIFO' if stat.S_ISFIFO(status.st_mode)
+                else 'a directory' if stat.S_ISDIR(status.st_mode) else 'a special file')
+        raise SpecialFileError(f'{path}: {kind}, not a regular file')
+
+
+def open_regular_file(path, mode: str = 'r', encoding: Union[str, None] = 'utf-8') -> IO:
+    """Open a regular file for reading, as open(path, mode) would; refuse any other kind.
+
+    The file is opened without waiting (O_NONBLOCK: a FIFO without a writer would block
+    open() itself, and neither SIGINT nor SIGTERM ends that wait) and checked before it is
+    read. Raises OSError (FileNotFoundError, ...) or SpecialFileError.
+    """
+    descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    try:
+        check_regular_file(path, os.fstat(descriptor))
+        os.set_blocking(descriptor, True)
+        return os.fdopen(descriptor, mode, encoding=None if 'b' in mode else encoding)
+    except BaseException:
+        os.close(descriptor)
+        raise
+
+
+def read_text_file(path) -> str:
+    """Return the UTF-8 text of a regular file.
+
+    Raises OSError, SpecialFileError or UnicodeDecodeError.
+    """
+    with open_regular_file(path) as stream:
+        return stream.read()
+
+
+class _LimitedLoader(yaml.SafeLoader):
+    """PyYAML's SafeLoader refusing documents nested deeper than MAX_YAML_DEPTH."""
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent, index):
+        if self._depth >= MAX_YAML_DEPTH:
+            raise YamlLimitError(f'nested more than {MAX_YAML_DEPTH} levels deep '
+                                 f'({_position(self.peek_event().start_mark)})')
+        self._depth += 1
+        try:
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def _position(mark) -> str:
+    return f'line {mark.line + 1}, column {mark.column + 1}'
+
+
+def _check_expansion(root) -> None:
+    """Refuse a composed document holding more than MAX_YAML_VALUES values, or itself.
+
+    Counted without expanding anything: each node's count is computed once, however many
+    aliases name it. An alias inside the value it names would repeat it for ever.
+    """
+    counts = {}  # id(node) -> its values with aliases expanded; None while its items are counted
+    pending = [root]
+    while pending:
+        node = pending[-1]
+        items = (node.value if isinstance(node, yaml.SequenceNode)
+                 else [part for pair in node.value for part in pair]
+                 if isinstance(node, yaml.MappingNode) else ())
+        if id(node) not in counts:
+            counts[id(node)] = None
+            for item in items:
+                if id(item) in counts and counts[id(item)] is None:
+                    raise YamlLimitError('a value holds an alias of itself (the value at '
+                                         f'{_position(item.start_mark)})')
+                if id(item) not in counts:
+                    pending.append(item)
+            continue
+        pending.pop()
+        if counts[id(node)] is None:
+            counts[id(node)] = 1 + sum(counts[id(item)] for item in items)
+            if counts[id(node)] > MAX_YAML_VALUES:
+                raise YamlLimitError(f'its aliases expand it to more than {MAX_YAML_VALUES} '
+                                     'values, far more than any file of ours holds')
+
+
+def load_yaml(source: Union[str, bytes, IO]):
+    """Return the one YAML document of source (text, or a stream), as yaml.safe_load does.
+
+    Refused, with yaml.YAMLError (YamlLimitError for the limits): what safe_load refuses, a
+    document nested deeper than MAX_YAML_DEPTH or holding, with its aliases expanded, more
+    than MAX_YAML_VALUES values, and a value safe_load cannot make (an integer of more digits
+    than Python converts, a date that is no date).
+    """
+    loader = _LimitedLoader(source)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_expansion(node)
+        try:
+            return loader.construct_document(node)
+        except (ValueError, OverflowError) as error:
+            raise YamlLimitError(f'a value cannot be read: {error}') from None
+    finally:
+        loader.dispose()
+
+
+def read_yaml_file(path):
+    """Return the YAML document of a regular file (load_yaml of its UTF-8 text).
+
+    Raises OSError, SpecialFileError, UnicodeDecodeError or yaml.YAMLError.
+    """
+    with open_regular_file(path) as stream:
+        return load_yaml(stream)
+
+
 def _read_yaml(path):
     """Return a YAML document; ParameterError naming the file and the problem if unreadable."""
     try:
-        with open(path, encoding='utf-8') as stream:
-            return yaml.safe_load(stream)
+        return read_yaml_file(path)
     except FileNotFoundError:
         raise FileNotFoundError(f'{path}: no such parameters file') from None
     except OSError as error:
         raise ParameterError(f'{path}: cannot read: {error.strerror or error}') from None
     except UnicodeDecodeError as error:
         raise ParameterError(f'{path}: not a text (UTF-8) file: {error.reason}') from None
+    except SpecialFileError as error:
+        raise ParameterError(str(error)) from None
     except yaml.YAMLError as error:
-        raise ParameterError(f'{path}: not valid YAML: {error}') from None
+        raise ParameterError(f'{path}: not valid YAML: {" ".join(str(error).split())}') from None
 
 
 def section_applies(key: str, node: str) -> bool:
@@ -103,7 +251,8 @@ def read_ros_parameters(path: Path, node: str | None = None) -> dict:
     """
     document = _read_yaml(path) or {}
     if not isinstance(document, dict):
-        raise ParameterError(f'{path}: expected a mapping of node names, got {document!r}')
+        raise ParameterError(f'{path}: expected a mapping of node names, got '
+                             f'{excerpt(document)}')
     sections = {key: entry['ros__parameters'] for key, entry in document.items()
                 if isinstance(entry, dict) and isinstance(entry.get('ros__parameters'), dict)}
     if node is None:
@@ -132,7 +281,7 @@ def check_names(names: Iterable[str], known: Collection[str], where: object) -> 
     problems = []
     for name in unknown:
         near = near_names(name, known)
-        problems.append(f'{name!r}' + (f' (did you mean {" or ".join(near)}?)' if near else ''))
+        problems.append(excerpt(name) + (f' (did you mean {" or ".join(near)}?)' if near else ''))
     raise ParameterError(f'{where}: unknown parameter(s) {", ".join(problems)}; known: '
                          f'{", ".join(sorted(known))}')
 

@@ -20,7 +20,7 @@ import math
 
 from .model import constant_profile, piecewise_linear_profile
 from .parameters import PARAMETER_SPECS
-from .text import list_text
+from .text import excerpt, list_text
 
 PROFILE_KINDS = ('constant', 'ramp', 'step', 'points')
 MAX_PROFILE_POINTS = 10000
@@ -36,7 +36,7 @@ def excitation_breakpoints(kind, times, frequencies):
     """
     if kind not in PROFILE_KINDS:
         raise ValueError(f'excitation_profile must be one of {", ".join(PROFILE_KINDS)}, '
-                         f'got {kind!r}')
+                         f'got {excerpt(kind)}')
     if kind == 'constant':
         return None
     times = [float(t) for t in times]

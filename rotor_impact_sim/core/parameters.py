@@ -6,10 +6,16 @@ kg, m, s, rad, N, N m. The names double as the simulator node's ROS parameter na
 
 from dataclasses import dataclass, fields
 import math
+import sys
 
 import numpy as np
 
+from .text import excerpt
+
 GRAVITY = 9.81  # m/s^2, standard gravity rounded (the paper gives no value)
+# The smallest normal double. Below it (other than 0) numbers are subnormal: rcl cannot read them
+# back from a parameter (strtod's ERANGE), and no physical quantity of the model is that small.
+SMALLEST_NORMAL = sys.float_info.min
 
 GRAVITY_REFERENCES = ('equilibrium', 'absolute')
 
@@ -83,14 +89,23 @@ class ParameterError(ValueError):
     """A model parameter has an invalid value; the message names it and the value."""
 
 
+def is_subnormal(value: float) -> bool:
+    """Whether a number is subnormal: not 0, and smaller in size than SMALLEST_NORMAL."""
+    return value != 0.0 and abs(value) < SMALLEST_NORMAL
+
+
 def _check_number(name, value):
     spec = PARAMETER_SPECS[name]
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ParameterError(
-            f'{name} ({spec.symbol}) must be a number in {spec.unit}, got {value!r}')
+            f'{name} ({spec.symbol}) must be a number in {spec.unit}, got {excerpt(value)}')
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(f'{name} ({spec.symbol}) must be finite, got {value!r}')
+    if is_subnormal(value):
+        raise ParameterError(f'{name} ({spec.symbol}) is the subnormal number {value!r}: '
+                             f'other than 0, nothing below {SMALLEST_NORMAL:g} {spec.unit} in '
+                             'size is taken')
     too_low = value < spec.minimum or (value == spec.minimum and not spec.minimum_inclusive)
     if too_low:
         bound = '>=' if spec.minimum_inclusive else '>'
@@ -137,7 +152,7 @@ class ModelParameters:
         if self.gravity_reference not in GRAVITY_REFERENCES:
             raise ParameterError(
                 f'gravity_reference must be one of {", ".join(GRAVITY_REFERENCES)}, '
-                f'got {self.gravity_reference!r}')
+                f'got {excerpt(self.gravity_reference)}')
 
     @classmethod
     def from_mapping(cls, values):
