@@ -215,6 +215,22 @@ def check_node_values(values):
                          f'{period!r}')
 
 
+def checked_configuration(values):
+    """Return (ControllerSettings, ClearanceSchedule) of the node's parameter values.
+
+    Everything the node checks at start-up, its schedule file read: the twin checks the same
+    before it starts any node. Raises ValueError naming the problem.
+    """
+    settings = ControllerSettings.from_parameters(
+        {setting.name: values[setting.name] for setting in SETTINGS})
+    check_node_values(values)
+    try:
+        schedule = load_schedule(values['schedule_file'], settings)
+    except ScheduleError as error:
+        raise ValueError(f'schedule_file: {error}') from None
+    return settings, schedule
+
+
 class ControllerNode(Node):
     """ROS 2 front end of the ClearanceController; see the module docstring."""
 
@@ -224,12 +240,7 @@ class ControllerNode(Node):
             self._declare_parameters()
             install_parameter_checks(self)
             values = self._parameter_values()
-            settings = ControllerSettings.from_parameters(self._setting_values(values))
-            check_node_values(values)
-            try:
-                schedule = load_schedule(values['schedule_file'], settings)
-            except ScheduleError as error:
-                raise ValueError(f'schedule_file: {error}') from None
+            settings, schedule = checked_configuration(values)
             self._controller = ClearanceController(settings, schedule)
             self._repeat_period = values['command_repeat_period']
             self._every_update = values['command_every_update']

@@ -62,7 +62,9 @@ from . import simulator_node, topics
 from .command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 from .core import ParameterError
 from .core.config import read_ros_parameters, share_file
+from .core.parameters import is_subnormal, SMALLEST_NORMAL
 from .core.realtime import PAUSED
+from .core.text import excerpt
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
 from .ros_start import StopRequest
@@ -128,35 +130,36 @@ def typed_assignment(assignment, defaults=None, option='--set'):
     name, separator, text = assignment.partition('=')
     name, text = name.strip(), text.strip()
     if not separator or not name:
-        raise ValueError(f'{option} needs name=value, got {assignment!r}')
+        raise ValueError(f'{option} needs name=value, got {excerpt(assignment)}')
     if defaults is None:
         defaults = simulator_node.default_parameter_values()
     if name not in defaults:
-        raise ValueError(f'unknown parameter {name!r}; known: {", ".join(sorted(defaults))}')
+        raise ValueError(f'unknown parameter {excerpt(name)}; known: '
+                         f'{", ".join(sorted(defaults))}')
     default = defaults[name]
     if isinstance(default, bool):
         lowered = text.lower()
         if lowered not in ('true', 'false'):
-            raise ValueError(f'{name} needs true or false, got {text!r}')
+            raise ValueError(f'{name} needs true or false, got {excerpt(text)}')
         return name, lowered == 'true'
     if isinstance(default, int):
         try:
             return name, int(text)
         except ValueError:
-            raise ValueError(f'{name} needs an integer, got {text!r}') from None
+            raise ValueError(f'{name} needs an integer, got {excerpt(text)}') from None
     if isinstance(default, float):
         try:
             value = float(text)
         except ValueError:
-            raise ValueError(f'{name} needs a number, got {text!r}') from None
+            raise ValueError(f'{name} needs a number, got {excerpt(text)}') from None
         if not _passable(value):
-            raise ValueError(f'{name} needs a finite number, not below {sys.float_info.min:g} '
-                             f'in size unless 0, got {text!r}')
+            raise ValueError(f'{name} needs a finite number, not below {SMALLEST_NORMAL:g} '
+                             f'in size unless 0, got {excerpt(text)}')
         return name, value
     if isinstance(default, list):
         return name, _numbers(name, text)
     if not text.isprintable():
-        raise ValueError(f'{name} needs printable text, got {text!r}')
+        raise ValueError(f'{name} needs printable text, got {excerpt(text)}')
     return name, text
 
 
@@ -192,13 +195,13 @@ def _numbers(name, text):
         values = []
     if not values or not all(map(_passable, values)):
         raise ValueError(f'{name} needs a list of finite numbers such as 0,60 or [0, 60], got '
-                         f'{text!r}')
+                         f'{excerpt(text)}')
     return values
 
 
 def _passable(value):
     """Whether rcl reads the number back: finite, and not subnormal (strtod's ERANGE)."""
-    return math.isfinite(value) and (value == 0.0 or abs(value) >= sys.float_info.min)
+    return math.isfinite(value) and not is_subnormal(value)
 
 
 def check_simulator_configuration(params_file, overrides, namespace=''):
@@ -221,17 +224,15 @@ def check_simulator_configuration(params_file, overrides, namespace=''):
 def check_controller_configuration(overrides, simulator_values):
     """Refuse, naming the problem, controller settings the controller would refuse.
 
-    overrides: {name: typed value}. Also refused: a controller max_clearance above the
+    overrides: {name: typed value}. The schedule file is read as the controller reads it.
+    Also refused: a controller max_clearance above the
     simulator's, whose commands in between the simulator would refuse while the controller
     counts them as in force. Raises ValueError.
     """
-    from .control import ControllerSettings, SETTINGS
-    from .controller_node import check_node_values, default_parameter_values
+    from .controller_node import checked_configuration, default_parameter_values
     values = default_parameter_values()
     values.update(overrides)
-    check_node_values(values)
-    settings = ControllerSettings.from_parameters(
-        {setting.name: values[setting.name] for setting in SETTINGS})
+    settings, _ = checked_configuration(values)
     limit = simulator_values['max_clearance']
     if settings.max_clearance > limit:
         raise ValueError(f"the controller's max_clearance {settings.max_clearance!r} m is above "
@@ -541,13 +542,13 @@ def parse_arguments(argv=None):
         parser.error(f'--duration must be >= 0 s, got {options.duration}')
     if options.params is None:
         options.params = default_params_file()
-    elif not Path(options.params).is_file():
-        parser.error(f'--params: no such file {options.params!r}')
     else:
         # Refused here, before any process starts or any bag is made; the simulator would
         # refuse it too, but only after the recorder had begun a bag of nothing.
         try:
             read_ros_parameters(options.params)
+        except FileNotFoundError:
+            parser.error(f'--params: no such file {excerpt(options.params)}')
         except (OSError, UnicodeDecodeError, yaml.YAMLError, ParameterError) as error:
             text = ' '.join(str(error).split())
             parser.error(f'--params: {text}' if options.params in text
