@@ -8,6 +8,7 @@ comes from the model core in this process.
 
 from contextlib import contextmanager
 import math
+import os
 from pathlib import Path
 import signal
 import threading
@@ -17,6 +18,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
+from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
@@ -240,8 +242,18 @@ def test_bad_schedule_file_at_start_up_exits_with_code_2(tmp_path):
     bad = tmp_path / 'decreasing.yaml'
     bad.write_text('schedule:\n- {omega: 100.0, clearance: 0.004}\n'
                    '- {omega: 90.0, clearance: 0.004}\n')
+    fifo = tmp_path / 'fifo.yaml'
+    os.mkfifo(fifo)  # without a writer: opening it would wait for ever, deaf to signals
+    bomb = tmp_path / 'bomb.yaml'  # 9 ** 9 values in 400 bytes
+    bomb.write_text(''.join(f'a{i}: &a{i} [{", ".join([f"*a{i - 1}" if i else "x"] * 9)}]\n'
+                            for i in range(9)) + 'schedule: *a8\n')
+    deep = tmp_path / 'deep.yaml'
+    deep.write_text('schedule: ' + '[' * 20000 + ']' * 20000 + '\n')
     runs = {'decreasing': (bad, 'omega must increase'),
-            'missing': (tmp_path / 'missing.yaml', 'cannot read the schedule file')}
+            'missing': (tmp_path / 'missing.yaml', 'cannot read the schedule file'),
+            'fifo': (fifo, 'a FIFO, not a regular file'),
+            'bomb': (bomb, 'aliases expand it to more than'),
+            'deep': (deep, 'levels deep')}
     processes = {name: start_controller(tmp_path / f'{name}.log',
                                         [('schedule_file', str(path))], f'/bad_{name}')
                  for name, (path, _) in runs.items()}
@@ -256,6 +268,30 @@ def test_bad_schedule_file_at_start_up_exits_with_code_2(tmp_path):
         assert codes[name] == 2, text
         assert 'invalid configuration: schedule_file' in text and str(path) in text, text
         assert problem in text and 'Traceback' not in text, text
+
+
+def test_a_fifo_set_as_schedule_file_at_run_time_is_refused_and_the_node_runs_on(tmp_path):
+    fifo = tmp_path / 'fifo.yaml'
+    os.mkfifo(fifo)
+    namespace = '/fifo_at_run_time'
+    log = tmp_path / 'controller.log'
+    process = start_controller(log, namespace=namespace)
+    probe = ControllerProbe(namespace)
+    try:
+        client = probe.node.create_client(SetParameters, 'controller/set_parameters')
+        request = SetParameters.Request(parameters=[
+            Parameter('schedule_file', value=str(fifo)).to_parameter_msg()])
+        result = probe.call(client, request, timeout=START_TIMEOUT).results[0]
+        assert not result.successful and 'a FIFO, not a regular file' in result.reason, result
+        asked = time.monotonic()
+        assert wait_for(lambda: any(received > asked + 1.0 for received, *_ in
+                                    probe.series('controller_status')), 10.0), (
+            f'no diagnostics after the refusal:\n{log.read_text()}')
+        assert process.poll() is None
+    finally:
+        probe.close()
+        code = stop_process(process)
+    assert code == 0, log.read_text()
 
 
 RAMP = Scenario('test ramp', (3.0, 9.0), (100.0, 125.0), (10.5, 12.0), 'short ramp')

@@ -557,7 +557,7 @@ def test_scene_rate_zero_publishes_no_scene(probe, simulator):
 
 def test_refuses_bad_clearance_commands_and_keeps_running(probe, simulator):
     bad_commands = [[math.nan, 0.006], [math.inf], [-0.001], [0.0], [0.004, 0.004, 0.004], [],
-                    [0.06], [0.004, 0.07]]
+                    [0.06], [0.004, 0.07], [1e-320], [0.004, 5e-324]]
     received_before = len(probe.clearances)
     for command in bad_commands:
         probe.send_clearance_command(command)
@@ -577,6 +577,7 @@ def test_refuses_bad_clearance_commands_and_keeps_running(probe, simulator):
     assert wait_for_stamp(probe, stamp + 0.1, 2.0), 'states stopped after bad commands'
     log = simulator.log_path.read_text()
     assert 'refused clearance command' in log and 'must be finite' in log
+    assert 'subnormal' in log
 
 
 def test_good_clearance_command_takes_effect(probe, simulator):

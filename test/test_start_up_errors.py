@@ -1,7 +1,10 @@
 """A node process refused at start-up says why and exits 2: ROS arguments and params files."""
 
+import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 from rotor_impact_sim.processes import isolated_environment
@@ -22,6 +25,12 @@ def missing_file(directory):
     return ['--params-file', str(path)], ['missing.yaml', 'Error opening YAML file']
 
 
+def fifo_file(directory):
+    path = directory / 'fifo.yaml'
+    os.mkfifo(path)  # without a writer: rcl's open of it would wait for ever
+    return ['--params-file', str(path)], ['fifo.yaml', 'a FIFO, not a regular file']
+
+
 def empty_override(directory):
     return ['-p', 'output:='], ["'-p output:='"]
 
@@ -31,7 +40,8 @@ def bad_remap(directory):
 
 
 @pytest.mark.parametrize('module', NODE_MODULES)
-@pytest.mark.parametrize('case', [malformed_file, missing_file, empty_override, bad_remap])
+@pytest.mark.parametrize('case', [malformed_file, missing_file, fifo_file, empty_override,
+                                  bad_remap])
 def test_refused_ros_arguments_exit_2_with_the_reason_and_no_traceback(tmp_path, module, case):
     arguments, named = case(tmp_path)
     done = subprocess.run([sys.executable, '-m', module, '--ros-args', *arguments],
@@ -55,4 +65,47 @@ def test_the_twin_refuses_a_malformed_params_file_before_it_starts_anything(tmp_
     assert '--params' in done.stderr and 'malformed.yaml' in done.stderr, done.stderr
     assert 'line 4' in done.stderr, done.stderr
     assert not bag.exists()
+    assert 'Traceback' not in done.stderr
+
+
+def test_a_params_file_nested_too_deeply_for_the_name_check_does_not_end_the_node(tmp_path):
+    # rcl reads it; the node's own look at the names in it must not fail (a RecursionError).
+    path = tmp_path / 'deep.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    nested: ' + '[' * 20000 + ']' * 20000 + '\n')
+    log = tmp_path / 'controller.log'
+    with open(log, 'w') as output:
+        process = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.controller_node',
+                                    '--ros-args', '--params-file', str(path)],
+                                   stdout=output, stderr=subprocess.STDOUT,
+                                   env=isolated_environment())
+    try:
+        deadline = time.monotonic() + START_TIMEOUT
+        while ("mode 'schedule'" not in log.read_text() and process.poll() is None
+               and time.monotonic() < deadline):
+            time.sleep(0.1)
+        process.send_signal(signal.SIGINT)
+        code = process.wait(timeout=START_TIMEOUT)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+    text = log.read_text()
+    assert "mode 'schedule'" in text and code == 0, text
+    assert 'internal error' not in text and 'Traceback' not in text, text
+
+
+@pytest.mark.parametrize('schedule', ['/nonexistent.yaml', 'FIFO'])
+def test_the_twin_reads_the_controllers_schedule_file_before_it_starts_anything(tmp_path,
+                                                                                schedule):
+    if schedule == 'FIFO':
+        schedule = str(tmp_path / 'schedule.yaml')
+        os.mkfifo(schedule)
+    bag = tmp_path / 'bag'
+    done = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.twin', '--controller-set',
+                           f'schedule_file={schedule}', '--bag', str(bag)],
+                          env=isolated_environment(), capture_output=True, text=True,
+                          timeout=START_TIMEOUT)
+    assert done.returncode == 2, done.stderr
+    assert f'schedule_file: {schedule}' in done.stderr, done.stderr
+    assert not bag.exists() and '[twin] parameters' not in done.stdout  # nothing started
     assert 'Traceback' not in done.stderr
