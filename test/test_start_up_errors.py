@@ -12,6 +12,7 @@ from rotor_impact_sim.processes import isolated_environment
 NODE_MODULES = ('rotor_impact_sim.simulator_node', 'rotor_impact_sim.controller_node',
                 'rotor_impact_sim.recorder_node')
 START_TIMEOUT = 60.0  # s; a refusal comes before anything is loaded
+NAME_CHECK_TIME = 10.0  # s a started node is given to fail its check of the overrides' names
 
 
 def malformed_file(directory):
@@ -83,7 +84,10 @@ def test_a_params_file_nested_too_deeply_for_the_name_check_does_not_end_the_nod
         while ("mode 'schedule'" not in log.read_text() and process.poll() is None
                and time.monotonic() < deadline):
             time.sleep(0.1)
-        process.send_signal(signal.SIGINT)
+        try:  # the look at the names comes after that line: a failure ends the node
+            process.wait(timeout=NAME_CHECK_TIME)
+        except subprocess.TimeoutExpired:
+            process.send_signal(signal.SIGINT)
         code = process.wait(timeout=START_TIMEOUT)
     finally:
         if process.poll() is None:
