@@ -252,7 +252,7 @@ def test_bad_schedule_file_at_start_up_exits_with_code_2(tmp_path):
     runs = {'decreasing': (bad, 'omega must increase'),
             'missing': (tmp_path / 'missing.yaml', 'cannot read the schedule file'),
             'fifo': (fifo, 'a FIFO, not a regular file'),
-            'bomb': (bomb, 'aliases expand it to more than'),
+            'bomb': (bomb, 'with its aliases expanded it holds more than'),
             'deep': (deep, 'levels deep')}
     processes = {name: start_controller(tmp_path / f'{name}.log',
                                         [('schedule_file', str(path))], f'/bad_{name}')

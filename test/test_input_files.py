@@ -234,7 +234,7 @@ def test_an_excerpt_of_a_huge_integer_or_text_is_short():
 
 # --- special files, for every path parameter and option ----------------------------------------
 def special_file(directory, kind):
-    """A path of that kind: a FIFO without writer, a directory, a device, a link to a FIFO."""
+    """Return a path of that kind: a FIFO without writer, a directory, a device, a link."""
     if kind == 'device':
         return Path('/dev/null')
     path = directory / f'{kind}.yaml'
@@ -267,7 +267,7 @@ def _raises(function, error_type, *arguments):
 
 
 def path_uses(path, directory):
-    """{what: run(capsys) -> the refusal's text} for every place a path is given."""
+    """Return {what: run(capsys) -> the refusal's text} for every place a path is given."""
     out = str(directory / 'out')
     bag = directory / 'bag'
     if not bag.exists():

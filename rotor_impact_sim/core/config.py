@@ -152,8 +152,9 @@ def _check_expansion(root) -> None:
         if counts[id(node)] is None:
             counts[id(node)] = 1 + sum(counts[id(item)] for item in items)
             if counts[id(node)] > MAX_YAML_VALUES:
-                raise YamlLimitError(f'its aliases expand it to more than {MAX_YAML_VALUES} '
-                                     'values, far more than any file of ours holds')
+                raise YamlLimitError('with its aliases expanded it holds more than '
+                                     f'{MAX_YAML_VALUES} values, far more than any file of '
+                                     'ours')
 
 
 def load_yaml(source: Union[str, bytes, IO]):
