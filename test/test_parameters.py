@@ -84,7 +84,7 @@ def test_fastest_rate_grows_with_stiffness_and_damping_and_is_infinite_for_no_ma
     assert stiffer.fastest_rate() == pytest.approx(10 * base.fastest_rate(), rel=0.01)
     overdamped = base.replace(contact_damping=1e9)
     assert overdamped.fastest_rate() == pytest.approx(1e9 * (1 / 25 + 1 / 140), rel=1e-3)
-    assert base.replace(impact_mass=1e-320).fastest_rate() == math.inf
+    assert base.replace(impact_mass=3e-308).fastest_rate() == math.inf  # k / m overflows
 
 
 def test_fastest_rate_counts_the_forcing_frequencies():

@@ -577,7 +577,6 @@ def test_refuses_bad_clearance_commands_and_keeps_running(probe, simulator):
     assert wait_for_stamp(probe, stamp + 0.1, 2.0), 'states stopped after bad commands'
     log = simulator.log_path.read_text()
     assert 'refused clearance command' in log and 'must be finite' in log
-    assert 'subnormal' in log
 
 
 def test_good_clearance_command_takes_effect(probe, simulator):

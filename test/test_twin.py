@@ -354,14 +354,21 @@ def test_ctrl_c_while_the_nodes_load_their_modules_is_a_clean_end(tmp_path):
 
 @pytest.mark.ros
 def test_twin_exits_non_zero_when_a_node_fails():
-    # A schedule file is read by the controller only: the twin cannot refuse it beforehand.
-    process = start_twin('--duration', '2', '--namespace', '/twin_failure',
-                         '--controller-set', 'schedule_file=/no/such/schedule.yaml')
+    # Whatever the twin can check it checks before it starts a node; a node killed from
+    # outside is a failure it cannot foresee.
+    process = start_twin('--duration', '0', '--namespace', '/twin_failure', '--no-record')
+    deadline = time.monotonic() + TWIN_TIMEOUT
+    controller = []
+    while not controller:
+        assert process.poll() is None and time.monotonic() < deadline, process.lines
+        controller = [pid for pid in children_of(process.pid)
+                      if b'controller_node' in Path(f'/proc/{pid}/cmdline').read_bytes()]
+        time.sleep(0.1)
+    os.kill(controller[0], signal.SIGKILL)
     code, lines = finish(process, TWIN_TIMEOUT)
     output = '\n'.join(lines)
     assert code != 0, output
-    assert 'controller failed (exit code 2)' in output
-    assert '/no/such/schedule.yaml' in output
+    assert 'controller failed (killed by SIGKILL)' in output, output
 
 
 @pytest.mark.ros
