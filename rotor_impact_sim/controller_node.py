@@ -265,6 +265,26 @@ def check_node_values(values):
                          f'{period!r}')
 
 
+def checked_configuration(values):
+    """Return (ControllerSettings, ClearanceSchedule, LearnedPairs) of the parameter values.
+
+    Everything the node checks at start-up, its schedule and learned files read: the twin
+    checks the same before it starts any node. Raises ValueError naming the problem.
+    """
+    settings = ControllerSettings.from_parameters(
+        {setting.name: values[setting.name] for setting in SETTINGS})
+    check_node_values(values)
+    try:
+        schedule = load_schedule(values['schedule_file'], settings)
+    except ScheduleError as error:
+        raise ValueError(f'schedule_file: {error}') from None
+    try:
+        learned = load_learned(values['learned_schedule_file'], settings)
+    except ValueError as error:
+        raise ValueError(f'learned_schedule_file: {error}') from None
+    return settings, schedule, learned
+
+
 class ControllerNode(Node):
     """ROS 2 front end of the ClearanceController; see the module docstring."""
 
@@ -277,16 +297,7 @@ class ControllerNode(Node):
             self.scheduling = None  # what is in force, once the process is scheduled
             install_parameter_checks(self)
             values = self._parameter_values()
-            settings = ControllerSettings.from_parameters(self._setting_values(values))
-            check_node_values(values)
-            try:
-                schedule = load_schedule(values['schedule_file'], settings)
-            except ScheduleError as error:
-                raise ValueError(f'schedule_file: {error}') from None
-            try:
-                learned = load_learned(values['learned_schedule_file'], settings)
-            except ValueError as error:
-                raise ValueError(f'learned_schedule_file: {error}') from None
+            settings, schedule, learned = checked_configuration(values)
             # The wall clock bounds every move too: a state stamped far ahead must not step
             # the stops (see control.controller, "Times").
             self._controller = ClearanceController(settings, schedule, clock=self._wall,

@@ -88,7 +88,7 @@ def test_fastest_rate_grows_with_stiffness_and_damping():
 
 
 @pytest.mark.parametrize('changes, named', [
-    ({'impact_mass': 1e-320}, 'impact_mass (m_t) = 1e-320 kg is too small'),
+    ({'impact_mass': 1e-300}, 'impact_mass (m_t) = 1e-300 kg is too small'),
     ({'impact_mass': 1e-9}, 'impact_mass (m_t) = 1e-09 kg is too small'),
     ({'casing_mass': 1e-300, 'rotor_mass': 1e-300}, 'casing_mass + rotor_mass (m + m_R)'),
     ({'contact_damping': 1e9, 'impact_mass': 1.0}, 'impact_mass (m_t) = 1.0 kg is too small')])

@@ -576,7 +576,7 @@ def test_scene_rate_zero_publishes_no_scene(probe, simulator):
 
 def test_refuses_bad_clearance_commands_and_keeps_running(probe, simulator):
     bad_commands = [[math.nan, 0.006], [math.inf], [-0.001], [0.0], [0.004, 0.004, 0.004], [],
-                    [0.06], [0.004, 0.07]]
+                    [0.06], [0.004, 0.07], [1e-320], [0.004, 5e-324]]
     received_before = len(probe.clearances)
     for command in bad_commands:
         probe.send_clearance_command(command)

@@ -1,7 +1,8 @@
 """The ROS-free core: parameters, compiled model and integrator, analysis helpers.
 
-The names below load on first use (PEP 562), so that a process that needs only a light
-module of the core (core.scheduling, core.text) does not load numba and the compiled model.
+The names below load on first use (PEP 562): the compiled model's modules take most of a
+second to import, and a process that needs only a light module of the core
+(core.scheduling, core.config, core.text) never simulates.
 """
 
 import importlib
