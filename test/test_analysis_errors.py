@@ -7,7 +7,7 @@ import sys
 import time
 
 from fuzz_examples import examples
-from hypothesis import event, given, HealthCheck, settings, strategies as st
+from hypothesis import event, example, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 from rotor_impact_sim.analysis import runner as runner_module, studies
@@ -310,6 +310,7 @@ def param_files(tmp_path_factory):
 @settings(max_examples=examples(300), deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(argv=analyze_argv())
+@example(argv=['bifurcation', '--periods=0', '--clearance=1e-9'])
 def test_every_refusal_comes_before_work_with_exit_2(tmp_path, capsys, monkeypatch,
                                                      param_files, argv):
     for module, name in ((studies, 'rows_for'), (studies, 'motion_character'),
@@ -332,6 +333,18 @@ def test_every_refusal_comes_before_work_with_exit_2(tmp_path, capsys, monkeypat
     assert code == 2, (argv, err)
     assert err.strip() and 'Traceback' not in err, (argv, err)
     assert not out.exists(), argv
+
+
+@pytest.mark.parametrize('periods', ['0', '-3'])
+def test_a_bifurcation_without_stroboscopic_points_is_refused_before_work(
+        tmp_path, capsys, monkeypatch, periods):
+    monkeypatch.setattr(runner_module.Runner, 'run', _refuse_work)
+    out = tmp_path / 'o'
+    code, err = outcome(capsys, ['bifurcation', '--omegas', '100', '--clearance', '1e-3',
+                                 f'--periods={periods}', '--out', str(out), '--no-progress'])
+    assert_refused(code, err, f'--periods {periods}', 'at least one')
+    assert len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
 
 
 def test_the_property_reaches_work(tmp_path, capsys, monkeypatch):

@@ -417,6 +417,9 @@ def validate(args: argparse.Namespace) -> None:
         check_plan(1, RunSettings(t_end=args.t_end, window_start=args.transient,
                                   sample_step=studies.PORTRAIT_SAMPLE_STEP), concurrent=1)
         return
+    if args.command == 'bifurcation' and args.periods < 1:
+        raise ValueError(f'--periods {args.periods}: a bifurcation diagram needs at least one '
+                         'stroboscopic point per omega')
     settings = settings_from(args, n_poincare=args.periods if args.command == 'bifurcation'
                              else 0)
     check_plan(_planned_runs(args, base), settings)
