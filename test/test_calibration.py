@@ -115,6 +115,80 @@ def test_a_parameter_the_record_does_not_see_is_reported_not_identifiable(ticks)
     assert any('contact_stiffness is not identifiable' in note for note in result.notes)
 
 
+# A record of a busy machine: many skipped ticks
+
+
+def busy_machine(rows, seed=5):
+    """Return which rows a recorder on a busy machine keeps: about 40 % lost, in gaps.
+
+    Stretches of about three ticks between gaps of about two, and one gap in a hundred of
+    20-45 ms (longer than the shortest half period of the ramp): a twin on a shared 2-core
+    machine left such records.
+    """
+    generator = np.random.default_rng(seed)
+    keep = np.ones(rows.shape[0], bool)
+    k = 1 + int(generator.geometric(1 / 3))
+    while k < rows.shape[0]:
+        lost = (int(generator.geometric(1 / 2)) if generator.random() > 0.01
+                else int(generator.integers(20, 46)))
+        keep[k:k + lost] = False
+        k += lost + int(generator.geometric(1 / 3))
+    return keep
+
+
+def test_a_record_that_lost_many_ticks_is_fitted_from_the_states_it_holds(ticks):
+    keep = busy_machine(ticks)
+    lost = 1 - np.count_nonzero(keep[1:]) / (keep.size - 1)
+    assert 0.35 < lost < 0.5
+    result = calibration.calibrate(recording(ticks[keep], NOISE, 4), BASE)
+    assert result.verdict.explains and result.verdict.intervals_valid, result.verdict
+    assert 0.8 < result.verdict.residual_ratio < 1.25  # the noise of the states held
+    for parameter in result.parameters:
+        assert parameter.contains(truth_of(parameter.name)), parameter
+    assert any(note.startswith(f'{100 * lost:.1f} % of the states are missing')
+               and 'never across one' in note for note in result.notes), result.notes
+
+
+def test_the_excitation_is_read_between_the_gaps_and_holds_its_phase_across_them(ticks):
+    record = recording(ticks)
+    keep = busy_machine(ticks)[1:]
+    noisy = calibration.with_sensor_noise(record, NOISE, 2)
+    excitation = calibration.excitation_from_baseplate(record.t[keep], noisy.baseplate[keep])
+    assert np.max(np.abs(excitation.displacement(record.t) - record.baseplate)) < 1e-5
+    late = record.t > 2.0
+    assert np.sqrt(np.mean((excitation.displacement(record.t) - record.baseplate)[late]
+                           ** 2)) < NOISE
+
+
+@settings(max_examples=20, deadline=None)
+@given(rms=st.floats(1e-7, 1e-4), seed=st.integers(0, 2 ** 31))
+def test_the_noise_of_a_record_with_gaps_is_read_between_them(rms, seed):
+    t = np.arange(20000) / 1000.0
+    keep = busy_machine(np.zeros((t.size, 1)), seed % 1000)
+    signal = 1e-3 * np.sin(100.0 * t + 0.1 * t ** 2)
+    noisy = signal + rms * np.random.default_rng(seed).standard_normal(t.size)
+    assert calibration.noise_level(noisy[keep], t[keep]) == pytest.approx(rms, rel=0.15)
+
+
+def test_a_bag_of_a_busy_machine_is_calibrated_and_the_file_says_what_was_missing(
+        ticks, tmp_path, capsys):
+    from recorded_bags import write_bag
+    keep = busy_machine(ticks)
+    keep[0] = False  # the node's first state is one tick after the start
+    held = np.nonzero(keep)[0]
+    starts = np.concatenate(([0], np.nonzero(np.diff(held) > 1)[0] + 1))
+    stretches = [(ticks[run], ticks[run[0], TICK['t']])
+                 for run in np.split(held, starts[1:])]
+    bag = write_bag(tmp_path / 'busy', stretches)
+    out = tmp_path / 'fitted.yaml'
+    assert main(['calibrate', str(bag), '--out', str(out), '--add-sensor-noise', '1e-6',
+                 '--upper-clearance', '0.05', '--lower-clearance', '0.05',
+                 '--no-progress']) == 0, capsys.readouterr()
+    comments = _comments(out.read_text())
+    assert '% of the states are missing' in comments
+    assert 'VERDICT: the model explains this recording' in comments
+
+
 # The verdict
 
 

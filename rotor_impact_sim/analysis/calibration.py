@@ -6,7 +6,8 @@ The method (docs/calibration.md argues each choice):
 
 1. The baseplate motion is read as the model's excitation, A (1 - exp(-alpha t)) sin theta(t),
    with omega(t) = dtheta/dt piecewise linear (knots every KNOT_SPACING s): theta from the
-   baseplate's zero crossings (a linear least-squares problem), then A and alpha.
+   baseplate's zero crossings between the gaps of the record, never across one (a linear
+   least-squares problem), then A and alpha.
 2. Features: the response spectrum H(omega) = Y(omega) / y_z(omega), the casing's and the
    baseplate's Fourier transforms over the whole record, at every frequency the excitation
    swept through. For a linear machine from rest it is the transfer function: its peaks are
@@ -43,6 +44,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 from scipy import optimize, signal, stats
 
+from .recorded_runs import find_gaps
 from ..core.model import piecewise_linear_profile
 from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
 from ..core.simulation import IntegrationFailed, Simulation, SimulationDiverged
@@ -53,6 +55,8 @@ KNOT_SPACING = 1.0  # s between the knots of the reconstructed omega(t)
 MIN_DURATION = 5.0  # s of recorded casing and baseplate states
 MIN_START = 1.0  # s: the record must begin this close to the run's start (the model's rest)
 MAX_CHORD_STEPS = 3  # sample steps a zero crossing may be bracketed by
+MAX_PHASE_DOUBT = math.pi / 4  # rad: a stretch's phase this close to whole periods from the
+# first one's is taken to be that many periods on (excitation_from_baseplate)
 MAX_EXCITATION_MISFIT = 0.05  # rms of baseplate - reconstruction, relative to the baseplate's
 CONFIDENCE = 0.95
 FIT_RTOL = 1e-9  # integration tolerances of the fit's runs: their error stays far below what
@@ -268,77 +272,127 @@ def _phase_matrix(t, knots):
     return matrix
 
 
-def noise_level(y: np.ndarray) -> float:
+def noise_level(y: np.ndarray, t: Optional[np.ndarray] = None) -> float:
     """Return the rms of white noise in the samples y [their unit], from fourth differences.
 
     At 1 kHz the fourth difference of the signal (below 160 rad/s) is about 1e-3 of its
-    amplitude, while that of white noise of rms s has the rms s sqrt(70); the median makes the
-    estimate indifferent to the few differences that straddle skipped ticks.
+    amplitude, while that of white noise of rms s has the rms s sqrt(70). t [s]: the stamps of
+    y; then only differences of five states without a gap between them count (one across a
+    gap holds the signal's change over it, and a record of many skipped ticks has more of
+    those than of the others). Raises CalibrationError if no five states are without a gap.
     """
-    return float(np.median(np.abs(np.diff(y, 4))) / 0.6745 / math.sqrt(70.0))
+    differences = np.abs(np.diff(y, 4))
+    if t is not None:
+        stretch = np.searchsorted(find_gaps(t).end, t, side='right')  # gaps before each state
+        differences = differences[stretch[4:] == stretch[:-4]]
+        if not differences.size:
+            raise CalibrationError('the record has no five states in a row without a gap: '
+                                   'its noise cannot be read off it (--sensor-noise states '
+                                   'it)')
+    return float(np.median(differences) / 0.6745 / math.sqrt(70.0))
 
 
-def _zero_crossings(t, y):
-    """Return the zero crossings of y: times [s], +1 up / -1 down, and where some may be hidden.
+def _zero_crossings(t, y, gaps):
+    """Return the baseplate's zero crossings: their times, their phases and their stretches.
 
     A crossing counts when y passes from below -h to above h or back, h three times the noise
-    (read off the fourth differences, which the signal barely reaches at 1 kHz); its time is
-    where the chord between the two samples outside that band crosses zero. A chord longer
-    than MAX_CHORD_STEPS sample steps (skipped ticks) says nothing of where, or how often, y
-    crossed: no crossing is read from it, and hidden[i] says whether one lies between
-    crossings i and i + 1.
+    (read off the fourth differences, which the signal barely reaches at 1 kHz). It is timed
+    where the chord between the two samples outside that band crosses zero, if no gap of the
+    record (gaps: recorded_runs.find_gaps) lies between them and they are at most
+    MAX_CHORD_STEPS steps apart; one across a gap is counted, not timed. A gap longer than
+    the shortest half period may hide two crossings: the count of half periods starts again
+    after it, so that no phase is carried across such a gap. Returns (times [s], phases
+    [rad], stretches) of the timed crossings: the phase of each counted from its stretch's
+    first crossing (0 or pi: up or down), and the number of the stretch (between the long
+    gaps) it lies in.
     """
-    noise = noise_level(y)
+    noise = noise_level(y, t)
     outside = np.nonzero(np.abs(y) > 3.0 * noise)[0]
     times, values = t[outside], y[outside]
-    long = np.diff(times) > MAX_CHORD_STEPS * np.median(np.diff(t))
     switch = np.nonzero((values[1:] > 0) != (values[:-1] > 0))[0]
-    switch = switch[~long[switch]]
-    fraction = values[switch] / (values[switch] - values[switch + 1])
-    crossings = times[switch] + fraction * (times[switch + 1] - times[switch])
-    long_before = np.concatenate(([0], np.cumsum(long)))
-    hidden = long_before[switch[1:]] != long_before[switch[:-1] + 1]
-    return crossings, np.where(values[switch + 1] > 0, 1, -1), hidden
+    before, after = times[switch], times[switch + 1]
+    # Gaps begin at a held stamp: one lies between two samples if one begins in [before, after).
+    gapped = (np.searchsorted(gaps.start, after) > np.searchsorted(gaps.start, before))
+    timed = ~gapped & (after - before <= MAX_CHORD_STEPS * gaps.step * (1 + 1e-6))
+    intervals = np.diff(before[timed])
+    if intervals.size < 2:
+        return np.zeros(0), np.zeros(0), np.zeros(0, int)
+    # Missed crossings only lengthen the intervals: their low end is the shortest half period.
+    hiding = gaps.longer_than(0.9 * float(np.percentile(intervals, 1)))
+    stretch = np.searchsorted(hiding.start, after)
+    counted = stretch == np.searchsorted(hiding.start, before)  # not across a long gap
+    before, after, timed, stretch = before[counted], after[counted], timed[counted], \
+        stretch[counted]
+    low, high = values[switch][counted], values[switch + 1][counted]
+    crossings = before + low / (low - high) * (after - before)
+    first = np.concatenate(([True], stretch[1:] != stretch[:-1]))
+    index = np.arange(stretch.size)
+    count = index - np.maximum.accumulate(np.where(first, index, 0))
+    phases = math.pi * count + np.where((high > 0)[first][np.cumsum(first) - 1], 0.0, math.pi)
+    return crossings[timed], phases[timed], stretch[timed]
+
+
+def _knot_extension(knots, first, last):
+    """Matrix E: omega at every knot = E @ omega at the knots the crossings in [first, last] fix.
+
+    Outside the knot intervals that hold crossings (the motion's rise, or an end lost to gaps)
+    omega is the straight line through the nearest two fixed knots.
+    """
+    low = max(0, int(np.searchsorted(knots, first, side='right')) - 1)
+    high = min(knots.size - 1, max(low + 1, int(np.searchsorted(knots, last, side='left'))))
+    extension = np.zeros((knots.size, high - low + 1))
+    extension[low:high + 1] = np.eye(high - low + 1)
+    for k in range(low):
+        extension[k, :2] = (1 + low - k, k - low)
+    for k in range(high + 1, knots.size):
+        extension[k, -2:] = (high - k, 1 + k - high)
+    return extension
 
 
 def excitation_from_baseplate(t: np.ndarray, y: np.ndarray,
                               knot_spacing: float = KNOT_SPACING) -> Excitation:
     """Read the baseplate motion as A (1 - exp(-alpha t)) sin theta(t) (see the module).
 
+    Only the states held are read, never across a gap (recorded_runs.find_gaps): each
+    stretch between gaps that may hide crossings gets a phase of its own, which the fit
+    leaves free, so that omega comes from the crossings within the stretches alone.
     Raises CalibrationError if it is not that (too few crossings, or a misfit above
     MAX_EXCITATION_MISFIT: not one frequency at a time).
     """
     strong = np.abs(y) > 0.2 * np.max(np.abs(y))  # crossings where the motion has grown
     first_strong = t[np.argmax(strong)]
-    crossings, direction, across = _zero_crossings(t, y)
+    crossings, phase, segment = _zero_crossings(t, y, find_gaps(t))
     keep = crossings >= first_strong
-    crossings, direction, across = crossings[keep], direction[keep], across[keep[:-1]]
-    across |= direction[1:] == direction[:-1]  # two crossings the same way: one unseen
+    crossings, phase, segment = crossings[keep], phase[keep], segment[keep]
+    # A stretch with one timed crossing says nothing of omega, only of its own phase.
+    _, inverse, sizes = np.unique(segment, return_inverse=True, return_counts=True)
+    keep = sizes[inverse] >= 2
+    crossings, phase, segment = crossings[keep], phase[keep], segment[keep]
     if crossings.size < 8:
-        raise CalibrationError(f'the baseplate crosses zero only {crossings.size} times: '
-                               'no oscillating excitation to calibrate against')
-    # Half periods between consecutive crossings: one, unless a gap of the record between
-    # them may hide some; then the nearest count to the local half period (of the pairs
-    # around without a gap) whose parity matches the directions.
-    intervals = np.diff(crossings)
-    counts = np.ones(intervals.size)
-    if np.any(across):
-        if np.all(across):
-            raise CalibrationError('the baseplate record has a gap between every two zero '
-                                   'crossings: too sparse to follow its phase')
-        middle = 0.5 * (crossings[1:] + crossings[:-1])
-        half = np.interp(middle[across], middle[~across], intervals[~across])
-        ratio = intervals[across] / half
-        estimate = np.maximum(1, np.round(ratio))
-        wrong = (estimate % 2 == 0) != (direction[1:][across] == direction[:-1][across])
-        estimate[wrong] += np.where(ratio[wrong] > estimate[wrong], 1, -1)
-        counts[across] = np.maximum(estimate, 1)
-    phase = math.pi * np.concatenate(([0.0], np.cumsum(counts)))
-    phase += 0.0 if direction[0] > 0 else math.pi
+        raise CalibrationError(f'the baseplate crosses zero only {crossings.size} times '
+                               'between the gaps of its record: no oscillating excitation '
+                               'to calibrate against')
+    stretches = np.unique(segment, return_inverse=True)[1]
     knots = np.linspace(0.0, t[-1], max(1, round(t[-1] / knot_spacing)) + 1)
-    design = np.column_stack((np.ones(crossings.size), _phase_matrix(crossings, knots)))
-    solution, *_ = np.linalg.lstsq(design, phase, rcond=None)
-    phase_start, omegas = solution[0] % (2 * math.pi), solution[1:]
+    offsets = np.zeros((crossings.size, stretches.max() + 1))
+    offsets[np.arange(crossings.size), stretches] = 1.0
+    extension = _knot_extension(knots, crossings[0], crossings[-1])
+    along = _phase_matrix(crossings, knots) @ extension
+    solution, _, rank, _ = np.linalg.lstsq(np.column_stack((offsets, along)), phase, rcond=None)
+    if rank < offsets.shape[1] + along.shape[1]:
+        raise CalibrationError('the gaps of the baseplate record leave too few crossings '
+                               'to follow its phase: no excitation to calibrate against')
+    # Each stretch's phase, found from its own crossings and omega, says how many whole
+    # periods the long gap before it hid, where it lies clearly near a whole number: those
+    # stretches then share the first one's phase, so that the excitation's phase holds
+    # over the whole record, not only within each stretch.
+    turns = (solution[:offsets.shape[1]] - solution[0]) / (2 * math.pi)
+    whole = np.abs(turns - np.round(turns)) < MAX_PHASE_DOUBT / (2 * math.pi)
+    phase = phase - 2 * math.pi * np.round(turns)[stretches] * whole[stretches]
+    offsets = np.column_stack((offsets[:, whole].sum(axis=1), offsets[:, ~whole]))
+    solution, *_ = np.linalg.lstsq(np.column_stack((offsets, along)), phase, rcond=None)
+    phase_start = solution[0] % (2 * math.pi)
+    omegas = extension @ solution[offsets.shape[1]:]
     if np.any(omegas < 0):
         raise CalibrationError('the baseplate phase runs backwards somewhere: not an '
                                'excitation the model can follow')
@@ -385,6 +439,24 @@ class Spectrum:
     def ratios(self, t: np.ndarray, casing: np.ndarray, baseplate: np.ndarray) -> np.ndarray:
         """Return H at the bins (complex) of signals sampled at the stamps t."""
         return self.transform(t, casing) / self.transform(t, baseplate)
+
+    def noise_power(self, t: np.ndarray) -> float:
+        """Return E|n|^2 / s^2 at a bin, n the transform of white noise of rms s at the stamps t.
+
+        The grid's values are the states' own, or lie between two: each state enters the
+        transform with the weight c_k it has summed over the grid, and E|n|^2 = s^2 sum c_k^2.
+        Without gaps that is the grid's length N; a record that lost a share of its states
+        has fewer of them, each weighing more, and a noisier spectrum (2.3 N with 42 % lost
+        in clusters). Exact below the frequency whose period is a gap's length; above it the
+        interpolation between two states smooths what it weighs, by less than 2 % for gaps up
+        to 5 ms at 160 rad/s.
+        """
+        grid = self.grid
+        before = np.clip(np.searchsorted(t, grid, side='right') - 1, 0, t.size - 2)
+        into = (grid - t[before]) / (t[before + 1] - t[before])
+        weight = (np.bincount(before, 1.0 - into, t.size)
+                  + np.bincount(before + 1, into, t.size))
+        return float(weight @ weight)
 
 
 def response_spectrum(recording: Recording, excitation: Excitation,
@@ -528,7 +600,8 @@ class SensorNoise:
 
 def record_noise(recording: Recording) -> SensorNoise:
     """Return the noise of the record's two positions, estimated from it (noise_level)."""
-    return SensorNoise(noise_level(recording.casing), noise_level(recording.baseplate),
+    return SensorNoise(noise_level(recording.casing, recording.t),
+                       noise_level(recording.baseplate, recording.t),
                        'estimated from the record')
 
 
@@ -706,12 +779,13 @@ def expected_variance(spectrum: Spectrum, recording: Recording, recorded: np.nda
                       weights: np.ndarray, noise: SensorNoise) -> np.ndarray:
     """Return, per bin, the variance white sensor noise alone gives each part of the residual.
 
-    The transform of white noise of rms s over the N points of the grid has E|n|^2 = N s^2 at
-    every bin, so the error (n_Y - H n_X) / X of H has the variance
-    N (s_Y^2 + |H|^2 s_X^2) / |X|^2, half of it in each part.
+    The transform of white noise of rms s at the recorded stamps has E|n|^2 = P s^2 at every
+    bin (P = Spectrum.noise_power: the grid's length N without gaps), so the error
+    (n_Y - H n_X) / X of H has the variance P (s_Y^2 + |H|^2 s_X^2) / |X|^2, half of it in
+    each part.
     """
     baseplate = np.abs(spectrum.transform(recording.t, recording.baseplate))
-    count = spectrum.grid.size
+    count = spectrum.noise_power(recording.t)
     return (0.5 * count * weights ** 2 * (noise.casing ** 2
                                           + np.abs(recorded) ** 2 * noise.baseplate ** 2)
             / baseplate ** 2)
@@ -938,6 +1012,12 @@ def calibrate(recording: Recording, base: ModelParameters,
         return values
 
     notes = []
+    gaps = find_gaps(recording.t)
+    if gaps.count:
+        notes.append(f'{100 * gaps.share(recording.t.size):.1f} % of the states are missing '
+                     f'({gaps.describe()}): fitted to the {recording.t.size} states held; the '
+                     'excitation is read between the gaps, never across one, and the noise '
+                     'the verdict expects is that of the states held')
     initial = residuals(np.zeros(len(names)))
     start = np.zeros(len(names))
     if 'casing_mass' in names and 'suspension_stiffness' not in names:
