@@ -74,6 +74,8 @@ SIGNIFICANCE = 1e-3  # of the whiteness and the model structure tests
 WHITENESS_LAGS = 10  # bins of residual autocorrelation tested
 HELD_OUT_BLOCK = 4.0  # rad/s: the bands of bins held out of the validation fit ...
 HELD_OUT_EVERY = 4  # ... one in this many
+GIVE_UP_WINDOW = 5  # iterations over which a fit's fall in rms residual is measured ...
+GIVE_UP_FALL = 0.01  # ... and the relative fall below which a fit far above the noise stops
 STRUCTURE_EVALUATIONS_PER_PARAMETER = 5  # of the fit with a candidate freed, from the optimum
 STRUCTURE_CANDIDATES = ('coupling_damping', 'eccentricity', 'contact_stiffness',
                         'contact_damping')  # taken as known, and able to change the record
@@ -799,9 +801,14 @@ def noise_ratio(residuals: np.ndarray, variance: np.ndarray, fitted: int) -> tup
     their degrees of freedom. NUMERICAL_FLOOR is added in quadrature: below it the model's
     and the twin's integration errors, not the machine, decide.
     """
-    share = (residuals.size - fitted) / residuals.size
-    expected = math.sqrt(share * float(np.mean(variance)) + NUMERICAL_FLOOR ** 2)
+    expected = expected_rms(variance, fitted)
     return math.sqrt(float(np.mean(residuals ** 2))) / expected, expected
+
+
+def expected_rms(variance: np.ndarray, fitted: int) -> float:
+    """Return the rms residual the noise alone leaves (noise_ratio), before any fit."""
+    share = (variance.size - fitted) / variance.size
+    return math.sqrt(share * float(np.mean(variance)) + NUMERICAL_FLOOR ** 2)
 
 
 def whiteness_p_value(residuals: np.ndarray, variance: np.ndarray,
@@ -875,11 +882,57 @@ def _intervals(jacobian, residuals, estimate, names, free):
     return fitted, correlation
 
 
-def _least_squares(residuals, start, evaluations):
-    return optimize.least_squares(
-        residuals, start, jac='2-point', diff_step=DIFF_STEP,
-        bounds=(-LOG_BOUND, LOG_BOUND), x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-12,
-        max_nfev=evaluations)
+class _CannotReach(Exception):
+    """Raised inside a fit whose residuals fall too slowly to reach the level it may stop at."""
+
+
+def _least_squares(residuals, start, evaluations, give_up_above=math.inf):
+    """Fit (least_squares on the log parameters, within the search bounds).
+
+    A fit whose rms residual lies above give_up_above and fell, over the last
+    GIVE_UP_WINDOW iterations' runs, by less than GIVE_UP_FALL of itself, and too slowly to
+    come down to give_up_above before the evaluations are spent (each may come with a
+    Jacobian), stops there, at its best point, with the Jacobian there and status 0: the
+    verdict that the model misses the record by more than that cannot change, and the runs
+    of a model that does not explain the record only crawl.
+    """
+    runs_per_iteration = len(start) + 1
+    window = GIVE_UP_WINDOW * runs_per_iteration
+    budget = evaluations * runs_per_iteration
+    best = {'sum': math.inf}
+    history = []
+
+    def tracked(log_change):
+        values = residuals(log_change)
+        total = float(values @ values)
+        if total < best['sum']:
+            best.update(sum=total, x=np.array(log_change, float), fun=values)
+        history.append(math.sqrt(best['sum'] / values.size))
+        if len(history) > window and history[-1] > give_up_above:
+            fall = history[-1 - window] - history[-1]
+            if (fall < GIVE_UP_FALL * history[-1]
+                    and fall / window * (budget - len(history)) < history[-1] - give_up_above):
+                raise _CannotReach
+        return values
+
+    try:
+        return optimize.least_squares(
+            tracked, start, jac='2-point', diff_step=DIFF_STEP,
+            bounds=(-LOG_BOUND, LOG_BOUND), x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-12,
+            max_nfev=evaluations)
+    except _CannotReach:
+        x, values = best['x'], best['fun']
+        # The forward differences of '2-point', stepping inwards at a bound.
+        steps = DIFF_STEP * np.maximum(1.0, np.abs(x)) * np.where(x >= 0, 1.0, -1.0)
+        steps = np.where(np.abs(x + steps) > LOG_BOUND, -steps, steps)
+        jacobian = np.column_stack([(residuals(x + step * unit) - values) / step
+                                    for step, unit in zip(steps, np.eye(x.size))])
+        return optimize.OptimizeResult(
+            x=x, fun=values, jac=jacobian, status=0, nfev=len(history),
+            message=f'the rms residual {history[-1]:.3g} fell by only '
+                    f'{history[-1 - window] - history[-1]:.2g} in the last {window} runs, too '
+                    f'slowly to reach the limit of the verdict, {give_up_above:.3g}, before '
+                    f'the {evaluations} evaluations are spent')
 
 
 def held_out_bins(frequency: np.ndarray) -> np.ndarray:
@@ -962,7 +1015,8 @@ def model_structure_tests(fit_model, residual_of, names, log_estimate, residuals
                               fit_model.excitation, fit_model.spectrum, names + (name,))
         fit = _least_squares(lambda x: residual_of(wider.parameters(x)),
                              np.zeros(len(names) + 1),
-                             STRUCTURE_EVALUATIONS_PER_PARAMETER * (len(names) + 1))
+                             STRUCTURE_EVALUATIONS_PER_PARAMETER * (len(names) + 1),
+                             LACK_OF_FIT_RATIO * noise_rms)
         fit_model.runs += wider.runs
         free_sum = float(fit.fun @ fit.fun)
         f_value = max(sum_squares - free_sum, 0.0) / max(free_sum / dof, noise_rms ** 2,
@@ -1031,8 +1085,12 @@ def calibrate(recording: Recording, base: ModelParameters,
         if np.mean(residuals(candidate) ** 2) < np.mean(initial ** 2):
             start = candidate
             notes.append('started from the peaks and the notch of the recorded spectrum')
+    # The verdict's limit on the residuals is known before the fit: a fit that cannot come
+    # down to it stops (_least_squares).
+    variance = expected_variance(spectrum, recording, recorded, weights, noise)
+    limit = LACK_OF_FIT_RATIO * expected_rms(np.concatenate((variance, variance)), len(names))
     evaluations = MAX_EVALUATIONS_PER_PARAMETER * len(names)
-    fit = _least_squares(residuals, start, evaluations)
+    fit = _least_squares(residuals, start, evaluations, limit)
     estimate = model.start * np.exp(fit.x)
     at_bound = np.abs(fit.x) >= LOG_BOUND * (1 - 1e-6)
     fitted, correlation = _intervals(fit.jac, fit.fun, estimate, names, ~at_bound)
@@ -1050,7 +1108,6 @@ def calibrate(recording: Recording, base: ModelParameters,
     rms = float(np.sqrt(np.mean(fit.fun ** 2)))
 
     # The verdict: the residuals against the noise, their whiteness, held-out bins.
-    variance = expected_variance(spectrum, recording, recorded, weights, noise)
     ratio, expected = noise_ratio(fit.fun, np.concatenate((variance, variance)), len(names))
     reasons = []
     if ratio > LACK_OF_FIT_RATIO:
