@@ -5,7 +5,8 @@ import pytest
 
 from rotor_impact_sim.core import ModelParameters, peak_to_peak, simulate
 from rotor_impact_sim.core.integrator import DONE
-from rotor_impact_sim.core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_STATUS,
+from rotor_impact_sim.core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P,
+                                         METRIC_RELATIVE_P2P, METRIC_STATUS,
                                          METRIC_WINDOW_IMPACTS, pack, run_rows)
 
 
@@ -20,6 +21,9 @@ def test_sweep_rows_equal_single_runs():
         assert row[METRIC_STATUS] == DONE
         assert row[METRIC_CASING_P2P] == pytest.approx(peak_to_peak(run), rel=1e-9)
         assert row[METRIC_BODY_P2P] == pytest.approx(peak_to_peak(run, column=2), rel=1e-9)
+        window = run.t >= 8.0
+        assert row[METRIC_RELATIVE_P2P] == pytest.approx(
+            np.ptp(run.state[window, 0] - run.state[window, 2]), rel=1e-9)
         onsets = run.onset_times
         assert row[METRIC_WINDOW_IMPACTS] == np.count_nonzero(onsets >= 8.0)
     assert metrics[1, METRIC_WINDOW_IMPACTS] == 0  # the tuned inertia damper never hits
@@ -32,6 +36,24 @@ def test_poincare_section_of_a_damped_linear_run_is_one_point():
     _, section = run_rows(pack([p]), n_poincare=20)
     assert section.shape == (1, 20)
     assert np.ptp(section[0]) < 1e-6 * np.max(np.abs(section[0])) + 1e-12
+
+
+def test_poincare_section_is_taken_at_the_excitations_phase_zero():
+    """The section holds Y - Y_t at t = kT, the last multiples of the period up to t_end.
+
+    At the same phase for every omega, whatever t_end is, so that a bifurcation diagram's
+    branches join up across omega.
+    """
+    t_end = 10.0
+    for omega in (100.0, 101.0):
+        p = ModelParameters(excitation_frequency=omega)
+        period = 2 * np.pi / omega
+        assert abs(t_end / period - round(t_end / period)) > 0.05  # t_end is not a kT
+        _, section = run_rows(pack([p]), t_end=t_end, n_poincare=5)
+        strobes = period * np.arange(np.floor(t_end / period) - 4, np.floor(t_end / period) + 1)
+        run = simulate(p, t_end, sample_times=strobes)
+        assert section[0] == pytest.approx(run.state[:, 0] - run.state[:, 2], rel=1e-6,
+                                           abs=1e-9)
 
 
 def test_window_must_end_at_t_end():

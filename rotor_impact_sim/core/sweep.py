@@ -5,9 +5,12 @@ t_end at constant omega. Nothing but summary numbers leaves the compiled loop, s
 thousands of runs needs no more memory than one run's samples per core:
 
     METRIC_* columns of `metrics`: p2p of Y and of Y_t over the window [m], impacts (contact
-    onsets) inside the window and in the whole run, a status code (integrator.DONE ...);
-    `poincare`: Y - Y_t [m] sampled once per excitation period, the last n_poincare periods
-    before t_end (oldest first), the stroboscopic section of the bifurcation diagrams.
+    onsets) inside the window and in the whole run, a status code (integrator.DONE ...), and
+    the p2p of Y - Y_t over the window [m] (the size a section's scatter is judged against);
+    `poincare`: Y - Y_t [m] at the excitation's phase 0 (t = kT, T = 2 pi / omega), the last
+    n_poincare such instants up to t_end (oldest first), the stroboscopic section of the
+    bifurcation diagrams: the same phase at every omega, so that their branches are
+    continuous in omega.
 """
 
 import math
@@ -24,7 +27,8 @@ METRIC_BODY_P2P = 1
 METRIC_WINDOW_IMPACTS = 2
 METRIC_TOTAL_IMPACTS = 3
 METRIC_STATUS = 4
-N_METRICS = 5
+METRIC_RELATIVE_P2P = 5
+N_METRICS = 6
 
 _I_OMEGA = INDEX['excitation_frequency']
 
@@ -43,8 +47,10 @@ def _one_run(p, t_end, window_start, sample_step, n_poincare, rtol, atol, max_st
         # The last sample can land a rounding error past t_end (0.2 + 100 * 1e-3 > 0.3),
         # where the integration never goes.
         times[i] = min(window_start + i * sample_step, t_end)
+    # The last multiple of the period up to t_end (a rounding error past it counts as at it).
+    last_period = math.floor(t_end / period + 1e-9) if omega > 0.0 else 0
     for j in range(n_strobe):
-        times[n_window + j] = t_end - (n_strobe - 1 - j) * period
+        times[n_window + j] = min((last_period - (n_strobe - 1 - j)) * period, t_end)
         is_strobe[n_window + j] = True
     order = np.argsort(times, kind='mergesort')
     times = times[order]
@@ -87,12 +93,15 @@ def _one_run(p, t_end, window_start, sample_step, n_poincare, rtol, atol, max_st
     if status != _integ.DONE:
         metrics[METRIC_CASING_P2P] = np.nan
         metrics[METRIC_BODY_P2P] = np.nan
+        metrics[METRIC_RELATIVE_P2P] = np.nan
         poincare[:] = np.nan
         return
     y_max = -np.inf
     y_min = np.inf
     yt_max = -np.inf
     yt_min = np.inf
+    relative_max = -np.inf
+    relative_min = np.inf
     j = 0
     for i in range(times.shape[0]):
         if is_strobe[i]:
@@ -103,10 +112,13 @@ def _one_run(p, t_end, window_start, sample_step, n_poincare, rtol, atol, max_st
             y_min = min(y_min, states[i, 0])
             yt_max = max(yt_max, states[i, 2])
             yt_min = min(yt_min, states[i, 2])
+            relative_max = max(relative_max, states[i, 0] - states[i, 2])
+            relative_min = min(relative_min, states[i, 0] - states[i, 2])
     for jj in range(j, poincare.shape[0]):
         poincare[jj] = np.nan
     metrics[METRIC_CASING_P2P] = y_max - y_min
     metrics[METRIC_BODY_P2P] = yt_max - yt_min
+    metrics[METRIC_RELATIVE_P2P] = relative_max - relative_min
 
 
 @njit(cache=True, parallel=True)
