@@ -100,6 +100,45 @@ def test_optimal_independent_stops_writes_a_pair_schedule_the_controller_reads(t
     assert 'sets c_1 and c_2 apart' in result.stderr and str(pairs) in result.stderr
 
 
+def _omega_where_the_relative_motion_crosses_zero_at_phase_zero(p, low, high):
+    """Omega in (low, high) where the linear steady Y - Y_t = Im(R exp(i omega t)) is 0 at t = kT.
+
+    R (casing less impact body) is real there; bisection on Im(R), which changes sign once.
+    """
+    def imaginary(omega):
+        casing, body = linear_steady_amplitudes(p.replace(excitation_frequency=omega), omega)
+        return (casing - body).imag
+    assert np.sign(imaginary(low)) != np.sign(imaginary(high))
+    for _ in range(60):
+        middle = 0.5 * (low + high)
+        if np.sign(imaginary(middle)) == np.sign(imaginary(low)):
+            low = middle
+        else:
+            high = middle
+    return 0.5 * (low + high)
+
+
+def test_bifurcation_calls_a_periodic_motion_periodic_where_its_section_passes_near_zero():
+    """The section's scatter is judged against the motion's range, not the section's size.
+
+    b_t = 500 and no stops: a steady 1T motion, with the unbalance's small modulation on it.
+    At this omega Y - Y_t crosses zero at the excitation's phase 0, so every section point is
+    within a micrometre of 0: held to 1 % of that, the modulation would read as no period.
+    """
+    p = ModelParameters(coupling_damping=500.0, upper_clearance=studies.NO_STOPS,
+                        lower_clearance=studies.NO_STOPS)
+    omega = _omega_where_the_relative_motion_crosses_zero_at_phase_zero(p, 80.0, 95.0)
+    period = 2 * np.pi / omega
+    t_end = np.floor(10.0 / period) * period  # a whole number of periods: strobes at t = kT
+    settings = RunSettings(t_end=t_end, window_start=t_end - 2.0, n_poincare=20)
+    result = studies.bifurcation(Runner(progress=False), p, [omega], [studies.NO_STOPS],
+                                 settings)
+    section, motion_range = result['section'][0], result['relative_p2p'][0]
+    assert np.max(np.abs(section)) < 1e-3 * motion_range  # the case this test is about
+    assert 0 < np.ptp(section) < studies.SECTION_TOLERANCE * motion_range
+    assert result['periodicity'][0] == 1
+
+
 def test_portrait_of_a_periodic_case_has_one_poincare_point(tmp_path):
     """At omega = 100 rad/s, c = 6 mm (the paper's Fig. 15): 1T periodic, impacting."""
     out, summary = run_cli(tmp_path, 'portrait', '--omega', '100', '--clearance', '0.006',

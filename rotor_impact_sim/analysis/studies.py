@@ -16,8 +16,8 @@ from .clearance_path import (check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NE
 from .runner import RunSettings
 from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
 from ..core.simulation import Simulation
-from ..core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_STATUS,
-                          METRIC_WINDOW_IMPACTS)
+from ..core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_RELATIVE_P2P,
+                          METRIC_STATUS, METRIC_WINDOW_IMPACTS)
 
 NO_STOPS = 1.0  # m: the largest clearance allowed; the paper's "unlimited movement"
 CONVERGENCE_LIMIT = 5e-3  # relative change of p2p allowed when tolerances tighten tenfold
@@ -269,7 +269,9 @@ def bifurcation(runner, base, omegas, clearances, settings):
     """Stroboscopic samples of Y - Y_t (once per excitation period) against omega.
 
     clearances: one value per omega (c_1 = c_2), e.g. the optimal clearance of each omega as
-    in the paper's Figs. 13/14. Returns the samples and the same divided by the clearance.
+    in the paper's Figs. 13/14. Returns the samples (at the excitation's phase 0, t = kT), the
+    same divided by the clearance, and each omega's period k (0: none up to 12), for which the
+    section must repeat within SECTION_TOLERANCE of the range of Y - Y_t over the window.
     """
     if settings.n_poincare < 1:
         raise ValueError('a bifurcation diagram needs n_poincare >= 1')
@@ -278,9 +280,13 @@ def bifurcation(runner, base, omegas, clearances, settings):
                for w, c in zip(omegas, clearances)]
     metrics, sections = runner.run(rows_for(base, changes), settings, label='bifurcation')
     out = _unpack(metrics)
+    relative_p2p = metrics[:, METRIC_RELATIVE_P2P]
     out.update(omega=np.asarray(omegas, float), clearance=np.array(clearances),
                section=sections, normalised=sections / clearances[:, None],
-               periodicity=np.array([poincare_period(s)[0] for s in sections]))
+               relative_p2p=relative_p2p,
+               periodicity=np.array([poincare_period(s, SECTION_TOLERANCE, scale)[0]
+                                     if np.isfinite(scale) else 0
+                                     for s, scale in zip(sections, relative_p2p)]))
     return out
 
 
