@@ -19,7 +19,14 @@ from test_bag_support import recorder_arguments, start, stop, wait_for_log
 
 pytestmark = pytest.mark.ros
 START_TIMEOUT = 60.0  # s for a process to start and discover the others (a loaded machine)
+# s for the simulator to load its compiled model: the first start after an install compiles
+# it, over a minute on a busy machine. Its ~/pause is advertised before, and answered after.
+MODEL_READY_TIMEOUT = 600.0
 STATES = 10_000  # per topic: 10 s of simulated time at 1 kHz
+# A namespace of the test's own: a node another test run left behind in this ROS domain (its
+# lock released when that run ended) must not publish into this recording or take the resume.
+NAMESPACE = 'analysis_bag_test'
+REMAP = ['-r', f'__ns:=/{NAMESPACE}']
 
 
 def resume_simulator(timeout):
@@ -28,7 +35,7 @@ def resume_simulator(timeout):
     rclpy.init(context=context)
     try:
         node = rclpy.create_node('analysis_bag_test', context=context)
-        client = node.create_client(SetBool, '/simulator/pause')
+        client = node.create_client(SetBool, f'/{NAMESPACE}/simulator/pause')
         assert client.wait_for_service(timeout_sec=timeout)
         executor = SingleThreadedExecutor(context=context)
         executor.add_node(node)
@@ -44,7 +51,8 @@ def resume_simulator(timeout):
 def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
     bag = tmp_path / 'run'
     recorder = start('rotor_impact_sim.recorder_node',
-                     recorder_arguments(bag, queue_depth=STATES + 1000), tmp_path / 'recorder.log')
+                     recorder_arguments(bag, queue_depth=STATES + 1000) + REMAP,
+                     tmp_path / 'recorder.log')
     simulator = None
     try:
         assert wait_for_log(tmp_path / 'recorder.log', r'recording|Recording|writing', 60)
@@ -54,11 +62,15 @@ def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
         # the run from t = 0.
         simulator = start('rotor_impact_sim.simulator_node',
                           ['--ros-args', '-p', 'real_time_factor:=1.0', '-p', 'duration:=10.0',
-                           '-p', 'excitation_rise_rate:=5.0', '-p', 'start_paused:=true'],
+                           '-p', 'excitation_rise_rate:=5.0', '-p', 'start_paused:=true']
+                          + REMAP,
                           tmp_path / 'simulator.log')
-        for topic in ('/casing/state', '/baseplate/state'):
+        for topic in (f'/{NAMESPACE}/casing/state', f'/{NAMESPACE}/baseplate/state'):
             assert wait_for_log(tmp_path / 'recorder.log', f'recording {topic}', START_TIMEOUT), \
                 (tmp_path / 'recorder.log').read_text()
+        # Resumed once it says it waits, as rotor-impact-twin does (on its 'paused' report).
+        assert wait_for_log(tmp_path / 'simulator.log', 'paused until ~/pause is called',
+                            MODEL_READY_TIMEOUT), (tmp_path / 'simulator.log').read_text()
         resume_simulator(START_TIMEOUT)
         assert simulator.wait(timeout=120) == 0, (tmp_path / 'simulator.log').read_text()
     finally:
@@ -68,13 +80,16 @@ def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
     # Every state the simulator published is in the bag (a loaded machine may skip ticks).
     published, skipped = (int(n) for n in re.findall(
         r'\((\d+) ticks published, (\d+) skipped', (tmp_path / 'simulator.log').read_text())[-1])
-    assert read_joint_states(bag)['/casing/state'].t.size == published
+    assert read_joint_states(bag)[f'/{NAMESPACE}/casing/state'].t.size == published
     out = tmp_path / 'analysis'
-    assert main(['bag', str(bag), '--out', str(out), '--no-progress']) == 0
+    assert main(['bag', str(bag), '--namespace', NAMESPACE, '--out', str(out),
+                 '--no-progress']) == 0
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['omega_from_baseplate'] == pytest.approx(100.0, rel=1e-3)
-    if skipped == 0:  # skipped ticks are gaps that the once-per-period section interpolates
-        assert summary['verdict'] == '1T periodic'  # the paper's Fig. 15 case, c = 6 mm
+    # The paper's Fig. 15 case, c = 6 mm; skipped ticks are gaps, which may leave too few
+    # section points for a verdict, but never a different one.
+    assert summary['verdict'] == '1T periodic' or (
+        skipped and summary['verdict'].startswith('unknown')), summary['verdict']
     data = np.load(out / 'bag.npz')
     # Windows holding a gap (skipped ticks) are NaN; the others are read.
     read = np.isfinite(data['casing_p2p'])
