@@ -31,7 +31,7 @@ def map_figure(result, omega, path):
     m = result['impact_mass']
     if c.size < 2 or m.size < 2:
         return _map_line_figure(result, omega, path)
-    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(11, 5.0))
     p2p = result['casing_p2p'] * MM
     shown = p2p[np.isfinite(p2p) & (p2p > 0)]
     norm = LogNorm(shown.min(), shown.max()) if shown.size else None
@@ -42,8 +42,17 @@ def map_figure(result, omega, path):
         bar.set_ticks(steps[(steps >= shown.min()) & (steps <= shown.max())])
         bar.set_ticklabels([f'{v:g}' for v in bar.get_ticks()])
         bar.ax.minorticks_off()
-    contours = left.contour(m, c, p2p, levels=[0.5, 1.0, 2.0], colors='w', linewidths=0.8)
-    left.clabel(contours, fmt='%g mm', fontsize=7)
+    # Each level its own line style, named in the legend: on a grid this coarse most contours
+    # are too short for an inline label, which clabel then leaves out.
+    styles = {0.5: ':', 1.0: '--', 2.0: '-'}
+    levels = [v for v in styles if shown.size and shown.min() < v < shown.max()]
+    if levels:
+        contours = left.contour(m, c, p2p, levels=levels, colors='w', linewidths=0.9,
+                                linestyles=[styles[v] for v in levels])
+        left.clabel(contours, fmt='%g mm', fontsize=7)
+        for v in levels:
+            left.plot([], [], color='k', lw=0.9, ls=styles[v],
+                      label=f'{v:g} mm contour (white)' + (' = ground p2p' if v == 2.0 else ''))
     title = f'casing p2p, omega = {omega:g} rad/s'
     if 'relative_change' in result:
         # The cells whose p2p moved by more than the limit when the tolerances were tightened
@@ -53,8 +62,10 @@ def map_figure(result, omega, path):
         left.scatter(mm_loose[loose], cc_loose[loose], marker='x', c='tab:red', s=10,
                      linewidths=0.7, label=f'not converged: p2p moves > {CONVERGENCE_LIMIT:.1%}'
                      f' at tolerances / 10 ({np.count_nonzero(loose)} of {loose.size})')
-        if np.any(loose):
-            left.legend(loc='upper right', fontsize=7)
+    if left.get_legend_handles_labels()[0]:
+        # Below the axes: inside, a legend hides the top rows, where the inertia damper's best
+        # cells are.
+        left.legend(loc='upper center', bbox_to_anchor=(0.5, -0.13), fontsize=7, ncol=2)
     left.set(xlabel='impact mass m_t [kg]', ylabel='clearance c_1 = c_2 [mm]', title=title)
     hits = result['window_impacts'] > 0
     mm_grid, cc_grid = np.meshgrid(m, c)
@@ -64,7 +75,7 @@ def map_figure(result, omega, path):
                   label='no impacts')
     right.set(xlabel='impact mass m_t [kg]', ylabel='clearance c_1 = c_2 [mm]',
               title='impact occurrence in the window')
-    right.legend(loc='upper right', fontsize=8)
+    right.legend(loc='upper center', bbox_to_anchor=(0.5, -0.13), fontsize=8, ncol=2)
     return _save(fig, path)
 
 
@@ -143,13 +154,18 @@ def optimal_pairs_figure(result, path, title):
 
 
 def bifurcation_figure(result, path, title):
-    """(Y - Y_t) / c sampled once per period against omega (Figs. 13, 14)."""
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    """(Y - Y_t) / c sampled once per period against omega (Figs. 13, 14).
+
+    Below it, the clearance of each omega: where it changes, the branches jump.
+    """
+    fig, (ax, below) = plt.subplots(2, 1, figsize=(8, 5.5), sharex=True,
+                                    gridspec_kw={'height_ratios': (3, 1)})
     section = result['normalised']
     omega = np.repeat(result['omega'], section.shape[1])
-    ax.plot(omega, section.ravel(), ',', color='k', alpha=0.7)
     ax.plot(omega, section.ravel(), '.', color='k', ms=1.2)
-    ax.set(xlabel='omega [rad/s]', ylabel='(Y - Y_t) / c at t = kT', title=title)
+    ax.set(ylabel='(Y - Y_t) / c at t = kT', title=title)
+    below.step(result['omega'], result['clearance'] * MM, where='mid', color='tab:blue', lw=0.8)
+    below.set(xlabel='omega [rad/s]', ylabel='c_1 = c_2 [mm]')
     return _save(fig, path)
 
 
@@ -198,7 +214,8 @@ def _portrait_axes(result, left, middle, right, title):
     left.plot(result['section'] * MM, result['section_rate'], 'r.', ms=4,
               label='once per period (excitation phase 0)')
     left.set(xlabel='Y - Y_t [mm]', ylabel='d(Y - Y_t)/dt [m/s]', title=title)
-    left.legend(fontsize=7, loc='upper right')
+    # Below the axes: inside, the legend hides the orbit's top, where the section often lies.
+    left.legend(fontsize=7, loc='upper center', bbox_to_anchor=(0.5, -0.17))
     keep = result['frequency'] <= 8 * result['omega']
     if np.any(keep):
         middle.semilogy(result['frequency'][keep], result['amplitude'][keep] * MM, lw=0.7)
@@ -244,6 +261,6 @@ def portrait_figure(result, path, title):
     Figs. 15-18; the right panel shows what the verdict rests on: how far each section point
     lies from the one a period (k periods) before, against the tolerance.
     """
-    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(14, 4.6))
     _portrait_axes(result, left, middle, right, title)
     return _save(fig, path)
