@@ -32,6 +32,10 @@ def test_map_finds_the_tuned_inertia_damper(tmp_path):
     assert summary['best']['impacts'] == 0
     assert summary['best']['casing_p2p'] < 0.05e-3
     assert summary['convergence']['converged_fraction'] > 0.5
+    # Every cell that failed the check is listed, as many as the fraction says.
+    convergence = summary['convergence']
+    assert len(convergence['not_converged']) == round(
+        (1 - convergence['converged_fraction']) * summary['runs'])
     for name in ('map.png', 'map.csv', 'map.npz'):
         assert (out / name).stat().st_size > 0
     table = np.genfromtxt(out / 'map.csv', delimiter=',', names=True)

@@ -474,11 +474,12 @@ def run_map(args, runner, out):
             'limit': studies.CONVERGENCE_LIMIT,
             'converged_fraction': float(np.mean(change < studies.CONVERGENCE_LIMIT)),
             'max_relative_change': float(np.nanmax(change)),
+            # Every one: the figure counts them all, and summary.json holds the whole.
             'not_converged': [{'clearance': float(result['clearance'][i]),
                                'impact_mass': float(result['impact_mass'][j]),
                                'relative_change': float(change[i, j])}
                               for i, j in zip(*np.nonzero(
-                                  ~(change < studies.CONVERGENCE_LIMIT)))][:50]}
+                                  ~(change < studies.CONVERGENCE_LIMIT)))]}
     _summary(out, payload)
 
 
