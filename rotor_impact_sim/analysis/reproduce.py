@@ -14,7 +14,7 @@ import time
 import numpy as np
 
 from . import figures, studies
-from .runner import RunSettings
+from .runner import Runner, RunSettings
 from ..core.parameters import ModelParameters
 
 GROUND_P2P = 2e-3  # m, the baseplate's 2 A
@@ -49,6 +49,7 @@ class Report:
         self.rows = []
         self.figures = []
         self.diagnostics = ''
+        self.motion = ''
 
     def claim(self, where, claim, paper, ours, agrees, note=''):
         self.rows.append((where, claim, paper, ours, 'agrees' if agrees else 'differs', note))
@@ -66,10 +67,13 @@ def _maps(report, runner, base, settings, fig_dir, timings):
              115.0: {'mass': 6.0, 'c_min': 19e-3, 'p2p': 0.29e-3, 'impact_c': 4e-3,
                      'impact_p2p': 0.81e-3}}
     for omega, claimed in paper.items():
-        start = time.perf_counter()
-        result = studies.clearance_mass_map(runner, base.replace(excitation_frequency=omega),
-                                            clearances, masses, settings, check=True)
-        timings[omega] = time.perf_counter() - start
+        # Remark 1's wall time is of the runs themselves: without the cache, which would
+        # time only its look-up when the report is made again.
+        with Runner(scheduler=runner.scheduler, progress=False) as uncached:
+            start = time.perf_counter()
+            result = studies.clearance_mass_map(uncached, base.replace(excitation_frequency=omega),
+                                                clearances, masses, settings, check=True)
+            timings[omega] = time.perf_counter() - start
         path = figures.map_figure(result, omega, fig_dir / f'map_omega{omega:g}.png')
         report.figure(path, f'Figs. 4-6 at omega = {omega:g} rad/s: casing p2p over [8, 10] s '
                             'and impact occurrence, m_t 1-40 kg x c 1-20 mm.')
@@ -252,8 +256,9 @@ def _bifurcations(report, runner, base, optimal, fig_dir):
                                      clearance, settings)
         path = figures.bifurcation_figure(result, fig_dir / f'fig{fig}_bifurcation_bt{b_t:g}.png',
                                           f'Fig. {fig}: m_t = 25 kg, b_t = {b_t:g} N s/m')
-        report.figure(path, f'Fig. {fig}: (Y - Y_t)/c once per period over [7.5, 10] s at the '
-                            f'optimal clearance of each omega, b_t = {b_t:g} N s/m.')
+        report.figure(path, f"Fig. {fig}: (Y - Y_t)/c at the excitation's phase 0 (t = kT) "
+                            f'over the last {settings.n_poincare} periods before 10 s, at the '
+                            f'optimal clearance of each omega (below), b_t = {b_t:g} N s/m.')
         k = result['periodicity']
         if b_t == 500.0:
             share = float(np.mean(k == 1))
@@ -263,28 +268,40 @@ def _bifurcations(report, runner, base, optimal, fig_dir):
             low = k[omegas < 90]
             high = k[omegas >= 90]
             near = k[(omegas >= 145) & (omegas <= 153)]
+            # How far the section of each omega below 90 rad/s moves from period to period,
+            # as a share of the motion's range: what the 1 % tolerance is compared with.
+            step = np.nanmax(np.abs(np.diff(result['section'], axis=1)), axis=1)
+            scatter = (step / result['relative_p2p'])[omegas < 90]
             report.claim('Fig. 14', 'b_t = 0: not periodic below ~90 rad/s; mainly 1T above; 3T '
                          'near 149 rad/s', 'quasi-periodic < 90, mainly 1T, 3T near 149',
                          f'no period below 90: {np.mean(low == 0) * 100:.0f} %; 1T above 90: '
                          f'{np.mean(high == 1) * 100:.0f} %; periods at 145-153 rad/s: '
                          f'{sorted({int(v) for v in near})}',
                          np.mean(low == 0) > 0.5 and np.mean(high == 1) > 0.5 and 3 in near,
-                         'Period k = the smallest k with the section repeating every k points '
-                         '(0 = none up to 12); over the [8, 10] s window the b_t = 0 transient '
-                         'of the undamped absorber mode is still there below 90 rad/s.')
+                         'Period k = the smallest k with the section repeating, point for '
+                         f'point, within {studies.SECTION_TOLERANCE:.0%} of the range of Y - Y_t '
+                         'over the window (0 = none up to 12). Below 90 rad/s the section moves '
+                         'from one period to the next by a median '
+                         f'{np.nanmedian(scatter) * 100:.2g} % of that range: the last of the '
+                         "b_t = 0 absorber mode's transient, the short vertical strokes of the "
+                         'figure, which that tolerance calls 1T periodic; where it moves more '
+                         f'(at most {np.nanmax(scatter) * 100:.2g} %) no period is found.')
 
 
 def _portraits(report, base, fig_dir):
     """Figs. 15-18: phase portraits, spectra and verdicts."""
     cases = ((15, 100.0, 6e-3, 'periodic'), (16, 150.0, 1e-3, 'periodic'),
              (17, 110.0, 5e-3, 'quasi-periodic'), (18, 185.0, 1e-3, 'chaotic'))
+    differing = []
     for fig, omega, c, claimed in cases:
         params = base.replace(excitation_frequency=omega, upper_clearance=c, lower_clearance=c)
         result = studies.motion_character(params, t_end=10.0, transient=5.0)
         path = figures.portrait_figure(result, fig_dir / f'fig{fig}_portrait.png',
                                        f'Fig. {fig}: omega = {omega:g}, c = {c * 1e3:g} mm')
         report.figure(path, f'Fig. {fig}: phase portrait of Y - Y_t over [5, 10] s with the '
-                            f'once-per-period points, and its spectrum.')
+                            f'once-per-period points, its spectrum, and how far each '
+                            f"section point lies from the one k periods before (the verdict's "
+                            f'evidence) against the tolerance.')
         verdict = result['verdict']
         agrees = claimed in verdict if claimed != 'periodic' else verdict.endswith('periodic') \
             and 'quasi' not in verdict
@@ -292,6 +309,32 @@ def _portraits(report, base, fig_dir):
                      f'{verdict} (Poincare spread {result["section_spread"] * 1e3:.2g} mm, '
                      f'Lyapunov {result["lyapunov"]:.2f} 1/s, '
                      f'{result["impacts_per_second"]:.0f} impacts/s)', agrees)
+        if not agrees:
+            differing.append(_motion_difference(fig, omega, c, claimed, result))
+    report.motion = '\n'.join(differing) if differing else (
+        '  Every verdict agrees with the paper.')
+
+
+def _motion_difference(fig, omega, c, claimed, result):
+    """One line of the Differences: the paper's verdict, ours and what ours rests on."""
+    span = result['motion_range']
+    line = (f'  - Fig. {fig} (omega = {omega:g} rad/s, c = {c * 1e3:g} mm): the paper says '
+            f'{claimed}, we find {result["verdict"]}. Over [5, 10] s the section repeats within '
+            f'{result["section_spread"] * 1e3:.2g} mm, {result["section_spread"] / span:.2%} '
+            f"of the motion's range of {span * 1e3:.3g} mm (tolerance "
+            f'{studies.SECTION_TOLERANCE:.0%}), and the largest Lyapunov exponent is '
+            f'{result["lyapunov"]:.2f} 1/s ('
+            + ('negative: nearby motions converge).' if result['lyapunov'] < 0 else 'positive).'))
+    if result['impacts_per_second'] == 0:
+        line += (f' There are no impacts: the steady relative swing, '
+                 f'+/- {span / 2 * 1e3:.2g} mm, stays inside the {c * 1e3:g}-mm clearance, so '
+                 'the machine is linear there and a harmonic excitation can only give a '
+                 'periodic motion; chaos needs impacts.')
+    else:
+        line += (f' It impacts {result["impacts_per_second"]:.0f} times a second, '
+                 f'{result["impacts_per_second"] * 2 * math.pi / omega:.2g} per period, '
+                 'the same every period.')
+    return line
 
 
 def reproduce(docs, runner):
@@ -318,7 +361,8 @@ def reproduce(docs, runner):
     _portraits(report, base, fig_dir)
     report.claim('Remark 1', 'wall time of the 20 x 40 map of Fig. 4 (10-s runs)',
                  '4.2 h on 28 cores (120 core-hours)',
-                 f'{timings[100.0]:.1f} s on {os.cpu_count()} cores, including the convergence '
+                 f'{timings[100.0]:.1f} s on {os.cpu_count()} cores (load average '
+                 f'{os.getloadavg()[0]:.1f}: shared with other work), including the convergence '
                  'check (every run again with tolerances / 10)', True)
     report.diagnostics = _impact_regime_diagnostics(base)
     _write(docs / 'REPRODUCTION.md', report, time.perf_counter() - started)
@@ -346,7 +390,8 @@ def _write(path, report, wall):
     for row in report.rows:
         lines.append('| ' + ' | '.join(str(v).replace('|', '/') for v in row) + ' |')
     lines += ['', '## Differences: what was tried and the likely cause', '',
-              DIFFERENCES.format(diagnostics=report.diagnostics), '', '## Figures', '']
+              DIFFERENCES.format(diagnostics=report.diagnostics, motion=report.motion), '',
+              '## Figures', '']
     for rel, caption in report.figures:
         lines += [f'![{caption}]({rel})', '', f'*{caption}*', '']
     with open(path, 'w', encoding='utf-8') as stream:
@@ -364,17 +409,23 @@ DIFFERENCES = """\
   shrinks and gives erratic values at millisecond steps. Likely causes: a further typo in the
   paper's parameters or equations besides k_1, or its unstated solver settings and window. No
   parameter was tuned to close the gap.
-- **Fig. 8, Figs. 11/12, Fig. 14.** These follow from the same impact-regime dynamics: where
-  the impacts stop and the no-impact optimum takes over (156 instead of ~146 rad/s) and how
-  much of the low band still carries the transient of the undamped (b_t = 0) absorber mode
-  over [8, 10] s depend on the impact-regime amplitudes above.
-- **Motion character (Figs. 15-18).** Verdicts rest on two pieces of evidence, the
-  once-per-period section and the largest Lyapunov exponent (Benettin's method, twin run
-  1 nm away, renormalised every 10 periods). At 110 rad/s, c = 5 mm our motion over [5, 10] s
-  is 1T-periodic (section repeats, Lyapunov exponent negative); at 185 rad/s, c = 1 mm the
-  impacts die out with the excitation's rise (the steady relative swing is smaller than the
-  clearance), so no chaos can follow; the remaining quasi-periodicity is the undamped absorber
-  mode beating with the excitation.
+- **Fig. 8, Figs. 11/12.** These follow from the same impact-regime dynamics: where the
+  impacts stop and the no-impact optimum takes over (156 instead of ~146 rad/s) depends on the
+  impact-regime amplitudes above.
+- **Fig. 14.** Below 90 rad/s the paper sees quasi-periodic motion; our sections there still
+  carry the last of the transient of the undamped (b_t = 0) absorber mode, but it moves them
+  by well under 1 % of the motion's range from one period to the next (the table's note), so
+  the verdict is 1T periodic. With a tolerance below that scatter these omegas would count as
+  not periodic, as the paper has them; the paper does not state how it read periodicity off
+  its diagram.
+- **Motion character (Figs. 15-18).** Verdicts rest on two pieces of evidence, both drawn in
+  each figure: the section at the excitation's phase 0 (t = kT), which must repeat every
+  k periods within 1 % of the range of Y - Y_t, and the largest Lyapunov exponent (Benettin's
+  method, twin run 1 nm away, renormalised every 10 periods). Where we differ from the paper:
+{motion}
+  The paper does not say how it decided its verdicts; the likely cause is the same as for the
+  impact-regime amplitudes above (our relative swings differ from the paper's), and a verdict
+  read from a portrait by eye over a stretch that still holds the transient.
 - **Convergence.** About a tenth of the map's runs change by more than 0.5 % when the
   tolerances are tightened tenfold, at every tolerance tried (1e-6 ... 1e-9): they are
   sensitive motions (chaotic or grazing), not under-resolved ones, and their p2p over a 2-s
