@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .output import replace_atomically  # noqa: E402
-from .studies import CONVERGENCE_LIMIT, SECTION_TOLERANCE  # noqa: E402
+from .studies import CONVERGENCE_LIMIT, P2P_GAP_LIMIT, SECTION_TOLERANCE  # noqa: E402
 
 MM = 1e3
 UM = 1e6
@@ -173,7 +173,8 @@ def _gap_spans(ax, result):
     """Shade the gaps of a recording (states it lost) on a time axis; return their count."""
     starts, ends = result.get('gap_start', ()), result.get('gap_end', ())
     for k, (start, end) in enumerate(zip(starts, ends)):
-        ax.axvspan(start, end, color='tab:red', alpha=0.25, lw=0,
+        # An edge, so that a gap of a tick or two still shows at the scale of a whole run.
+        ax.axvspan(start, end, facecolor='tab:red', edgecolor='tab:red', alpha=0.35, lw=0.6,
                    label='gap: no states (left out)' if k == 0 else None)
     return len(starts)
 
@@ -196,9 +197,11 @@ def recorded_figure(result, path, title):
     top = fig.add_subplot(2, 1, 1)
     top.plot(result['window_end'], result['casing_p2p'] * MM, label='p2p of a window')
     gaps = _gap_spans(top, result)
+    read = np.isfinite(result['casing_p2p'])
     note = (f"{gaps} gaps, {result['missing_states']} states missing "
-            f"({result['missing_share']:.1%}); windows over a gap are left out"
-            if gaps else 'no gaps')
+            f"({result['missing_share']:.1%}); windows over a gap longer than "
+            f'{P2P_GAP_LIMIT:.0%} of a period are left out ({np.count_nonzero(read)} of '
+            f'{read.size} windows read)' if gaps else 'no gaps')
     top.set(xlabel='time (stamp) [s]', ylabel='casing p2p over the last 1 s [mm]',
             title=f'{title}\n{note}')
     if gaps:
