@@ -7,6 +7,7 @@ parameter is adjusted towards a number of the paper. The claims are the paper's 
 docs/MODEL.md lists.
 """
 
+import contextlib
 import math
 import os
 import time
@@ -67,11 +68,12 @@ def _maps(report, runner, base, settings, fig_dir, timings):
              115.0: {'mass': 6.0, 'c_min': 19e-3, 'p2p': 0.29e-3, 'impact_c': 4e-3,
                      'impact_p2p': 0.81e-3}}
     for omega, claimed in paper.items():
-        # Remark 1's wall time is of the runs themselves: without the cache, which would
-        # time only its look-up when the report is made again.
-        with Runner(scheduler=runner.scheduler, progress=False) as uncached:
+        # Remark 1's wall time (omega 100) is of the runs themselves: without the cache,
+        # which would time only its look-up when the report is made again.
+        timed = Runner(scheduler=runner.scheduler, progress=False) if omega == 100.0 else runner
+        with timed if timed is not runner else contextlib.nullcontext():
             start = time.perf_counter()
-            result = studies.clearance_mass_map(uncached, base.replace(excitation_frequency=omega),
+            result = studies.clearance_mass_map(timed, base.replace(excitation_frequency=omega),
                                                 clearances, masses, settings, check=True)
             timings[omega] = time.perf_counter() - start
         path = figures.map_figure(result, omega, fig_dir / f'map_omega{omega:g}.png')
@@ -328,12 +330,12 @@ def _motion_difference(fig, omega, c, claimed, result):
     if result['impacts_per_second'] == 0:
         line += (f' There are no impacts: the steady relative swing, '
                  f'+/- {span / 2 * 1e3:.2g} mm, stays inside the {c * 1e3:g}-mm clearance, so '
-                 'the machine is linear there and a harmonic excitation can only give a '
-                 'periodic motion; chaos needs impacts.')
+                 'the machine is linear there and its steady motion is the response to the '
+                 "excitation, periodic but for the unbalance's small modulation; chaos needs "
+                 'impacts.')
     else:
         line += (f' It impacts {result["impacts_per_second"]:.0f} times a second, '
-                 f'{result["impacts_per_second"] * 2 * math.pi / omega:.2g} per period, '
-                 'the same every period.')
+                 f'{result["impacts_per_second"] * 2 * math.pi / omega:.2g} per period.')
     return line
 
 
@@ -413,19 +415,19 @@ DIFFERENCES = """\
   impacts stop and the no-impact optimum takes over (156 instead of ~146 rad/s) depends on the
   impact-regime amplitudes above.
 - **Fig. 14.** Below 90 rad/s the paper sees quasi-periodic motion; our sections there still
-  carry the last of the transient of the undamped (b_t = 0) absorber mode, but it moves them
-  by well under 1 % of the motion's range from one period to the next (the table's note), so
-  the verdict is 1T periodic. With a tolerance below that scatter these omegas would count as
-  not periodic, as the paper has them; the paper does not state how it read periodicity off
-  its diagram.
+  carry the last of the transient of the undamped (b_t = 0) absorber mode, but at most omegas
+  it moves them by less than the 1 % of the motion's range from one period to the next that
+  the verdict allows (the table's note), so the verdict is 1T periodic. With a tolerance below
+  that scatter these omegas would count as not periodic, as the paper has them; the paper
+  does not state how it read periodicity off its diagram.
 - **Motion character (Figs. 15-18).** Verdicts rest on two pieces of evidence, both drawn in
   each figure: the section at the excitation's phase 0 (t = kT), which must repeat every
   k periods within 1 % of the range of Y - Y_t, and the largest Lyapunov exponent (Benettin's
   method, twin run 1 nm away, renormalised every 10 periods). Where we differ from the paper:
 {motion}
   The paper does not say how it decided its verdicts; the likely cause is the same as for the
-  impact-regime amplitudes above (our relative swings differ from the paper's), and a verdict
-  read from a portrait by eye over a stretch that still holds the transient.
+  impact-regime amplitudes above (our relative swings differ from the paper's), and possibly
+  a verdict read from a portrait by eye over a stretch that still holds the transient.
 - **Convergence.** About a tenth of the map's runs change by more than 0.5 % when the
   tolerances are tightened tenfold, at every tolerance tried (1e-6 ... 1e-9): they are
   sensitive motions (chaotic or grazing), not under-resolved ones, and their p2p over a 2-s
