@@ -508,3 +508,22 @@ def test_a_measured_stiffness_can_fix_the_scale_in_place_of_the_masses():
     assert measured.verdict.explains and measured.verdict.intervals_valid
     assert all(p.contains(getattr(truth, p.name)) for p in measured.parameters)
     assert any('k_1 = 1.5e+06 N/m' in note for note in measured.notes)
+
+
+@pytest.mark.parametrize('status', [calibration.AT_BOUND, calibration.NOT_IDENTIFIABLE,
+                                    calibration.NOT_VALID])
+def test_a_study_row_without_an_interval_says_why_instead(status):
+    parameter = calibration.FittedParameter('suspension_damping', 6000.0, math.nan, math.nan,
+                                            0.4, status)
+    row = calibration_study.recovery_row('b x2', 'offline', parameter, 3000.0)
+    cells = [cell.strip() for cell in row.strip('|').split('|')]
+    assert cells == ['b x2', 'offline', 'b [N s/m]', '3000', '6000', status, '', '']
+
+
+def test_a_study_row_with_an_interval_says_whether_it_holds_the_truth():
+    parameter = calibration.FittedParameter('coupling_stiffness', 80010.0, 79990.0, 80030.0,
+                                            1e-4)
+    inside = calibration_study.recovery_row('nominal', 'twin', parameter, 80000.0)
+    assert inside.endswith(f'| [79990, 80030] | yes | {math.log(80010 / 80000) / 1e-4:+.2f} |')
+    outside = calibration_study.recovery_row('nominal', 'twin', parameter, 80040.0)
+    assert '| [79990, 80030] | **no** |' in outside

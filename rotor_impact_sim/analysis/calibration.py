@@ -1233,7 +1233,8 @@ def _comment_lines(text: str) -> list:
     return ['# ' + line for line in textwrap.wrap(text, 98, break_on_hyphens=False)]
 
 
-def _interval_text(parameter: FittedParameter) -> str:
+def interval_text(parameter: FittedParameter) -> str:
+    """Return the parameter's interval as '[low, high]', or its status if it has none."""
     if parameter.has_interval:
         return f'[{parameter.low:.6g}, {parameter.high:.6g}]'
     return parameter.status
@@ -1266,7 +1267,7 @@ def parameters_file_text(values: dict, result: Calibration, bag: str, base: str,
         if name in fitted:
             parameter = fitted[name]
             line += (f'{yaml_number(value, 7)}  # {parameter.symbol} [{parameter.unit}], '
-                     f'fitted: {_interval_text(parameter)}')
+                     f'fitted: {interval_text(parameter)}')
         else:
             line += _yaml_value(value)
         lines.append(line)
@@ -1277,7 +1278,7 @@ def result_table(result: Calibration) -> str:
     """Return the fitted parameters as a text table: parameter, value, interval, unit."""
     rows = [('parameter', 'fitted', f'{100 * CONFIDENCE:g} % interval (all together)', 'unit')]
     for p in result.parameters:
-        rows.append((f'{p.symbol} ({p.name})', f'{p.value:.6g}', _interval_text(p), p.unit))
+        rows.append((f'{p.symbol} ({p.name})', f'{p.value:.6g}', interval_text(p), p.unit))
     widths = [max(len(row[i]) for row in rows) for i in range(4)]
     return '\n'.join('  '.join(cell.ljust(width) for cell, width in zip(row, widths)).rstrip()
                      for row in rows)

@@ -229,13 +229,25 @@ def recovery_rows(bags: dict, base: ModelParameters, noise: float) -> list:
         _, result = _fit(bag, base, noise, number)
         print(f'{plant}: {result.simulations} runs, {time.perf_counter() - started:.1f} s, '
               f'rms residual {result.rms_residual:.3g}', file=sys.stderr)
-        for p in result.parameters:
-            true = getattr(truth, p.name)
-            z = math.log(p.value / true) / p.relative_error
-            rows.append(f'| {plant} | {source} | {p.symbol} [{p.unit}] | {_format(true)} | '
-                        f'{_format(p.value)} | [{_format(p.low)}, {_format(p.high)}] | '
-                        f'{"yes" if p.contains(true) else "**no**"} | {z:+.2f} |')
+        rows += [recovery_row(plant, source, p, getattr(truth, p.name))
+                 for p in result.parameters]
     return rows
+
+
+def recovery_row(plant: str, source: str, parameter: calibration.FittedParameter,
+                 true: float) -> str:
+    """Return one Markdown row of recovery_rows; without an interval, its status instead.
+
+    A parameter without a valid interval has no valid sigma either: the inside? and the
+    (fitted - true) / sigma columns stay empty.
+    """
+    start = (f'| {plant} | {source} | {parameter.symbol} [{parameter.unit}] | '
+             f'{_format(true)} | {_format(parameter.value)} | '
+             f'{calibration.interval_text(parameter)} |')
+    if not parameter.has_interval:
+        return start + ' | |'
+    z = math.log(parameter.value / true) / parameter.relative_error
+    return start + f' {"yes" if parameter.contains(true) else "**no**"} | {z:+.2f} |'
 
 
 def exact_rows(bags: dict, base: ModelParameters) -> list:
@@ -274,9 +286,7 @@ def coverage_rows(bag, base: ModelParameters, seeds: int, noise: float) -> list:
 
 
 def _interval_text(result):
-    return '; '.join(f'{p.symbol} {_format(p.value)} '
-                     + (f'[{_format(p.low)}, {_format(p.high)}]' if p.has_interval
-                        else p.status)
+    return '; '.join(f'{p.symbol} {_format(p.value)} {calibration.interval_text(p)}'
                      for p in result.parameters)
 
 
