@@ -29,6 +29,7 @@ import time
 import numpy as np
 
 from . import calibration
+from .recorded_runs import find_gaps
 from ..command_line import path_argument
 from ..core.config import load_model_parameters, read_ros_parameters, share_file
 from ..core.excitation import ExcitationProfile
@@ -341,8 +342,9 @@ def verdict_rows(directory: Path, base: ModelParameters, figures_directory=None)
                      f'{best.value:.4g}')
         print(f'{name}: {result.simulations} runs, {result.wall_time:.1f} s: {said}',
               file=sys.stderr)
-        gaps = float(np.mean(np.diff(recorded.t) > 1.5 / PUBLISH_RATE))
-        rows.append(f'| {differs} | {source}' + (f' ({100 * gaps:.1f} % skipped)'
+        # The share of the states missing, as the fit's note on the gaps says it.
+        missing = find_gaps(recorded.t).share(recorded.t.size)
+        rows.append(f'| {differs} | {source}' + (f' ({100 * missing:.1f} % missing)'
                                                  if source == 'twin' else '')
                     + f' | {"; ".join(values)} | {said} | {result.wall_time:.0f} |')
         if figures_directory is not None and name in FIGURES:
