@@ -49,10 +49,16 @@ def run_tool(module: str, name: str, interrupted: int = EXIT_INTERRUPTED,
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     try:
-        return main()
+        code = main()
     except KeyboardInterrupt:  # in the moment before main() took the signals over
         os.write(sys.stderr.fileno(), line)
-        return interrupted
+        code = interrupted
+    # The work is done. Python gives the signals back their default action while it
+    # finalises, and a Ctrl-C then would end the process by the signal (exit code -2) instead
+    # of with the tool's exit code.
+    for signum in stop_signals:
+        signal.signal(signum, signal.SIG_IGN)
+    return code
 
 
 def node_module(argv: list) -> int:
