@@ -1,4 +1,4 @@
-"""The README's commands are written for the path they run on.
+"""The commands of the README and of the docs pages are written for the path they run on.
 
 A fenced bash block is for the ROS-installed path if it uses `ros2` or sources a workspace's
 install/setup.bash; there only `ros2` (and the build tools) are on PATH, so the package's
@@ -16,6 +16,7 @@ from test_packaging import console_script_names
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / 'README.md'
+PAGES = [README, *sorted((ROOT / 'docs').glob('*.md'))]
 PACKAGE = 'rotor_impact_sim'
 # What a ROS-installed block may start a command with: the workspace's set-up and build, and
 # ros2 itself (sudo apt: another package's installation).
@@ -33,11 +34,15 @@ def commands(block):
     return found
 
 
-def blocks():
-    """Return (first line number, commands) of every fenced bash block of the README."""
-    text = README.read_text()
-    return [(text[:match.start()].count('\n') + 1, commands(match.group(1)))
-            for match in re.finditer(r'^```bash\n(.*?)^```', text, re.S | re.M)]
+def blocks(pages=PAGES):
+    """Return ('page line N', commands) of every fenced bash block of the pages."""
+    found = []
+    for page in pages:
+        text = page.read_text()
+        found += [(f'{page.relative_to(ROOT)} line {text[:match.start()].count(chr(10)) + 1}',
+                   commands(match.group(1)))
+                  for match in re.finditer(r'^```bash\n(.*?)^```', text, re.S | re.M)]
+    return found
 
 
 def is_ros_installed_path(block_commands):
@@ -45,12 +50,18 @@ def is_ros_installed_path(block_commands):
                for words in block_commands)
 
 
-def ros_blocks():
-    return [(line, block) for line, block in blocks() if is_ros_installed_path(block)]
+def ros_blocks(pages=PAGES):
+    return [(line, block) for line, block in blocks(pages) if is_ros_installed_path(block)]
 
 
 def test_the_readme_has_blocks_for_both_paths():
-    assert ros_blocks() and len(ros_blocks()) < len(blocks())
+    assert ros_blocks([README]) and len(ros_blocks([README])) < len(blocks([README]))
+
+
+def test_the_docs_pages_have_blocks_for_both_paths():
+    """The docs pages' commands are checked too, not only the README's."""
+    docs = PAGES[1:]
+    assert ros_blocks(docs) and len(ros_blocks(docs)) < len(blocks(docs))
 
 
 @pytest.mark.parametrize('line, block', ros_blocks())
@@ -58,9 +69,25 @@ def test_a_ros_installed_block_runs_the_programs_through_ros2(line, block):
     programs = set(console_script_names())
     for words in block:
         assert words[0] not in programs, (
-            f'README.md line {line}: {words[0]} is not on PATH after source '
+            f'{line}: {words[0]} is not on PATH after source '
             f'install/setup.bash; write ros2 run {PACKAGE} {words[0]}')
-        assert words[0] in ROS_PATH_TOOLS, f'README.md line {line}: {shlex.join(words)}'
+        assert words[0] in ROS_PATH_TOOLS, f'{line}: {shlex.join(words)}'
+
+
+# What a pip-only block may start a command with besides the package's programs and the
+# repository's scripts.
+PIP_PATH_TOOLS = {'python', 'source', 'cd'}
+
+
+@pytest.mark.parametrize('line, block', [(line, block) for line, block in blocks()
+                                         if not is_ros_installed_path(block)])
+def test_a_pip_only_block_runs_the_package_programs_or_its_scripts(line, block):
+    programs = set(console_script_names())
+    for words in block:
+        script = ROOT / words[0]
+        assert (words[0] in programs | PIP_PATH_TOOLS
+                or words[0].startswith('./') and script.is_file()), (
+            f'{line}: {words[0]} is neither a program of the package nor a script of it')
 
 
 def declared_launch_arguments(launch_file):
@@ -72,10 +99,10 @@ def test_ros2_run_and_launch_name_what_the_package_installs(line, block):
     programs = set(console_script_names())
     for words in block:
         if words[:3] == ['ros2', 'run', PACKAGE]:
-            assert words[3] in programs, f'README.md line {line}: no executable {words[3]}'
+            assert words[3] in programs, f'{line}: no executable {words[3]}'
         if words[:3] == ['ros2', 'launch', PACKAGE]:
             launch_file = ROOT / 'launch' / words[3]
-            assert launch_file.is_file(), f'README.md line {line}: no {launch_file}'
+            assert launch_file.is_file(), f'{line}: no {launch_file}'
             given = {word.split(':=')[0] for word in words[4:] if ':=' in word}
             assert given <= declared_launch_arguments(launch_file), (line, given)
 
