@@ -34,10 +34,15 @@ MODULE_PATH = re.compile(rf'\b{PACKAGE}(?:\.[A-Za-z_]\w*)+')
 WORD_EDGES = '\'"()[]{},;:`'
 
 
+# What the programs, the scripts and colcon write into a checkout: the pages' examples name
+# files there (runs/today/today_0.mcap) that are not the repository's.
+OUTPUT_FOLDERS = {'.git', '.venv', 'runs', 'results', 'build', 'install', 'log'}
+
+
 def top_level_entries():
     """Return the names at the repository's root that a path may start with."""
     return {entry.name for entry in ROOT.iterdir()
-            if entry.name not in {'.git', '.venv'} and not entry.name.endswith('.egg-info')}
+            if entry.name not in OUTPUT_FOLDERS and not entry.name.endswith('.egg-info')}
 
 
 def split_code(page):

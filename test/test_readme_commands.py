@@ -76,7 +76,7 @@ def test_a_ros_installed_block_runs_the_programs_through_ros2(line, block):
 
 # What a pip-only block may start a command with besides the package's programs and the
 # repository's scripts.
-PIP_PATH_TOOLS = {'python', 'source', 'cd'}
+PIP_PATH_TOOLS = {'python', 'source', 'cd', 'mkdir'}
 
 
 @pytest.mark.parametrize('line, block', [(line, block) for line, block in blocks()
