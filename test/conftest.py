@@ -12,15 +12,17 @@ from pathlib import Path
 import random
 import tempfile
 
-from hypothesis import settings
+from hypothesis import is_hypothesis_test, settings
 import pytest
 
-# A long property run by hand: HYPOTHESIS_PROFILE=fuzz pytest test/test_bag_fuzz.py
-# (FUZZ_EXAMPLES: examples per property, 20 000 unless set).
+# A long property run by hand: HYPOTHESIS_PROFILE=fuzz ./scripts/run_tests.sh [test files]
+# runs only the property tests, without the per-test time limit (FUZZ_EXAMPLES: examples per
+# property, 20 000 unless set).
 settings.register_profile('fuzz', max_examples=int(os.environ.get('FUZZ_EXAMPLES', 20_000)),
                           deadline=None)
 if os.environ.get('HYPOTHESIS_PROFILE'):
     settings.load_profile(os.environ['HYPOTHESIS_PROFILE'])
+FUZZING = os.environ.get('HYPOTHESIS_PROFILE') == 'fuzz'
 
 ROS_DOMAIN_IDS = range(0, 102)  # the ids DDS maps to ports safely on every platform
 _LOCK_DIRECTORY = Path(tempfile.gettempdir()) / 'rotor_impact_sim_ros_domains'
@@ -40,6 +42,17 @@ def _reserve_domain_id():
             continue
         return domain_id, lock_file
     raise RuntimeError(f'all ROS domain ids are locked in {_LOCK_DIRECTORY}')
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under the fuzz profile, keep only the property tests, and give them all the time needed."""
+    if not FUZZING:
+        return
+    properties = [item for item in items if is_hypothesis_test(getattr(item, 'obj', None))]
+    config.hook.pytest_deselected(items=[item for item in items if item not in properties])
+    items[:] = properties
+    for item in properties:
+        item.add_marker(pytest.mark.timeout(0))
 
 
 @pytest.fixture(scope='session', autouse=True)
