@@ -1,0 +1,14 @@
+"""The shadow: the twin run beside a real machine, following its measurements. ROS-free.
+
+- observer: the estimator, the twin's own compiled integrator (impacts included) driven by
+  the measured baseplate motion and rotor, with a fixed Kalman gain pulling its casing and
+  impact-body state towards the measured casing displacement;
+- detector: a CUSUM on the whitened innovation's variance, its threshold from a stated mean
+  time between false alarms;
+- attribution: which parameter most likely changed, and its new value, by regressing the
+  innovations on their sensitivities to each candidate, computed with the same integrator;
+- tracker: the Shadow class a node calls per sample (feed measurements; read the
+  prediction, the innovation and the status);
+- benchmark: the offline benchmark against simulated drifts (python -m
+  rotor_impact_sim.shadow.benchmark).
+"""
