@@ -311,8 +311,6 @@ def test_the_verdict_and_each_note_reach_the_written_file(overdamped):
     for note in extra + overdamped.notes:
         assert f'note: {note}' in comments, note
     assert overdamped.verdict.text() in comments
-    assert 'scale: displacements fix only the ratios' in comments
-    assert 'm + m_R = 140 kg' in comments
     assert 'suspension_damping: 6000.0  # b [N s/m], fitted: at the bound' in text
     assert 'fitted: no valid interval' in text
     assert all(len(line) <= 100 for line in text.split('\n') if line.startswith('#'))
@@ -502,12 +500,23 @@ def test_a_measured_stiffness_can_fix_the_scale_in_place_of_the_masses():
     ratio = BASE.suspended_mass / truth.suspended_mass
     for p in anchored.parameters:
         assert p.value / getattr(truth, p.name) == pytest.approx(ratio, rel=1e-3)
-    assert any('m + m_R = 140 kg' in note for note in anchored.notes)
+    # Those intervals exclude the truth: the verdict says on what they rest, and by how much
+    # the values move with it (m / (m + m_R) per relative error of m), in the file too.
+    conditional = {known.name: known for known in anchored.verdict.conditional}
+    assert set(conditional) == {'casing_mass', 'rotor_mass'}
+    assert 'CONDITIONAL on m = 100 kg, m_R = 40 kg' in anchored.verdict.text()
+    for name, share in (('casing_mass', 100 / 140), ('rotor_mass', 40 / 140)):
+        assert conditional[name].moves == pytest.approx([share] * 4, rel=1e-3)
+        assert conditional[name].shown > 0.04  # a 4 % error in m leaves residuals at the noise
+    text = calibration.parameters_file_text(BASE.as_dict(), anchored, 'bag', 'base.yaml')
+    assert anchored.verdict.text() in _comments(text)
+    assert conditional['casing_mass'].note() in _comments(text)
     names = ('casing_mass', 'suspension_damping', 'coupling_stiffness', 'impact_mass')
     measured = calibration.calibrate(record, BASE, names)
     assert measured.verdict.explains and measured.verdict.intervals_valid
     assert all(p.contains(getattr(truth, p.name)) for p in measured.parameters)
-    assert any('k_1 = 1.5e+06 N/m' in note for note in measured.notes)
+    assert [known.name for known in measured.verdict.conditional][:1] == [
+        'suspension_stiffness']
 
 
 @pytest.mark.parametrize('status', [calibration.AT_BOUND, calibration.NOT_IDENTIFIABLE,
