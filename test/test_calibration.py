@@ -515,8 +515,9 @@ def test_a_measured_stiffness_can_fix_the_scale_in_place_of_the_masses():
     measured = calibration.calibrate(record, BASE, names)
     assert measured.verdict.explains and measured.verdict.intervals_valid
     assert all(p.contains(getattr(truth, p.name)) for p in measured.parameters)
-    assert [known.name for known in measured.verdict.conditional][:1] == [
-        'suspension_stiffness']
+    # Now the values rest on k_1, and on m_R, which the fitted m takes up (M = m + m_R).
+    assert {known.name for known in measured.verdict.conditional} >= {'suspension_stiffness',
+                                                                      'rotor_mass'}
 
 
 @pytest.mark.parametrize('status', [calibration.AT_BOUND, calibration.NOT_IDENTIFIABLE,
