@@ -100,6 +100,17 @@ def test_a_damaged_record_length_is_read_past_and_repair_keeps_the_file(tmp_path
     assert path.read_bytes()[:complete[-1][1]] == bytes(damaged[:complete[-1][1]])
 
 
+def test_an_lz4_chunk_without_its_frame_end_is_damaged_though_all_its_bytes_decompress():
+    """mcap's and rosbags' readers refuse such a chunk; ours must not keep it as complete."""
+    lz4_frame = pytest.importorskip('lz4.frame')
+    payload = bytes(range(256)) * 40
+    frame = lz4_frame.compress(payload)
+    assert rec.decompress('lz4', frame, len(payload)) == payload
+    for damaged in (frame[:-4], frame[:-4] + bytes([0x80, 0, 0, 0]), frame[:-1]):
+        with pytest.raises(rec.McapFormatError, match='lz4 chunk'):
+            rec.decompress('lz4', damaged, len(payload))
+
+
 def test_a_destroyed_chunk_is_skipped_to_the_next_valid_one(tmp_path):
     path, data, complete, per_chunk = unfinalised_bag(tmp_path / 'bag', compression='lz4')
     damaged = bytearray(data)

@@ -359,6 +359,11 @@ def decompress(compression, data, uncompressed_size):
             result = _read_bounded(read, uncompressed_size)
         except RuntimeError as error:
             raise McapFormatError(f'lz4 chunk does not decompress: {error}') from None
+        # A frame cut or damaged after its last block still gives every byte; every other
+        # reader refuses the whole chunk then, so a chunk kept here must be a complete frame.
+        if not decompressor.eof:
+            raise McapFormatError('lz4 chunk is an incomplete frame (its end mark is missing '
+                                  'or damaged)')
     else:
         raise McapFormatError(f'unsupported chunk compression {compression!r}')
     if len(result) != uncompressed_size:
