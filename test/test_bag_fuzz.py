@@ -111,6 +111,16 @@ def test_an_lz4_chunk_without_its_frame_end_is_damaged_though_all_its_bytes_deco
             rec.decompress('lz4', damaged, len(payload))
 
 
+def test_a_zstd_chunk_cut_before_its_checksum_is_damaged_though_all_its_bytes_decompress():
+    zstandard = pytest.importorskip('zstandard')
+    payload = bytes(range(256)) * 40
+    frame = zstandard.ZstdCompressor(write_checksum=True).compress(payload)
+    assert rec.decompress('zstd', frame, len(payload)) == payload
+    for damaged in (frame[:-1], frame[:-4], frame[:-1] + bytes([frame[-1] ^ 0x80])):
+        with pytest.raises(rec.McapFormatError, match='zstd chunk'):
+            rec.decompress('zstd', damaged, len(payload))
+
+
 def test_a_destroyed_chunk_is_skipped_to_the_next_valid_one(tmp_path):
     path, data, complete, per_chunk = unfinalised_bag(tmp_path / 'bag', compression='lz4')
     damaged = bytearray(data)

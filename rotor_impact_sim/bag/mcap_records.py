@@ -344,8 +344,14 @@ def decompress(compression, data, uncompressed_size):
         try:
             reader = zstandard.ZstdDecompressor().stream_reader(data)
             result = _read_bounded(reader.read, uncompressed_size)
+            # The bounded read gives no sign of a frame cut before its checksum; a second pass,
+            # now known to be small, does (the other readers refuse such a chunk).
+            frame = zstandard.ZstdDecompressor().decompressobj()
+            frame.decompress(data)
         except zstandard.ZstdError as error:
             raise McapFormatError(f'zstd chunk does not decompress: {error}') from None
+        if not frame.eof:
+            raise McapFormatError('zstd chunk is an incomplete frame (cut before its end)')
     elif compression == 'lz4':
         import lz4.frame
         decompressor = lz4.frame.LZ4FrameDecompressor()
