@@ -18,7 +18,7 @@ import threading
 import time
 
 from . import topics
-from .benchmark_twin import cpu_seconds
+from .process_usage import cpu_seconds
 from .processes import isolated_environment, spawn, stop_node
 
 START_TIMEOUT = 60.0  # s; the first start may compile the model
@@ -75,7 +75,7 @@ class _Subscriber:
         except ConnectionClosed:
             pass
 
-    def close(self):
+    def close(self) -> None:
         self.connection.close()
         self._reader.join(timeout=5.0)
 

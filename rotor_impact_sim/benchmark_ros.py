@@ -37,7 +37,7 @@ def _spin_until(node, executor, predicate, timeout):
     return predicate()
 
 
-def timed_simulator_run(parameters, simulated):
+def timed_simulator_run(parameters: dict, simulated: float) -> float:
     """Run the simulator node alone for `simulated` s; return simulated / wall seconds.
 
     The wall time is read from the node's own log: from its 'running' line to its 'duration
@@ -61,7 +61,7 @@ def timed_simulator_run(parameters, simulated):
     return simulated / (stamps['duration reached'] - stamps['running'])
 
 
-def bench_node_capacity(simulated=600.0):
+def bench_node_capacity(simulated: float = 600.0) -> bool:
     """Part (b): the node's integration capacity, real_time_factor 0 and nothing published.
 
     Measured from the node's own log: the wall time between its 'running' line and its
@@ -89,7 +89,7 @@ def bench_node_capacity(simulated=600.0):
     return True
 
 
-def bench_realtime(duration=60.0, rate=1000.0):
+def bench_realtime(duration: float = 60.0, rate: float = 1000.0) -> bool:
     """Part (c): drift and subscriber-side jitter at real_time_factor 1, 1 kHz, for duration."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
@@ -159,7 +159,8 @@ def _simulator_threads(pid, before, after, wall):
             if part in shares]
 
 
-def bench_scene(duration=30.0, rate=1000.0, scene_rate=30.0):
+def bench_scene(duration: float = 30.0, rate: float = 1000.0,
+                scene_rate: float = 30.0) -> bool:
     """Measure what scene/markers and casing/p2p cost the simulator at real time, `rate` Hz.
 
     Two runs of the simulator node for `duration` s each, one at scene_rate and one with the
@@ -179,10 +180,10 @@ def bench_scene(duration=30.0, rate=1000.0, scene_rate=30.0):
 
     from . import ros_conversions as conv
     from . import topics
-    from .benchmark_twin import cpu_seconds, thread_cpu_seconds
     from .codec import encode_marker_array
     from .control.signals import SlidingPeakToPeak
     from .core import ModelParameters, Simulation
+    from .process_usage import cpu_seconds, thread_cpu_seconds
     from .scene import build_scene
 
     shares = {}

@@ -38,16 +38,17 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Iterator, Sequence
 
 import numpy as np
 
+from .process_usage import cpu_seconds, descendants, resident_memory
 from .processes import isolated_environment, spawn, stop_node
 from .scheduling_parameters import DEFAULT_PRIORITIES
 
 WARM_UP = 3.0  # s after the first summary line before CPU is measured
 SETTLE = 2.0  # s before the end at which the CPU measurement stops
 START_TIMEOUT = 120.0  # s; a first start compiles the model
-CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 LABELS = (('rotor_impact_sim.simulator_node', 'simulator'),
           ('rotor_impact_sim.controller_node', 'controller'),
           ('rotor_impact_sim.recorder_node', 'recorder'),
@@ -56,7 +57,7 @@ BUSY_LOOP = 'while True: pass'
 
 
 @contextmanager
-def busy_processes(count: int):
+def busy_processes(count: int) -> Iterator[list]:
     """Run `count` CPU-bound Python processes (normal priority) for the duration of the block."""
     # SIGKILL when this process ends, however: a loop has nothing to save.
     busy = [spawn([sys.executable, '-c', BUSY_LOOP], death_signal=signal.SIGKILL)
@@ -67,44 +68,6 @@ def busy_processes(count: int):
         for process in busy:
             process.kill()
             process.wait()
-
-
-def cpu_seconds(pid: int) -> float:
-    """User + system CPU time [s] of a process so far (0 once it has gone)."""
-    try:
-        text = Path(f'/proc/{pid}/stat').read_text()
-    except OSError:
-        return 0.0
-    fields = text[text.rindex(')') + 2:].split()
-    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS  # utime, stime
-
-
-def thread_cpu_seconds(pid: int) -> dict:
-    """{thread id: (its name, user + system CPU time [s])} of a process's threads so far."""
-    threads = {}
-    for task in Path(f'/proc/{pid}/task').glob('*'):
-        try:
-            text = (task / 'stat').read_text()
-        except OSError:
-            continue
-        fields = text[text.rindex(')') + 2:].split()
-        threads[task.name] = (text[text.index('(') + 1:text.rindex(')')],
-                              (int(fields[11]) + int(fields[12])) / CLOCK_TICKS)
-    return threads
-
-
-def descendants(pid: int) -> list:
-    """Return the pids of a process and of all that descend from it (Linux /proc)."""
-    found, queue = [], [pid]
-    while queue:
-        current = queue.pop()
-        found.append(current)
-        for task in Path(f'/proc/{current}/task').glob('*/children'):
-            try:
-                queue += [int(child) for child in task.read_text().split()]
-            except OSError:
-                pass
-    return found
 
 
 def label(pid: int) -> str:
@@ -119,18 +82,7 @@ def label(pid: int) -> str:
     return 'other'
 
 
-def resident_memory(pid: int) -> float:
-    """Return the resident memory (VmRSS) [bytes] of a process, 0 once it has gone."""
-    try:
-        for line in Path(f'/proc/{pid}/status').read_text().splitlines():
-            if line.startswith('VmRSS:'):
-                return float(line.split()[1]) * 1024.0
-    except OSError:
-        pass
-    return 0.0
-
-
-def run_twin(duration: float, workdir: Path, twin_arguments=()) -> dict:
+def run_twin(duration: float, workdir: Path, twin_arguments: Sequence[str] = ()) -> dict:
     """Run rotor-impact-twin for duration [s] of simulated time; return what was measured.
 
     twin_arguments: more options for rotor-impact-twin, e.g. ('--set', 'NAME=VALUE').
@@ -258,7 +210,7 @@ def skipped_share(result: dict) -> float:
 SCHEDULING_RUNS = (('ordinary', ('--realtime-priority', '0')), ('real-time', ()))
 
 
-def bench_twin(duration: float = 60.0, busy_counts=(0, 2)) -> bool:
+def bench_twin(duration: float = 60.0, busy_counts: Sequence[int] = (0, 2)) -> bool:
     """Run the twin quiet and loaded, ordinary and real-time; print CPU, skips, jitter, speed."""
     print(f'twin: rotor-impact-twin, real time, 1 kHz, recording, {duration:g} s per run, '
           f'{os.cpu_count()} cores')
@@ -307,7 +259,7 @@ def print_table(results: dict, floor_total: float) -> None:
               + ' |')
 
 
-def bench_option(duration: float, twin_arguments, what: str) -> bool:
+def bench_option(duration: float, twin_arguments: Sequence[str], what: str) -> bool:
     """Run the quiet twin without, then with twin_arguments; print what they add in CPU."""
     print(f'{what}: rotor-impact-twin, real time, 1 kHz, recording, {duration:g} s per run, '
           f'without and with {" ".join(twin_arguments)}')
