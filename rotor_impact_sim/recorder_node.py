@@ -599,7 +599,7 @@ class RecorderNode(Node):
 
 
 def _is_finalised(path):
-    from rotor_impact_sim.bag.reader import McapFile
+    from rotor_impact_sim.bag.mcap_file import McapFile
     try:
         mcap_file = McapFile(path)
     except (OSError, ValueError):

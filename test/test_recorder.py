@@ -29,7 +29,7 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rotor_impact_sim.bag import message_definitions
 from rotor_impact_sim.bag.bag_writer import running_ros_distro
-from rotor_impact_sim.bag.reader import McapFile
+from rotor_impact_sim.bag.mcap_file import McapFile
 from rotor_impact_sim.bag.traffic import read_log
 from rotor_impact_sim.recorder_node import RecordedTopic
 from test_bag_support import (expected_plain, mcap_files, plain, read_with_mcap,

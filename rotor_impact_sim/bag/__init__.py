@@ -13,9 +13,10 @@ from rotor_impact_sim.bag.bag_writer import (BagPathError, BagWriter, default_ba
                                              validate_output_directory)
 from rotor_impact_sim.bag.joint_states import (JointSeries, JointStateSeries,
                                                read_joint_states)
+from rotor_impact_sim.bag.mcap_file import BagMessage
 from rotor_impact_sim.bag.mcap_writer import BagWriteError
 from rotor_impact_sim.bag.qos import QosProfile
-from rotor_impact_sim.bag.reader import BagMessage, BagReader, IncompleteBagError
+from rotor_impact_sim.bag.reader import BagReader, IncompleteBagError
 
 __all__ = ['BagMessage', 'BagPathError', 'BagReader', 'BagWriteError', 'BagWriter',
            'default_bag_directory',

@@ -34,13 +34,16 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 import sys
+from typing import List, Optional, Tuple
 import zlib
 
 from rotor_impact_sim.bag import mcap_records as rec
 from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.bag_writer import RESERVE_FILE
-from rotor_impact_sim.bag.reader import bag_files, channel_qos, check_regular_file, McapFile
+from rotor_impact_sim.bag.mcap_file import McapFile
+from rotor_impact_sim.bag.reader import bag_files, channel_qos
 from rotor_impact_sim.command_line import entry_point
+from rotor_impact_sim.core.config import check_regular_file
 
 _CRC_BLOCK = 16 * 1024 * 1024
 _COPY_BLOCK = 16 * 1024 * 1024
@@ -65,10 +68,12 @@ class FileReport:
     rewrite: tuple = None
 
     @property
-    def needs_repair(self):
+    def needs_repair(self) -> bool:
+        """Tell whether the file is not finalised, or is to be rewritten without bad chunks."""
         return not self.finalised_before or self.rewrite is not None
 
-    def describe(self):
+    def describe(self) -> str:
+        """Say in one line what was (or would be) done to the file."""
         if self.problem:
             return f'{self.path.name}: NOT repaired: {self.problem}'
         notes = ''.join(f'; {note}' for note in self.notes)
@@ -362,7 +367,8 @@ def _review_finalised(scan, report, force):
     report.messages = scan.statistics.message_count
 
 
-def repair(path, check_only=False, force=False):
+def repair(path: os.PathLike, check_only: bool = False,
+           force: bool = False) -> Tuple[list, bool]:
     """Repair a bag directory or .mcap file (see the module docstring).
 
     Returns ([FileReport] in file order, True if metadata.yaml was (re)written, or with
@@ -442,7 +448,7 @@ def repair(path, check_only=False, force=False):
 
 
 @entry_point('rotor-impact-bag-repair')
-def main(argv=None):
+def main(argv: Optional[List[str]] = None) -> int:
     """Console entry point (rotor-impact-bag-repair); exit 0 = the bag is (now) finalised."""
     parser = argparse.ArgumentParser(
         prog='rotor-impact-bag-repair',
