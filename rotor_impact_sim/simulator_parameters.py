@@ -6,12 +6,13 @@ turns a full set of values into what the runner takes, or says what is wrong wit
 """
 
 import math
+from typing import List, Tuple
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 
 from .core import ModelParameters, PARAMETER_SPECS, ParameterError
 from .core.excitation import ExcitationProfile, PROFILE_KINDS
-from .core.realtime import RunSettings, SMALLEST_RATE
+from .core.run_records import RunSettings, SMALLEST_RATE
 from .core.text import excerpt
 
 MODEL_PARAMETER_NAMES = tuple(PARAMETER_SPECS) + ('gravity_reference',)
@@ -66,7 +67,7 @@ PROFILE_PARAMETERS = {
 ALL_PARAMETER_NAMES = MODEL_PARAMETER_NAMES + tuple(RUN_PARAMETERS) + tuple(PROFILE_PARAMETERS)
 
 
-def model_parameter_descriptor(name):
+def model_parameter_descriptor(name: str) -> ParameterDescriptor:
     """Return the ParameterDescriptor of a model parameter, from the core's PARAMETER_SPECS."""
     if name == 'gravity_reference':
         return ParameterDescriptor(
@@ -89,7 +90,7 @@ def model_parameter_descriptor(name):
             from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)])
 
 
-def run_parameter_descriptor(name):
+def run_parameter_descriptor(name: str) -> ParameterDescriptor:
     """Return the ParameterDescriptor of a run parameter (RUN_PARAMETERS)."""
     default, low, high, description = RUN_PARAMETERS[name]
     if isinstance(default, bool):
@@ -106,7 +107,7 @@ def run_parameter_descriptor(name):
             from_value=float(low), to_value=float(high), step=0.0)])
 
 
-def profile_parameter_descriptor(name):
+def profile_parameter_descriptor(name: str) -> ParameterDescriptor:
     """Return the ParameterDescriptor of an excitation-profile parameter (PROFILE_PARAMETERS)."""
     _, kind, description = PROFILE_PARAMETERS[name]
     constraints = ('one of ' + ', '.join(f"'{k}'" for k in PROFILE_KINDS)
@@ -116,7 +117,7 @@ def profile_parameter_descriptor(name):
                                additional_constraints=constraints)
 
 
-def default_parameter_values():
+def default_parameter_values() -> dict:
     """Built-in defaults of every node parameter: the paper's case (= config/params.yaml)."""
     values = ModelParameters().as_dict()
     values.update({name: spec[0] for name, spec in RUN_PARAMETERS.items()})
@@ -124,7 +125,7 @@ def default_parameter_values():
     return values
 
 
-def configuration_from(values):
+def configuration_from(values: dict) -> Tuple[ModelParameters, RunSettings, ExcitationProfile]:
     """(ModelParameters, RunSettings, ExcitationProfile) of parameter values, validated.
 
     Raises ParameterError or ValueError naming the problem.
@@ -194,7 +195,7 @@ def check_real_time_rate(params: ModelParameters) -> None:
         f'{REAL_TIME_RATE_LIMIT:.3g} 1/s; use a softer spring, a heavier mass or less damping')
 
 
-def descriptor(name):
+def descriptor(name: str) -> ParameterDescriptor:
     """Return the ParameterDescriptor of any of the node's parameters."""
     if name in MODEL_PARAMETER_NAMES:
         return model_parameter_descriptor(name)
@@ -203,7 +204,7 @@ def descriptor(name):
     return profile_parameter_descriptor(name)
 
 
-def parameter_declarations():
+def parameter_declarations() -> List[Tuple[str, object, ParameterDescriptor]]:
     """(name, default, ParameterDescriptor) of every parameter, as the node declares them."""
     return [(name, default, descriptor(name))
             for name, default in default_parameter_values().items()]

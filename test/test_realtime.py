@@ -13,7 +13,8 @@ import pytest
 from rotor_impact_sim.core import ModelParameters, Simulation, SimulationDiverged
 from rotor_impact_sim.core.excitation import ExcitationProfile
 from rotor_impact_sim.core.realtime import (DIVERGED, FINISHED, LAG_LIMIT, MAX_LOCKED_SPAN,
-                                            PAUSED, RealTimeRunner, RUNNING, RunSettings)
+                                            PAUSED, RealTimeRunner, RUNNING)
+from rotor_impact_sim.core.run_records import RunSettings
 from rotor_impact_sim.core.simulation import TICK
 
 CONSTANT = ExcitationProfile('constant', 100.0)

@@ -34,16 +34,10 @@ duration is reached) and failed (an internal error). Reset starts again at t = 0
 Changes of clearances, model parameters and the excitation profile take effect between two
 integration chunks, from the current simulated time on.
 
-Command latency
----------------
-A clearance command may name the state it answers (its stamp). The runner remembers each
-handed-over tick's deadline and measures, per command, the wall-clock time from that deadline
-to the moment the new clearances are in the Simulation, and in simulated time how much later
-than the stamp they start acting (at least one tick: the runner integrates a tick ahead).
+Command latency: see core.command_latency.
 """
 
-from collections import deque
-from dataclasses import dataclass, fields, replace
+from dataclasses import fields, replace
 import math
 import threading
 import time
@@ -52,8 +46,10 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from .command_latency import CommandLatency, quantile
 from .excitation import ExcitationProfile
 from .parameters import ModelParameters
+from .run_records import RunReport, RunSettings, TickCounters
 from .simulation import IntegrationFailed, Simulation, SimulationDiverged, TICK
 
 RUNNING = 'running'
@@ -70,12 +66,6 @@ IDLE_WAIT = 0.05  # s between looks while not running (a change wakes the runner
 WAKE_SLICE = 0.02  # s, the longest a wait sleeps before it looks for a wake-up
 DURATION_TOLERANCE = 1e-12  # s; a run this close to its duration has reached it
 TICK_TOLERANCE = 1e-9  # of a tick: rounding, not a tick, when counting ticks to the duration
-# The smallest positive real_time_factor and publish_rate: below it a tick's period or span
-# (1 / rate, factor / rate) can overflow or round to 0, which the pacing cannot divide by.
-SMALLEST_RATE = 1e-6
-STAMP_MEMORY = 4096  # handed-over ticks remembered for matching a command to its state
-LATENCY_BIN = 5e-5  # s: the run's command latencies are counted in bins this wide ...
-LATENCY_BINS = 2000  # ... up to 0.1 s, for an exact-to-a-bin p99 over the whole run
 
 
 class MonotonicClock:
@@ -107,141 +97,6 @@ class MonotonicClock:
         self._woken = True
 
 
-@dataclass(frozen=True)
-class RunSettings:
-    """How a run is paced; validated on creation.
-
-    real_time_factor: simulated seconds per clock second, 0 = as fast as possible;
-    publish_rate [Hz]: ticks per clock second (per simulated second at factor 0), 0 = none;
-    duration [s] of simulated time, 0 = until stopped.
-    """
-
-    real_time_factor: float = 1.0
-    publish_rate: float = 1000.0
-    duration: float = 0.0
-
-    def __post_init__(self):
-        for item in fields(self):
-            value = getattr(self, item.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
-                raise ValueError(f'{item.name} must be finite and >= 0, got {value!r}')
-        for name in ('real_time_factor', 'publish_rate'):
-            value = getattr(self, name)
-            if 0.0 < value < SMALLEST_RATE:
-                raise ValueError(f'{name} must be 0 or >= {SMALLEST_RATE:g}, got {value!r}')
-
-    @property
-    def limit(self) -> float:
-        """The simulated time [s] the run ends at (inf without a duration)."""
-        return self.duration if self.duration > 0.0 else math.inf
-
-
-@dataclass(frozen=True)
-class TickCounters:
-    """Counts of a run (or of the span between two reports)."""
-
-    published: int = 0  # ticks handed over
-    skipped: int = 0  # ticks skipped because their deadline had passed
-    slips: int = 0  # re-anchorings of the time base because integration fell behind
-    slip_time: float = 0.0  # s of clock lost in slips
-    integration_wall: float = 0.0  # s of clock spent integrating
-    simulated: float = 0.0  # s of simulated time integrated
-    impacts: int = 0  # contact onsets
-
-    def minus(self, earlier: 'TickCounters') -> 'TickCounters':
-        """Return the counts since `earlier`."""
-        return TickCounters(**{item.name: getattr(self, item.name) - getattr(earlier, item.name)
-                               for item in fields(self)})
-
-
-@dataclass(frozen=True)
-class RunReport:
-    """One snapshot of the runner, with what happened since the previous report.
-
-    Times in s (clock time unless said simulated), clearances in m, omega in rad/s.
-    """
-
-    state: str
-    reason: str
-    sim_time: float
-    params: ModelParameters
-    excitation: ExcitationProfile
-    excitation_frequency: float  # omega in force now
-    settings: RunSettings
-    total: TickCounters
-    period: TickCounters
-    period_wall: float  # s of clock since the previous report
-    lag: float  # s the last sample came out after its deadline (0 if on time)
-    lag_max: float  # largest lag in the period
-    lateness_p99: float  # p99 of (hand-over time - deadline) in the period
-    casing_min: float  # m, Y over the samples of the period (nan without samples)
-    casing_max: float
-    latency: dict  # command latency statistics (CommandLatency.report)
-
-
-class CommandLatency:
-    """Latency from a handed-over state to the command that answers it being in force."""
-
-    def __init__(self):
-        self._deadlines = deque(maxlen=STAMP_MEMORY)  # (stamp [ns], deadline [s])
-        self._period = []  # s (clock), deadline -> in force, this period
-        self._effect_delay = []  # s (simulated), stamp -> the command acts, this period
-        self._histogram = [0] * (LATENCY_BINS + 1)  # whole run; the last bin: beyond
-        self._max = 0.0
-        self.unmatched = 0  # commands whose state is not remembered (total)
-
-    def published(self, stamp_ns: int, deadline: float) -> None:
-        """Remember that the state stamped stamp_ns was due at deadline."""
-        self._deadlines.append((stamp_ns, deadline))
-
-    def forget_states(self) -> None:
-        """Forget the remembered states (after a reset their stamps repeat)."""
-        self._deadlines.clear()
-
-    def applied(self, answered_ns: int, now: float, sim_time: float) -> None:
-        """Count a command answering the state answered_ns [ns], in force at now / sim_time."""
-        deadline = next((wall for stamp, wall in reversed(self._deadlines)
-                         if stamp == answered_ns), None)
-        if deadline is None:
-            self.unmatched += 1
-            return
-        latency = now - deadline
-        self._period.append(latency)
-        self._effect_delay.append(sim_time - answered_ns * 1e-9)
-        self._histogram[min(max(int(latency / LATENCY_BIN), 0), LATENCY_BINS)] += 1
-        self._max = max(self._max, latency)
-
-    def report(self) -> dict:
-        """Statistics of this period and of the run; starts a new period."""
-        period = sorted(self._period)
-        delay = sorted(self._effect_delay)
-        self._period, self._effect_delay = [], []
-        return {'count': len(period), 'p50': quantile(period, 0.5),
-                'p99': quantile(period, 0.99), 'max': period[-1] if period else 0.0,
-                'effect_delay_p99': quantile(delay, 0.99), 'unmatched_total': self.unmatched,
-                'count_total': sum(self._histogram),
-                'p99_total': self._histogram_quantile(0.99), 'max_total': self._max}
-
-    def _histogram_quantile(self, fraction):
-        """Return the upper edge [s] of the quantile's bin (the max beyond the last bin)."""
-        total = sum(self._histogram)
-        if total == 0:
-            return 0.0
-        running = 0
-        for index, count in enumerate(self._histogram[:-1]):
-            running += count
-            if running >= fraction * total:
-                return (index + 1) * LATENCY_BIN
-        return self._max
-
-
-def quantile(ordered: list, fraction: float) -> float:
-    """Return the fraction-quantile of a sorted list (the sample at or above it); 0 if empty."""
-    if not ordered:
-        return 0.0
-    return ordered[min(len(ordered) - 1, int(fraction * len(ordered)))]
-
-
 class RealTimeRunner:
     """A Simulation paced against a clock, ticking a callback; see the module docstring.
 
@@ -257,7 +112,7 @@ class RealTimeRunner:
     def __init__(self, simulation: Simulation, settings: RunSettings,
                  excitation: ExcitationProfile, on_tick: Callable[[np.ndarray], None],
                  on_notice: Callable[[str, str], None] = lambda level, text: None,
-                 clock=None, paused: bool = False,
+                 clock: Optional[MonotonicClock] = None, paused: bool = False,
                  on_pacing: Callable[[bool], None] = lambda paced: None):
         self._sim = simulation
         self._settings = settings
