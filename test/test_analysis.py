@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from rotor_impact_sim.analysis import studies
+from rotor_impact_sim.analysis import motion, studies
 from rotor_impact_sim.analysis.cli import main, parse_range
 from rotor_impact_sim.analysis.runner import Runner, RunSettings
 from rotor_impact_sim.core import ModelParameters
@@ -139,7 +139,7 @@ def test_bifurcation_calls_a_periodic_motion_periodic_where_its_section_passes_n
                                  settings)
     section, motion_range = result['section'][0], result['relative_p2p'][0]
     assert np.max(np.abs(section)) < 1e-3 * motion_range  # the case this test is about
-    assert 0 < np.ptp(section) < studies.SECTION_TOLERANCE * motion_range
+    assert 0 < np.ptp(section) < motion.SECTION_TOLERANCE * motion_range
     assert result['periodicity'][0] == 1
 
 
@@ -158,7 +158,7 @@ def test_chaotic_case_has_a_positive_lyapunov_exponent():
     """A case sensitive to tolerances (see test_model_accuracy) is chaotic by the verdict."""
     p = ModelParameters(excitation_frequency=150.0, upper_clearance=1e-3, lower_clearance=2e-3,
                         gravity_reference='absolute', impact_mass=22.0)
-    result = studies.motion_character(p, t_end=8.0, transient=3.0)
+    result = motion.motion_character(p, t_end=8.0, transient=3.0)
     assert result['verdict'] == 'chaotic'
     assert result['lyapunov'] > 0
 

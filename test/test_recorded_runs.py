@@ -10,10 +10,11 @@ import math
 import numpy as np
 import pytest
 from recorded_bags import ticks, write_bag
-from rotor_impact_sim.analysis import calibration, recorded_runs, studies
+from rotor_impact_sim.analysis import calibration, motion, recorded_runs
 from rotor_impact_sim.analysis.cli import main
 from rotor_impact_sim.bag import read_joint_states
 from rotor_impact_sim.bag.joint_states import JointSeries
+from rotor_impact_sim.core import ModelParameters
 
 
 def _series(t, received):
@@ -59,11 +60,11 @@ def steady():
 
 def test_analyze_bag_reads_one_run_of_a_reset_recording_as_that_run_alone(steady, tmp_path,
                                                                           capsys):
-    alone = studies.recorded_motion(read_joint_states(write_bag(tmp_path / 'alone',
-                                                                [(steady[1:], 0.0)])))
+    alone = motion.recorded_motion(read_joint_states(write_bag(tmp_path / 'alone',
+                                                               [(steady[1:], 0.0)])))
     # Run 1 to 6 s, then a reset at 6 s and 2.5 s of the same run again.
     bag = write_bag(tmp_path / 'reset', [(steady[1:], 0.0), (steady[1:2501], 6.0)])
-    mixed = studies.recorded_motion(read_joint_states(bag))
+    mixed = motion.recorded_motion(read_joint_states(bag))
     assert mixed['run'] == 1 and mixed['runs'] == 2 and 'holds 2 runs' in mixed['run_note']
     assert mixed['states'] == alone['states'] == 6000
     assert mixed['omega'] == alone['omega'] == pytest.approx(100.0, rel=1e-4)
@@ -97,20 +98,20 @@ def test_two_spans_of_one_steady_motion_get_one_verdict(tmp_path):
     for fraction in (0.0, 0.125, 0.375, 0.625):
         end = round((8.0 - fraction * period) * 1000)
         bag = write_bag(tmp_path / f'span{fraction}', [(rows[1:end + 1], 0.0)])
-        verdicts.add(studies.recorded_motion(read_joint_states(bag))['verdict'])
+        verdicts.add(motion.recorded_motion(read_joint_states(bag))['verdict'])
     assert verdicts == {'1T periodic'}
 
 
 def test_a_recording_with_gaps_reports_them_and_reads_nothing_across_them(
         steady, tmp_path, capsys):
-    whole = studies.recorded_motion(read_joint_states(write_bag(tmp_path / 'whole',
-                                                                [(steady[1:], 0.0)])))
+    whole = motion.recorded_motion(read_joint_states(write_bag(tmp_path / 'whole',
+                                                               [(steady[1:], 0.0)])))
     kept = np.ones(steady.shape[0] - 1, bool)
     kept[1500:1530] = False  # 30 ms lost at 1.5 s: a long gap
     kept[4400:4550] = False  # 150 ms at 4.4 s, in the last 2 s: the section's span
     kept[5000:6000:7] = False  # single ticks lost: short gaps
     bag = write_bag(tmp_path / 'gaps', [(steady[1:][kept], 0.0)])
-    result = studies.recorded_motion(read_joint_states(bag))
+    result = motion.recorded_motion(read_joint_states(bag))
     assert result['missing_states'] == np.count_nonzero(~kept)
     assert result['omega'] == pytest.approx(whole['omega'], rel=1e-4)
     assert result['verdict'] == whole['verdict'] == '1T periodic'
@@ -141,9 +142,9 @@ def test_a_namespaced_bag_read_without_namespace_names_it(steady, tmp_path, caps
 def test_a_motion_whose_section_passes_near_zero_is_judged_against_the_motions_range():
     # The paper's Fig. 18 case: a clean ellipse whose section lies near Y - Y_t = 0, where a
     # tolerance of 1 % of the section's own values called it quasi-periodic.
-    base = studies.ModelParameters().replace(excitation_frequency=185.0,
-                                             upper_clearance=0.001, lower_clearance=0.001)
-    result = studies.motion_character(base, t_end=10.0, transient=5.0)
+    base = ModelParameters().replace(excitation_frequency=185.0,
+                                     upper_clearance=0.001, lower_clearance=0.001)
+    result = motion.motion_character(base, t_end=10.0, transient=5.0)
     assert result['verdict'] == '1T periodic'
     assert result['section_spread'] <= result['section_tolerance']
     assert result['section_tolerance'] == pytest.approx(0.01 * result['motion_range'])

@@ -28,7 +28,7 @@ import time
 import numpy as np
 import yaml
 
-from . import calibration, figures, studies
+from . import calibration, figures, motion, studies
 from .clearance_path import check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD
 from .output import prepare_directory, prepare_file, replace_atomically
 from .runner import check_plan, Interrupted, MAX_RUNS, Runner, RunSettings
@@ -412,10 +412,10 @@ def validate(args: argparse.Namespace) -> None:
                 if value is not None:
                     raise ValueError(f'{name} applies only with --independent-stops')
     if args.command == 'portrait':
-        studies.check_character_times(base.excitation_frequency, args.t_end, args.transient)
+        motion.check_character_times(base.excitation_frequency, args.t_end, args.transient)
         # One run whose samples are kept every PORTRAIT_SAMPLE_STEP after the transient.
         check_plan(1, RunSettings(t_end=args.t_end, window_start=args.transient,
-                                  sample_step=studies.PORTRAIT_SAMPLE_STEP), concurrent=1)
+                                  sample_step=motion.PORTRAIT_SAMPLE_STEP), concurrent=1)
         return
     if args.command == 'bifurcation' and args.periods < 1:
         raise ValueError(f'--periods {args.periods}: a bifurcation diagram needs at least one '
@@ -635,7 +635,7 @@ def run_bifurcation(args, runner, out):
 
 def run_portrait(args, runner, out):
     base = base_parameters(args, **_fixed_parameters(args))
-    result = studies.motion_character(base, t_end=args.t_end, transient=args.transient)
+    result = motion.motion_character(base, t_end=args.t_end, transient=args.transient)
     _save_numbers(out / 'portrait.npz', **result)
     figures.portrait_figure(result, out / 'portrait.png',
                             f'omega = {base.excitation_frequency:g} rad/s, c = '
@@ -650,8 +650,8 @@ def run_portrait(args, runner, out):
 
 def run_bag(args, runner, out):
     from ..bag import read_joint_states
-    result = studies.recorded_motion(read_joint_states(args.bag), args.namespace,
-                                     window=args.window, last=args.last, run=args.run)
+    result = motion.recorded_motion(read_joint_states(args.bag), args.namespace,
+                                    window=args.window, last=args.last, run=args.run)
     _save_numbers(out / 'bag.npz', **result)
     _write_table(out / 'casing_p2p.csv', ['window_end_s', 'casing_p2p_m'],
                  [result['window_end'], result['casing_p2p']])

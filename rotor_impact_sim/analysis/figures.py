@@ -1,5 +1,8 @@
 """Figures of the studies (matplotlib, no display needed). Millimetres on the axes."""
 
+from pathlib import Path
+from typing import TYPE_CHECKING
+
 import matplotlib
 
 matplotlib.use('Agg')
@@ -7,8 +10,12 @@ from matplotlib.colors import LogNorm  # noqa: E402  (the backend must be chosen
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .motion import P2P_GAP_LIMIT, SECTION_TOLERANCE  # noqa: E402
 from .output import replace_atomically  # noqa: E402
-from .studies import CONVERGENCE_LIMIT, P2P_GAP_LIMIT, SECTION_TOLERANCE  # noqa: E402
+from .studies import CONVERGENCE_LIMIT  # noqa: E402
+
+if TYPE_CHECKING:
+    from .calibration import Calibration
 
 MM = 1e3
 UM = 1e6
@@ -22,7 +29,7 @@ def _save(fig, path):
     return path
 
 
-def map_figure(result, omega, path):
+def map_figure(result: dict, omega: float, path: Path) -> Path:
     """Casing p2p over clearance x impact mass, with impact occurrence (Figs. 4-6).
 
     A map with one clearance or one mass is drawn as p2p against the other.
@@ -99,7 +106,7 @@ def _map_line_figure(result, omega, path):
     return _save(fig, path)
 
 
-def response_figure(result, path, title, body=True):
+def response_figure(result: dict, path: Path, title: str, body: bool = True) -> Path:
     """p2p against omega for each series; dashed: the impact body (Figs. 7-10)."""
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for i, label in enumerate(result['labels']):
@@ -113,7 +120,7 @@ def response_figure(result, path, title, body=True):
     return _save(fig, path)
 
 
-def optimal_figure(result, path, title):
+def optimal_figure(result: dict, path: Path, title: str) -> Path:
     """Best clearance and its p2p against omega, with the no-stop p2p (Figs. 9-12)."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     w = result['omega']
@@ -131,7 +138,7 @@ def optimal_figure(result, path, title):
     return _save(fig, path)
 
 
-def optimal_pairs_figure(result, path, title):
+def optimal_pairs_figure(result: dict, path: Path, title: str) -> Path:
     """Plot the chosen (c_1, c_2) against omega and their p2p, beside c_1 = c_2's best."""
     fig, (top, bottom) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
     w = result['omega']
@@ -153,7 +160,7 @@ def optimal_pairs_figure(result, path, title):
     return _save(fig, path)
 
 
-def bifurcation_figure(result, path, title):
+def bifurcation_figure(result: dict, path: Path, title: str) -> Path:
     """(Y - Y_t) / c sampled once per period against omega (Figs. 13, 14).
 
     Below it, the clearance of each omega: where it changes, the branches jump.
@@ -187,7 +194,7 @@ def _broken_at_gaps(result, *names):
     return [np.insert(np.asarray(result[name], float), at, np.nan) for name in names]
 
 
-def recorded_figure(result, path, title):
+def recorded_figure(result: dict, path: Path, title: str) -> Path:
     """Plot a recorded run: casing p2p over time; portrait, spectrum and section of its end.
 
     Gaps (stretches the recording lost) are shaded on the time axes and break the portrait;
@@ -258,7 +265,7 @@ def _section_axes(result, ax):
     ax.title.set_fontsize(9)
 
 
-def portrait_figure(result, path, title):
+def portrait_figure(result: dict, path: Path, title: str) -> Path:
     """Phase portrait of Y - Y_t with Poincare points, its spectrum and the section's evidence.
 
     Figs. 15-18; the right panel shows what the verdict rests on: how far each section point
@@ -269,7 +276,7 @@ def portrait_figure(result, path, title):
     return _save(fig, path)
 
 
-def calibration_residuals_figure(result, path, title):
+def calibration_residuals_figure(result: 'Calibration', path: Path, title: str) -> Path:
     """Draw the residuals of a calibration over frequency, in units of what the noise leaves.
 
     result: a calibration.Calibration. A model that explains the record leaves a white band

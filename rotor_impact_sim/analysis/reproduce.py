@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from . import figures, studies
+from . import figures, motion, studies
 from .runner import Runner, RunSettings
 from ..core.parameters import ModelParameters
 
@@ -52,10 +52,13 @@ class Report:
         self.diagnostics = ''
         self.motion = ''
 
-    def claim(self, where, claim, paper, ours, agrees, note=''):
+    def claim(self, where: str, claim: str, paper: str, ours: str, agrees: bool,
+              note: str = '') -> None:
+        """Add a row: what the paper claims and what this code finds, and whether they agree."""
         self.rows.append((where, claim, paper, ours, 'agrees' if agrees else 'differs', note))
 
-    def figure(self, path, caption):
+    def figure(self, path: os.PathLike, caption: str) -> None:
+        """List a figure, by its path relative to the docs folder."""
         self.figures.append((os.path.relpath(path, self.docs), caption))
 
 
@@ -281,7 +284,7 @@ def _bifurcations(report, runner, base, optimal, fig_dir):
                          f'{sorted({int(v) for v in near})}',
                          np.mean(low == 0) > 0.5 and np.mean(high == 1) > 0.5 and 3 in near,
                          'Period k = the smallest k with the section repeating, point for '
-                         f'point, within {studies.SECTION_TOLERANCE:.0%} of the range of Y - Y_t '
+                         f'point, within {motion.SECTION_TOLERANCE:.0%} of the range of Y - Y_t '
                          'over the window (0 = none up to 12). Below 90 rad/s the section moves '
                          'from one period to the next by a median '
                          f'{np.nanmedian(scatter) * 100:.2g} % of that range: the last of the '
@@ -297,7 +300,7 @@ def _portraits(report, base, fig_dir):
     differing = []
     for fig, omega, c, claimed in cases:
         params = base.replace(excitation_frequency=omega, upper_clearance=c, lower_clearance=c)
-        result = studies.motion_character(params, t_end=10.0, transient=5.0)
+        result = motion.motion_character(params, t_end=10.0, transient=5.0)
         path = figures.portrait_figure(result, fig_dir / f'fig{fig}_portrait.png',
                                        f'Fig. {fig}: omega = {omega:g}, c = {c * 1e3:g} mm')
         report.figure(path, f'Fig. {fig}: phase portrait of Y - Y_t over [5, 10] s with the '
@@ -324,7 +327,7 @@ def _motion_difference(fig, omega, c, claimed, result):
             f'{claimed}, we find {result["verdict"]}. Over [5, 10] s the section repeats within '
             f'{result["section_spread"] * 1e3:.2g} mm, {result["section_spread"] / span:.2%} '
             f"of the motion's range of {span * 1e3:.3g} mm (tolerance "
-            f'{studies.SECTION_TOLERANCE:.0%}), and the largest Lyapunov exponent is '
+            f'{motion.SECTION_TOLERANCE:.0%}), and the largest Lyapunov exponent is '
             f'{result["lyapunov"]:.2f} 1/s ('
             + ('negative: nearby motions converge).' if result['lyapunov'] < 0 else 'positive).'))
     if result['impacts_per_second'] == 0:
@@ -339,7 +342,7 @@ def _motion_difference(fig, omega, c, claimed, result):
     return line
 
 
-def reproduce(docs, runner):
+def reproduce(docs: os.PathLike, runner: Runner) -> None:
     """Compute every claim, write docs/REPRODUCTION.md and docs/figures/*.png."""
     from pathlib import Path
     docs = Path(docs)

@@ -1,34 +1,30 @@
-"""The paper's studies as functions of model parameters.
+"""The paper's sweeps as functions of model parameters.
 
-Maps, responses, optimal clearance, bifurcation diagrams and the character of one motion.
-No ROS, no files, no figures here.
+Maps, responses, optimal clearance (and the schedules it gives) and bifurcation diagrams; the
+character of one motion, simulated or recorded, is motion.py's. No ROS, no files, no figures here.
 
 Every study returns plain numpy arrays in SI units inside a dict, so the command line, the
 reproduction report and the tests all read the same numbers.
 """
 
 import math
+from typing import Sequence
 
 import numpy as np
 
 from .clearance_path import (check_selection, DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD,
                              neighbourhood_worst, smooth_path)
-from .runner import RunSettings
+from .motion import poincare_period, SECTION_TOLERANCE
+from .runner import Runner, RunSettings
 from ..core.parameters import ModelParameters, PARAMETER_SPECS, ParameterError
-from ..core.simulation import Simulation
 from ..core.sweep import (METRIC_BODY_P2P, METRIC_CASING_P2P, METRIC_RELATIVE_P2P,
                           METRIC_STATUS, METRIC_WINDOW_IMPACTS)
 
 NO_STOPS = 1.0  # m: the largest clearance allowed; the paper's "unlimited movement"
 CONVERGENCE_LIMIT = 5e-3  # relative change of p2p allowed when tolerances tighten tenfold
-PORTRAIT_SAMPLE_STEP = 2e-5  # s between the samples of motion_character's portrait
-SECTION_TOLERANCE = 1e-2  # a period repeats within this fraction of the motion's range
-# A recording's p2p window is left out if it holds a gap longer than this fraction of the
-# excitation period: a sine's extreme missed by up to half of it is within 1.2 % of the peak.
-P2P_GAP_LIMIT = 1 / 20
 
 
-def rows_for(base, changes):
+def rows_for(base: ModelParameters, changes: Sequence[dict]) -> np.ndarray:
     """Packed rows for base parameters with each dict of changes (validated)."""
     return np.array([base.replace(**c).to_array() for c in changes])
 
@@ -39,7 +35,8 @@ def _unpack(metrics):
             'status': metrics[:, METRIC_STATUS].astype(int)}
 
 
-def convergence(runner, rows, settings, metrics, label='convergence check'):
+def convergence(runner: Runner, rows: np.ndarray, settings: RunSettings, metrics: np.ndarray,
+                label: str = 'convergence check') -> dict:
     """Relative change of casing p2p per run when both tolerances are divided by 10.
 
     Runs whose change exceeds CONVERGENCE_LIMIT are sensitive to the last digits of the
@@ -53,7 +50,8 @@ def convergence(runner, rows, settings, metrics, label='convergence check'):
             'tight_casing_p2p': tight[:, METRIC_CASING_P2P]}
 
 
-def clearance_mass_map(runner, base, clearances, masses, settings, check=True):
+def clearance_mass_map(runner: Runner, base: ModelParameters, clearances: np.ndarray,
+                       masses: np.ndarray, settings: RunSettings, check: bool = True) -> dict:
     """Casing p2p and impact occurrence over clearance c_1 = c_2 x impact mass (Figs. 4-6)."""
     changes = [{'upper_clearance': c, 'lower_clearance': c, 'impact_mass': m}
                for c in clearances for m in masses]
@@ -68,7 +66,8 @@ def clearance_mass_map(runner, base, clearances, masses, settings, check=True):
     return out
 
 
-def frequency_response(runner, base, omegas, series, settings):
+def frequency_response(runner: Runner, base: ModelParameters, omegas: np.ndarray,
+                       series: Sequence[tuple], settings: RunSettings) -> dict:
     """p2p of casing and impact body against omega for each labelled dict of changes.
 
     series: [(label, changes), ...]; e.g. ('no stops', dict(upper_clearance=1.0, ...)).
@@ -82,7 +81,8 @@ def frequency_response(runner, base, omegas, series, settings):
     return out
 
 
-def optimal_clearance(runner, base, omegas, clearances, settings):
+def optimal_clearance(runner: Runner, base: ModelParameters, omegas: np.ndarray,
+                      clearances: np.ndarray, settings: RunSettings) -> dict:
     """For each omega the clearance c_1 = c_2 of least casing p2p, and the no-stop p2p.
 
     Returns per omega: the best clearance, its p2p and impacts, and the p2p without stops
@@ -137,7 +137,7 @@ def parse_variants(text: str) -> tuple:
     return tuple(variants)
 
 
-def variant_parameters(base, variants):
+def variant_parameters(base: ModelParameters, variants: Sequence[tuple]) -> list:
     """Return base with each variant's parameters multiplied: [ModelParameters].
 
     variants: ((model parameter name, factor), ...), one parameter changed per variant.
@@ -151,9 +151,11 @@ def variant_parameters(base, variants):
     return models
 
 
-def optimal_clearance_pairs(runner, base, omegas, clearances, settings,
-                            neighbourhood=DEFAULT_NEIGHBOURHOOD,
-                            change_penalty=DEFAULT_CHANGE_PENALTY, variants=()):
+def optimal_clearance_pairs(runner: Runner, base: ModelParameters, omegas: np.ndarray,
+                            clearances: np.ndarray, settings: RunSettings,
+                            neighbourhood: int = DEFAULT_NEIGHBOURHOOD,
+                            change_penalty: float = DEFAULT_CHANGE_PENALTY,
+                            variants: Sequence[tuple] = ()) -> dict:
     """For each omega a pair (c_1, c_2) from independent stops, chosen to be robust.
 
     Runs every omega x c_1 x c_2 of the grid from rest (and the no-stop reference), then
@@ -207,7 +209,7 @@ def _settings_entry(settings):
             'rtol': settings.rtol, 'atol': settings.atol}
 
 
-def pair_schedule_document(result, base, settings):
+def pair_schedule_document(result: dict, base: ModelParameters, settings: RunSettings) -> dict:
     """Return the optimal_clearance_pairs result as the schedule the controller loads."""
     entries = []
     for k, w in enumerate(result['omega']):
@@ -245,7 +247,7 @@ def pair_schedule_document(result, base, settings):
         'schedule': entries}
 
 
-def schedule_document(result, base, settings):
+def schedule_document(result: dict, base: ModelParameters, settings: RunSettings) -> dict:
     """Return the optimal-clearance result as the schedule the controller loads (a dict)."""
     entries = []
     for w, c, p2p, impacts, free in zip(result['omega'], result['best_clearance'],
@@ -265,7 +267,8 @@ def schedule_document(result, base, settings):
         'schedule': entries}
 
 
-def bifurcation(runner, base, omegas, clearances, settings):
+def bifurcation(runner: Runner, base: ModelParameters, omegas: np.ndarray,
+                clearances: np.ndarray, settings: RunSettings) -> dict:
     """Stroboscopic samples of Y - Y_t (once per excitation period) against omega.
 
     clearances: one value per omega (c_1 = c_2), e.g. the optimal clearance of each omega as
@@ -290,271 +293,11 @@ def bifurcation(runner, base, omegas, clearances, settings):
     return out
 
 
-def poincare_period(points, relative_tolerance=SECTION_TOLERANCE, scale=None):
-    """(k, spread): the smallest k such that the section repeats every k points.
-
-    points: the section, one per period in order; NaN for a period without a point (a gap
-    in a recording), so that points k apart stay k periods apart. Points repeat to within
-    relative_tolerance of scale [m], the motion's size (its range; default the section's own
-    range or largest magnitude): the unbalance's small 12.5 rad/s modulation must not count as
-    a new period, and a section taken where the motion passes near zero must not be held to
-    a fraction of that small value. k = 0 if no period up to 12 fits.
-    """
-    points = np.asarray(points, float)
-    finite = np.isfinite(points)
-    if np.count_nonzero(finite) < 4:
-        return 0, math.inf
-    if scale is None:
-        values = points[finite]
-        scale = max(np.ptp(values), np.max(np.abs(values)))
-    tolerance = relative_tolerance * max(scale, 1e-12)
-    for k in range(1, min(13, points.size // 2 + 1)):
-        pairs = finite[k:] & finite[:-k]
-        if np.count_nonzero(pairs) < max(k, 2):
-            continue
-        spread = np.max(np.abs(points[k:][pairs] - points[:-k][pairs]))
-        if spread <= tolerance:
-            return k, float(spread)
-    pairs = finite[1:] & finite[:-1]
-    if not np.any(pairs):
-        return 0, math.inf
-    return 0, float(np.max(np.abs(points[1:][pairs] - points[:-1][pairs])))
-
-
-def check_character_times(omega: float, t_end: float, transient: float) -> None:
-    """Raise ValueError naming the problem if motion_character cannot read this motion."""
-    if not omega > 0:
-        raise ValueError('the character of the motion needs an excitation frequency > 0')
-    if not (0 < transient < t_end and math.isfinite(t_end)):
-        raise ValueError(f'need 0 < transient < t_end (finite), got {transient}, {t_end}')
-
-
-def motion_character(base, t_end=40.0, transient=20.0, output_step=PORTRAIT_SAMPLE_STEP,
-                     lyapunov_delta=1e-9, rtol=1e-9, atol=1e-12):
-    """Phase portrait, spectrum, Poincare section and a verdict for one parameter set.
-
-    The verdict (periodic kT / quasi-periodic / chaotic) rests on two pieces of evidence:
-    the Poincare section (a kT-periodic motion repeats every k points) and the largest
-    Lyapunov exponent estimated from a twin run started lyapunov_delta [m] away and
-    renormalised every 10 periods (positive: nearby motions part exponentially: chaos).
-    """
-    omega = base.excitation_frequency
-    check_character_times(omega, t_end, transient)
-    period = 2 * math.pi / omega
-    sim = Simulation(base, rtol=rtol, atol=atol)
-    sim.advance(transient)
-    samples = transient + np.arange(1, int((t_end - transient) / output_step) + 1) * output_step
-    # The section at the excitation's phase 0 (theta = omega t = 2 pi k), as for a recording.
-    strobes = period * np.arange(math.floor(transient / period) + 1,
-                                 math.floor(t_end / period) + 1)
-    strobes = strobes[(strobes > transient) & (strobes <= t_end)]
-    all_times = np.union1d(samples, strobes)
-    twin = Simulation(base, rtol=rtol, atol=atol)
-    twin.set_state(sim.state + np.array([0, 0, lyapunov_delta, 0, 0, 0]), t=sim.t)
-    # Lyapunov estimate: both advance in blocks of 10 periods; the twin is pulled back to
-    # distance delta along the separation after each block (Benettin's method).
-    # Distances in metres: velocities divided by omega; the rotor (angle, speed) is left out.
-    scale = np.array([1.0, 1 / omega, 1.0, 1 / omega, 0.0, 0.0])
-    used = scale > 0
-    log_growth = 0.0
-    run_parts = []
-    block = 10 * period
-    t = sim.t
-    while t < t_end - 1e-12:
-        t_next = min(t + block, t_end)
-        inside = all_times[(all_times > t) & (all_times <= t_next)]
-        run_parts.append(sim.advance(t_next, inside))
-        twin.advance(t_next)
-        separation = (twin.state - sim.state) * scale
-        distance = float(np.linalg.norm(separation))
-        if distance > 0:
-            log_growth += math.log(distance / lyapunov_delta)
-            offset = np.zeros(6)
-            offset[used] = separation[used] / distance * lyapunov_delta / scale[used]
-            twin.set_state(sim.state + offset, t=sim.t)
-        t = t_next
-    lyapunov = log_growth / (t_end - transient)
-    times = np.concatenate([r.t for r in run_parts])
-    states = np.concatenate([r.state for r in run_parts])
-    onsets = np.concatenate([r.onset_times for r in run_parts])
-    strobe_mask = np.isin(times, strobes)
-    rel = states[:, 0] - states[:, 2]
-    rel_rate = states[:, 1] - states[:, 3]
-    fine = np.isin(times, samples)
-    section = rel[strobe_mask]
-    motion_range = float(np.ptp(rel[fine]))
-    k, spread = poincare_period(section, SECTION_TOLERANCE, motion_range)
-    frequency, amplitude = spectrum(times[fine], rel[fine])
-    if k > 0:
-        verdict = f'{k}T periodic'
-    elif lyapunov > 0.1 * omega / (2 * math.pi):
-        verdict = 'chaotic'
-    else:
-        verdict = 'quasi-periodic'
-    return {'t': times[fine], 'relative': rel[fine], 'relative_rate': rel_rate[fine],
-            'casing': states[fine, 0], 'section': section, 'section_rate': rel_rate[strobe_mask],
-            'period_count': k, 'section_spread': spread, 'motion_range': motion_range,
-            'section_tolerance': SECTION_TOLERANCE * motion_range, 'lyapunov': lyapunov,
-            'lyapunov_note': '', 'frequency': frequency, 'amplitude': amplitude,
-            'verdict': verdict,
-            'impacts_per_second': onsets.size / (t_end - transient),
-            'casing_p2p': float(np.ptp(states[fine, 0])), 'omega': omega}
-
-
-def spectrum(t, signal):
-    """Return the one-sided amplitude spectrum, Hann-windowed, of a uniformly sampled signal.
-
-    Returns angular frequency [rad/s] and amplitude in the signal's unit.
-    """
-    signal = np.asarray(signal, float) - np.mean(signal)
-    window = np.hanning(signal.size)
-    step = float(t[1] - t[0])
-    amplitude = 2 * np.abs(np.fft.rfft(signal * window)) / window.sum()
-    frequency = 2 * math.pi * np.fft.rfftfreq(signal.size, step)
-    return frequency, amplitude
-
-
-def sliding_p2p(t, values, window=1.0, step=0.1):
-    """(window ends [s], max - min over each window [s] ending there) of a sampled signal."""
-    t = np.asarray(t, float)
-    values = np.asarray(values, float)
-    if t.size < 2 or t[-1] - t[0] < window:
-        raise ValueError(f'need at least {window:g} s of samples, got '
-                         f'{(t[-1] - t[0]) if t.size else 0:g} s')
-    ends = np.arange(t[0] + window, t[-1] + 1e-12, step)
-    p2p = np.empty(ends.size)
-    for i, end in enumerate(ends):
-        inside = values[(t > end - window) & (t <= end)]
-        p2p[i] = np.ptp(inside)
-    return ends, p2p
-
-
-def _crossings(t, y, gaps, upward_only=False):
-    """Return (crossing times, indices i) of the zero crossings of y between t[i] and t[i+1].
-
-    Only crossings between two consecutive states count: a line across a gap is not motion.
-    Each time is located by linear interpolation between the two states.
-    """
-    below = np.signbit(y)
-    change = (below[:-1] & ~below[1:]) if upward_only else (below[:-1] != below[1:])
-    i = np.nonzero(change & ~gaps.overlaps(t[:-1], t[1:]))[0]
-    return t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i]), i
-
-
-def _frequency_from_crossings(crossings):
-    """Return omega [rad/s] from the zero crossings [s] of a sine over a stretch.
-
-    A spectral peak over a 2-s record is only good to 2 pi / 2 s = 3 rad/s; counting half
-    periods between the first and last crossing is good to a small fraction of a sample
-    interval over the whole span. The count is the span over the usual half period, rounded,
-    so a crossing lost in a gap does not change it.
-    """
-    if crossings.size < 3:
-        raise ValueError('the baseplate record has too few zero crossings to read omega')
-    span = crossings[-1] - crossings[0]
-    half_periods = round(span / float(np.median(np.diff(crossings))))
-    return float(math.pi * half_periods / span)
-
-
-def _run_series(series_by_topic, prefix, topic, name):
-    from .recorded_runs import namespace_hint
-    key = prefix + topic
-    if key not in series_by_topic:
-        raise ValueError(f'the bag has no {key} (JointState topics: '
-                         f'{", ".join(sorted(series_by_topic)) or "none"})'
-                         + namespace_hint(series_by_topic, key, topic))
-    return series_by_topic[key].joint(name)
-
-
-def recorded_motion(series_by_topic, namespace='', window=1.0, last=2.0, run=None):
-    """Read a recorded run offline: p2p over time, portrait, spectrum and section.
-
-    series_by_topic: {topic: JointStateSeries} as bag.read_joint_states returns it, with the
-    simulator's casing/state, impact_body/state and baseplate/state. A recording of several
-    runs (recorded_runs.split_runs) is read in run `run` (from 1) or else its longest, and
-    'run_note' says so. Stretches without states (dropped ticks) are 'gaps' and are read as
-    nothing: a p2p window that holds one is NaN, the portrait is broken there, the spectrum is
-    that of the longest stretch between gaps (none if it is shorter than 16 states), and no
-    section point is taken across one.
-    omega is read off the baseplate's zero crossings; the portrait, spectrum and section use
-    the last `last` seconds. The section is taken at the excitation's phase 0 (the baseplate's
-    upward zero crossings), so it does not depend on where the record happens to end.
-    """
-    from .recorded_runs import choose_run, find_gaps, gap_free_stretches, split_runs
-    prefix = '/' + namespace.strip('/') + '/' if namespace.strip('/') else '/'
-    runs = split_runs({'casing': _run_series(series_by_topic, prefix, 'casing/state', 'casing'),
-                       'impact_body': _run_series(series_by_topic, prefix,
-                                                  'impact_body/state', 'impact_body'),
-                       'baseplate': _run_series(series_by_topic, prefix, 'baseplate/state',
-                                                'baseplate')})
-    chosen, run_note = choose_run(runs, run)
-    t = chosen.t
-    if t.size < 16:
-        raise ValueError(f'only {t.size} casing, impact-body and baseplate states share a '
-                         f'stamp in {chosen.describe()}')
-    casing, body, base = (chosen.joints[k] for k in ('casing', 'impact_body', 'baseplate'))
-    gaps = find_gaps(t)
-    rel = casing.position - body.position
-    rel_rate = casing.velocity - body.velocity
-    tail = np.nonzero(t >= t[-1] - last)[0]
-    t_tail = t[tail]
-    tail_gaps = find_gaps(t_tail, gaps.step)
-    baseplate = base.position[tail] - np.mean(base.position[tail])
-    omega = _frequency_from_crossings(_crossings(t_tail, baseplate, tail_gaps)[0])
-    period = 2 * math.pi / omega
-    ends, p2p = sliding_p2p(t, casing.position, window, max(window / 10, gaps.step))
-    # A window is left out if a gap in it could hide the extreme of a period.
-    long_gaps = gaps.longer_than(P2P_GAP_LIMIT * period)
-    p2p[long_gaps.overlaps(ends - window, ends)] = np.nan
-    first, stop = max(gap_free_stretches(t_tail, tail_gaps), key=lambda ab: ab[1] - ab[0])
-    stretch = tail[first:stop]
-    if stretch.size >= 16:
-        frequency, amplitude = spectrum(t[stretch], rel[stretch])
-        spectrum_span = float(t[stretch][-1] - t[stretch][0])
-    else:  # no stretch long enough to be uniformly sampled: no spectrum, and the figure says so
-        frequency = amplitude = np.empty(0)
-        spectrum_span = 0.0
-    strobes, at = _crossings(t_tail, baseplate, tail_gaps, upward_only=True)
-    fraction = (strobes - t_tail[at]) / (t_tail[at + 1] - t_tail[at])
-    # Each point at its period's place, NaN for a period whose crossing fell in a gap.
-    order = np.rint((strobes - strobes[:1]) / period).astype(int)
-    section = np.full(order[-1] + 1 if order.size else 0, np.nan)
-    section_rate = section.copy()
-    r, rr = rel[tail], rel_rate[tail]
-    section[order] = r[at] + fraction * (r[at + 1] - r[at])
-    section_rate[order] = rr[at] + fraction * (rr[at + 1] - rr[at])
-    motion_range = float(np.ptp(rel[tail]))
-    k, spread = poincare_period(section, SECTION_TOLERANCE, motion_range)
-    points = np.count_nonzero(np.isfinite(section))
-    if k:
-        verdict = f'{k}T periodic'
-    elif points < 4:
-        verdict = f'unknown: {points} section points outside the gaps (4 needed)'
-    else:
-        verdict = 'not periodic (no period up to 12T)'
-    return {'t': t_tail, 'relative': r, 'relative_rate': rr,
-            'window_end': ends, 'casing_p2p': p2p, 'frequency': frequency,
-            'amplitude': amplitude, 'omega': omega, 'section': section,
-            'section_rate': section_rate, 'period_count': k, 'section_spread': spread,
-            'motion_range': motion_range, 'section_tolerance': SECTION_TOLERANCE * motion_range,
-            'verdict': verdict, 'lyapunov': math.nan,
-            'lyapunov_note': 'none: a recording has no second run started nearby to '
-            'measure it by (analyze portrait computes one)',
-            'states': int(t.size), 'run': chosen.number, 'runs': len(runs),
-            'run_note': run_note or '', 'gap_start': gaps.start, 'gap_end': gaps.end,
-            'missing_states': gaps.missing, 'missing_share': gaps.share(t.size),
-            'gaps_note': gaps.describe(),
-            'spectrum_span': spectrum_span}
-
-
-def default_settings(**changes):
+def default_settings(**changes) -> RunSettings:
     """Return the paper's reading: 10 s from rest, p2p over [8, 10] s, every 0.1 ms."""
     return RunSettings(**changes)
 
 
-__all__ = ['bifurcation', 'check_character_times', 'clearance_mass_map', 'convergence',
-           'default_settings',
-           'recorded_motion', 'sliding_p2p',
-           'frequency_response', 'motion_character', 'ModelParameters', 'optimal_clearance',
-           'optimal_clearance_pairs', 'pair_schedule_document', 'poincare_period',
-           'schedule_document', 'spectrum']
+__all__ = ['bifurcation', 'clearance_mass_map', 'convergence', 'default_settings',
+           'frequency_response', 'ModelParameters', 'optimal_clearance',
+           'optimal_clearance_pairs', 'pair_schedule_document', 'schedule_document']
