@@ -7,7 +7,8 @@ import sys
 import numpy as np
 import pytest
 from rotor_impact_sim.analysis import motion, studies
-from rotor_impact_sim.analysis.cli import main, parse_range
+from rotor_impact_sim.analysis.cli import main
+from rotor_impact_sim.analysis.options import parse_range
 from rotor_impact_sim.analysis.runner import Runner, RunSettings
 from rotor_impact_sim.core import ModelParameters
 from test_model_accuracy import linear_steady_amplitudes

@@ -13,7 +13,8 @@ from hypothesis import event, example, given, HealthCheck, settings, strategies 
 import numpy as np
 import pytest
 from rotor_impact_sim.analysis import runner as runner_module, studies
-from rotor_impact_sim.analysis.cli import base_parameters, build_parser, main
+from rotor_impact_sim.analysis.cli import build_parser, main
+from rotor_impact_sim.analysis.options import base_parameters
 from rotor_impact_sim.analysis.runner import Runner, RunSettings
 from rotor_impact_sim.core import ModelParameters
 from rotor_impact_sim.core.sweep import run_rows

@@ -10,7 +10,8 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from rotor_impact_sim.analysis import calibration, calibration_study
-from rotor_impact_sim.analysis.cli import main, ROS_NODE_PARAMETERS
+from rotor_impact_sim.analysis.cli import main
+from rotor_impact_sim.analysis.options import ROS_NODE_PARAMETERS
 from rotor_impact_sim.core.config import load_model_parameters
 from rotor_impact_sim.core.excitation import ExcitationProfile
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile

@@ -184,7 +184,7 @@ def test_a_number_for_bifurcation_clearance_and_a_schedule_are_refused_together(
 
 @given(st.lists(st.integers(1, 9), min_size=1, max_size=8))
 def test_a_comma_list_is_sorted_without_repeats(values):
-    from rotor_impact_sim.analysis.cli import parse_range
+    from rotor_impact_sim.analysis.options import parse_range
     parsed = parse_range(','.join(map(str, values)), 'omegas')
     assert parsed.tolist() == sorted({float(value) for value in values})
 
