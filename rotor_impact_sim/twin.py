@@ -44,47 +44,33 @@ from pathlib import Path
 import signal
 import sys
 import time
-from typing import Callable, Optional, TextIO
+from typing import List, Optional
 
-from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import SetBool
 import yaml
 
-from . import ros_conversions as conv
-from . import simulator_node, topics
+from . import topics
 from .command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
 from .core import ParameterError
-from .core.config import read_ros_parameters, share_file
-from .core.parameters import is_subnormal, SMALLEST_NORMAL
-from .core.realtime import PAUSED
+from .core.config import read_ros_parameters
 from .core.text import excerpt
 from .foxglove_relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                              RelayConfigurationError)
 from .processes import spawn
 from .ros_start import StopRequest
 from .scheduling_parameters import DEFAULT_PRIORITIES, twin_priorities, TWIN_PRIORITY_STEP
-from .simulator_parameters import configuration_from, default_parameter_values
+from .twin_monitor import NamespaceWatch, SummaryLines, TwinMonitor
+from .twin_parameters import (check_controller_configuration, check_simulator_configuration,
+                              default_params_file, ros_argument, typed_assignment)
 
 STOP_TIMEOUT = 5.0  # s a child gets to end after SIGINT before it is killed
 RECORDER_WAIT = 20.0  # s the paused simulator waits for the recorder's subscriptions
-# s from the start in which another publisher of the namespace's casing/state ends the twin:
-# its own simulator's node is in the graph by then (it is made before the model is loaded).
-NAMESPACE_CHECK = 20.0
-RECORDER_NODE = 'recorder'  # the recorder's node name (recorder_node.NODE_NAME)
 SUMMARY_PERIOD = 1.0  # s of wall clock between summary lines
-P2P_WINDOW = simulator_node.DIAGNOSTICS_PERIOD  # s of wall clock each casing_p2p_m covers
 LOOP_PERIOD = 0.25  # s at most between looks at the signals and the children
 HOLD_POLL = 0.05  # s between looks at the recorder's subscriptions while the simulator waits
-HOLD_REPEAT = 1.0  # s between repeated resume requests to a simulator still waiting
 FINAL_REPORT_WAIT = 0.2  # s the twin listens after the end for the simulator's last report
-# s a second publisher of casing/state may stay unnamed before the twin speaks of it: the graph
-# learns a node's name a moment after its endpoints, and later still on a busy machine.
-NAME_WAIT = 3.0
 
 
 @dataclass(frozen=True)
@@ -110,136 +96,7 @@ NODE_PROCESSES = (
 )
 
 
-def default_params_file():
-    """Return config/params.yaml as share_file finds it, or None if it is nowhere."""
-    try:
-        return str(share_file(os.path.join('config', 'params.yaml')))
-    except FileNotFoundError:
-        return None
-
-
-def typed_assignment(assignment, defaults=None, option='--set'):
-    """Turn 'name=value' into (name, value) typed like the node's parameter of that name.
-
-    defaults: {name: default value} of the node (default: the simulator's). ROS parameters are
-    strictly typed: '20' for a double parameter is 20.0, a list of numbers ('0,60' or
-    '[0, 60]') is a list of floats, a boolean is true or false. Raises ValueError naming the
-    problem.
-    """
-    name, separator, text = assignment.partition('=')
-    name, text = name.strip(), text.strip()
-    if not separator or not name:
-        raise ValueError(f'{option} needs name=value, got {excerpt(assignment)}')
-    if defaults is None:
-        defaults = default_parameter_values()
-    if name not in defaults:
-        raise ValueError(f'unknown parameter {excerpt(name)}; known: '
-                         f'{", ".join(sorted(defaults))}')
-    default = defaults[name]
-    if isinstance(default, bool):
-        lowered = text.lower()
-        if lowered not in ('true', 'false'):
-            raise ValueError(f'{name} needs true or false, got {excerpt(text)}')
-        return name, lowered == 'true'
-    if isinstance(default, int):
-        try:
-            return name, int(text)
-        except ValueError:
-            raise ValueError(f'{name} needs an integer, got {excerpt(text)}') from None
-    if isinstance(default, float):
-        try:
-            value = float(text)
-        except ValueError:
-            raise ValueError(f'{name} needs a number, got {excerpt(text)}') from None
-        if not _passable(value):
-            raise ValueError(f'{name} needs a finite number, not below {SMALLEST_NORMAL:g} '
-                             f'in size unless 0, got {excerpt(text)}')
-        return name, value
-    if isinstance(default, list):
-        return name, _numbers(name, text)
-    if not text.isprintable():
-        raise ValueError(f'{name} needs printable text, got {excerpt(text)}')
-    return name, text
-
-
-def ros_parameter_argument(assignment, defaults=None, option='--set'):
-    """Turn 'name=value' into the ROS argument 'name:=value' typed like the parameter.
-
-    rcl reads the value as YAML, so floats keep their decimal point or exponent, lists are
-    written out, and a string is quoted: rcl's own typing would read 'N', 'on' or '1e3' as a
-    boolean or a number, and '' or '[1' not at all. Raises ValueError naming the problem.
-    """
-    return ros_argument(*typed_assignment(assignment, defaults, option))
-
-
-def ros_argument(name, value):
-    """Return the ROS argument 'name:=value' for a typed value (see ros_parameter_argument)."""
-    if isinstance(value, bool):
-        text = 'true' if value else 'false'
-    elif isinstance(value, (int, float)):
-        text = repr(value)
-    elif isinstance(value, list):
-        text = f'[{", ".join(map(repr, value))}]'
-    else:
-        text = "'" + value.replace("'", "''") + "'"
-    return f'{name}:={text}'
-
-
-def _numbers(name, text):
-    """Return the finite numbers of a list given as '0,60' or '[0, 60]', as floats."""
-    inner = text[1:-1] if text.startswith('[') and text.endswith(']') else text
-    try:
-        values = [float(item) for item in inner.split(',')]
-    except ValueError:
-        values = []
-    if not values or not all(map(_passable, values)):
-        raise ValueError(f'{name} needs a list of finite numbers such as 0,60 or [0, 60], got '
-                         f'{excerpt(text)}')
-    return values
-
-
-def _passable(value):
-    """Whether rcl reads the number back: finite, and not subnormal (strtod's ERANGE)."""
-    return math.isfinite(value) and not is_subnormal(value)
-
-
-def check_simulator_configuration(params_file, overrides, namespace=''):
-    """Refuse, naming the problem, a simulator configuration the simulator would refuse.
-
-    The defaults, then the parameters file's sections for the simulator, then the overrides
-    ({name: typed value}), checked as the simulator checks them at start-up: so that a bad
-    value ends the twin before the recorder has begun a bag. Return the values; raises
-    ValueError.
-    """
-    values = default_parameter_values()
-    if params_file:
-        values.update(read_ros_parameters(Path(params_file),
-                                          f'{namespace.rstrip("/")}/{simulator_node.NODE_NAME}'))
-    values.update(overrides)
-    configuration_from(values)  # ParameterError is a ValueError
-    return values
-
-
-def check_controller_configuration(overrides, simulator_values):
-    """Refuse, naming the problem, controller settings the controller would refuse.
-
-    overrides: {name: typed value}. The schedule file is read as the controller reads it.
-    Also refused: a controller max_clearance above the
-    simulator's, whose commands in between the simulator would refuse while the controller
-    counts them as in force. Raises ValueError.
-    """
-    from .controller_node import checked_configuration, default_parameter_values
-    values = default_parameter_values()
-    values.update(overrides)
-    settings, _, _ = checked_configuration(values)
-    limit = simulator_values['max_clearance']
-    if settings.max_clearance > limit:
-        raise ValueError(f"the controller's max_clearance {settings.max_clearance!r} m is above "
-                         f"the simulator's {limit!r} m: commands in between would be refused; "
-                         "lower --controller-set max_clearance or raise the simulator's")
-
-
-def node_commands(options):
+def node_commands(options: argparse.Namespace) -> list:
     """Return [(NodeProcess, argv)] for every node of the twin, from the parsed options."""
     parameter_arguments = []
     if options.params:
@@ -293,7 +150,7 @@ def node_commands(options):
     return commands
 
 
-def child_environment():
+def child_environment() -> dict:
     """Return the environment for the children: ours, with this package surely importable.
 
     PYTHONSAFEPATH: `python -m` would otherwise put the working directory first on sys.path,
@@ -307,218 +164,6 @@ def child_environment():
     if package_parent not in paths:
         environment['PYTHONPATH'] = os.pathsep.join([package_parent] + paths)
     return environment
-
-
-class TwinMonitor(Node):
-    """Condenses the simulator's diagnostics and clearance/state into a summary line."""
-
-    def __init__(self, namespace=''):
-        super().__init__('twin_monitor', namespace=namespace or '')
-        self.create_subscription(Float64MultiArray, topics.CLEARANCE_STATE,
-                                 self._on_clearance, conv.latched_qos())
-        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 10)
-        self._namespace = (namespace or '').rstrip('/')
-        self._pause_client = self.create_client(
-            SetBool, f'{self._namespace}/{simulator_node.NODE_NAME}/pause')
-        self._resumed_at = None  # monotonic time of the first resume request
-        self._asked_at = None  # and of the latest
-        # Publisher GID of each simulator status heard -> (first heard, only 'paused' so far).
-        self._reporters = {}
-        self.clearances = None
-        self.diagnostics = {}  # key -> value (text) of the simulator's latest status
-        self.controller_diagnostics = {}  # and of the controller's
-        self.simulator_waiting = False  # a simulator of the namespace has reported 'paused'
-
-    def state_publishers(self):
-        """Return the nodes publishing the namespace's casing/state (one per publisher)."""
-        return topics.publisher_names(
-            self, f'{self._namespace}/{topics.STATE_TOPICS[conv.CASING]}')
-
-    def recorder_subscribed(self):
-        """Return True once the recorder subscribes to every state topic of the simulator."""
-        for topic in topics.STATE_TOPICS.values():
-            readers = self.get_subscriptions_info_by_topic(f'{self._namespace}/{topic}')
-            if not any(info.node_name == RECORDER_NODE for info in readers):
-                return False
-        return True
-
-    def resume_simulator(self):
-        """Ask the (paused) simulator to run; return True once the request is sent."""
-        if self._resumed_at is not None:
-            return True
-        if not self._pause_client.service_is_ready():
-            return False
-        self._pause_client.call_async(SetBool.Request(data=False))
-        self._resumed_at = self._asked_at = time.monotonic()
-        return True
-
-    def resume_latecomer(self):
-        """Ask again, once a second, while a simulator first heard after the resume waits.
-
-        A request reaches the simulators in the graph when it is sent: one sent on another
-        twin's simulator's report of waiting, before this twin's own was in the graph, left
-        this one paused while the other twin ended.
-        """
-        now = time.monotonic()
-        if (self._resumed_at is None or now - self._asked_at < HOLD_REPEAT
-                or not self._pause_client.service_is_ready()):
-            return
-        if any(paused_only and heard > self._resumed_at
-               for heard, paused_only in self._reporters.values()):
-            self._pause_client.call_async(SetBool.Request(data=False))
-            self._asked_at = now
-
-    def _on_clearance(self, message):
-        if len(message.data) == 2:
-            self.clearances = (message.data[0], message.data[1])
-
-    def _on_diagnostics(self, message, info):
-        for status in message.status:
-            if topics.is_status_of(status.name, self._namespace or '/', topics.CONTROL_TASK):
-                self.controller_diagnostics = {kv.key: kv.value for kv in status.values}
-            if topics.is_status_of(status.name, self._namespace or '/',
-                                   topics.SIMULATION_TASK):
-                self.diagnostics = {kv.key: kv.value for kv in status.values}
-                self.diagnostics['message'] = status.message
-                paused = self.diagnostics.get('state') == PAUSED
-                self.simulator_waiting |= paused
-                publisher = info.get('publisher_gid')
-                key = bytes(publisher['data']) if publisher else None
-                heard, paused_only = self._reporters.get(key, (time.monotonic(), True))
-                self._reporters[key] = (heard, paused_only and paused)
-
-    def summary(self) -> str:
-        """One line: sim time, achieved RTF, casing p2p, impacts/s, clearances."""
-        parts = []
-        values = self.diagnostics
-        if values:
-            parts.append(f't = {_number(values.get("sim_time_s"), "{:7.2f}")} s')
-            parts.append(f'RTF {_number(values.get("real_time_factor_achieved"), "{:.2f}")}')
-            parts.append(f'casing p2p {_number(values.get("casing_p2p_m"), "{:.3f}", 1e3)} mm '
-                         f'(last {P2P_WINDOW:g} s)')
-            parts.append(f'impacts {_number(values.get("impacts_per_second"), "{:.1f}")}/s')
-            skipped = _share(values.get('overruns'), values.get('published_ticks'))
-            parts.append(f'ticks skipped {skipped}')
-        else:
-            parts.append(f'no diagnostics from the simulator on {topics.DIAGNOSTICS}')
-        if self.clearances is not None:
-            parts.append(f'c_1 {self.clearances[0] * 1e3:.2f} mm, '
-                         f'c_2 {self.clearances[1] * 1e3:.2f} mm')
-        state = values.get('state')
-        if state and state not in ('running', 'finished'):
-            parts.append(f'{state}: {values.get("message", "")}')
-        return ' | '.join(parts)
-
-    def final_lines(self) -> list:
-        """Return the run's totals: the ticks skipped, and how each node was scheduled."""
-        lines = []
-        values = self.diagnostics
-        if 'overruns_total' in values:
-            published, skipped = values['published_ticks_total'], values['overruns_total']
-            lines.append(f'[twin] ticks: {published} published, {skipped} skipped '
-                         f'({_share(skipped, published)}); command latency p99 '
-                         f'{_number(values.get("command_latency_p99_total_s"), "{:.2f}", 1e3)}'
-                         ' ms')
-        scheduled = [f'{name} {_scheduling(found)}' for name, found in
-                     (('simulator', values), ('controller', self.controller_diagnostics))
-                     if 'scheduling_policy' in found]
-        if scheduled:
-            lines.append('[twin] scheduling: ' + '; '.join(scheduled))
-        return lines
-
-
-def _share(part, published):
-    """'0.2 %': part of part + published (diagnostics texts); '-' if not numbers."""
-    try:
-        part, total = float(part), float(part) + float(published)
-    except (TypeError, ValueError):
-        return '-'
-    return f'{100.0 * part / total:.1f} %' if total > 0 else '-'
-
-
-def _scheduling(values: dict) -> str:
-    """'SCHED_FIFO 50, memory locked' from a node's diagnostics."""
-    policy = values.get('scheduling_policy', '?')
-    text = policy if policy == 'SCHED_OTHER' else f'{policy} {values.get("realtime_priority")}'
-    if values.get('scheduling_origin') == 'outside':
-        text += ' (set from outside)'
-    elif values.get('scheduling_origin') == 'refused':
-        text += ' (real-time not permitted)'
-    text += ', memory locked' if values.get('memory_locked') == 'True' else ''
-    return text
-
-
-class SummaryLines:
-    """Prints the summary lines, leaving out one that repeats the line before it.
-
-    The end of a run would otherwise show its last line up to three times: the simulator's
-    final report in the loop, again before the twin notices that the simulator has ended,
-    and once more after the nodes are stopped.
-    """
-
-    def __init__(self, stream: TextIO = sys.stdout):
-        self._stream = stream
-        self._last = None
-
-    def show(self, line: str) -> None:
-        """Print line unless it is the line printed last."""
-        if line != self._last:
-            print(line, file=self._stream, flush=True)
-            self._last = line
-
-
-class NamespaceWatch:
-    """Decides when other publishers of the namespace's casing/state end the twin or are told of.
-
-    Another publisher seen while the twin holds its simulator, or in its first NAMESPACE_CHECK
-    s, ends it (REFUSE); one seen later is told of once per set of publishers (WARN). Either
-    waits up to NAME_WAIT s for the graph to name the nodes, so that the message names them.
-    """
-
-    REFUSE = 'refuse'
-    WARN = 'warn'
-
-    def __init__(self, clock: Callable[[], float] = time.monotonic):
-        self._clock = clock
-        self._check_until = clock() + NAMESPACE_CHECK
-        self._crowded_since = None  # clock time since which others publish too
-        self._refuse = False  # whether that began while others end the twin
-        self._told = []  # the publishers last warned of
-
-    def checking(self) -> bool:
-        """Whether the twin is still in its first NAMESPACE_CHECK s."""
-        return self._clock() < self._check_until
-
-    def look(self, publishers: list, holding: bool) -> Optional[str]:
-        """Return REFUSE, WARN or None for the publishers of casing/state seen now.
-
-        `holding`: the twin holds its simulator for the recorder.
-        """
-        now = self._clock()
-        if len(publishers) < 2:
-            self._crowded_since = None
-            self._told = []
-            return None
-        if self._crowded_since is None:
-            self._crowded_since = now
-            self._refuse = holding or now < self._check_until
-        if topics.UNNAMED_PUBLISHER in publishers and now < self._crowded_since + NAME_WAIT:
-            return None
-        if self._refuse:
-            return self.REFUSE
-        if publishers == self._told:
-            return None
-        self._told = list(publishers)
-        return self.WARN
-
-
-def _number(text, style, scale=1.0):
-    """Format a diagnostics value (text) times scale; '-' if missing or not a finite number."""
-    try:
-        value = float(text) * scale
-    except (TypeError, ValueError):
-        return '-'
-    return style.format(value) if math.isfinite(value) else '-'
 
 
 def _stop_children(children):
@@ -544,7 +189,7 @@ def _stop_children(children):
         process.wait()
 
 
-def parse_arguments(argv=None):
+def parse_arguments(argv: Optional[List[str]] = None) -> argparse.Namespace:
     """Command-line options of rotor-impact-twin."""
     parser = argparse.ArgumentParser(
         prog='rotor-impact-twin',
@@ -666,7 +311,7 @@ def _prepare_child():
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def start_children(commands):
+def start_children(commands: list) -> list:
     """Start every node process; return [(NodeProcess, Popen)].
 
     Called before rclpy starts any thread: preexec_fn is only safe in a single-threaded parent.
@@ -679,7 +324,7 @@ def start_children(commands):
 
 
 @entry_point('rotor-impact-twin', EXIT_STOPPED)
-def main(argv=None):
+def main(argv: Optional[List[str]] = None) -> int:
     """Run the twin; return 0 after a clean end, non-zero if a node failed."""
     options = parse_arguments(argv)
     stop = StopRequest()

@@ -23,9 +23,9 @@ import rclpy
 from rclpy.context import Context
 from rotor_impact_sim import controller_node
 from rotor_impact_sim.topics import UNNAMED_PUBLISHER
-from rotor_impact_sim.twin import (child_environment, NAME_WAIT, NAMESPACE_CHECK,
-                                   NamespaceWatch, node_commands, parse_arguments,
-                                   ros_parameter_argument, SummaryLines)
+from rotor_impact_sim.twin import child_environment, node_commands, parse_arguments
+from rotor_impact_sim.twin_monitor import NAME_WAIT, NAMESPACE_CHECK, NamespaceWatch, SummaryLines
+from rotor_impact_sim.twin_parameters import ros_parameter_argument
 from test_bag_support import wait_for
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -509,12 +509,12 @@ def test_a_plant_that_is_not_the_model_reaches_the_twin_and_has_its_own_section(
 
 
 def test_the_default_parameters_file_is_found_without_an_ament_environment(monkeypatch):
-    from rotor_impact_sim import twin
+    from rotor_impact_sim import twin_parameters
     from rotor_impact_sim.core import config
     monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
     # As if installed: no source checkout beside the module, so the ament index is asked.
     monkeypatch.setattr(config, '__file__', '/nonexistent/rotor_impact_sim/core/config.py')
-    found = twin.default_params_file()
+    found = twin_parameters.default_params_file()
     # The venv is a pip install: its share/ holds the file (AMENT_PREFIX_PATH or not).
     installed = Path(sys.prefix) / 'share' / 'rotor_impact_sim' / 'config' / 'params.yaml'
     assert found == (str(installed) if installed.is_file() else None)
