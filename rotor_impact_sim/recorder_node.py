@@ -46,41 +46,37 @@ it is). Exit code 2: invalid parameters or output path, or less than min_free_sp
 it starts (nothing is created); an existing output is never overwritten or added to.
 """
 
-from dataclasses import dataclass, field
 import math
-import re
 import signal
 import sys
 import time
-from typing import Callable, Optional
+from typing import Callable, List, Optional
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import (InvalidParameterTypeException, InvalidTopicNameException,
-                              ParameterException, ParameterUninitializedException)
+from rclpy.exceptions import (InvalidParameterTypeException, ParameterException,
+                              ParameterUninitializedException)
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.expand_topic_name import expand_topic_name
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.topic_or_service_is_hidden import topic_or_service_is_hidden
-from rclpy.validate_full_topic_name import validate_full_topic_name
 
 from rotor_impact_sim import topics
 from rotor_impact_sim.bag import message_definitions
-from rotor_impact_sim.bag.bag_writer import BagPathError, BagWriter, default_bag_directory
-from rotor_impact_sim.bag.mcap_writer import BagWriteError, DEFAULT_CHUNK_SIZE
-from rotor_impact_sim.bag.qos import duration_from_nanoseconds, QosProfile, subscription_policies
-from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED, EXIT_USAGE
+from rotor_impact_sim.bag.bag_writer import BagPathError, BagWriter
+from rotor_impact_sim.bag.mcap_writer import BagWriteError
+from rotor_impact_sim.bag.qos import subscription_policies
+from rotor_impact_sim.command_line import entry_point, EXIT_STOPPED
 from rotor_impact_sim.raw_messages import (DrainedByTheLoop, not_dispatched, queued_messages,
                                            serve_ready)
-from rotor_impact_sim.ros_start import rcl_error_text, run_own_loop, StopRequest
+from rotor_impact_sim.recorded_topic import qos_from_rclpy, RecordedTopic
+from rotor_impact_sim.recorder_configuration import (check_configuration, ConfigurationError,
+                                                     EXIT_CONFIGURATION, NODE_NAME,
+                                                     parameter_declarations, selected)
+from rotor_impact_sim.ros_start import run_own_loop, StopRequest
 from rotor_impact_sim.scheduling_parameters import (declare_scheduling_parameters,
                                                     DEFAULT_PRIORITIES)
 
-NODE_NAME = 'recorder'
 EXIT_OK = 0
 EXIT_RECORDING_FAILED = 1
-EXIT_CONFIGURATION = EXIT_USAGE  # a refused configuration is bad input
 
 # s from the start of one round of the loop to the next: messages queue meanwhile, so that each
 # round (two wait sets and one dispatch per ready topic) takes a batch.
@@ -94,196 +90,6 @@ LOSS_WARNING_THROTTLE = 5.0  # s between warnings about messages lost on the way
 # milliseconds; a person pressing it again takes longer).
 SAME_REQUEST = 1.0
 UNSUPPORTED_SEQUENCE = 2 ** 63  # rmw reports an unknown sequence number as UINT64_MAX
-# The deepest queue rclpy can hand to the middleware (its QoS depth is a C int): a deeper one
-# made every subscription fail, and the recorder record nothing while it warned.
-MAX_QUEUE_DEPTH = 2 ** 31 - 1
-
-# name -> (default, description); a default of [] declares a string array.
-PARAMETERS = {
-    'output': ('', 'bag directory to create; it must not exist (default: '
-               'rotor_impact_sim[_<namespace>]_YYYY_MM_DD-HH_MM_SS in the working directory, '
-               'with _2, _3, ... if that exists)'),
-    'topics': ([], 'topics to record (default: all, or for a recorder in a namespace the '
-               'topics in that namespace and /diagnostics and /clock); relative names resolve in '
-               "the node's namespace"),
-    'include': ([], 'regular expressions: record only topics matching one of them'),
-    'exclude': ([], 'regular expressions: never record topics matching one of them'),
-    'include_hidden': (False, 'also record hidden topics (a name part starting with _)'),
-    'compression': ('zstd', 'MCAP chunk compression: none, zstd or lz4'),
-    'chunk_size': (DEFAULT_CHUNK_SIZE, '[bytes] uncompressed size at which a chunk is written'),
-    'max_bag_size': (0, '[bytes] start a new file when the current one reaches this; 0 = never'),
-    'max_bag_duration': (0.0, '[s] start a new file when the current one spans this much '
-                         'receive time; 0 = never'),
-    'flush_period': (0.5, '[s] how often buffered messages go to disk: at most this much is '
-                     'lost on SIGKILL'),
-    'discovery_period': (0.5, '[s] how often the graph is polled for new topics and publishers'),
-    'queue_depth': (1000, 'subscription queue depth (KEEP_LAST) per topic'),
-    'min_free_space': (16 * 1024 * 1024, '[bytes] stop (exit code 1, bag finalised) when the '
-                       'disk has less than this left'),
-    'duration': (0.0, '[s] of wall-clock time after which the recorder stops by itself; '
-                 '0 = until SIGINT/SIGTERM'),
-}
-
-
-class ConfigurationError(ValueError):
-    """Invalid parameters; the message says which and why."""
-
-
-def parameter_declarations():
-    """(name, default, ParameterDescriptor) of every parameter; a default of [] is string[].
-
-    Read-only: read once at start-up, a change accepted later would say what is not in force.
-    """
-    return [(name, default, ParameterDescriptor(
-        description=description, read_only=True,
-        type=ParameterType.PARAMETER_STRING_ARRAY if default == [] else 0))
-        for name, (default, description) in PARAMETERS.items()]
-
-
-@dataclass
-class Configuration:
-    output: str
-    topics: list
-    include: list  # compiled patterns
-    exclude: list
-    include_hidden: bool
-    compression: str
-    chunk_size: int
-    max_bag_size: int
-    max_bag_duration: float
-    flush_period: float
-    discovery_period: float
-    queue_depth: int
-    min_free_space: int
-    duration: float
-    namespace: str = '/'  # the node's; see selected()
-
-
-def _compile(patterns, name):
-    compiled = []
-    for pattern in patterns:
-        try:
-            compiled.append(re.compile(pattern))
-        except re.error as error:
-            raise ConfigurationError(f'{name}: invalid regular expression {pattern!r}: '
-                                     f'{error}') from None
-    return compiled
-
-
-def validated_full_topic_name(name):
-    """Return name if it is a valid fully qualified topic name; else InvalidTopicNameException."""
-    validate_full_topic_name(name)
-    return name
-
-
-def check_configuration(values, node_name=NODE_NAME, namespace='/'):
-    """Validate raw parameter values into a Configuration (ConfigurationError: why not)."""
-    compression = str(values['compression']).strip().lower()
-    if compression not in ('none', 'zstd', 'lz4'):
-        raise ConfigurationError(f'compression must be none, zstd or lz4, got '
-                                 f'{values["compression"]!r}')
-    for name in ('flush_period', 'discovery_period'):
-        value = values[name]
-        if not (math.isfinite(value) and 0.0 < value <= 60.0):
-            raise ConfigurationError(f'{name} must be > 0 s and <= 60 s, got {value!r}')
-    for name in ('max_bag_duration', 'duration'):
-        if not (math.isfinite(values[name]) and values[name] >= 0.0):
-            raise ConfigurationError(f'{name} must be >= 0 s (0 = no limit), got '
-                                     f'{values[name]!r}')
-    for name, low in (('chunk_size', 1), ('max_bag_size', 0), ('queue_depth', 1),
-                      ('min_free_space', 0)):
-        if values[name] < low:
-            raise ConfigurationError(f'{name} must be >= {low}, got {values[name]!r}')
-    if values['queue_depth'] > MAX_QUEUE_DEPTH:
-        raise ConfigurationError(f'queue_depth must be <= {MAX_QUEUE_DEPTH}, got '
-                                 f'{values["queue_depth"]!r}')
-    topics = []
-    for topic in values['topics']:
-        try:
-            # Expansion leaves some invalid names as they are ('/a//b'): a topic that could
-            # never appear in the graph, so recording nothing without a word.
-            topics.append(validated_full_topic_name(
-                expand_topic_name(topic, node_name, namespace)))
-        except (ValueError, RuntimeError, InvalidTopicNameException) as error:
-            raise ConfigurationError(f'topics: invalid topic name {topic!r}: '
-                                     f'{rcl_error_text(error)}') from None
-    return Configuration(
-        output=values['output'].strip() or str(default_bag_directory(namespace)), topics=topics,
-        namespace=namespace,
-        include=_compile(values['include'], 'include'),
-        exclude=_compile(values['exclude'], 'exclude'),
-        include_hidden=bool(values['include_hidden']), compression=compression,
-        chunk_size=int(values['chunk_size']), max_bag_size=int(values['max_bag_size']),
-        max_bag_duration=float(values['max_bag_duration']),
-        flush_period=float(values['flush_period']),
-        discovery_period=float(values['discovery_period']),
-        queue_depth=int(values['queue_depth']), min_free_space=int(values['min_free_space']),
-        duration=float(values['duration']))
-
-
-def selected(config, name):
-    """Tell whether the configuration records the fully qualified topic name.
-
-    Without topics or include patterns, a recorder in a namespace records that namespace's
-    topics and the absolute ones a twin there publishes: another twin's topics are its
-    recorder's, not this one's.
-    """
-    if config.topics and name not in config.topics:
-        return False
-    if (not config.topics and not config.include
-            and not topics.is_twin_topic(name, config.namespace)):
-        return False
-    if not config.topics and not config.include_hidden and topic_or_service_is_hidden(name):
-        return False
-    if config.include and not any(p.search(name) for p in config.include):
-        return False
-    return not any(p.search(name) for p in config.exclude)
-
-
-def qos_from_rclpy(profile):
-    """Convert an rclpy QoSProfile a publisher offers into rosbag2's stored form."""
-    return QosProfile(
-        history=profile.history.name.lower(), depth=int(profile.depth),
-        reliability=profile.reliability.name.lower(),
-        durability=profile.durability.name.lower(),
-        deadline=duration_from_nanoseconds(profile.deadline.nanoseconds),
-        lifespan=duration_from_nanoseconds(profile.lifespan.nanoseconds),
-        liveliness=profile.liveliness.name.lower(),
-        liveliness_lease_duration=duration_from_nanoseconds(
-            profile.liveliness_lease_duration.nanoseconds),
-        avoid_ros_namespace_conventions=bool(profile.avoid_ros_namespace_conventions))
-
-
-@dataclass
-class RecordedTopic:
-    name: str
-    type_name: str
-    msg_type: type
-    channel_id: int
-    subscription: object
-    reliability: str
-    durability: str
-    publishers: set = field(default_factory=set)  # endpoint GIDs seen
-    messages: int = 0
-    # Publication sequence number of each publisher's latest message, by endpoint GID.
-    last_sequences: dict = field(default_factory=dict)
-    lost: int = 0  # messages missing between consecutive sequence numbers
-
-    def note_sequence(self, sequence: int, publisher: Optional[bytes] = None) -> int:
-        """Count the messages missing before this one; return how many (0 if unknown).
-
-        publisher: the endpoint GID the message info names. Each publisher's numbers are
-        counted apart. Without one (a middleware that does not say) the numbers of several
-        publishers would interleave, so gaps are then counted only while the topic has one.
-        A number that does not grow is a restarted publisher and starts the count afresh.
-        """
-        previous = self.last_sequences.get(publisher, 0)
-        self.last_sequences[publisher] = sequence
-        if not (previous and sequence > previous + 1
-                and (publisher is not None or len(self.publishers) == 1)):
-            return 0
-        self.lost += sequence - previous - 1
-        return sequence - previous - 1
 
 
 class RecorderStopRequest(StopRequest):
@@ -300,7 +106,7 @@ class RecorderStopRequest(StopRequest):
         self._clock = clock
         self._first = None  # clock() at the first stop signal
 
-    def __call__(self, signum, frame):
+    def __call__(self, signum: int, frame: object) -> None:
         now = self._clock()
         if self._first is None:
             self._first = now
@@ -390,7 +196,7 @@ class RecorderNode(Node):
             self.get_logger().warning(text)
 
     # --- discovery ----------------------------------------------------------------------
-    def discover(self):
+    def discover(self) -> None:
         """Start recording selected topics that have publishers; check new publishers."""
         for name, types in self.get_topic_names_and_types():
             topic = self.topics.get(name)
@@ -492,11 +298,11 @@ class RecorderNode(Node):
             self._written += written
             self._largest_take = max(self._largest_take, written)
 
-    def close(self):
+    def close(self) -> None:
         """Shut the node's executor down now, not in its finaliser after the context."""
         self._executor.shutdown()
 
-    def take(self):
+    def take(self) -> int:
         """Write what is queued on every recorded subscription; the number of messages."""
         before = self._written
         self._largest_take = 0
@@ -505,7 +311,7 @@ class RecorderNode(Node):
         return self._written - before
 
     # --- the loop -----------------------------------------------------------------------
-    def run(self, stop):
+    def run(self, stop: StopRequest) -> int:
         """Record until stop.signal is set, duration passes or writing fails; exit code."""
         config = self.config
         started = time.monotonic()
@@ -611,7 +417,7 @@ def _is_finalised(path):
 
 
 @entry_point('recorder', EXIT_STOPPED)
-def main(args=None):
+def main(args: Optional[List[str]] = None) -> int:
     """Run the recorder; returns the exit code (0 ok, 1 recording failed, 2 configuration)."""
     return run_own_loop(NODE_NAME, RecorderNode, RecorderStopRequest(), args,
                         [((ConfigurationError,), 'invalid configuration: ', EXIT_CONFIGURATION)],
