@@ -27,7 +27,9 @@ value).
 """
 
 import math
+from typing import Optional, Sequence, Tuple
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -42,12 +44,13 @@ _NANOSECONDS_PER_SECOND = 1_000_000_000
 ANSWERS_STAMP_LABEL = 'answers_state_stamp'  # see clearance_message
 
 
-def seconds_from_stamp(stamp):
+def seconds_from_stamp(stamp: Time) -> float:
     """Return the time of a builtin_interfaces/Time in seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def clearance_message(upper, lower, answers_stamp=None):
+def clearance_message(upper: float, lower: float,
+                      answers_stamp: Optional[Time] = None) -> Float64MultiArray:
     """std_msgs/Float64MultiArray [c_1, c_2] in m, with a labelled layout.
 
     answers_stamp (a builtin_interfaces/Time, optional): the stamp of the state this command
@@ -64,7 +67,7 @@ def clearance_message(upper, lower, answers_stamp=None):
     return message
 
 
-def answered_stamp_nanoseconds(message):
+def answered_stamp_nanoseconds(message: Float64MultiArray) -> Optional[int]:
     """Return the stamp [ns] of the state a clearance command answers, or None if untagged."""
     for dimension in message.layout.dim:
         if dimension.label == ANSWERS_STAMP_LABEL:
@@ -72,11 +75,24 @@ def answered_stamp_nanoseconds(message):
     return None
 
 
+def joint_values(row: Sequence[float]) -> tuple:
+    """Return (position, velocity, effort) of each joint, in JOINT_NAMES order, of a tick.
+
+    row: a tick's sample (simulation.TICK_COLUMNS) as a list; the table above says what each
+    value is.
+    """
+    _, y, dy, y_t, dy_t, phi, dphi, upper, lower, y_z, dy_z, torque, suspension = row
+    impact = upper + lower
+    return ((y, dy, 0.0 - impact), (y_t, dy_t, impact), (phi, dphi, torque),
+            (y_z, dy_z, suspension))
+
+
 class ClearanceCommandError(ValueError):
     """A clearance command was refused; the message says why."""
 
 
-def parse_clearance_command(values, max_clearance):
+def parse_clearance_command(values: Sequence[float],
+                            max_clearance: float) -> Tuple[float, float]:
     """Return (c_1, c_2) [m] from a command's data: [c_1, c_2], or [c] for both stops.
 
     Raises ClearanceCommandError naming the problem when the command has the wrong length or a
@@ -103,7 +119,7 @@ def parse_clearance_command(values, max_clearance):
     return numbers[0], numbers[1]
 
 
-def key_values(values):
+def key_values(values: dict) -> list:
     """diagnostic_msgs/KeyValue list from a dict; floats in %.6g, the rest with str()."""
     pairs = []
     for key, value in values.items():
@@ -115,14 +131,14 @@ def key_values(values):
     return pairs
 
 
-def reliable_qos(depth):
+def reliable_qos(depth: int) -> QoSProfile:
     """Return the QoS of the twin's streams: reliable, volatile, the last depth kept."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
 
 
-def latched_qos():
+def latched_qos() -> QoSProfile:
     """Return the QoS of clearance/state and scene/markers: reliable, transient-local, depth 1."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                       reliability=ReliabilityPolicy.RELIABLE,

@@ -38,6 +38,7 @@ import math
 import sys
 import threading
 import time
+from typing import List, Optional
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -61,14 +62,15 @@ from .control.signals import SlidingPeakToPeak
 from .core import ParameterError, Simulation
 from .core.excitation import ExcitationProfile
 from .core.periodic import PeriodicTasks
-from .core.realtime import (DIVERGED, FAILED, FINISHED, MonotonicClock, PAUSED,
-                            RealTimeRunner, RUNNING)
+from .core.realtime import FAILED, FINISHED, MonotonicClock, RealTimeRunner
 from .core.scheduling import SchedulingInForce, ThreadPolicy
 from .core.text import list_text
 from .node_main import destroyed_on_failure, run_node
 from .parameter_checks import install_parameter_checks
 from .scene import build_scene
 from .scheduling_parameters import declare_scheduling_parameters, DEFAULT_PRIORITIES
+from .simulator_diagnostics import (diagnostic_status, diagnostic_values, ERROR, OK,
+                                    run_description, WARN)
 from .simulator_parameters import (ALL_PARAMETER_NAMES, CLEARANCE_NAMES, configuration_from,
                                    parameter_declarations, PROFILE_PARAMETERS)
 
@@ -83,7 +85,7 @@ FINAL_REPORT_WAIT = 0.5  # s the last diagnostics may take to be acknowledged at
 CASING_P2P_RATE = 10.0  # Hz (monotonic clock) of casing/p2p, the p2p over P2P_WINDOW of states
 
 
-LEVELS = {DIVERGED: DiagnosticStatus.ERROR, FAILED: DiagnosticStatus.ERROR}
+LEVELS = {OK: DiagnosticStatus.OK, WARN: DiagnosticStatus.WARN, ERROR: DiagnosticStatus.ERROR}
 
 
 class SimulatorNode(Node):
@@ -240,11 +242,9 @@ class SimulatorNode(Node):
     def _publish_tick(self, sample):
         """Publish one tick's states (runner thread; sample: a row of TICK_COLUMNS)."""
         row = sample.tolist()
-        t, y, dy, y_t, dy_t, phi, dphi, upper, lower, y_z, dy_z, torque, suspension = row
+        values = conv.joint_values(row)
+        t, casing_position = row[0], values[0][0]  # TICK_COLUMNS begin with t; casing Y [m]
         stamp = round(t * 1e9)
-        impact = upper + lower
-        values = ((y, dy, 0.0 - impact), (y_t, dy_t, impact), (phi, dphi, torque),
-                  (y_z, dy_z, suspension))
         try:
             for (publisher, codec), fields in zip(self._state_publishers, values):
                 publisher.publish(codec.encode(stamp, *fields))
@@ -262,7 +262,7 @@ class SimulatorNode(Node):
             if t <= self._casing_time:  # a ~/reset: the new run's times start again at 0
                 self._casing_window.reset()
             self._casing_time = t
-            self._casing_window.add(t, y)
+            self._casing_window.add(t, casing_position)
         self._latest_tick = (row, self._runner.params)  # the clearances of this instant
 
     def _sending(self, publish):
@@ -395,80 +395,28 @@ class SimulatorNode(Node):
             self.get_logger().info('no other node publishes these topics now')
         self._shared_topics = shared
 
-    def publish_diagnostics(self):
+    def publish_diagnostics(self) -> None:
         """Publish clearance/state and the diagnostics (every second, and at the end)."""
         self._publish_clearance_state()
         self._diagnostics_publisher.publish(self._diagnostics())
 
-    def publish_final_report(self):
+    def publish_final_report(self) -> None:
         """Publish the diagnostics of the end and wait (briefly) until subscribers have them."""
         self.publish_diagnostics()
         self._diagnostics_publisher.wait_for_all_acked(Duration(seconds=FINAL_REPORT_WAIT))
 
     def _diagnostics(self):
         report = self._runner.report()
-        period, total, latency = report.period, report.total, report.latency
-        params, settings = report.params, report.settings
-        wall = max(report.period_wall, 1e-9)
-        values = {
-            'state': report.state,
-            'sim_time_s': report.sim_time,
-            'real_time_factor_requested': settings.real_time_factor,
-            'real_time_factor_achieved': period.simulated / wall,
-            'integration_capacity': (period.simulated / period.integration_wall
-                                     if period.integration_wall > 0 else 0.0),
-            'lag_s': report.lag,
-            'lag_max_s': report.lag_max,
-            'publish_lateness_p99_s': report.lateness_p99,
-            'overruns': period.skipped,
-            'overruns_total': total.skipped,
-            'slips_total': total.slips,
-            'slip_time_total_s': total.slip_time,
-            'published_ticks': period.published,
-            'published_ticks_total': total.published,
-            'publish_rate_hz': settings.publish_rate,
-            'casing_p2p_m': report.casing_max - report.casing_min,
-            'impacts_per_second': (period.impacts / period.simulated if period.simulated > 0
-                                   else 0.0),
-            'impacts_total': total.impacts,
-            'upper_clearance_m': params.upper_clearance,
-            'lower_clearance_m': params.lower_clearance,
-            'excitation_frequency_rad_s': report.excitation_frequency,
-            'excitation_profile': report.excitation.kind,
-            'gravity_reference': params.gravity_reference,
-            'gravity_reference_pending': self.get_parameter('gravity_reference').value,
-            'refused_clearance_commands': self._refused_commands,
-            'last_refusal': self._last_refusal,
-            'command_latency_count': latency['count'],
-            'command_latency_p50_s': latency['p50'],
-            'command_latency_p99_s': latency['p99'],
-            'command_latency_max_s': latency['max'],
-            'command_effect_delay_p99_s': latency['effect_delay_p99'],
-            'command_latency_unmatched_total': latency['unmatched_total'],
-            'command_latency_count_total': latency['count_total'],
-            'command_latency_p99_total_s': latency['p99_total'],
-            'command_latency_max_total_s': latency['max_total'],
-            'shared_topics': '; '.join(f'{topic}: {", ".join(names)}'
-                                       for topic, names in self._shared_topics.items()),
-        }
+        values = diagnostic_values(report, self.get_parameter('gravity_reference').value,
+                                   self._refused_commands, self._last_refusal,
+                                   self._shared_topics)
         if self.scheduling is not None:
             values.update(self.scheduling.diagnostics())
+        level, message = diagnostic_status(report, self._shared_topics)
         status = DiagnosticStatus(
             name=topics.status_name(self.get_fully_qualified_name(), topics.SIMULATION_TASK),
-            hardware_id=topics.hardware_id(self.get_namespace()))
-        status.level = LEVELS.get(report.state, DiagnosticStatus.OK)
-        if status.level == DiagnosticStatus.ERROR:
-            status.message = f'{report.state}: {report.reason}'
-        elif report.state == RUNNING and (period.skipped or period.slips):
-            status.level = DiagnosticStatus.WARN
-            status.message = (f'running behind: {period.skipped} overruns, {period.slips} '
-                              f'slips in the last {wall:.1f} s')
-        else:
-            status.message = report.state
-        if self._shared_topics and status.level == DiagnosticStatus.OK:
-            status.level = DiagnosticStatus.WARN
-            status.message += ' (other nodes publish its topics: see shared_topics)'
-        status.values = conv.key_values(values)
+            hardware_id=topics.hardware_id(self.get_namespace()), level=LEVELS[level],
+            message=message, values=conv.key_values(values))
         diagnostics = DiagnosticArray(status=[status])
         # Simulated time, the time base of everything the twin publishes (see the README).
         sec, nanosec = split_stamp(round(report.sim_time * NANOSECONDS_PER_SECOND))
@@ -477,25 +425,20 @@ class SimulatorNode(Node):
 
     # --- the run ----------------------------------------------------------------------
     @property
-    def finished(self):
+    def finished(self) -> bool:
         """True once the node should end (duration reached or internal failure)."""
         return self._runner.state in (FINISHED, FAILED)
 
     @property
-    def exit_code(self):
+    def exit_code(self) -> int:
         """0 after a normal end (signal, duration), 1 after an internal failure."""
         return 1 if self._runner.state == FAILED else 0
 
-    def describe_run(self):
+    def describe_run(self) -> str:
         """Return a one-line description of the run settings, for the start-up log."""
-        settings = self._runner.settings
-        state = ('paused until ~/pause is called with false'
-                 if self._runner.state == PAUSED else 'running')
-        return (f'{state}: real_time_factor {settings.real_time_factor:g}, publish_rate '
-                f'{settings.publish_rate:g} Hz, duration {settings.duration:g} s '
-                '(0 = until stopped)')
+        return run_description(self._runner.state, self._runner.settings)
 
-    def warm_up(self):
+    def warm_up(self) -> None:
         """Compile (or load from numba's cache) everything a tick calls, before pacing."""
         scratch = Simulation(self._runner.params)
         scratch.advance_to(1e-3)
@@ -504,7 +447,7 @@ class SimulatorNode(Node):
         scratch.advance_to(2e-3)
         scratch.tick_sample()
 
-    def start(self):
+    def start(self) -> None:
         """Start ticking in a thread of the runner's own, and the views in another."""
         self._thread = threading.Thread(target=self._runner.run, name='simulation',
                                         daemon=True)
@@ -513,7 +456,7 @@ class SimulatorNode(Node):
                                               daemon=True)
         self._views_thread.start()
 
-    def stop(self):
+    def stop(self) -> None:
         """Stop ticking and the views, and wait for their threads."""
         self._runner.stop()
         self._views.stop()
@@ -522,7 +465,7 @@ class SimulatorNode(Node):
                 thread.join(timeout=5.0)
 
 
-def main(args=None):
+def main(args: Optional[List[str]] = None) -> int:
     """Run the simulator node until Ctrl-C, SIGTERM or `duration`; return the exit code."""
     sys.setswitchinterval(GIL_SWITCH_INTERVAL)
 
