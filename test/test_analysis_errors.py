@@ -12,7 +12,7 @@ from fuzz_examples import examples
 from hypothesis import event, example, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
-from rotor_impact_sim.analysis import runner as runner_module, studies
+from rotor_impact_sim.analysis import motion, runner as runner_module, studies
 from rotor_impact_sim.analysis.cli import build_parser, main
 from rotor_impact_sim.analysis.options import base_parameters
 from rotor_impact_sim.analysis.runner import Runner, RunSettings
@@ -380,7 +380,7 @@ def param_files(tmp_path_factory):
 @example(argv=['bifurcation', '--periods=0', '--clearance=1e-9'])
 def test_every_refusal_comes_before_work_with_exit_2(tmp_path, capsys, monkeypatch,
                                                      param_files, argv):
-    for module, name in ((studies, 'rows_for'), (studies, 'motion_character'),
+    for module, name in ((studies, 'rows_for'), (motion, 'motion_character'),
                          (runner_module.Runner, 'run')):
         monkeypatch.setattr(module, name, _refuse_work)
     out = tmp_path / f'o{time.monotonic_ns()}'
