@@ -101,7 +101,7 @@ def test_a_damaged_record_length_is_read_past_and_repair_keeps_the_file(tmp_path
 
 
 def test_an_lz4_chunk_without_its_frame_end_is_damaged_though_all_its_bytes_decompress():
-    """mcap's and rosbags' readers refuse such a chunk; ours must not keep it as complete."""
+    """The mcap and rosbags readers refuse such a chunk; ours must not keep it as complete."""
     lz4_frame = pytest.importorskip('lz4.frame')
     payload = bytes(range(256)) * 40
     frame = lz4_frame.compress(payload)
