@@ -27,7 +27,7 @@
   <exec_depend>python3-zstandard</exec_depend>
   <exec_depend>python3-lz4</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- The Foxglove relay's WebSocket server (rotor_impact_sim.foxglove_relay). No rosdep key:
+  <!-- The Foxglove relay's WebSocket server (rotor_impact_sim.live.relay). No rosdep key:
        the name is the pip package (setup.py install_requires). -->
   <exec_depend>foxglove-sdk</exec_depend>
   <exec_depend>ament_index_python</exec_depend>

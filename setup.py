@@ -22,7 +22,7 @@ setup(
                       'matplotlib>=3.6',
                       # MCAP chunk compression of the recorder's bags (rotor_impact_sim.bag).
                       'zstandard>=0.19', 'lz4>=4.0',
-                      # The Foxglove relay's WebSocket server (rotor_impact_sim.foxglove_relay):
+                      # The Foxglove relay's WebSocket server (rotor_impact_sim.live.relay):
                       # the official SDK speaks the protocol; tested with 0.30.
                       'foxglove-sdk>=0.30,<0.31'],
     extras_require={
@@ -72,16 +72,16 @@ setup(
     entry_points={
         'console_scripts': [
             # Through entry_points: a Ctrl-C while a tool's modules load ends it cleanly.
-            'simulator = rotor_impact_sim.entry_points:simulator',
-            'controller = rotor_impact_sim.entry_points:controller',
-            'rotor-impact-twin = rotor_impact_sim.entry_points:twin',
-            'rotor-impact-bench = rotor_impact_sim.entry_points:bench',
-            'analyze = rotor_impact_sim.entry_points:analyze',
-            'recorder = rotor_impact_sim.entry_points:recorder',
-            'replay = rotor_impact_sim.entry_points:replay',
-            'rotor-impact-bag-repair = rotor_impact_sim.entry_points:bag_repair',
-            'foxglove_relay = rotor_impact_sim.entry_points:foxglove_relay',
-            'rotor-impact-foxglove-layout = rotor_impact_sim.entry_points:foxglove_layout',
+            'simulator = rotor_impact_sim.tools.entry_points:simulator',
+            'controller = rotor_impact_sim.tools.entry_points:controller',
+            'rotor-impact-twin = rotor_impact_sim.tools.entry_points:twin',
+            'rotor-impact-bench = rotor_impact_sim.tools.entry_points:bench',
+            'analyze = rotor_impact_sim.tools.entry_points:analyze',
+            'recorder = rotor_impact_sim.tools.entry_points:recorder',
+            'replay = rotor_impact_sim.tools.entry_points:replay',
+            'rotor-impact-bag-repair = rotor_impact_sim.tools.entry_points:bag_repair',
+            'foxglove_relay = rotor_impact_sim.tools.entry_points:foxglove_relay',
+            'rotor-impact-foxglove-layout = rotor_impact_sim.tools.entry_points:foxglove_layout',
         ],
     },
 )

@@ -1,4 +1,4 @@
-# Defaults of the controller node (rotor_impact_sim/controller_node.py), SI units. The node's
+# Defaults of the controller node (rotor_impact_sim/nodes/controller.py), SI units. The node's
 # built-in defaults are the same values (a test checks it). '/**' applies to the node under any
 # name or namespace; the launch file and rotor-impact-twin give the controller this file.
 /**:

@@ -27,7 +27,7 @@ from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
-from rotor_impact_sim.scheduling_parameters import DEFAULT_PRIORITIES, TWIN_PRIORITY_STEP
+from rotor_impact_sim.interface.scheduling_parameters import DEFAULT_PRIORITIES, TWIN_PRIORITY_STEP
 
 PACKAGE = 'rotor_impact_sim'
 

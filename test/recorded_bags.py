@@ -8,13 +8,13 @@ given, so that a bag can hold a reset, a second publisher or dropped ticks.
 from functools import lru_cache
 
 import numpy as np
-from rotor_impact_sim.analysis import calibration_study
 from rotor_impact_sim.bag import BagWriter, QosProfile
 from rotor_impact_sim.bag.message_definitions import full_text
-from rotor_impact_sim.codec import OneJointState
 from rotor_impact_sim.core.excitation import ExcitationProfile
 from rotor_impact_sim.core.parameters import ModelParameters
 from rotor_impact_sim.core.simulation import TICK
+from rotor_impact_sim.interface.codec import OneJointState
+from rotor_impact_sim.studies import calibration_study
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 COLUMNS = {'casing': ('casing_position', 'casing_velocity'),

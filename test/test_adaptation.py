@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from rotor_impact_sim.control import ClearanceController, ClearanceSchedule, ControllerSettings
 from rotor_impact_sim.control.adaptation import ResonanceShiftEstimator
-from rotor_impact_sim.control.plants import best_fixed, PLANTS, verdict
 from rotor_impact_sim.core import ModelParameters
+from rotor_impact_sim.studies.control.plants import best_fixed, PLANTS, verdict
 
 OMEGAS = np.arange(60.0, 122.0, 2.0)  # rad/s
 RESONANCE = 103.5  # rad/s
@@ -162,7 +162,7 @@ def test_a_schedule_without_the_models_free_response_runs_unadapted():
 
 
 def test_the_shipped_schedule_carries_a_rising_free_response_up_to_the_resonance():
-    from rotor_impact_sim.control.scenario import default_schedule
+    from rotor_impact_sim.studies.control.scenario import default_schedule
     schedule = default_schedule(ControllerSettings())
     adapter = ClearanceController(ControllerSettings(), schedule).adapter
     (first, last), = adapter.branches
@@ -187,8 +187,8 @@ def test_the_verdict_needs_both_numbers_below_both_best_fixed_settings():
 
 
 def test_the_plants_section_is_replaced_in_place_and_kept_by_the_full_report(tmp_path):
-    from rotor_impact_sim.control.plants import (kept_section, SECTION_END, SECTION_START,
-                                                 write_section)
+    from rotor_impact_sim.studies.control.plants import (kept_section, SECTION_END, SECTION_START,
+                                                         write_section)
     page = tmp_path / 'control.md'
     page.write_text('# page\n\nbody\n', encoding='utf-8')
     write_section(page, [SECTION_START, 'first', SECTION_END])

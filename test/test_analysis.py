@@ -6,11 +6,11 @@ import sys
 
 import numpy as np
 import pytest
-from rotor_impact_sim.analysis import motion, studies
-from rotor_impact_sim.analysis.cli import main
-from rotor_impact_sim.analysis.options import parse_range
-from rotor_impact_sim.analysis.runner import Runner, RunSettings
 from rotor_impact_sim.core import ModelParameters
+from rotor_impact_sim.studies import motion, studies
+from rotor_impact_sim.studies.cli import main
+from rotor_impact_sim.studies.options import parse_range
+from rotor_impact_sim.studies.runner import Runner, RunSettings
 from test_model_accuracy import linear_steady_amplitudes
 import yaml
 
@@ -98,7 +98,7 @@ def test_optimal_independent_stops_writes_a_pair_schedule_the_controller_reads(t
     pairs.write_text('schedule:\n- {omega: 100.0, upper_clearance: 0.003, '
                      'lower_clearance: 0.015}\n')
     result = subprocess.run(
-        [sys.executable, '-m', 'rotor_impact_sim.analysis.cli', 'bifurcation', '--omegas',
+        [sys.executable, '-m', 'rotor_impact_sim.studies.cli', 'bifurcation', '--omegas',
          '100', '--schedule', str(pairs), '--out', str(tmp_path / 'b')],
         capture_output=True, text=True, timeout=120)
     assert result.returncode == 2, result.stderr
@@ -227,7 +227,7 @@ def test_dask_cluster_gives_the_same_numbers(tmp_path):
 
 
 def test_console_entry_point_runs():
-    result = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.analysis.cli', '--help'],
+    result = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.studies.cli', '--help'],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == 0
     assert 'bifurcation' in result.stdout

@@ -12,8 +12,8 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rotor_impact_sim.analysis.cli import main
 from rotor_impact_sim.bag import read_joint_states
+from rotor_impact_sim.studies.cli import main
 from std_srvs.srv import SetBool
 from test_bag_support import recorder_arguments, start, stop, wait_for_log
 
@@ -50,7 +50,7 @@ def resume_simulator(timeout):
 
 def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
     bag = tmp_path / 'run'
-    recorder = start('rotor_impact_sim.recorder_node',
+    recorder = start('rotor_impact_sim.nodes.recorder',
                      recorder_arguments(bag, queue_depth=STATES + 1000) + REMAP,
                      tmp_path / 'recorder.log')
     simulator = None
@@ -60,7 +60,7 @@ def test_a_recorded_run_gives_p2p_over_time_spectrum_and_portrait(tmp_path):
         # states a second, is more than a recorder is built for): it starts paused and runs
         # once the recorder has subscribed (as rotor-impact-twin does), so that the bag holds
         # the run from t = 0.
-        simulator = start('rotor_impact_sim.simulator_node',
+        simulator = start('rotor_impact_sim.nodes.simulator',
                           ['--ros-args', '-p', 'real_time_factor:=1.0', '-p', 'duration:=10.0',
                            '-p', 'excitation_rise_rate:=5.0', '-p', 'start_paused:=true']
                           + REMAP,

@@ -12,12 +12,12 @@ from fuzz_examples import examples
 from hypothesis import event, example, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
-from rotor_impact_sim.analysis import motion, runner as runner_module, studies
-from rotor_impact_sim.analysis.cli import build_parser, main
-from rotor_impact_sim.analysis.options import base_parameters
-from rotor_impact_sim.analysis.runner import Runner, RunSettings
 from rotor_impact_sim.core import ModelParameters
 from rotor_impact_sim.core.sweep import run_rows
+from rotor_impact_sim.studies import motion, runner as runner_module, studies
+from rotor_impact_sim.studies.cli import build_parser, main
+from rotor_impact_sim.studies.options import base_parameters
+from rotor_impact_sim.studies.runner import Runner, RunSettings
 
 SHORT = ['--t-end', '0.3', '--window-start', '0.2', '--no-progress']  # runs of a few ms
 
@@ -85,7 +85,7 @@ def test_an_enormous_grid_is_refused_by_option_and_count(tmp_path, capsys, args,
 
 def test_ctrl_c_says_what_was_kept_and_exits_130(tmp_path):
     out = tmp_path / 'o'
-    command = [sys.executable, '-m', 'rotor_impact_sim.analysis.cli', 'map', '--omega', '100',
+    command = [sys.executable, '-m', 'rotor_impact_sim.studies.cli', 'map', '--omega', '100',
                '--clearances', '0.001:0.02:0.001', '--masses', '1:10:1', '--no-check',
                '--no-progress', '--out', str(out)]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -114,7 +114,7 @@ START_RACE_TRIES = 8  # moments spread evenly over the start, each run once
 
 
 def test_ctrl_c_at_any_moment_of_the_start_is_130_and_one_line(tmp_path):
-    command = [sys.executable, '-c', 'import sys; from rotor_impact_sim.entry_points import '
+    command = [sys.executable, '-c', 'import sys; from rotor_impact_sim.tools.entry_points import '
                'analyze; sys.exit(analyze())', 'map', '--omega', '100', '--clearances', '0.004',
                '--masses', '25', *SHORT, '--out', str(tmp_path / 'o')]
     started = time.monotonic()
@@ -435,7 +435,7 @@ def test_the_property_reaches_work(tmp_path, capsys, monkeypatch):
 ])
 def test_control_refuses_its_files_before_the_runs(tmp_path, capsys, monkeypatch, option,
                                                    value, words):
-    from rotor_impact_sim.control import cli as control_cli
+    from rotor_impact_sim.studies.control import cli as control_cli
     monkeypatch.setattr(control_cli, 'run_scenarios', _refuse_work)
     (tmp_path / 'malformed.yaml').write_text('schedule: [\n')
     (tmp_path / 'infinite.yaml').write_text(
@@ -455,7 +455,7 @@ def test_control_refuses_its_files_before_the_runs(tmp_path, capsys, monkeypatch
 
 def test_control_plants_refuses_an_unwritable_docs_before_the_runs(tmp_path, capsys,
                                                                    monkeypatch):
-    from rotor_impact_sim.control import plants
+    from rotor_impact_sim.studies.control import plants
     monkeypatch.setattr(plants, 'run_plants', _refuse_work)
     (tmp_path / 'a_file').write_text('kept\n')
     code, err = outcome(capsys, ['control', '--plants', 'nominal', '--docs',
@@ -478,7 +478,7 @@ def test_control_plants_refuses_an_unwritable_docs_before_the_runs(tmp_path, cap
 ])
 def test_an_output_file_that_cannot_be_written_is_refused_before_work(
         tmp_path, capsys, monkeypatch, argv, sentinel, words):
-    from rotor_impact_sim.analysis import calibration, reproduce
+    from rotor_impact_sim.studies import calibration, reproduce
     module, name = sentinel
     module = {'calibration': calibration, 'reproduce': reproduce}.get(module, module)
     monkeypatch.setattr(module, name, _refuse_work)

@@ -22,11 +22,11 @@ import zlib
 from fuzz_examples import examples
 from hypothesis import given, HealthCheck, settings, strategies as st
 import pytest
-from rotor_impact_sim.analysis.cli import main as analyze_main
-from rotor_impact_sim.bag import BagReader, BagWriter, QosProfile, read_joint_states
-from rotor_impact_sim.bag import mcap_records as rec
+from rotor_impact_sim.bag import (BagReader, BagWriter, mcap_records as rec, QosProfile,
+                                  read_joint_states)
 from rotor_impact_sim.bag.repair import main as repair_main, repair
-from rotor_impact_sim.codec import encode_joint_state
+from rotor_impact_sim.interface.codec import encode_joint_state
+from rotor_impact_sim.studies.cli import main as analyze_main
 from test_bag_format import write_random_bag
 from test_bag_support import node_environment, read_with_mcap, read_with_rosbags
 import yaml
@@ -184,7 +184,7 @@ def test_replay_plays_a_bag_with_a_flipped_chunk_start_time_at_once(tmp_path):
     path, data, complete, _ = unfinalised_bag(tmp_path / 'bag')
     path.write_bytes(flip_start_time(data, complete[0][0]))
     replay = subprocess.run(
-        [sys.executable, '-m', 'rotor_impact_sim.replay_node', str(tmp_path / 'bag'),
+        [sys.executable, '-m', 'rotor_impact_sim.nodes.replay', str(tmp_path / 'bag'),
          '--rate', '10'], capture_output=True, text=True, timeout=120, env=node_environment())
     assert replay.returncode == 0, replay.stderr
     assert f'chunk at byte {complete[0][0]}: its header says' in replay.stderr, replay.stderr
@@ -425,7 +425,7 @@ def test_a_fifo_is_refused_not_waited_on(tmp_path, capsys):
     assert 'a FIFO, not a regular file' in capsys.readouterr().err
     assert analyze_main(['bag', str(fifo), '--out', str(tmp_path / 'a'), '--no-progress']) == 2
     assert 'a FIFO, not a regular file' in capsys.readouterr().err
-    replay = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.replay_node', str(fifo)],
+    replay = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.nodes.replay', str(fifo)],
                             capture_output=True, text=True, timeout=30, env=node_environment())
     assert replay.returncode == 2 and 'a FIFO, not a regular file' in replay.stderr
 

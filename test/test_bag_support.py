@@ -131,7 +131,7 @@ def run(module, arguments, timeout=60.0):
 
 def stop(process, signum=signal.SIGINT, timeout=20.0):
     """Signal a process and wait for it (killing it after timeout); returns its exit code."""
-    from rotor_impact_sim.processes import stop_node
+    from rotor_impact_sim.core.processes import stop_node
     return stop_node(process, signum, timeout)
 
 

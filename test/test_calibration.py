@@ -9,14 +9,14 @@ import math
 from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
-from rotor_impact_sim.analysis import calibration, calibration_study
-from rotor_impact_sim.analysis.cli import main
-from rotor_impact_sim.analysis.options import ROS_NODE_PARAMETERS
 from rotor_impact_sim.core.config import load_model_parameters
 from rotor_impact_sim.core.excitation import ExcitationProfile
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
 from rotor_impact_sim.core.parameters import ModelParameters
 from rotor_impact_sim.core.simulation import TICK
+from rotor_impact_sim.studies import calibration, calibration_study
+from rotor_impact_sim.studies.cli import main
+from rotor_impact_sim.studies.options import ROS_NODE_PARAMETERS
 
 SECONDS = 12.0
 RAMP = ExcitationProfile('ramp', 100.0, (0.0, SECONDS), (30.0, 160.0))
@@ -395,7 +395,7 @@ def test_an_offline_bag_reads_as_a_recorded_one_with_independent_readers(ticks, 
 @pytest.mark.ros
 def test_the_command_prints_the_table_and_writes_a_file_the_simulator_takes(ticks, tmp_path,
                                                                             capsys):
-    from rotor_impact_sim.simulator_parameters import ALL_PARAMETER_NAMES
+    from rotor_impact_sim.interface.simulator_parameters import ALL_PARAMETER_NAMES
     out = tmp_path / 'fitted.yaml'
     assert main(['calibrate', str(_bag(tmp_path, ticks)), '--out', str(out),
                  '--add-sensor-noise', '1e-6', '--seed', '1', '--no-progress']) == 0

@@ -9,10 +9,10 @@ import itertools
 from hypothesis import given, strategies as st
 import numpy as np
 import pytest
-from rotor_impact_sim.analysis import studies
-from rotor_impact_sim.analysis.clearance_path import neighbourhood_worst, smooth_path
-from rotor_impact_sim.analysis.runner import Runner, RunSettings
 from rotor_impact_sim.core import ModelParameters
+from rotor_impact_sim.studies import studies
+from rotor_impact_sim.studies.clearance_path import neighbourhood_worst, smooth_path
+from rotor_impact_sim.studies.runner import Runner, RunSettings
 
 
 def test_neighbourhood_worst_is_the_max_over_the_clipped_window():

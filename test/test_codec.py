@@ -12,11 +12,12 @@ from hypothesis import given, settings, strategies as st
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
-from rotor_impact_sim import ros_conversions as conv
-from rotor_impact_sim.codec import (CdrError, decode_float64_multi_array, decode_joint_state,
-                                    decode_marker_array, encode_clock, encode_joint_state,
-                                    encode_marker_array, JointStates, Marker,
-                                    NANOSECONDS_PER_SECOND, OneJointState)
+from rotor_impact_sim.interface import ros_conversions as conv
+from rotor_impact_sim.interface.codec import (CdrError, decode_float64_multi_array,
+                                              decode_joint_state, decode_marker_array,
+                                              encode_clock, encode_joint_state,
+                                              encode_marker_array, JointStates, Marker,
+                                              NANOSECONDS_PER_SECOND, OneJointState)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker as MarkerMessage, MarkerArray, UVCoordinate

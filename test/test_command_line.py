@@ -1,8 +1,8 @@
 """The error path every command-line tool shares: Ctrl-C, unexpected errors, debug output."""
 
 import pytest
-from rotor_impact_sim.command_line import (DEBUG_VARIABLE, entry_point, EXIT_INTERNAL,
-                                           EXIT_INTERRUPTED, EXIT_STOPPED)
+from rotor_impact_sim.core.command_line import (DEBUG_VARIABLE, entry_point, EXIT_INTERNAL,
+                                                EXIT_INTERRUPTED, EXIT_STOPPED)
 
 
 @entry_point('tool')
@@ -37,7 +37,7 @@ def test_ctrl_c_that_escapes_a_tool_is_exit_130_with_one_line(capsys):
 def test_ctrl_c_that_escapes_a_node_or_the_twin_is_the_normal_stop(monkeypatch):
     stopped = entry_point('node', EXIT_STOPPED)(interrupted.__wrapped__)
     assert stopped([]) == EXIT_STOPPED == 0
-    from rotor_impact_sim import twin
+    from rotor_impact_sim.tools import twin
 
     def interrupt(argv=None):
         raise KeyboardInterrupt  # as if during the twin's checks, before any child starts

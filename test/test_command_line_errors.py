@@ -158,7 +158,7 @@ def test_a_schedule_file_that_is_not_text_is_refused_naming_it(tmp_path):
        | st.text(alphabet='ab1_/ -~', max_size=8).filter(lambda text: text[:1] != '-'))
 def test_a_twin_namespace_is_one_rclpy_takes_or_refused_in_one_line(capsys, namespace):
     from rclpy.validate_namespace import validate_namespace
-    from rotor_impact_sim.twin import parse_arguments
+    from rotor_impact_sim.tools.twin import parse_arguments
     try:
         options = parse_arguments(['--no-record', '--namespace', namespace])
     except SystemExit as refused:
@@ -175,7 +175,7 @@ def test_a_twin_namespace_is_one_rclpy_takes_or_refused_in_one_line(capsys, name
 
 
 def test_a_number_for_bifurcation_clearance_and_a_schedule_are_refused_together(capsys):
-    from rotor_impact_sim.analysis.cli import main
+    from rotor_impact_sim.studies.cli import main
     code = main(['bifurcation', '--omegas', '100,110', '--clearance', '0.004', '--schedule',
                  'config/clearance_schedule_symmetric.yaml', '--no-progress'])
     assert code == 2
@@ -184,7 +184,7 @@ def test_a_number_for_bifurcation_clearance_and_a_schedule_are_refused_together(
 
 @given(st.lists(st.integers(1, 9), min_size=1, max_size=8))
 def test_a_comma_list_is_sorted_without_repeats(values):
-    from rotor_impact_sim.analysis.options import parse_range
+    from rotor_impact_sim.studies.options import parse_range
     parsed = parse_range(','.join(map(str, values)), 'omegas')
     assert parsed.tolist() == sorted({float(value) for value in values})
 
@@ -195,19 +195,19 @@ def test_a_comma_list_is_sorted_without_repeats(values):
     (['core', '--busy', '100000'], '--busy needs a count from 0 to 64, got 100000'),
     (['core', '--busy', '-1'], '--busy needs a count from 0 to 64, got -1')])
 def test_the_benchmark_refuses_a_run_that_would_not_end_or_not_run(capsys, argv, problem):
-    from rotor_impact_sim.benchmark import main
+    from rotor_impact_sim.bench.core import main
     with pytest.raises(SystemExit) as refused:
         main(argv)
     assert refused.value.code == 2 and problem in capsys.readouterr().err
 
 
 @pytest.mark.parametrize('module, argv', [
-    ('rotor_impact_sim.analysis.cli', ['control', '--docs', '']),
-    ('rotor_impact_sim.analysis.cli', ['map', '--out', '']),
-    ('rotor_impact_sim.analysis.cli', ['calibrate', 'bag', '--out', '']),
-    ('rotor_impact_sim.analysis.cli', ['bag', '']),
-    ('rotor_impact_sim.analysis.calibration_study', ['--docs', '']),
-    ('rotor_impact_sim.benchmark', ['scenario', '--docs', ''])])
+    ('rotor_impact_sim.studies.cli', ['control', '--docs', '']),
+    ('rotor_impact_sim.studies.cli', ['map', '--out', '']),
+    ('rotor_impact_sim.studies.cli', ['calibrate', 'bag', '--out', '']),
+    ('rotor_impact_sim.studies.cli', ['bag', '']),
+    ('rotor_impact_sim.studies.calibration_study', ['--docs', '']),
+    ('rotor_impact_sim.bench.core', ['scenario', '--docs', ''])])
 def test_an_empty_path_is_refused_not_taken_as_the_working_directory(capsys, module, argv):
     import importlib
     main = importlib.import_module(module).main

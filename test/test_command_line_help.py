@@ -3,11 +3,12 @@
 import argparse
 
 import pytest
-
-from rotor_impact_sim import benchmark, foxglove_layout, replay_node, twin
-from rotor_impact_sim.analysis import calibration_study, cli as analysis_cli
 from rotor_impact_sim.bag import repair
-from rotor_impact_sim.control import latency
+from rotor_impact_sim.bench import core as benchmark, latency
+from rotor_impact_sim.live import layout as foxglove_layout
+from rotor_impact_sim.nodes import replay as replay_node
+from rotor_impact_sim.studies import calibration_study, cli as analysis_cli
+from rotor_impact_sim.tools import twin
 
 
 def analyze_commands():

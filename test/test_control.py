@@ -15,9 +15,10 @@ from rotor_impact_sim.control import (ClearanceController, ClearanceSchedule, Co
                                       ScheduleError, SETTINGS, SlidingPeakToPeak, Watchdog)
 from rotor_impact_sim.control.controller import HOLDING, RUNNING, SAFE, WAITING
 from rotor_impact_sim.control.extremum import scan_levels
-from rotor_impact_sim.control.scenario import run_controlled, run_fixed, Scenario, sliding_p2p
 from rotor_impact_sim.core import ModelParameters
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
+from rotor_impact_sim.studies.control.scenario import (run_controlled, run_fixed, Scenario,
+                                                       sliding_p2p)
 import yaml
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -696,9 +697,9 @@ def test_runner_closes_the_loop_with_one_tick_of_delay():
 
 
 def test_the_worst_window_after_each_step_is_that_steps_and_the_report_says_so():
-    from rotor_impact_sim.control.report import _shortcomings
-    from rotor_impact_sim.control.scenario import (FASTER_STOPS_LABEL, Run,
-                                                   worst_after_steps)
+    from rotor_impact_sim.studies.control.report import _shortcomings
+    from rotor_impact_sim.studies.control.scenario import (FASTER_STOPS_LABEL, Run,
+                                                           worst_after_steps)
     scenario = Scenario('two steps', (4.0, 4.0, 8.0, 8.0), (100.0, 130.0, 130.0, 100.0),
                         (1.0, 12.0), 'two steps')
     t = 1e-3 * np.arange(1, 12001)

@@ -22,11 +22,11 @@ from rcl_interfaces.srv import SetParameters
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-from rotor_impact_sim import ros_conversions as conv, topics
 from rotor_impact_sim.control import ClearanceSchedule
 from rotor_impact_sim.control.refine import LearnedPairs
-from rotor_impact_sim.control.scenario import run_fixed, Scenario
 from rotor_impact_sim.core import ModelParameters
+from rotor_impact_sim.interface import ros_conversions as conv, topics
+from rotor_impact_sim.studies.control.scenario import run_fixed, Scenario
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool
@@ -42,7 +42,7 @@ pytestmark = pytest.mark.ros
 
 def start_controller(log_path, parameters=(), namespace=None):
     """Start the controller node as a child process logging to log_path."""
-    return start_node_logged('rotor_impact_sim.controller_node', log_path, parameters,
+    return start_node_logged('rotor_impact_sim.nodes.controller', log_path, parameters,
                              namespace)
 
 
@@ -97,7 +97,7 @@ class ControllerProbe(Probe):
 def test_the_controllers_decoder_reads_what_rclpy_serializes(frame, names, position, velocity):
     # rclpy leaves arbitrary bytes in CDR padding: decoded values are compared, not bytes.
     from rclpy.serialization import serialize_message
-    from rotor_impact_sim.codec import CdrError, OneJointState
+    from rotor_impact_sim.interface.codec import CdrError, OneJointState
     from sensor_msgs.msg import JointState
     message = JointState(name=names, position=position, velocity=velocity, effort=[1.0])
     message.header.stamp.sec, message.header.stamp.nanosec = 12, 345678901
@@ -113,7 +113,7 @@ def test_the_controllers_decoder_reads_what_rclpy_serializes(frame, names, posit
 
 # --- in this process: parameters (node built, not spun) -------------------------------------
 def test_declared_defaults_equal_config_controller_yaml():
-    from rotor_impact_sim.controller_node import ControllerNode, default_parameter_values
+    from rotor_impact_sim.nodes.controller import ControllerNode, default_parameter_values
     params_file = REPOSITORY / 'config' / 'controller.yaml'
     with open(params_file) as stream:
         configured = yaml.safe_load(stream)['/**']['ros__parameters']
@@ -148,7 +148,7 @@ def test_declared_defaults_equal_config_controller_yaml():
 
 
 def test_parameter_changes_are_validated_with_a_reason(tmp_path):
-    from rotor_impact_sim.controller_node import ControllerNode
+    from rotor_impact_sim.nodes.controller import ControllerNode
     bad_schedule = tmp_path / 'mm.yaml'
     bad_schedule.write_text('schedule:\n- {omega: 100.0, clearance: 6.0}\n')
     context = Context()
@@ -194,7 +194,7 @@ def test_parameter_changes_are_validated_with_a_reason(tmp_path):
 def controller_beside_a_sender(namespace):
     """Yield (controller node, a sender node, spin_until(condition)) in one fresh context."""
     from rclpy.executors import SingleThreadedExecutor
-    from rotor_impact_sim.controller_node import ControllerNode
+    from rotor_impact_sim.nodes.controller import ControllerNode
     context = Context()
     rclpy.init(context=context)
     try:

@@ -13,9 +13,9 @@ import sys
 
 import pytest
 from rotor_impact_sim.bag.bag_writer import BagWriter
-from rotor_impact_sim.codec import encode_joint_state, encode_marker_array
 from rotor_impact_sim.core.simulation import TICK, TICK_COLUMNS
-from rotor_impact_sim.scene import build_scene, NAMESPACES
+from rotor_impact_sim.interface.codec import encode_joint_state, encode_marker_array
+from rotor_impact_sim.live.scene import build_scene, NAMESPACES
 from test_bag_support import read_with_mcap
 from test_twin import finish, start_twin, TWIN_TIMEOUT
 

@@ -12,11 +12,11 @@ import re
 from hypothesis import given, strategies as st
 import numpy as np
 import pytest
-from rotor_impact_sim import topics
-from rotor_impact_sim.controller_node import NODE_NAME as CONTROLLER
 from rotor_impact_sim.core import ModelParameters, Simulation
 from rotor_impact_sim.core.simulation import TICK
-from rotor_impact_sim.foxglove_layout import layout_for, main, normalised_namespace
+from rotor_impact_sim.interface import topics
+from rotor_impact_sim.live.layout import layout_for, main, normalised_namespace
+from rotor_impact_sim.nodes.controller import NODE_NAME as CONTROLLER
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYOUT_FILE = ROOT / 'config' / 'foxglove_layout.json'

@@ -21,13 +21,13 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
-from rotor_impact_sim import foxglove_relay
 from rotor_impact_sim.bag import message_definitions
-from rotor_impact_sim.codec import decode_joint_state, encode_joint_state, header_stamp
-from rotor_impact_sim.foxglove_relay import (check_address, check_port, Relay,
-                                             RelayConfigurationError, RelayStartError)
-from rotor_impact_sim.processes import isolated_environment
-from rotor_impact_sim.twin import parse_arguments
+from rotor_impact_sim.core.processes import isolated_environment
+from rotor_impact_sim.interface.codec import decode_joint_state, encode_joint_state, header_stamp
+from rotor_impact_sim.live import relay as foxglove_relay
+from rotor_impact_sim.live.relay import (check_address, check_port, Relay, RelayConfigurationError,
+                                         RelayStartError)
+from rotor_impact_sim.tools.twin import parse_arguments
 from sensor_msgs.msg import JointState
 from test_bag_support import wait_for, wait_for_log
 from test_simulator_node import start_node_logged, start_simulator, stop_process
@@ -391,7 +391,7 @@ class Probe:
 
 
 def start_relay(log_path, parameters=(('port', 0),), namespace=NAMESPACE):
-    return start_node_logged('rotor_impact_sim.foxglove_relay_node', log_path, parameters,
+    return start_node_logged('rotor_impact_sim.nodes.foxglove_relay', log_path, parameters,
                              namespace)
 
 
@@ -519,7 +519,7 @@ def test_a_second_client_coming_and_going_does_not_disturb_the_first(twin):
 
 def relay_output(*parameters):
     """Run a relay that should refuse to start; return (exit code, output)."""
-    argv = [sys.executable, '-m', 'rotor_impact_sim.foxglove_relay_node', '--ros-args']
+    argv = [sys.executable, '-m', 'rotor_impact_sim.nodes.foxglove_relay', '--ros-args']
     for name, value in parameters:
         argv += ['-p', f'{name}:={value}']
     done = subprocess.run(argv, env=isolated_environment(), capture_output=True, text=True,
@@ -594,7 +594,7 @@ def test_the_twin_runs_on_when_its_relay_cannot_listen():
         taken.listen()
         port = taken.getsockname()[1]
         done = subprocess.run(
-            [sys.executable, '-m', 'rotor_impact_sim.twin', '--duration', '2',
+            [sys.executable, '-m', 'rotor_impact_sim.tools.twin', '--duration', '2',
              '--real-time-factor', '2', '--no-record', '--no-controller',
              '--namespace', '/fox_busy', '--foxglove-port', str(port)],
             env=isolated_environment(), capture_output=True, text=True, timeout=180)

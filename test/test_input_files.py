@@ -16,17 +16,17 @@ import time
 from fuzz_examples import examples
 from hypothesis import given, HealthCheck, settings, strategies as st
 import pytest
-from rotor_impact_sim.analysis.cli import main as analyze_main
 from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.qos import profiles_from_yaml
 from rotor_impact_sim.control.schedule import ClearanceSchedule, ScheduleError
 from rotor_impact_sim.core import ModelParameters, ParameterError
 from rotor_impact_sim.core.config import (load_yaml, MAX_YAML_DEPTH, MAX_YAML_VALUES,
-                                          open_regular_file, read_ros_parameters,
-                                          read_text_file, SpecialFileError)
+                                          open_regular_file, read_ros_parameters, read_text_file,
+                                          SpecialFileError)
 from rotor_impact_sim.core.text import excerpt, EXCERPT_LENGTH
-from rotor_impact_sim.parameter_checks import override_names
-from rotor_impact_sim.twin import parse_arguments
+from rotor_impact_sim.interface.parameter_checks import override_names
+from rotor_impact_sim.studies.cli import main as analyze_main
+from rotor_impact_sim.tools.twin import parse_arguments
 from test_bag_format import write_random_bag
 from test_bag_support import run
 import yaml
@@ -336,9 +336,9 @@ def test_tools_refuse_a_hostile_metadata_yaml_naming_it_and_the_repair_rewrites_
     metadata = bag / bag_metadata.METADATA_FILE
     metadata.write_text(_metadata_text(*document))
     out = tmp_path / 'out'
-    for module, arguments in (('rotor_impact_sim.analysis.cli',
+    for module, arguments in (('rotor_impact_sim.studies.cli',
                                ['bag', str(bag), '--out', str(out), '--no-progress']),
-                              ('rotor_impact_sim.replay_node', [str(bag)])):
+                              ('rotor_impact_sim.nodes.replay', [str(bag)])):
         done = run(module, arguments, timeout=120.0)
         assert done.returncode == 2, (module, done.stderr)
         assert f'{metadata}: not a valid rosbag2 metadata.yaml' in done.stderr, done.stderr

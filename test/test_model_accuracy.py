@@ -130,7 +130,7 @@ def test_energy_is_conserved_through_impacts(gravity_reference):
 
 def test_the_core_benchmark_passes_its_own_check_against_a_converged_reference(capsys):
     # The check must not take a baseline less accurate than its threshold as the truth.
-    from rotor_impact_sim.benchmark import bench_core
+    from rotor_impact_sim.bench.core import bench_core
     passed = bench_core(repeats=1)
     output = capsys.readouterr().out
     assert passed, output

@@ -13,10 +13,12 @@ import sys
 
 from hypothesis import given, strategies as st
 import pytest
-from rotor_impact_sim import (controller_node, foxglove_relay_node, recorder_node,
-                              simulator_parameters, topics)
-from rotor_impact_sim.node_help import check_command_line, scheduling_declarations
-from rotor_impact_sim.processes import isolated_environment
+from rotor_impact_sim.core.processes import isolated_environment
+from rotor_impact_sim.interface import simulator_parameters, topics
+from rotor_impact_sim.nodes import (controller as controller_node,
+                                    foxglove_relay as foxglove_relay_node,
+                                    recorder as recorder_node)
+from rotor_impact_sim.nodes.node_help import check_command_line, scheduling_declarations
 
 DECLARATIONS = {'simulator': simulator_parameters.parameter_declarations,
                 'controller': controller_node.parameter_declarations,
@@ -120,10 +122,10 @@ def test_help_outside_the_ros_sections_wins(before, other):
 
 
 def node_classes():
-    from rotor_impact_sim.controller_node import ControllerNode
-    from rotor_impact_sim.foxglove_relay_node import FoxgloveRelayNode
-    from rotor_impact_sim.recorder_node import RecorderNode
-    from rotor_impact_sim.simulator_node import SimulatorNode
+    from rotor_impact_sim.nodes.controller import ControllerNode
+    from rotor_impact_sim.nodes.foxglove_relay import FoxgloveRelayNode
+    from rotor_impact_sim.nodes.recorder import RecorderNode
+    from rotor_impact_sim.nodes.simulator import SimulatorNode
     return {'simulator': SimulatorNode, 'controller': ControllerNode, 'recorder': RecorderNode,
             'foxglove_relay': FoxgloveRelayNode}
 

@@ -5,8 +5,8 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
-from rotor_impact_sim.parameter_checks import (install_parameter_checks, override_names,
-                                               type_hint, warn_about_unknown_overrides)
+from rotor_impact_sim.interface.parameter_checks import (install_parameter_checks, override_names,
+                                                         type_hint, warn_about_unknown_overrides)
 
 
 @pytest.fixture

@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 from recorded_bags import ticks, write_bag
-from rotor_impact_sim.analysis import calibration, motion, recorded_runs
-from rotor_impact_sim.analysis.cli import main
 from rotor_impact_sim.bag import read_joint_states
 from rotor_impact_sim.bag.joint_states import JointSeries
 from rotor_impact_sim.core import ModelParameters
+from rotor_impact_sim.studies import calibration, motion, recorded_runs
+from rotor_impact_sim.studies.cli import main
 
 
 def _series(t, received):

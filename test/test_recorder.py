@@ -1,7 +1,7 @@
 """The recorder node against real DDS traffic from other processes.
 
-Every test runs the recorder (`python -m rotor_impact_sim.recorder_node`) and one or more test
-publishers (`python -m rotor_impact_sim.bag.traffic`, which logs every message it publishes) as
+Every test runs the recorder (`python -m rotor_impact_sim.nodes.recorder`) and one or more test
+publishers (`python -m rotor_impact_sim.bench.traffic`, which logs every message it publishes) as
 separate processes, then reads the bag back with two readers independent of rotor_impact_sim
 (the `mcap` library with its ROS 2 decoder, and `rosbags` with types from the bag's schemas)
 and compares message for message with what was published. conftest.py isolates the session's
@@ -30,8 +30,8 @@ from rclpy.serialization import deserialize_message
 from rotor_impact_sim.bag import message_definitions
 from rotor_impact_sim.bag.bag_writer import running_ros_distro
 from rotor_impact_sim.bag.mcap_file import McapFile
-from rotor_impact_sim.bag.traffic import read_log
-from rotor_impact_sim.recorded_topic import RecordedTopic
+from rotor_impact_sim.bench.traffic import read_log
+from rotor_impact_sim.nodes.recorded_topic import RecordedTopic
 from test_bag_support import (expected_plain, mcap_files, plain, read_with_mcap,
                               read_with_rosbags, recorder_arguments, run, run_on_small_disk,
                               start, stop, wait_for, wait_for_log)
@@ -39,8 +39,8 @@ import yaml
 
 pytestmark = pytest.mark.ros
 
-RECORDER = 'rotor_impact_sim.recorder_node'
-TRAFFIC = 'rotor_impact_sim.bag.traffic'
+RECORDER = 'rotor_impact_sim.nodes.recorder'
+TRAFFIC = 'rotor_impact_sim.bench.traffic'
 START_TIMEOUT = 30.0  # s for a process to start and discover the others (a loaded machine)
 TYPE_HASH = re.compile(r'^RIHS01_[0-9a-f]{64}$')
 
@@ -498,7 +498,7 @@ def test_a_second_publisher_joining_a_recorded_topic_is_not_taken_for_loss(tmp_p
 
 def recorder_values(**changes):
     """Raw parameter values of a recorder with its defaults, some changed."""
-    from rotor_impact_sim.recorder_configuration import PARAMETERS
+    from rotor_impact_sim.interface.recorder_parameters import PARAMETERS
     values = {name: default for name, (default, _) in PARAMETERS.items()}
     values.update(changes)
     return values
@@ -511,7 +511,8 @@ TOPIC_CHARACTERS = st.sampled_from(list('/_~{}ab1 ') + ['node', 'ns'])
 @given(names=st.lists(st.lists(TOPIC_CHARACTERS, max_size=8).map(''.join), max_size=3))
 def test_topics_are_valid_full_names_or_refused_in_one_line(names):
     from rclpy.validate_full_topic_name import validate_full_topic_name
-    from rotor_impact_sim.recorder_configuration import check_configuration, ConfigurationError
+    from rotor_impact_sim.interface.recorder_parameters import (check_configuration,
+                                                                ConfigurationError)
     try:
         config = check_configuration(recorder_values(topics=names), 'recorder', '/rig')
     except ConfigurationError as error:
@@ -524,7 +525,8 @@ def test_topics_are_valid_full_names_or_refused_in_one_line(names):
 
 
 def test_a_topic_name_with_a_repeated_slash_is_refused():
-    from rotor_impact_sim.recorder_configuration import check_configuration, ConfigurationError
+    from rotor_impact_sim.interface.recorder_parameters import (check_configuration,
+                                                                ConfigurationError)
     with pytest.raises(ConfigurationError, match="'/a//b'.*repeated '/'"):
         check_configuration(recorder_values(topics=['/a//b']))
 
@@ -533,7 +535,8 @@ def test_a_topic_name_with_a_repeated_slash_is_refused():
 @given(depth=st.integers(-2, 2 ** 65) | st.integers(2 ** 31 - 3, 2 ** 31 + 3))
 def test_a_queue_depth_is_one_the_middleware_takes_or_refused(depth):
     from rclpy.qos import HistoryPolicy, QoSProfile
-    from rotor_impact_sim.recorder_configuration import check_configuration, ConfigurationError
+    from rotor_impact_sim.interface.recorder_parameters import (check_configuration,
+                                                                ConfigurationError)
     try:
         config = check_configuration(recorder_values(queue_depth=depth))
     except ConfigurationError as error:

@@ -12,7 +12,7 @@ import sys
 import time
 
 import pytest
-from rotor_impact_sim.recorder_node import RecorderStopRequest, SAME_REQUEST
+from rotor_impact_sim.nodes.recorder import RecorderStopRequest, SAME_REQUEST
 from test_bag_support import node_environment, recorder_arguments, wait_for, wait_for_log
 
 START_TIMEOUT = 60.0  # s
@@ -53,7 +53,7 @@ def test_no_signal_is_no_request():
 def start_in_own_group(arguments, log_path):
     """Start the recorder as launch would: the leader of a process group, as in a terminal."""
     with open(log_path, 'w') as log:
-        return subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.recorder_node',
+        return subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.nodes.recorder',
                                  *arguments], stdout=log, stderr=subprocess.STDOUT,
                                 env=node_environment(), start_new_session=True)
 
@@ -84,7 +84,7 @@ def test_one_ctrl_c_from_the_terminal_and_from_launch_is_one_request(tmp_path):
 @pytest.mark.ros
 def test_a_recorder_in_a_namespace_says_it_records_that_namespace(tmp_path):
     bag = tmp_path / 'bag'
-    done = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.recorder_node',
+    done = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.nodes.recorder',
                            *recorder_arguments(bag, duration=0.2), '-r', '__ns:=/machine7'],
                           env=node_environment(), capture_output=True, text=True,
                           timeout=START_TIMEOUT)

@@ -211,14 +211,14 @@ def test_controller_keeps_what_it_learnt_across_a_change_of_refinement_settings(
     (['--steady-omegas', '117'], '--steady-omegas: only with --steady'),
     (['--steady', 'nominal', '--scenarios', 'ramp'], 'runs its own held omegas')])
 def test_analyze_control_refuses_a_steady_study_it_cannot_run(capsys, tmp_path, argv, problem):
-    from rotor_impact_sim.analysis.cli import main
+    from rotor_impact_sim.studies.cli import main
     code = main(['control', '--docs', str(tmp_path), '--out', str(tmp_path / 'out')] + argv)
     assert code == 2 and problem in capsys.readouterr().err
     assert not (tmp_path / 'control.md').exists()
 
 
 def test_the_steady_section_reports_each_case_against_its_best_fixed_pair():
-    from rotor_impact_sim.control.steady import section_markdown, SteadyRow
+    from rotor_impact_sim.studies.control.steady import section_markdown, SteadyRow
     rows = {'refinement search': SteadyRow(
                 'refinement search', 5.9e-4, settled_s=31.5, probing_mean=9e-4,
                 probing_span=(3.0, 31.5), schedule_p2p=2.3e-3, probes=20, escapes=1),

@@ -27,7 +27,7 @@ from test_bag_support import run, start, stop, wait_for
 
 pytestmark = pytest.mark.ros
 
-REPLAY = 'rotor_impact_sim.replay_node'
+REPLAY = 'rotor_impact_sim.nodes.replay'
 SPACING = 10_000_000  # ns between recorded messages of a topic
 COUNT = 60
 T0 = 1_750_000_000_000_000_000  # ns, receive time of the first recorded message
@@ -257,7 +257,7 @@ def test_looping_topics_without_messages_ends_with_a_warning(recorded_bag, tmp_p
 @given(timeout=st.floats(allow_nan=True, allow_infinity=True),
        count=st.integers(-5, 5))
 def test_a_wait_that_could_not_end_or_means_nothing_is_refused(timeout, count):
-    from rotor_impact_sim.replay_node import parse_arguments
+    from rotor_impact_sim.nodes.replay import parse_arguments
     arguments = ['bag', '--wait-for-subscribers', str(count), '--wait-timeout', repr(timeout)]
     errors = io.StringIO()
     try:

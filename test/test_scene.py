@@ -12,12 +12,12 @@ import math
 from fuzz_examples import examples
 from hypothesis import given, settings, strategies as st
 import pytest
-from rotor_impact_sim import scene
-from rotor_impact_sim.codec import decode_marker_array, encode_marker_array
 from rotor_impact_sim.core.simulation import TICK, TICK_COLUMNS
-from rotor_impact_sim.scene import (BODY_FREE_COLOR, BODY_SIDE, build_scene, CASING_HEIGHT,
-                                    CONTACT_COLOR, DISPLACEMENT_SCALE as S, NAMESPACES,
-                                    STOP_COLOR, STOP_SIZE)
+from rotor_impact_sim.interface.codec import decode_marker_array, encode_marker_array
+from rotor_impact_sim.live import scene
+from rotor_impact_sim.live.scene import (BODY_FREE_COLOR, BODY_SIDE, build_scene, CASING_HEIGHT,
+                                         CONTACT_COLOR, DISPLACEMENT_SCALE as S, NAMESPACES,
+                                         STOP_COLOR, STOP_SIZE)
 
 C_1, C_2 = 0.006, 0.004  # m
 TIGHT = 1e-12  # m in the scene: rounding of one sum, nothing more

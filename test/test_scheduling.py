@@ -13,7 +13,7 @@ from rotor_impact_sim.core.scheduling import (apply, format_cores, LinuxSystemCa
                                               SCHED_FIFO, SCHED_OTHER, SCHED_RR,
                                               SchedulingError, SchedulingRequest,
                                               ThreadPolicy)
-from rotor_impact_sim.scheduling_parameters import DEFAULT_PRIORITIES, twin_priorities
+from rotor_impact_sim.interface.scheduling_parameters import DEFAULT_PRIORITIES, twin_priorities
 
 
 class FakeSystem:
@@ -315,8 +315,8 @@ def _which(command):
 def _node_threads_policies(prefix=(), parameters=()):
     """Start the simulator under prefix; its threads' (policy, priority) while it runs, log."""
     import time
-    from rotor_impact_sim.processes import isolated_environment
-    argv = [*prefix, sys.executable, '-m', 'rotor_impact_sim.simulator_node', '--ros-args',
+    from rotor_impact_sim.core.processes import isolated_environment
+    argv = [*prefix, sys.executable, '-m', 'rotor_impact_sim.nodes.simulator', '--ros-args',
             '-r', '__ns:=/scheduling_test', '-p', 'duration:=30.0', '-p', 'scene_rate:=0.0',
             *[item for name, value in parameters for item in ('-p', f'{name}:={value}')]]
     process = subprocess.Popen(argv, env=isolated_environment(), stdout=subprocess.DEVNULL,

@@ -14,14 +14,14 @@ from rcl_interfaces.srv import GetParameters, ListParameters
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rotor_impact_sim.processes import start_node, stop_node
+from rotor_impact_sim.core.processes import start_node, stop_node
 from sensor_msgs.msg import JointState
 
 NAMESPACE = '/service_latency'
-NODES = {'simulator': ('rotor_impact_sim.simulator_node', {}),
-         'controller': ('rotor_impact_sim.controller_node', {}),
-         'recorder': ('rotor_impact_sim.recorder_node', {}),
-         'foxglove_relay': ('rotor_impact_sim.foxglove_relay_node', {'port': 0})}
+NODES = {'simulator': ('rotor_impact_sim.nodes.simulator', {}),
+         'controller': ('rotor_impact_sim.nodes.controller', {}),
+         'recorder': ('rotor_impact_sim.nodes.recorder', {}),
+         'foxglove_relay': ('rotor_impact_sim.nodes.foxglove_relay', {'port': 0})}
 REQUESTS = 40  # per node and service
 # The bound asked of every node: 100 ms at the 99th percentile. Before the topics were taken
 # by the loop, the recorder answered in 1.5-38 s.

@@ -16,9 +16,9 @@ import pytest
 from test_bag_support import wait_for, wait_for_log
 from test_simulator_node import start_node_logged, START_TIMEOUT
 
-RUNNING = {'rotor_impact_sim.simulator_node': r'running:',
-           'rotor_impact_sim.controller_node': r"mode 'schedule'",
-           'rotor_impact_sim.recorder_node': r'recording to'}
+RUNNING = {'rotor_impact_sim.nodes.simulator': r'running:',
+           'rotor_impact_sim.nodes.controller': r"mode 'schedule'",
+           'rotor_impact_sim.nodes.recorder': r'recording to'}
 
 
 @pytest.mark.parametrize('module', sorted(RUNNING))
@@ -72,7 +72,7 @@ def _alive(pid):
 @pytest.mark.parametrize('signum', [signal.SIGTERM, signal.SIGHUP, signal.SIGKILL])
 def test_the_benchmarks_busy_processes_end_with_it_however_it_ends(signum):
     # The busy processes start before the part does; the part (core) runs for seconds more.
-    bench = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.benchmark', 'core',
+    bench = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.bench.core', 'core',
                               '--busy', '2'], stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
     busy = []

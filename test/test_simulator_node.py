@@ -1,6 +1,6 @@
 """Tests of the simulator node with real rclpy and real DDS between separate processes.
 
-The node under test runs as a child process (`python -m rotor_impact_sim.simulator_node`);
+The node under test runs as a child process (`python -m rotor_impact_sim.nodes.simulator`);
 this process talks to it through a probe node: topics, the node's parameter services, ~/reset
 and ~/pause, and signals. conftest.py gives the session its own ROS domain id.
 """
@@ -27,14 +27,15 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMessage
-from rotor_impact_sim import ros_conversions as conv, topics
-from rotor_impact_sim.codec import split_stamp
 from rotor_impact_sim.core import ModelParameters, PARAMETER_SPECS, Simulation
+from rotor_impact_sim.core.processes import stop_node
 from rotor_impact_sim.core.text import list_text, SHOWN_VALUES
-from rotor_impact_sim.processes import stop_node
-from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_clearance_command
-from rotor_impact_sim.scene import (BODY_FREE_COLOR, BODY_SIDE, CASING_HEIGHT, CONTACT_COLOR,
-                                    DISPLACEMENT_SCALE, NAMESPACES, STOP_COLOR, STOP_SIZE)
+from rotor_impact_sim.interface import ros_conversions as conv, topics
+from rotor_impact_sim.interface.codec import split_stamp
+from rotor_impact_sim.interface.ros_conversions import (ClearanceCommandError,
+                                                        parse_clearance_command)
+from rotor_impact_sim.live.scene import (BODY_FREE_COLOR, BODY_SIDE, CASING_HEIGHT, CONTACT_COLOR,
+                                         DISPLACEMENT_SCALE, NAMESPACES, STOP_COLOR, STOP_SIZE)
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -78,7 +79,7 @@ def start_node_logged(module, log_path, parameters=(), namespace=None):
 
 def start_simulator(log_path, parameters=(), namespace=None):
     """Start the simulator node as a child process logging to log_path."""
-    return start_node_logged('rotor_impact_sim.simulator_node', log_path, parameters, namespace)
+    return start_node_logged('rotor_impact_sim.nodes.simulator', log_path, parameters, namespace)
 
 
 def stop_process(process, signum=signal.SIGINT, timeout=10.0):
@@ -328,8 +329,8 @@ _Yaml12Loader.add_implicit_resolver(
 
 
 def test_declared_defaults_equal_config_params_yaml():
-    from rotor_impact_sim.simulator_node import SimulatorNode
-    from rotor_impact_sim.simulator_parameters import ALL_PARAMETER_NAMES
+    from rotor_impact_sim.interface.simulator_parameters import ALL_PARAMETER_NAMES
+    from rotor_impact_sim.nodes.simulator import SimulatorNode
     params_file = REPOSITORY / 'config' / 'params.yaml'
     with open(params_file) as stream:
         configured = yaml.load(stream, Loader=_Yaml12Loader)['/**']['ros__parameters']

@@ -7,10 +7,10 @@ import sys
 import time
 
 import pytest
-from rotor_impact_sim.processes import isolated_environment
+from rotor_impact_sim.core.processes import isolated_environment
 
-NODE_MODULES = ('rotor_impact_sim.simulator_node', 'rotor_impact_sim.controller_node',
-                'rotor_impact_sim.recorder_node')
+NODE_MODULES = ('rotor_impact_sim.nodes.simulator', 'rotor_impact_sim.nodes.controller',
+                'rotor_impact_sim.nodes.recorder')
 START_TIMEOUT = 60.0  # s; a refusal comes before anything is loaded
 NAME_CHECK_TIME = 10.0  # s a started node is given to fail its check of the overrides' names
 
@@ -59,7 +59,7 @@ def test_refused_ros_arguments_exit_2_with_the_reason_and_no_traceback(tmp_path,
 def test_the_twin_refuses_a_malformed_params_file_before_it_starts_anything(tmp_path):
     arguments, _ = malformed_file(tmp_path)
     bag = tmp_path / 'bag'
-    done = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.twin', '--params',
+    done = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.tools.twin', '--params',
                            arguments[1], '--bag', str(bag)], env=isolated_environment(),
                           capture_output=True, text=True, timeout=START_TIMEOUT)
     assert done.returncode == 2, done.stderr
@@ -75,7 +75,7 @@ def test_a_params_file_nested_too_deeply_for_the_name_check_does_not_end_the_nod
     path.write_text('/**:\n  ros__parameters:\n    nested: ' + '[' * 20000 + ']' * 20000 + '\n')
     log = tmp_path / 'controller.log'
     with open(log, 'w') as output:
-        process = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.controller_node',
+        process = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.nodes.controller',
                                     '--ros-args', '--params-file', str(path)],
                                    stdout=output, stderr=subprocess.STDOUT,
                                    env=isolated_environment())
@@ -105,7 +105,7 @@ def test_the_twin_reads_the_controllers_schedule_file_before_it_starts_anything(
         schedule = str(tmp_path / 'schedule.yaml')
         os.mkfifo(schedule)
     bag = tmp_path / 'bag'
-    done = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.twin', '--controller-set',
+    done = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.tools.twin', '--controller-set',
                            f'schedule_file={schedule}', '--bag', str(bag)],
                           env=isolated_environment(), capture_output=True, text=True,
                           timeout=START_TIMEOUT)

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 from rotor_impact_sim.control.controller import ControllerSettings
-from rotor_impact_sim.control.scenario import (run_fixed, Scenario, scenario_parameters,
-                                               SCENARIOS, score)
-from rotor_impact_sim.control.step_pairs import (choice_run, closest_choice, first_stretch,
-                                                 goal, section_markdown, STEP_DELAY,
-                                                 two_levels)
+from rotor_impact_sim.studies.control.scenario import (run_fixed, Scenario, scenario_parameters,
+                                                       SCENARIOS, score)
+from rotor_impact_sim.studies.control.step_pairs import (choice_run, closest_choice, first_stretch,
+                                                         goal, section_markdown, STEP_DELAY,
+                                                         two_levels)
 
 SHORT_STEP = Scenario('step', (1.0, 1.0, 2.0, 2.0), (105.0, 135.0, 135.0, 105.0), (0.5, 3.0),
                       'a short step there and back')
@@ -101,7 +101,7 @@ def test_the_section_says_no_schedule_wins_when_no_choice_meets_the_goal_everywh
     (['--step-pairs', 'nominal', '--scenarios', 'ramp'], 'the step scenario only'),
     (['--step-pairs', 'nominal', '--schedule', 'x.yaml'], 'runs no schedule')])
 def test_analyze_control_refuses_a_step_study_it_cannot_run(capsys, tmp_path, argv, problem):
-    from rotor_impact_sim.analysis.cli import main
+    from rotor_impact_sim.studies.cli import main
     code = main(['control', '--docs', str(tmp_path), '--out', str(tmp_path / 'out')] + argv)
     assert code == 2 and problem in capsys.readouterr().err
     assert not (tmp_path / 'control.md').exists()

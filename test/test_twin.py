@@ -21,11 +21,12 @@ from hypothesis import given, settings, strategies as st
 import pytest
 import rclpy
 from rclpy.context import Context
-from rotor_impact_sim import controller_node
-from rotor_impact_sim.topics import UNNAMED_PUBLISHER
-from rotor_impact_sim.twin import child_environment, node_commands, parse_arguments
-from rotor_impact_sim.twin_monitor import NAME_WAIT, NAMESPACE_CHECK, NamespaceWatch, SummaryLines
-from rotor_impact_sim.twin_parameters import ros_parameter_argument
+from rotor_impact_sim.interface.topics import UNNAMED_PUBLISHER
+from rotor_impact_sim.nodes import controller as controller_node
+from rotor_impact_sim.tools.twin import child_environment, node_commands, parse_arguments
+from rotor_impact_sim.tools.twin_monitor import (NAME_WAIT, NAMESPACE_CHECK, NamespaceWatch,
+                                                 SummaryLines)
+from rotor_impact_sim.tools.twin_parameters import ros_parameter_argument
 from test_bag_support import wait_for
 
 REPOSITORY = Path(__file__).resolve().parent.parent
@@ -47,12 +48,12 @@ def twin_environment():
 
 
 def start_twin(*arguments, cwd=None):
-    """Start `python -m rotor_impact_sim.twin` with its output collected line by line.
+    """Start `python -m rotor_impact_sim.tools.twin` with its output collected line by line.
 
     It runs in cwd or a fresh temporary directory, where its default bag goes (process.cwd).
     """
     cwd = cwd or tempfile.mkdtemp(prefix='twin_')
-    process = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.twin', *arguments],
+    process = subprocess.Popen([sys.executable, '-m', 'rotor_impact_sim.tools.twin', *arguments],
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                env=twin_environment(), cwd=cwd)
     process.cwd = Path(cwd)
@@ -240,11 +241,11 @@ def test_command_lines_pass_the_params_file_and_overrides():
     (node, argv), (controller, controller_argv) = node_commands(options)
     assert node.name == 'simulator' and controller.name == 'controller'
     # Through entry_points, which ends a node at once on Ctrl-C while its modules load.
-    assert controller_argv == [sys.executable, '-m', 'rotor_impact_sim.entry_points',
-                               'rotor_impact_sim.controller_node', '--ros-args', '-r',
+    assert controller_argv == [sys.executable, '-m', 'rotor_impact_sim.tools.entry_points',
+                               'rotor_impact_sim.nodes.controller', '--ros-args', '-r',
                                '__ns:=/rig']  # its defaults, no --set
-    assert argv[:5] == [sys.executable, '-m', 'rotor_impact_sim.entry_points',
-                        'rotor_impact_sim.simulator_node', '--ros-args']
+    assert argv[:5] == [sys.executable, '-m', 'rotor_impact_sim.tools.entry_points',
+                        'rotor_impact_sim.nodes.simulator', '--ros-args']
     assert argv[argv.index('--params-file') + 1] == str(REPOSITORY / 'config' / 'params.yaml')
     assert '__ns:=/rig' in argv
     for assignment in ('impact_mass:=22.0', 'duration:=2.5', 'real_time_factor:=0.0'):
@@ -376,7 +377,7 @@ def test_ctrl_c_while_the_nodes_load_their_modules_is_a_clean_end(tmp_path, monk
                                                                   moment):
     # Beside two busy processes, as on a loaded machine; for the compile, with a numba cache
     # of its own, empty, so that the simulator compiles its model from scratch.
-    from rotor_impact_sim.benchmark_twin import busy_processes
+    from rotor_impact_sim.bench.twin import busy_processes
     if moment == 'first numba compile':
         monkeypatch.setenv('NUMBA_CACHE_DIR', str(tmp_path / 'numba_cache'))
     with busy_processes(2):
@@ -441,8 +442,8 @@ def test_nodes_do_not_outlive_a_killed_twin():
 
 @pytest.mark.ros
 def test_end_to_end_scenario_runs_the_twin_and_scores_its_bag(tmp_path):
-    from rotor_impact_sim.control import end_to_end
-    from rotor_impact_sim.control.scenario import Scenario, scenario_parameters
+    from rotor_impact_sim.bench import end_to_end
+    from rotor_impact_sim.studies.control.scenario import Scenario, scenario_parameters
     scenario = Scenario('short ramp', (1.0, 4.0), (100.0, 110.0), (2.0, 4.0), 'a short ramp')
     params = scenario_parameters()
     argv = end_to_end.twin_command(scenario, params, (0.003, 0.015), None, tmp_path / 'b',
@@ -472,9 +473,9 @@ def test_end_to_end_scenario_runs_the_twin_and_scores_its_bag(tmp_path):
 
 
 def test_a_plant_that_is_not_the_model_reaches_the_twin_and_has_its_own_section():
-    from rotor_impact_sim.control import end_to_end
-    from rotor_impact_sim.control.plants import PLANTS
-    from rotor_impact_sim.control.scenario import SCENARIOS, scenario_parameters
+    from rotor_impact_sim.bench import end_to_end
+    from rotor_impact_sim.studies.control.plants import PLANTS
+    from rotor_impact_sim.studies.control.scenario import scenario_parameters, SCENARIOS
     plant = PLANTS['k_1 +10 %']
     params = plant.parameters(scenario_parameters())
     scenario = SCENARIOS['ramp']
@@ -509,8 +510,8 @@ def test_a_plant_that_is_not_the_model_reaches_the_twin_and_has_its_own_section(
 
 
 def test_the_default_parameters_file_is_found_without_an_ament_environment(monkeypatch):
-    from rotor_impact_sim import twin_parameters
     from rotor_impact_sim.core import config
+    from rotor_impact_sim.tools import twin_parameters
     monkeypatch.delenv('AMENT_PREFIX_PATH', raising=False)
     # As if installed: no source checkout beside the module, so the ament index is asked.
     monkeypatch.setattr(config, '__file__', '/nonexistent/rotor_impact_sim/core/config.py')
@@ -533,7 +534,7 @@ def test_shared_files_come_from_the_source_checkout_the_code_runs_from(tmp_path,
 
 
 def test_a_child_a_signal_ended_is_said_to_be_killed_not_to_have_a_negative_exit_code():
-    from rotor_impact_sim.twin import how_it_ended
+    from rotor_impact_sim.tools.twin import how_it_ended
     assert how_it_ended(-9) == 'killed by SIGKILL'
     assert how_it_ended(-15) == 'killed by SIGTERM'
     assert how_it_ended(-200) == 'killed by signal 200'
@@ -541,7 +542,7 @@ def test_a_child_a_signal_ended_is_said_to_be_killed_not_to_have_a_negative_exit
 
 
 def test_published_ticks_are_read_from_the_simulators_last_line():
-    from rotor_impact_sim.control.end_to_end import published_ticks
+    from rotor_impact_sim.bench.end_to_end import published_ticks
     log = ('[INFO] [1.0] [s.simulator]: running: real_time_factor 1\n'
            '[INFO] [2.0] [s.simulator]: duration reached at t = 70.000000 s: exiting (69389 '
            'ticks published, 611 skipped)\n[twin] simulator finished\n')

@@ -13,13 +13,14 @@ import math
 from fuzz_examples import examples
 from hypothesis import assume, given, settings, strategies as st
 from rotor_impact_sim.control import ClearanceController, ControllerSettings, SETTINGS
-from rotor_impact_sim.control.scenario import default_schedule
 from rotor_impact_sim.core import ParameterError, Simulation
 from rotor_impact_sim.core.parameters import PARAMETER_SPECS
-from rotor_impact_sim.ros_conversions import ClearanceCommandError, parse_clearance_command
-from rotor_impact_sim.simulator_parameters import (configuration_from,
-                                                   default_parameter_values,
-                                                   REAL_TIME_RATE_LIMIT)
+from rotor_impact_sim.interface.ros_conversions import (ClearanceCommandError,
+                                                        parse_clearance_command)
+from rotor_impact_sim.interface.simulator_parameters import (configuration_from,
+                                                             default_parameter_values,
+                                                             REAL_TIME_RATE_LIMIT)
+from rotor_impact_sim.studies.control.scenario import default_schedule
 
 # Steps the integrator may take per simulated second at the fastest rate the simulator takes:
 # its step resolves the fastest motion with a few steps per radian, and impacts add events.

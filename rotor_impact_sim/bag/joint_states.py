@@ -7,7 +7,7 @@
 
 t is the header stamp in seconds (for the simulator: simulated time); log_time the receive time
 in ns. A field a message leaves empty (JointState allows that) is NaN in its row. Messages are
-decoded straight from their CDR bytes by rotor_impact_sim.codec.decode_joint_state, the
+decoded straight from their CDR bytes by rotor_impact_sim.interface.codec.decode_joint_state, the
 project's one JointState decoder (plain CDR, XCDR1, as ROS 2 middlewares write it, in either
 byte order); a message it refuses (CdrError) is counted as undecodable and skipped.
 """
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rotor_impact_sim.bag.reader import BagReader
-from rotor_impact_sim.codec import CdrError, decode_joint_state
+from rotor_impact_sim.interface.codec import CdrError, decode_joint_state
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 

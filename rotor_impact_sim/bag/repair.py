@@ -42,7 +42,7 @@ from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.bag_writer import RESERVE_FILE
 from rotor_impact_sim.bag.mcap_file import McapFile
 from rotor_impact_sim.bag.reader import bag_files, channel_qos
-from rotor_impact_sim.command_line import entry_point
+from rotor_impact_sim.core.command_line import entry_point
 from rotor_impact_sim.core.config import check_regular_file
 
 _CRC_BLOCK = 16 * 1024 * 1024

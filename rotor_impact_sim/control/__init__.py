@@ -1,6 +1,6 @@
 """Active clearance control, ROS-free: estimation, schedule, extremum seeking, actuator model.
 
-The controller node (rotor_impact_sim.controller_node) and the offline scenario runner
+The controller node (rotor_impact_sim.nodes.controller) and the offline scenario runner
 (control.scenario, `analyze control`) both drive control.controller.ClearanceController.
 """
 

@@ -10,5 +10,5 @@
 - tracker: the Shadow class a node calls per sample (feed measurements; read the
   prediction, the innovation and the status);
 - benchmark: the offline benchmark against simulated drifts (python -m
-  rotor_impact_sim.shadow.benchmark).
+  rotor_impact_sim.bench.shadow).
 """
