@@ -9,9 +9,9 @@ BAG is a bag directory or .mcap file written by the recorder. Each --at [s of si
 draws the scene whose stamp is nearest; --contacts draws the last scene with the impact body
 free and the last with it on each stop; the default is the bag's last scene. The
 visualization_msgs/MarkerArray messages are read with the package's bag reader and decoded
-from their CDR bytes by rotor_impact_sim.interface.codec, with no ROS installation needed; the markers'
-cubes, spheres, cylinders, line lists and texts are drawn at their poses (other marker types
-are listed as not drawn). --topic picks the scene topic when the bag has several (one per
+from their CDR bytes by rotor_impact_sim.interface.codec, with no ROS installation needed; the
+markers' cubes, spheres, cylinders, line lists and texts are drawn at their poses (other marker
+types are listed as not drawn). --topic picks the scene topic when the bag has several (one per
 namespace). Exit code 2, with one line, for a bag or an option that does not fit.
 """
 
@@ -27,11 +27,11 @@ import matplotlib.pyplot as plt  # noqa: E402 (the backend is chosen first)
 from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection  # noqa: E402
 import numpy as np  # noqa: E402
 from rotor_impact_sim.bag.reader import BagReader  # noqa: E402
-from rotor_impact_sim.interface.codec import CdrError, decode_marker_array  # noqa: E402
 from rotor_impact_sim.core.command_line import entry_point, EXIT_USAGE  # noqa: E402
-from rotor_impact_sim.live.scene import (CONTACT_COLOR, CUBE, CYLINDER, LINE_LIST, SPHERE,
-                                         TEXT_VIEW_FACING)
+from rotor_impact_sim.interface.codec import CdrError, decode_marker_array  # noqa: E402
 from rotor_impact_sim.interface.topics import SCENE_MARKERS  # noqa: E402
+from rotor_impact_sim.live.scene import (  # noqa: E402
+    CONTACT_COLOR, CUBE, CYLINDER, LINE_LIST, SPHERE, TEXT_VIEW_FACING)
 
 MARKER_ARRAY_TYPE = 'visualization_msgs/msg/MarkerArray'
 ROUND_FACETS = 24  # around a sphere or a cylinder

@@ -23,11 +23,11 @@ rotor_impact_sim.interface.raw_messages says, and lets messages queue for BATCH_
 two takes: at the twin's 4 topics x 1 kHz that is about 9 % of one core all told, DDS threads
 included, the same as draining a wait set of our own (rotor_impact_sim.bench.bag measures it).
 Between takes it waits on rclpy's SingleThreadedExecutor, which serves only the node's services
-(its parameters among them) and use_sim_time's /clock: a request is answered as soon as it arrives, however busy the topics.
-rclpy.experimental.EventsExecutor, cheaper per message, cannot be used for the topics: in
-this rclpy its subscription callbacks cannot receive the message info (a callback with two
-parameters fails inside the executor), and the bag needs it. Graph discovery and flushing are
-the loop's.
+(its parameters among them) and use_sim_time's /clock: a request is answered as soon as it
+arrives, however busy the topics. rclpy.experimental.EventsExecutor, cheaper per message,
+cannot be used for the topics: in this rclpy its subscription callbacks cannot receive the
+message info (a callback with two parameters fails inside the executor), and the bag needs it.
+Graph discovery and flushing are the loop's.
 
 Loss: a message the middleware dropped on the way (a queue that overflowed) leaves a gap in
 its publisher's sequence numbers. The message info names the publisher (its endpoint GID), so
