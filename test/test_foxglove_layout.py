@@ -15,8 +15,8 @@ import pytest
 from rotor_impact_sim.core import ModelParameters, Simulation
 from rotor_impact_sim.core.simulation import TICK
 from rotor_impact_sim.interface import topics
-from rotor_impact_sim.live.layout import layout_for, main, normalised_namespace
 from rotor_impact_sim.nodes.controller import NODE_NAME as CONTROLLER
+from rotor_impact_sim.tools.foxglove_layout import layout_for, main, normalised_namespace
 
 ROOT = Path(__file__).resolve().parent.parent
 LAYOUT_FILE = ROOT / 'config' / 'foxglove_layout.json'

@@ -498,7 +498,7 @@ def test_a_second_publisher_joining_a_recorded_topic_is_not_taken_for_loss(tmp_p
 
 def recorder_values(**changes):
     """Raw parameter values of a recorder with its defaults, some changed."""
-    from rotor_impact_sim.interface.recorder_parameters import PARAMETERS
+    from rotor_impact_sim.nodes.recorder_parameters import PARAMETERS
     values = {name: default for name, (default, _) in PARAMETERS.items()}
     values.update(changes)
     return values
@@ -511,8 +511,8 @@ TOPIC_CHARACTERS = st.sampled_from(list('/_~{}ab1 ') + ['node', 'ns'])
 @given(names=st.lists(st.lists(TOPIC_CHARACTERS, max_size=8).map(''.join), max_size=3))
 def test_topics_are_valid_full_names_or_refused_in_one_line(names):
     from rclpy.validate_full_topic_name import validate_full_topic_name
-    from rotor_impact_sim.interface.recorder_parameters import (check_configuration,
-                                                                ConfigurationError)
+    from rotor_impact_sim.nodes.recorder_parameters import (check_configuration,
+                                                            ConfigurationError)
     try:
         config = check_configuration(recorder_values(topics=names), 'recorder', '/rig')
     except ConfigurationError as error:
@@ -525,8 +525,8 @@ def test_topics_are_valid_full_names_or_refused_in_one_line(names):
 
 
 def test_a_topic_name_with_a_repeated_slash_is_refused():
-    from rotor_impact_sim.interface.recorder_parameters import (check_configuration,
-                                                                ConfigurationError)
+    from rotor_impact_sim.nodes.recorder_parameters import (check_configuration,
+                                                            ConfigurationError)
     with pytest.raises(ConfigurationError, match="'/a//b'.*repeated '/'"):
         check_configuration(recorder_values(topics=['/a//b']))
 
@@ -535,8 +535,8 @@ def test_a_topic_name_with_a_repeated_slash_is_refused():
 @given(depth=st.integers(-2, 2 ** 65) | st.integers(2 ** 31 - 3, 2 ** 31 + 3))
 def test_a_queue_depth_is_one_the_middleware_takes_or_refused(depth):
     from rclpy.qos import HistoryPolicy, QoSProfile
-    from rotor_impact_sim.interface.recorder_parameters import (check_configuration,
-                                                                ConfigurationError)
+    from rotor_impact_sim.nodes.recorder_parameters import (check_configuration,
+                                                            ConfigurationError)
     try:
         config = check_configuration(recorder_values(queue_depth=depth))
     except ConfigurationError as error:

@@ -410,7 +410,7 @@ def test_twin_exits_non_zero_when_a_node_fails():
     while not controller:
         assert process.poll() is None and time.monotonic() < deadline, process.lines
         controller = [pid for pid in children_of(process.pid)
-                      if b'controller_node' in Path(f'/proc/{pid}/cmdline').read_bytes()]
+                      if b'rotor_impact_sim.nodes.controller' in Path(f'/proc/{pid}/cmdline').read_bytes()]
         time.sleep(0.1)
     os.kill(controller[0], signal.SIGKILL)
     code, lines = finish(process, TWIN_TIMEOUT)

@@ -1,13 +1,15 @@
 """rosbag2-compatible MCAP bags without ROS: writing, reading, repair, JointState arrays.
 
-The recorder and replay nodes use this package; analysis code can read bags with it on a
-machine without ROS:
+May import: core/, and interface/'s ROS-free codec. Must not import: rclpy, nodes/, studies/,
+bench/, tools/. The recorder and replay nodes use this package; analysis code reads bags with
+it on a machine without ROS:
 
     from rotor_impact_sim.bag import read_joint_states
     casing = read_joint_states('my_bag')['/casing/state'].joint('casing')
 
 See docs/recorder.md for the bag layout and the commands.
 """
+
 
 from rotor_impact_sim.bag.bag_writer import (BagPathError, BagWriter, default_bag_directory,
                                              validate_output_directory)

@@ -28,19 +28,19 @@ scenario  the controller's ramp scenario end to end: rotor-impact-twin in separa
           docs/control_end_to_end.md).
 twin      what the whole twin costs at real time, 1 kHz, recording: each process's CPU in %
           of one core, skipped ticks and jitter, quiet and beside --busy busy processes, the
-          middleware floor under them (the same traffic with no work, middleware_floor.py)
-          and the simulator as fast as possible (benchmark_twin.py; not in the default set,
+          middleware floor under them (the same traffic with no work, bench/middleware_floor.py)
+          and the simulator as fast as possible (bench/twin.py; not in the default set,
           `rotor-impact-bench twin --duration 60`).
 joint-states  what the simulator's publish_joint_states adds: the quiet twin run without it
           and with it, the CPU of each process and the difference (not in the default set,
           `rotor-impact-bench joint-states --duration 30`).
 foxglove  what the Foxglove relay costs beside the simulator at 1 kHz: its CPU in % of one core
           with no client, then with one client subscribed to the four state topics
-          (benchmark_foxglove.py; not in the default set, `rotor-impact-bench foxglove
+          (bench/foxglove.py; not in the default set, `rotor-impact-bench foxglove
           --duration 10`).
 scene     what scene/markers and casing/p2p cost the simulator at real time, 1 kHz: its CPU
           with the scene at 30 Hz and with it off, --duration s each, and the in-process
-          cost of one scene and of one tick's p2p feed (benchmark_ros.py; not in the default
+          cost of one scene and of one tick's p2p feed (bench/ros.py; not in the default
           set, `rotor-impact-bench scene --duration 30`).
 
 --busy N runs the chosen parts beside N CPU-bound processes (`python -c 'while True: pass'`);

@@ -20,7 +20,7 @@ Messages lost are the casing states published that the bag does not hold. "Busy"
 that many `python -c 'while True: pass'` processes at normal priority beside the twin, so that
 the twin competes for the cores.
 
-The middleware floor runs middleware_floor.py's three roles on a quiet machine: the twin's
+The middleware floor runs bench/middleware_floor.py's three roles on a quiet machine: the twin's
 traffic with none of its work, so the twin's CPU can be read against what rclpy and Fast DDS
 cost for the same messages.
 
@@ -225,7 +225,7 @@ def bench_twin(duration: float = 60.0, busy_counts: Sequence[int] = (0, 2)) -> b
             ok &= result['exit_code'] == 0
     floor = middleware_floor()
     floor_total = sum(floor.values())
-    print('  middleware floor, the same traffic with no work (middleware_floor.py, quiet, '
+    print('  middleware floor, the same traffic with no work (bench/middleware_floor.py, quiet, '
           'real-time): '
           + ', '.join(f'{name} {share * 100:.1f}' for name, share in floor.items())
           + f'; together {floor_total * 100:.1f} % of one core')

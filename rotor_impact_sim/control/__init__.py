@@ -1,8 +1,10 @@
-"""Active clearance control, ROS-free: estimation, schedule, extremum seeking, actuator model.
+"""What the controller node runs, ROS-free: estimation, schedule, adaptation, refinement.
 
-The controller node (rotor_impact_sim.nodes.controller) and the offline scenario runner
-(control.scenario, `analyze control`) both drive control.controller.ClearanceController.
+The controller node (nodes/controller.py) and the offline scenarios (studies/control/) both drive
+control.controller.ClearanceController. May import: core/. Must not import: rclpy, or any folder
+but core/.
 """
+
 
 from .controller import (ClearanceController, CommandShaper, ControllerSettings, MODES,
                          SETTINGS, Watchdog)

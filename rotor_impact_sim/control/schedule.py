@@ -7,7 +7,7 @@ units, parameters, settings, policy, clearances_tried, schedule: a list of entri
   no_stop_casing_p2p}, the per-omega optima from rest; config/clearance_schedule_symmetric.yaml
   for the default parameters;
 - independent stops (`--independent-stops`): entries {omega, upper_clearance,
-  lower_clearance, ...}, robust pairs joined by a smooth path (analysis/clearance_path.py);
+  lower_clearance, ...}, robust pairs joined by a smooth path (studies/clearance_path.py);
   config/clearance_schedule.yaml, the controller's default.
 
 Only `schedule` with omega and either clearance or both upper_clearance and lower_clearance

@@ -323,6 +323,10 @@ def hermite_root(y0, slope0, y1, slope1, iterations=20):
     return s
 
 
+# The span of every casing peak-to-peak the twin publishes, reports and scores.
+P2P_WINDOW = 1.0  # s
+
+
 class SlidingPeakToPeak:
     """max - min of a signal over the last `window` [s], updated sample by sample in O(1).
 

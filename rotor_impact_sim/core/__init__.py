@@ -1,9 +1,14 @@
-"""The ROS-free core: parameters, compiled model and integrator, analysis helpers.
+"""The ROS-free foundation: the model, its integrator, simulation, real-time pacing, scheduling.
+
+Also what every program shares: config files, bounded text, exit codes, child processes.
+May import: the standard library, numpy, scipy, numba, PyYAML. Must not import: rclpy, or any
+other folder of this package.
 
 The names below load on first use (PEP 562): the compiled model's modules take most of a
 second to import, and a process that needs only a light module of the core
 (core.scheduling, core.config, core.text) never simulates.
 """
+
 
 import importlib
 

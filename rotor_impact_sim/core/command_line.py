@@ -44,6 +44,23 @@ def without_ros_arguments(argv: Sequence[str]) -> List[str]:
     return result
 
 
+def ros_argument_values(args: Optional[List[str]], flags: tuple) -> List[str]:
+    """Return the values after any of `flags` inside the --ros-args ... [--] parts of args."""
+    args = sys.argv if args is None else args
+    values, inside, expecting = [], False, False
+    for argument in args:
+        if argument == '--ros-args':
+            inside, expecting = True, False
+        elif argument == '--' and inside:
+            inside = False
+        elif inside and expecting:
+            values.append(argument)
+            expecting = False
+        elif inside:
+            expecting = argument in flags
+    return values
+
+
 def debug_requested(argv: Optional[Sequence[str]] = None) -> bool:
     """Whether a traceback was asked for: ROTOR_IMPACT_DEBUG=1 or --debug among argv."""
     argv = sys.argv[1:] if argv is None else argv

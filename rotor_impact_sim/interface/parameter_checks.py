@@ -17,10 +17,10 @@ from typing import Iterable, List, Optional
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rotor_impact_sim.core.command_line import ros_argument_values
 from rotor_impact_sim.core.config import (flatten_parameters, near_names, read_yaml_file,
                                           section_applies, SpecialFileError)
 from rotor_impact_sim.core.text import excerpt
-from rotor_impact_sim.nodes.ros_start import ros_argument_values
 import yaml
 
 TYPE_NAMES = {ParameterType.PARAMETER_BOOL: ('a boolean', 'true'),

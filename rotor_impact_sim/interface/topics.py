@@ -68,11 +68,18 @@ class NodeInterface:
     services: Tuple[Endpoint, ...] = ()
 
 
+# The nodes' names, for the modules that name a node without importing it.
+SIMULATOR_NODE = 'simulator'
+CONTROLLER_NODE = 'controller'
+RECORDER_NODE = 'recorder'
+FOXGLOVE_RELAY_NODE = 'foxglove_relay'
+REPLAY_NODE = 'replay'
+
 _STATES = tuple(Endpoint(name, JOINT_STATE_TYPE, f'the {joint} joint, at publish_rate')
                 for joint, name in STATE_TOPICS.items())
 _THE_TWINS = "those of the node's namespace, /diagnostics and /clock, as found in the graph"
 INTERFACES = {
-    'simulator': NodeInterface(
+    SIMULATOR_NODE: NodeInterface(
         publishes=_STATES + (
             Endpoint(CLEARANCE_STATE, ARRAY_TYPE, 'the clearances in force [m], latched'),
             Endpoint(SCENE_MARKERS, MARKERS_TYPE, 'at scene_rate, latched'),
@@ -84,7 +91,7 @@ INTERFACES = {
         subscribes=(Endpoint(CLEARANCE_COMMAND, ARRAY_TYPE, 'the clearances to set [m]'),),
         services=(Endpoint(RESET_SERVICE, 'std_srvs/srv/Trigger', 'start again from rest'),
                   Endpoint(PAUSE_SERVICE, 'std_srvs/srv/SetBool', 'pause (true) or resume'))),
-    'controller': NodeInterface(
+    CONTROLLER_NODE: NodeInterface(
         publishes=(Endpoint(CLEARANCE_COMMAND, ARRAY_TYPE, 'the clearances to set [m]'),
                    Endpoint(EXCITATION_ESTIMATE, FLOAT_TYPE, 'estimated omega [rad/s]'),
                    Endpoint(DIAGNOSTICS, DIAGNOSTICS_TYPE, 'once a second')),
@@ -92,14 +99,14 @@ INTERFACES = {
                     Endpoint(STATE_TOPICS[conv.CASING], JOINT_STATE_TYPE),
                     Endpoint(CLEARANCE_STATE, ARRAY_TYPE),
                     Endpoint(DIAGNOSTICS, DIAGNOSTICS_TYPE, "the simulator's end of a run"))),
-    'recorder': NodeInterface(subscribes=(
+    RECORDER_NODE: NodeInterface(subscribes=(
         Endpoint("(the twin's topics)", '(each its own type)',
                  f'by default {_THE_TWINS} (the whole graph in the root namespace); topics, '
                  'include and exclude choose others'),)),
-    'foxglove_relay': NodeInterface(subscribes=(
+    FOXGLOVE_RELAY_NODE: NodeInterface(subscribes=(
         Endpoint("(the twin's topics)", '(each its own type)',
                  f'{_THE_TWINS}, each only while a Foxglove client wants it'),)),
-    'replay': NodeInterface(publishes=(
+    REPLAY_NODE: NodeInterface(publishes=(
         Endpoint("(the bag's topics)", '(each its recorded type)',
                  'with the QoS they were recorded with'),
         Endpoint(CLOCK, CLOCK_TYPE, 'with --clock'))),

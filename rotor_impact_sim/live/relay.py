@@ -1,7 +1,7 @@
 """The Foxglove relay without ROS: the server, its channels, and which topics clients want.
 
 The relay shows a running twin in Foxglove on a machine without ROS installed: the
-`foxglove_relay` node (foxglove_relay_node.py) takes the twin's messages serialized and hands
+`foxglove_relay` node (nodes/foxglove_relay.py) takes the twin's messages serialized and hands
 them here, and the WebSocket server of the official Foxglove SDK (foxglove-sdk) sends them on
 unchanged. Every channel is what foxglove_bridge would advertise for the topic: the fully
 qualified topic name, message encoding `cdr`, the schema named by the ROS type

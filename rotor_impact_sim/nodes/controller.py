@@ -135,7 +135,7 @@ from rotor_impact_sim.nodes.node_main import destroyed_on_failure, run_node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
-NODE_NAME = 'controller'
+NODE_NAME = topics.CONTROLLER_NODE
 BASEPLATE_TOPIC = topics.STATE_TOPICS[conv.BASEPLATE]
 CASING_TOPIC = topics.STATE_TOPICS[conv.CASING]
 DEFAULT_SCHEDULE = os.path.join('config', 'clearance_schedule.yaml')
@@ -163,7 +163,7 @@ NODE_PARAMETERS = {
                               '[s] (wall clock) between repeats of an unchanged command'),
     'command_every_update': (False, None, None,
                              'publish a command at every control update, changed or not '
-                             '(for latency measurements: control.latency)'),
+                             '(for latency measurements: bench.latency)'),
 }
 
 LEVELS = {RUNNING: DiagnosticStatus.OK, WAITING: DiagnosticStatus.WARN,

@@ -52,7 +52,7 @@ from rotor_impact_sim.live.relay import (check_address, check_port, DEFAULT_ADDR
                                          Relay, RelayConfigurationError, RelayStartError)
 from rotor_impact_sim.nodes.ros_start import run_own_loop, StopRequest
 
-NODE_NAME = 'foxglove_relay'
+NODE_NAME = topics.FOXGLOVE_RELAY_NODE
 EXIT_OK = 0
 EXIT_CANNOT_LISTEN = 1
 EXIT_CONFIGURATION = EXIT_USAGE

@@ -66,13 +66,12 @@ from rotor_impact_sim.core.command_line import entry_point, EXIT_STOPPED
 from rotor_impact_sim.interface import topics
 from rotor_impact_sim.interface.raw_messages import (DrainedByTheLoop, not_dispatched,
                                                      queued_messages, serve_ready)
-from rotor_impact_sim.interface.recorder_parameters import (check_configuration,
-                                                            ConfigurationError, EXIT_CONFIGURATION,
-                                                            NODE_NAME, parameter_declarations,
-                                                            selected)
 from rotor_impact_sim.interface.scheduling_parameters import (declare_scheduling_parameters,
                                                               DEFAULT_PRIORITIES)
 from rotor_impact_sim.nodes.recorded_topic import qos_from_rclpy, RecordedTopic
+from rotor_impact_sim.nodes.recorder_parameters import (check_configuration, ConfigurationError,
+                                                        EXIT_CONFIGURATION, NODE_NAME,
+                                                        parameter_declarations, selected)
 from rotor_impact_sim.nodes.ros_start import run_own_loop, StopRequest
 
 EXIT_OK = 0

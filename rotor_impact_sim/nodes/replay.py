@@ -36,7 +36,7 @@ from rotor_impact_sim.interface import topics
 from rotor_impact_sim.interface.codec import CdrError, header_stamp
 from rotor_impact_sim.nodes.node_help import interface_text
 
-NODE_NAME = 'replay'
+NODE_NAME = topics.REPLAY_NODE
 DEFAULT_CLOCK_RATE = 40.0  # Hz, ros2 bag play's default
 DEFAULT_DEPTH = 100  # keep-last depth at least; recorded offers often report depth 0
 STAMPED_TYPE = 'sensor_msgs/msg/JointState'  # the states, whose stamps the clock follows

@@ -10,11 +10,11 @@ and replay, which start here too, do not load the model's package.
 import re
 import signal
 import sys
-from typing import Callable, Iterable, List, Optional, Sequence, Tuple
+from typing import Callable, Iterable, Sequence, Tuple
 
 import rclpy
 from rclpy.signals import SignalHandlerOptions
-from rotor_impact_sim.core.command_line import EXIT_USAGE
+from rotor_impact_sim.core.command_line import EXIT_USAGE, ros_argument_values
 from rotor_impact_sim.core.config import check_regular_file, SpecialFileError
 from rotor_impact_sim.interface.scheduling_parameters import schedule_process
 from rotor_impact_sim.nodes.node_help import check_command_line, Declaration
@@ -58,23 +58,6 @@ def init_ros(args, **init_options) -> None:
         text = text.removeprefix('failed to initialize rcl: ')
         text = text.removesuffix('. Error: error not set')
         raise RosArgumentError(f'invalid ROS arguments: {text}') from None
-
-
-def ros_argument_values(args: Optional[List[str]], flags: tuple) -> List[str]:
-    """Return the values after any of `flags` inside the --ros-args ... [--] parts of args."""
-    args = sys.argv if args is None else args
-    values, inside, expecting = [], False, False
-    for argument in args:
-        if argument == '--ros-args':
-            inside, expecting = True, False
-        elif argument == '--' and inside:
-            inside = False
-        elif inside and expecting:
-            values.append(argument)
-            expecting = False
-        elif inside:
-            expecting = argument in flags
-    return values
 
 
 class StopRequest:

@@ -48,7 +48,7 @@ from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock as ClockMessage
-from rotor_impact_sim.control.signals import SlidingPeakToPeak
+from rotor_impact_sim.control.signals import P2P_WINDOW, SlidingPeakToPeak
 from rotor_impact_sim.core import ParameterError, Simulation
 from rotor_impact_sim.core.excitation import ExcitationProfile
 from rotor_impact_sim.core.periodic import PeriodicTasks
@@ -69,13 +69,12 @@ from rotor_impact_sim.live.scene import build_scene
 from rotor_impact_sim.nodes.node_main import destroyed_on_failure, run_node
 from rotor_impact_sim.nodes.simulator_diagnostics import (diagnostic_status, diagnostic_values,
                                                           ERROR, OK, run_description, WARN)
-from rotor_impact_sim.studies.control.scenario import P2P_WINDOW
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import MarkerArray
 
-NODE_NAME = 'simulator'
+NODE_NAME = topics.SIMULATOR_NODE
 
 DIAGNOSTICS_PERIOD = 1.0  # s (steady clock), also the period of clearance/state repeats
 GIL_SWITCH_INTERVAL = 2e-4  # s; Python's 5 ms default would let the executor delay a tick

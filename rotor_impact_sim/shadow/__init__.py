@@ -1,5 +1,7 @@
 """The shadow: the twin run beside a real machine, following its measurements. ROS-free.
 
+May import: core/, control/. Must not import: rclpy, or any folder but core/ and control/.
+
 - observer: the estimator, the twin's own compiled integrator (impacts included) driven by
   the measured baseplate motion and rotor, with a fixed Kalman gain pulling its casing and
   impact-body state towards the measured casing displacement;
@@ -9,6 +11,6 @@
   innovations on their sensitivities to each candidate, computed with the same integrator;
 - tracker: the Shadow class a node calls per sample (feed measurements; read the
   prediction, the innovation and the status);
-- benchmark: the offline benchmark against simulated drifts (python -m
-  rotor_impact_sim.bench.shadow).
+Its offline benchmark against simulated drifts is bench/shadow.py (python -m
+rotor_impact_sim.bench.shadow).
 """

@@ -68,7 +68,7 @@ from rotor_impact_sim.studies.calibration_verdict import (known_values, KnownVal
                                                           Verdict)
 from rotor_impact_sim.studies.recorded_runs import find_gaps
 
-# The calibration's public names, wherever they are defined (analysis.cli, the study, tests).
+# The calibration's public names, wherever they are defined (studies.cli, the study, tests).
 __all__ = ['AT_BOUND', 'calibrate', 'Calibration', 'CalibrationError', 'check_fitted_names',
            'check_sensor_noise', 'DEFAULT_FITTED', 'Excitation', 'excitation_from_baseplate',
            'FittedParameter', 'interval_text', 'KnownValue', 'LACK_OF_FIT_RATIO', 'noise_level',

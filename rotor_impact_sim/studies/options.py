@@ -84,7 +84,7 @@ def base_parameters(args: argparse.Namespace, **fixed) -> ModelParameters:
         return load_model_parameters(**overrides)
     # The simulator's own names (ROS-side modules, so imported only for a --params file).
     from rotor_impact_sim.interface.simulator_parameters import ALL_PARAMETER_NAMES
-    from rotor_impact_sim.nodes.simulator import NODE_NAME
+    from rotor_impact_sim.interface.topics import SIMULATOR_NODE as NODE_NAME
     return load_model_parameters(args.params, node=NODE_NAME,
                                  accepted_names=ALL_PARAMETER_NAMES + ROS_NODE_PARAMETERS,
                                  **overrides)
@@ -235,7 +235,7 @@ def symmetric_schedule_clearances(path: os.PathLike, omegas: np.ndarray) -> np.n
 def base_parameter_values(args: argparse.Namespace) -> Tuple[dict, os.PathLike]:
     """Return the simulator's parameters from --params (or config/params.yaml), the options."""
     from rotor_impact_sim.core.config import read_ros_parameters, share_file
-    from rotor_impact_sim.nodes.simulator import NODE_NAME
+    from rotor_impact_sim.interface.topics import SIMULATOR_NODE as NODE_NAME
     path = args.params or share_file('config/params.yaml')
     values = read_ros_parameters(path, NODE_NAME)
     values.update(parameter_options(args))

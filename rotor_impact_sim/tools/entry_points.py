@@ -116,7 +116,7 @@ def bag_repair() -> int:
 
 def foxglove_layout() -> int:
     """Run rotor-impact-foxglove-layout."""
-    return run_tool('rotor_impact_sim.live.layout', 'rotor-impact-foxglove-layout')
+    return run_tool('rotor_impact_sim.tools.foxglove_layout', 'rotor-impact-foxglove-layout')
 
 
 if __name__ == '__main__':

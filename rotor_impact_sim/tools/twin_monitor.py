@@ -20,7 +20,7 @@ from rotor_impact_sim.nodes import simulator as simulator_node
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool
 
-RECORDER_NODE = 'recorder'  # the recorder's node name (recorder_node.NODE_NAME)
+RECORDER_NODE = topics.RECORDER_NODE
 P2P_WINDOW = simulator_node.DIAGNOSTICS_PERIOD  # s of wall clock each casing_p2p_m covers
 HOLD_REPEAT = 1.0  # s between repeated resume requests to a simulator still waiting
 # s from the start in which another publisher of the namespace's casing/state ends the twin:

@@ -1,6 +1,6 @@
 """`analyze control`: the closed-loop scenarios, written to docs/control.md and docs/figures/.
 
-Kept here rather than in analysis/cli.py, which only registers the subcommand (add_parser)
+Kept here rather than in studies/cli.py, which only registers the subcommand (add_parser)
 and hands over (run). The model options common to every `analyze` subcommand set the model
 (the scenario then fixes m_t = 25 kg and b_t = 0); the run options --t-end, --window-start,
 --rtol, --atol and --scheduler do not apply: the scenarios have their own spans and use the

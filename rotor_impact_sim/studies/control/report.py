@@ -1,4 +1,4 @@
-"""docs/control.md and its figures from the closed-loop scenarios (control.scenario).
+"""docs/control.md and its figures from the closed-loop scenarios (studies.control.scenario).
 
 `analyze control` calls write_report; everything in the page is computed by the run that
 writes it (numbers in mm, windows of 1 s), apart from the fixed explanations.

@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 from rotor_impact_sim.control.controller import as_pair, ClearanceController, ControllerSettings
 from rotor_impact_sim.control.schedule import ClearanceSchedule
+from rotor_impact_sim.control.signals import P2P_WINDOW
 from rotor_impact_sim.core.config import share_file
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
 from rotor_impact_sim.core.simulation import Simulation
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 TICK = 1e-3  # s: the simulator node's default publish period
-P2P_WINDOW = 1.0  # s
 P2P_STRIDE = 0.01  # s between the ends of two scored windows
 FIXED_CLEARANCES = tuple(round(1e-3 * k, 6) for k in range(1, 21))  # m: 1-20 mm
 # Every (c_1, c_2) of FIXED_CLEARANCES with c_1 != c_2: the fixed settings a schedule that

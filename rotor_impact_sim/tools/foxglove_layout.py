@@ -25,7 +25,6 @@ from typing import Any
 from rotor_impact_sim.core.command_line import entry_point, EXIT_USAGE
 from rotor_impact_sim.core.config import share_file
 from rotor_impact_sim.interface import topics
-from rotor_impact_sim.nodes.controller import NODE_NAME as CONTROLLER
 
 LAYOUT_FILE = 'config/foxglove_layout.json'
 # The twin's names relative to its namespace, as the layout writes them in the root namespace.
@@ -34,7 +33,7 @@ RELATIVE_TOPICS = tuple(sorted(
     | {'/' + name for name in (topics.JOINT_STATES, topics.CLEARANCE_STATE,
                                topics.CLEARANCE_COMMAND, topics.SCENE_MARKERS,
                                topics.CASING_P2P)}
-    | {f'/{CONTROLLER}/' + topics.EXCITATION_ESTIMATE.removeprefix('~/')}))
+    | {f'/{topics.CONTROLLER_NODE}/' + topics.EXCITATION_ESTIMATE.removeprefix('~/')}))
 # A topic name alone: not inside a longer name, and ended by the string, a message path
 # ('.' or '['), a quote or a space.
 _TOPIC_NAME = re.compile(r'(?<![\w/])(' + '|'.join(map(re.escape, RELATIVE_TOPICS))

@@ -2,7 +2,7 @@
 
 No node here: check_configuration turns the raw parameter values into a Configuration (or a
 ConfigurationError saying which value and why), and selected() tells whether it records a topic
-(see recorder_node for the rules in words). rclpy's name helpers expand and validate topic
+(see nodes/recorder.py for the rules in words). rclpy's name helpers expand and validate topic
 names as the node would.
 """
 
@@ -21,7 +21,7 @@ from rotor_impact_sim.core.command_line import EXIT_USAGE
 from rotor_impact_sim.interface import topics
 from rotor_impact_sim.nodes.ros_start import rcl_error_text
 
-NODE_NAME = 'recorder'
+NODE_NAME = topics.RECORDER_NODE
 EXIT_CONFIGURATION = EXIT_USAGE  # a refused configuration is bad input
 # The deepest queue rclpy can hand to the middleware (its QoS depth is a C int): a deeper one
 # made every subscription fail, and the recorder record nothing while it warned.
