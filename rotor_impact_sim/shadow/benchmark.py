@@ -115,37 +115,39 @@ def follow(shadow, arrival, values, stop_after_attribution=False):
     return record, alarm
 
 
-def cost_ratio(params, seconds=20.0, block=1000):
-    """Return (shadow us/sample, simulator us/sample): feed against advance_to, same samples.
+def cost_ratio(params, seconds=20.0, block=200):
+    """Return (shadow us/sample, simulator us/sample, ratio): feed against advance_to.
 
-    The two alternate in blocks of `block` samples, so that a change in the machine's load
-    falls on both alike; process CPU time.
+    The same samples, fed as a node's callbacks hold them (Python floats). The two alternate
+    in blocks of `block` samples, so that a change in the machine's load falls on both alike;
+    process CPU time. The figures are medians over the blocks (each block's ratio for the
+    ratio), so that a burst of other work on a busy machine does not decide them.
     """
     rows = machine_samples(params, seconds)
+    samples = [(row[0], (row[TICK['baseplate_position']], row[TICK['baseplate_velocity']]),
+                (row[TICK['rotor_angle']], row[TICK['rotor_speed']]),
+                row[TICK['casing_position']]) for row in rows.tolist()]
     shadow = Shadow(params, ShadowSettings(settle_time=seconds))
     shadow.set_clearances(params.upper_clearance, params.lower_clearance)
     sim = Simulation(params)
     out = np.empty(len(TICK_COLUMNS))
-    simulator = follower = 0.0
-    for first in range(0, rows.shape[0], block):
+    costs = []
+    for first in range(0, rows.shape[0] - block + 1, block):
         start = time.process_time()
-        for k in range(first, min(first + block, rows.shape[0])):
+        for k in range(first, first + block):
             sim.advance_to((k + 1) * SAMPLE_PERIOD, out)
-        simulator += time.process_time() - start
-        start = time.process_time()
-        for row in rows[first:first + block]:
-            shadow.feed(row[0],
-                        (row[TICK['baseplate_position']], row[TICK['baseplate_velocity']]),
-                        (row[TICK['rotor_angle']], row[TICK['rotor_speed']]),
-                        row[TICK['casing_position']])
-        follower += time.process_time() - start
-    n = rows.shape[0]
-    return 1e6 * follower / n, 1e6 * simulator / n
+        middle = time.process_time()
+        for t, baseplate, rotor, casing in samples[first:first + block]:
+            shadow.feed(t, baseplate, rotor, casing)
+        costs.append((time.process_time() - middle, middle - start))
+    follower, simulator = (1e6 * np.median(column) / block for column in np.array(costs).T)
+    ratio = float(np.median([f / s for f, s in costs if s > 0.0]))
+    return follower, simulator, ratio
 
 
 def warm_up(params):
     """Compile everything once, so that no timing includes numba's compilation."""
-    cost_ratio(params, seconds=0.05)
+    cost_ratio(params, seconds=0.4)
 
 
 def drift_case(params, drift, args, rng):
@@ -249,9 +251,9 @@ def main(argv=None):
     params = ModelParameters()
     rng = np.random.default_rng(args.seed)
     warm_up(params)
-    follower, simulator = cost_ratio(params, args.cost_seconds)
-    print(f'cost per 1-kHz sample: shadow {follower:.1f} us, simulator {simulator:.1f} us, '
-          f'ratio {follower / simulator:.2f}')
+    follower, simulator, ratio = cost_ratio(params, args.cost_seconds)
+    print(f'cost per 1-kHz sample (medians over blocks): shadow {follower:.2f} us, '
+          f'simulator {simulator:.2f} us, ratio {ratio:.3f}')
     threshold = Shadow(params).threshold
     print(f'threshold {threshold:.3f} (24 h between false alarms at variance <= 1.1)')
     cases = []

@@ -24,7 +24,6 @@ instance one recalibrated on the recent window).
 
 from collections import deque
 from dataclasses import dataclass, field
-import heapq
 import math
 from typing import Optional, Tuple
 
@@ -34,14 +33,13 @@ from . import observer as ob
 from .attribution import attribute, Attribution, CANDIDATES
 from .detector import DetectorSettings
 from ..core import integrator as integ
-from ..core.model import constant_profile, I_C1, I_C2
+from ..core.model import I_C1, I_C2
 from ..core.parameters import ModelParameters
 from ..core.simulation import DEFAULT_ATOL, DEFAULT_MAX_STEP, DEFAULT_RTOL
 
 OK = 'OK'
 WARN = 'WARN'
 SETTLING = 'settling'  # following, but not yet long enough for the detector to be armed
-MAX_STEPS_PER_SAMPLE = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -97,30 +95,22 @@ class ShadowStatus:
     attribution: Optional[Attribution]
 
 
-class _Snapshot:
-    """The observer's arrays at one stamp, to replay the measurements after it from."""
-
-    ARRAYS = ('x', 'tstate', 'p', 'profile_t', 'profile_omega', 'profile_theta', 'tracker',
-              'tracker_covariance', 'shadow_state')
-
-    def __init__(self, source):
-        for name in self.ARRAYS:
-            setattr(self, name, getattr(source, name).copy())
-
-    def copy_into(self, target):
-        for name in self.ARRAYS:
-            getattr(target, name)[...] = getattr(self, name)
-
-
 class Shadow:
     """The model run beside a machine from its measurements (module docstring)."""
 
     def __init__(self, params: ModelParameters, settings: ShadowSettings = ShadowSettings()):
         self.settings = settings
         self.threshold = settings.detector.threshold()
-        capacity = int(math.ceil(settings.history / settings.design.sample_period)) * 2
-        self._rows = np.full((capacity, ob.N_MEASUREMENT), np.nan)
-        self._row = np.empty(ob.N_MEASUREMENT)
+        period = settings.design.sample_period
+        kept = int(math.ceil(settings.history / period)) * 2
+        # Room for the samples of twice the reorder window at the nominal rate, and one more
+        # (observer.follow takes the earliest at once when it is full), then the history.
+        self._waiting_rows = int(math.ceil(2.0 * settings.reorder_window / period)) + 9
+        self._rows = np.full((self._waiting_rows + kept, ob.N_MEASUREMENT), np.nan)
+        self._history = self._rows[self._waiting_rows:]
+        self.packed = np.zeros(ob.N_PACKED)
+        for name, view in ob.packed_views(self.packed).items():
+            setattr(self, name, view)
         self.rebase(params)
 
     # --- the model ---------------------------------------------------------------------
@@ -129,53 +119,53 @@ class Shadow:
         if not isinstance(params, ModelParameters):
             raise TypeError(f'expected ModelParameters, got {type(params).__name__}')
         settings = self.settings
+        started = hasattr(self, 'params')
+        reported = (self.p[I_C1], self.p[I_C2]) if started else None
+        if started and t is None:
+            t = self.t
         self.params = params
-        self.gain, innovation_std = ob.design_gain(params, settings.design)
+        self.packed[:] = 0.0
+        gain, innovation_std = ob.design_gain(params, settings.design)
+        self.gain[:] = gain
         weight, offset = settings.detector.coefficients()
-        self.options = np.zeros(ob.N_SETTINGS)
-        self.options[ob.O_RTOL] = settings.rtol
-        self.options[ob.O_ATOL] = settings.atol
-        self.options[ob.O_MAX_STEP] = settings.max_step
-        self.options[ob.O_INNOVATION_STD] = innovation_std
-        self.options[ob.O_CUSUM_WEIGHT] = weight
-        self.options[ob.O_CUSUM_OFFSET] = offset
-        self.options[ob.O_BASEPLATE_ACCELERATION_NOISE] = (
+        options = self.options
+        options[ob.O_RTOL] = settings.rtol
+        options[ob.O_ATOL] = settings.atol
+        options[ob.O_MAX_STEP] = settings.max_step
+        options[ob.O_INNOVATION_STD] = innovation_std
+        options[ob.O_CUSUM_WEIGHT] = weight
+        options[ob.O_CUSUM_OFFSET] = offset
+        options[ob.O_BASEPLATE_ACCELERATION_NOISE] = (
             settings.design.baseplate_acceleration_noise ** 2)
-        self.options[ob.O_FREQUENCY_NOISE] = settings.design.frequency_noise ** 2
-        self.options[ob.O_BASEPLATE_POSITION_NOISE] = settings.design.sensor_noise
-        self.options[ob.O_BASEPLATE_VELOCITY_NOISE] = settings.design.baseplate_velocity_noise
-        reported = None
-        if hasattr(self, 'p'):
-            reported = (self.p[I_C1], self.p[I_C2])
-            t = self.t if t is None else t
-        self.p = params.to_array()
+        options[ob.O_FREQUENCY_NOISE] = settings.design.frequency_noise ** 2
+        options[ob.O_BASEPLATE_POSITION_NOISE] = settings.design.sensor_noise
+        options[ob.O_BASEPLATE_VELOCITY_NOISE] = settings.design.baseplate_velocity_noise
+        options[ob.O_REORDER_WINDOW] = settings.reorder_window
+        options[ob.O_SETTLE_TIME] = settings.settle_time
+        options[ob.O_CHECKPOINT_PERIOD] = settings.checkpoint_period
+        options[ob.O_THRESHOLD] = self.threshold
+        options[ob.O_ATTRIBUTION_DELAY] = settings.attribution_delay
+        options[ob.O_WAITING_ROWS] = self._waiting_rows
+        self.p[:] = params.to_array()
         if reported is not None:
             self.p[I_C1], self.p[I_C2] = reported
-        self.x = np.zeros(6)
         self.x[4] = -0.5 * math.pi
-        self.tstate = np.zeros(integ.N_TSTATE)
         self.tstate[integ.T_TIME] = -math.inf if t is None else t
-        self.profile_t, self.profile_omega, self.profile_theta = (
-            a.copy() for a in constant_profile(max(params.excitation_frequency,
-                                                   ob.SLOWEST_TRACKED_FREQUENCY)))
+        omega = max(params.excitation_frequency, ob.SLOWEST_TRACKED_FREQUENCY)
+        self.profile_omega[0] = omega
         # The first guess of the ground motion: at rest, at the model's frequency, with a
         # wide uncertainty that the first samples overrule.
-        self.tracker = np.array([0.0, 0.0, self.profile_omega[0]])
-        self.tracker_covariance = np.diag([1e-2, 1.0, (0.5 * self.profile_omega[0]) ** 2])
-        self.shadow_state = np.zeros(ob.N_SHADOW_STATE)
-        self.shadow_state[ob.S_INNOVATION] = math.nan
-        self.shadow_state[ob.S_NORMALISED] = math.nan
-        self._started = None
-        self._detection_time = None
-        self._change_time = None
+        self.tracker[:] = (0.0, 0.0, omega)
+        self.tracker_covariance[:] = np.diag([1e-2, 1.0, (0.5 * omega) ** 2])
+        state = self.shadow_state
+        for index in (ob.S_INNOVATION, ob.S_NORMALISED, ob.S_STARTED, ob.S_DETECTION,
+                      ob.S_CHANGE):
+            state[index] = math.nan
+        state[ob.S_NEWEST] = -math.inf
+        state[ob.S_CHECKPOINT] = -math.inf
         self._attribution = None
         self._checkpoints = deque()
         self._rows[:] = np.nan
-        self._next_row = 0
-        self._waiting = []
-        self._newest = -math.inf
-        self.stale = 0
-        self.restarts = 0
 
     def set_clearances(self, upper: float, lower: float):
         """Take the clearances c_1, c_2 [m] the machine reports, from the next sample on."""
@@ -197,87 +187,40 @@ class Shadow:
         """
         if not math.isfinite(t):
             raise ValueError(f'a sample needs a finite stamp, got {t!r}')
-        if t <= self.t:
-            self.stale += 1
+        y_z, dy_z = _NOT_RECEIVED if baseplate is None else baseplate
+        phi, dphi = _NOT_RECEIVED if rotor is None else rotor
+        asked = _follow(self.packed, self._rows, t, y_z, dy_z, phi, dphi,
+                        math.nan if casing is None else casing)
+        if not asked:
+            return True
+        if asked == ob.REJECTED:
             return False
-        heapq.heappush(self._waiting, (t, baseplate, rotor, casing))
-        self._newest = max(self._newest, t)
-        while self._waiting and self._waiting[0][0] <= self._newest - self.settings.reorder_window:
-            self._take(*heapq.heappop(self._waiting))
+        while asked:
+            self._answer(asked)
+            asked = _follow(self.packed, self._rows, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0)
         return True
 
-    def _take(self, t, baseplate, rotor, casing):
-        row = self._row
-        row[ob.M_TIME] = t
-        row[ob.M_BASEPLATE_POSITION], row[ob.M_BASEPLATE_VELOCITY] = (
-            baseplate if baseplate is not None else (math.nan, math.nan))
-        row[ob.M_ROTOR_ANGLE], row[ob.M_ROTOR_SPEED] = (
-            rotor if rotor is not None else (math.nan, math.nan))
-        row[ob.M_CASING_POSITION] = casing if casing is not None else math.nan
-        if self._started is None:
-            self._start(row)
-            return
-        status = ob.observer_tick(row, self.x, self.tstate, self.p, self.profile_t,
-                                  self.profile_omega, self.profile_theta, self.tracker,
-                                  self.tracker_covariance, self.gain, self.options,
-                                  self.shadow_state, MAX_STEPS_PER_SAMPLE)
-        if status == ob.STALE:  # a repeated stamp among the waiting samples
-            self.stale += 1
-            return
-        self._rows[self._next_row % self._rows.shape[0]] = row
-        self._next_row += 1
-        if status != integ.DONE:
-            self.restarts += 1
-            self._start(row)
-            return
-        if t - self._checkpoint_time() >= self.settings.checkpoint_period:
-            self._checkpoints.append((t, _Snapshot(self)))
+    def _answer(self, asked):
+        """Do what observer.follow asked for (rare: checkpoints, a restart, the attribution)."""
+        t = self.t
+        if asked & ob.RESTARTED:
+            self._checkpoints.clear()
+        if asked & ob.ASK_CHECKPOINT:
+            self._checkpoints.append((t, self.packed.copy()))
             while self._checkpoints[0][0] < t - self.settings.history:
                 self._checkpoints.popleft()
-        self._judge(t)
+        if asked & ob.ASK_ATTRIBUTION:
+            self._attribution = self.attribute(self.status().change_time, t)
 
-    def _checkpoint_time(self):
-        return self._checkpoints[-1][0] if self._checkpoints else -math.inf
+    @property
+    def stale(self) -> int:
+        """Return the count of samples left out: stamp not after the last one taken."""
+        return int(self.shadow_state[ob.S_STALE])
 
-    def _start(self, row):
-        """Begin (or begin again) at a sample: the measured casing, the body beside it."""
-        t = row[ob.M_TIME]
-        self.tstate[integ.T_TIME] = t
-        self.tstate[integ.T_STEP] = 0.0
-        casing = row[ob.M_CASING_POSITION]
-        self.x[:4] = 0.0
-        if math.isfinite(casing):
-            self.x[0] = self.x[2] = casing
-        if math.isfinite(row[ob.M_ROTOR_ANGLE]) and math.isfinite(row[ob.M_ROTOR_SPEED]):
-            self.x[4:] = row[ob.M_ROTOR_ANGLE:ob.M_ROTOR_SPEED + 1]
-        for component, column, noise in (
-                (0, ob.M_BASEPLATE_POSITION, self.settings.design.sensor_noise),
-                (1, ob.M_BASEPLATE_VELOCITY, self.settings.design.baseplate_velocity_noise)):
-            if math.isfinite(row[column]):
-                ob.tracker_update(self.tracker, self.tracker_covariance, component,
-                                  row[column], noise ** 2)
-        ob.ground_motion_from_tracker(self.tracker, t, self.p, self.profile_t,
-                                      self.profile_omega, self.profile_theta)
-        ob.set_contact_modes(self.x, self.tstate, self.p)
-        self.shadow_state[ob.S_STATISTIC] = 0.0
-        self.shadow_state[ob.S_LAST_ZERO] = t
-        self.shadow_state[ob.S_PREDICTED] = self.x[0]
-        self._started = t
-        self._checkpoints.clear()
-
-    def _judge(self, t):
-        if t - self._started < self.settings.settle_time:
-            # Not armed: the statistic is held at 0 while the observer converges.
-            self.shadow_state[ob.S_STATISTIC] = 0.0
-            self.shadow_state[ob.S_LAST_ZERO] = t
-            return
-        if self._detection_time is None:
-            if self.shadow_state[ob.S_STATISTIC] > self.threshold:
-                self._detection_time = t
-                self._change_time = float(self.shadow_state[ob.S_LAST_ZERO])
-        elif (self._attribution is None
-              and t - self._detection_time >= self.settings.attribution_delay):
-            self._attribution = self.attribute(self._change_time, t)
+    @property
+    def restarts(self) -> int:
+        """Return how many times the observer began again after a failed integration."""
+        return int(self.shadow_state[ob.S_RESTARTS])
 
     # --- what it says ------------------------------------------------------------------
     @property
@@ -307,22 +250,25 @@ class Shadow:
 
     def status(self) -> ShadowStatus:
         """Return what the shadow says now (ShadowStatus)."""
-        if self._detection_time is not None:
+        state = self.shadow_state
+        started = float(state[ob.S_STARTED])
+        detection = _stamp_or_none(state[ob.S_DETECTION])
+        if detection is not None:
             level = WARN
-        elif self._started is None or self.t - self._started < self.settings.settle_time:
+        elif math.isnan(started) or self.t - started < self.settings.settle_time:
             level = SETTLING
         else:
             level = OK
-        return ShadowStatus(level, self.statistic, self.threshold, self._detection_time,
-                            self._change_time, self._attribution)
+        return ShadowStatus(level, self.statistic, self.threshold, detection,
+                            _stamp_or_none(state[ob.S_CHANGE]), self._attribution)
 
     # --- attribution -------------------------------------------------------------------
     def kept_rows(self, start: float, end: float) -> np.ndarray:
         """Return the kept samples with stamps in (start, end], in order."""
-        count = min(self._next_row, self._rows.shape[0])
-        first = self._next_row - count
-        order = np.arange(first, self._next_row) % self._rows.shape[0]
-        rows = self._rows[order]
+        kept = int(self.shadow_state[ob.S_KEPT])
+        capacity = self._history.shape[0]
+        order = np.arange(kept - min(kept, capacity), kept) % capacity
+        rows = self._history[order]
         times = rows[:, ob.M_TIME]
         return rows[(times > start) & (times <= end)]
 
@@ -335,37 +281,28 @@ class Shadow:
             earlier = [self._checkpoints[0]]
             start = earlier[0][0]
         origin, snapshot = earlier[-1]
-        replay = _Replay(self, snapshot)
-        replay.run(self.kept_rows(origin, start))
-        window_start = _Snapshot(replay)
+        replay = snapshot.copy()
+        lead = self.kept_rows(origin, start)
+        ob.observer_run(lead, replay, np.empty(lead.shape[0]))
+        window_start = replay.copy()
         window = self.kept_rows(start, end)
         innovations = np.empty(window.shape[0])
 
         def residual(index, value):
-            window_start.copy_into(replay)
-            replay.p[index] = value
-            status = replay.run(window, innovations)
+            replay[:] = window_start
+            replay[ob.P_PARAMETERS + index] = value
+            status = ob.observer_run(window, replay, innovations)
             if status != integ.DONE:
                 return math.inf
             finite = innovations[np.isfinite(innovations)]
             return float(np.dot(finite, finite)) if finite.size else math.inf
 
-        return attribute(residual, window_start.p, CANDIDATES)
+        return attribute(residual, window_start[ob.P_PARAMETERS:ob.P_PROFILE_T], CANDIDATES)
 
 
-class _Replay:
-    """A scratch observer with the shadow's gain and options, to replay kept samples."""
+def _stamp_or_none(value) -> Optional[float]:
+    return None if math.isnan(value) else float(value)
 
-    def __init__(self, shadow, snapshot):
-        self.gain = shadow.gain
-        self.options = shadow.options
-        for name in _Snapshot.ARRAYS:
-            setattr(self, name, getattr(snapshot, name).copy())
 
-    def run(self, rows, innovations=None):
-        if innovations is None:
-            innovations = np.empty(rows.shape[0])
-        return ob.observer_run(rows, self.x, self.tstate, self.p, self.profile_t,
-                               self.profile_omega, self.profile_theta, self.tracker,
-                               self.tracker_covariance, self.gain, self.options,
-                               self.shadow_state, MAX_STEPS_PER_SAMPLE, innovations)
+_NOT_RECEIVED = (math.nan, math.nan)
+_follow = ob.follow  # bound once: feed runs every sample
