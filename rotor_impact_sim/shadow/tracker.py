@@ -48,9 +48,18 @@ class ShadowSettings:
 
     reorder_window [s]: how long a sample waits for earlier-stamped ones that arrive after it;
     settle_time [s]: following time before the detector is armed; attribution_delay [s]: samples
-    collected after an alarm before the attribution runs; history [s]: measurements kept for it
-    (the longest attribution window); checkpoint_period [s]: how often the observer's state is
-    kept, to replay from; rtol, atol, max_step: the integrator's, as the simulator's.
+    collected after an alarm before the attribution runs; attribution_lead [excitation
+    periods]: how long before the estimated change time the refitted window starts (below);
+    history [s]: measurements kept for it (the longest attribution window); checkpoint_period
+    [s]: how often the observer's state is kept, to replay from; rtol, atol, max_step: the
+    integrator's, as the simulator's.
+
+    Why a lead: the CUSUM's last zero lags the true onset by up to the first event that shows
+    the change (a stop is hit about once per excitation period), and a window that starts after
+    the onset starts from an impact-body state estimated with the old model. The body is not
+    measured and barely corrected, so that error stays through the window and no candidate
+    explains it (a worn stop was then taken for a heavier body). Starting a little early costs
+    only that fraction of a period fitted with the new value.
     """
 
     design: ob.ObserverDesign = field(default_factory=ob.ObserverDesign)
@@ -58,6 +67,7 @@ class ShadowSettings:
     reorder_window: float = 5e-3
     settle_time: float = 10.0
     attribution_delay: float = 2.0
+    attribution_lead: float = 0.5
     history: float = 20.0
     checkpoint_period: float = 0.5
     rtol: float = DEFAULT_RTOL
@@ -65,10 +75,10 @@ class ShadowSettings:
     max_step: float = DEFAULT_MAX_STEP
 
     def __post_init__(self):
-        for name in ('reorder_window', 'settle_time', 'attribution_delay'):
+        for name in ('reorder_window', 'settle_time', 'attribution_delay', 'attribution_lead'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f'{name} must be a number >= 0 s, got {value!r}')
+                raise ValueError(f'{name} must be a number >= 0, got {value!r}')
         for name in ('history', 'checkpoint_period', 'rtol', 'atol', 'max_step'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
@@ -273,7 +283,13 @@ class Shadow:
         return rows[(times > start) & (times <= end)]
 
     def attribute(self, start: float, end: float) -> Attribution:
-        """Name the parameter that best explains the innovations over stamps (start, end]."""
+        """Name the parameter that best explains the innovations over stamps (start, end].
+
+        The window is widened to begin attribution_lead excitation periods (at the tracked
+        frequency) before start (ShadowSettings).
+        """
+        omega = max(float(self.tracker[2]), ob.SLOWEST_TRACKED_FREQUENCY)
+        start -= self.settings.attribution_lead * 2.0 * math.pi / omega
         earlier = [(t, snap) for t, snap in self._checkpoints if t <= start]
         if not earlier:
             if not self._checkpoints:
