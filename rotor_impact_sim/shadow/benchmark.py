@@ -3,6 +3,7 @@
     python -m rotor_impact_sim.shadow.benchmark                 # everything, ~10 min
     python -m rotor_impact_sim.shadow.benchmark --unchanged 60  # a shorter no-drift run
     python -m rotor_impact_sim.shadow.benchmark --figure docs/figures/shadow_drift.png
+    python -m rotor_impact_sim.shadow.benchmark --unchanged 0 --extra-seeds 1 2 3
 
 The machine is core's Simulation at the model's defaults, sampled every millisecond. At
 `--change-time` one parameter of the machine changes (a stop worn by 0.5 mm: the real upper
@@ -212,10 +213,15 @@ def draw(path, cases, change_time, threshold):
     figure, axes = pyplot.subplots(2, len(cases), figsize=(3.2 * len(cases), 5.0),
                                    sharex=True, squeeze=False)
     for column, (result, record) in enumerate(cases):
-        keep = np.isfinite(record[:, 0])
+        # Only the shown span, 1 s before the change on: the start-up transient, far larger,
+        # would otherwise set the innovation's axis and flatten the drift.
+        keep = np.isfinite(record[:, 0]) & (record[:, 0] >= change_time - 1.0)
         t = record[keep, 0] - change_time
+        innovation = 1e6 * record[keep, 1]
         top, bottom = axes[0, column], axes[1, column]
-        top.plot(t, 1e6 * record[keep, 1], lw=0.5)
+        top.plot(t, innovation, lw=0.5)
+        reach = 1.1 * float(np.nanmax(np.abs(innovation)))
+        top.set_ylim(-reach, reach)
         top.set_title(result['drift'], fontsize=9)
         bottom.semilogy(t, np.maximum(record[keep, 2], 1e-2), lw=0.8)
         bottom.axhline(threshold, color='r', lw=0.8, ls='--')
@@ -247,6 +253,8 @@ def main(argv=None):
     parser.add_argument('--cost-seconds', type=float, default=20.0)
     parser.add_argument('--seed', type=int, default=28)
     parser.add_argument('--figure', default=None, help='write the figure here (PNG)')
+    parser.add_argument('--extra-seeds', type=int, nargs='*', default=[],
+                        help='run the four drifts again with these seeds; print right/4')
     args = parser.parse_args(argv)
     params = ModelParameters()
     rng = np.random.default_rng(args.seed)
@@ -269,6 +277,13 @@ def main(argv=None):
               f'true {result["true"]:.6g}; stale samples {result["stale"]}')
         sys.stdout.flush()
     print(f'named right: {right} of {len(cases)}')
+    for seed in args.extra_seeds:
+        seed_rng = np.random.default_rng(seed)
+        named = [drift_case(params, drift, args, seed_rng)[0] for drift in drifts(params)]
+        print(f'seed {seed}: named right {sum(r["right"] for r in named)} of {len(named)} ('
+              + ', '.join(f'{r["named"]} after {r["delay"]:.3f} s' if r['delay'] is not None
+                          else 'not detected' for r in named) + ')')
+        sys.stdout.flush()
     if args.figure:
         draw(args.figure, cases, args.change_time, threshold)
         print(f'figure: {args.figure}')
