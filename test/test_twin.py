@@ -400,6 +400,9 @@ def test_ctrl_c_while_the_nodes_load_their_modules_is_a_clean_end(tmp_path, monk
     assert 'exit code' not in output and 'killing' not in output, output
 
 
+CONTROLLER_MODULE = b'rotor_impact_sim.nodes.controller'  # in the command line of its process
+
+
 @pytest.mark.ros
 def test_twin_exits_non_zero_when_a_node_fails():
     # Whatever the twin can check it checks before it starts a node; a node killed from
@@ -410,7 +413,7 @@ def test_twin_exits_non_zero_when_a_node_fails():
     while not controller:
         assert process.poll() is None and time.monotonic() < deadline, process.lines
         controller = [pid for pid in children_of(process.pid)
-                      if b'rotor_impact_sim.nodes.controller' in Path(f'/proc/{pid}/cmdline').read_bytes()]
+                      if CONTROLLER_MODULE in Path(f'/proc/{pid}/cmdline').read_bytes()]
         time.sleep(0.1)
     os.kill(controller[0], signal.SIGKILL)
     code, lines = finish(process, TWIN_TIMEOUT)

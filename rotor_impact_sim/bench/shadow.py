@@ -3,6 +3,7 @@
     python -m rotor_impact_sim.bench.shadow                 # everything, ~10 min
     python -m rotor_impact_sim.bench.shadow --unchanged 60  # a shorter no-drift run
     python -m rotor_impact_sim.bench.shadow --figure docs/figures/shadow_drift.png
+    python -m rotor_impact_sim.bench.shadow --unchanged 0 --extra-seeds 1 2 3
 
 The machine is core's Simulation at the model's defaults, sampled every millisecond. At
 `--change-time` one parameter of the machine changes (a stop worn by 0.5 mm: the real upper
@@ -23,6 +24,7 @@ import sys
 import time
 
 import numpy as np
+
 from rotor_impact_sim.core.parameters import ModelParameters
 from rotor_impact_sim.core.simulation import Simulation, TICK, TICK_COLUMNS
 from rotor_impact_sim.shadow.observer import O_INNOVATION_STD
@@ -114,37 +116,39 @@ def follow(shadow, arrival, values, stop_after_attribution=False):
     return record, alarm
 
 
-def cost_ratio(params, seconds=20.0, block=1000):
-    """Return (shadow us/sample, simulator us/sample): feed against advance_to, same samples.
+def cost_ratio(params, seconds=20.0, block=200):
+    """Return (shadow us/sample, simulator us/sample, ratio): feed against advance_to.
 
-    The two alternate in blocks of `block` samples, so that a change in the machine's load
-    falls on both alike; process CPU time.
+    The same samples, fed as a node's callbacks hold them (Python floats). The two alternate
+    in blocks of `block` samples, so that a change in the machine's load falls on both alike;
+    process CPU time. The figures are medians over the blocks (each block's ratio for the
+    ratio), so that a burst of other work on a busy machine does not decide them.
     """
     rows = machine_samples(params, seconds)
+    samples = [(row[0], (row[TICK['baseplate_position']], row[TICK['baseplate_velocity']]),
+                (row[TICK['rotor_angle']], row[TICK['rotor_speed']]),
+                row[TICK['casing_position']]) for row in rows.tolist()]
     shadow = Shadow(params, ShadowSettings(settle_time=seconds))
     shadow.set_clearances(params.upper_clearance, params.lower_clearance)
     sim = Simulation(params)
     out = np.empty(len(TICK_COLUMNS))
-    simulator = follower = 0.0
-    for first in range(0, rows.shape[0], block):
+    costs = []
+    for first in range(0, rows.shape[0] - block + 1, block):
         start = time.process_time()
-        for k in range(first, min(first + block, rows.shape[0])):
+        for k in range(first, first + block):
             sim.advance_to((k + 1) * SAMPLE_PERIOD, out)
-        simulator += time.process_time() - start
-        start = time.process_time()
-        for row in rows[first:first + block]:
-            shadow.feed(row[0],
-                        (row[TICK['baseplate_position']], row[TICK['baseplate_velocity']]),
-                        (row[TICK['rotor_angle']], row[TICK['rotor_speed']]),
-                        row[TICK['casing_position']])
-        follower += time.process_time() - start
-    n = rows.shape[0]
-    return 1e6 * follower / n, 1e6 * simulator / n
+        middle = time.process_time()
+        for t, baseplate, rotor, casing in samples[first:first + block]:
+            shadow.feed(t, baseplate, rotor, casing)
+        costs.append((time.process_time() - middle, middle - start))
+    follower, simulator = (1e6 * np.median(column) / block for column in np.array(costs).T)
+    ratio = float(np.median([f / s for f, s in costs if s > 0.0]))
+    return follower, simulator, ratio
 
 
 def warm_up(params):
     """Compile everything once, so that no timing includes numba's compilation."""
-    cost_ratio(params, seconds=0.05)
+    cost_ratio(params, seconds=0.4)
 
 
 def drift_case(params, drift, args, rng):
@@ -209,10 +213,15 @@ def draw(path, cases, change_time, threshold):
     figure, axes = pyplot.subplots(2, len(cases), figsize=(3.2 * len(cases), 5.0),
                                    sharex=True, squeeze=False)
     for column, (result, record) in enumerate(cases):
-        keep = np.isfinite(record[:, 0])
+        # Only the shown span, 1 s before the change on: the start-up transient, far larger,
+        # would otherwise set the innovation's axis and flatten the drift.
+        keep = np.isfinite(record[:, 0]) & (record[:, 0] >= change_time - 1.0)
         t = record[keep, 0] - change_time
+        innovation = 1e6 * record[keep, 1]
         top, bottom = axes[0, column], axes[1, column]
-        top.plot(t, 1e6 * record[keep, 1], lw=0.5)
+        top.plot(t, innovation, lw=0.5)
+        reach = 1.1 * float(np.nanmax(np.abs(innovation)))
+        top.set_ylim(-reach, reach)
         top.set_title(result['drift'], fontsize=9)
         bottom.semilogy(t, np.maximum(record[keep, 2], 1e-2), lw=0.8)
         bottom.axhline(threshold, color='r', lw=0.8, ls='--')
@@ -244,13 +253,15 @@ def main(argv=None):
     parser.add_argument('--cost-seconds', type=float, default=20.0)
     parser.add_argument('--seed', type=int, default=28)
     parser.add_argument('--figure', default=None, help='write the figure here (PNG)')
+    parser.add_argument('--extra-seeds', type=int, nargs='*', default=[],
+                        help='run the four drifts again with these seeds; print right/4')
     args = parser.parse_args(argv)
     params = ModelParameters()
     rng = np.random.default_rng(args.seed)
     warm_up(params)
-    follower, simulator = cost_ratio(params, args.cost_seconds)
-    print(f'cost per 1-kHz sample: shadow {follower:.1f} us, simulator {simulator:.1f} us, '
-          f'ratio {follower / simulator:.2f}')
+    follower, simulator, ratio = cost_ratio(params, args.cost_seconds)
+    print(f'cost per 1-kHz sample (medians over blocks): shadow {follower:.2f} us, '
+          f'simulator {simulator:.2f} us, ratio {ratio:.3f}')
     threshold = Shadow(params).threshold
     print(f'threshold {threshold:.3f} (24 h between false alarms at variance <= 1.1)')
     cases = []
@@ -266,6 +277,13 @@ def main(argv=None):
               f'true {result["true"]:.6g}; stale samples {result["stale"]}')
         sys.stdout.flush()
     print(f'named right: {right} of {len(cases)}')
+    for seed in args.extra_seeds:
+        seed_rng = np.random.default_rng(seed)
+        named = [drift_case(params, drift, args, seed_rng)[0] for drift in drifts(params)]
+        print(f'seed {seed}: named right {sum(r["right"] for r in named)} of {len(named)} ('
+              + ', '.join(f'{r["named"]} after {r["delay"]:.3f} s' if r['delay'] is not None
+                          else 'not detected' for r in named) + ')')
+        sys.stdout.flush()
     if args.figure:
         draw(args.figure, cases, args.change_time, threshold)
         print(f'figure: {args.figure}')
