@@ -6,6 +6,7 @@ second to import, and a process that needs only a light module of the core
 """
 
 import importlib
+from typing import Any
 
 _EXPORTS = {'ModelParameters': 'parameters', 'PARAMETER_SPECS': 'parameters',
             'ParameterError': 'parameters', 'IntegrationFailed': 'simulation',
@@ -15,7 +16,8 @@ _EXPORTS = {'ModelParameters': 'parameters', 'PARAMETER_SPECS': 'parameters',
 __all__ = list(_EXPORTS)
 
 
-def __getattr__(name):
+def __getattr__(name: str) -> Any:
+
     """Load an exported name from its module on first use."""
     if name not in _EXPORTS:
         raise AttributeError(f'module {__name__!r} has no attribute {name!r}')

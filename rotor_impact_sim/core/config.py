@@ -18,7 +18,7 @@ from pathlib import Path
 import re
 import stat
 import sys
-from typing import Collection, IO, Iterable, Union
+from typing import Any, cast, Collection, IO, Iterable, Union
 
 import yaml
 
@@ -28,7 +28,7 @@ from .text import excerpt
 PACKAGE = 'rotor_impact_sim'
 
 
-def share_file(relative):
+def share_file(relative: str | os.PathLike[str]) -> Path:
     """Path of a file of the package's share/rotor_impact_sim, e.g. 'config/params.yaml'.
 
     Looks, in order: the source checkout this module runs from (so that code and data come
@@ -66,7 +66,8 @@ class YamlLimitError(yaml.YAMLError):
     """A YAML document nests too deeply or expands, through its aliases, beyond any of ours."""
 
 
-def check_regular_file(path, status: Union[os.stat_result, None] = None) -> None:
+def check_regular_file(path: str | os.PathLike[str],
+                       status: Union[os.stat_result, None] = None) -> None:
     """Refuse a path that is not a regular file (a FIFO, device, socket): SpecialFileError.
 
     Such a file would block a reader or never end. status: its os.stat result, if known.
@@ -78,7 +79,8 @@ def check_regular_file(path, status: Union[os.stat_result, None] = None) -> None
         raise SpecialFileError(f'{path}: {kind}, not a regular file')
 
 
-def open_regular_file(path, mode: str = 'r', encoding: Union[str, None] = 'utf-8') -> IO:
+def open_regular_file(path: str | os.PathLike[str], mode: str = 'r',
+                      encoding: Union[str, None] = 'utf-8') -> IO[Any]:
     """Open a regular file for reading, as open(path, mode) would; refuse any other kind.
 
     The file is opened without waiting (O_NONBLOCK: a FIFO without a writer would block
@@ -95,23 +97,24 @@ def open_regular_file(path, mode: str = 'r', encoding: Union[str, None] = 'utf-8
         raise
 
 
-def read_text_file(path) -> str:
+def read_text_file(path: str | os.PathLike[str]) -> str:
     """Return the UTF-8 text of a regular file.
 
     Raises OSError, SpecialFileError or UnicodeDecodeError.
     """
     with open_regular_file(path) as stream:
-        return stream.read()
+        text: str = stream.read()
+        return text
 
 
 class _LimitedLoader(yaml.SafeLoader):
     """PyYAML's SafeLoader refusing documents nested deeper than MAX_YAML_DEPTH."""
 
-    def __init__(self, stream):
+    def __init__(self, stream: str | bytes | IO[Any]) -> None:
         super().__init__(stream)
         self._depth = 0
 
-    def compose_node(self, parent, index):
+    def compose_node(self, parent: yaml.Node | None, index: int) -> yaml.Node | None:
         if self._depth >= MAX_YAML_DEPTH:
             raise YamlLimitError(f'nested more than {MAX_YAML_DEPTH} levels deep '
                                  f'({_position(self.peek_event().start_mark)})')
@@ -122,17 +125,18 @@ class _LimitedLoader(yaml.SafeLoader):
             self._depth -= 1
 
 
-def _position(mark) -> str:
+def _position(mark: yaml.Mark) -> str:
     return f'line {mark.line + 1}, column {mark.column + 1}'
 
 
-def _check_expansion(root) -> None:
+def _check_expansion(root: yaml.Node) -> None:
     """Refuse a composed document holding more than MAX_YAML_VALUES values, or itself.
 
     Counted without expanding anything: each node's count is computed once, however many
     aliases name it. An alias inside the value it names would repeat it for ever.
     """
-    counts = {}  # id(node) -> its values with aliases expanded; None while its items are counted
+    # id(node) -> its values with aliases expanded; None while its items are counted
+    counts: dict[int, int | None] = {}
     pending = [root]
     while pending:
         node = pending[-1]
@@ -150,14 +154,16 @@ def _check_expansion(root) -> None:
             continue
         pending.pop()
         if counts[id(node)] is None:
-            counts[id(node)] = 1 + sum(counts[id(item)] for item in items)
-            if counts[id(node)] > MAX_YAML_VALUES:
+            # Every item is counted by now: it was pending above this node.
+            total = 1 + sum(cast(int, counts[id(item)]) for item in items)
+            counts[id(node)] = total
+            if total > MAX_YAML_VALUES:
                 raise YamlLimitError('with its aliases expanded it holds more than '
                                      f'{MAX_YAML_VALUES} values, far more than any file of '
                                      'ours')
 
 
-def load_yaml(source: Union[str, bytes, IO]):
+def load_yaml(source: Union[str, bytes, IO[Any]]) -> Any:
     """Return the one YAML document of source (text, or a stream), as yaml.safe_load does.
 
     Refused, with yaml.YAMLError (YamlLimitError for the limits): what safe_load refuses, a
@@ -179,7 +185,7 @@ def load_yaml(source: Union[str, bytes, IO]):
         loader.dispose()
 
 
-def read_yaml_file(path):
+def read_yaml_file(path: str | os.PathLike[str]) -> Any:
     """Return the YAML document of a regular file (load_yaml of its UTF-8 text).
 
     Raises OSError, SpecialFileError, UnicodeDecodeError or yaml.YAMLError.
@@ -188,7 +194,7 @@ def read_yaml_file(path):
         return load_yaml(stream)
 
 
-def _read_yaml(path):
+def _read_yaml(path: str | os.PathLike[str]) -> Any:
     """Return a YAML document; ParameterError naming the file and the problem if unreadable."""
     try:
         return read_yaml_file(path)
@@ -226,9 +232,9 @@ def section_applies(key: str, node: str) -> bool:
     return re.fullmatch(expression, node) is not None
 
 
-def flatten_parameters(values: dict, prefix: str = '') -> dict:
+def flatten_parameters(values: dict[str, Any], prefix: str = '') -> dict[str, Any]:
     """Return nested parameters under ROS's dotted names: {'a': {'b': 1}} -> {'a.b': 1}."""
-    flat = {}
+    flat: dict[str, Any] = {}
     for key, value in values.items():
         if isinstance(value, dict):
             flat.update(flatten_parameters(value, f'{prefix}{key}.'))
@@ -237,12 +243,13 @@ def flatten_parameters(values: dict, prefix: str = '') -> dict:
     return flat
 
 
-def near_names(name: str, known: Iterable[str], count: int = 3) -> list:
+def near_names(name: str, known: Iterable[str], count: int = 3) -> list[str]:
     """Return the known names closest to a misspelt one, best first (possibly none)."""
     return difflib.get_close_matches(name, list(known), n=count)
 
 
-def read_ros_parameters(path: Path, node: str | None = None) -> dict:
+def read_ros_parameters(path: str | os.PathLike[str], node: str | None = None
+                        ) -> dict[str, Any]:
     """Return the parameters dict of a ROS 2 parameters file.
 
     node None: the '/**' section, else the first. With a node name: every section that names
@@ -263,7 +270,7 @@ def read_ros_parameters(path: Path, node: str | None = None) -> dict:
     else:
         chosen = [values for key, values in sections.items() if section_applies(key, node)]
         if chosen:
-            merged = {}
+            merged: dict[str, Any] = {}
             for values in chosen:
                 merged.update(flatten_parameters(values))
             return merged
@@ -287,7 +294,7 @@ def check_names(names: Iterable[str], known: Collection[str], where: object) -> 
                          f'{", ".join(sorted(known))}')
 
 
-def _ros_number(value):
+def _ros_number(value: object) -> object:
     """ROS reads 1.5e6 as a double; YAML 1.1 (PyYAML) reads it as a string. Follow ROS."""
     if isinstance(value, str):
         try:
@@ -297,7 +304,9 @@ def _ros_number(value):
     return value
 
 
-def load_model_parameters(path=None, node=None, accepted_names=None, **overrides):
+def load_model_parameters(path: str | os.PathLike[str] | None = None, node: str | None = None,
+                          accepted_names: Collection[str] | None = None,
+                          **overrides: Any) -> ModelParameters:
     """Return ModelParameters from a params file (default config/params.yaml) and overrides.
 
     node: read the sections for this node name (see read_ros_parameters). accepted_names: the

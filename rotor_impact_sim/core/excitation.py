@@ -17,8 +17,9 @@ piecewise-linear profile arrays carry it).
 
 from dataclasses import dataclass
 import math
+from typing import Iterable
 
-from .model import constant_profile, piecewise_linear_profile
+from .model import constant_profile, piecewise_linear_profile, Profile
 from .parameters import PARAMETER_SPECS
 from .text import excerpt, list_text
 
@@ -29,7 +30,8 @@ MAX_PROFILE_POINTS = 10000
 MAX_PROFILE_TIME = 1e9
 
 
-def excitation_breakpoints(kind, times, frequencies):
+def excitation_breakpoints(kind: str, times: Iterable[float], frequencies: Iterable[float]
+                           ) -> tuple[list[float], list[float]] | None:
     """Return (times [s], omegas [rad/s]) of a profile's breakpoints, or None for 'constant'.
 
     Times count from the moment the profile takes effect. Raises ValueError naming the problem.
@@ -81,21 +83,22 @@ def excitation_breakpoints(kind, times, frequencies):
     return times, frequencies
 
 
-def _numbers(name, values, unit):
+def _numbers(name: str, values: object, unit: str) -> tuple[float, ...]:
     """Return values as a tuple of floats, or raise ValueError naming the parameter."""
     try:
         if isinstance(values, (str, bytes)):
             raise TypeError
-        return tuple(_number(value) for value in values)
+        # Anything may come in; what is not a list of numbers raises TypeError, caught below.
+        return tuple(_number(value) for value in values)  # type: ignore[attr-defined]
     except (TypeError, ValueError):
         given = list_text(values) if isinstance(values, (list, tuple)) else repr(values)
         raise ValueError(f'{name} must be a list of numbers [{unit}], got {given}') from None
 
 
-def _number(value):
+def _number(value: object) -> float:
     if isinstance(value, (bool, str, bytes)):
         raise TypeError
-    return float(value)
+    return float(value)  # type: ignore[arg-type]  # what is no number raises, as wanted
 
 
 @dataclass(frozen=True)
@@ -108,16 +111,16 @@ class ExcitationProfile:
 
     kind: str
     frequency: float
-    times: tuple = ()
-    frequencies: tuple = ()
+    times: tuple[float, ...] = ()
+    frequencies: tuple[float, ...] = ()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name, unit in (('times', 's'), ('frequencies', 'rad/s')):
             object.__setattr__(self, name, _numbers(f'excitation_profile_{name}',
                                                     getattr(self, name), unit))
         excitation_breakpoints(self.kind, self.times, self.frequencies)
 
-    def arrays(self, t_start, theta_start):
+    def arrays(self, t_start: float, theta_start: float) -> Profile:
         """Return the model's profile arrays, in force from t_start with theta_start."""
         breakpoints = excitation_breakpoints(self.kind, self.times, self.frequencies)
         if breakpoints is None:
@@ -126,7 +129,7 @@ class ExcitationProfile:
         return piecewise_linear_profile([t_start + t for t in times], omegas, t_start,
                                         theta_start)
 
-    def check_change_from(self, previous):
+    def check_change_from(self, previous: 'ExcitationProfile') -> None:
         """Raise ValueError if omega alone changes while a non-constant profile is in force."""
         if self.kind != 'constant' and self.frequency != previous.frequency:
             raise ValueError(

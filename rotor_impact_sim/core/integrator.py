@@ -17,6 +17,7 @@ import math
 
 from numba import njit
 import numpy as np
+from numpy.typing import NDArray
 
 from .model import contact_force, I_KC, I_MT, rhs, switching_functions
 
@@ -75,7 +76,8 @@ _INTERIOR_CHECKS = (0.25, 0.5, 0.75)
 
 
 @njit(cache=True, error_model='numpy')
-def _dense(x0, k, h, theta, out, n_components=6):
+def _dense(x0: NDArray[np.float64], k: NDArray[np.float64], h: float, theta: float,
+           out: NDArray[np.float64], n_components: int = 6) -> None:
     """Dense-output state at t0 + theta h for the step from x0 with stages k (7, 6).
 
     Only the first n_components are computed (the switch checks need Y, dY, Y_t, dY_t).
@@ -96,8 +98,11 @@ def _dense(x0, k, h, theta, out, n_components=6):
 
 
 @njit(cache=True, error_model='numpy')
-def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_theta,
-             upper_active, lower_active):
+def _dp_step(t: float, x: NDArray[np.float64], step: float, k: NDArray[np.float64],
+             x_new: NDArray[np.float64], x_tmp: NDArray[np.float64], p: NDArray[np.float64],
+             profile_t: NDArray[np.float64], profile_omega: NDArray[np.float64],
+             profile_theta: NDArray[np.float64], upper_active: bool,
+             lower_active: bool) -> None:
     """One Dormand-Prince step of size step from (t, x); k[0] must hold f(t, x).
 
     Fills the stages k[1..6] (k[6] = f at the new point) and x_new.
@@ -145,8 +150,9 @@ def _dp_step(t, x, step, k, x_new, x_tmp, p, profile_t, profile_omega, profile_t
 
 
 @njit(cache=True, error_model='numpy')
-def _record_event(event_t, event_stop, event_kind, event_rate, index, t, stop, now_active,
-                  rel_rate):
+def _record_event(event_t: NDArray[np.float64], event_stop: NDArray[np.int8],
+                  event_kind: NDArray[np.int8], event_rate: NDArray[np.float64], index: int,
+                  t: float, stop: int, now_active: bool, rel_rate: float) -> int:
     event_t[index] = t
     event_stop[index] = stop
     event_kind[index] = ONSET if now_active else RELEASE
@@ -155,28 +161,32 @@ def _record_event(event_t, event_stop, event_kind, event_rate, index, t, stop, n
 
 
 @njit(cache=True, error_model='numpy')
-def _switch_value(x, p, upper):
+def _switch_value(x: NDArray[np.float64], p: NDArray[np.float64], upper: bool) -> float:
     su, sl = switching_functions(x[0], x[1], x[2], x[3], p)
     return su if upper else sl
 
 
 @njit(cache=True, error_model='numpy')
-def _switch_values(x, p):
+def _switch_values(x: NDArray[np.float64], p: NDArray[np.float64]) -> tuple[float, float]:
     return switching_functions(x[0], x[1], x[2], x[3], p)
 
 
 @njit(cache=True, error_model='numpy')
-def _wrong_sign(value, active):
+def _wrong_sign(value: float, active: bool) -> bool:
     """Tell whether the mode disagrees with the condition (active iff value > 0)."""
     return (value > 0.0) != active
 
 
 @njit(cache=True, error_model='numpy')
-def integrate(t_end, x, tstate, p, profile_t, profile_omega, profile_theta,
-              rtol, atol, max_step, fixed_step,
-              sample_t, sample_state, sample_force, sample_index,
-              event_t, event_stop, event_kind, event_rate, event_index, max_steps,
-              locate_switches=True):
+def integrate(t_end: float, x: NDArray[np.float64], tstate: NDArray[np.float64],
+              p: NDArray[np.float64], profile_t: NDArray[np.float64],
+              profile_omega: NDArray[np.float64], profile_theta: NDArray[np.float64],
+              rtol: float, atol: float, max_step: float, fixed_step: float,
+              sample_t: NDArray[np.float64], sample_state: NDArray[np.float64],
+              sample_force: NDArray[np.float64], sample_index: int,
+              event_t: NDArray[np.float64], event_stop: NDArray[np.int8],
+              event_kind: NDArray[np.int8], event_rate: NDArray[np.float64], event_index: int,
+              max_steps: int, locate_switches: bool = True) -> tuple[int, int, int]:
     """Advance x (6,) from tstate[T_TIME] to t_end in place.
 
     Samples: for each sample_t[i] (ascending) with i >= sample_index that falls inside the

@@ -19,8 +19,12 @@ import math
 
 from numba import njit
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
-from .parameters import GRAVITY, I_ABSOLUTE_GRAVITY, INDEX
+from .parameters import GRAVITY, I_ABSOLUTE_GRAVITY, INDEX, ModelParameters
+
+# The excitation profile: breakpoint times [s], omegas [rad/s] and phases [rad].
+Profile = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
 
 I_M = INDEX['casing_mass']
 I_MR = INDEX['rotor_mass']
@@ -41,12 +45,13 @@ I_C1 = INDEX['upper_clearance']
 I_C2 = INDEX['lower_clearance']
 
 
-def constant_profile(omega, t_ref=0.0, theta_ref=0.0):
+def constant_profile(omega: float, t_ref: float = 0.0, theta_ref: float = 0.0) -> Profile:
     """Excitation profile arrays for a constant omega whose phase is theta_ref at t_ref."""
     return (np.array([float(t_ref)]), np.array([float(omega)]), np.array([float(theta_ref)]))
 
 
-def piecewise_linear_profile(times, omegas, t_ref=0.0, theta_ref=0.0):
+def piecewise_linear_profile(times: ArrayLike, omegas: ArrayLike, t_ref: float = 0.0,
+                             theta_ref: float = 0.0) -> Profile:
     """Profile arrays for omega linear between (times[k], omegas[k]); theta(t_ref) = theta_ref.
 
     t_ref must lie at or before times[0]; omega is omegas[0] before the first breakpoint.
@@ -72,7 +77,8 @@ def piecewise_linear_profile(times, omegas, t_ref=0.0, theta_ref=0.0):
 
 
 @njit(cache=True, error_model='numpy')
-def excitation_phase(t, profile_t, profile_omega, profile_theta):
+def excitation_phase(t: float, profile_t: NDArray[np.float64], profile_omega: NDArray[np.float64],
+                     profile_theta: NDArray[np.float64]) -> tuple[float, float]:
     """Return (theta, omega) at time t for the piecewise-linear omega profile."""
     n = profile_t.shape[0]
     if t <= profile_t[0]:
@@ -95,7 +101,9 @@ def excitation_phase(t, profile_t, profile_omega, profile_theta):
 
 
 @njit(cache=True, error_model='numpy')
-def baseplate_motion(t, p, profile_t, profile_omega, profile_theta):
+def baseplate_motion(t: float, p: NDArray[np.float64], profile_t: NDArray[np.float64],
+                     profile_omega: NDArray[np.float64],
+                     profile_theta: NDArray[np.float64]) -> tuple[float, float]:
     """Return the baseplate displacement y_z [m] and velocity [m/s] at time t, equation (6)."""
     theta, omega = excitation_phase(t, profile_t, profile_omega, profile_theta)
     decay = math.exp(-p[I_ALPHA] * t)
@@ -107,7 +115,9 @@ def baseplate_motion(t, p, profile_t, profile_omega, profile_theta):
 
 
 @njit(cache=True, error_model='numpy')
-def baseplate_series(times, p, profile_t, profile_omega, profile_theta):
+def baseplate_series(times: NDArray[np.float64], p: NDArray[np.float64],
+                     profile_t: NDArray[np.float64], profile_omega: NDArray[np.float64],
+                     profile_theta: NDArray[np.float64]) -> NDArray[np.float64]:
     """Return an (n, 2) array of baseplate displacement and velocity at each of times."""
     out = np.empty((times.shape[0], 2))
     for i in range(times.shape[0]):
@@ -117,7 +127,8 @@ def baseplate_series(times, p, profile_t, profile_omega, profile_theta):
 
 
 @njit(cache=True, error_model='numpy')
-def contact_force(x, p, upper_active, lower_active):
+def contact_force(x: NDArray[np.float64], p: NDArray[np.float64], upper_active: bool,
+                  lower_active: bool) -> tuple[float, float]:
     """Return (F_I1, F_I2) [N], the forces of the upper and lower stop on the impact body.
 
     Each is applied only when that stop's mode is active; the integrator keeps the modes equal
@@ -135,7 +146,8 @@ def contact_force(x, p, upper_active, lower_active):
 
 
 @njit(cache=True, error_model='numpy')
-def switching_functions(y, dy, y_t, dy_t, p):
+def switching_functions(y: float, dy: float, y_t: float, dy_t: float,
+                        p: NDArray[np.float64]) -> tuple[float, float]:
     """Continuous functions of the state, > 0 exactly when condition (3) / (5) holds [m].
 
     Upper stop: penetration d = Y_t - Y - c_1 and force -k_c d - b_c (dY_t - dY) < 0 both hold
@@ -150,7 +162,9 @@ def switching_functions(y, dy, y_t, dy_t, p):
 
 
 @njit(cache=True, error_model='numpy')
-def rhs(t, x, p, profile_t, profile_omega, profile_theta, upper_active, lower_active, dx):
+def rhs(t: float, x: NDArray[np.float64], p: NDArray[np.float64], profile_t: NDArray[np.float64],
+        profile_omega: NDArray[np.float64], profile_theta: NDArray[np.float64],
+        upper_active: bool, lower_active: bool, dx: NDArray[np.float64]) -> None:
     """Write dx/dt into dx, for the contact modes given."""
     y_z, dy_z = baseplate_motion(t, p, profile_t, profile_omega, profile_theta)
     y = x[0]
@@ -183,7 +197,7 @@ def rhs(t, x, p, profile_t, profile_omega, profile_theta, upper_active, lower_ac
 
 
 @njit(cache=True, error_model='numpy')
-def initial_state_packed(p):
+def initial_state_packed(p: NDArray[np.float64]) -> NDArray[np.float64]:
     """initial_state() for a packed parameter array (the form compiled sweeps use)."""
     x = np.zeros(6)
     x[4] = -0.5 * math.pi
@@ -199,7 +213,7 @@ def initial_state_packed(p):
     return x
 
 
-def initial_state(params):
+def initial_state(params: ModelParameters) -> NDArray[np.float64]:
     """Return the state at rest at static equilibrium, unbalance hanging down (MODEL.md).
 
     With gravity measured from equilibrium that is the origin. With the literal ('absolute')
@@ -209,7 +223,7 @@ def initial_state(params):
     return initial_state_packed(params.to_array())
 
 
-def energy(x, params):
+def energy(x: ArrayLike, params: ModelParameters) -> NDArray[np.float64] | float:
     """Mechanical energy [J] of the conservative system (no damping, motor or ground motion).
 
     Kinetic energy of the coupled casing-rotor pair and the impact body, plus the suspension,
@@ -232,4 +246,5 @@ def energy(x, params):
     if p.gravity_reference == 'absolute':
         potential = potential + GRAVITY * \
             ((p.casing_mass + p.rotor_mass) * y + p.impact_mass * y_t)
-    return kinetic + potential
+    total: NDArray[np.float64] | float = kinetic + potential
+    return total

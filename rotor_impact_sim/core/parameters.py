@@ -7,8 +7,10 @@ kg, m, s, rad, N, N m. The names double as the simulator node's ROS parameter na
 from dataclasses import dataclass, fields
 import math
 import sys
+from typing import Any, Mapping
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .text import excerpt
 
@@ -99,7 +101,7 @@ def is_subnormal(value: float) -> bool:
     return value != 0.0 and abs(value) < SMALLEST_NORMAL
 
 
-def _check_number(name, value):
+def _check_number(name: str, value: object) -> float:
     spec = PARAMETER_SPECS[name]
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ParameterError(
@@ -151,7 +153,7 @@ class ModelParameters:
     lower_clearance: float = NUMERIC_DEFAULTS['lower_clearance']
     gravity_reference: str = 'equilibrium'
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in NUMERIC_NAMES:
             object.__setattr__(self, name, _check_number(name, getattr(self, name)))
         if self.gravity_reference not in GRAVITY_REFERENCES:
@@ -160,7 +162,7 @@ class ModelParameters:
                 f'got {excerpt(self.gravity_reference)}')
         self._check_motion_rate()
 
-    def _check_motion_rate(self):
+    def _check_motion_rate(self) -> None:
         """Refuse a mass too small for the springs and dampers on it (see MAX_MOTION_RATE)."""
         link_stiffness = self.coupling_stiffness + self.contact_stiffness
         link_damping = self.coupling_damping + self.contact_damping
@@ -178,7 +180,7 @@ class ModelParameters:
                     'an integration can follow; use a larger mass')
 
     @classmethod
-    def from_mapping(cls, values):
+    def from_mapping(cls, values: Mapping[str, Any]) -> 'ModelParameters':
         """Build from a dict (e.g. a YAML file); unknown keys are an error that names them."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
@@ -188,20 +190,20 @@ class ModelParameters:
                 f'known: {", ".join(sorted(known))}')
         return cls(**values)
 
-    def replace(self, **changes):
+    def replace(self, **changes: Any) -> 'ModelParameters':
         """Return a validated copy with some values changed."""
         return self.from_mapping({**self.as_dict(), **changes})
 
-    def scaled(self, **factors):
+    def scaled(self, **factors: float) -> 'ModelParameters':
         """Return a validated copy with some values multiplied by the factors given."""
         return self.replace(**{name: getattr(self, name) * factor
                                for name, factor in factors.items()})
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         """Return all parameters as a plain dict."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
-    def to_array(self):
+    def to_array(self) -> NDArray[np.float64]:
         """Pack into the float64 array layout the compiled model reads (see INDEX)."""
         packed = np.empty(N_PARAMETERS)
         for i, name in enumerate(NUMERIC_NAMES):
@@ -210,7 +212,7 @@ class ModelParameters:
         return packed
 
     @property
-    def suspended_mass(self):
+    def suspended_mass(self) -> float:
         """Mass carried by the suspension without the impact body, m + m_R [kg]."""
         return self.casing_mass + self.rotor_mass
 

@@ -12,18 +12,32 @@ Rate 0 stops it. Rates may change from any thread; the change takes effect from 
 
 import math
 import threading
-from typing import Callable
+from typing import Callable, Protocol
 
 IDLE_WAIT = 0.5  # s between looks when no task is due (a change of rate wakes the loop sooner)
+
+
+class Clock(Protocol):
+    """What the tasks need of a clock (core.realtime.MonotonicClock is one); times in s."""
+
+    def now(self) -> float:
+        """Return the current time."""
+
+    def wait_until(self, deadline: float) -> None:
+        """Return at deadline, or sooner after wake()."""
+
+    def wake(self) -> None:
+        """End a wait_until() now."""
 
 
 class PeriodicTasks:
     """Named callbacks at their rates; run() loops in the caller's thread until stop()."""
 
-    def __init__(self, clock):
+    def __init__(self, clock: Clock) -> None:
         self._clock = clock
         self._lock = threading.Lock()
-        self._tasks = {}  # name -> [period [s], next due time [s], callback]
+        # name -> [period [s], next due time [s], callback]
+        self._tasks: dict[str, list] = {}
         self._stopping = False
 
     def set_rate(self, name: str, rate: float, callback: Callable[[], None]) -> None:

@@ -7,13 +7,19 @@ state them, with no modes and no event location.
 """
 
 import math
+from typing import Any, Callable, Sequence
 
+from numpy.typing import ArrayLike
 from scipy.integrate import solve_ivp
+
+from .parameters import ModelParameters
 
 G = 9.81
 
+State = tuple[float, float, float, float, float, float]
 
-def reference_rhs(params):
+
+def reference_rhs(params: ModelParameters) -> Callable[[float, Sequence[float]], State]:
     """Return f(t, x) for solve_ivp, for a ModelParameters-like object (constant omega)."""
     m, m_r, m_t = params.casing_mass, params.rotor_mass, params.impact_mass
     k_1, b, k_t, b_t = (params.suspension_stiffness, params.suspension_damping,
@@ -27,7 +33,7 @@ def reference_rhs(params):
     # From equilibrium the springs' preload cancels gravity on the translational bodies only.
     g = G if params.gravity_reference == 'absolute' else 0.0
 
-    def f(t, x):
+    def f(t: float, x: Sequence[float]) -> State:
         y, dy, yt, dyt, phi, dphi = x
         y_z = amp * (1 - math.exp(-alpha * t)) * math.sin(omega * t)
         dy_z = amp * (alpha * math.exp(-alpha * t) * math.sin(omega * t)
@@ -52,8 +58,9 @@ def reference_rhs(params):
     return f
 
 
-def reference_solution(params, x0, t_end, t_eval, method='DOP853', rtol=1e-10, atol=1e-13,
-                       max_step=1e-4):
+def reference_solution(params: ModelParameters, x0: ArrayLike, t_end: float,
+                       t_eval: ArrayLike | None, method: str = 'DOP853', rtol: float = 1e-10,
+                       atol: float = 1e-13, max_step: float = 1e-4) -> Any:
     """Integrate the reference model with scipy's solve_ivp; returns the OdeResult."""
     return solve_ivp(reference_rhs(params), (0.0, t_end), x0, method=method, t_eval=t_eval,
                      rtol=rtol, atol=atol, max_step=max_step)

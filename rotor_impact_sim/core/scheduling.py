@@ -105,7 +105,7 @@ class SystemCalls(Protocol):
 class LinuxSystemCalls:
     """The real SystemCalls, on Linux; elsewhere every call is refused with ENOSYS."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._libc = ctypes.CDLL(None, use_errno=True)
 
     def threads(self) -> List[int]:
@@ -170,7 +170,7 @@ class SchedulingRequest:
     lock_memory: bool = True
     cpu_affinity: Tuple[int, ...] = ()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         priority = self.realtime_priority
         if isinstance(priority, bool) or not isinstance(priority, int) or not (
                 priority == 0 or LOWEST_PRIORITY <= priority <= HIGHEST_PRIORITY):
@@ -221,7 +221,7 @@ class SchedulingInForce:
             text += f', cores {format_cores(self.cpu_affinity)}'
         return text
 
-    def diagnostics(self) -> dict:
+    def diagnostics(self) -> dict[str, str | int | bool]:
         """Key values for a node's diagnostics."""
         return {'scheduling_policy': POLICY_NAMES.get(self.policy, str(self.policy)),
                 'realtime_priority': self.priority,
@@ -232,7 +232,8 @@ class SchedulingInForce:
 
 def format_cores(cores: Sequence[int]) -> str:
     """'0-2,5' for (0, 1, 2, 5); '' for none."""
-    ranges, ordered = [], sorted(cores)
+    ranges: list[list[int]] = []
+    ordered = sorted(cores)
     for core in ordered:
         if ranges and core == ranges[-1][1] + 1:
             ranges[-1][1] = core
@@ -294,7 +295,7 @@ def apply(request: SchedulingRequest, system: Optional[SystemCalls] = None
 def _set_real_time(system: SystemCalls, threads: Sequence[int], priority: int
                    ) -> Optional[str]:
     """SCHED_FIFO for every thread; None, or why not (and every thread left as it was)."""
-    done = []
+    done: list[tuple[int, tuple[int, int]]] = []
     for thread in threads:
         try:
             before = system.policy(thread)
@@ -328,7 +329,7 @@ def _request_slices(system: SystemCalls, threads: Sequence[int]) -> Tuple[str, s
 
 
 def _apply_affinity(system: SystemCalls, threads: Sequence[int], me: int,
-                    cores: Tuple[int, ...], notes: list) -> Tuple[int, ...]:
+                    cores: Tuple[int, ...], notes: List[Tuple[str, str]]) -> Tuple[int, ...]:
     """Pin every thread to cores, if any are asked for; the cores then in force, or ()."""
     if not cores:
         return ()
@@ -355,7 +356,7 @@ class ThreadPolicy:
     """
 
     def __init__(self, name: str, in_force: SchedulingInForce,
-                 system: Optional[SystemCalls] = None):
+                 system: Optional[SystemCalls] = None) -> None:
         self._name = name
         self._in_force = in_force
         self._system = system or LinuxSystemCalls()

@@ -5,14 +5,19 @@ live); `simulate` runs one whole trajectory for analysis. Neither knows anything
 """
 
 from dataclasses import dataclass
+from typing import Any, Callable, TYPE_CHECKING
 
 from numba import njit
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import integrator as _integ
 from .model import (baseplate_motion, baseplate_series, constant_profile, contact_force, I_B,
                     I_K1, I_KM, I_MZ, initial_state, switching_functions)
 from .parameters import ModelParameters
+
+if TYPE_CHECKING:
+    from .excitation import ExcitationProfile
 
 DEFAULT_RTOL = 1e-7
 DEFAULT_ATOL = 1e-10
@@ -50,20 +55,21 @@ class Trajectory:
     relative velocity dY_t/dt - dY/dt at that instant.
     """
 
-    t: np.ndarray
-    state: np.ndarray
-    contact_force: np.ndarray
-    baseplate: np.ndarray
-    motor_torque: np.ndarray
-    event_time: np.ndarray
-    event_stop: np.ndarray
-    event_kind: np.ndarray
-    event_rate: np.ndarray
+    t: NDArray[np.float64]
+    state: NDArray[np.float64]
+    contact_force: NDArray[np.float64]
+    baseplate: NDArray[np.float64]
+    motor_torque: NDArray[np.float64]
+    event_time: NDArray[np.float64]
+    event_stop: NDArray[np.int8]
+    event_kind: NDArray[np.int8]
+    event_rate: NDArray[np.float64]
 
     @property
-    def onset_times(self):
+    def onset_times(self) -> NDArray[np.float64]:
         """Times of contact onsets (impacts) [s]."""
-        return self.event_time[self.event_kind == _integ.ONSET]
+        onsets: NDArray[np.float64] = self.event_time[self.event_kind == _integ.ONSET]
+        return onsets
 
 
 class Simulation:
@@ -75,8 +81,9 @@ class Simulation:
     (for comparison only: the switch times are then wrong by up to a step).
     """
 
-    def __init__(self, params=None, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL,
-                 max_step=DEFAULT_MAX_STEP, fixed_step=0.0, locate_switches=True):
+    def __init__(self, params: ModelParameters | None = None, rtol: float = DEFAULT_RTOL,
+                 atol: float = DEFAULT_ATOL, max_step: float = DEFAULT_MAX_STEP,
+                 fixed_step: float = 0.0, locate_switches: bool = True) -> None:
         if not (0.0 < rtol < 1.0) or not (atol > 0.0):
             raise ValueError(f'need 0 < rtol < 1 and atol > 0, got rtol={rtol}, atol={atol}')
         if not (max_step > 0.0):
@@ -93,7 +100,7 @@ class Simulation:
         self.reset(params if params is not None else ModelParameters())
 
     # --- state -------------------------------------------------------------------------
-    def reset(self, params=None):
+    def reset(self, params: ModelParameters | None = None) -> None:
         """Start again at t = 0 from rest at equilibrium (optionally with new parameters)."""
         if params is not None:
             self._set_params(params)
@@ -104,26 +111,26 @@ class Simulation:
         self.impact_count = 0
 
     @property
-    def t(self):
+    def t(self) -> float:
         """Simulated time [s]."""
         return float(self.tstate[_integ.T_TIME])
 
     @property
-    def state(self):
+    def state(self) -> NDArray[np.float64]:
         """Copy of the state [Y, dY, Y_t, dY_t, Phi, dPhi] (SI)."""
         return self.x.copy()
 
     @property
-    def contact_modes(self):
+    def contact_modes(self) -> tuple[bool, bool]:
         """(upper, lower): which stops are in contact now."""
         return bool(self.tstate[_integ.T_UPPER]), bool(self.tstate[_integ.T_LOWER])
 
     @property
-    def steps(self):
+    def steps(self) -> int:
         """Accepted steps since the last reset."""
         return int(self.tstate[_integ.T_STEPS])
 
-    def set_state(self, x, t=None):
+    def set_state(self, x: ArrayLike, t: float | None = None) -> None:
         """Replace the state [Y, dY, Y_t, dY_t, Phi, dPhi] (and optionally the time t [s])."""
         x = np.asarray(x, dtype=float)
         if x.shape != (6,) or not np.all(np.isfinite(x)):
@@ -133,18 +140,18 @@ class Simulation:
             self.tstate[_integ.T_TIME] = float(t)
         self._update_modes()
 
-    def _set_params(self, params):
+    def _set_params(self, params: ModelParameters) -> None:
         if not isinstance(params, ModelParameters):
             raise TypeError(f'expected ModelParameters, got {type(params).__name__}')
         self.params = params
         self.p = params.to_array()
 
-    def _update_modes(self):
+    def _update_modes(self) -> None:
         upper, lower = switching_functions(self.x[0], self.x[1], self.x[2], self.x[3], self.p)
         self.tstate[_integ.T_UPPER] = 1.0 if upper > 0.0 else 0.0
         self.tstate[_integ.T_LOWER] = 1.0 if lower > 0.0 else 0.0
 
-    def set_parameters(self, params):
+    def set_parameters(self, params: ModelParameters) -> None:
         """Change parameters from now on; the excitation phase stays continuous.
 
         A change of gravity_reference moves the origin of the coordinates, so it takes effect
@@ -158,32 +165,34 @@ class Simulation:
         self._set_params(params)
         self._update_modes()
 
-    def set_clearances(self, upper, lower):
+    def set_clearances(self, upper: float, lower: float) -> None:
         """Change the clearances c_1, c_2 [m] from now on (validated)."""
         self.set_parameters(self.params.replace(upper_clearance=upper, lower_clearance=lower))
 
-    def set_excitation_profile(self, times, omegas, thetas):
+    def set_excitation_profile(self, times: ArrayLike, omegas: ArrayLike,
+                               thetas: ArrayLike) -> None:
         """Use a piecewise-linear omega(t) (see model.piecewise_linear_profile) from now on."""
         self.profile = (np.ascontiguousarray(times, dtype=float),
                         np.ascontiguousarray(omegas, dtype=float),
                         np.ascontiguousarray(thetas, dtype=float))
 
-    def apply_excitation(self, profile):
+    def apply_excitation(self, profile: 'ExcitationProfile') -> None:
         """Put an ExcitationProfile (core.excitation) in force from now, phase-continuous."""
         self.set_excitation_profile(*profile.arrays(self.t, self.excitation_phase()))
 
-    def excitation_phase(self, t=None):
+    def excitation_phase(self, t: float | None = None) -> float:
         """Phase theta [rad] of the baseplate motion at t (default now)."""
         from .model import excitation_phase
         return excitation_phase(self.t if t is None else t, *self.profile)[0]
 
-    def excitation_frequency_now(self, t=None):
+    def excitation_frequency_now(self, t: float | None = None) -> float:
         """Return the excitation frequency omega [rad/s] in force at t (default now)."""
         from .model import excitation_phase
         return excitation_phase(self.t if t is None else t, *self.profile)[1]
 
     # --- integration -------------------------------------------------------------------
-    def advance(self, t_end, sample_times=None, max_steps=10_000_000):
+    def advance(self, t_end: float, sample_times: ArrayLike | None = None,
+                max_steps: int = 10_000_000) -> Trajectory:
         """Integrate to t_end [s] and return the Trajectory sampled at sample_times.
 
         sample_times (ascending, within [t, t_end]) default to just t_end. On divergence the
@@ -199,7 +208,7 @@ class Simulation:
         n = sample_times.shape[0]
         sample_state = np.full((n, 6), np.nan)
         sample_force = np.zeros((n, 2))
-        events = [np.empty(0)] * 4
+        events: list[NDArray[Any]] = [np.empty(0)] * 4
         sample_index = 0
         while True:
             cap = self._event_capacity
@@ -212,7 +221,8 @@ class Simulation:
                 self.rtol, self.atol, self.max_step, self.fixed_step,
                 sample_times, sample_state, sample_force, sample_index,
                 ev_t, ev_stop, ev_kind, ev_rate, 0, max_steps, self.locate_switches)
-            chunk = (ev_t[:n_events], ev_stop[:n_events], ev_kind[:n_events], ev_rate[:n_events])
+            chunk: tuple[NDArray[Any], ...] = (ev_t[:n_events], ev_stop[:n_events],
+                                               ev_kind[:n_events], ev_rate[:n_events])
             events = [np.concatenate((a, b)) for a, b in zip(events, chunk)]
             if status == _integ.EVENTS_FULL:
                 continue
@@ -224,7 +234,8 @@ class Simulation:
         return self._trajectory(sample_times, sample_state, sample_force,
                                 events[0], event_stop, event_kind, events[3])
 
-    def advance_to(self, t_end, out=None, max_steps=10_000_000):
+    def advance_to(self, t_end: float, out: NDArray[np.float64] | None = None,
+                   max_steps: int = 10_000_000) -> int:
         """Integrate to t_end [s] and write the instant reached into out (TICK_COLUMNS).
 
         The tick path of the real-time runner: the same integration as advance(), in one
@@ -241,7 +252,7 @@ class Simulation:
         self._raise_for(_integ.DIVERGED if not finite else status, max_steps)
         return impacts
 
-    def _raise_for(self, status, max_steps):
+    def _raise_for(self, status: int, max_steps: int) -> None:
         """Raise SimulationDiverged or IntegrationFailed for an integrator status not DONE."""
         if status == _integ.DIVERGED:
             raise SimulationDiverged(
@@ -253,7 +264,7 @@ class Simulation:
                  _integ.STEP_LIMIT: f'more than {max_steps} steps'}.get(status, str(status))
                 + f' at t = {self.t:.6f} s')
 
-    def tick_sample(self, out=None):
+    def tick_sample(self, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """Return the current instant as one row of TICK_COLUMNS (written into out if given)."""
         if out is None:
             out = np.empty(len(TICK_COLUMNS))
@@ -261,12 +272,15 @@ class Simulation:
         _fill_tick_sample(self.t, self.x, self.p, *self.profile, upper, lower, out)
         return out
 
-    def _trajectory(self, t, state, force, ev_t, ev_stop, ev_kind, ev_rate):
+    def _trajectory(self, t: NDArray[np.float64], state: NDArray[np.float64],
+                    force: NDArray[np.float64], ev_t: NDArray[np.float64],
+                    ev_stop: NDArray[np.int8], ev_kind: NDArray[np.int8],
+                    ev_rate: NDArray[np.float64]) -> Trajectory:
         base = baseplate_series(t, self.p, *self.profile)
         torque = self.params.motor_torque - self.params.motor_slope * state[:, 5]
         return Trajectory(t, state, force, base, torque, ev_t, ev_stop, ev_kind, ev_rate)
 
-    def sample(self):
+    def sample(self) -> Trajectory:
         """Return the current instant as a one-row Trajectory (no events)."""
         from .model import contact_force
         upper, lower = self.contact_modes
@@ -277,7 +291,10 @@ class Simulation:
 
 
 @njit(cache=True, error_model='numpy')
-def _fill_tick_sample(t, x, p, profile_t, profile_omega, profile_theta, upper, lower, out):
+def _fill_tick_sample(t: float, x: NDArray[np.float64], p: NDArray[np.float64],
+                      profile_t: NDArray[np.float64], profile_omega: NDArray[np.float64],
+                      profile_theta: NDArray[np.float64], upper: bool, lower: bool,
+                      out: NDArray[np.float64]) -> bool:
     """Write the instant (t, x) as a row of TICK_COLUMNS into out; True if x is finite."""
     out[0] = t
     out[1:7] = x
@@ -289,15 +306,18 @@ def _fill_tick_sample(t, x, p, profile_t, profile_omega, profile_theta, upper, l
     out[10] = dy_z
     out[11] = p[I_MZ] - p[I_KM] * x[5]
     out[12] = p[I_K1] * (x[0] - y_z) + p[I_B] * (x[1] - dy_z)
-    return np.all(np.isfinite(x))
+    return bool(np.all(np.isfinite(x)))
 
 
 TICK_EVENT_CAPACITY = 256  # events per integration call on the tick path (it loops when full)
 
 
 @njit(cache=True, error_model='numpy')
-def _advance_tick(t_end, x, tstate, p, profile_t, profile_omega, profile_theta, options,
-                  max_steps, locate_switches, out):
+def _advance_tick(t_end: float, x: NDArray[np.float64], tstate: NDArray[np.float64],
+                  p: NDArray[np.float64], profile_t: NDArray[np.float64],
+                  profile_omega: NDArray[np.float64], profile_theta: NDArray[np.float64],
+                  options: NDArray[np.float64], max_steps: int, locate_switches: bool,
+                  out: NDArray[np.float64]) -> tuple[int, int, bool]:
     """Integrate to t_end, then fill out; return (status, impacts, state finite)."""
     no_times = np.empty(0)
     no_states = np.empty((0, 6))
@@ -323,7 +343,9 @@ def _advance_tick(t_end, x, tstate, p, profile_t, profile_omega, profile_theta, 
     return status, impacts, finite
 
 
-def simulate(params=None, t_end=10.0, sample_times=None, output_step=1e-4, **options):
+def simulate(params: ModelParameters | None = None, t_end: float = 10.0,
+             sample_times: ArrayLike | None = None, output_step: float = 1e-4,
+             **options: Any) -> Trajectory:
     """Integrate from rest to t_end [s]; samples at sample_times or every output_step [s]."""
     sim = Simulation(params, **options)
     if sample_times is None:
@@ -331,7 +353,8 @@ def simulate(params=None, t_end=10.0, sample_times=None, output_step=1e-4, **opt
     return sim.advance(t_end, sample_times)
 
 
-def peak_to_peak(trajectory, window=(8.0, 10.0), column=0):
+def peak_to_peak(trajectory: Trajectory, window: tuple[float, float] = (8.0, 10.0),
+                 column: int = 0) -> float:
     """Return max - min of a state column over the window [s] (MODEL.md's definition)."""
     lo, hi = window
     mask = (trajectory.t >= lo) & (trajectory.t <= hi)
@@ -341,7 +364,8 @@ def peak_to_peak(trajectory, window=(8.0, 10.0), column=0):
     return float(values.max() - values.min())
 
 
-def state_based_rhs(params):
+def state_based_rhs(params: ModelParameters
+                    ) -> Callable[[float, NDArray[np.float64]], NDArray[np.float64]]:
     """Return f(t, x) for scipy's solve_ivp, contact conditions evaluated at every call.
 
     The compiled model with conditions (3), (5) checked inside the right-hand side, as the
@@ -353,7 +377,7 @@ def state_based_rhs(params):
     p = params.to_array()
     profile = constant_profile(params.excitation_frequency)
 
-    def f(t, x):
+    def f(t: float, x: NDArray[np.float64]) -> NDArray[np.float64]:
         upper, lower = switching_functions(x[0], x[1], x[2], x[3], p)
         dx = np.empty(6)
         rhs(t, x, p, *profile, upper > 0.0, lower > 0.0, dx)

@@ -15,12 +15,15 @@ thousands of runs needs no more memory than one run's samples per core:
 
 import math
 
+from typing import Iterable
+
 from numba import njit, prange
 import numpy as np
+from numpy.typing import ArrayLike, NDArray
 
 from . import integrator as _integ
 from .model import initial_state_packed, switching_functions
-from .parameters import INDEX
+from .parameters import INDEX, ModelParameters
 
 METRIC_CASING_P2P = 0
 METRIC_BODY_P2P = 1
@@ -34,8 +37,9 @@ _I_OMEGA = INDEX['excitation_frequency']
 
 
 @njit(cache=True, error_model='numpy')
-def _one_run(p, t_end, window_start, sample_step, n_poincare, rtol, atol, max_step,
-             metrics, poincare):
+def _one_run(p: NDArray[np.float64], t_end: float, window_start: float, sample_step: float,
+             n_poincare: int, rtol: float, atol: float, max_step: float,
+             metrics: NDArray[np.float64], poincare: NDArray[np.float64]) -> None:
     omega = p[_I_OMEGA]
     n_window = int(math.floor((t_end - window_start) / sample_step + 1e-9)) + 1
     period = 2.0 * math.pi / omega if omega > 0.0 else 0.0
@@ -122,7 +126,9 @@ def _one_run(p, t_end, window_start, sample_step, n_poincare, rtol, atol, max_st
 
 
 @njit(cache=True, parallel=True)
-def _sweep(rows, t_end, window_start, sample_step, n_poincare, rtol, atol, max_step):
+def _sweep(rows: NDArray[np.float64], t_end: float, window_start: float, sample_step: float,
+           n_poincare: int, rtol: float, atol: float, max_step: float
+           ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     n = rows.shape[0]
     # NaN until a run writes its metrics: a run whose samples cannot be allocated inside
     # prange leaves no error behind, only its row untouched.
@@ -134,8 +140,10 @@ def _sweep(rows, t_end, window_start, sample_step, n_poincare, rtol, atol, max_s
     return metrics, poincare[:, :n_poincare]
 
 
-def run_rows(rows, t_end=10.0, window=(8.0, 10.0), sample_step=1e-4, n_poincare=0,
-             rtol=1e-7, atol=1e-10, max_step=2e-3):
+def run_rows(rows: ArrayLike, t_end: float = 10.0, window: tuple[float, float] = (8.0, 10.0),
+             sample_step: float = 1e-4, n_poincare: int = 0, rtol: float = 1e-7,
+             atol: float = 1e-10, max_step: float = 2e-3
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Run every row of a packed parameter array; returns (metrics, poincare) arrays.
 
     window must end at t_end; sample_step [s] is the spacing of the samples p2p is read from.
@@ -153,7 +161,7 @@ def run_rows(rows, t_end=10.0, window=(8.0, 10.0), sample_step=1e-4, n_poincare=
                                    int(n_poincare), float(rtol), float(atol), float(max_step))
     except SystemError as error:
         # A MemoryError inside prange reaches Python, if at all, wrapped in SystemErrors.
-        cause = error
+        cause: BaseException = error
         while isinstance(cause, SystemError) and cause.__cause__ is not None:
             cause = cause.__cause__
         if isinstance(cause, MemoryError):
@@ -165,6 +173,6 @@ def run_rows(rows, t_end=10.0, window=(8.0, 10.0), sample_step=1e-4, n_poincare=
     return metrics, poincare
 
 
-def pack(parameter_sets):
+def pack(parameter_sets: Iterable[ModelParameters]) -> NDArray[np.float64]:
     """Stack ModelParameters into the (n, N_PARAMETERS) array run_rows takes."""
     return np.array([p.to_array() for p in parameter_sets])

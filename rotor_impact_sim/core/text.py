@@ -7,7 +7,7 @@ hundred bytes of YAML aliases stand for billions of elements, which repr() would
 way a message quotes such a value.
 """
 
-from typing import Iterable
+from typing import Any, cast, Iterable
 
 SHOWN_VALUES = 6  # values of a long list shown before it is cut
 EXCERPT_LENGTH = 80  # characters of a value quoted in a message, at most
@@ -16,7 +16,7 @@ LONGEST_INTEGER_SHOWN = 200  # bits; a longer integer is said by its size (repr 
 _BRACKETS = {list: '[]', tuple: '()', dict: '{}', set: '{}', frozenset: '{}'}
 
 
-def list_text(values: Iterable, shown: int = SHOWN_VALUES) -> str:
+def list_text(values: Iterable[object], shown: int = SHOWN_VALUES) -> str:
     """Return repr(list(values)) if it has at most `shown` items, else those and the count.
 
     Each item is an excerpt(), so an item that is itself long is cut too.
@@ -34,7 +34,7 @@ def excerpt(value: object, length: int = EXCERPT_LENGTH) -> str:
     tuples, dicts and sets are walked item by item until the excerpt is full, text and bytes
     are cut before repr() sees them.
     """
-    parts = []
+    parts: list[str] = []
     _write(value, parts, length + 1)
     text = ''.join(parts)
     if len(text) <= length:
@@ -42,7 +42,7 @@ def excerpt(value: object, length: int = EXCERPT_LENGTH) -> str:
     return text[:max(0, length - len(CUT))] + CUT
 
 
-def _write(value, parts, room):
+def _write(value: object, parts: list[str], room: int) -> int:
     """Append the start of repr(value), `room` characters if it has them; return the room left.
 
     At most about `room` characters are appended; a result <= 0 means the excerpt is full.
@@ -56,7 +56,8 @@ def _write(value, parts, room):
         return room - len(text)
     parts.append(brackets[0])
     room -= 1
-    items = value.items() if isinstance(value, dict) else value
+    # A list, tuple or set here (brackets is set).
+    items = value.items() if isinstance(value, dict) else cast(Iterable[Any], value)
     for index, item in enumerate(items):
         if room <= 0:
             return room
@@ -78,7 +79,7 @@ def _write(value, parts, room):
     return room - 1
 
 
-def _scalar(value, room):
+def _scalar(value: object, room: int) -> str:
     """repr() of a value that holds no others, cut to about `room` characters."""
     if isinstance(value, (str, bytes, bytearray)) and len(value) > room:
         return repr(value[:room])  # longer than room, so the excerpt will be cut after it
