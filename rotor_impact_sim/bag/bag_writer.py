@@ -23,12 +23,13 @@ import os
 from pathlib import Path
 import re
 import time
+from typing import Iterable, Mapping
 
 from rotor_impact_sim.bag import message_definitions
 from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.mcap_writer import (BagWriteError, DEFAULT_CHUNK_SIZE,
                                               McapFileWriter, NO_SPACE_ERRORS)
-from rotor_impact_sim.bag.qos import format_profiles_yaml
+from rotor_impact_sim.bag.qos import format_profiles_yaml, QosProfile
 
 PROFILE = 'ros2'
 MESSAGE_ENCODING = 'cdr'
@@ -55,13 +56,13 @@ def running_ros_distro() -> str:
     if os.environ.get('ROS_DISTRO'):
         return os.environ['ROS_DISTRO']
     for distribution in importlib.metadata.distributions():
-        match = _ROS_WHEEL.match(distribution.metadata.get('Name') or '')
+        match = _ROS_WHEEL.match(distribution.name or '')
         if match:
             return match.group(1)
     return ''
 
 
-def default_bag_directory(namespace: str = '/', now: float = None) -> Path:
+def default_bag_directory(namespace: str = '/', now: float | None = None) -> Path:
     """Return a new bag directory's name in the working directory: prefix, namespace, time.
 
     `rotor_impact_sim[_<namespace>]_YYYY_MM_DD-HH_MM_SS`, with `_2`, `_3`, ... added if that
@@ -77,7 +78,7 @@ def default_bag_directory(namespace: str = '/', now: float = None) -> Path:
     return Path(name)
 
 
-def validate_output_directory(path):
+def validate_output_directory(path: str | os.PathLike[str] | None) -> Path:
     """Return the absolute Path for a new bag directory, or raise BagPathError.
 
     The path must not exist (a bag is never overwritten or added to), its name must be usable
@@ -120,9 +121,16 @@ class BagWriter:
     (BagPathError) and, once recording, check_free_space() fails.
     """
 
-    def __init__(self, directory, compression='zstd', chunk_size=DEFAULT_CHUNK_SIZE,
-                 max_file_size=0, max_file_duration=0, ros_distro=None, custom_data=None,
-                 min_free_space=0):
+    # The file being written, the log time [ns] of its first message, its schemas' ids.
+    _file: McapFileWriter
+    _file_first_time: int | None
+    _file_schemas: set[int]
+
+    def __init__(self, directory: str | os.PathLike[str], compression: str = 'zstd',
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, max_file_size: int = 0,
+                 max_file_duration: int = 0, ros_distro: str | None = None,
+                 custom_data: Mapping[str, str] | None = None,
+                 min_free_space: int = 0) -> None:
         if compression not in ('none', '', 'zstd', 'lz4'):
             raise ValueError(f'unknown compression {compression!r}; use none, zstd or lz4')
         if int(max_file_size) < 0 or int(max_file_duration) < 0:
@@ -150,13 +158,12 @@ class BagWriter:
                                'overwrites a bag') from None
         except OSError as error:
             raise BagPathError(f'cannot create {self.directory}: {error.strerror}') from None
-        self._topics = {}  # name -> _Topic
-        self._schema_ids = {}  # type -> schema id (the same in every file)
-        self._closed_files = []  # [(FileInfo, {channel id: count})]
-        self._file = None
-        self._file_first_time = None
+        self._topics: dict[str, _Topic] = {}  # by name
+        self._schema_ids: dict[str, int] = {}  # type -> schema id (the same in every file)
+        # (FileInfo, {channel id: count}) of each file closed
+        self._closed_files: list[tuple[bag_metadata.FileInfo, dict[int, int]]] = []
         self.closed = False
-        self.failed = None
+        self.failed: BagWriteError | None = None
         self._reserve_path = self.directory / RESERVE_FILE
         self._reserve_size = 0
         self._open_file()
@@ -167,8 +174,10 @@ class BagWriter:
             raise BagPathError(f'{self.directory}: {error.strerror}') from None
 
     # --- topics and messages ------------------------------------------------------------
-    def add_topic(self, name, type_name, offered_qos_profiles=(), type_description_hash='',
-                  definition=None):
+    def add_topic(self, name: str, type_name: str,
+                  offered_qos_profiles: Iterable[QosProfile] = (),
+                  type_description_hash: str = '',
+                  definition: tuple[str, str] | None = None) -> int:
         """Start a topic; returns its id for write(). definition: (encoding, text) or None.
 
         Without a definition it is looked up in the ament index (message_definitions).
@@ -193,7 +202,7 @@ class BagWriter:
                        self._file_schemas)
         return topic.channel_id
 
-    def _register(self, writer, topic, new_schema):
+    def _register(self, writer: McapFileWriter, topic: _Topic, new_schema: bool) -> None:
         schema_id = self._schema_ids[topic.info.type_name]
         if new_schema:
             writer.add_schema(schema_id, topic.info.type_name, topic.schema_encoding,
@@ -204,7 +213,8 @@ class BagWriter:
             'topic_type_hash': topic.info.type_description_hash,
         })
 
-    def write(self, topic_id, log_time, publish_time, data, sequence=0):
+    def write(self, topic_id: int, log_time: int, publish_time: int,
+              data: bytes | bytearray | memoryview, sequence: int = 0) -> None:
         """Add one serialized message (times in ns since the epoch); may split the bag."""
         try:
             if self._split_due(log_time):
@@ -216,7 +226,7 @@ class BagWriter:
             self._release_reserve()
             raise
 
-    def _split_due(self, log_time):
+    def _split_due(self, log_time: int) -> bool:
         if self._file_first_time is None:
             return False  # never split off a file without messages
         if self.max_file_size and self._file.size >= self.max_file_size:
@@ -224,7 +234,7 @@ class BagWriter:
         return bool(self.max_file_duration
                     and log_time - self._file_first_time >= self.max_file_duration)
 
-    def flush(self):
+    def flush(self) -> None:
         """Put every buffered message into the file (see McapFileWriter.flush)."""
         try:
             self._file.flush()
@@ -234,7 +244,7 @@ class BagWriter:
             raise
 
     # --- the closing reserve --------------------------------------------------------------
-    def _ensure_reserve(self):
+    def _ensure_reserve(self) -> None:
         """Grow the reserve file to cover closing the bag; BagWriteError if no space."""
         needed = (MIN_RESERVE + 2 * self._file.summary_size_estimate()
                   + RESERVE_PER_TOPIC * (len(self._topics) + 1))
@@ -256,7 +266,7 @@ class BagWriter:
                                 f'{error.strerror}') from error
         self._reserve_size = needed
 
-    def _release_reserve(self):
+    def _release_reserve(self) -> None:
         """Delete the reserve: its space is what closing the bag writes into."""
         self._reserve_size = 0
         try:
@@ -267,14 +277,14 @@ class BagWriter:
             pass  # close() then just has less room
 
     @property
-    def file_path(self):
+    def file_path(self) -> Path:
         return Path(self._file.path)
 
     @property
-    def file_paths(self):
+    def file_paths(self) -> list[Path]:
         return [self.directory / f.path for f, _ in self._closed_files] + [self.file_path]
 
-    def free_space(self):
+    def free_space(self) -> int:
         """Bytes available to this process on the bag's file system.
 
         Raises BagWriteError if the bag directory is gone (removed while recording): what is
@@ -286,7 +296,7 @@ class BagWriter:
             raise BagWriteError(error.errno, f'the bag directory {self.directory} is gone '
                                 f'({error.strerror}): it was removed while recording') from None
 
-    def check_free_space(self):
+    def check_free_space(self) -> None:
         """Raise BagWriteError (ENOSPC) if the file system has less than min_free_space left."""
         free = self.free_space()
         if free < self.min_free_space:
@@ -294,7 +304,7 @@ class BagWriter:
                                 + _too_little(free, self.directory, self.min_free_space))
 
     # --- files --------------------------------------------------------------------------
-    def _open_file(self):
+    def _open_file(self) -> None:
         path = self.directory / f'{self.name}_{len(self._closed_files)}.mcap'
         self._file = McapFileWriter(path, compression=self.compression,
                                     chunk_size=self.chunk_size, profile=PROFILE)
@@ -304,13 +314,13 @@ class BagWriter:
             schema_id = self._schema_ids[topic.info.type_name]
             self._register(self._file, topic, new_schema=schema_id not in self._file_schemas)
 
-    def split(self):
+    def split(self) -> None:
         """Close the current file and continue in the next one."""
         self._close_file()
         self._open_file()
         self._ensure_reserve()
 
-    def _close_file(self):
+    def _close_file(self) -> None:
         """Finalise the current file: its `rosbag2` metadata record, summary and footer.
 
         If the summary does not fit (a full disk), the reserve is given up for it: a file is
@@ -340,10 +350,10 @@ class BagWriter:
             self._closed_files.append((bag_metadata.file_info(writer.path, writer.statistics),
                                        dict(writer.statistics.channel_message_counts)))
 
-    def info(self, current=None):
+    def info(self, current: McapFileWriter | None = None) -> bag_metadata.BagInfo:
         """Describe what is in the files (closed ones and, if given, the current writer)."""
         files = [f for f, _ in self._closed_files]
-        counts = {}
+        counts: dict[int, int] = {}
         for _, channel_counts in self._closed_files:
             for channel_id, count in channel_counts.items():
                 counts[channel_id] = counts.get(channel_id, 0) + count
@@ -360,19 +370,19 @@ class BagWriter:
                                     custom_data=self.custom_data)
 
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         """Messages in the bag so far, including those still buffered."""
         closed = sum(f.message_count for f, _ in self._closed_files)
-        if self._file is None or self._file.closed:
+        if self._file.closed:
             return closed
         return closed + self._file.statistics.message_count + self._file.buffered_messages
 
     @property
-    def lost_messages(self):
+    def lost_messages(self) -> int:
         """Messages a failed write could not save."""
-        return self._file.lost_messages if self._file is not None else 0
+        return self._file.lost_messages
 
-    def close(self):
+    def close(self) -> bag_metadata.BagInfo:
         """Finalise the last file and write metadata.yaml; returns the BagInfo.
 
         On a failed write (a full disk) the last file is still closed as far as possible and
@@ -380,7 +390,7 @@ class BagWriter:
         """
         if self.closed:
             return self.info()
-        error = None
+        error: BagWriteError | None = None
         self._release_reserve()
         try:
             self._close_file()
@@ -399,7 +409,7 @@ class BagWriter:
             raise error
         return info
 
-    def _remove_new_bag(self):
+    def _remove_new_bag(self) -> None:
         """Undo creating the bag (only its own files) when it cannot even start."""
         self._file.abort()
         for path in (self._file.path, self._reserve_path,
@@ -414,7 +424,7 @@ class BagWriter:
             pass
         self.closed = True
 
-    def close_after_failure(self):
+    def close_after_failure(self) -> None:
         """close(), swallowing its error: for cleaning up after another error."""
         try:
             self.close()
@@ -422,18 +432,18 @@ class BagWriter:
             pass
 
 
-def _free_space(path):
+def _free_space(path: str | os.PathLike[str]) -> int:
     """Bytes available to this process on the file system of path."""
     status = os.statvfs(path)
     return status.f_bavail * status.f_frsize
 
 
-def _too_little(free, path, min_free_space):
+def _too_little(free: int, path: str | os.PathLike[str], min_free_space: int) -> str:
     return (f'{free} bytes free on the file system of {path}, less than min_free_space = '
             f'{min_free_space}')
 
 
-def _allocate(descriptor, start, end):
+def _allocate(descriptor: int, start: int, end: int) -> None:
     """Give the file real disk blocks from start to end (not a sparse hole)."""
     try:
         os.posix_fallocate(descriptor, start, end - start)

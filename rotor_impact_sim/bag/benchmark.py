@@ -32,6 +32,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Any, Sequence
 
 from rotor_impact_sim.bag.reader import BagReader
 from rotor_impact_sim.processes import stop_node
@@ -42,7 +43,7 @@ START_TIMEOUT = 60.0  # s
 STOP_TIMEOUT = 30.0  # s a process gets to end after SIGINT before it is killed
 
 
-def cpu_seconds(pid):
+def cpu_seconds(pid: int) -> float:
     """User + system CPU time [s] of a process and all its threads, from /proc/<pid>/stat."""
     with open(f'/proc/{pid}/stat') as stream:
         fields = stream.read().rsplit(')', 1)[1].split()
@@ -50,7 +51,7 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / ticks  # utime, stime (fields 14, 15)
 
 
-def _environment():
+def _environment() -> dict[str, str]:
     environment = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])
     environment['PYTHONPATH'] = os.pathsep.join(
@@ -60,13 +61,14 @@ def _environment():
     return environment
 
 
-def _start(module, arguments, log_path):
+def _start(module: str, arguments: list[str], log_path: Path) -> subprocess.Popen[bytes]:
     with open(log_path, 'w') as log:
         return subprocess.Popen([sys.executable, '-m', module] + arguments, stdout=log,
                                 stderr=subprocess.STDOUT, env=_environment())
 
 
-def _wait_for_text(path, text, process, timeout):
+def _wait_for_text(path: Path, text: str, process: subprocess.Popen[bytes],
+                   timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if text in Path(path).read_text(errors='replace'):
@@ -77,7 +79,8 @@ def _wait_for_text(path, text, process, timeout):
     return False
 
 
-def measure(workdir, name, topics, rate_per_topic, seconds, raw, compression, depth=10):
+def measure(workdir: Path, name: str, topics: int, rate_per_topic: float, seconds: float,
+            raw: bool, compression: str, depth: int = 10) -> dict[str, Any]:
     """Record one load; returns a dict with published, recorded, lost, CPU and rates."""
     names = [f'/bench/{name}/t{k}' for k in range(topics)]
     bag = Path(workdir) / f'bag_{name}'
@@ -108,10 +111,10 @@ def measure(workdir, name, topics, rate_per_topic, seconds, raw, compression, de
         code = stop_node(recorder, signal.SIGINT, STOP_TIMEOUT)
     if code != 0:
         raise RuntimeError(f'recorder exit code {code}: {recorder_log.read_text()}')
-    recorded = {}
+    recorded: dict[str, int] = {}
     gaps = 0
     with BagReader(bag) as reader:
-        last = {}
+        last: dict[str, int] = {}
         for message in reader.messages():
             recorded[message.topic] = recorded.get(message.topic, 0) + 1
             previous = last.get(message.topic)
@@ -130,7 +133,7 @@ def measure(workdir, name, topics, rate_per_topic, seconds, raw, compression, de
     }
 
 
-def describe(result):
+def describe(result: dict[str, Any]) -> str:
     return (f"{result['name']:>12}: {result['published']:>7} published at "
             f"{result['achieved_rate']:8.0f} msg/s (asked {result['requested_rate'] or 'max'}"
             f"), {result['recorded']:>7} recorded, lost {result['lost']}, gaps "
@@ -138,7 +141,7 @@ def describe(result):
             f"of a core, bag {result['bag_bytes'] / 1e6:.1f} MB")
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Run the benchmark; prints one line per phase and the results as JSON."""
     parser = argparse.ArgumentParser(description='Recorder benchmark (loss and CPU).')
     parser.add_argument('--topics', type=int, default=5)

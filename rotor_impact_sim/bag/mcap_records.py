@@ -7,10 +7,16 @@ opcode byte, a uint64 content length and the content.
 """
 
 from dataclasses import dataclass, field
+import mmap
 import struct
+from typing import Callable, Iterable, Iterator, Mapping, Union
+
 import zlib
 
 MAGIC = b'\x89MCAP0\r\n'
+
+# What records are read from: bytes, a buffer being filled, a view of either, a mapped file.
+ByteData = Union[bytes, bytearray, memoryview, mmap.mmap]
 
 OP_HEADER = 0x01
 OP_FOOTER = 0x02
@@ -50,57 +56,57 @@ class McapFormatError(ValueError):
 
 
 # --- packing ------------------------------------------------------------------------------
-def pack_string(text):
+def pack_string(text: str) -> bytes:
     """Pack an MCAP string: uint32 byte length + UTF-8 bytes."""
     data = text.encode('utf-8')
     return _U32.pack(len(data)) + data
 
 
-def pack_bytes(data):
+def pack_bytes(data: bytes | bytearray | memoryview) -> bytes:
     """Pack an MCAP byte array with a uint32 length prefix."""
     return _U32.pack(len(data)) + bytes(data)
 
 
-def pack_string_map(mapping):
+def pack_string_map(mapping: Mapping[str, str]) -> bytes:
     """Pack an MCAP Map<string, string>: uint32 byte length of the entries, the entries."""
     entries = b''.join(pack_string(key) + pack_string(value) for key, value in mapping.items())
     return _U32.pack(len(entries)) + entries
 
 
-def record(opcode, content):
+def record(opcode: int, content: bytes) -> bytes:
     """Return a complete record: opcode, length, content."""
     return RECORD_PREFIX.pack(opcode, len(content)) + content
 
 
-def header_record(profile, library):
+def header_record(profile: str, library: str) -> bytes:
     return record(OP_HEADER, pack_string(profile) + pack_string(library))
 
 
-def schema_record(schema):
+def schema_record(schema: 'Schema') -> bytes:
     return record(OP_SCHEMA, _U16.pack(schema.schema_id) + pack_string(schema.name)
                   + pack_string(schema.encoding) + pack_bytes(schema.data))
 
 
-def channel_record(channel):
+def channel_record(channel: 'Channel') -> bytes:
     return record(OP_CHANNEL, _U16.pack(channel.channel_id) + _U16.pack(channel.schema_id)
                   + pack_string(channel.topic) + pack_string(channel.message_encoding)
                   + pack_string_map(channel.metadata))
 
 
-def message_index_record(channel_id, entries):
+def message_index_record(channel_id: int, entries: Iterable[tuple[int, int]]) -> bytes:
     """Pack the message index of a channel in a chunk; entries: [(log time, offset)]."""
     packed = b''.join(MESSAGE_INDEX_ENTRY.pack(t, offset) for t, offset in entries)
     return record(OP_MESSAGE_INDEX, _U16.pack(channel_id) + _U32.pack(len(packed)) + packed)
 
 
-def chunk_record(start_time, end_time, uncompressed_size, uncompressed_crc, compression,
-                 compressed):
+def chunk_record(start_time: int, end_time: int, uncompressed_size: int,
+                 uncompressed_crc: int, compression: str, compressed: bytes) -> bytes:
     return record(OP_CHUNK, CHUNK_FIXED.pack(start_time, end_time, uncompressed_size,
                                              uncompressed_crc)
                   + pack_string(compression) + _U64.pack(len(compressed)) + compressed)
 
 
-def chunk_index_record(index):
+def chunk_index_record(index: 'ChunkIndex') -> bytes:
     offsets = b''.join(struct.pack('<HQ', channel_id, offset)
                        for channel_id, offset in sorted(index.message_index_offsets.items()))
     return record(OP_CHUNK_INDEX, struct.pack('<QQQQ', index.message_start_time,
@@ -111,7 +117,7 @@ def chunk_index_record(index):
                   + struct.pack('<QQ', index.compressed_size, index.uncompressed_size))
 
 
-def statistics_record(statistics):
+def statistics_record(statistics: 'Statistics') -> bytes:
     counts = b''.join(struct.pack('<HQ', channel_id, count)
                       for channel_id, count in sorted(statistics.channel_message_counts.items()))
     return record(OP_STATISTICS, struct.pack(
@@ -121,20 +127,20 @@ def statistics_record(statistics):
         + _U32.pack(len(counts)) + counts)
 
 
-def metadata_record(name, mapping):
+def metadata_record(name: str, mapping: Mapping[str, str]) -> bytes:
     return record(OP_METADATA, pack_string(name) + pack_string_map(mapping))
 
 
-def metadata_index_record(offset, length, name):
+def metadata_index_record(offset: int, length: int, name: str) -> bytes:
     return record(OP_METADATA_INDEX, struct.pack('<QQ', offset, length) + pack_string(name))
 
 
-def summary_offset_record(group_opcode, group_start, group_length):
+def summary_offset_record(group_opcode: int, group_start: int, group_length: int) -> bytes:
     return record(OP_SUMMARY_OFFSET, struct.pack('<BQQ', group_opcode, group_start,
                                                  group_length))
 
 
-def data_end_record(data_section_crc):
+def data_end_record(data_section_crc: int) -> bytes:
     return record(OP_DATA_END, _U32.pack(data_section_crc))
 
 
@@ -153,7 +159,7 @@ class Channel:
     schema_id: int
     topic: str
     message_encoding: str
-    metadata: dict
+    metadata: dict[str, str]
 
 
 @dataclass
@@ -162,7 +168,7 @@ class ChunkIndex:
     message_end_time: int
     chunk_start_offset: int
     chunk_length: int
-    message_index_offsets: dict  # channel id -> file offset of its message index record
+    message_index_offsets: dict[int, int]  # channel id -> file offset of its message index
     message_index_length: int
     compression: str
     compressed_size: int
@@ -179,7 +185,7 @@ class Statistics:
     chunk_count: int = 0
     message_start_time: int = 0
     message_end_time: int = 0
-    channel_message_counts: dict = field(default_factory=dict)
+    channel_message_counts: dict[int, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -189,8 +195,10 @@ class MetadataIndex:
     name: str
 
 
-def summary_and_footer(summary_start, schemas, channels, statistics, chunk_indexes,
-                       metadata_indexes):
+def summary_and_footer(summary_start: int, schemas: Iterable[Schema],
+                       channels: Iterable[Channel], statistics: Statistics,
+                       chunk_indexes: Iterable[ChunkIndex],
+                       metadata_indexes: Iterable[MetadataIndex]) -> bytes:
     """Return the summary section, footer and closing magic to write at summary_start.
 
     Groups in the order the reference writers use (schemas, channels, statistics, chunk
@@ -230,11 +238,11 @@ class Cursor:
 
     __slots__ = ('data', 'position')
 
-    def __init__(self, data, position=0):
+    def __init__(self, data: ByteData, position: int = 0) -> None:
         self.data = data
         self.position = position
 
-    def _take(self, size):
+    def _take(self, size: int) -> int:
         start = self.position
         end = start + size
         if size < 0 or end > len(self.data):
@@ -242,32 +250,35 @@ class Cursor:
         self.position = end
         return start
 
-    def u8(self):
+    def u8(self) -> int:
         return self.data[self._take(1)]
 
-    def u16(self):
-        return _U16.unpack_from(self.data, self._take(2))[0]
+    def u16(self) -> int:
+        value: int = _U16.unpack_from(self.data, self._take(2))[0]
+        return value
 
-    def u32(self):
-        return _U32.unpack_from(self.data, self._take(4))[0]
+    def u32(self) -> int:
+        value: int = _U32.unpack_from(self.data, self._take(4))[0]
+        return value
 
-    def u64(self):
-        return _U64.unpack_from(self.data, self._take(8))[0]
+    def u64(self) -> int:
+        value: int = _U64.unpack_from(self.data, self._take(8))[0]
+        return value
 
-    def raw(self, size):
+    def raw(self, size: int) -> bytes:
         start = self._take(size)
         return bytes(self.data[start:start + size])
 
-    def string(self):
+    def string(self) -> str:
         try:
             return self.raw(self.u32()).decode('utf-8')
         except UnicodeDecodeError as error:
             raise McapFormatError(f'string is not UTF-8: {error}') from None
 
-    def prefixed_bytes(self):
+    def prefixed_bytes(self) -> bytes:
         return self.raw(self.u32())
 
-    def string_map(self):
+    def string_map(self) -> dict[str, str]:
         end = self.u32() + self.position
         if end > len(self.data):
             raise McapFormatError('map ends past its record')
@@ -280,23 +291,26 @@ class Cursor:
         return mapping
 
 
-def parse_schema(content):
+def parse_schema(content: ByteData) -> Schema:
     cursor = Cursor(content)
     return Schema(schema_id=cursor.u16(), name=cursor.string(), encoding=cursor.string(),
                   data=cursor.prefixed_bytes())
 
 
-def parse_channel(content):
+def parse_channel(content: ByteData) -> Channel:
     cursor = Cursor(content)
     return Channel(channel_id=cursor.u16(), schema_id=cursor.u16(), topic=cursor.string(),
                    message_encoding=cursor.string(), metadata=cursor.string_map())
 
 
-def parse_message_header(content, position=0, end=None):
+def parse_message_header(content: ByteData, position: int = 0, end: int | None = None
+                         ) -> tuple[int, int, int, int]:
     """Return (channel id, sequence, log time, publish time) of a message record."""
     if (len(content) if end is None else end) - position < MESSAGE_FIXED:
         raise McapFormatError('message record too short')
-    return struct.unpack_from('<HIQQ', content, position)
+    channel_id, sequence, log_time, publish_time = struct.unpack_from('<HIQQ', content,
+                                                                      position)
+    return channel_id, sequence, log_time, publish_time
 
 
 @dataclass
@@ -310,7 +324,7 @@ class ChunkHeader:
     records_size: int
 
 
-def parse_chunk_header(content):
+def parse_chunk_header(content: ByteData) -> ChunkHeader:
     cursor = Cursor(content)
     start, end, size, crc = CHUNK_FIXED.unpack_from(content, cursor._take(CHUNK_FIXED.size))
     compression = cursor.string()
@@ -328,7 +342,7 @@ MAX_CHUNK_SIZE = 1 << 30  # bytes
 _DECOMPRESS_BLOCK = 1 << 20  # bytes of output per step, so memory grows with real output only
 
 
-def decompress(compression, data, uncompressed_size):
+def decompress(compression: str, data: ByteData, uncompressed_size: int) -> bytes:
     """Decompress chunk records; McapFormatError if they do not give the size.
 
     Output is produced in steps and stops once it exceeds uncompressed_size: what is allocated
@@ -357,10 +371,12 @@ def decompress(compression, data, uncompressed_size):
         decompressor = lz4.frame.LZ4FrameDecompressor()
         pending = [bytes(data)]
 
-        def read(size):
+        def read(size: int) -> bytes:
             if decompressor.eof:
                 return b''
-            return decompressor.decompress(pending.pop() if pending else b'', max_length=size)
+            block: bytes = decompressor.decompress(pending.pop() if pending else b'',
+                                                   max_length=size)
+            return block
         try:
             result = _read_bounded(read, uncompressed_size)
         except RuntimeError as error:
@@ -378,7 +394,7 @@ def decompress(compression, data, uncompressed_size):
     return result
 
 
-def _read_bounded(read, size):
+def _read_bounded(read: Callable[[int], bytes], size: int) -> bytes:
     """Collect read(n) output until it ends or exceeds size (then one byte more is enough)."""
     output = bytearray()
     while len(output) <= size:
@@ -389,7 +405,7 @@ def _read_bounded(read, size):
     return bytes(output)
 
 
-def chunk_records(content):
+def chunk_records(content: ByteData) -> tuple[ChunkHeader, bytes]:
     """Return (header, decompressed and CRC-checked records) of a chunk record's content."""
     header = parse_chunk_header(content)
     end = header.records_offset + header.records_size
@@ -400,7 +416,7 @@ def chunk_records(content):
     return header, records
 
 
-def chunk_at(data, position):
+def chunk_at(data: ByteData, position: int) -> tuple[ChunkHeader, bytes, int]:
     """Return (header, records, content end) of a chunk record at position, by its own fields.
 
     The record's length prefix is not used: the chunk's extent comes from its compression name
@@ -427,7 +443,8 @@ def chunk_at(data, position):
     return header, records, content_end
 
 
-def iter_records(data, start=0, end=None):
+def iter_records(data: ByteData, start: int = 0, end: int | None = None
+                 ) -> Iterator[tuple[int, int, int]]:
     """Yield (opcode, content start, content end) of the records in data[start:end].
 
     Raises McapFormatError for a record that runs past end (a truncated last record).
@@ -446,7 +463,7 @@ def iter_records(data, start=0, end=None):
         position = content_end
 
 
-def parse_chunk_index(content):
+def parse_chunk_index(content: ByteData) -> ChunkIndex:
     cursor = Cursor(content)
     start, end, offset, length = (cursor.u64() for _ in range(4))
     offsets_end = cursor.u32() + cursor.position
@@ -458,7 +475,7 @@ def parse_chunk_index(content):
                       cursor.string(), cursor.u64(), cursor.u64())
 
 
-def parse_statistics(content):
+def parse_statistics(content: ByteData) -> Statistics:
     cursor = Cursor(content)
     statistics = Statistics(cursor.u64(), cursor.u16(), cursor.u32(), cursor.u32(),
                             cursor.u32(), cursor.u32(), cursor.u64(), cursor.u64())
@@ -469,12 +486,12 @@ def parse_statistics(content):
     return statistics
 
 
-def parse_metadata(content):
+def parse_metadata(content: ByteData) -> tuple[str, dict[str, str]]:
     cursor = Cursor(content)
     return cursor.string(), cursor.string_map()
 
 
-def parse_footer(tail):
+def parse_footer(tail: ByteData) -> tuple[int, int, int]:
     """Return (summary start, summary offset start, summary crc) from a file's last bytes.
 
     Raises McapFormatError if the bytes are not a footer followed by the magic.

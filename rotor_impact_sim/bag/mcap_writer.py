@@ -20,6 +20,7 @@ scope).
 
 import errno
 import os
+from typing import Callable, Mapping
 import zlib
 
 from rotor_impact_sim.bag import mcap_records as rec
@@ -43,8 +44,9 @@ class McapFileWriter:
     compression: '' / 'none', 'zstd' or 'lz4' (chunk compression).
     """
 
-    def __init__(self, path, compression='zstd', chunk_size=DEFAULT_CHUNK_SIZE,
-                 profile='ros2', library=LIBRARY):
+    def __init__(self, path: str | os.PathLike[str], compression: str | None = 'zstd',
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, profile: str = 'ros2',
+                 library: str = LIBRARY) -> None:
         compression = '' if compression in ('', 'none', None) else compression
         if compression not in rec.COMPRESSIONS:
             raise ValueError(f'unknown compression {compression!r}; use none, zstd or lz4')
@@ -56,12 +58,13 @@ class McapFileWriter:
         self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
         self._offset = 0  # end of what is durably in the file (whole records only)
         self._data_crc = 0
-        self._schemas = {}
-        self._channels = {}
-        self._chunk_indexes = []
-        self._metadata_indexes = []
+        self._schemas: dict[int, rec.Schema] = {}
+        self._channels: dict[int, rec.Channel] = {}
+        self._chunk_indexes: list[rec.ChunkIndex] = []
+        self._metadata_indexes: list[rec.MetadataIndex] = []
         self.statistics = rec.Statistics()
-        self.failed = None  # the BagWriteError that stopped this writer, if any
+        # the BagWriteError that stopped this writer, if any
+        self.failed: BagWriteError | None = None
         self.closed = False
         self.lost_messages = 0  # buffered messages a failed write could not save
         self._reset_chunk()
@@ -75,24 +78,24 @@ class McapFileWriter:
             raise
 
     # --- chunk buffer -------------------------------------------------------------------
-    def _reset_chunk(self):
+    def _reset_chunk(self) -> None:
         self._buffer = bytearray()
         self._buffer_messages = 0
-        self._buffer_start = None
+        self._buffer_start: int | None = None  # ns, the earliest log time buffered
         self._buffer_end = 0
-        self._buffer_index = {}  # channel id -> [(log time, offset in chunk)]
-        self._buffer_counts = {}
+        # channel id -> [(log time, offset in chunk)]
+        self._buffer_index: dict[int, list[tuple[int, int]]] = {}
 
     @property
-    def size(self):
+    def size(self) -> int:
         """Bytes in the file so far plus the buffered (uncompressed) chunk."""
         return self._offset + len(self._buffer)
 
     @property
-    def buffered_messages(self):
+    def buffered_messages(self) -> int:
         return self._buffer_messages
 
-    def summary_size_estimate(self):
+    def summary_size_estimate(self) -> int:
         """Estimate (from above) the bytes close() still has to write after the chunks."""
         schemas = sum(len(s.data) + len(s.name) + 64 for s in self._schemas.values())
         channels = sum(len(c.topic) + sum(len(k) + len(v) + 8 for k, v in c.metadata.items())
@@ -102,19 +105,22 @@ class McapFileWriter:
         metadata = sum(i.length + 64 for i in self._metadata_indexes)
         return schemas + channels + chunk_indexes + statistics + metadata + 512
 
-    def add_schema(self, schema_id, name, encoding, data):
+    def add_schema(self, schema_id: int, name: str, encoding: str,
+                   data: bytes | bytearray) -> None:
         """Register a schema (id >= 1); its record goes into the next chunk and the summary."""
         schema = rec.Schema(schema_id, name, encoding, bytes(data))
         self._schemas[schema_id] = schema
         self._buffer += rec.schema_record(schema)
 
-    def add_channel(self, channel_id, schema_id, topic, message_encoding, metadata):
+    def add_channel(self, channel_id: int, schema_id: int, topic: str, message_encoding: str,
+                    metadata: Mapping[str, str]) -> None:
         """Register a channel; its record goes into the next chunk and the summary."""
         channel = rec.Channel(channel_id, schema_id, topic, message_encoding, dict(metadata))
         self._channels[channel_id] = channel
         self._buffer += rec.channel_record(channel)
 
-    def add_message(self, channel_id, log_time, publish_time, data, sequence=0):
+    def add_message(self, channel_id: int, log_time: int, publish_time: int,
+                    data: bytes | bytearray | memoryview, sequence: int = 0) -> None:
         """Buffer one message; writes the chunk when it reaches chunk_size."""
         buffer = self._buffer
         offset = len(buffer)
@@ -133,7 +139,7 @@ class McapFileWriter:
         if offset > self.chunk_size:
             self.flush()
 
-    def flush(self):
+    def flush(self) -> None:
         """Write the buffered chunk (if it holds messages) with its message indexes.
 
         Raises BagWriteError (the file is then cut back to the previous chunk, and the
@@ -141,7 +147,7 @@ class McapFileWriter:
         """
         if self.failed is not None:
             raise self.failed
-        if not self._buffer_messages:
+        if not self._buffer_messages or self._buffer_start is None:
             return
         records = bytes(self._buffer)
         compressed = self._compress(records)
@@ -149,7 +155,7 @@ class McapFileWriter:
                                  zlib.crc32(records), self.compression, compressed)
         chunk_start = self._offset
         index_start = chunk_start + len(chunk)
-        index_offsets = {}
+        index_offsets: dict[int, int] = {}
         indexes = []
         position = index_start
         for channel_id in sorted(self._buffer_index):
@@ -181,7 +187,7 @@ class McapFileWriter:
             counts[channel_id] = counts.get(channel_id, 0) + len(entries)
         self._reset_chunk()
 
-    def add_metadata(self, name, mapping):
+    def add_metadata(self, name: str, mapping: Mapping[str, str]) -> None:
         """Write a metadata record (after flushing the chunk) and index it in the summary."""
         self.flush()
         data = rec.metadata_record(name, mapping)
@@ -190,7 +196,7 @@ class McapFileWriter:
         self._metadata_indexes.append(rec.MetadataIndex(offset, len(data), name))
         self.statistics.metadata_count += 1
 
-    def close(self):
+    def close(self) -> None:
         """Flush, write data end, summary and footer, fsync and close.
 
         After a failed write the summary is still attempted (cutting the failed chunk freed
@@ -221,7 +227,7 @@ class McapFileWriter:
             self.failed = error
             raise error
 
-    def abort(self):
+    def abort(self) -> None:
         """Close the file as it is (whole chunks only), without a summary."""
         if not self.closed:
             self.lost_messages += self._buffer_messages
@@ -229,7 +235,7 @@ class McapFileWriter:
             os.close(self._fd)
             self.closed = True
 
-    def _write_summary(self):
+    def _write_summary(self) -> None:
         data_end_offset = self._offset
         # The data end record closes the data section: its CRC covers everything before it.
         data_end = rec.data_end_record(self._data_crc)
@@ -245,7 +251,7 @@ class McapFileWriter:
         self._write(data_end + summary, update_crc=False)
 
     # --- the only place bytes go to the file ---------------------------------------------
-    def _write(self, data, messages_at_risk=0, update_crc=True):
+    def _write(self, data: bytes, messages_at_risk: int = 0, update_crc: bool = True) -> None:
         """Write data at the end of the file completely, or cut the file back and raise."""
         view = memoryview(data)
         written = 0
@@ -266,7 +272,7 @@ class McapFileWriter:
             self._data_crc = zlib.crc32(data, self._data_crc)
         self._offset += len(view)
 
-    def _cut_back(self):
+    def _cut_back(self) -> None:
         """Drop a partly written record: truncating needs no free space and frees it."""
         try:
             os.ftruncate(self._fd, self._offset)
@@ -275,11 +281,12 @@ class McapFileWriter:
             pass  # the file keeps a partial tail, which readers and repair stop at
 
 
-def _compressor(compression):
+def _compressor(compression: str) -> Callable[[bytes], bytes]:
     if compression == 'zstd':
         import zstandard
         return zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
     if compression == 'lz4':
         import lz4.frame
-        return lz4.frame.compress
+        compress: Callable[[bytes], bytes] = lz4.frame.compress
+        return compress
     return bytes

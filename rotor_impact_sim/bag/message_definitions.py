@@ -20,6 +20,7 @@ import os
 from pathlib import Path
 import re
 import sys
+from typing import Sequence
 
 DELIMITER = '=' * 80 + '\n'
 
@@ -40,7 +41,7 @@ class DefinitionNotFound(LookupError):
     """No .msg/.idl file for a type under any prefix of the ament index."""
 
 
-def ament_prefixes():
+def ament_prefixes() -> list[str]:
     """Return the install prefixes in AMENT_PREFIX_PATH, in order, then this Python's prefix.
 
     The ros-kilted-* wheels install their share/ (ament index, .msg files) into sys.prefix,
@@ -52,7 +53,8 @@ def ament_prefixes():
     return prefixes
 
 
-def package_share_directory(package, prefixes=None):
+def package_share_directory(package: str, prefixes: Sequence[str] | None = None
+                            ) -> Path | None:
     """Return share/<package> of the first prefix whose ament index lists it, or None."""
     for prefix in ament_prefixes() if prefixes is None else prefixes:
         marker = Path(prefix, 'share', 'ament_index', 'resource_index', 'packages', package)
@@ -61,7 +63,7 @@ def package_share_directory(package, prefixes=None):
     return None
 
 
-def msg_dependencies(text, package):
+def msg_dependencies(text: str, package: str) -> list[str]:
     """Return the dependency type names of a .msg text as rosbag2 finds them, sorted."""
     dependencies = set()
     for match in _MSG_FIELD_TYPE.finditer(text):
@@ -72,18 +74,19 @@ def msg_dependencies(text, package):
     return sorted(dependencies)
 
 
-def idl_dependencies(text):
+def idl_dependencies(text: str) -> list[str]:
     return sorted({match.group(1) for match in _IDL_INCLUDE.finditer(text)})
 
 
 class DefinitionSource:
     """Loads and caches definition files; see full_text()."""
 
-    def __init__(self, prefixes=None):
+    def __init__(self, prefixes: Sequence[str] | None = None) -> None:
         self._prefixes = prefixes
-        self._files = {}
+        # (type name, extension) -> (text, dependencies)
+        self._files: dict[tuple[str, str], tuple[str, list[str]]] = {}
 
-    def _load(self, type_name, extension):
+    def _load(self, type_name: str, extension: str) -> tuple[str, list[str]]:
         key = (type_name, extension)
         if key not in self._files:
             match = _TYPE_NAME.match(type_name)
@@ -100,7 +103,7 @@ class DefinitionSource:
             self._files[key] = (text, dependencies)
         return self._files[key]
 
-    def full_text(self, type_name):
+    def full_text(self, type_name: str) -> tuple[str, str]:
         """Return (encoding, text): the complete definition of a message type.
 
         encoding is 'ros2msg', 'ros2idl' or 'unknown' (then text is ''), as in rosbag2.
@@ -111,13 +114,13 @@ class DefinitionSource:
         try:
             return 'ros2msg', self._append('msg', type_name, set(), MAX_DEPTH, 'MSG')
         except DefinitionNotFound:
-            seen = set()
-            text = self._append('idl', type_name, seen, MAX_DEPTH, 'IDL')
+            text = self._append('idl', type_name, set(), MAX_DEPTH, 'IDL')
             return 'ros2idl', f'{DELIMITER}IDL: {type_name}\n{text}'
         except ValueError:
             return 'unknown', ''
 
-    def _append(self, extension, type_name, seen, depth, label):
+    def _append(self, extension: str, type_name: str, seen: set[str], depth: int,
+                label: str) -> str:
         if depth <= 0:
             raise DefinitionNotFound(f'reached the maximum depth resolving {type_name}')
         text, dependencies = self._load(type_name, extension)
@@ -157,10 +160,10 @@ def import_message_class(type_name: str) -> type:
 
 
 @functools.lru_cache(maxsize=256)
-def _cached_full_text(type_name, prefixes):
+def _cached_full_text(type_name: str, prefixes: tuple[str, ...]) -> tuple[str, str]:
     return DefinitionSource(list(prefixes)).full_text(type_name)
 
 
-def full_text(type_name):
+def full_text(type_name: str) -> tuple[str, str]:
     """Return (encoding, text) of a type's complete definition (via AMENT_PREFIX_PATH)."""
     return _cached_full_text(type_name, tuple(ament_prefixes()))

@@ -10,8 +10,10 @@ rosbag2 stores in each MCAP file's `rosbag2` metadata record (`serialized_metada
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
+from typing import Any
 
-from rotor_impact_sim.bag.qos import profiles_from_yaml
+from rotor_impact_sim.bag.mcap_records import Statistics
+from rotor_impact_sim.bag.qos import profiles_from_yaml, QosProfile
 from rotor_impact_sim.core.config import load_yaml, read_yaml_file, SpecialFileError
 from rotor_impact_sim.core.text import excerpt
 import yaml
@@ -29,7 +31,7 @@ class TopicInfo:
 
     name: str
     type_name: str  # pkg/msg/Type (`type` in metadata.yaml)
-    offered_qos_profiles: list = field(default_factory=list)  # [QosProfile]
+    offered_qos_profiles: list[QosProfile] = field(default_factory=list)
     type_description_hash: str = ''
     serialization_format: str = 'cdr'
     message_count: int = 0
@@ -49,26 +51,26 @@ class FileInfo:
 class BagInfo:
     """Everything metadata.yaml says about a bag."""
 
-    topics: list  # [TopicInfo], in the order the recorder started recording them
-    files: list  # [FileInfo], in recording order
+    topics: list[TopicInfo]  # in the order the recorder started recording them
+    files: list[FileInfo]  # in recording order
     ros_distro: str = ''
-    custom_data: dict = field(default_factory=dict)
+    custom_data: dict[str, str] = field(default_factory=dict)
     compression_format: str = ''  # rosbag2 file/message compression; MCAP chunks are not it
     compression_mode: str = ''
     version: int = VERSION
     storage_identifier: str = STORAGE_IDENTIFIER
 
     @property
-    def message_count(self):
+    def message_count(self) -> int:
         return sum(f.message_count for f in self.files)
 
     @property
-    def starting_time(self):
+    def starting_time(self) -> int:
         starts = [f.starting_time for f in self.files if f.message_count]
         return min(starts) if starts else NO_START_TIME
 
     @property
-    def duration(self):
+    def duration(self) -> int:
         spans = [(f.starting_time, f.starting_time + f.duration)
                  for f in self.files if f.message_count]
         if not spans:
@@ -76,7 +78,7 @@ class BagInfo:
         return max(end for _, end in spans) - min(start for start, _ in spans)
 
 
-def file_info(path, statistics):
+def file_info(path: str | os.PathLike[str], statistics: Statistics) -> FileInfo:
     """Describe a storage file from its MCAP statistics (relative path = the file name)."""
     if statistics.message_count:
         start = statistics.message_start_time
@@ -86,7 +88,7 @@ def file_info(path, statistics):
     return FileInfo(Path(path).name, start, duration, statistics.message_count)
 
 
-def bag_document(info):
+def bag_document(info: BagInfo) -> dict[str, Any]:
     """Return the bag information as rosbag2 encodes it (without the top-level key)."""
     return {
         'version': info.version,
@@ -121,28 +123,28 @@ def bag_document(info):
 class _Dumper(yaml.SafeDumper):
     """Block style with sequences indented under their key, as yaml-cpp writes them."""
 
-    def increase_indent(self, flow=False, indentless=False):
+    def increase_indent(self, flow: bool = False, indentless: bool = False) -> None:
         return super().increase_indent(flow, False)
 
 
-def _represent_none(dumper, _):
+def _represent_none(dumper: yaml.SafeDumper, _: None) -> yaml.ScalarNode:
     return dumper.represent_scalar('tag:yaml.org,2002:null', '~')
 
 
 _Dumper.add_representer(type(None), _represent_none)
 
 
-def dump_yaml(document):
+def dump_yaml(document: object) -> str:
     return yaml.dump(document, Dumper=_Dumper, sort_keys=False, default_flow_style=False,
                      allow_unicode=True, width=4096)
 
 
-def serialized_metadata(info):
+def serialized_metadata(info: BagInfo) -> str:
     """Return the `serialized_metadata` text of an MCAP file's `rosbag2` metadata record."""
     return dump_yaml(bag_document(info))
 
 
-def load_serialized_metadata(text):
+def load_serialized_metadata(text: str) -> dict[Any, Any]:
     """Parse the `serialized_metadata` of a `rosbag2` metadata record; ValueError if invalid."""
     try:
         document = load_yaml(text)
@@ -155,7 +157,7 @@ def load_serialized_metadata(text):
     return document
 
 
-def write_metadata(directory, info):
+def write_metadata(directory: str | os.PathLike[str], info: BagInfo) -> None:
     """Write directory/metadata.yaml atomically (a temporary file renamed over it)."""
     directory = Path(directory)
     text = dump_yaml({ROOT_KEY: bag_document(info)})
@@ -168,7 +170,7 @@ def write_metadata(directory, info):
     _fsync_directory(directory)
 
 
-def _fsync_directory(directory):
+def _fsync_directory(directory: Path) -> None:
     try:
         descriptor = os.open(directory, os.O_RDONLY)
     except OSError:
@@ -181,7 +183,7 @@ def _fsync_directory(directory):
         os.close(descriptor)
 
 
-def read_metadata(directory):
+def read_metadata(directory: str | os.PathLike[str]) -> BagInfo:
     """Read directory/metadata.yaml into a BagInfo; ValueError naming the problem."""
     path = Path(directory) / METADATA_FILE
     try:
@@ -222,7 +224,7 @@ def read_metadata(directory):
         raise ValueError(f'{path}: not a valid rosbag2 metadata.yaml ({reason})') from None
 
 
-def _text(value, key):
+def _text(value: object, key: str) -> str:
     """Return value if it is a string; TypeError naming key if not (names, paths are text)."""
     if not isinstance(value, str):
         raise TypeError(f'{key} must be text, got {excerpt(value)}')

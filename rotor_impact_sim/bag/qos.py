@@ -10,6 +10,7 @@ forms are read.
 """
 
 from dataclasses import asdict, dataclass
+from typing import Any, Mapping, Sequence
 
 from rotor_impact_sim.core.config import load_yaml
 from rotor_impact_sim.core.text import excerpt
@@ -38,13 +39,13 @@ class QosProfile:
     depth: int = 10
     reliability: str = 'reliable'
     durability: str = 'volatile'
-    deadline: tuple = INFINITE
-    lifespan: tuple = INFINITE
+    deadline: tuple[int, int] = INFINITE
+    lifespan: tuple[int, int] = INFINITE
     liveliness: str = 'automatic'
-    liveliness_lease_duration: tuple = INFINITE
+    liveliness_lease_duration: tuple[int, int] = INFINITE
     avoid_ros_namespace_conventions: bool = False
 
-    def as_dict(self):
+    def as_dict(self) -> dict[str, Any]:
         """Return the profile as rosbag2 version 9 writes it into metadata.yaml."""
         data = asdict(self)
         for name in DURATION_FIELDS:
@@ -53,14 +54,14 @@ class QosProfile:
         return data
 
 
-def duration_from_nanoseconds(nanoseconds):
+def duration_from_nanoseconds(nanoseconds: int) -> tuple[int, int]:
     """Return (sec, nsec) of a duration in ns; >= 2**63 - 1 is RMW_DURATION_INFINITE."""
     if nanoseconds >= INFINITE_NANOSECONDS:
         return INFINITE
     return divmod(int(nanoseconds), 1_000_000_000)
 
 
-def _policy(value, names, field_name):
+def _policy(value: object, names: Sequence[str], field_name: str) -> str:
     if isinstance(value, bool):
         raise ValueError(f'{field_name}: {excerpt(value)} is not a policy')
     if isinstance(value, int):
@@ -71,7 +72,7 @@ def _policy(value, names, field_name):
     return text if text in names else 'unknown'
 
 
-def _duration(value):
+def _duration(value: object) -> tuple[int, int]:
     if isinstance(value, dict):
         return int(value.get('sec', 0)), int(value.get('nsec', 0))
     if isinstance(value, (tuple, list)) and len(value) == 2:
@@ -79,7 +80,7 @@ def _duration(value):
     raise ValueError(f'duration {excerpt(value)} is not {{sec, nsec}}')
 
 
-def profile_from_dict(data):
+def profile_from_dict(data: Mapping[str, Any]) -> QosProfile:
     """Return the QosProfile of a metadata.yaml / channel metadata mapping (version 8 or 9)."""
     return QosProfile(
         history=_policy(data.get('history', 'unknown'), HISTORY, 'history'),
@@ -94,7 +95,7 @@ def profile_from_dict(data):
                                                       False)))
 
 
-def profiles_from_yaml(value):
+def profiles_from_yaml(value: object) -> list[QosProfile]:
     """Parse [QosProfile] from a YAML sequence, its text (channel metadata), or '' / None.
 
     Raises ValueError naming the problem, whatever is wrong with the text or its structure.
@@ -117,7 +118,7 @@ def profiles_from_yaml(value):
         raise ValueError(f'offered_qos_profiles: {error}') from None
 
 
-def format_profiles_yaml(profiles):
+def format_profiles_yaml(profiles: Sequence[QosProfile]) -> str:
     """Format profiles as yaml-cpp's YAML::Dump writes them (rosbag2's channel metadata)."""
     if not profiles:
         return '[]'
@@ -139,7 +140,7 @@ def format_profiles_yaml(profiles):
     return '\n'.join(lines)
 
 
-def subscription_policies(profiles):
+def subscription_policies(profiles: Sequence[QosProfile]) -> tuple[str, str]:
     """Return the (reliability, durability) to request to hear from all these publishers.
 
     rosbag2's adapt_request_to_offers: reliable only if every publisher offers reliable,
@@ -154,7 +155,7 @@ def subscription_policies(profiles):
             'transient_local' if transient_local else 'volatile')
 
 
-def publisher_policies(profiles):
+def publisher_policies(profiles: Sequence[QosProfile]) -> tuple[str, str, int]:
     """Return (reliability, durability, depth) to re-publish a topic recorded with these."""
     reliability, durability = subscription_policies(profiles)
     depths = [p.depth for p in profiles if p.history == 'keep_last' and p.depth > 0]

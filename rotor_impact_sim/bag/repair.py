@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 import sys
-from typing import List, Optional, Tuple
+from typing import Any, Sequence
 import zlib
 
 from rotor_impact_sim.bag import mcap_records as rec
@@ -63,9 +63,10 @@ class FileReport:
     problem: str = ''
     repaired: bool = False
     tail: str = ''  # what the repair does with the bytes after the last chunk it keeps
-    notes: tuple = ()  # what else the repair corrects (chunk times), one text each
-    # A finalised file to be replaced by a copy of its good chunks: the chunks left out.
-    rewrite: tuple = None
+    notes: tuple[str, ...] = ()  # what else the repair corrects (chunk times), one text each
+    # A finalised file to be replaced by a copy of its good chunks: the byte offsets of the
+    # chunks left out.
+    rewrite: tuple[int, ...] | None = None
 
     @property
     def needs_repair(self) -> bool:
@@ -97,12 +98,12 @@ class FileReport:
                 f'{damage}{tail}{notes}')
 
 
-def _bag_info(scans, problems):
+def _bag_info(scans: Sequence[McapFile], problems: dict[Path, str]) -> bag_metadata.BagInfo:
     """Describe the files as they will be after repair (topics in channel order).
 
     problems: {path: text}, to which a file whose `rosbag2` metadata record is damaged is added.
     """
-    topics = {}
+    topics: dict[str, bag_metadata.TopicInfo] = {}
     for scan in scans:
         counts = scan.statistics.channel_message_counts
         for channel_id in sorted(scan.channels):
@@ -132,14 +133,14 @@ def _bag_info(scans, problems):
                                 ros_distro=ros_distro)
 
 
-def _data_crc(data, end):
+def _data_crc(data: rec.ByteData, end: int) -> int:
     crc = 0
     for start in range(0, end, _CRC_BLOCK):
         crc = zlib.crc32(data[start:min(end, start + _CRC_BLOCK)], crc)
     return crc
 
 
-def _refusal(scan, force):
+def _refusal(scan: McapFile, force: bool) -> str:
     """Return why the scanned (unfinalised) file is not repaired ('' if it is)."""
     orphans = sorted(set(scan.statistics.channel_message_counts) - set(scan.channels))
     if orphans:
@@ -159,22 +160,24 @@ def _refusal(scan, force):
     return ''
 
 
-def _cut_offset(scan):
+def _cut_offset(scan: McapFile) -> int:
     """Where repair cuts the scanned file: after its last valid chunk, else after its header."""
     if scan.chunks:
-        return scan.chunks[-1].content_end
+        end: int = scan.chunks[-1].content_end
+        return end
     return _end_of_header(scan.data)
 
 
-def _tail_description(scan, cut):
+def _tail_description(scan: McapFile, cut: int) -> str:
     """Say what becomes of the bytes of the scanned file from cut on ('' if there are none)."""
     data = scan.data
     parts = []
-    counts = {}
+    counts: dict[int | str, int] = {}  # by opcode, and 'rosbag2' for that metadata record
     for opcode, start, end in rec.iter_records(data, cut, scan.end_of_valid_data):
+        kind: int | str = opcode
         if opcode == rec.OP_METADATA and rec.parse_metadata(data[start:end])[0] == 'rosbag2':
-            opcode = 'rosbag2'  # written anew, describing the repaired bag (_closing_records)
-        counts[opcode] = counts.get(opcode, 0) + 1
+            kind = 'rosbag2'  # written anew, describing the repaired bag (_closing_records)
+        counts[kind] = counts.get(kind, 0) + 1
     indexes = counts.pop(rec.OP_MESSAGE_INDEX, 0)
     if indexes:
         parts.append(f'the {indexes} complete message indexes of the last chunk rebuilt')
@@ -197,8 +200,10 @@ def _tail_description(scan, cut):
     return ', '.join(parts)
 
 
-def _closing_records(scan, info, cut, statistics, chunk_indexes, metadata_indexes,
-                     rebuild_last=False):
+def _closing_records(scan: McapFile, info: bag_metadata.BagInfo, cut: int,
+                     statistics: rec.Statistics, chunk_indexes: Sequence[rec.ChunkIndex],
+                     metadata_indexes: Sequence[rec.MetadataIndex],
+                     rebuild_last: bool = False) -> bytes:
     """Return what is written from cut on: [message indexes], metadata, data end, summary.
 
     rebuild_last: write new message indexes for the last chunk (those of a killed recorder's
@@ -210,7 +215,7 @@ def _closing_records(scan, info, cut, statistics, chunk_indexes, metadata_indexe
         last = chunk_indexes[-1]
         _, records = rec.chunk_records(data[last.chunk_start_offset + rec.RECORD_PREFIX.size:
                                             last.chunk_start_offset + last.chunk_length])
-        entries = {}
+        entries: dict[int, list[tuple[int, int]]] = {}
         for opcode, start, end in rec.iter_records(records):
             if opcode == rec.OP_MESSAGE:
                 channel_id, _, log_time, _ = rec.parse_message_header(records, start)
@@ -239,7 +244,7 @@ def _closing_records(scan, info, cut, statistics, chunk_indexes, metadata_indexe
     return bytes(tail)
 
 
-def _finalise(scan, info):
+def _finalise(scan: McapFile, info: bag_metadata.BagInfo) -> None:
     """Cut the scanned (unfinalised) file after its last valid chunk and close it."""
     cut = _cut_offset(scan)
     tail = _closing_records(scan, info, cut, scan.statistics,
@@ -254,13 +259,13 @@ def _finalise(scan, info):
         os.fsync(stream.fileno())
 
 
-def _check_finalised(scan):
+def _check_finalised(scan: McapFile) -> tuple[list[tuple[Any, str]], list[str]]:
     """Verify every chunk of a finalised file; return (damaged chunks, index disagreements)."""
     damaged = scan.verify_chunks()
     return damaged, list(scan.problems)
 
 
-def _plan_rewrite(scan, damaged):
+def _plan_rewrite(scan: McapFile, damaged: Sequence[tuple[Any, str]]) -> None:
     """Make the scan describe the copy of its good chunks (chunks, statistics) in memory."""
     left_out = {id(chunk) for chunk, _ in damaged}
     good = [chunk for chunk in scan.chunks if id(chunk) not in left_out]
@@ -289,10 +294,12 @@ def _plan_rewrite(scan, damaged):
     scan.statistics = statistics
 
 
-def _data_end_offset(scan):
+def _data_end_offset(scan: McapFile) -> int:
     """Return where the data end record of a finalised file starts (just before its summary)."""
+    if scan.summary_start is None:
+        raise RepairError(f'{scan.path.name}: not finalised, so no summary to replace')
     size = rec.RECORD_PREFIX.size + 4
-    start = scan.summary_start - size
+    start: int = scan.summary_start - size
     if start < len(rec.MAGIC) or rec.RECORD_PREFIX.unpack_from(scan.data, start) != (
             rec.OP_DATA_END, 4):
         raise RepairError(f'{scan.path.name}: no data end record before the summary at byte '
@@ -300,7 +307,7 @@ def _data_end_offset(scan):
     return start
 
 
-def _rewrite(scan, info):
+def _rewrite(scan: McapFile, info: bag_metadata.BagInfo) -> None:
     """Replace a finalised file by a copy indexing its good chunks; keep the original aside.
 
     The copy holds the original's data section byte for byte (damaged chunks stay in place,
@@ -327,14 +334,14 @@ def _rewrite(scan, info):
     os.replace(partial, scan.path)
 
 
-def _remove(path):
+def _remove(path: Path) -> None:
     try:
         os.unlink(path)
     except FileNotFoundError:
         pass
 
 
-def _end_of_header(data):
+def _end_of_header(data: rec.ByteData) -> int:
     for opcode, _, end in rec.iter_records(data, len(rec.MAGIC)):
         if opcode == rec.OP_HEADER:
             return end
@@ -342,7 +349,7 @@ def _end_of_header(data):
     raise RepairError('the file has no complete header record: nothing to keep')
 
 
-def _review_finalised(scan, report, force):
+def _review_finalised(scan: McapFile, report: FileReport, force: bool) -> None:
     """Verify a finalised file's chunks; plan its rewrite or say why it is left as it is."""
     damaged, disagreements = _check_finalised(scan)
     if not damaged and not disagreements:
@@ -367,8 +374,8 @@ def _review_finalised(scan, report, force):
     report.messages = scan.statistics.message_count
 
 
-def repair(path: os.PathLike, check_only: bool = False,
-           force: bool = False) -> Tuple[list, bool]:
+def repair(path: str | os.PathLike[str], check_only: bool = False, force: bool = False
+           ) -> tuple[list[FileReport], bool]:
     """Repair a bag directory or .mcap file (see the module docstring).
 
     Returns ([FileReport] in file order, True if metadata.yaml was (re)written, or with
@@ -387,8 +394,8 @@ def repair(path: os.PathLike, check_only: bool = False,
         files = [path]
     else:
         raise RepairError(f'{path}: no such bag directory or file')
-    scans = []
-    reports = []
+    scans: list[McapFile] = []
+    reports: list[FileReport] = []
     for file_path in files:
         try:
             scans.append(McapFile(file_path))
@@ -400,7 +407,7 @@ def repair(path: os.PathLike, check_only: bool = False,
         scan_reports.append(report)
         if scan.finalised:
             _review_finalised(scan, report, force)
-    problems = {}
+    problems: dict[Path, str] = {}
     info = _bag_info(scans, problems)
     for scan, report in zip(scans, scan_reports):
         reports.append(report)
@@ -448,7 +455,7 @@ def repair(path: os.PathLike, check_only: bool = False,
 
 
 @entry_point('rotor-impact-bag-repair')
-def main(argv: Optional[List[str]] = None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point (rotor-impact-bag-repair); exit 0 = the bag is (now) finalised."""
     parser = argparse.ArgumentParser(
         prog='rotor-impact-bag-repair',

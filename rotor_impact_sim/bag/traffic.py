@@ -25,6 +25,7 @@ import signal
 import struct
 import sys
 import time
+from typing import Any, BinaryIO, Sequence
 
 TYPES = {
     'JointState': ('sensor_msgs.msg', 'JointState', 'sensor_msgs/msg/JointState'),
@@ -36,7 +37,7 @@ _LOG_MAGIC = b'TRAFFIC1\n'
 _STAMP = struct.Struct('<iI')  # JointState header.stamp right after the CDR header
 
 
-def parse_topic(text):
+def parse_topic(text: str) -> tuple[str, str]:
     """'/name:Type' -> ('/name', 'Type'); the type defaults to JointState."""
     name, _, type_key = text.partition(':')
     type_key = type_key or 'JointState'
@@ -47,14 +48,15 @@ def parse_topic(text):
     return name, type_key
 
 
-def read_log(path):
+def read_log(path: str | os.PathLike[str]
+             ) -> tuple[dict[str, str], dict[str, list[bytes]]]:
     """({topic: type name}, {topic: [bytes, ...]}) of a log written with --log."""
     with open(path, 'rb') as stream:
         if stream.readline() != _LOG_MAGIC:
             raise ValueError(f'{path}: not a traffic log')
         header = json.loads(stream.readline())
         topics = [t for t, _ in header['topics']]
-        sent = {t: [] for t in topics}
+        sent: dict[str, list[bytes]] = {t: [] for t in topics}
         while True:
             prefix = stream.read(_LOG_RECORD.size)
             if len(prefix) < _LOG_RECORD.size:
@@ -64,7 +66,8 @@ def read_log(path):
     return {t: TYPES[k][2] for t, k in header['topics']}, sent
 
 
-def _message(cls, type_key, topic_index, k, variety, size=None):
+def _message(cls: type, type_key: str, topic_index: int, k: int, variety: bool,
+             size: int | None = None) -> Any:
     rng = random.Random(topic_index * 1_000_003 + k)
     message = cls()
     if type_key == 'JointState':
@@ -100,7 +103,7 @@ def _message(cls, type_key, topic_index, k, variety, size=None):
     return message
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> int:
     """Publish the traffic; prints one JSON line with what was published."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--topic', action='append', type=parse_topic, required=True,
@@ -134,7 +137,7 @@ def main(argv=None):
     from rclpy.serialization import serialize_message
     from rclpy.signals import SignalHandlerOptions
 
-    stop = []
+    stop: list[int] = []
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda number, frame: stop.append(number))
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
@@ -145,7 +148,7 @@ def main(argv=None):
                      else ReliabilityPolicy.BEST_EFFORT),
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if options.durability == 'transient_local'
                     else DurabilityPolicy.VOLATILE))
-    classes = {}
+    classes: dict[str, type] = {}
     publishers = []
     for name, type_key in options.topic:
         module, class_name, _ = TYPES[type_key]
@@ -158,13 +161,13 @@ def main(argv=None):
     # node sends; the log holds serialize_message() of each, which deserializes to the same
     # message (its buffer can carry a few bytes of slack beyond the CDR data, the wire does
     # not). --raw publishes pre-serialized bytes instead: cheaper, for the benchmark.
-    messages = {}
+    messages: dict[str, list[Any]] = {}
     for index, (name, type_key, _) in enumerate(publishers):
         count = options.count if options.variety else 1  # else one message, re-sent
         messages[name] = [_message(classes[name], type_key, index, k, options.variety,
                                    options.size)
                           for k in range(count)]
-    serialized = {}
+    serialized: dict[str, list[bytes]] = {}
     if options.raw:
         serialized = {name: [serialize_message(m) for m in items]
                       for name, items in messages.items()}
@@ -172,14 +175,14 @@ def main(argv=None):
     watched = [p for name, _, p in publishers
                if not options.wait_for or name in options.wait_for]
 
-    def matched():
+    def matched() -> int:
         return min((p.get_subscription_count() for p in watched), default=0)
     deadline = time.monotonic() + options.wait_timeout
     while matched() < options.wait_subscribers and time.monotonic() < deadline and not stop:
         time.sleep(0.02)
     time.sleep(options.settle)
 
-    log = None
+    log: BinaryIO | None = None
     if options.log:
         log = open(options.log, 'wb')
         log.write(_LOG_MAGIC + json.dumps({'topics': [[n, k] for n, k, _ in publishers]})
@@ -203,9 +206,9 @@ def main(argv=None):
             if options.raw:
                 data = serialized[name][position]
                 if type_key == 'JointState':
-                    data = bytearray(data)
-                    pack_stamp(data, 4, sec, nanosec)
-                    data = bytes(data)
+                    stamped = bytearray(data)
+                    pack_stamp(stamped, 4, sec, nanosec)
+                    data = bytes(stamped)
                 publisher.publish(data)
             else:
                 message = items[position]
