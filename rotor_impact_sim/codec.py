@@ -19,7 +19,13 @@ twin's scene does not use, are written empty and skipped when read.
 from dataclasses import dataclass
 import functools
 import struct
-from typing import Optional, Sequence, Tuple
+from typing import Any, cast, Iterable, Optional, Sequence, Tuple, Union
+
+# What a serialized message is handed over as.
+Serialized = Union[bytes, bytearray, memoryview]
+# A decoded sensor_msgs/JointState: stamp [ns], frame_id, names, position, velocity, effort.
+JointStateFields = Tuple[int, str, Tuple[str, ...], Tuple[float, ...], Tuple[float, ...],
+                         Tuple[float, ...]]
 
 NANOSECONDS_PER_SECOND = 1_000_000_000
 LITTLE_ENDIAN_CDR = b'\x00\x01\x00\x00'
@@ -31,7 +37,8 @@ class CdrError(ValueError):
     """Bytes that are not a CDR-encoded message of the expected type."""
 
 
-def _byte_order(data, minimum=_HEADER, short='message shorter than its encapsulation header'):
+def _byte_order(data: Serialized, minimum: int = _HEADER,
+                short: str = 'message shorter than its encapsulation header') -> str:
     """Return the struct byte order ('<' or '>') of serialized CDR, or raise CdrError.
 
     minimum: the fewest bytes the caller can read (`short` says what they are missing).
@@ -52,39 +59,49 @@ def split_stamp(stamp_ns: int) -> Tuple[int, int]:
 class _Writer:
     """Appends CDR fields (little endian) with their alignment; remembers every field."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.data = bytearray(LITTLE_ENDIAN_CDR)
-        self.fields = []  # (offset, struct code, value) of each field written
+        # (offset, struct code, value) of each field written
+        self.fields: list[tuple[int, str, Any]] = []
 
-    def align(self, size):
+    def align(self, size: int) -> None:
         self.data += b'\0' * (-(len(self.data) - _HEADER) % size)
 
-    def put(self, code, value):
+    def put(self, code: str, value: Any) -> int:
         self.align(1 if code.endswith('s') else struct.calcsize('<' + code))
         self.fields.append((len(self.data), code, value))
         self.data += struct.pack('<' + code, value)
         return len(self.fields) - 1
 
-    def string(self, text):
+    def string(self, text: str) -> None:
         encoded = text.encode('utf-8') + b'\0'
         self.put('I', len(encoded))
         self.put(f'{len(encoded)}s', encoded)
 
-    def doubles(self, values):
-        """Write a sequence<float64>; return its first element's field index (None if empty)."""
+    def doubles(self, values: Sequence[float]) -> int:
+        """Write a sequence<float64>; return the field index its first element has.
+
+        An empty sequence returns the index a first element would have had, so that
+        fields[first:first + len(values)] is the sequence either way.
+        """
         self.put('I', len(values))
-        indices = [self.put('d', value) for value in values]
-        return indices[0] if indices else None
+        first = len(self.fields)
+        for value in values:
+            self.put('d', value)
+        return first
 
 
-def encode_joint_state(stamp_ns: int, names, position, velocity, effort,
+def encode_joint_state(stamp_ns: int, names: Sequence[str], position: Iterable[float],
+                       velocity: Iterable[float], effort: Iterable[float],
                        frame_id: str = '') -> bytes:
     """Serialize a sensor_msgs/JointState (little-endian CDR)."""
     return bytes(_joint_state_writer(stamp_ns, names, position, velocity, effort,
                                      frame_id)[0].data)
 
 
-def _joint_state_writer(stamp_ns, names, position, velocity, effort, frame_id):
+def _joint_state_writer(stamp_ns: int, names: Sequence[str], position: Iterable[float],
+                        velocity: Iterable[float], effort: Iterable[float], frame_id: str
+                        ) -> tuple[_Writer, list[int]]:
     writer = _Writer()
     sec, nanosec = split_stamp(stamp_ns)
     stamp = writer.put('i', sec)
@@ -97,17 +114,17 @@ def _joint_state_writer(stamp_ns, names, position, velocity, effort, frame_id):
     return writer, [stamp] + firsts
 
 
-def header_stamp(data) -> int:
+def header_stamp(data: Serialized) -> int:
     """Return the stamp [ns] of a serialized message that begins with a std_msgs/Header.
 
     Raises CdrError for bytes too short for it or in an encapsulation this codec does not read.
     """
     order = _byte_order(data, _HEADER + 8, 'message too short for a header stamp')
     sec, nanosec = struct.unpack_from(order + 'iI', data, _HEADER)
-    return sec * NANOSECONDS_PER_SECOND + nanosec
+    return cast(int, sec * NANOSECONDS_PER_SECOND + nanosec)
 
 
-def decode_joint_state(data) -> tuple:
+def decode_joint_state(data: Serialized) -> JointStateFields:
     """(stamp_ns, frame_id, names, position, velocity, effort) of a serialized JointState.
 
     position, velocity and effort are tuples of floats (empty for an empty field). Raises
@@ -121,7 +138,7 @@ def decode_joint_state(data) -> tuple:
     return stamp, frame_id, names, position, velocity, effort
 
 
-def _whole_message_struct(writer):
+def _whole_message_struct(writer: _Writer) -> struct.Struct:
     """Return one struct over a written message: every field at its offset.
 
     Padding is skipped: other writers leave arbitrary bytes there.
@@ -139,7 +156,7 @@ class JointStates:
     encode(stamp_ns, positions, velocities, efforts) -> bytes, one value per name each.
     """
 
-    def __init__(self, names):
+    def __init__(self, names: Iterable[str]) -> None:
         self.names = tuple(names)
         zeros = [0.0] * len(self.names)
         writer, variable = _joint_state_writer(0, self.names, zeros, zeros, zeros, '')
@@ -148,7 +165,8 @@ class JointStates:
         self._sec, *firsts = variable
         self._slices = [slice(first, first + len(self.names)) for first in firsts]
 
-    def encode(self, stamp_ns: int, positions, velocities, efforts) -> bytes:
+    def encode(self, stamp_ns: int, positions: Sequence[float], velocities: Sequence[float],
+               efforts: Iterable[float]) -> bytes:
         """Return the serialized message (little-endian CDR, zero padding)."""
         values = self._template
         values[self._sec], values[self._sec + 1] = divmod(stamp_ns, NANOSECONDS_PER_SECOND)
@@ -166,7 +184,7 @@ class OneJointState:
     velocity, effort), where velocity and effort are None if the message leaves them empty.
     """
 
-    def __init__(self, name: str):
+    def __init__(self, name: str) -> None:
         self.name = name
         writer, variable = _joint_state_writer(0, [name], [0.0], [0.0], [0.0], '')
         self.size = len(writer.data)
@@ -189,7 +207,7 @@ class OneJointState:
         values[effort_index] = effort + 0.0  # -0.0 (a force that vanished) reads as 0.0
         return LITTLE_ENDIAN_CDR + self._struct.pack(*values)[_HEADER:]
 
-    def decode(self, data) -> Tuple[int, float, Optional[float], Optional[float]]:
+    def decode(self, data: Serialized) -> Tuple[int, float, Optional[float], Optional[float]]:
         """(stamp_ns, position, velocity, effort) of a serialized JointState's first joint.
 
         Messages in this joint's own layout are read at fixed offsets; any other JointState
@@ -209,7 +227,7 @@ class OneJointState:
                 effort[0] if effort else None)
 
 
-def decode_float64_multi_array(data) -> tuple:
+def decode_float64_multi_array(data: Serialized) -> Tuple[float, ...]:
     """Return the data of a serialized std_msgs/Float64MultiArray as a tuple of floats.
 
     The layout (dimension labels, sizes, strides) is skipped. Raises CdrError for bytes that
@@ -263,25 +281,25 @@ class Marker:
 class _Layout:
     """Builds the struct format of CDR fields (little endian), aligned as it goes."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.codes = ['<']
         self.position = 0  # bytes after the encapsulation header
 
-    def put(self, code, size):
+    def put(self, code: str, size: int) -> None:
         padding = -self.position % size
         if padding:
             self.codes.append(f'{padding}x')
         self.codes.append(code)
         self.position += padding + struct.calcsize('<' + code)
 
-    def string(self, length):
+    def string(self, length: int) -> None:
         """Add a string of `length` bytes, its terminating NUL included."""
         self.put('I', 4)
         self.put(f'{length}s', 1)
 
 
 @functools.lru_cache(maxsize=64)
-def _marker_array_struct(shape) -> struct.Struct:
+def _marker_array_struct(shape: Tuple[Tuple[int, int, int, int], ...]) -> struct.Struct:
     """Return the layout of a MarkerArray of markers of this shape.
 
     shape: per marker, the byte lengths (NUL included) of frame_id and ns, the point count
@@ -321,7 +339,8 @@ _BEFORE_TEXT = (0, *_EMPTY, 0, 0, *_EMPTY, *_EMPTY, 0, 0)
 _AFTER_TEXT = (*_EMPTY, *_EMPTY, 0, False)
 
 
-def _marker_values(marker, frame_id, ns, text):
+def _marker_values(marker: Marker, frame_id: bytes, ns: bytes, text: bytes
+                   ) -> Tuple[Any, ...]:
     return (*split_stamp(marker.stamp_ns), len(frame_id), frame_id, len(ns), ns,
             marker.marker_id, marker.marker_type, marker.action, *marker.position,
             *marker.orientation, *marker.scale, *marker.color,
@@ -335,7 +354,7 @@ def encode_marker_array(markers: Sequence[Marker]) -> bytes:
 
     The layout of a scene (the same strings and point counts every time) is worked out once.
     """
-    values = [len(markers)]
+    values: list[Any] = [len(markers)]
     shape = []
     for marker in markers:
         frame_id, ns, text = (item.encode('utf-8') + b'\0'
@@ -348,12 +367,12 @@ def encode_marker_array(markers: Sequence[Marker]) -> bytes:
 class _Reader:
     """Reads CDR fields in order from a serialized message, aligned as written."""
 
-    def __init__(self, data):
+    def __init__(self, data: Serialized) -> None:
         self.order = _byte_order(data)
         self.data = data
         self.position = _HEADER
 
-    def take(self, code, size):
+    def take(self, code: str, size: int) -> Tuple[Any, ...]:
         self.position += -(self.position - _HEADER) % size
         layout = struct.Struct(self.order + code)
         if self.position + layout.size > len(self.data):
@@ -362,14 +381,14 @@ class _Reader:
         self.position += layout.size
         return values
 
-    def count(self, item_size):
+    def count(self, item_size: int) -> int:
         """Read a sequence length, refusing one that could not fit in what is left."""
         (length,) = self.take('I', 4)
         if length * item_size > len(self.data) - self.position:
             raise CdrError('sequence runs past the message')
-        return length
+        return cast(int, length)
 
-    def string(self):
+    def string(self) -> str:
         length = self.count(1)
         if length == 0:
             raise CdrError('bad string length')
@@ -377,21 +396,21 @@ class _Reader:
         self.position += length
         return raw.decode('utf-8', 'replace')
 
-    def stamp(self):
+    def stamp(self) -> int:
         sec, nanosec = self.take('iI', 4)
-        return sec * NANOSECONDS_PER_SECOND + nanosec
+        return cast(int, sec * NANOSECONDS_PER_SECOND + nanosec)
 
-    def skip_bytes(self):
+    def skip_bytes(self) -> None:
         length = self.count(1)  # read before the position it moves
         self.position += length
 
-    def doubles(self):
+    def doubles(self) -> Tuple[float, ...]:
         """Read a sequence of float64; an empty one has no alignment to 8."""
         count = self.count(8)
         return self.take(f'{count}d', 8) if count else ()
 
 
-def decode_marker_array(data) -> Tuple[Marker, ...]:
+def decode_marker_array(data: Serialized) -> Tuple[Marker, ...]:
     """Return the markers of a serialized visualization_msgs/MarkerArray (plain CDR).
 
     Raises CdrError for bytes that are not a plain-CDR MarkerArray.

@@ -65,6 +65,14 @@ def test_a_mechanisms_joint_states_are_what_rclpy_reads(stamp, rows):
         == (position, velocity, [value + 0.0 for value in effort])
 
 
+@given(stamp=stamps)
+def test_a_mechanism_without_joints_is_an_empty_joint_state(stamp):
+    data = JointStates(()).encode(stamp, (), (), ())
+    assert data == encode_joint_state(stamp, (), (), (), ())
+    message = deserialize_message(data, JointState)
+    assert (list(message.name), list(message.position)) == ([], [])
+
+
 @settings(max_examples=examples(200), deadline=None)
 @given(stamp=stamps, frame_id=names, joint_names=st.lists(names, max_size=4),
        position=st.lists(numbers, max_size=4), velocity=st.lists(numbers, max_size=4),
