@@ -12,7 +12,7 @@ default is worse than one that refuses, so the simulator and the controller:
 """
 
 import re
-from typing import Iterable, List, Optional
+from typing import Iterable, List, Optional, Tuple
 
 from rcl_interfaces.msg import ParameterType
 from rclpy.node import Node
@@ -57,8 +57,9 @@ def type_hint(error: Exception, number_example: str) -> str:
     with number_example; any other mistake the kind of value the parameter takes.
     """
     match = _GIVEN_AND_EXPECTED_TYPES.search(str(error))
-    given, wanted = ((Parameter.Type[name].value if name in Parameter.Type.__members__
-                      else None) for name in (match.groups() if match else (None, None)))
+    members = Parameter.Type.__members__
+    given, wanted = ((members[name].value if name in members else None)
+                     for name in (match.groups() if match else ('', '')))
     if (wanted in FLOATING_POINT_TYPES and given in INTEGER_TYPES) or wanted not in TYPE_NAMES:
         return (' (ROS parameters are typed: write numbers with a decimal point, '
                 f'e.g. {number_example})')
@@ -98,7 +99,7 @@ def _declared(node: Node) -> List[str]:
     return list(node.list_parameters([], 0).names)
 
 
-def override_names(args: Optional[List[str]], node_name: str) -> List[tuple]:
+def override_names(args: Optional[List[str]], node_name: str) -> List[Tuple[str, str]]:
     """(parameter name, where) of every override in args that applies to node_name.
 
     node_name is the fully qualified name (/namespace/name). Overrides come from the
@@ -106,7 +107,7 @@ def override_names(args: Optional[List[str]], node_name: str) -> List[tuple]:
     wildcards, as rcl matches them) and from -p / --param rules, with or without a node
     prefix. Nested YAML keys are joined with '.', as ROS does.
     """
-    found = []
+    found: List[Tuple[str, str]] = []
     for path in ros_argument_values(args, ('--params-file',)):
         try:
             document = read_yaml_file(path)

@@ -14,10 +14,14 @@ called with other arguments: a service request could then wait for seconds behin
 `serve_ready` waits for the executor's own work and runs all of it that is ready.
 """
 
-from typing import Iterator, Tuple
+from typing import Any, Iterator, Tuple, TYPE_CHECKING
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.executors import Executor, ShutdownException, TimeoutException
+from rclpy.subscription import MessageInfo, Subscription
+
+if TYPE_CHECKING:
+    from rclpy.callback_groups import Entity
 
 DRAIN_BATCH = 5000  # messages taken from one subscription before the others get a turn
 SERVE_LIMIT = 100  # handlers run by one serve_ready: /clock at 1 kHz must not hold a round
@@ -26,19 +30,19 @@ SERVE_LIMIT = 100  # handlers run by one serve_ready: /clock at 1 kHz must not h
 class DrainedByTheLoop(CallbackGroup):
     """The group of the subscriptions a loop takes from itself: the executor leaves them."""
 
-    def can_execute(self, entity) -> bool:
+    def can_execute(self, entity: 'Entity') -> bool:
         """Never: the executor neither waits on nor dispatches these subscriptions."""
         return False
 
-    def beginning_execution(self, entity) -> bool:
+    def beginning_execution(self, entity: 'Entity') -> bool:
         """Refuse, as can_execute does."""
         return False
 
-    def ending_execution(self, entity) -> None:
+    def ending_execution(self, entity: 'Entity') -> None:
         """Nothing began."""
 
 
-def not_dispatched(*_) -> None:
+def not_dispatched(*_: object) -> None:
     """Stand in for the callback rclpy requires of a DrainedByTheLoop subscription."""
 
 
@@ -56,15 +60,16 @@ def serve_ready(executor: Executor, timeout: float, limit: int = SERVE_LIMIT) ->
         except (TimeoutException, ShutdownException):
             break
         handler()
-        if handler.exception() is not None:
-            raise handler.exception()
+        error = handler.exception()
+        if error is not None:
+            raise error
         served += 1
         wait = 0.0
     return served
 
 
-def queued_messages(subscription, message_class,
-                    limit: int = DRAIN_BATCH) -> Iterator[Tuple[bytes, dict]]:
+def queued_messages(subscription: Subscription[Any], message_class: type,
+                    limit: int = DRAIN_BATCH) -> Iterator[Tuple[bytes, MessageInfo]]:
     """Yield what is queued on a raw subscription, at most `limit` messages.
 
     Each is (serialized bytes, message info dict).

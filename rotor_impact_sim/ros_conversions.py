@@ -27,7 +27,7 @@ value).
 """
 
 import math
-from typing import Optional, Sequence, Tuple
+from typing import Iterable, Mapping, Sequence
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import KeyValue
@@ -46,11 +46,12 @@ ANSWERS_STAMP_LABEL = 'answers_state_stamp'  # see clearance_message
 
 def seconds_from_stamp(stamp: Time) -> float:
     """Return the time of a builtin_interfaces/Time in seconds."""
-    return stamp.sec + stamp.nanosec * 1e-9
+    seconds: float = stamp.sec + stamp.nanosec * 1e-9
+    return seconds
 
 
 def clearance_message(upper: float, lower: float,
-                      answers_stamp: Optional[Time] = None) -> Float64MultiArray:
+                      answers_stamp: Time | None = None) -> Float64MultiArray:
     """std_msgs/Float64MultiArray [c_1, c_2] in m, with a labelled layout.
 
     answers_stamp (a builtin_interfaces/Time, optional): the stamp of the state this command
@@ -67,15 +68,16 @@ def clearance_message(upper: float, lower: float,
     return message
 
 
-def answered_stamp_nanoseconds(message: Float64MultiArray) -> Optional[int]:
+def answered_stamp_nanoseconds(message: Float64MultiArray) -> int | None:
     """Return the stamp [ns] of the state a clearance command answers, or None if untagged."""
     for dimension in message.layout.dim:
         if dimension.label == ANSWERS_STAMP_LABEL:
-            return dimension.size * _NANOSECONDS_PER_SECOND + dimension.stride
+            stamp: int = dimension.size * _NANOSECONDS_PER_SECOND + dimension.stride
+            return stamp
     return None
 
 
-def joint_values(row: Sequence[float]) -> tuple:
+def joint_values(row: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
     """Return (position, velocity, effort) of each joint, in JOINT_NAMES order, of a tick.
 
     row: a tick's sample (simulation.TICK_COLUMNS) as a list; the table above says what each
@@ -91,15 +93,15 @@ class ClearanceCommandError(ValueError):
     """A clearance command was refused; the message says why."""
 
 
-def parse_clearance_command(values: Sequence[float],
-                            max_clearance: float) -> Tuple[float, float]:
+def parse_clearance_command(values: Iterable[object], max_clearance: float
+                            ) -> tuple[float, float]:
     """Return (c_1, c_2) [m] from a command's data: [c_1, c_2], or [c] for both stops.
 
     Raises ClearanceCommandError naming the problem when the command has the wrong length or a
     value is not finite, not positive, or above max_clearance [m].
     """
     try:
-        numbers = [float(v) for v in values]
+        numbers = [float(v) for v in values]  # type: ignore[arg-type]  # refused if no number
     except (TypeError, ValueError) as error:
         raise ClearanceCommandError(f'clearance command is not a list of numbers: {error}')
     if len(numbers) not in (1, 2):
@@ -119,7 +121,7 @@ def parse_clearance_command(values: Sequence[float],
     return numbers[0], numbers[1]
 
 
-def key_values(values: dict) -> list:
+def key_values(values: Mapping[str, object]) -> list[KeyValue]:
     """diagnostic_msgs/KeyValue list from a dict; floats in %.6g, the rest with str()."""
     pairs = []
     for key, value in values.items():

@@ -7,7 +7,7 @@ state, then the recorder, which drains the middleware before its queues fill and
 late message at no loss. core.scheduling applies them.
 """
 
-from typing import Dict, Optional, Tuple
+from typing import Any, Dict, Optional, Tuple
 
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import ParameterUninitializedException
@@ -24,7 +24,8 @@ TWIN_PRIORITY_STEP = 5
 PARAMETER_NAMES = ('realtime_priority', 'lock_memory', 'cpu_affinity')
 
 
-def descriptors(default_priority: int) -> Dict[str, Tuple[object, ParameterDescriptor]]:
+def descriptors(default_priority: int
+                ) -> Dict[str, Tuple[int | bool | None, ParameterDescriptor]]:
     """{name: (default, descriptor)} of the scheduling parameters of a node."""
     return {
         'realtime_priority': (default_priority, ParameterDescriptor(
@@ -46,7 +47,7 @@ def descriptors(default_priority: int) -> Dict[str, Tuple[object, ParameterDescr
 
 def declare_scheduling_parameters(node: Node, default_priority: int) -> SchedulingRequest:
     """Declare the three parameters on node; the request they make (SchedulingError)."""
-    values = {}
+    values: Dict[str, Any] = {}
     for name, (default, descriptor) in descriptors(default_priority).items():
         if default is None:
             node.declare_parameter(name, Parameter.Type.INTEGER_ARRAY, descriptor)

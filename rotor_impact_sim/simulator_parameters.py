@@ -6,7 +6,7 @@ turns a full set of values into what the runner takes, or says what is wrong wit
 """
 
 import math
-from typing import List, Tuple
+from typing import Any, Mapping
 
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 
@@ -19,7 +19,7 @@ MODEL_PARAMETER_NAMES = tuple(PARAMETER_SPECS) + ('gravity_reference',)
 CLEARANCE_NAMES = ('upper_clearance', 'lower_clearance')
 
 # Run parameters: name -> (default, minimum, maximum or None for bool, description).
-RUN_PARAMETERS = {
+RUN_PARAMETERS: dict[str, tuple[float | bool, float | None, float | None, str]] = {
     'real_time_factor': (
         1.0, 0.0, 1000.0,
         'simulated seconds per wall-clock second; 0 = as fast as possible'),
@@ -52,7 +52,7 @@ PACING_NAMES = ('real_time_factor', 'publish_rate', 'duration')
 REAL_TIME_RATE_LIMIT = 2e5
 # Excitation-profile parameters: name -> (default, type, description). The default arrays are
 # the controller's ramp scenario, used only once excitation_profile is 'ramp'.
-PROFILE_PARAMETERS = {
+PROFILE_PARAMETERS: dict[str, tuple[str | list[float], int, str]] = {
     'excitation_profile': (
         'constant', ParameterType.PARAMETER_STRING,
         "omega(t): 'constant' (excitation_frequency), 'ramp', 'step' or 'points' (see "
@@ -92,8 +92,8 @@ def model_parameter_descriptor(name: str) -> ParameterDescriptor:
 
 def run_parameter_descriptor(name: str) -> ParameterDescriptor:
     """Return the ParameterDescriptor of a run parameter (RUN_PARAMETERS)."""
-    default, low, high, description = RUN_PARAMETERS[name]
-    if isinstance(default, bool):
+    _, low, high, description = RUN_PARAMETERS[name]
+    if low is None or high is None:  # a boolean
         # start_paused is read at start-up only: set later it would say what is not so.
         return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_BOOL,
                                    description=description, read_only=name == 'start_paused')
@@ -117,7 +117,7 @@ def profile_parameter_descriptor(name: str) -> ParameterDescriptor:
                                additional_constraints=constraints)
 
 
-def default_parameter_values() -> dict:
+def default_parameter_values() -> dict[str, Any]:
     """Built-in defaults of every node parameter: the paper's case (= config/params.yaml)."""
     values = ModelParameters().as_dict()
     values.update({name: spec[0] for name, spec in RUN_PARAMETERS.items()})
@@ -125,7 +125,8 @@ def default_parameter_values() -> dict:
     return values
 
 
-def configuration_from(values: dict) -> Tuple[ModelParameters, RunSettings, ExcitationProfile]:
+def configuration_from(values: Mapping[str, Any]
+                       ) -> tuple[ModelParameters, RunSettings, ExcitationProfile]:
     """(ModelParameters, RunSettings, ExcitationProfile) of parameter values, validated.
 
     Raises ParameterError or ValueError naming the problem.
@@ -188,7 +189,7 @@ def check_real_time_rate(params: ModelParameters) -> None:
         values['motor_torque'] / values['motor_slope'] if values['motor_slope'] > 0.0
         else math.inf)
     pairs['excitation_frequency'] = values['excitation_frequency']
-    largest = max(pairs, key=pairs.get)
+    largest = max(pairs, key=pairs.__getitem__)
     raise ParameterError(
         f'the motion is too fast to simulate in real time: its fastest rate is {fastest:.3g} '
         f'1/s ({largest} = {pairs[largest]:.3g} 1/s), and the simulator takes up to '
@@ -204,7 +205,7 @@ def descriptor(name: str) -> ParameterDescriptor:
     return profile_parameter_descriptor(name)
 
 
-def parameter_declarations() -> List[Tuple[str, object, ParameterDescriptor]]:
+def parameter_declarations() -> list[tuple[str, Any, ParameterDescriptor]]:
     """(name, default, ParameterDescriptor) of every parameter, as the node declares them."""
     return [(name, default, descriptor(name))
             for name, default in default_parameter_values().items()]

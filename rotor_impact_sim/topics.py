@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Tuple
 
 from rclpy.exceptions import InvalidNamespaceException
+from rclpy.node import Node
 from rclpy.validate_namespace import validate_namespace
 
 from . import ros_conversions as conv
@@ -148,7 +149,7 @@ def scene_frame(namespace: str) -> str:
     return f'{prefix}/{SCENE_FRAME}' if prefix else SCENE_FRAME
 
 
-def publisher_names(node, topic: str) -> list:
+def publisher_names(node: Node, topic: str) -> list[str]:
     """Return the fully qualified names of the nodes publishing `topic`, one per publisher.
 
     Sorted; a name twice is two nodes of that name (a second twin in the same namespace) or
@@ -160,7 +161,7 @@ def publisher_names(node, topic: str) -> list:
                   for info in node.get_publishers_info_by_topic(topic))
 
 
-def other_publisher_names(node, topic: str) -> list:
+def other_publisher_names(node: Node, topic: str) -> list[str]:
     """Return publisher_names of `topic` without the asking node's own publisher.
 
     One entry of the node's own name is taken out: another of that name is a second node of

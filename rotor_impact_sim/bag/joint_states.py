@@ -13,11 +13,14 @@ byte order); a message it refuses (CdrError) is counted as undecodable and skipp
 """
 
 from dataclasses import dataclass
+import os
+from typing import Collection, Sequence
 
 import numpy as np
+from numpy.typing import NDArray
 
 from rotor_impact_sim.bag.reader import BagReader
-from rotor_impact_sim.codec import CdrError, decode_joint_state
+from rotor_impact_sim.codec import CdrError, decode_joint_state, JointStateFields
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 
@@ -28,11 +31,11 @@ class JointSeries:
 
     topic: str
     name: str
-    t: np.ndarray  # header stamp [s]
-    log_time: np.ndarray  # receive time [ns since the epoch], int64
-    position: np.ndarray
-    velocity: np.ndarray
-    effort: np.ndarray
+    t: NDArray[np.float64]  # header stamp [s]
+    log_time: NDArray[np.int64]  # receive time [ns since the epoch]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    effort: NDArray[np.float64]
 
 
 @dataclass
@@ -40,15 +43,15 @@ class JointStateSeries:
     """A JointState topic over time: rows = messages, columns = joints (joint_names)."""
 
     topic: str
-    joint_names: tuple
-    t: np.ndarray  # header stamp [s]
-    log_time: np.ndarray  # receive time [ns], int64
-    position: np.ndarray  # shape (messages, joints), NaN where a message has no value
-    velocity: np.ndarray
-    effort: np.ndarray
+    joint_names: tuple[str, ...]
+    t: NDArray[np.float64]  # header stamp [s]
+    log_time: NDArray[np.int64]  # receive time [ns]
+    position: NDArray[np.float64]  # shape (messages, joints), NaN where a message has no value
+    velocity: NDArray[np.float64]
+    effort: NDArray[np.float64]
     undecodable: int = 0  # messages skipped because their bytes were not a JointState
 
-    def joint(self, name):
+    def joint(self, name: str) -> JointSeries:
         """Return one joint's series (KeyError naming the joints if it is not there)."""
         try:
             column = self.joint_names.index(name)
@@ -59,7 +62,8 @@ class JointStateSeries:
                            self.velocity[:, column], self.effort[:, column])
 
 
-def read_joint_states(path, topics=None, allow_incomplete: bool = False) -> dict:
+def read_joint_states(path: str | os.PathLike[str], topics: Collection[str] | None = None,
+                      allow_incomplete: bool = False) -> dict[str, JointStateSeries]:
     """{topic: JointStateSeries} of the sensor_msgs/JointState topics in a bag.
 
     path: a bag directory or a single .mcap file. topics: names to read (default: every
@@ -77,7 +81,7 @@ def read_joint_states(path, topics=None, allow_incomplete: bool = False) -> dict
                 if bag.topics[name].type_name != JOINT_STATE_TYPE:
                     raise ValueError(f'{name} is a {bag.topics[name].type_name}, not a JointState')
             joint_topics = list(topics)
-        rows = {name: [] for name in joint_topics}
+        rows: dict[str, list[tuple[int, JointStateFields]]] = {name: [] for name in joint_topics}
         undecodable = dict.fromkeys(joint_topics, 0)
         for message in bag.messages(joint_topics):
             try:
@@ -89,8 +93,9 @@ def read_joint_states(path, topics=None, allow_incomplete: bool = False) -> dict
     return {name: _series(name, rows[name], undecodable[name]) for name in joint_topics}
 
 
-def _series(topic, rows, undecodable):
-    columns = {}
+def _series(topic: str, rows: Sequence[tuple[int, JointStateFields]],
+            undecodable: int) -> JointStateSeries:
+    columns: dict[str, int] = {}
     for _, (_, _, names, *_) in rows:
         for name in names:
             columns.setdefault(name, len(columns))
@@ -113,6 +118,7 @@ def _series(topic, rows, undecodable):
                 count = min(len(value), len(indices))
                 if count:
                     array[row, indices[:count]] = value[:count]
-    return JointStateSeries(topic=topic, joint_names=all_names, t=stamps * 1e-9,
+    seconds = np.multiply(stamps, 1e-9, dtype=np.float64)
+    return JointStateSeries(topic=topic, joint_names=all_names, t=seconds,
                             log_time=log_times, position=fields[0], velocity=fields[1],
                             effort=fields[2], undecodable=undecodable)

@@ -6,7 +6,12 @@ second to import, and a process that needs only a light module of the core
 """
 
 import importlib
-from typing import Any
+from typing import Any, TYPE_CHECKING
+
+if TYPE_CHECKING:  # the same names, for a type checker, which cannot follow __getattr__
+    from .parameters import ModelParameters, PARAMETER_SPECS, ParameterError  # noqa: F401
+    from .simulation import (IntegrationFailed, peak_to_peak, simulate,  # noqa: F401
+                             Simulation, SimulationDiverged, Trajectory)
 
 _EXPORTS = {'ModelParameters': 'parameters', 'PARAMETER_SPECS': 'parameters',
             'ParameterError': 'parameters', 'IntegrationFailed': 'simulation',
@@ -17,7 +22,6 @@ __all__ = list(_EXPORTS)
 
 
 def __getattr__(name: str) -> Any:
-
     """Load an exported name from its module on first use."""
     if name not in _EXPORTS:
         raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
