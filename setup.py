@@ -48,6 +48,12 @@ setup(
             'flake8-import-order>=0.18.2,<0.20',
             'flake8-quotes>=3.4,<4',
             'pydocstyle>=6.3,<7',
+            # The static type check (test/test_types.py, setup.cfg's [mypy] section). Pinned
+            # exactly: a new release finds new errors, and a release of the suite must not
+            # fail for that alone. numpy, numba and rclpy ship their own annotations; PyYAML's
+            # come from typeshed's stubs.
+            'mypy==2.5.0',
+            'types-PyYAML==6.0.12.20261217',
             'catkin_pkg>=1.0',
             'colcon-common-extensions>=0.3',
             'colcon-ros>=0.5',

@@ -1,0 +1,79 @@
+"""Static types: mypy over the packages whose every function is annotated.
+
+mypy and the stubs it needs are pinned in setup.py's test extra; its configuration is
+setup.cfg's [mypy] section: every function annotated in full, every body checked. rclpy ships
+its own annotations (py.typed), numpy and numba theirs; the ROS message packages ship none,
+and mypy reads their generated classes anyway (follow_untyped_imports), so a message's class
+and field names are checked where a module uses them, though not the types of the fields.
+"""
+
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# What mypy checks, relative to the repository root; a module joins once it is annotated.
+# Modules outside the list that these import are read for their types, silently.
+CHECKED_PATHS = (
+    'rotor_impact_sim/core/__init__.py',
+    'rotor_impact_sim/core/config.py',
+    'rotor_impact_sim/core/excitation.py',
+    'rotor_impact_sim/core/integrator.py',
+    'rotor_impact_sim/core/model.py',
+    'rotor_impact_sim/core/parameters.py',
+    'rotor_impact_sim/core/periodic.py',
+    'rotor_impact_sim/core/reference.py',
+    'rotor_impact_sim/core/scheduling.py',
+    'rotor_impact_sim/core/simulation.py',
+    'rotor_impact_sim/core/sweep.py',
+    'rotor_impact_sim/core/text.py',
+    'rotor_impact_sim/bag/__init__.py',
+    'rotor_impact_sim/bag/bag_writer.py',
+    'rotor_impact_sim/bag/benchmark.py',
+    'rotor_impact_sim/bag/joint_states.py',
+    'rotor_impact_sim/bag/mcap_records.py',
+    'rotor_impact_sim/bag/mcap_writer.py',
+    'rotor_impact_sim/bag/message_definitions.py',
+    'rotor_impact_sim/bag/metadata.py',
+    'rotor_impact_sim/bag/qos.py',
+    'rotor_impact_sim/bag/repair.py',
+    'rotor_impact_sim/bag/traffic.py',
+    # The twin's ROS interface.
+    'rotor_impact_sim/codec.py',
+    'rotor_impact_sim/parameter_checks.py',
+    'rotor_impact_sim/raw_messages.py',
+    'rotor_impact_sim/ros_conversions.py',
+    'rotor_impact_sim/scheduling_parameters.py',
+    'rotor_impact_sim/simulator_parameters.py',
+    'rotor_impact_sim/topics.py',
+)
+
+
+def run_mypy(*paths):
+    """Run mypy from the repository root with setup.cfg's configuration."""
+    return subprocess.run([sys.executable, '-m', 'mypy', '--config-file', 'setup.cfg',
+                           '--no-color-output', '--no-error-summary', *paths],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.linter
+def test_mypy_finds_errors(tmp_path):
+    """The check is real: with the project's settings, known mistakes fail with their codes."""
+    bad = tmp_path / 'bad.py'
+    bad.write_text('from std_msgs.msg import Float64\n\n\n'
+                   'def unannotated(x):\n    return x\n\n\n'
+                   'def wrong(message: Float64) -> int:\n'
+                   '    message.value = 1.0\n    return str(message)\n')
+    result = run_mypy(str(bad))
+    assert result.returncode == 1, result.stdout + result.stderr
+    for code in ('[no-untyped-def]', '[attr-defined]', '[return-value]'):
+        assert code in result.stdout, result.stdout
+
+
+@pytest.mark.linter
+def test_mypy_finds_no_errors():
+    result = run_mypy(*CHECKED_PATHS)
+    assert result.returncode == 0, result.stdout + result.stderr
