@@ -14,6 +14,7 @@ byte order); a message it refuses (CdrError) is counted as undecodable and skipp
 
 from dataclasses import dataclass
 import os
+from pathlib import Path
 from typing import Collection, Sequence
 
 import numpy as np
@@ -71,7 +72,7 @@ def read_joint_states(path: str | os.PathLike[str], topics: Collection[str] | No
     IncompleteBagError (a ValueError naming the problems) for a bag that is not finalised or
     has damaged parts, unless allow_incomplete: then what is readable is returned.
     """
-    with BagReader(path) as bag:
+    with BagReader(Path(path)) as bag:
         joint_topics = [name for name, info in bag.topics.items()
                         if info.type_name == JOINT_STATE_TYPE]
         if topics is not None:

@@ -342,7 +342,8 @@ MAX_CHUNK_SIZE = 1 << 30  # bytes
 _DECOMPRESS_BLOCK = 1 << 20  # bytes of output per step, so memory grows with real output only
 
 
-def decompress(compression: str, data: ByteData, uncompressed_size: int) -> bytes:
+def decompress(compression: str, data: bytes | bytearray | memoryview,
+               uncompressed_size: int) -> bytes:
     """Decompress chunk records; McapFormatError if they do not give the size.
 
     Output is produced in steps and stops once it exceeds uncompressed_size: what is allocated
