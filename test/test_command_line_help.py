@@ -5,10 +5,9 @@ import argparse
 import pytest
 from rotor_impact_sim.bag import repair
 from rotor_impact_sim.bench import core as benchmark, latency
-from rotor_impact_sim.tools import foxglove_layout
 from rotor_impact_sim.nodes import replay as replay_node
 from rotor_impact_sim.studies import calibration_study, cli as analysis_cli
-from rotor_impact_sim.tools import twin
+from rotor_impact_sim.tools import foxglove_layout, twin
 
 
 def analyze_commands():
