@@ -49,7 +49,7 @@ from typing import Callable, Optional
 
 from .adaptation import ResonanceShiftEstimator
 from .extremum import ExtremumSeeker, scan_levels
-from .refine import LearnedPairs, RefinerSettings, SteadyRefiner
+from .refine import LearnedPairs, REFINER_DEFAULTS, RefinerSettings, SteadyRefiner
 from .signals import FrequencyEstimator, SlidingPeakToPeak
 from ..core.text import excerpt
 
@@ -125,29 +125,29 @@ SETTINGS = (
             'scheduled pair for a lower casing p2p and keep the best; see control/refine.py) '
             "or 'off'",
             choices=REFINEMENTS),
-    Setting('refinement.settle_time', 20.0, 0.0, 3600.0, 's',
+    Setting('refinement.settle_time', REFINER_DEFAULTS.settle_time, 0.0, 3600.0, 's',
             'omega steady (within refinement.omega_band) this long, and the stops at the '
             'scheduled pair, before the search starts (probing during shorter stays costs '
             'more than it finds: the holds of the ramp and step scenarios are 10 and 20 s)'),
-    Setting('refinement.omega_band', 1.0, 0.0, 100.0, 'rad/s',
+    Setting('refinement.omega_band', REFINER_DEFAULTS.omega_band, 0.0, 100.0, 'rad/s',
             'omega leaving this band around where it settled ends the search (the schedule '
             'again); learned pairs this close to omega are tried first'),
-    Setting('refinement.step', 1e-3, 1e-5, 0.05, 'm',
+    Setting('refinement.step', REFINER_DEFAULTS.step, 1e-5, 0.05, 'm',
             'first probe step of each stop around the best pair'),
-    Setting('refinement.min_step', 5e-4, 1e-5, 0.05, 'm',
+    Setting('refinement.min_step', REFINER_DEFAULTS.min_step, 1e-5, 0.05, 'm',
             'the step halves after a round of probes without a better pair; below this the '
             'search has converged (> deadband)'),
-    Setting('refinement.transient', 0.5, 0.0, 60.0, 's',
+    Setting('refinement.transient', REFINER_DEFAULTS.transient, 0.0, 60.0, 's',
             'wait after the stops reach a probe before measuring'),
-    Setting('refinement.window', 2.0, 1e-3, 60.0, 's',
+    Setting('refinement.window', REFINER_DEFAULTS.window, 1e-3, 60.0, 's',
             'casing p2p window of each probe (long enough to see a violent regime that '
             'takes a few seconds to build up)'),
-    Setting('refinement.margin', 0.03, 0.0, 0.9, '',
+    Setting('refinement.margin', REFINER_DEFAULTS.margin, 0.0, 0.9, '',
             'a probe must be below the best p2p by this fraction to be taken'),
-    Setting('refinement.lost_ratio', 1.3, 1.0, 100.0, '',
+    Setting('refinement.lost_ratio', REFINER_DEFAULTS.lost_ratio, 1.0, 100.0, '',
             'the best pair measured above this times its p2p (and above the scheduled '
             "pair's) is on a violent branch: escape through the scheduled pair"),
-    Setting('refinement.max_escapes', 3, 0, 100, '',
+    Setting('refinement.max_escapes', REFINER_DEFAULTS.max_escapes, 0, 100, '',
             'escapes per visit to a steady omega, after which the scheduled pair is held'),
     Setting('feedback_window', 1.0, 1e-3, 60.0, 's',
             'window of the casing p2p the controller reports'),
@@ -184,10 +184,20 @@ SETTINGS = (
             'wall-clock silence after which safe_clearance is commanded'),
 )
 SETTINGS_BY_NAME = {setting.name: setting for setting in SETTINGS}
+# The search's own constants (RefinerSettings fields) that are node parameters refinement.*;
+# the rest of RefinerSettings comes from the actuator's settings (see _refiner).
+REFINER_PARAMETERS = tuple(setting.name.split('.', 1)[1] for setting in SETTINGS
+                           if setting.name.startswith('refinement.')
+                           and setting.name != 'refinement.mode')
 
 
 def _attribute(name):
     return name.replace('.', '_')
+
+
+def _default(name):
+    """Return the default of the setting name: written once, in SETTINGS."""
+    return SETTINGS_BY_NAME[name].default
 
 
 @dataclass(frozen=True)
@@ -210,16 +220,16 @@ class ControllerSettings:
     adaptation_max_shift: float = 10.0
     adaptation_deadzone: float = 1.5
     adaptation_omega_band: float = 2.0
-    refinement_mode: str = 'off'
-    refinement_settle_time: float = 20.0
-    refinement_omega_band: float = 1.0
-    refinement_step: float = 1e-3
-    refinement_min_step: float = 5e-4
-    refinement_transient: float = 0.5
-    refinement_window: float = 2.0
-    refinement_margin: float = 0.03
-    refinement_lost_ratio: float = 1.3
-    refinement_max_escapes: int = 3
+    refinement_mode: str = _default('refinement.mode')
+    refinement_settle_time: float = _default('refinement.settle_time')
+    refinement_omega_band: float = _default('refinement.omega_band')
+    refinement_step: float = _default('refinement.step')
+    refinement_min_step: float = _default('refinement.min_step')
+    refinement_transient: float = _default('refinement.transient')
+    refinement_window: float = _default('refinement.window')
+    refinement_margin: float = _default('refinement.margin')
+    refinement_lost_ratio: float = _default('refinement.lost_ratio')
+    refinement_max_escapes: int = _default('refinement.max_escapes')
     feedback_window: float = 1.0
     estimator_half_periods: int = 4
     estimator_hysteresis: float = 0.1
@@ -479,12 +489,9 @@ class ClearanceController:
             return None
         learned.omega_band = settings.refinement_omega_band
         return SteadyRefiner(RefinerSettings(
-            settings.refinement_settle_time, settings.refinement_omega_band,
-            settings.refinement_step, settings.refinement_min_step,
-            settings.refinement_transient, settings.refinement_window,
-            settings.refinement_margin, settings.refinement_lost_ratio,
-            settings.refinement_max_escapes, settings.min_clearance, settings.max_clearance,
-            settings.deadband), learned)
+            **{name: getattr(settings, 'refinement_' + name) for name in REFINER_PARAMETERS},
+            lower=settings.min_clearance, upper=settings.max_clearance,
+            tolerance=settings.deadband), learned)
 
     @staticmethod
     def _adapter(settings, schedule):

@@ -100,6 +100,9 @@ class RefinerSettings:
         return (len(DIRECTIONS) + 3) * probe
 
 
+REFINER_DEFAULTS = RefinerSettings()  # the node's refinement.* defaults are these
+
+
 class _Measurement:
     """max - min of the casing over [start, start + window], its running value as it fills."""
 
