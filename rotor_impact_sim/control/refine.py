@@ -6,10 +6,18 @@ of its time at a steady speed, so there the controller tries pairs around the sc
 keeps the best it measures (SteadyRefiner), and keeps it per omega for the next visit
 (LearnedPairs, written to a file like `analyze optimal`'s schedules).
 
-The search, a compass (pattern) search on (c_1, c_2):
+The search, a coarse scan and then a compass (pattern) search on (c_1, c_2):
 
 - It starts once omega has stayed within omega_band of where it was for settle_time and the
   stops have reached the scheduled pair; it measures that pair first (the reference).
+- The scan: the best pair of the plant can lie far from the scheduled one (at 105 rad/s on
+  the model, 6/6 mm against the scheduled 1/17 mm, with every pair between them worse than
+  both), out of reach of small steps. So it measures, one after the other, the scheduled
+  pair's line (its larger stop kept, the other at lower + scan_step ... scan_to, nearest
+  first; nothing beyond a violent one) and the diagonal c_1 = c_2 over the same levels. The
+  first that wins ends the scan (pairs farther off would kick the machine off its branch)
+  and the compass search goes on from it. The hindsight best pairs of the model at the steady
+  speeds of `analyze control --steady` lie on or one to three steps of 1 mm from these lines.
 - A probe moves the stops to the best pair so far +/- step on one stop (the move itself is the
   caller's, within max_rate), waits `transient` after they arrive, and measures the casing p2p
   over `window`. A probe is accepted if its p2p is below the best's by more than the relative
@@ -23,21 +31,27 @@ The search, a compass (pattern) search on (c_1, c_2):
 Coexisting solutions and hysteresis: the impact regimes are multi-stable, so coming back to
 the best pair after a probe need not bring back the branch that was measured there. So:
 
-- after every failed round of probes (and whenever the best pair is held) the best pair is
-  measured again (confirmed); a p2p above lost_ratio x its recorded p2p and above the
-  scheduled pair's means the machine is on a violent branch there (a milder one, still better
-  than the schedule, is taken as the best's p2p from then on);
-- then it escapes: the stops go back to the scheduled pair (from where the best was first
-  reached), wait a transient, and return to the best pair to confirm again;
+- after every violent probe, every failed round of probes (and whenever the best pair is
+  held) the best pair is measured again (confirmed); a p2p above lost_ratio x its recorded
+  p2p and above the scheduled pair's means the machine is on a violent branch there (a
+  higher p2p below that is taken for the rest of a transient: the probes must still beat the
+  recorded one, or a probe on a plateau would win by that margin);
+- then it escapes: the stops go back to the scheduled pair, wait a transient and a window,
+  then to the pair from which the best was reached when it was taken (its branch was entered
+  from there; a direct move from the scheduled pair can land on another), and return to the
+  best pair to confirm again. With the scheduled pair lost itself, the escape leads through
+  stops the body cannot reach (upper, upper), whose motion has one branch only;
+- after a violent probe the best keeps its place through the escapes until it is confirmed;
+  otherwise a lost best is given up for the pair taken before it;
 - after max_escapes escapes in one visit it gives up: the scheduled pair is commanded until
   omega moves.
 
-So a violent branch entered by probing is left within the rest of a round of probes, a
-confirmation and the escape's stay at the scheduled pair (at most 7 x (move + transient +
-window)), and at most max_escapes + 1 times per visit; RefinerSettings.bound() returns that
-time: 26 s with the defaults, most of it windows that a violent branch cuts short (a probe is
-dropped as soon as its running p2p passes the best's). The search never moves a stop by
-more than step at once and stays within [lower, upper].
+So a violent branch entered by probing is left within the rest of the scan or of a round of
+probes, a confirmation and an escape (its two stays and the return); RefinerSettings.bound()
+returns that time, with every move as long as the actuator's range allows (a scan's moves are
+that long), most of it windows that a violent branch cuts short (a probe is dropped as soon as
+its running p2p passes the best's). It happens at most max_escapes + 1 times per visit. The
+search stays within [lower, upper].
 
 Learning: each accepted pair and each converged search is kept per omega (LearnedPairs). At the
 next visit to an omega within omega_band of one learned, the learned pair is tried first (after
@@ -57,6 +71,7 @@ Pair = Tuple[float, float]
 # Phases of the search (SteadyRefiner.phase).
 OFF = 'off'  # omega not steady yet: the schedule is commanded
 REFERENCE = 'reference'  # measuring the scheduled pair
+SCANNING = 'scanning'  # measuring the coarse pairs of the scan, one after the other
 PROBING = 'probing'
 CONFIRMING = 'confirming'  # measuring the best pair again
 ESCAPING = 'escaping'  # back at the scheduled pair after the best pair's branch was lost
@@ -81,6 +96,8 @@ class RefinerSettings:
     margin: float = 0.03
     lost_ratio: float = 1.3
     max_escapes: int = 3
+    scan_step: float = 1e-3  # 0: no scan
+    scan_to: float = 8e-3
     lower: float = 0.001
     upper: float = 0.05
     # The stops count as at a pair within this [m]: the actuator's deadband, which keeps a
@@ -90,14 +107,24 @@ class RefinerSettings:
     def bound(self, max_rate: float) -> float:
         """Return the longest time [s] a probe can leave the machine on a worse branch.
 
-        Per event: the rest of a round (at most five probes), a confirmation and the
-        escape's stay at the scheduled pair, each a move of at most (EXPANSION + 1) x step at
+        Per event: the rest of the scan (or of a round, at most five probes), a confirmation,
+        the escape's two stays and its return, each a move across the actuator's range at
         max_rate [m/s], a transient and a window; there are at most max_escapes + 1 such
         events per visit to a steady omega.
         """
-        move = (EXPANSION + 1) * self.step / max_rate
+        move = (self.upper - self.lower) / max_rate
         probe = move + self.transient + self.window
-        return (len(DIRECTIONS) + 3) * probe
+        return (max(2 * len(self.scan_levels()), len(DIRECTIONS) + 1) + 4) * probe
+
+    def scan_levels(self) -> list:
+        """Return the clearances [m] of the scan: lower + scan_step ... scan_to."""
+        levels = []
+        if self.scan_step > 0.0:
+            level = self.lower + self.scan_step
+            while level <= self.scan_to + 1e-12:
+                levels.append(level)
+                level += self.scan_step
+        return levels
 
 
 REFINER_DEFAULTS = RefinerSettings()  # the node's refinement.* defaults are these
@@ -250,6 +277,8 @@ class SteadyRefiner:
         self._winning_move = None  # m, that of the last probe taken, until one is refused
         self._culprit = None  # the violent probe the confirmation under way follows, if any
         self._violent = set()  # probes found violent this visit: nor is anything beyond them
+        self._from = None  # the pair the stops left for the target
+        self._approach = {}  # pair taken -> the pair the stops came from to it
 
     def restart(self) -> None:
         """Forget the visit (a gap in the samples or a new time base); keep what was learned."""
@@ -309,6 +338,26 @@ class SteadyRefiner:
         measured = self._measure.running()
         done = self._measure.done(t)
         violent = measured > max(s.lost_ratio * self.best_p2p, self.reference_p2p)
+        if self.phase == SCANNING:
+            early = t - self._measure.start >= EARLY * s.window
+            if violent:
+                # Not the best's fault if the machine stays violent there afterwards.
+                self._banned.add(self.target)
+                self._violent.add(self.target)
+                self._culprit = self.target
+            elif measured >= self.best_p2p * (1.0 - s.margin) and (early or done):
+                pass
+            elif done:
+                # The first pair of the scan that wins ends it: the local search goes on
+                # from there, as moving on to pairs farther off would lose its branch.
+                self._candidates = []
+                self._accept(t, position, measured)
+                return self.target
+            else:
+                return self.target
+            self.probes += 1
+            self._next_scan(t, position)
+            return self.target
         if self.phase == PROBING:
             # A losing probe is dropped early, but not before a quarter of the window: by
             # then (several periods) its p2p shows whether it is also violent.
@@ -329,33 +378,78 @@ class SteadyRefiner:
             self.reference_p2p = self.best_p2p = measured
             self.best = self.target
             self._accepted = [(self.best, measured)]
-            self._learned_start()
-            self._start_round(t, position)
+            if self._learned_start():
+                self._start_round(t, position)
+            else:
+                self._start_scan(t, position)
         elif self.phase == CONFIRMING:
-            # What the best gives now (another, milder branch than it was taken on, maybe):
-            # the probes must beat that.
-            self.best_p2p = measured
+            # The best measured again; a higher p2p than recorded (not violent) is taken for
+            # what remains of a probe's transient, or a branch barely worse: the probes must
+            # still beat the recorded one, or a probe on a plateau would win by that margin.
+            self.best_p2p = min(self.best_p2p, measured)
             self._confirmed(t, position)
         elif self.phase == ESCAPING:
-            self.phase = CONFIRMING
-            self._go(t, self.best, position)
+            # The best's branch was reached from the pair before it: approach it that way.
+            via = self._approach.get(self.best)
+            if via is not None and self.target != via and not self._at(via, self.best):
+                self._go(t, via, position)
+            else:
+                self.phase = CONFIRMING
+                self._go(t, self.best, position)
         elif self.phase == HOLDING:
             self._measure = _Measurement(t, s.window)  # keep watching
         return self.target
 
     def _learned_start(self):
-        """Queue the learned pair of this omega (if any) as the first probe."""
+        """Queue the learned pair of this omega as the first probe; say whether there is one."""
         found = self.learned.nearest(self._anchor[1])
         if found is None:
-            return
+            return False
         pair = self._clamp(found[1]['pair'])
         if pair != self.best:
             self._learned_try = pair
-            self.step = self.settings.min_step
+        self.step = self.settings.min_step
+        return True
+
+    def _start_scan(self, t, position):
+        """Measure the scan's pairs, one after the other, before the local search."""
+        levels = self.settings.scan_levels()
+        self._candidates = []
+        if levels:
+            # The scheduled pair's line (its larger stop kept), nearest first, and the
+            # diagonal c_1 = c_2: a small move is less likely to kick the machine off its
+            # branch than a large one.
+            index = 0 if self.scheduled[0] < self.scheduled[1] else 1
+            line = []
+            for level in sorted(levels, key=lambda c: abs(c - self.scheduled[index])):
+                pair = list(self.scheduled)
+                pair[index] = level
+                line.append(self._clamp(pair))
+            self._candidates = line + [self._clamp((level, level)) for level in levels]
+            self._candidates = [pair for pair in dict.fromkeys(self._candidates)
+                                if not self._at(pair, self.scheduled)]
+        self._round_probes = list(self._candidates)
+        self._next_scan(t, position)
+
+    def _next_scan(self, t, position):
+        index = 0 if self.scheduled[0] < self.scheduled[1] else 1
+        self._candidates = [
+            pair for pair in self._candidates
+            if not any(v[1 - index] == pair[1 - index] == self.scheduled[1 - index]
+                       and (pair[index] - v[index]) * (v[index] - self.scheduled[index]) >= 0.0
+                       for v in self._violent)]
+        if self._candidates:
+            self.phase = SCANNING
+            self._go(t, self._candidates.pop(0), position)
+            return
+        self._after_confirm = 'round'
+        self.phase = CONFIRMING
+        self._go(t, self.best, position)
 
     def _accept(self, t, position, measured):
         self.probes += 1
         self.best, self.best_p2p = self.target, measured
+        self._approach[self.best] = self._from
         self._winning_move = self._probe_move
         self._accepted.append((self.best, measured))
         self.learned.learn(self._anchor[1], self.best, measured, self.reference_p2p)
@@ -402,11 +496,13 @@ class SteadyRefiner:
             self._banned.add(self._accepted.pop()[0])
             self.best, self.best_p2p = self._accepted[-1]
             self.learned.learn(self._anchor[1], self.best, self.best_p2p, self.reference_p2p)
-        self._culprit = None
         last = self.escapes >= self.settings.max_escapes
         self._after_confirm = HOLDING if self.phase == HOLDING or last else 'round'
         self.phase = ESCAPING
-        self._go(t, self.scheduled, position)
+        # With the scheduled pair lost itself, the way back is through stops the body cannot
+        # reach: a linear motion, of one branch only.
+        wide = (self.settings.upper, self.settings.upper)
+        self._go(t, wide if self._at(self.best, self.scheduled) else self.scheduled, position)
 
     def _confirmed(self, t, position):
         """Go on as planned before the confirmation: the best pair gave its p2p again."""
@@ -496,6 +592,7 @@ class SteadyRefiner:
         return tuple(round(min(max(float(c), s.lower), s.upper), 9) for c in pair)
 
     def _go(self, t, pair, position):
+        self._from = self.target
         self.target = (float(pair[0]), float(pair[1]))
         self._measure = None
         self._arrived_at = t if self._at(position, self.target) else None
