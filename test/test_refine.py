@@ -119,6 +119,34 @@ def test_a_violent_branch_slower_to_build_up_than_a_window_hands_back_to_the_sch
     assert plant.violent_time <= (settings.max_escapes + 1) * settings.bound(MAX_RATE)
 
 
+class FarBasinPlant(TwoBranchPlant):
+    """A synthetic machine whose best pair lies far from the scheduled one, walled off.
+
+    1.1 mm wherever c_1 <= 1.5 mm (the scheduled pair's plateau: c_2 does not matter there),
+    0.55 mm within 0.6 mm of 6/6 mm, and 3 mm everywhere between: no small step leads from
+    the schedule to the best pair (as at 105 rad/s on the model).
+    """
+
+    def good(self, pair):
+        c1, c2 = (1e3 * c for c in pair)
+        if c1 <= 1.5:
+            return 1.1e-3
+        return 0.55e-3 if max(abs(c1 - 6.0), abs(c2 - 6.0)) <= 0.6 else 3e-3
+
+    def step(self, t, pair):
+        return 0.5 * self.good(pair) * math.sin(2.0 * math.pi * t / PERIOD)
+
+
+def test_the_scan_finds_a_best_pair_that_small_steps_cannot_reach_and_stays_off_the_plateau():
+    settings = RefinerSettings(settle_time=2.0)
+    refiner = SteadyRefiner(settings)
+    scheduled = (0.001, 0.017)
+    final = drive(refiner, FarBasinPlant(), 120.0, scheduled=scheduled)
+    assert refiner.phase == HOLDING
+    assert max(abs(c - 0.006) for c in final) <= 0.6e-3 + 1e-9
+    assert refiner.best_p2p == pytest.approx(0.55e-3, rel=0.01)
+
+
 def test_omega_moving_hands_back_to_the_schedule_and_the_next_visit_starts_from_what_was_learnt():
     settings = RefinerSettings(settle_time=2.0)
     refiner = SteadyRefiner(settings)
