@@ -155,6 +155,15 @@ def test_the_controller_reads_its_schedule_at_omega_minus_the_shift():
     assert off.status()['omega_used_rad_s'] == pytest.approx(88.0, abs=0.1)
 
 
+def test_a_controller_that_does_not_know_where_the_stops_are_commands_from_its_first_estimate():
+    # Without clearance/state the node starts from the first target: the adaptation then
+    # sees no position until the first command, and must neither measure nor fail there.
+    controller = ClearanceController(ControllerSettings(), synthetic_schedule())
+    controller.start(None)
+    run_plant(controller, 88.0, 4.0, 3.0)
+    assert controller.position is not None and controller.activity == 'running'
+
+
 def test_a_schedule_without_the_models_free_response_runs_unadapted():
     schedule = ClearanceSchedule(OMEGAS, np.full(OMEGAS.shape, 0.007), impacts=None)
     controller = ClearanceController(ControllerSettings(), schedule)

@@ -37,8 +37,12 @@ range says only that the plant is outside the model's range, and is not used.
 """
 
 import math
+from typing import List, Optional, Sequence, Tuple, Union
 
 import numpy as np
+
+from .command_shaper import Pair
+from .schedule import Values
 
 SETTLED = 0.1  # rad/s: the least change that counts as not settled (deadzone 0 still settles)
 
@@ -53,8 +57,9 @@ class ResonanceShiftEstimator:
     deadzone and omega_band [rad/s]: see the module docstring.
     """
 
-    def __init__(self, omegas, free_p2p, free, window, time_constant, max_shift, deadzone,
-                 omega_band):
+    def __init__(self, omegas: Values, free_p2p: Values, free: Union[Sequence[bool], np.ndarray],
+                 window: float, time_constant: float, max_shift: float, deadzone: float,
+                 omega_band: float) -> None:
         self.omegas = np.asarray(omegas, dtype=float)
         self.free_p2p = np.asarray(free_p2p, dtype=float)
         self.free = np.asarray(free, dtype=bool)
@@ -70,32 +75,40 @@ class ResonanceShiftEstimator:
         # converged: the estimate has moved by less than SETTLED over a time_constant (finer
         # than the settling that applies it: within half the deadzone).
         self.converged = False
-        self._settling = (None, 0.0)  # (t [s], estimate [rad/s]) it has stayed near since
-        self._converging = (None, 0.0)  # the same, to SETTLED
+        # (t [s], estimate [rad/s]) it has stayed near since
+        self._settling: Tuple[Optional[float], float] = (None, 0.0)
+        self._converging: Tuple[Optional[float], float] = (None, 0.0)  # the same, to SETTLED
         self.restart()
 
-    def restart(self):
+    def restart(self) -> None:
         """Forget the conditions of the current window (not the estimate): time restarted."""
-        self._last_time = None
-        self._anchor = None  # (t [s], omega [rad/s]) since which omega stayed in the band
-        self._moved_at = None  # t [s] the clearances last moved
-        self._position = None
+        self._last_time: Optional[float] = None
+        # (t [s], omega [rad/s]) since which omega stayed in the band
+        self._anchor: Optional[Tuple[float, float]] = None
+        self._moved_at: Optional[float] = None  # t [s] the clearances last moved
+        self._position: Optional[Pair] = None
         self._settling = (None, self.estimate)
         self._converging = (None, self.estimate)
 
-    def update(self, t, omega, p2p, position):
+    def update(self, t: float, omega: float, p2p: Optional[float],
+               position: Optional[Pair]) -> float:
         """Take omega [rad/s], the casing p2p [m] over the window and the clearances at t [s].
 
-        Returns the shift to apply [rad/s].
+        position None: the stops are not known yet, and nothing is measured. Returns the shift
+        to apply [rad/s].
         """
         dt = 0.0 if self._last_time is None else max(t - self._last_time, 0.0)
         self._last_time = t
-        if position != self._position:
+        moved_at = self._moved_at
+        if moved_at is None or position != self._position:
             self._position, self._moved_at = position, t
-        if self._anchor is None or abs(omega - self._anchor[1]) > self.omega_band:
-            self._anchor = (t, omega)
+            moved_at = t
+        anchor = self._anchor
+        if anchor is None or abs(omega - anchor[1]) > self.omega_band:
+            anchor = self._anchor = (t, omega)
         measured = self._measure(omega, p2p)
-        steady = (t - self._moved_at >= self.window and t - self._anchor[0] >= self.window)
+        steady = (position is not None and t - moved_at >= self.window
+                  and t - anchor[0] >= self.window)
         if measured is not None and steady and dt > 0.0:
             gain = 1.0 - math.exp(-dt / self.time_constant)
             self.estimate += gain * (measured - self.estimate)
@@ -114,11 +127,11 @@ class ResonanceShiftEstimator:
             self.converged = True
         return self.shift
 
-    def measures_at(self, omega):
+    def measures_at(self, omega: float) -> bool:
         """Whether a p2p at omega [rad/s] would count (the model's body free where read)."""
         return self._free_at(omega - self.shift)
 
-    def _measure(self, omega, p2p):
+    def _measure(self, omega: float, p2p: Optional[float]) -> Optional[float]:
         """Return the shift p2p says at omega, or None where it says nothing."""
         if p2p is None or not math.isfinite(p2p):
             return None
@@ -135,7 +148,7 @@ class ResonanceShiftEstimator:
             return omega - float(np.interp(p2p, values, omegas))
         return None
 
-    def _free_at(self, omega):
+    def _free_at(self, omega: float) -> bool:
         """Return True if the entries the schedule is read from at omega leave the body free."""
         index = int(np.searchsorted(self.omegas, omega, side='left'))
         if index < self.omegas.size and self.omegas[index] == omega:
@@ -145,12 +158,12 @@ class ResonanceShiftEstimator:
         return bool(self.free[index - 1] and self.free[index])
 
 
-def _rising_branches(values):
+def _rising_branches(values: np.ndarray) -> List[Tuple[int, int]]:
     """Return [(first, last) entry index] of the runs over which values rise strictly.
 
     Non-finite values break runs; runs of one entry are dropped (no slope to read).
     """
-    branches = []
+    branches: List[Tuple[int, int]] = []
     first = 0
     for index in range(1, values.size + 1):
         if index == values.size or not values[index] > values[index - 1]:
