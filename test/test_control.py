@@ -13,8 +13,8 @@ import pytest
 from rotor_impact_sim.control import (ClearanceController, ClearanceSchedule, CommandShaper,
                                       ControllerSettings, ExtremumSeeker, FrequencyEstimator,
                                       ScheduleError, SETTINGS, SlidingPeakToPeak, Watchdog)
-from rotor_impact_sim.control.controller import HOLDING, RUNNING, SAFE, WAITING
 from rotor_impact_sim.control.extremum import scan_levels
+from rotor_impact_sim.control.watchdog import HOLDING, RUNNING, SAFE, WAITING
 from rotor_impact_sim.core import ModelParameters
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile
 from rotor_impact_sim.studies.control.scenario import (run_controlled, run_fixed, Scenario,

@@ -23,7 +23,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 from rotor_impact_sim.control import ClearanceSchedule
-from rotor_impact_sim.control.refine import LearnedPairs
+from rotor_impact_sim.control.learned import LearnedPairs
 from rotor_impact_sim.core import ModelParameters
 from rotor_impact_sim.interface import ros_conversions as conv, topics
 from rotor_impact_sim.studies.control.scenario import run_fixed, Scenario
@@ -113,7 +113,8 @@ def test_the_controllers_decoder_reads_what_rclpy_serializes(frame, names, posit
 
 # --- in this process: parameters (node built, not spun) -------------------------------------
 def test_declared_defaults_equal_config_controller_yaml():
-    from rotor_impact_sim.nodes.controller import ControllerNode, default_parameter_values
+    from rotor_impact_sim.nodes.controller import ControllerNode
+    from rotor_impact_sim.nodes.controller_parameters import default_parameter_values
     params_file = REPOSITORY / 'config' / 'controller.yaml'
     with open(params_file) as stream:
         configured = yaml.safe_load(stream)['/**']['ros__parameters']

@@ -15,13 +15,13 @@ from hypothesis import given, strategies as st
 import pytest
 from rotor_impact_sim.core.processes import isolated_environment
 from rotor_impact_sim.interface import simulator_parameters, topics
-from rotor_impact_sim.nodes import (controller as controller_node,
+from rotor_impact_sim.nodes import (controller_parameters as controller_node_parameters,
                                     foxglove_relay as foxglove_relay_node,
                                     recorder as recorder_node)
 from rotor_impact_sim.nodes.node_help import check_command_line, scheduling_declarations
 
 DECLARATIONS = {'simulator': simulator_parameters.parameter_declarations,
-                'controller': controller_node.parameter_declarations,
+                'controller': controller_node_parameters.parameter_declarations,
                 'recorder': recorder_node.parameter_declarations,
                 'foxglove_relay': foxglove_relay_node.parameter_declarations,
                 'replay': list}

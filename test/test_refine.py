@@ -5,11 +5,13 @@ import math
 from hypothesis import given, settings as hypothesis_settings, strategies as st
 import pytest
 
-from rotor_impact_sim.control.controller import (ClearanceController, CommandShaper,
-                                                 ControllerSettings)
-from rotor_impact_sim.control.refine import (GAVE_UP, HOLDING, LearnedPairs, OFF,
-                                             RefinerSettings, SteadyRefiner)
+from rotor_impact_sim.control.command_shaper import CommandShaper
+from rotor_impact_sim.control.controller import ClearanceController
+from rotor_impact_sim.control.learned import LearnedPairs
+from rotor_impact_sim.control.refine import GAVE_UP, HOLDING, OFF, SteadyRefiner
+from rotor_impact_sim.control.refiner_settings import RefinerSettings
 from rotor_impact_sim.control.schedule import ClearanceSchedule, ScheduleError
+from rotor_impact_sim.control.settings import ControllerSettings
 
 TICK = 1e-3  # s
 PERIOD = 0.05  # s, of the synthetic casing motion

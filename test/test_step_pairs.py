@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from rotor_impact_sim.control.controller import ControllerSettings
+from rotor_impact_sim.control.settings import ControllerSettings
 from rotor_impact_sim.studies.control.scenario import (run_fixed, Scenario, scenario_parameters,
                                                        SCENARIOS, score)
 from rotor_impact_sim.studies.control.step_pairs import (choice_run, closest_choice, first_stretch,

@@ -22,7 +22,8 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rotor_impact_sim.interface.topics import UNNAMED_PUBLISHER
-from rotor_impact_sim.nodes import controller as controller_node
+from rotor_impact_sim.nodes.controller_parameters import (
+    default_parameter_values as controller_defaults)
 from rotor_impact_sim.tools.twin import child_environment, node_commands, parse_arguments
 from rotor_impact_sim.tools.twin_monitor import (NAME_WAIT, NAMESPACE_CHECK, NamespaceWatch,
                                                  SummaryLines)
@@ -159,7 +160,7 @@ def value_rcl_gives(name, argument):
         rclpy.try_shutdown(context=context)
 
 
-CONTROLLER_DEFAULTS = controller_node.default_parameter_values()
+CONTROLLER_DEFAULTS = controller_defaults()
 PRINTABLE = st.text(max_size=24).filter(lambda text: text.isprintable())
 
 

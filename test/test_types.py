@@ -41,6 +41,8 @@ CHECKED_PATHS = (
     'rotor_impact_sim/bag/qos.py',
     'rotor_impact_sim/bag/repair.py',
     'rotor_impact_sim/bench/traffic.py',
+    # What the controller node runs.
+    'rotor_impact_sim/control',
     # The twin's ROS interface.
     'rotor_impact_sim/interface/codec.py',
     'rotor_impact_sim/interface/parameter_checks.py',

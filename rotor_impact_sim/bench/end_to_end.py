@@ -27,7 +27,8 @@ import tempfile
 import time
 
 import numpy as np
-from rotor_impact_sim.control.controller import as_pair, ControllerSettings
+from rotor_impact_sim.control.command_shaper import as_pair
+from rotor_impact_sim.control.settings import ControllerSettings
 from rotor_impact_sim.core.processes import isolated_environment, spawn
 from rotor_impact_sim.interface import topics
 from rotor_impact_sim.studies.control.plants import PLANTS

@@ -6,11 +6,13 @@ but core/.
 """
 
 
-from .controller import (ClearanceController, CommandShaper, ControllerSettings, MODES,
-                         SETTINGS, Watchdog)
+from .command_shaper import CommandShaper
+from .controller import ClearanceController
 from .extremum import ExtremumSeeker
 from .schedule import ClearanceSchedule, ScheduleError
+from .settings import ControllerSettings, MODES, SETTINGS
 from .signals import FrequencyEstimator, SlidingPeakToPeak
+from .watchdog import Watchdog
 
 __all__ = ['ClearanceController', 'ClearanceSchedule', 'CommandShaper', 'ControllerSettings',
            'ExtremumSeeker', 'FrequencyEstimator', 'MODES', 'ScheduleError', 'SETTINGS',

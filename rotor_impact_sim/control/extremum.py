@@ -24,7 +24,7 @@ the grid's doing, not the initial clearance's.
 """
 
 import math
-from typing import Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 
 def scan_levels(top: float, spacing: float, lower: float) -> Tuple[float, ...]:
@@ -45,8 +45,8 @@ class ExtremumSeeker:
     scan: the clearances tried first, in order (see the module docstring; empty: none).
     """
 
-    def __init__(self, initial, amplitude, half_period, step, lower, upper,
-                 scan: Sequence[float] = ()):
+    def __init__(self, initial: float, amplitude: float, half_period: float, step: float,
+                 lower: float, upper: float, scan: Sequence[float] = ()) -> None:
         if not (amplitude > 0.0 and half_period > 0.0 and step >= 0.0):
             raise ValueError('need amplitude > 0, half_period > 0 and step >= 0, got '
                              f'{amplitude!r}, {half_period!r}, {step!r}')
@@ -62,10 +62,10 @@ class ExtremumSeeker:
         self.scan = tuple(min(max(float(level), float(lower)), float(upper)) for level in scan)
         self.restart()
 
-    def _clamp(self, value):
+    def _clamp(self, value: float) -> float:
         return min(max(value, self.lower), self.upper)
 
-    def restart(self, center=None):
+    def restart(self, center: Optional[float] = None) -> None:
         """Start afresh, with the scan if there is one (keeps the center unless given).
 
         After a gap or a reset.
@@ -73,64 +73,64 @@ class ExtremumSeeker:
         if center is not None:
             self.center = self._clamp(float(center))
         self._scan_left = list(self.scan)
-        self._scan_costs = []  # (cost, clearance) of each level scanned
+        self._scan_costs: List[Tuple[float, float]] = []  # (cost, clearance) of each level
         self.sign = 1
-        self._half_end = None
-        self._previous_cost = None
+        self._half_end: Optional[float] = None
+        self._previous_cost: Optional[float] = None
         self.last_slope = math.nan  # relative slope of the last estimate (dimensionless)
         self.estimates = 0
 
     @property
-    def scanning(self):
+    def scanning(self) -> bool:
         """Whether the opening scan is still under way."""
         return bool(self._scan_left)
 
     @property
-    def target(self):
+    def target(self) -> float:
         """The clearance to command now: the scan's level, or center +/- amplitude."""
         if self._scan_left:
             return self._scan_left[0]
         return self.center + self.sign * self.amplitude
 
-    def update(self, t, cost):
+    def update(self, t: float, cost: Optional[float]) -> float:
         """Advance to time t [s] with the current cost (None: not measurable); return target.
 
         At the end of each half period the cost is taken as that half's; a half without a
         cost breaks the pair (the next slope needs two measured halves in a row).
         """
-        if self._half_end is None:
+        half_end = self._half_end
+        if half_end is None:
             self._half_end = t + self.half_period
             return self.target
-        if t < self._half_end:
+        if t < half_end:
             return self.target
-        if t > self._half_end + self.half_period:
+        if t > half_end + self.half_period:
             # A gap of more than a half period (no samples): this half is not comparable with
             # the last, so start the pairing again from here.
             self._previous_cost = None
-            self._half_end = t
-        usable = cost is not None and math.isfinite(cost) and cost >= 0.0
+            half_end = t
+        measured = cost if cost is not None and math.isfinite(cost) and cost >= 0.0 else None
         if self._scan_left:
-            return self._scan_step(cost if usable else None)
-        if not usable:
-            self._previous_cost = None
+            self._scan_step(measured)
         else:
-            previous = self._previous_cost
-            if previous is not None and max(cost, previous) > 0.0:
-                slope = self.sign * (cost - previous) / max(cost, previous)
-                self.center = self._clamp(self.center - self.step * slope)
-                self.last_slope = slope
-                self.estimates += 1
-            self._previous_cost = cost
-        self.sign = -self.sign
-        self._half_end += self.half_period
+            if measured is None:
+                self._previous_cost = None
+            else:
+                previous = self._previous_cost
+                if previous is not None and max(measured, previous) > 0.0:
+                    slope = self.sign * (measured - previous) / max(measured, previous)
+                    self.center = self._clamp(self.center - self.step * slope)
+                    self.last_slope = slope
+                    self.estimates += 1
+                self._previous_cost = measured
+            self.sign = -self.sign
+        self._half_end = half_end + self.half_period
         return self.target
 
-    def _scan_step(self, cost):
-        """End one level of the scan with its cost (None: not measured); return the target."""
+    def _scan_step(self, cost: Optional[float]) -> None:
+        """End one level of the scan with its cost (None: not measured)."""
         level = self._scan_left.pop(0)
         if cost is not None:
             self._scan_costs.append((cost, level))
         if not self._scan_left and self._scan_costs:
             self.center = self._clamp(min(self._scan_costs)[1])
-        self._half_end += self.half_period
-        return self.target

@@ -53,20 +53,17 @@ that long), most of it windows that a violent branch cuts short (a probe is drop
 its running p2p passes the best's). It happens at most max_escapes + 1 times per visit. The
 search stays within [lower, upper].
 
-Learning: each accepted pair and each converged search is kept per omega (LearnedPairs). At the
-next visit to an omega within omega_band of one learned, the learned pair is tried first (after
-the reference), and the search goes on from it with min_step; the resonance shift the schedule's
-adaptation found is kept with them. Times in s, omega in rad/s, clearances and p2p in m.
+Learning: each accepted pair and each converged search is kept per omega (learned.py); at the
+next visit, the learned pair is tried first (after the reference), the search going on from it
+with min_step. Times in s, omega in rad/s, clearances and p2p in m.
 """
 
-from dataclasses import dataclass
 import math
-from pathlib import Path
-from typing import Dict, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Set, Tuple, TypeVar
 
-import yaml
-
-Pair = Tuple[float, float]
+from .learned import LearnedPairs, Pair
+from .refiner_settings import DIRECTIONS, RefinerSettings
+from .signals import WindowPeakToPeak
 
 # Phases of the search (SteadyRefiner.phase).
 OFF = 'off'  # omega not steady yet: the schedule is commanded
@@ -78,166 +75,20 @@ ESCAPING = 'escaping'  # back at the scheduled pair after the best pair's branch
 HOLDING = 'holding'  # converged: the best pair is commanded and monitored
 GAVE_UP = 'gave_up'  # max_escapes reached: the scheduled pair until omega moves
 
-DIRECTIONS = ((0, 1), (0, -1), (1, 1), (1, -1))  # (stop index, sign): c_1 +/-, c_2 +/-
 EXPANSION = 4  # a repeated winning move grows up to this times the first step
 EARLY = 0.25  # fraction of the window after which a probe that cannot win is dropped
 
-
-@dataclass(frozen=True)
-class RefinerSettings:
-    """The search's constants; see the module docstring. lower/upper: the actuator's range [m]."""
-
-    settle_time: float = 20.0
-    omega_band: float = 1.0
-    step: float = 1e-3
-    min_step: float = 5e-4
-    transient: float = 0.5
-    window: float = 2.0
-    margin: float = 0.03
-    lost_ratio: float = 1.3
-    max_escapes: int = 3
-    scan_step: float = 1e-3  # 0: no scan
-    scan_to: float = 8e-3
-    lower: float = 0.001
-    upper: float = 0.05
-    # The stops count as at a pair within this [m]: the actuator's deadband, which keeps a
-    # wandering scheduled pair from being taken up exactly.
-    tolerance: float = 2e-4
-
-    def bound(self, max_rate: float) -> float:
-        """Return the longest time [s] a probe can leave the machine on a worse branch.
-
-        Per event: the rest of the scan (or of a round, at most five probes), a confirmation,
-        the escape's two stays and its return, each a move across the actuator's range at
-        max_rate [m/s], a transient and a window; there are at most max_escapes + 1 such
-        events per visit to a steady omega.
-        """
-        move = (self.upper - self.lower) / max_rate
-        probe = move + self.transient + self.window
-        return (max(2 * len(self.scan_levels()), len(DIRECTIONS) + 1) + 4) * probe
-
-    def scan_levels(self) -> list:
-        """Return the clearances [m] of the scan: lower + scan_step ... scan_to."""
-        levels = []
-        if self.scan_step > 0.0:
-            level = self.lower + self.scan_step
-            while level <= self.scan_to + 1e-12:
-                levels.append(level)
-                level += self.scan_step
-        return levels
+Direction = Tuple[int, int]  # (stop index, sign), one of DIRECTIONS
+# A probe: its direction from the best (None: a learned pair), the pair, its move [m] or None
+Probe = Tuple[Optional[Direction], Pair, Optional[float]]
+T = TypeVar('T')
 
 
-REFINER_DEFAULTS = RefinerSettings()  # the node's refinement.* defaults are these
-
-
-class _Measurement:
-    """max - min of the casing over [start, start + window], its running value as it fills."""
-
-    def __init__(self, start: float, window: float):
-        self.start = start
-        self.end = start + window
-        self.high = -math.inf
-        self.low = math.inf
-
-    def add(self, t: float, value: float) -> None:
-        if self.start <= t <= self.end + 1e-9:
-            self.high = max(self.high, value)
-            self.low = min(self.low, value)
-
-    def running(self) -> float:
-        return self.high - self.low if self.high >= self.low else 0.0
-
-    def done(self, t: float) -> bool:
-        return t >= self.end - 1e-9 and self.high >= self.low
-
-
-class LearnedPairs:
-    """The best pairs found per omega, and the resonance shift; a YAML file like a schedule's."""
-
-    def __init__(self, omega_band: float = 1.0):
-        self.omega_band = float(omega_band)
-        self.entries: Dict[float, dict] = {}  # omega -> {'pair', 'casing_p2p', 'schedule_p2p'}
-        self.resonance_shift = 0.0  # rad/s, as the schedule's adaptation last applied it
-        self.version = 0  # counts the changes of the entries (a writer compares it)
-
-    def nearest(self, omega: float) -> Optional[Tuple[float, dict]]:
-        """Return (omega, entry) of the learned omega nearest to omega within the band, or None."""
-        near = [w for w in self.entries if abs(w - omega) <= self.omega_band]
-        if not near:
-            return None
-        best = min(near, key=lambda w: abs(w - omega))
-        return best, self.entries[best]
-
-    def learn(self, omega: float, pair: Pair, casing_p2p: float,
-              schedule_p2p: float) -> None:
-        """Keep pair [m] with its p2p [m] at omega [rad/s]; it replaces one within the band."""
-        found = self.nearest(omega)
-        if found is not None:
-            del self.entries[found[0]]
-        self.version += 1
-        self.entries[float(omega)] = {'pair': (float(pair[0]), float(pair[1])),
-                                      'casing_p2p': float(casing_p2p),
-                                      'schedule_p2p': float(schedule_p2p)}
-
-    def document(self) -> dict:
-        """Return the YAML document: a schedule (omega, upper/lower_clearance) of the pairs."""
-        entries = [{'omega': omega, 'upper_clearance': entry['pair'][0],
-                    'lower_clearance': entry['pair'][1], 'casing_p2p': entry['casing_p2p'],
-                    'schedule_casing_p2p': entry['schedule_p2p']}
-                   for omega, entry in sorted(self.entries.items())]
-        return {
-            'description': 'Clearances c_1 (upper) and c_2 (lower) [m] the controller found on '
-                           'the machine at steady omega [rad/s], each with the casing p2p it '
-                           'measured there and that of the scheduled pair; resonance_shift: '
-                           "the shift of the schedule's omega axis its adaptation applied.",
-            'units': {'omega': 'rad/s', 'upper_clearance': 'm', 'lower_clearance': 'm',
-                      'casing_p2p': 'm', 'schedule_casing_p2p': 'm', 'resonance_shift': 'rad/s'},
-            'policy': 'linear',
-            'omega_band': self.omega_band,
-            'resonance_shift': float(self.resonance_shift),
-            'schedule': entries,
-        }
-
-    def write(self, path) -> None:
-        """Write the file atomically (a temporary file renamed over it)."""
-        path = Path(path)
-        temporary = path.with_name(path.name + '.tmp')
-        with open(temporary, 'w', encoding='utf-8') as stream:
-            stream.write('# Learned by the clearance controller at steady speeds.\n')
-            yaml.safe_dump(self.document(), stream, sort_keys=False)
-        temporary.replace(path)
-
-    @classmethod
-    def read(cls, path, omega_band: float = 1.0) -> 'LearnedPairs':
-        """Read a file written by write(); ValueError names the file and the problem.
-
-        The file is read as a clearance schedule (the same checks), plus its p2p columns.
-        """
-        from .schedule import ClearanceSchedule, ScheduleError
-        schedule = ClearanceSchedule.from_file(path, policy='linear')
-        with open(path, encoding='utf-8') as stream:
-            document = yaml.safe_load(stream)
-        learned = cls(omega_band)
-        try:
-            learned.resonance_shift = _finite(document.get('resonance_shift', 0.0))
-            for index, entry in enumerate(document['schedule']):
-                learned.entries[float(schedule.omegas[index])] = {
-                    'pair': (float(schedule.upper[index]), float(schedule.lower[index])),
-                    'casing_p2p': _finite(entry['casing_p2p']),
-                    'schedule_p2p': _finite(entry['schedule_casing_p2p'])}
-        except (KeyError, TypeError, ValueError):
-            raise ScheduleError(f'{path}: not a learned schedule: every entry needs the numbers '
-                                'casing_p2p and schedule_casing_p2p') from None
-        return learned
-
-
-def _finite(value) -> float:
-    if isinstance(value, bool):
-        raise ValueError(value)
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValueError(value)
-    return number
+def _during_visit(value: Optional[T]) -> T:
+    """Return value, one the search sets as a visit begins (None then is a bug of its own)."""
+    if value is None:
+        raise RuntimeError('the steady refiner used the state of a visit outside one')
+    return value
 
 
 class SteadyRefiner:
@@ -246,39 +97,60 @@ class SteadyRefiner:
     Feed every casing sample to observe(); call update() at every control instant.
     """
 
-    def __init__(self, settings: RefinerSettings, learned: Optional[LearnedPairs] = None):
+    def __init__(self, settings: RefinerSettings,
+                 learned: Optional[LearnedPairs] = None) -> None:
         self.settings = settings
         self.learned = learned if learned is not None else LearnedPairs(settings.omega_band)
         self.probes = 0  # probes measured, since the start
         self.escapes_total = 0
-        self._anchor = None  # (t, omega) since which omega stayed within the band
+        # (t, omega) since which omega stayed within the band
+        self._anchor: Optional[Tuple[float, float]] = None
         self._end_visit()
 
-    def _end_visit(self):
+    def _end_visit(self) -> None:
         self.phase = OFF
-        self.scheduled = None  # the scheduled pair the visit started from
-        self.best = None
+        self.scheduled: Optional[Pair] = None  # the scheduled pair the visit started from
+        self.best: Optional[Pair] = None
         self.best_p2p = math.nan
         self.reference_p2p = math.nan
         self.step = self.settings.step
-        self.target = None
+        self.target: Optional[Pair] = None
         self.escapes = 0
-        self.settled_at = None  # t the search converged (phase holding)
-        self._measure = None
-        self._arrived_at = None
-        self._candidates = []
-        self._last_direction = None
-        self._learned_try = None
-        self._after_confirm = None  # what follows a confirmation: 'halve', 'round' or HOLDING
-        self._accepted = []  # [(pair, p2p)]: the reference, then each pair taken, in order
-        self._banned = set()  # pairs whose branch was lost: not probed again this visit
-        self._round_probes = []  # the pairs probed since the round began
-        self._probe_move = None  # m, the move of the probe under way from the best
-        self._winning_move = None  # m, that of the last probe taken, until one is refused
-        self._culprit = None  # the violent probe the confirmation under way follows, if any
-        self._violent = set()  # probes found violent this visit: nor is anything beyond them
-        self._from = None  # the pair the stops left for the target
-        self._approach = {}  # pair taken -> the pair the stops came from to it
+        self.settled_at: Optional[float] = None  # t the search converged (phase holding)
+        self._measure: Optional[WindowPeakToPeak] = None
+        self._arrived_at: Optional[float] = None
+        self._scan: List[Pair] = []  # the scan's pairs still to measure
+        self._candidates: List[Probe] = []  # the probes of the round still to measure
+        self._last_direction: Optional[Direction] = None
+        self._learned_try: Optional[Pair] = None
+        self._after_confirm: Optional[str] = None  # after a confirmation: halve, round, HOLDING
+        # the reference, then each pair taken, in order, with its p2p
+        self._accepted: List[Tuple[Pair, float]] = []
+        self._banned: Set[Pair] = set()  # pairs whose branch was lost: not probed again
+        self._round_probes: List[Pair] = []  # the pairs probed since the round began
+        self._probe_move: Optional[float] = None  # m, the move of the probe under way
+        self._winning_move: Optional[float] = None  # m, of the last taken, until one is refused
+        # the violent probe the confirmation under way follows, if any
+        self._culprit: Optional[Pair] = None
+        self._violent: Set[Pair] = set()  # probes found violent: nor is anything beyond them
+        self._from: Optional[Pair] = None  # the pair the stops left for the target
+        self._approach: Dict[Pair, Optional[Pair]] = {}  # pair taken -> the one it came from
+
+    @property
+    def _best_pair(self) -> Pair:
+        return _during_visit(self.best)
+
+    @property
+    def _scheduled_pair(self) -> Pair:
+        return _during_visit(self.scheduled)
+
+    @property
+    def _target_pair(self) -> Pair:
+        return _during_visit(self.target)
+
+    @property
+    def _omega(self) -> float:  # rad/s, where the visit settled
+        return _during_visit(self._anchor)[1]
 
     def restart(self) -> None:
         """Forget the visit (a gap in the samples or a new time base); keep what was learned."""
@@ -320,7 +192,7 @@ class SteadyRefiner:
             self.scheduled = (float(scheduled[0]), float(scheduled[1]))
             self.phase = REFERENCE
             self._go(t, self.scheduled, position)
-        if not self._at(position, self.target):
+        if not self._at(position, self._target_pair):
             self._arrived_at = None
             return self.target
         if self._arrived_at is None:
@@ -328,29 +200,29 @@ class SteadyRefiner:
         if t - self._arrived_at < s.transient:
             return self.target
         if self._measure is None:
-            self._measure = _Measurement(t, s.window)
+            self._measure = WindowPeakToPeak(t, s.window)
             return self.target
-        return self._advance(t, position)
+        return self._advance(t, position, self._measure)
 
-    def _advance(self, t, position):
+    def _advance(self, t: float, position: Pair, measure: WindowPeakToPeak) -> Optional[Pair]:
         """Act on the (running) value of the measurement under way at the target."""
         s = self.settings
-        measured = self._measure.running()
-        done = self._measure.done(t)
+        measured = measure.running()
+        done = measure.done(t)
         violent = measured > max(s.lost_ratio * self.best_p2p, self.reference_p2p)
         if self.phase == SCANNING:
-            early = t - self._measure.start >= EARLY * s.window
+            early = t - measure.start >= EARLY * s.window
             if violent:
                 # Not the best's fault if the machine stays violent there afterwards.
-                self._banned.add(self.target)
-                self._violent.add(self.target)
+                self._banned.add(self._target_pair)
+                self._violent.add(self._target_pair)
                 self._culprit = self.target
             elif measured >= self.best_p2p * (1.0 - s.margin) and (early or done):
                 pass
             elif done:
                 # The first pair of the scan that wins ends it: the local search goes on
                 # from there, as moving on to pairs farther off would lose its branch.
-                self._candidates = []
+                self._scan = []
                 self._accept(t, position, measured)
                 return self.target
             else:
@@ -361,7 +233,7 @@ class SteadyRefiner:
         if self.phase == PROBING:
             # A losing probe is dropped early, but not before a quarter of the window: by
             # then (several periods) its p2p shows whether it is also violent.
-            early = t - self._measure.start >= EARLY * s.window
+            early = t - measure.start >= EARLY * s.window
             if violent:
                 self._violent_probe(t, position)
             elif measured >= self.best_p2p * (1.0 - s.margin) and (early or done):
@@ -376,8 +248,8 @@ class SteadyRefiner:
             return self.target
         if self.phase == REFERENCE:
             self.reference_p2p = self.best_p2p = measured
-            self.best = self.target
-            self._accepted = [(self.best, measured)]
+            self.best = self._target_pair
+            self._accepted = [(self._best_pair, measured)]
             if self._learned_start():
                 self._start_round(t, position)
             else:
@@ -390,88 +262,90 @@ class SteadyRefiner:
             self._confirmed(t, position)
         elif self.phase == ESCAPING:
             # The best's branch was reached from the pair before it: approach it that way.
-            via = self._approach.get(self.best)
-            if via is not None and self.target != via and not self._at(via, self.best):
+            via = self._approach.get(self._best_pair)
+            if via is not None and self.target != via and not self._at(via, self._best_pair):
                 self._go(t, via, position)
             else:
                 self.phase = CONFIRMING
-                self._go(t, self.best, position)
+                self._go(t, self._best_pair, position)
         elif self.phase == HOLDING:
-            self._measure = _Measurement(t, s.window)  # keep watching
+            self._measure = WindowPeakToPeak(t, s.window)  # keep watching
         return self.target
 
-    def _learned_start(self):
+    def _learned_start(self) -> bool:
         """Queue the learned pair of this omega as the first probe; say whether there is one."""
-        found = self.learned.nearest(self._anchor[1])
+        found = self.learned.nearest(self._omega)
         if found is None:
             return False
         pair = self._clamp(found[1]['pair'])
-        if pair != self.best:
+        if pair != self._best_pair:
             self._learned_try = pair
         self.step = self.settings.min_step
         return True
 
-    def _start_scan(self, t, position):
+    def _start_scan(self, t: float, position: Pair) -> None:
         """Measure the scan's pairs, one after the other, before the local search."""
         levels = self.settings.scan_levels()
-        self._candidates = []
+        self._scan = []
         if levels:
             # The scheduled pair's line (its larger stop kept), nearest first, and the
             # diagonal c_1 = c_2: a small move is less likely to kick the machine off its
             # branch than a large one.
-            index = 0 if self.scheduled[0] < self.scheduled[1] else 1
-            line = []
-            for level in sorted(levels, key=lambda c: abs(c - self.scheduled[index])):
-                pair = list(self.scheduled)
+            scheduled = self._scheduled_pair
+            index = 0 if scheduled[0] < scheduled[1] else 1
+            line: List[Pair] = []
+            for level in sorted(levels, key=lambda c: abs(c - scheduled[index])):
+                pair = list(scheduled)
                 pair[index] = level
                 line.append(self._clamp(pair))
-            self._candidates = line + [self._clamp((level, level)) for level in levels]
-            self._candidates = [pair for pair in dict.fromkeys(self._candidates)
-                                if not self._at(pair, self.scheduled)]
-        self._round_probes = list(self._candidates)
+            self._scan = line + [self._clamp((level, level)) for level in levels]
+            self._scan = [pair for pair in dict.fromkeys(self._scan)
+                          if not self._at(pair, scheduled)]
+        self._round_probes = list(self._scan)
         self._next_scan(t, position)
 
-    def _next_scan(self, t, position):
-        index = 0 if self.scheduled[0] < self.scheduled[1] else 1
-        self._candidates = [
-            pair for pair in self._candidates
-            if not any(v[1 - index] == pair[1 - index] == self.scheduled[1 - index]
-                       and (pair[index] - v[index]) * (v[index] - self.scheduled[index]) >= 0.0
+    def _next_scan(self, t: float, position: Pair) -> None:
+        scheduled = self._scheduled_pair
+        index = 0 if scheduled[0] < scheduled[1] else 1
+        self._scan = [
+            pair for pair in self._scan
+            if not any(v[1 - index] == pair[1 - index] == scheduled[1 - index]
+                       and (pair[index] - v[index]) * (v[index] - scheduled[index]) >= 0.0
                        for v in self._violent)]
-        if self._candidates:
+        if self._scan:
             self.phase = SCANNING
-            self._go(t, self._candidates.pop(0), position)
+            self._go(t, self._scan.pop(0), position)
             return
         self._after_confirm = 'round'
         self.phase = CONFIRMING
-        self._go(t, self.best, position)
+        self._go(t, self._best_pair, position)
 
-    def _accept(self, t, position, measured):
+    def _accept(self, t: float, position: Pair, measured: float) -> None:
         self.probes += 1
-        self.best, self.best_p2p = self.target, measured
-        self._approach[self.best] = self._from
+        self.best, self.best_p2p = self._target_pair, measured
+        self._approach[self._best_pair] = self._from
         self._winning_move = self._probe_move
-        self._accepted.append((self.best, measured))
-        self.learned.learn(self._anchor[1], self.best, measured, self.reference_p2p)
+        self._accepted.append((self._best_pair, measured))
+        self.learned.learn(self._omega, self._best_pair, measured, self.reference_p2p)
         self._start_round(t, position)  # around the new best, its direction first
 
-    def _reject(self, t, position):
+    def _reject(self, t: float, position: Pair) -> None:
         self.probes += 1
         self._winning_move = None
         self._next_probe(t, position)
 
-    def _violent_probe(self, t, position):
+    def _violent_probe(self, t: float, position: Pair) -> None:
         """Drop a probe on a violent branch (for this visit); back to the best, to confirm."""
         self.probes += 1
         self._winning_move = None
-        self._banned.add(self.target)
-        self._violent.add(self.target)
+        self._banned.add(self._target_pair)
+        self._violent.add(self._target_pair)
         self._culprit = self.target
         self._after_confirm = 'round'
         self.phase = CONFIRMING
-        self._go(t, self.best, position)
+        self._go(t, self._best_pair, position)
 
-    def _lost(self, t, position):
+    def _lost(self, t: float, position: Pair) -> None:
         """Escape (or give up): the best pair no longer gives its p2p, another branch does.
 
         Just after a probe found violent (and dropped at once), that probe is the cause and the
@@ -495,16 +369,17 @@ class SteadyRefiner:
             self._banned.update(self._round_probes)
             self._banned.add(self._accepted.pop()[0])
             self.best, self.best_p2p = self._accepted[-1]
-            self.learned.learn(self._anchor[1], self.best, self.best_p2p, self.reference_p2p)
+            self.learned.learn(self._omega, self._best_pair, self.best_p2p, self.reference_p2p)
         last = self.escapes >= self.settings.max_escapes
         self._after_confirm = HOLDING if self.phase == HOLDING or last else 'round'
         self.phase = ESCAPING
         # With the scheduled pair lost itself, the way back is through stops the body cannot
         # reach: a linear motion, of one branch only.
         wide = (self.settings.upper, self.settings.upper)
-        self._go(t, wide if self._at(self.best, self.scheduled) else self.scheduled, position)
+        scheduled = self._scheduled_pair
+        self._go(t, wide if self._at(self._best_pair, scheduled) else scheduled, position)
 
-    def _confirmed(self, t, position):
+    def _confirmed(self, t: float, position: Pair) -> None:
         """Go on as planned before the confirmation: the best pair gave its p2p again."""
         then, self._after_confirm = self._after_confirm, None
         self._culprit = None
@@ -519,14 +394,14 @@ class SteadyRefiner:
         else:
             self._start_round(t, position)
 
-    def _hold(self, t, position):
+    def _hold(self, t: float, position: Pair) -> None:
         self.phase = HOLDING
         if self.settled_at is None:
             self.settled_at = t
-        self.learned.learn(self._anchor[1], self.best, self.best_p2p, self.reference_p2p)
-        self._go(t, self.best, position)
+        self.learned.learn(self._omega, self._best_pair, self.best_p2p, self.reference_p2p)
+        self._go(t, self._best_pair, position)
 
-    def _start_round(self, t, position):
+    def _start_round(self, t: float, position: Pair) -> None:
         if self._learned_try is not None:
             pair, self._learned_try = self._learned_try, None
             self._candidates = [(None, pair, None)]
@@ -535,7 +410,7 @@ class SteadyRefiner:
         self._round_probes = []
         self._next_probe(t, position)
 
-    def _next_probe(self, t, position):
+    def _next_probe(self, t: float, position: Pair) -> None:
         """Go to the next candidate; after a failed round, confirm the best (then halve)."""
         if self._candidates:
             direction, pair, self._probe_move = self._candidates.pop(0)
@@ -551,64 +426,66 @@ class SteadyRefiner:
             self._confirmed(t, position)
             return
         self.phase = CONFIRMING
-        self._go(t, self.best, position)
+        self._go(t, self._best_pair, position)
 
-    def _round(self):
+    def _round(self) -> List[Probe]:
         """Return the probes around the best, the last winning direction first.
 
         After a winning probe the same direction is tried first with twice its move (at most
         EXPANSION x step): a pair far from the schedule's is reached in a few probes.
         """
         order = list(DIRECTIONS)
-        moves = [(direction, self.step) for direction in order]
-        if self._last_direction in order:
-            moves.remove((self._last_direction, self.step))
-            moves.insert(0, (self._last_direction, self.step))
+        moves: List[Tuple[Direction, float]] = [(direction, self.step) for direction in order]
+        last = self._last_direction
+        if last is not None and last in order:
+            moves.remove((last, self.step))
+            moves.insert(0, (last, self.step))
             if self._winning_move is not None:
                 longer = min(2.0 * self._winning_move, EXPANSION * self.settings.step)
                 if longer > self.step + 1e-12:
-                    moves.insert(0, (self._last_direction, longer))
-        probes = []
+                    moves.insert(0, (last, longer))
+        probes: List[Probe] = []
         for direction, move in moves:
             index, sign = direction
-            pair = list(self.best)
-            pair[index] += sign * move
-            pair = self._clamp(pair)
-            if (pair != self.best and pair not in self._banned
+            moved = list(self._best_pair)
+            moved[index] += sign * move
+            pair = self._clamp(moved)
+            if (pair != self._best_pair and pair not in self._banned
                     and not self._beyond_violent(pair, direction)
                     and pair not in (p for _, p, _ in probes)):
                 probes.append((direction, pair, move))
         return probes
 
-    def _beyond_violent(self, pair, direction):
+    def _beyond_violent(self, pair: Pair, direction: Direction) -> bool:
         """Whether a violent probe lies on the way from the best to pair (same line, nearer)."""
         index, sign = direction
         other = 1 - index
         return any(v[other] == pair[other] and (pair[index] - v[index]) * sign >= 0.0
-                   and (v[index] - self.best[index]) * sign > 0.0 for v in self._violent)
+                   and (v[index] - self._best_pair[index]) * sign > 0.0 for v in self._violent)
 
-    def _clamp(self, pair):
+    def _clamp(self, pair: Sequence[float]) -> Pair:
         s = self.settings
-        return tuple(round(min(max(float(c), s.lower), s.upper), 9) for c in pair)
+        upper, lower = (round(min(max(float(c), s.lower), s.upper), 9) for c in pair)
+        return upper, lower
 
-    def _go(self, t, pair, position):
+    def _go(self, t: float, pair: Pair, position: Pair) -> None:
         self._from = self.target
         self.target = (float(pair[0]), float(pair[1]))
         self._measure = None
         self._arrived_at = t if self._at(position, self.target) else None
 
-    def _at(self, position, pair):
+    def _at(self, position: Pair, pair: Pair) -> bool:
         return all(abs(a - b) <= self.settings.tolerance + 1e-9 for a, b in zip(position, pair))
 
     @staticmethod
-    def idle_status() -> dict:
+    def idle_status() -> Dict[str, object]:
         """Return status() of a search that is off."""
         return {'refinement_phase': OFF, 'refinement_best_upper_m': math.nan,
                 'refinement_best_lower_m': math.nan, 'refinement_best_p2p_m': math.nan,
                 'refinement_schedule_p2p_m': math.nan, 'refinement_probes': 0,
                 'refinement_escapes': 0, 'refinement_learned': 0}
 
-    def status(self) -> dict:
+    def status(self) -> Dict[str, object]:
         """Return what the search does now (SI units), for diagnostics."""
         return {
             'refinement_phase': self.phase,

@@ -39,13 +39,18 @@ Two ways to read between the entries, each stop on its own:
 """
 
 import math
+from os import PathLike
 from pathlib import Path
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import yaml
 
+from .command_shaper import Pair
 from ..core.config import read_yaml_file, SpecialFileError
 from ..core.text import excerpt
+
+Values = Union[Sequence[float], np.ndarray]
 
 POLICIES = ('cliff_aware', 'linear')
 FILE_POLICY = 'file'  # read the policy from the file's 'policy' key (default cliff_aware)
@@ -63,8 +68,9 @@ class ClearanceSchedule:
     as in the paper) gives both the same values.
     """
 
-    def __init__(self, omegas, upper, lower=None, *, impacts=None, free_p2p=None,
-                 source='schedule', policy='cliff_aware'):
+    def __init__(self, omegas: Values, upper: Values, lower: Optional[Values] = None, *,
+                 impacts: Optional[Values] = None, free_p2p: Optional[Values] = None,
+                 source: str = 'schedule', policy: str = 'cliff_aware') -> None:
         omegas = np.asarray(omegas, dtype=float)
         upper = np.asarray(upper, dtype=float)
         lower_given = lower is not None
@@ -98,7 +104,8 @@ class ClearanceSchedule:
         if self.with_impacts.shape != omegas.shape:
             raise ScheduleError(f'{source}: needs one impact count per entry')
         # The model's casing p2p without stop contact [m], per entry; None if not known.
-        self.free_p2p = None if free_p2p is None else np.asarray(free_p2p, dtype=float)
+        self.free_p2p: Optional[np.ndarray] = (None if free_p2p is None
+                                               else np.asarray(free_p2p, dtype=float))
         if self.free_p2p is not None and self.free_p2p.shape != omegas.shape:
             raise ScheduleError(f'{source}: needs one no_stop_casing_p2p per entry')
         self.impacts_known = impacts is not None
@@ -106,12 +113,13 @@ class ClearanceSchedule:
         self.policy = policy
 
     @property
-    def independent_stops(self):
+    def independent_stops(self) -> bool:
         """True if some entry sets c_1 and c_2 differently."""
         return bool(np.any(self.upper != self.lower))
 
     @classmethod
-    def from_file(cls, path, policy=FILE_POLICY):
+    def from_file(cls, path: Union[str, 'PathLike[str]'],
+                  policy: str = FILE_POLICY) -> 'ClearanceSchedule':
         """Read a schedule YAML; raise ScheduleError naming the file and the problem.
 
         policy: one of POLICIES, or FILE_POLICY for the file's own 'policy' key (written by
@@ -157,7 +165,11 @@ class ClearanceSchedule:
         entries = document['schedule']
         if not isinstance(entries, list) or not entries:
             raise ScheduleError(f'{path}: schedule must be a non-empty list of entries')
-        omegas, upper, lower, impacts, free_p2p = [], [], [], [], []
+        omegas: List[float] = []
+        upper: List[float] = []
+        lower: List[float] = []
+        impacts: Optional[List[int]] = []
+        free_p2p: Optional[List[float]] = []
         for index, entry in enumerate(entries):
             if not isinstance(entry, dict):
                 raise ScheduleError(f'{path}: schedule entry {index} is not a mapping: '
@@ -187,21 +199,21 @@ class ClearanceSchedule:
                    policy=policy)
 
     @property
-    def omega_range(self):
+    def omega_range(self) -> Pair:
         """(lowest, highest) omega [rad/s] of the entries."""
         return float(self.omegas[0]), float(self.omegas[-1])
 
-    def clearances(self, omega, current=None):
+    def clearances(self, omega: float,
+                   current: Optional[Tuple[Optional[float], Optional[float]]] = None) -> Pair:
         """Return (c_1, c_2) [m] for omega [rad/s], given the pair in force (current, m).
 
         current matters only for 'cliff_aware' entries without impacts (see the module);
         each stop is read on its own.
         """
-        current = (None, None) if current is None else current
-        return (self._read(self.upper, omega, current[0]),
-                self._read(self.lower, omega, current[1]))
+        upper, lower = (None, None) if current is None else current
+        return self._read(self.upper, omega, upper), self._read(self.lower, omega, lower)
 
-    def _read(self, values, omega, current):
+    def _read(self, values: np.ndarray, omega: float, current: Optional[float]) -> float:
         omegas = self.omegas
         if self.policy == 'linear':
             return float(np.interp(omega, omegas, values))
@@ -219,7 +231,7 @@ class ClearanceSchedule:
         return float(bound if current is None else max(bound, current))
 
 
-def _clearance_keys(entry):
+def _clearance_keys(entry: Dict[str, Any]) -> Optional[Tuple[str, str]]:
     if 'upper_clearance' in entry and 'lower_clearance' in entry:
         return 'upper_clearance', 'lower_clearance'
     if 'clearance' in entry:
@@ -227,7 +239,7 @@ def _clearance_keys(entry):
     return None
 
 
-def _number(value):
+def _number(value: Any) -> float:
     if isinstance(value, bool):
         raise ValueError(value)
     number = float(value)  # YAML 1.1 reads '1.5e6' as a string; float() reads it as ROS does

@@ -1,11 +1,12 @@
-"""What the controller measures: the excitation frequency and a sliding peak-to-peak.
+"""What the controller measures: the excitation frequency and the peak-to-peak of a signal.
 
-Both work on samples (t [s], value) in the order they arrive, in any unit of the value, and
-know nothing about ROS or the model.
+Each works on samples (t [s], value) in the order they arrive, in any unit of the value, and
+knows nothing about ROS or the model.
 """
 
 from collections import deque
 import math
+from typing import Deque, Dict, List, Optional, Tuple
 
 
 # Trusted estimates remembered, for the one from before the latest period (3 crossings).
@@ -62,9 +63,11 @@ class FrequencyEstimator:
     below the threshold.
     """
 
-    def __init__(self, half_periods=4, hysteresis=0.1, min_amplitude=1e-5, envelope_time=1.0,
-                 max_phase_step=None, phase_tolerance=0.25, max_skip=8, step_threshold=0.1,
-                 step_memory=1.0):
+    def __init__(self, half_periods: int = 4, hysteresis: float = 0.1,
+                 min_amplitude: float = 1e-5, envelope_time: float = 1.0,
+                 max_phase_step: Optional[float] = None, phase_tolerance: float = 0.25,
+                 max_skip: int = 8, step_threshold: float = 0.1,
+                 step_memory: float = 1.0) -> None:
         if not (isinstance(half_periods, int) and half_periods >= 2 and half_periods % 2 == 0):
             raise ValueError(f'half_periods must be an even integer >= 2, got {half_periods!r}')
         if not 0.0 <= hysteresis < 1.0:
@@ -87,26 +90,31 @@ class FrequencyEstimator:
         self.step_memory = step_memory
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget everything (e.g. after the time base restarted)."""
-        self._history = deque()  # (crossing time [s], half-period index, direction +1 / -1)
+        # (crossing time [s], half-period index, direction +1 / -1)
+        self._history: Deque[Tuple[float, int, int]] = deque()
         self._trusted = False
-        self._previous = None  # (t, value, rate or None)
+        self._previous: Optional[Tuple[float, float, Optional[float]]] = None  # (t, value, rate)
         self._side = 0  # +1 / -1: the side of the last threshold passed; 0 = none yet
-        self._candidate = {1: None, -1: None}  # latest zero crossing upward / downward [s]
+        # latest zero crossing upward / downward [s]
+        self._candidate: Dict[int, Optional[float]] = {1: None, -1: None}
         self._nominal_dt = math.inf  # smallest sample spacing seen [s]
-        self._run = deque(maxlen=3)  # latest crossings [s], one after the other, none missed
+        # latest crossings [s], one after the other, none missed
+        self._run: Deque[float] = deque(maxlen=3)
         # (crossing [s], omega [rad/s]): the latest trusted estimates, outside steps
-        self._references = deque(maxlen=REFERENCES)
-        self._step = None  # omega [rad/s] after a step the history has not caught up with
-        self._step_time = None  # s: the crossing that ended the period self._step is from
-        self._step_since = None  # s: the first crossing of the period that showed the step
+        self._references: Deque[Tuple[float, float]] = deque(maxlen=REFERENCES)
+        # omega [rad/s] after a step the history has not caught up with; the two times below
+        # are those of the step while it is set
+        self._step: Optional[float] = None
+        self._step_time = 0.0  # s: the crossing that ended the period self._step is from
+        self._step_since = 0.0  # s: the first crossing of the period that showed the step
         self.envelope = 0.0
-        self.last_time = None
+        self.last_time: Optional[float] = None
         self.breaks = 0  # histories started afresh
         self.bridged = 0  # crossings placed across missed ones
 
-    def update(self, t, value, rate=None):
+    def update(self, t: float, value: float, rate: Optional[float] = None) -> bool:
         """Take one sample (value, and its rate of change if known); True if a crossing ended."""
         accepted = False
         if self._previous is not None:
@@ -124,7 +132,7 @@ class FrequencyEstimator:
                 if (current * dt > largest if current is not None
                         else dt > 1.5 * self._nominal_dt):
                     self._candidate[direction] = None  # its time is unknown: skip it
-                elif with_rates:
+                elif rate is not None and previous_rate is not None:
                     self._candidate[direction] = t_previous + dt * hermite_root(
                         previous, previous_rate * dt, value, rate * dt)
                 else:
@@ -146,18 +154,18 @@ class FrequencyEstimator:
         self.last_time = t
         return accepted
 
-    def _accept(self, crossing, direction):
+    def _accept(self, crossing: float, direction: int) -> None:
         history = self._history
         if history:
             t_last, k_last, direction_last = history[-1]
-            step = None
+            step: Optional[int] = None
             omega = self._provisional()
             if history[-1][1] - history[0][1] < 2:
                 # No full period yet (a single half-period is biased by an offset): the next
                 # crossing in the other direction is the next half-period, by definition.
                 if direction != direction_last:
                     step = 1
-            else:
+            elif omega is not None:  # None: crossings at one instant, no period to predict by
                 # Predicted from the last crossing in the same direction where there is one:
                 # an offset shifts upward and downward crossings apart, not a whole period.
                 same = [(t, k) for t, k, d in history if d == direction]
@@ -186,7 +194,7 @@ class FrequencyEstimator:
         self._run.append(crossing)
         self._follow_step(crossing)
 
-    def _last_period(self):
+    def _last_period(self) -> Optional[float]:
         """Return omega [rad/s] from the latest period if its two halves agree, else None."""
         if len(self._run) < 3:
             return None
@@ -195,18 +203,18 @@ class FrequencyEstimator:
             return None
         return 2.0 * math.pi / (first + second)
 
-    def _reference_before(self, t):
+    def _reference_before(self, t: float) -> Optional[Tuple[float, float]]:
         """Return the latest trusted (crossing [s], omega) from before t, or None."""
         earlier = [reference for reference in self._references if reference[0] < t]
         return earlier[-1] if earlier else None
 
-    def _follow_step(self, crossing):
+    def _follow_step(self, crossing: float) -> None:
         """Start, follow or end a step of omega at an accepted crossing (see the class)."""
         period = self._last_period()
         # The estimate from before the period began: later ones hold part of it already.
         reference = self._reference_before(self._run[0]) if period is not None else None
         ratio = None
-        if reference is not None:
+        if period is not None and reference is not None:
             ratio = period / reference[1]
             if not 0.5 < ratio < 2.0:
                 ratio = period = None
@@ -216,7 +224,7 @@ class FrequencyEstimator:
             caught_up = self._trusted and self._history[0][0] >= self._step_since
             if caught_up or crossing - self._step_since > self.step_memory:
                 self._step = None
-        elif (ratio is not None and self.step_threshold > 0.0
+        elif (ratio is not None and reference is not None and self.step_threshold > 0.0
               and crossing - reference[0] <= self.step_memory
               and abs(ratio - 1.0) > self.step_threshold):
             self._step, self._step_time, self._step_since = period, crossing, self._run[0]
@@ -225,7 +233,7 @@ class FrequencyEstimator:
             if trusted is not None:
                 self._references.append((crossing, trusted))
 
-    def _straight(self):
+    def _straight(self) -> bool:
         """Tell whether the history is two periods long and regular.
 
         Regular: each crossing lies within 5 % of a half-period on the line through the ends
@@ -236,7 +244,7 @@ class FrequencyEstimator:
         history = self._history
         if history[-1][1] - history[0][1] < 4:
             return False
-        lines = []
+        lines: List[Tuple[float, int, float]] = []
         for direction in (1, -1):
             own = [(t, k) for t, k, d in history if d == direction]
             if len(own) < 2:
@@ -254,33 +262,33 @@ class FrequencyEstimator:
         out_of_step = t_down - (t_up + (k_down - k_up) * half_up)
         return abs(out_of_step) < 0.4 * half_up
 
-    def _current(self):
+    def _current(self) -> Optional[float]:
         """Return the estimate of a trusted history (no staleness check), or None."""
         return self._provisional() if self._trusted else None
 
-    def _provisional(self):
+    def _provisional(self) -> Optional[float]:
         """Return the estimate from the history so far, trusted or not, or None."""
         history = self._history
         if len(history) < 2:
             return None
         t_last, k_last, _ = history[-1]
-        first = None
+        first: Optional[Tuple[float, int]] = None
         for t, k, _ in history:  # oldest first: the longest even span, else the longest
             span = k_last - k
             if span >= 2 and span % 2 == 0:
                 first = (t, k)
                 break
         if first is None:
-            first = history[0][:2]
+            first = history[0][0], history[0][1]
         if k_last == first[1] or t_last <= first[0]:
             return None
         return math.pi * (k_last - first[1]) / (t_last - first[0])
 
-    def estimate(self, t=None):
+    def estimate(self, t: Optional[float] = None) -> Optional[float]:
         """Return omega [rad/s] at time t (default: the last sample), or None (see class)."""
         if t is None:
             t = self.last_time
-        if self.envelope < self.min_amplitude:
+        if t is None or self.envelope < self.min_amplitude:  # t None: no sample yet
             return None
         if self._step is not None and t - self._step_time <= 3.0 * math.pi / self._step:
             return self._step
@@ -294,7 +302,8 @@ class FrequencyEstimator:
         return omega
 
 
-def hermite_root(y0, slope0, y1, slope1, iterations=20):
+def hermite_root(y0: float, slope0: float, y1: float, slope1: float,
+                 iterations: int = 20) -> float:
     """Return s in [0, 1] where the cubic Hermite through (0, y0), (1, y1) crosses zero.
 
     slope0, slope1: the derivatives with respect to s (rate x interval). y0 and y1 must not
@@ -333,20 +342,20 @@ class SlidingPeakToPeak:
     value() is None until the samples cover a whole window.
     """
 
-    def __init__(self, window):
+    def __init__(self, window: float) -> None:
         if not window > 0.0:
             raise ValueError(f'window must be > 0 s, got {window!r}')
         self.window = float(window)
         self.reset()
 
-    def reset(self):
+    def reset(self) -> None:
         """Forget every sample."""
-        self._maxima = deque()  # (t, value), values decreasing
-        self._minima = deque()  # (t, value), values increasing
-        self._first = None
-        self._last = None
+        self._maxima: Deque[Tuple[float, float]] = deque()  # (t, value), values decreasing
+        self._minima: Deque[Tuple[float, float]] = deque()  # (t, value), values increasing
+        self._first: Optional[float] = None
+        self._last: Optional[float] = None
 
-    def add(self, t, value):
+    def add(self, t: float, value: float) -> None:
         """Take one sample at time t [s]; samples must come in time order."""
         if self._last is not None and t <= self._last:
             return
@@ -366,12 +375,41 @@ class SlidingPeakToPeak:
             self._minima.popleft()
 
     @property
-    def full(self):
+    def full(self) -> bool:
         """True once the samples span a whole window."""
-        return self._first is not None and self._last - self._first >= self.window * (1 - 1e-9)
+        first, last = self._first, self._last
+        return first is not None and last is not None and last - first >= self.window * (1 - 1e-9)
 
-    def value(self):
+    def value(self) -> Optional[float]:
         """Return max - min over the last window, or None if it is not covered yet."""
         if not self.full:
             return None
         return self._maxima[0][1] - self._minima[0][1]
+
+
+class WindowPeakToPeak:
+    """max - min of a signal over one window [start, start + window] [s], its running value.
+
+    The running value can only grow as the window fills: a caller comparing it with a bound
+    may stop as soon as it passes.
+    """
+
+    def __init__(self, start: float, window: float) -> None:
+        self.start = start
+        self.end = start + window
+        self.high = -math.inf
+        self.low = math.inf
+
+    def add(self, t: float, value: float) -> None:
+        """Take one sample at time t [s]; samples outside the window are left out."""
+        if self.start <= t <= self.end + 1e-9:
+            self.high = max(self.high, value)
+            self.low = min(self.low, value)
+
+    def running(self) -> float:
+        """Return max - min of the samples so far (0 before the first)."""
+        return self.high - self.low if self.high >= self.low else 0.0
+
+    def done(self, t: float) -> bool:
+        """Whether the window has ended at t [s], with at least one sample in it."""
+        return t >= self.end - 1e-9 and self.high >= self.low

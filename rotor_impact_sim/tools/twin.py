@@ -123,7 +123,7 @@ def node_commands(options: argparse.Namespace) -> list:
         for name, priority in twin_priorities(options.realtime_priority).items():
             own_arguments.setdefault(name, []).extend(['-p', f'realtime_priority:={priority}'])
     if not options.no_controller:
-        from rotor_impact_sim.nodes.controller import \
+        from rotor_impact_sim.nodes.controller_parameters import \
             default_parameter_values as controller_defaults
         defaults = controller_defaults()
         controller_overrides = dict(

@@ -140,7 +140,8 @@ def check_controller_configuration(overrides: dict, simulator_values: dict) -> N
     simulator's, whose commands in between the simulator would refuse while the controller
     counts them as in force. Raises ValueError.
     """
-    from rotor_impact_sim.nodes.controller import checked_configuration, default_parameter_values
+    from rotor_impact_sim.nodes.controller_parameters import (checked_configuration,
+                                                              default_parameter_values)
     values = default_parameter_values()
     values.update(overrides)
     settings, _, _ = checked_configuration(values)

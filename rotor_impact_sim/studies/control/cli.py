@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 import time
 
-from rotor_impact_sim.control.controller import ControllerSettings
+from rotor_impact_sim.control.settings import ControllerSettings
 from rotor_impact_sim.core.command_line import path_argument
 from rotor_impact_sim.studies.control.plants import PLANTS
 from rotor_impact_sim.studies.control.scenario import (default_schedule, run_scenarios,

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 import os
 
-from rotor_impact_sim.control.controller import ControllerSettings
+from rotor_impact_sim.control.settings import ControllerSettings
 from rotor_impact_sim.core.config import read_text_file
 from rotor_impact_sim.studies.control.scenario import (default_schedule, fixed_label,
                                                        run_controlled, run_fixed,

@@ -12,7 +12,7 @@ import matplotlib
 
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
-from rotor_impact_sim.control.controller import ControllerSettings, SETTINGS  # noqa: E402
+from rotor_impact_sim.control.settings import ControllerSettings, SETTINGS  # noqa: E402
 from rotor_impact_sim.core.config import read_text_file  # noqa: E402
 from rotor_impact_sim.studies.control.plants import kept_section  # noqa: E402
 from rotor_impact_sim.studies.control.scenario import (  # noqa: E402

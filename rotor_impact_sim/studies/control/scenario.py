@@ -21,8 +21,10 @@ import os
 from pathlib import Path
 
 import numpy as np
-from rotor_impact_sim.control.controller import as_pair, ClearanceController, ControllerSettings
+from rotor_impact_sim.control.command_shaper import as_pair
+from rotor_impact_sim.control.controller import ClearanceController
 from rotor_impact_sim.control.schedule import ClearanceSchedule
+from rotor_impact_sim.control.settings import ControllerSettings
 from rotor_impact_sim.control.signals import P2P_WINDOW
 from rotor_impact_sim.core.config import share_file
 from rotor_impact_sim.core.model import excitation_phase, piecewise_linear_profile

@@ -18,8 +18,9 @@ import math
 from multiprocessing import get_context
 
 import numpy as np
-from rotor_impact_sim.control.controller import ClearanceController, ControllerSettings
+from rotor_impact_sim.control.controller import ClearanceController
 from rotor_impact_sim.control.refine import HOLDING
+from rotor_impact_sim.control.settings import ControllerSettings
 from rotor_impact_sim.studies.control.plants import PAIR_GRID, PLANTS
 from rotor_impact_sim.studies.control.scenario import (default_schedule, fixed_label,
                                                        run_controlled, run_fixed, Scenario,

@@ -27,7 +27,7 @@ import os
 
 import numpy as np
 
-from rotor_impact_sim.control.controller import ControllerSettings
+from rotor_impact_sim.control.settings import ControllerSettings
 from rotor_impact_sim.studies.control.plants import best_fixed, PAIR_GRID, PLANTS, run_plants
 from rotor_impact_sim.studies.control.scenario import (fixed_rows, scenario_parameters,
                                                        scenario_simulation, SCENARIOS, score,
