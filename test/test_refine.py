@@ -3,6 +3,7 @@
 import math
 
 from hypothesis import given, settings as hypothesis_settings, strategies as st
+import numpy as np
 import pytest
 
 from rotor_impact_sim.control.command_shaper import CommandShaper
@@ -220,6 +221,32 @@ def test_controller_settings_refuse_a_min_step_the_deadband_would_swallow():
         ControllerSettings(refinement_min_step=1e-4)
     with pytest.raises(ValueError, match='must not exceed refinement.step'):
         ControllerSettings(refinement_step=5e-4, refinement_min_step=8e-4)
+
+
+@pytest.mark.parametrize('impacts, searches', [(0, False), (30, True)])
+def test_the_controller_searches_only_where_the_schedule_has_the_body_reach_a_stop(
+        impacts, searches):
+    schedule = ClearanceSchedule([100.0, 140.0], [0.002, 0.002], [0.003, 0.003],
+                                 impacts=[impacts, impacts], policy='linear')
+    settings = ControllerSettings(refinement_mode='search', refinement_settle_time=1.0,
+                                  schedule_adaptation='off')
+    controller = ClearanceController(settings, schedule)
+    controller.start((0.002, 0.003))
+    omega = 120.0
+    for t in TICK * np.arange(1, int(3.0 / TICK) + 1):
+        controller.observe(t, baseplate=1e-3 * math.sin(omega * t),
+                           baseplate_rate=1e-3 * omega * math.cos(omega * t),
+                           casing=1e-4 * math.sin(omega * t))
+        controller.control(t)
+    assert schedule.leaves_free(omega) is not searches
+    assert controller.refiner.active is searches
+
+
+def test_schedule_leaves_free_only_between_entries_without_impacts():
+    schedule = ClearanceSchedule([100.0, 110.0, 120.0], [0.002] * 3, impacts=[0, 0, 5])
+    assert [schedule.leaves_free(w) for w in (100.0, 105.0, 110.0, 115.0, 99.0, 121.0)] == [
+        True, True, True, False, False, False]
+    assert not ClearanceSchedule([100.0, 110.0], [0.002] * 2).leaves_free(105.0)
 
 
 def test_controller_keeps_what_it_learnt_across_a_change_of_refinement_settings():

@@ -335,10 +335,14 @@ class ClearanceController:
         scheduled = self.schedule.clearances(omega_used, self.goal)
         if self.refiner is None:
             return scheduled
-        # The search waits for the adaptation where that measures the free response: probing
-        # would end the free response it reads.
-        ready = (self.adapter is None or self.adapter.converged
-                 or not self.adapter.measures_at(measured))
+        # No search where the model's body stays free at the scheduled pair: the machine runs
+        # on its linear branch there, a probe can only bring a stop into contact, and the
+        # impact branch that starts can stay for good, the way back included (on the model at
+        # 65 rad/s the search left 2.2 x the schedule's p2p). Elsewhere the search waits for
+        # the adaptation where that measures the free response: probing would end it.
+        ready = not self.schedule.leaves_free(omega_used) and (
+            self.adapter is None or self.adapter.converged
+            or not self.adapter.measures_at(measured))
         refined = self.refiner.update(t, measured, self.position, scheduled, ready)
         return scheduled if refined is None else refined
 

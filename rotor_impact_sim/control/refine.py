@@ -8,8 +8,9 @@ keeps the best it measures (SteadyRefiner), and keeps it per omega for the next 
 
 The search, a coarse scan and then a compass (pattern) search on (c_1, c_2):
 
-- It starts once omega has stayed within omega_band of where it was for settle_time and the
-  stops have reached the scheduled pair; it measures that pair first (the reference).
+- It starts once omega has stayed within omega_band of where it was for settle_time, the stops
+  at the scheduled pair, where the caller lets it (the controller: where the schedule has the
+  model's body reach a stop); it measures that pair first (the reference).
 - The scan: the best pair of the plant can lie far from the scheduled one (at 105 rad/s on
   the model, 6/6 mm against the scheduled 1/17 mm, with every pair between them worse than
   both), out of reach of small steps. So it measures, one after the other, the scheduled

@@ -213,6 +213,21 @@ class ClearanceSchedule:
         upper, lower = (None, None) if current is None else current
         return self._read(self.upper, omega, upper), self._read(self.lower, omega, lower)
 
+    def leaves_free(self, omega: float) -> bool:
+        """Whether the model's body reaches no stop at the pairs read at omega [rad/s].
+
+        False where the file gives no impact counts, and outside the entries (the end entry is
+        held there, not the model's pair for that omega).
+        """
+        if not self.impacts_known:
+            return False
+        index = int(np.searchsorted(self.omegas, omega, side='left'))
+        if index < self.omegas.size and self.omegas[index] == omega:
+            return not self.with_impacts[index]
+        if index == 0 or index == self.omegas.size:
+            return False
+        return not (self.with_impacts[index - 1] or self.with_impacts[index])
+
     def _read(self, values: np.ndarray, omega: float, current: Optional[float]) -> float:
         omegas = self.omegas
         if self.policy == 'linear':

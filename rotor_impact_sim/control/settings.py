@@ -74,9 +74,9 @@ SETTINGS = (
     Setting('adaptation.omega_band', 2.0, 0.0, 100.0, 'rad/s',
             'a p2p window counts for the shift only if omega stayed within this band over it'),
     Setting('refinement.mode', 'off',
-            description="schedule mode: 'search' (at a steady omega, search around the "
-            'scheduled pair for a lower casing p2p and keep the best; see control/refine.py) '
-            "or 'off'",
+            description="schedule mode: 'search' (at a steady omega where the schedule has the "
+            "model's body reach a stop, search around the scheduled pair for a lower casing p2p "
+            "and keep the best; see control/refine.py) or 'off'",
             choices=REFINEMENTS),
     Setting('refinement.settle_time', REFINER_DEFAULTS.settle_time, 0.0, 3600.0, 's',
             'omega steady (within refinement.omega_band) this long, and the stops at the '
