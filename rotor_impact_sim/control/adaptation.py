@@ -42,7 +42,7 @@ from typing import List, Optional, Sequence, Tuple, Union
 import numpy as np
 
 from .command_shaper import Pair
-from .schedule import Values
+from .schedule import free_between, Values
 
 SETTLED = 0.1  # rad/s: the least change that counts as not settled (deadzone 0 still settles)
 
@@ -150,12 +150,7 @@ class ResonanceShiftEstimator:
 
     def _free_at(self, omega: float) -> bool:
         """Return True if the entries the schedule is read from at omega leave the body free."""
-        index = int(np.searchsorted(self.omegas, omega, side='left'))
-        if index < self.omegas.size and self.omegas[index] == omega:
-            return bool(self.free[index])
-        if index == 0 or index == self.omegas.size:
-            return False  # outside the schedule: the end entry is held, not the model there
-        return bool(self.free[index - 1] and self.free[index])
+        return free_between(self.omegas, self.free, omega)
 
 
 def _rising_branches(values: np.ndarray) -> List[Tuple[int, int]]:

@@ -219,14 +219,7 @@ class ClearanceSchedule:
         False where the file gives no impact counts, and outside the entries (the end entry is
         held there, not the model's pair for that omega).
         """
-        if not self.impacts_known:
-            return False
-        index = int(np.searchsorted(self.omegas, omega, side='left'))
-        if index < self.omegas.size and self.omegas[index] == omega:
-            return not self.with_impacts[index]
-        if index == 0 or index == self.omegas.size:
-            return False
-        return not (self.with_impacts[index - 1] or self.with_impacts[index])
+        return self.impacts_known and free_between(self.omegas, ~self.with_impacts, omega)
 
     def _read(self, values: np.ndarray, omega: float, current: Optional[float]) -> float:
         omegas = self.omegas
@@ -244,6 +237,19 @@ class ClearanceSchedule:
             return float(min(optima))
         bound = max(values[i] for i in around)
         return float(bound if current is None else max(bound, current))
+
+
+def free_between(omegas: np.ndarray, free: np.ndarray, omega: float) -> bool:
+    """Whether the entries read at omega [rad/s] all leave the body free (free per entry).
+
+    False outside the entries: the end entry is held there, not the model's pair for omega.
+    """
+    index = int(np.searchsorted(omegas, omega, side='left'))
+    if index < omegas.size and omegas[index] == omega:
+        return bool(free[index])
+    if index == 0 or index == omegas.size:
+        return False
+    return bool(free[index - 1] and free[index])
 
 
 def _clearance_keys(entry: Dict[str, Any]) -> Optional[Tuple[str, str]]:
