@@ -41,8 +41,12 @@ CHECKED_PATHS = (
     'rotor_impact_sim/bag/qos.py',
     'rotor_impact_sim/bag/repair.py',
     'rotor_impact_sim/bench/traffic.py',
-    # What the controller node runs.
+    # What the controller node runs, and the node's ROS-free helpers and parameter plumbing.
     'rotor_impact_sim/control',
+    'rotor_impact_sim/nodes/controller_commands.py',
+    'rotor_impact_sim/nodes/controller_diagnostics.py',
+    'rotor_impact_sim/nodes/controller_parameters.py',
+    'rotor_impact_sim/nodes/events_spin.py',
     # The twin's ROS interface.
     'rotor_impact_sim/interface/codec.py',
     'rotor_impact_sim/interface/parameter_checks.py',
