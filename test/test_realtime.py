@@ -5,16 +5,18 @@ only moves when the runner waits or when a test says that work took time, so eve
 skip and stamp is known to the microsecond and no test depends on how busy the machine is.
 """
 
+from dataclasses import fields
 import math
+from typing import get_type_hints
 
 from fuzz_examples import examples
 from hypothesis import example, given, settings, strategies as st
 import pytest
 from rotor_impact_sim.core import ModelParameters, Simulation, SimulationDiverged
 from rotor_impact_sim.core.excitation import ExcitationProfile
-from rotor_impact_sim.core.realtime import (DIVERGED, FINISHED, LAG_LIMIT, MAX_LOCKED_SPAN,
-                                            PAUSED, RealTimeRunner, RUNNING)
-from rotor_impact_sim.core.run_records import RunSettings
+from rotor_impact_sim.core.realtime import (_Tally, DIVERGED, FINISHED, LAG_LIMIT,
+                                            MAX_LOCKED_SPAN, PAUSED, RealTimeRunner, RUNNING)
+from rotor_impact_sim.core.run_records import RunSettings, TickCounters
 from rotor_impact_sim.core.simulation import TICK
 
 CONSTANT = ExcitationProfile('constant', 100.0)
@@ -84,6 +86,15 @@ class Harness:
 
     def stamps_ms(self):
         return [round(stamp * 1e3) for _, stamp, _ in self.ticks]
+
+
+def test_the_counts_of_a_fresh_run_are_tick_counters_defaults_of_their_declared_types():
+    declared = get_type_hints(TickCounters)
+    assert get_type_hints(_Tally) == declared  # the tally declares each count as it is
+    counters = Harness(paused=True).runner.counters
+    assert counters == TickCounters()
+    for item in fields(TickCounters):
+        assert type(getattr(counters, item.name)) is declared[item.name], item.name
 
 
 def test_on_time_each_tick_goes_out_at_its_deadline_with_its_stamp():

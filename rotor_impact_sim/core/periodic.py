@@ -18,7 +18,10 @@ IDLE_WAIT = 0.5  # s between looks when no task is due (a change of rate wakes t
 
 
 class Clock(Protocol):
-    """What the tasks need of a clock (core.realtime.MonotonicClock is one); times in s."""
+    """What the tasks and the real-time runner need of a clock; times in s.
+
+    core.realtime.MonotonicClock is one; the tests use fake ones.
+    """
 
     def now(self) -> float:
         """Return the current time."""

@@ -42,13 +42,15 @@ import math
 import threading
 import time
 import traceback
-from typing import Callable, Optional
+from typing import Callable, Literal, Optional
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .command_latency import CommandLatency, quantile
 from .excitation import ExcitationProfile
 from .parameters import ModelParameters
+from .periodic import Clock
 from .run_records import RunReport, RunSettings, TickCounters
 from .simulation import IntegrationFailed, Simulation, SimulationDiverged, TICK
 
@@ -76,7 +78,7 @@ class MonotonicClock:
     threading.Event, and a thousand waits a second make that count.
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._woken = False
 
     def now(self) -> float:
@@ -110,10 +112,10 @@ class RealTimeRunner:
     """
 
     def __init__(self, simulation: Simulation, settings: RunSettings,
-                 excitation: ExcitationProfile, on_tick: Callable[[np.ndarray], None],
+                 excitation: ExcitationProfile, on_tick: Callable[[NDArray[np.float64]], None],
                  on_notice: Callable[[str, str], None] = lambda level, text: None,
-                 clock: Optional[MonotonicClock] = None, paused: bool = False,
-                 on_pacing: Callable[[bool], None] = lambda paced: None):
+                 clock: Optional[Clock] = None, paused: bool = False,
+                 on_pacing: Callable[[bool], None] = lambda paced: None) -> None:
         self._sim = simulation
         self._settings = settings
         self._excitation = excitation
@@ -121,24 +123,26 @@ class RealTimeRunner:
         self._on_tick = on_tick
         self._on_notice = on_notice
         self._on_pacing = on_pacing
-        self._paced = None  # whether the last tick waited for a deadline
-        self._clock = clock or MonotonicClock()
+        self._paced: Optional[bool] = None  # whether the last tick waited for a deadline
+        self._clock: Clock = clock or MonotonicClock()
         self._lock = threading.Lock()
         self._state = PAUSED if paused else RUNNING
         self._reason = ''
         self._stopping = False
         self._generation = 0  # incremented by every reset: a sample from before it is dropped
-        self._reanchor = 'now'  # None, 'now' or 'continue': how the next tick re-anchors
-        self._before_next_tick = None  # called (unlocked) before the first tick after resume
+        # How the next tick re-anchors: None (it does not), 'now' or 'continue'.
+        self._reanchor: Optional[Literal['now', 'continue']] = 'now'
+        # Called (unlocked) before the first tick after resume.
+        self._before_next_tick: Optional[Callable[[], None]] = None
         self._anchor = (0.0, 0.0)  # (clock, simulated time) of tick 0
         self._tick = 0  # index of the last tick accounted for since the anchor
         self._tick_time = simulation.t  # simulated time of that tick
-        self._last_deadline = None
+        self._last_deadline: Optional[float] = None
         self._sample = np.empty(len(TICK))
         self._tally = _Tally()
         self._reported = (self._clock.now(), TickCounters())
         self._lag = self._lag_max = 0.0
-        self._lateness = []
+        self._lateness: list[float] = []
         self._casing = [math.inf, -math.inf]
         self.latency = CommandLatency()
 
@@ -257,7 +261,7 @@ class RealTimeRunner:
         self._clock.wake()
         return f"reset to t = 0 s ({state}, gravity_reference '{params.gravity_reference}')"
 
-    def pause(self) -> tuple:
+    def pause(self) -> tuple[bool, str]:
         """Pause; return (done, message)."""
         with self._lock:
             t = self._sim.t
@@ -271,7 +275,7 @@ class RealTimeRunner:
         self._clock.wake()
         return result
 
-    def resume(self, before_first_tick: Optional[Callable[[], None]] = None) -> tuple:
+    def resume(self, before_first_tick: Optional[Callable[[], None]] = None) -> tuple[bool, str]:
         """Resume where the run stopped; return (done, message).
 
         before_first_tick, if given, runs in the runner's thread before the next tick (the
@@ -354,7 +358,7 @@ class RealTimeRunner:
                     f're-anchored (real_time_factor {rtf:g} is more than this machine '
                     'sustains here)'))
 
-    def _plan(self, period, span, limit):
+    def _plan(self, period: float, span: float, limit: float) -> tuple[float, Optional[float]]:
         """(target [s], deadline or None) of the next tick, skipping those past due (locked)."""
         now = self._clock.now()
         reanchor, self._reanchor = self._reanchor, None
@@ -362,8 +366,10 @@ class RealTimeRunner:
             # After a change of pace, go on from the last deadline if it is recent, so that
             # simulated time stays continuous with the clock; else from now.
             last = self._last_deadline
-            recent = last is not None and now - last < period
-            wall0 = last if reanchor == 'continue' and recent else now
+            if reanchor == 'continue' and last is not None and now - last < period:
+                wall0 = last
+            else:
+                wall0 = now
             self._anchor, self._tick = (wall0, self._tick_time), 0
         wall0, sim0 = self._anchor
         due = self._tick + 1
@@ -380,7 +386,7 @@ class RealTimeRunner:
         target = min(sim0 + due * span, limit)
         return target, (wall0 + (target - sim0) * period / span if period > 0.0 else None)
 
-    def _wait_for(self, deadline, generation):
+    def _wait_for(self, deadline: float, generation: int) -> bool:
         """Wait for the deadline; False if the tick is not to be handed over now.
 
         A pause keeps the integrated tick: it goes out after the resume. A reset drops it.
@@ -394,7 +400,7 @@ class RealTimeRunner:
                     return False
         return False
 
-    def _integrate(self, target, generation):
+    def _integrate(self, target: float, generation: int) -> bool:
         """Integrate to target [s] in locked pieces; False if the tick is to be dropped.
 
         A stop request is honoured between pieces: at a slow publish_rate one tick spans
@@ -408,6 +414,7 @@ class RealTimeRunner:
                 started = self._clock.now()
                 t_before = self._sim.t
                 piece_end = min(target, t_before + MAX_LOCKED_SPAN)
+                reason: Optional[str] = None
                 try:
                     impacts = (self._sim.advance_to(piece_end, self._sample)
                                if piece_end > t_before else 0)
@@ -415,7 +422,6 @@ class RealTimeRunner:
                     reason = str(error)
                     self._state, self._reason = DIVERGED, reason
                 else:
-                    reason = None
                     tally = self._tally
                     tally.impacts += impacts
                     tally.simulated += self._sim.t - t_before
@@ -427,7 +433,8 @@ class RealTimeRunner:
             if done:
                 return True
 
-    def _hand_over(self, target, generation, deadline, publishing):
+    def _hand_over(self, target: float, generation: int, deadline: Optional[float],
+                   publishing: bool) -> bool:
         """Hand the integrated tick over (under the lock); False if a reset dropped it."""
         with self._lock:
             if generation != self._generation:
@@ -456,7 +463,7 @@ class RealTimeRunner:
                 self._lag_max = max(self._lag_max, self._lag)
         return True
 
-    def _finish(self):
+    def _finish(self) -> None:
         with self._lock:
             self._state = FINISHED
             tally = self._tally
@@ -467,11 +474,19 @@ class RealTimeRunner:
 class _Tally:
     """The runner's running counts (mutable, under its lock); snapshot() freezes them."""
 
+    # The slots are TickCounters' fields; the annotations tell the type checker about them.
     __slots__ = tuple(item.name for item in fields(TickCounters))
+    published: int
+    skipped: int
+    slips: int
+    slip_time: float
+    integration_wall: float
+    simulated: float
+    impacts: int
 
-    def __init__(self):
-        for name in self.__slots__:
-            setattr(self, name, 0)
+    def __init__(self) -> None:
+        for item in fields(TickCounters):
+            setattr(self, item.name, item.default)
 
     def snapshot(self) -> TickCounters:
         return TickCounters(**{name: getattr(self, name) for name in self.__slots__})
