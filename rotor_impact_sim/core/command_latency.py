@@ -10,6 +10,7 @@ it is exact to a bin however long the run.
 """
 
 from collections import deque
+from typing import Sequence
 
 STAMP_MEMORY = 4096  # handed-over ticks remembered for matching a command to its state
 LATENCY_BIN = 5e-5  # s: the run's command latencies are counted in bins this wide ...
@@ -19,10 +20,12 @@ LATENCY_BINS = 2000  # ... up to 0.1 s, for an exact-to-a-bin p99 over the whole
 class CommandLatency:
     """Latency from a handed-over state to the command that answers it being in force."""
 
-    def __init__(self):
-        self._deadlines = deque(maxlen=STAMP_MEMORY)  # (stamp [ns], deadline [s])
-        self._period = []  # s (clock), deadline -> in force, this period
-        self._effect_delay = []  # s (simulated), stamp -> the command acts, this period
+    def __init__(self) -> None:
+        # (stamp [ns], deadline [s]) of the latest handed-over ticks
+        self._deadlines: deque[tuple[int, float]] = deque(maxlen=STAMP_MEMORY)
+        self._period: list[float] = []  # s (clock), deadline -> in force, this period
+        # s (simulated), stamp -> the command acts, this period
+        self._effect_delay: list[float] = []
         self._histogram = [0] * (LATENCY_BINS + 1)  # whole run; the last bin: beyond
         self._max = 0.0
         self.unmatched = 0  # commands whose state is not remembered (total)
@@ -48,7 +51,7 @@ class CommandLatency:
         self._histogram[min(max(int(latency / LATENCY_BIN), 0), LATENCY_BINS)] += 1
         self._max = max(self._max, latency)
 
-    def report(self) -> dict:
+    def report(self) -> dict[str, float]:
         """Statistics of this period and of the run; starts a new period."""
         period = sorted(self._period)
         delay = sorted(self._effect_delay)
@@ -59,7 +62,7 @@ class CommandLatency:
                 'count_total': sum(self._histogram),
                 'p99_total': self._histogram_quantile(0.99), 'max_total': self._max}
 
-    def _histogram_quantile(self, fraction):
+    def _histogram_quantile(self, fraction: float) -> float:
         """Return the upper edge [s] of the quantile's bin (the max beyond the last bin)."""
         total = sum(self._histogram)
         if total == 0:
@@ -72,7 +75,7 @@ class CommandLatency:
         return self._max
 
 
-def quantile(ordered: list, fraction: float) -> float:
+def quantile(ordered: Sequence[float], fraction: float) -> float:
     """Return the fraction-quantile of a sorted list (the sample at or above it); 0 if empty."""
     if not ordered:
         return 0.0

@@ -11,13 +11,20 @@ import functools
 import os
 from pathlib import Path
 import sys
-from typing import Callable, List, Optional, Sequence
+from typing import Callable, List, Optional, Protocol, Sequence
 
 DEBUG_VARIABLE = 'ROTOR_IMPACT_DEBUG'
 EXIT_INTERNAL = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
 EXIT_STOPPED = 0  # a node's or the twin's Ctrl-C: the normal way to end it, as launch expects
+
+
+class ToolMain(Protocol):
+    """A tool's main: its arguments (None: the process's own) -> its exit code."""
+
+    def __call__(self, argv: Optional[Sequence[str]] = None) -> int:
+        """Run the tool."""
 
 
 def path_argument(text: str) -> Path:
@@ -73,15 +80,16 @@ def internal_error_line(name: str, error: BaseException) -> str:
             f'(set {DEBUG_VARIABLE}=1 for the traceback)')
 
 
-def entry_point(name: str, interrupted: int = EXIT_INTERRUPTED) -> Callable:
+def entry_point(name: str, interrupted: int = EXIT_INTERRUPTED
+                ) -> Callable[[Callable[[Optional[Sequence[str]]], int]], ToolMain]:
     """Decorate a tool's main(argv=None) -> exit code with the shared error path.
 
     interrupted: the exit code of a Ctrl-C the tool did not handle (EXIT_STOPPED for the nodes
     and the twin, whose own handlers are not installed yet in the first moments).
     """
-    def decorate(main: Callable) -> Callable:
+    def decorate(main: Callable[[Optional[Sequence[str]]], int]) -> ToolMain:
         @functools.wraps(main)
-        def guarded(argv=None):
+        def guarded(argv: Optional[Sequence[str]] = None) -> int:
             try:
                 return main(argv)
             except KeyboardInterrupt:

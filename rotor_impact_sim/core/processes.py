@@ -16,7 +16,7 @@ import random
 import signal
 import subprocess
 import sys
-from typing import Callable, Optional, Sequence
+from typing import Any, Callable, Mapping, Optional, Sequence
 
 PR_SET_PDEATHSIG = 1  # Linux prctl option: signal this process when its parent ends
 
@@ -48,7 +48,7 @@ def die_with_parent(parent: int, signum: int = signal.SIGTERM) -> None:
 
 def spawn(argv: Sequence[str], death_signal: int = signal.SIGTERM,
           before_exec: Optional[Callable[[], None]] = None,
-          **options) -> subprocess.Popen:
+          **options: Any) -> subprocess.Popen[Any]:
     """Start argv as subprocess.Popen(argv, **options) does; death_signal ends it with us.
 
     SIGTERM gives a node its clean end; SIGKILL suits a child with nothing to save.
@@ -64,7 +64,7 @@ def spawn(argv: Sequence[str], death_signal: int = signal.SIGTERM,
     return subprocess.Popen(argv, preexec_fn=prepare, **options)
 
 
-def isolated_environment():
+def isolated_environment() -> dict[str, str]:
     """Return the environment for node processes; also applies the DDS isolation here."""
     environment = dict(os.environ)
     environment.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -74,7 +74,8 @@ def isolated_environment():
     return environment
 
 
-def start_node(module, parameters, namespace=None, environment=None):
+def start_node(module: str, parameters: Mapping[str, object], namespace: Optional[str] = None,
+               environment: Optional[Mapping[str, str]] = None) -> subprocess.Popen[str]:
     """Start `python -m module --ros-args ...` with parameters {name: value}; stderr piped."""
     argv = [sys.executable, '-m', module, '--ros-args']
     if namespace:
@@ -85,7 +86,8 @@ def start_node(module, parameters, namespace=None, environment=None):
                  stderr=subprocess.PIPE, text=True)
 
 
-def stop_node(process, signum=signal.SIGINT, timeout=15.0):
+def stop_node(process: subprocess.Popen[Any], signum: int = signal.SIGINT,
+              timeout: float = 15.0) -> int:
     """Signal a node process (SIGINT: a clean end), kill it after timeout [s]; exit code."""
     if process.poll() is None:
         process.send_signal(signum)

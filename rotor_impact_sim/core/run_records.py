@@ -28,7 +28,7 @@ class RunSettings:
     publish_rate: float = 1000.0
     duration: float = 0.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for item in fields(self):
             value = getattr(self, item.name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
@@ -84,4 +84,4 @@ class RunReport:
     lateness_p99: float  # p99 of (hand-over time - deadline) in the period
     casing_min: float  # m, Y over the samples of the period (nan without samples)
     casing_max: float
-    latency: dict  # command latency statistics (CommandLatency.report)
+    latency: dict[str, float]  # command latency statistics (CommandLatency.report)
