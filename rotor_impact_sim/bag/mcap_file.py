@@ -17,13 +17,20 @@ import mmap
 import os
 from pathlib import Path
 import struct
-from typing import Optional
+from typing import Literal, Mapping, Optional
 import zlib
 
 from rotor_impact_sim.bag import mcap_records as rec
 from rotor_impact_sim.core.config import check_regular_file
 
 _MESSAGE_FIELDS = struct.Struct('<HIQQ')
+
+# The (first, last) log time [ns] of a chunk's messages; None for a chunk without messages.
+_MessageTimes = Optional[tuple[int, int]]
+# What a decompressed chunk holds: its schemas and channels by id, {channel id: message count}
+# and its message times.
+_ChunkContents = tuple[dict[int, rec.Schema], dict[int, rec.Channel], dict[int, int],
+                       _MessageTimes]
 
 
 @dataclass(frozen=True)
@@ -38,16 +45,18 @@ class BagMessage:
 
 
 @dataclass
-class _ChunkRef:
+class ChunkRef:
+    """Where a chunk's content lies in the file [bytes], its message times [ns], its index."""
+
     content_start: int
     content_end: int
     message_start_time: int
     message_end_time: int
-    index: rec.ChunkIndex = None  # as in the summary, or rebuilt by a scan
+    index: rec.ChunkIndex  # as in the summary, or rebuilt by a scan
     # Once the chunk has been decompressed: {channel id: messages}, and the (first, last) log
     # time of its messages [ns] (None without messages).
-    channel_counts: dict = None
-    message_times: tuple = None
+    channel_counts: Optional[dict[int, int]] = None
+    message_times: _MessageTimes = None
 
     @property
     def message_count(self) -> Optional[int]:
@@ -57,27 +66,28 @@ class _ChunkRef:
 class McapFile:
     """The index of one MCAP file: schemas, channels, chunks, statistics, problems."""
 
-    def __init__(self, path: os.PathLike):
+    def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        self.schemas = {}
-        self.channels = {}
-        self.chunks = []
+        self.schemas: dict[int, rec.Schema] = {}
+        self.channels: dict[int, rec.Channel] = {}
+        self.chunks: list[ChunkRef] = []
         self.statistics = rec.Statistics()
-        self.metadata = {}  # name -> mapping, of the metadata records
+        self.metadata: dict[str, dict[str, str]] = {}  # name -> mapping, of the metadata records
         self.finalised = False
-        self.problems = []  # what made a scan stop early, if anything
+        self.problems: list[str] = []  # what made a scan stop early, if anything
         # Of problems: the chunks a scan indexed by their messages' times, not their header's.
-        self.retimed_chunks = []
-        self.summary_start = None  # offset of the summary section of a finalised file
+        self.retimed_chunks: list[str] = []
+        # Offset of the summary section of a finalised file.
+        self.summary_start: Optional[int] = None
         self.end_of_valid_data = 0  # byte offset after the last complete record kept
         # [(start, end)] byte ranges a scan found damaged and read past (valid chunks follow).
-        self.damaged = []
+        self.damaged: list[tuple[int, int]] = []
         # How a scan ended: None (data end or end of file), 'truncated' (the last record runs
         # past the end of the file: a write cut short, or only zeros follow) or 'damaged'
         # (invalid bytes that no valid chunk follows); stop_offset is where they start.
-        self.stop_kind = None
-        self.stop_offset = None
-        self.metadata_records = []  # [MetadataIndex] of the metadata records
+        self.stop_kind: Optional[Literal['truncated', 'damaged']] = None
+        self.stop_offset: Optional[int] = None
+        self.metadata_records: list[rec.MetadataIndex] = []  # of the metadata records
         self.data = _map(self.path)  # the file's bytes (read-only memory map)
         if self.data[:len(rec.MAGIC)] != rec.MAGIC:
             raise ValueError(f'{self.path}: not an MCAP file (no magic)')
@@ -97,7 +107,7 @@ class McapFile:
             self.data.close()
 
     # --- finalised files ----------------------------------------------------------------
-    def _read_summary(self):
+    def _read_summary(self) -> None:
         data = self.data
         if len(data) < len(rec.MAGIC) * 2 + rec.FOOTER_LENGTH:
             raise rec.McapFormatError('too short for a footer')
@@ -122,7 +132,7 @@ class McapFile:
             elif opcode == rec.OP_CHUNK_INDEX:
                 index = rec.parse_chunk_index(content)
                 content_start = index.chunk_start_offset + rec.RECORD_PREFIX.size
-                self.chunks.append(_ChunkRef(
+                self.chunks.append(ChunkRef(
                     content_start, index.chunk_start_offset + index.chunk_length,
                     index.message_start_time, index.message_end_time, index))
             elif opcode == rec.OP_STATISTICS:
@@ -139,7 +149,7 @@ class McapFile:
                 raise rec.McapFormatError('chunk index points outside the data section')
         self.end_of_valid_data = len(data)
 
-    def _read_metadata_record(self, offset, length):
+    def _read_metadata_record(self, offset: int, length: int) -> None:
         data = self.data
         if offset + rec.RECORD_PREFIX.size > len(data):
             raise rec.McapFormatError('metadata index points past the end of the file')
@@ -152,7 +162,7 @@ class McapFile:
         self.metadata_records.append(rec.MetadataIndex(offset, length, name))
 
     # --- files without a (valid) summary ------------------------------------------------
-    def _scan(self):
+    def _scan(self) -> None:
         """Index the data section record by record, finding the way past damaged bytes.
 
         A record that is not valid (a damaged length or content) need not end the data: if a
@@ -163,7 +173,7 @@ class McapFile:
         """
         data = self.data
         position = len(rec.MAGIC)
-        last_chunk = None  # the ChunkIndex whose message indexes follow
+        last_chunk: Optional[rec.ChunkIndex] = None  # the one whose message indexes follow
         while position < len(data):
             try:
                 if rec.RECORD_PREFIX.size > len(data) - position:
@@ -210,7 +220,8 @@ class McapFile:
         stats.channel_count = len(self.channels)
         stats.metadata_count = len(self.metadata_records)
 
-    def _scan_record(self, opcode, record_start, start, end, last_chunk):
+    def _scan_record(self, opcode: int, record_start: int, start: int, end: int,
+                     last_chunk: Optional[rec.ChunkIndex]) -> Optional[rec.ChunkIndex]:
         """Take in one top-level record; returns the ChunkIndex its message indexes follow."""
         data = self.data
         if opcode == rec.OP_CHUNK:
@@ -241,7 +252,8 @@ class McapFile:
             raise rec.McapFormatError(f'unexpected record 0x{opcode:02x}')
         return None
 
-    def _add_chunk(self, record_start, end, header, contents):
+    def _add_chunk(self, record_start: int, end: int, header: rec.ChunkHeader,
+                   contents: _ChunkContents) -> rec.ChunkIndex:
         schemas, channels, counts, times = contents
         start_time, end_time = header.message_start_time, header.message_end_time
         if times is not None and times != (start_time, end_time):
@@ -259,12 +271,13 @@ class McapFile:
         index = rec.ChunkIndex(
             start_time, end_time, record_start, end - record_start, {}, 0, header.compression,
             header.records_size, header.uncompressed_size)
-        self.chunks.append(_ChunkRef(record_start + rec.RECORD_PREFIX.size, end, start_time,
-                                     end_time, index, counts, times))
+        self.chunks.append(ChunkRef(record_start + rec.RECORD_PREFIX.size, end, start_time,
+                                    end_time, index, counts, times))
         self.statistics.chunk_count += 1
         return index
 
-    def _next_valid_chunk(self, position):
+    def _next_valid_chunk(self, position: int
+                          ) -> Optional[tuple[int, rec.ChunkHeader, _ChunkContents, int]]:
         """Return (start, header, contents, content end) of the first valid chunk from position.
 
         None if there is none before the end of the file.
@@ -279,7 +292,7 @@ class McapFile:
                 candidate = self.data.find(marker, candidate + 1)
         return None
 
-    def _stop(self, position, error):
+    def _stop(self, position: int, error: rec.McapFormatError) -> None:
         """Record the tail from position on, where no valid record follows."""
         self.stop_offset = position
         tail_is_zeros = not self.data[position:].strip(b'\0')
@@ -291,7 +304,7 @@ class McapFile:
             'read up to there')
 
     # --- messages -----------------------------------------------------------------------
-    def read_chunk(self, chunk: _ChunkRef) -> bytes:
+    def read_chunk(self, chunk: ChunkRef) -> bytes:
         """Return the decompressed, CRC-checked records of a chunk; McapFormatError if damaged.
 
         A chunk whose index (times, compression, sizes) disagrees with what it holds is read
@@ -302,7 +315,8 @@ class McapFile:
             self._take_stock(chunk, header, *_message_counts_and_times(records))
         return records
 
-    def _take_stock(self, chunk, header, channel_counts, message_times):
+    def _take_stock(self, chunk: ChunkRef, header: rec.ChunkHeader,
+                    channel_counts: dict[int, int], message_times: _MessageTimes) -> None:
         """Note what a chunk holds, the first time it is read; say if its index disagrees."""
         chunk.channel_counts, chunk.message_times = channel_counts, message_times
         disagreement = _index_disagreement(chunk, header, message_times)
@@ -311,7 +325,7 @@ class McapFile:
                                  f'{chunk.content_start - rec.RECORD_PREFIX.size}: '
                                  f'{disagreement}')
 
-    def verify_chunks(self) -> list:
+    def verify_chunks(self) -> list[tuple[ChunkRef, str]]:
         """Decompress every chunk; return [(chunk, error text)] of those that are damaged.
 
         Disagreements between a readable chunk and its index go to `problems` (read_chunk).
@@ -324,15 +338,17 @@ class McapFile:
                 damaged.append((chunk, str(error)))
         return damaged
 
-    def chunk_messages(self, chunk: _ChunkRef, channel_topics: dict) -> list:
+    def chunk_messages(self, chunk: ChunkRef, channel_topics: Mapping[int, str]
+                       ) -> list[tuple[int, int, BagMessage]]:
         """Return [(log time, position, BagMessage)] of a chunk's wanted channels, sorted.
 
         The first read of a chunk also takes stock of all its messages (see read_chunk), in
         the same pass.
         """
         header, records = rec.chunk_records(self.data[chunk.content_start:chunk.content_end])
-        counts = {} if chunk.channel_counts is None else None
-        first = last = None
+        counts: Optional[dict[int, int]] = {} if chunk.channel_counts is None else None
+        first: Optional[int] = None
+        last: Optional[int] = None
         messages = []
         unpack = _MESSAGE_FIELDS.unpack_from
         for opcode, start, end in rec.iter_records(records):
@@ -353,11 +369,12 @@ class McapFile:
                     topic, log_time, publish_time, sequence,
                     records[start + rec.MESSAGE_FIXED:end])))
         if counts is not None:
-            self._take_stock(chunk, header, counts, None if first is None else (first, last))
+            self._take_stock(chunk, header, counts,
+                             None if first is None or last is None else (first, last))
         messages.sort(key=lambda item: item[:2])
         return messages
 
-    def topic_of_channels(self) -> dict:
+    def topic_of_channels(self) -> dict[int, str]:
         """{channel id: topic name}."""
         return {c.channel_id: c.topic for c in self.channels.values()}
 
@@ -367,13 +384,14 @@ class McapFile:
         return schema.name if schema is not None else ''
 
 
-def _chunk_contents(records):
+def _chunk_contents(records: bytes) -> _ChunkContents:
     """Return (schemas, channels, {channel id: message count}, times) of decompressed records.
 
     times: (first, last) log time of the messages [ns], None without messages. Nothing is
     taken in before the whole chunk has parsed, so a damaged chunk adds nothing.
     """
-    schemas, channels = {}, {}
+    schemas: dict[int, rec.Schema] = {}
+    channels: dict[int, rec.Channel] = {}
     for opcode, start, end in rec.iter_records(records):
         if opcode == rec.OP_SCHEMA:
             schema = rec.parse_schema(records[start:end])
@@ -384,10 +402,11 @@ def _chunk_contents(records):
     return (schemas, channels) + _message_counts_and_times(records)
 
 
-def _message_counts_and_times(records):
+def _message_counts_and_times(records: bytes) -> tuple[dict[int, int], _MessageTimes]:
     """Return ({channel id: message count}, (first, last) log time [ns] or None) of records."""
-    counts = {}
-    first = last = None
+    counts: dict[int, int] = {}
+    first: Optional[int] = None
+    last: Optional[int] = None
     for opcode, start, end in rec.iter_records(records):
         if opcode == rec.OP_MESSAGE:
             channel_id, _, log_time, _ = rec.parse_message_header(records, start, end)
@@ -396,22 +415,23 @@ def _message_counts_and_times(records):
                 first = log_time
             if last is None or log_time > last:
                 last = log_time
-    return counts, (None if first is None else (first, last))
+    return counts, (None if first is None or last is None else (first, last))
 
 
-def _disagreement(source, claimed, times):
+def _disagreement(source: str, claimed: tuple[int, int], times: tuple[int, int]) -> str:
     """Say how a chunk's claimed message times [ns] disagree with its messages' times."""
     return (f'{source} says its messages span {claimed[0]} to {claimed[1]} ns; they span '
             f'{times[0]} to {times[1]} ns')
 
 
-def _index_disagreement(chunk, header, times):
+def _index_disagreement(chunk: ChunkRef, header: rec.ChunkHeader,
+                        times: _MessageTimes) -> str:
     """Return how a chunk's index disagrees with the chunk it points at ('' if it does not)."""
     index = chunk.index
-    if index is not None and index.compression != header.compression:
+    if index.compression != header.compression:
         return (f'it is compressed {header.compression or "none"!r}, its index says '
                 f'{index.compression or "none"!r}')
-    if index is not None and (index.uncompressed_size, index.compressed_size) != (
+    if (index.uncompressed_size, index.compressed_size) != (
             header.uncompressed_size, header.records_size):
         return (f'it holds {header.records_size} bytes ({header.uncompressed_size} '
                 f'uncompressed), its index says {index.compressed_size} '
@@ -422,15 +442,15 @@ def _index_disagreement(chunk, header, times):
     return ''
 
 
-def _runs_past_end(data, position):
+def _runs_past_end(data: rec.ByteData, position: int) -> bool:
     """Tell whether the record at position runs past the end of the file (a cut write)."""
     if len(data) - position < rec.RECORD_PREFIX.size:
         return True
-    _, length = rec.RECORD_PREFIX.unpack_from(data, position)
+    length: int = rec.RECORD_PREFIX.unpack_from(data, position)[1]
     return position + rec.RECORD_PREFIX.size + length > len(data)
 
 
-def _map(path):
+def _map(path: Path) -> bytes | mmap.mmap:
     # O_NONBLOCK: opening a FIFO must not wait for a writer; it is refused below.
     descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     try:

@@ -11,12 +11,12 @@ import heapq
 import os
 from pathlib import Path
 import re
-from typing import Iterable, Iterator, Optional
+from typing import Iterable, Iterator, Mapping, Optional
 
 from rotor_impact_sim.bag import mcap_records as rec
 from rotor_impact_sim.bag import metadata as bag_metadata
-from rotor_impact_sim.bag.mcap_file import BagMessage, McapFile
-from rotor_impact_sim.bag.qos import profiles_from_yaml
+from rotor_impact_sim.bag.mcap_file import BagMessage, ChunkRef, McapFile
+from rotor_impact_sim.bag.qos import profiles_from_yaml, QosProfile
 
 
 class IncompleteBagError(ValueError):
@@ -25,12 +25,16 @@ class IncompleteBagError(ValueError):
 
 _FILE_NUMBER = re.compile(r'_(\d+)\.mcap$')
 
+# What a chunk's source gives the merge: (log time [ns], file number, chunk number, position
+# in the chunk, message); the sort key comes first, so the tuples order the messages.
+_MergeItem = tuple[int, int, int, int, Optional[BagMessage]]
 
-def bag_files(directory: os.PathLike) -> list:
+
+def bag_files(directory: str | os.PathLike[str]) -> list[Path]:
     """List the .mcap files of a bag directory in recording order (by their _<i> number)."""
     files = [p for p in Path(directory).iterdir() if p.suffix == '.mcap' and p.is_file()]
 
-    def order(path):
+    def order(path: Path) -> tuple[int, str]:
         match = _FILE_NUMBER.search(path.name)
         return (int(match.group(1)) if match else -1, path.name)
     return sorted(files, key=order)
@@ -39,11 +43,11 @@ def bag_files(directory: os.PathLike) -> list:
 class BagReader:
     """A bag (directory with metadata.yaml and .mcap files, or one .mcap file) to read."""
 
-    def __init__(self, path: os.PathLike):
+    def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f'{self.path}: no such bag directory or file')
-        self.info = None  # BagInfo from metadata.yaml, if the bag has one
+        self.info: Optional[bag_metadata.BagInfo] = None  # from metadata.yaml, if there is one
         if self.path.is_dir():
             metadata_path = self.path / bag_metadata.METADATA_FILE
             if metadata_path.exists():
@@ -59,7 +63,7 @@ class BagReader:
                 raise ValueError(f'{self.path}: no .mcap files in this directory')
         else:
             paths = [self.path]
-        self.files = []
+        self.files: list[McapFile] = []
         try:
             for file_path in paths:
                 self.files.append(McapFile(file_path))
@@ -75,11 +79,11 @@ class BagReader:
     def __enter__(self) -> 'BagReader':
         return self
 
-    def __exit__(self, *exception) -> None:
+    def __exit__(self, *exception: object) -> None:
         self.close()
 
     @property
-    def problems(self) -> list:
+    def problems(self) -> list[str]:
         return [problem for f in self.files for problem in f.problems]
 
     def check_complete(self) -> None:
@@ -107,10 +111,10 @@ class BagReader:
     def message_count(self) -> int:
         return sum(f.statistics.message_count for f in self.files)
 
-    def _topics(self):
+    def _topics(self) -> dict[str, bag_metadata.TopicInfo]:
         """Map name -> TopicInfo, counts from the files (metadata.yaml for the rest)."""
         known = {t.name: t for t in self.info.topics} if self.info else {}
-        topics = {}
+        topics: dict[str, bag_metadata.TopicInfo] = {}
         for mcap_file in self.files:
             counts = mcap_file.statistics.channel_message_counts
             for channel in mcap_file.channels.values():
@@ -153,7 +157,7 @@ class BagReader:
         time, so memory holds only the chunks that overlap in time.
         """
         wanted = None if topics is None else set(topics)
-        sources = []
+        sources: list[Iterator[_MergeItem]] = []
         for file_number, mcap_file in enumerate(self.files):
             channel_topics = {channel_id: topic
                               for channel_id, topic in mcap_file.topic_of_channels().items()
@@ -168,7 +172,8 @@ class BagReader:
                 yield message
 
 
-def _chunk_source(mcap_file, chunk, channel_topics, file_number, chunk_number):
+def _chunk_source(mcap_file: McapFile, chunk: ChunkRef, channel_topics: Mapping[int, str],
+                  file_number: int, chunk_number: int) -> Iterator[_MergeItem]:
     # The first item (the chunk's start time, no message) lets heapq.merge order the chunks
     # without decompressing any of them until its turn comes.
     yield chunk.message_start_time, file_number, chunk_number, -1, None
@@ -184,7 +189,7 @@ def _chunk_source(mcap_file, chunk, channel_topics, file_number, chunk_number):
         yield log_time, file_number, chunk_number, position, message
 
 
-def channel_qos(channel: rec.Channel) -> list:
+def channel_qos(channel: rec.Channel) -> list[QosProfile]:
     """Parse an MCAP channel's offered_qos_profiles metadata ([] if unreadable)."""
     try:
         return profiles_from_yaml(channel.metadata.get('offered_qos_profiles', ''))

@@ -34,13 +34,13 @@ from dataclasses import dataclass
 import os
 from pathlib import Path
 import sys
-from typing import Any, Sequence
+from typing import Sequence
 import zlib
 
 from rotor_impact_sim.bag import mcap_records as rec
 from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.bag_writer import RESERVE_FILE
-from rotor_impact_sim.bag.mcap_file import McapFile
+from rotor_impact_sim.bag.mcap_file import ChunkRef, McapFile
 from rotor_impact_sim.bag.reader import bag_files, channel_qos
 from rotor_impact_sim.core.command_line import entry_point
 from rotor_impact_sim.core.config import check_regular_file
@@ -259,13 +259,13 @@ def _finalise(scan: McapFile, info: bag_metadata.BagInfo) -> None:
         os.fsync(stream.fileno())
 
 
-def _check_finalised(scan: McapFile) -> tuple[list[tuple[Any, str]], list[str]]:
+def _check_finalised(scan: McapFile) -> tuple[list[tuple[ChunkRef, str]], list[str]]:
     """Verify every chunk of a finalised file; return (damaged chunks, index disagreements)."""
     damaged = scan.verify_chunks()
     return damaged, list(scan.problems)
 
 
-def _plan_rewrite(scan: McapFile, damaged: Sequence[tuple[Any, str]]) -> None:
+def _plan_rewrite(scan: McapFile, damaged: Sequence[tuple[ChunkRef, str]]) -> None:
     """Make the scan describe the copy of its good chunks (chunks, statistics) in memory."""
     left_out = {id(chunk) for chunk, _ in damaged}
     good = [chunk for chunk in scan.chunks if id(chunk) not in left_out]
@@ -282,6 +282,7 @@ def _plan_rewrite(scan: McapFile, damaged: Sequence[tuple[Any, str]]) -> None:
         if chunk.message_times is not None:
             index.message_start_time, index.message_end_time = chunk.message_times
             chunk.message_start_time, chunk.message_end_time = chunk.message_times
+        assert chunk.channel_counts is not None, 'verify_chunks() has read every good chunk'
         for channel_id, count in chunk.channel_counts.items():
             counts[channel_id] = counts.get(channel_id, 0) + count
     timed = [chunk.message_times for chunk in good if chunk.message_times is not None]
