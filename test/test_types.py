@@ -15,40 +15,15 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# What mypy checks, relative to the repository root; a module joins once it is annotated.
-# Modules outside the list that these import are read for their types, silently.
+# What mypy checks, relative to the repository root: whole folders, so that a module added
+# to one is checked from the start; single modules elsewhere once they are annotated. Modules
+# outside these that they import are read for their types, silently.
 CHECKED_PATHS = (
-    'rotor_impact_sim/core/__init__.py',
-    'rotor_impact_sim/core/config.py',
-    'rotor_impact_sim/core/excitation.py',
-    'rotor_impact_sim/core/integrator.py',
-    'rotor_impact_sim/core/model.py',
-    'rotor_impact_sim/core/parameters.py',
-    'rotor_impact_sim/core/periodic.py',
-    'rotor_impact_sim/core/reference.py',
-    'rotor_impact_sim/core/scheduling.py',
-    'rotor_impact_sim/core/simulation.py',
-    'rotor_impact_sim/core/sweep.py',
-    'rotor_impact_sim/core/text.py',
-    'rotor_impact_sim/bag/__init__.py',
-    'rotor_impact_sim/bag/bag_writer.py',
+    'rotor_impact_sim/core',
+    'rotor_impact_sim/bag',
+    'rotor_impact_sim/interface',
     'rotor_impact_sim/bench/bag.py',
-    'rotor_impact_sim/bag/joint_states.py',
-    'rotor_impact_sim/bag/mcap_records.py',
-    'rotor_impact_sim/bag/mcap_writer.py',
-    'rotor_impact_sim/bag/message_definitions.py',
-    'rotor_impact_sim/bag/metadata.py',
-    'rotor_impact_sim/bag/qos.py',
-    'rotor_impact_sim/bag/repair.py',
     'rotor_impact_sim/bench/traffic.py',
-    # The twin's ROS interface.
-    'rotor_impact_sim/interface/codec.py',
-    'rotor_impact_sim/interface/parameter_checks.py',
-    'rotor_impact_sim/interface/raw_messages.py',
-    'rotor_impact_sim/interface/ros_conversions.py',
-    'rotor_impact_sim/interface/scheduling_parameters.py',
-    'rotor_impact_sim/interface/simulator_parameters.py',
-    'rotor_impact_sim/interface/topics.py',
 )
 
 
