@@ -23,7 +23,7 @@ EXIT_STOPPED = 0  # a node's or the twin's Ctrl-C: the normal way to end it, as 
 class ToolMain(Protocol):
     """A tool's main: its arguments (None: the process's own) -> its exit code."""
 
-    def __call__(self, argv: Optional[Sequence[str]] = None) -> int:
+    def __call__(self, argv: Optional[List[str]] = None) -> int:
         """Run the tool."""
 
 
@@ -81,15 +81,15 @@ def internal_error_line(name: str, error: BaseException) -> str:
 
 
 def entry_point(name: str, interrupted: int = EXIT_INTERRUPTED
-                ) -> Callable[[Callable[[Optional[Sequence[str]]], int]], ToolMain]:
+                ) -> Callable[[Callable[[Optional[List[str]]], int]], ToolMain]:
     """Decorate a tool's main(argv=None) -> exit code with the shared error path.
 
     interrupted: the exit code of a Ctrl-C the tool did not handle (EXIT_STOPPED for the nodes
     and the twin, whose own handlers are not installed yet in the first moments).
     """
-    def decorate(main: Callable[[Optional[Sequence[str]]], int]) -> ToolMain:
+    def decorate(main: Callable[[Optional[List[str]]], int]) -> ToolMain:
         @functools.wraps(main)
-        def guarded(argv: Optional[Sequence[str]] = None) -> int:
+        def guarded(argv: Optional[List[str]] = None) -> int:
             try:
                 return main(argv)
             except KeyboardInterrupt:
