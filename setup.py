@@ -81,6 +81,7 @@ setup(
             'replay = rotor_impact_sim.tools.entry_points:replay',
             'rotor-impact-bag-repair = rotor_impact_sim.tools.entry_points:bag_repair',
             'foxglove_relay = rotor_impact_sim.tools.entry_points:foxglove_relay',
+            'shadow = rotor_impact_sim.tools.entry_points:shadow',
             'rotor-impact-foxglove-layout = rotor_impact_sim.tools.entry_points:foxglove_layout',
         ],
     },

@@ -33,8 +33,10 @@ CASING_P2P = 'casing/p2p'  # std_msgs/msg/Float64: casing max(Y) - min(Y) over a
 EXCITATION_ESTIMATE = '~/excitation_frequency'  # follows a renamed controller
 DIAGNOSTICS = '/diagnostics'
 CLOCK = '/clock'
+CASING_INNOVATION = 'casing/innovation'  # the shadow's measured - predicted casing Y [m]
 SIMULATION_TASK = 'simulation'  # the simulator's diagnostic task
 CONTROL_TASK = 'control'  # the controller's
+SHADOW_TASK = 'shadow'  # the shadow's
 HARDWARE = 'rotor_impact_sim'
 SCENE_FRAME = 'base'  # see scene_frame
 RMW_UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'  # rmw's node name for an endpoint not yet placed
@@ -74,6 +76,7 @@ CONTROLLER_NODE = 'controller'
 RECORDER_NODE = 'recorder'
 FOXGLOVE_RELAY_NODE = 'foxglove_relay'
 REPLAY_NODE = 'replay'
+SHADOW_NODE = 'shadow'
 
 _STATES = tuple(Endpoint(name, JOINT_STATE_TYPE, f'the {joint} joint, at publish_rate')
                 for joint, name in STATE_TOPICS.items())
@@ -110,6 +113,18 @@ INTERFACES = {
         Endpoint("(the bag's topics)", '(each its recorded type)',
                  'with the QoS they were recorded with'),
         Endpoint(CLOCK, CLOCK_TYPE, 'with --clock'))),
+    SHADOW_NODE: NodeInterface(
+        publishes=tuple(Endpoint(name, JOINT_STATE_TYPE, f'the predicted {joint} joint, at '
+                                 'every sample taken') for joint, name in STATE_TOPICS.items())
+        + (Endpoint(CASING_INNOVATION, JOINT_STATE_TYPE, 'joint casing, position: measured - '
+                    'predicted Y [m], at every sample with a casing measurement'),
+           Endpoint(DIAGNOSTICS, DIAGNOSTICS_TYPE, 'once a second and at once when the '
+                    'level changes or the attribution is in')),
+        subscribes=tuple(Endpoint(f'<machine_namespace>/{STATE_TOPICS[joint]}',
+                                  JOINT_STATE_TYPE)
+                         for joint in (conv.BASEPLATE, conv.ROTOR, conv.CASING))
+        + (Endpoint(f'<machine_namespace>/{CLEARANCE_STATE}', ARRAY_TYPE,
+                    'the clearances the machine reports [m]'),)),
 }
 
 

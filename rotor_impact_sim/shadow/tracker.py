@@ -20,6 +20,11 @@ while the observer converges from its first guess) the status is WARN with the d
 and the estimated change time; `attribution_delay` of samples later the attribution names the
 parameter most likely to have changed. `rebase(params)` starts again with a new model (for
 instance one recalibrated on the recent window).
+
+The attribution takes about half a second. With `defer_attribution` the sample that makes it
+due only leaves an AttributionJob in `pending_attribution`: copies of what it needs, so that
+a caller can run it in another thread while samples go on being fed, and hand the result to
+`take_attribution`. The job's answer is the same as the one computed at once.
 """
 
 from collections import deque
@@ -108,8 +113,12 @@ class ShadowStatus:
 class Shadow:
     """The model run beside a machine from its measurements (module docstring)."""
 
-    def __init__(self, params: ModelParameters, settings: ShadowSettings = ShadowSettings()):
+    def __init__(self, params: ModelParameters, settings: ShadowSettings = ShadowSettings(),
+                 defer_attribution: bool = False):
         self.settings = settings
+        self.defer_attribution = defer_attribution
+        self.pending_attribution = None  # an AttributionJob, when deferred
+        self._run = 0  # counts rebases: a job of an earlier run is not taken
         self.threshold = settings.detector.threshold()
         period = settings.design.sample_period
         kept = int(math.ceil(settings.history / period)) * 2
@@ -174,6 +183,8 @@ class Shadow:
         state[ob.S_NEWEST] = -math.inf
         state[ob.S_CHECKPOINT] = -math.inf
         self._attribution = None
+        self.pending_attribution = None
+        self._run += 1
         self._checkpoints = deque()
         self._rows[:] = np.nan
 
@@ -220,7 +231,18 @@ class Shadow:
             while self._checkpoints[0][0] < t - self.settings.history:
                 self._checkpoints.popleft()
         if asked & ob.ASK_ATTRIBUTION:
-            self._attribution = self.attribute(self.status().change_time, t)
+            job = self.attribution_job(self.status().change_time, t)
+            if self.defer_attribution:
+                self.pending_attribution = job
+            else:
+                self._attribution = job.run()
+
+    def take_attribution(self, job: 'AttributionJob', attribution: Attribution) -> bool:
+        """Take a deferred job's result; False (left out) if the shadow began again since."""
+        if job.run_number != self._run:
+            return False
+        self._attribution = attribution
+        return True
 
     @property
     def stale(self) -> int:
@@ -288,6 +310,10 @@ class Shadow:
         The window is widened to begin attribution_lead excitation periods (at the tracked
         frequency) before start (ShadowSettings).
         """
+        return self.attribution_job(start, end).run()
+
+    def attribution_job(self, start: float, end: float) -> 'AttributionJob':
+        """Return the attribution over stamps (start, end] as a job (copies) to run later."""
         omega = max(float(self.tracker[2]), ob.SLOWEST_TRACKED_FREQUENCY)
         start -= self.settings.attribution_lead * 2.0 * math.pi / omega
         earlier = [(t, snap) for t, snap in self._checkpoints if t <= start]
@@ -297,11 +323,29 @@ class Shadow:
             earlier = [self._checkpoints[0]]
             start = earlier[0][0]
         origin, snapshot = earlier[-1]
-        replay = snapshot.copy()
-        lead = self.kept_rows(origin, start)
-        ob.observer_run(lead, replay, np.empty(lead.shape[0]))
+        return AttributionJob(snapshot.copy(), self.kept_rows(origin, start),
+                              self.kept_rows(start, end), self._run)
+
+
+@dataclass(frozen=True)
+class AttributionJob:
+    """An attribution to run: the state to replay from and the samples, all copies.
+
+    snapshot: the packed observer at a checkpoint; lead: the samples from it to the window's
+    start; window: the samples refitted; run_number: the shadow's run it belongs to.
+    """
+
+    snapshot: np.ndarray
+    lead: np.ndarray
+    window: np.ndarray
+    run_number: int
+
+    def run(self) -> Attribution:
+        """Replay the lead, then refit the window for each candidate (attribution)."""
+        replay = self.snapshot.copy()
+        ob.observer_run(self.lead, replay, np.empty(self.lead.shape[0]))
         window_start = replay.copy()
-        window = self.kept_rows(start, end)
+        window = self.window
         innovations = np.empty(window.shape[0])
 
         def residual(index, value):

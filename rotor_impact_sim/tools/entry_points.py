@@ -94,6 +94,11 @@ def foxglove_relay() -> int:
     return run_tool('rotor_impact_sim.nodes.foxglove_relay', 'foxglove_relay', EXIT_STOPPED)
 
 
+def shadow() -> int:
+    """Run the shadow node."""
+    return run_tool('rotor_impact_sim.nodes.shadow', 'shadow', EXIT_STOPPED)
+
+
 def twin() -> int:
     """Run rotor-impact-twin."""
     return run_tool('rotor_impact_sim.tools.twin', 'rotor-impact-twin', EXIT_STOPPED)
