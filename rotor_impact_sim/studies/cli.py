@@ -7,6 +7,7 @@
     analyze portrait --omega 185 --clearance 0.001
     analyze bag runs/today                        # a recorded run: p2p over time, spectrum
     analyze calibrate runs/ramp --out fitted.yaml # fit k_1, b, k_t, m_t to a recorded run
+    analyze shadow runs/machine --namespace /m1   # when the machine drifted, and what changed
     analyze reproduce                             # docs/REPRODUCTION.md and its figures
     analyze control                               # closed-loop scenarios -> docs/control.md
 
@@ -25,7 +26,7 @@ from typing import List, Optional
 
 from rotor_impact_sim.core.command_line import entry_point, path_argument
 from rotor_impact_sim.core.parameters import ModelParameters, PARAMETER_SPECS
-from rotor_impact_sim.studies import calibration, studies
+from rotor_impact_sim.studies import calibration, shadow_command, studies
 from rotor_impact_sim.studies.clearance_path import DEFAULT_CHANGE_PENALTY, DEFAULT_NEIGHBOURHOOD
 from rotor_impact_sim.studies.commands import (run_bag, run_bifurcation, run_calibrate, run_map,
                                                run_optimal, run_portrait, run_response)
@@ -207,8 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
         help='regenerate docs/REPRODUCTION.md and its figures')
     p.add_argument('--docs', type=path_argument, default=Path('docs'), help='docs folder (docs)')
     control_cli.add_parser(sub)
+    _add_model_options(shadow_command.add_parser(sub))
     for name, p in sub.choices.items():
-        if name != 'calibrate':
+        if name not in ('calibrate', 'shadow'):
             _add_common(p)
     return parser
 
@@ -223,6 +225,8 @@ def _names_type(text):
 
 def _work(args, out):
     """Validate, then run the command; return its exit code."""
+    if args.command == 'shadow':  # it checks its own input (shadow_command.run)
+        return shadow_command.run(args, base_parameters(args))
     validate(args)
     if args.command == 'calibrate':
         prepare_file(out, '--out')
