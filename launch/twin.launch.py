@@ -6,6 +6,7 @@
     ros2 launch rotor_impact_sim twin.launch.py use_sim_time:=true
     ros2 launch rotor_impact_sim twin.launch.py foxglove:=true foxglove_port:=8765
     ros2 launch rotor_impact_sim twin.launch.py realtime:=0
+    ros2 launch rotor_impact_sim twin.launch.py shadow:=true
 
 The simulator's parameters come from the package's config/params.yaml and the controller's
 from config/controller.yaml unless params_file / controller_params_file say otherwise;
@@ -14,7 +15,9 @@ recorder writes the run into a bag (record:=false turns it off, bag:=DIR names i
 foxglove:=true also starts the Foxglove relay (foxglove_relay) on
 ws://<foxglove_address>:<foxglove_port>. realtime is the simulator's SCHED_FIFO priority, where
 the system permits it (the controller's 5 lower, the recorder's 10 lower; 0 = ordinary
-scheduling for all), as rotor-impact-twin --realtime-priority sets it. On machines without
+scheduling for all), as rotor-impact-twin --realtime-priority sets it. shadow:=true also starts
+the shadow node in <namespace>/shadow, following the simulator's measurements with the same
+params_file (docs/shadow.md). On machines without
 ros2 launch, `rotor-impact-twin` starts the same set of nodes.
 """
 
@@ -82,6 +85,9 @@ def generate_launch_description():
         DeclareLaunchArgument('foxglove_address', default_value='127.0.0.1',
                               description='address the Foxglove relay listens on (0.0.0.0: '
                                           'every interface)'),
+        DeclareLaunchArgument('shadow', default_value='false',
+                              description='start the shadow node in <namespace>/shadow, '
+                                          "following the simulator's measurements"),
         Node(package=PACKAGE, executable='recorder', name='recorder', namespace=namespace,
              parameters=[{'output': LaunchConfiguration('bag'), 'use_sim_time': use_sim_time,
                           'realtime_priority': priority(realtime, 'recorder')}],
@@ -108,5 +114,12 @@ def generate_launch_description():
              parameters=[{'port': LaunchConfiguration('foxglove_port'),
                           'address': LaunchConfiguration('foxglove_address')}],
              condition=IfCondition(LaunchConfiguration('foxglove')), output='screen',
+             emulate_tty=True),
+        # The model from the simulator's own params file: the shadow predicts with it.
+        Node(package=PACKAGE, executable='shadow', name='shadow',
+             namespace=PythonExpression(["'", namespace, "'.rstrip('/') + '/shadow'"]),
+             parameters=[params_file, {'machine_namespace': PythonExpression(
+                 ["'/' + '", namespace, "'.strip('/')"]), 'use_sim_time': use_sim_time}],
+             condition=IfCondition(LaunchConfiguration('shadow')), output='screen',
              emulate_tty=True),
     ])

@@ -3,7 +3,9 @@
 For machines with only the pip-installed ROS 2 wheels (no ros2cli, no launch). It starts every
 node of the twin as a child process (see NODE_PROCESSES: the recorder unless --no-record, the
 simulator, the controller unless --no-controller, with --controller-set for its parameters,
-and with --foxglove the Foxglove relay, on --foxglove-address:--foxglove-port).
+and with --foxglove the Foxglove relay, on --foxglove-address:--foxglove-port; with --shadow
+the shadow node in <namespace>/shadow, following the simulator with the same model: --params
+and the model's --set values).
 When it records, the simulator starts paused (start_paused) and the twin resumes it once the
 recorder has subscribed to its states, so that the bag holds the run from the first tick. It
 prints a one-line summary once a second (one line, wrapped here):
@@ -57,6 +59,7 @@ from rotor_impact_sim.core.text import excerpt
 from rotor_impact_sim.interface import topics
 from rotor_impact_sim.interface.scheduling_parameters import (DEFAULT_PRIORITIES, twin_priorities,
                                                               TWIN_PRIORITY_STEP)
+from rotor_impact_sim.interface.simulator_parameters import MODEL_PARAMETER_NAMES
 from rotor_impact_sim.live.relay import (check_address, check_port, DEFAULT_ADDRESS, DEFAULT_PORT,
                                          RelayConfigurationError)
 from rotor_impact_sim.nodes.ros_start import StopRequest
@@ -95,6 +98,9 @@ NODE_PROCESSES = (
     NodeProcess('controller', 'rotor_impact_sim.nodes.controller', takes_parameters=False),
     NodeProcess('foxglove_relay', 'rotor_impact_sim.nodes.foxglove_relay',
                 takes_parameters=False, optional=True),
+    # It only watches the machine, as the relay only shows it: its end leaves the twin running.
+    NodeProcess('shadow', 'rotor_impact_sim.nodes.shadow', takes_parameters=False,
+                optional=True),
 )
 
 
@@ -119,6 +125,13 @@ def node_commands(options: argparse.Namespace) -> list:
     own_arguments = {'recorder': ['-p', f'output:={options.bag}'],
                      'foxglove_relay': ['-p', f'port:={options.foxglove_port}',
                                         '-p', f'address:={options.foxglove_address}']}
+    if options.shadow:
+        # The simulator's model, nothing of its run: the shadow declares only the model's.
+        own_arguments['shadow'] = (
+            (['--params-file', options.params] if options.params else [])
+            + [argument for name, value in simulator_overrides.items()
+               if name in MODEL_PARAMETER_NAMES for argument in ('-p', ros_argument(name, value))]
+            + ['-p', f'machine_namespace:={topics.absolute_namespace(options.namespace or "/")}'])
     if options.realtime_priority is not None:
         for name, priority in twin_priorities(options.realtime_priority).items():
             own_arguments.setdefault(name, []).extend(['-p', f'realtime_priority:={priority}'])
@@ -141,10 +154,14 @@ def node_commands(options: argparse.Namespace) -> list:
             continue
         if node.name == 'foxglove_relay' and not options.foxglove:
             continue
+        if node.name == 'shadow' and not options.shadow:
+            continue
         # Through entry_points: a Ctrl-C during the node's imports is a clean end too.
         argv = [sys.executable, '-m', 'rotor_impact_sim.tools.entry_points', node.module,
                 '--ros-args']
-        if options.namespace:
+        if node.name == 'shadow':
+            argv += ['-r', f'__ns:={options.namespace.rstrip("/")}/shadow']
+        elif options.namespace:
             argv += ['-r', f'__ns:={options.namespace}']
         if node.takes_parameters:
             argv += parameter_arguments
@@ -225,6 +242,9 @@ def parse_arguments(argv: Optional[List[str]] = None) -> argparse.Namespace:
                              + ', '.join(f'{name} {priority}'
                                          for name, priority in DEFAULT_PRIORITIES.items())
                              + ')')
+    parser.add_argument('--shadow', action='store_true',
+                        help='also start the shadow node in <namespace>/shadow: the model '
+                             'beside the simulator, following its measurements (docs/shadow.md)')
     parser.add_argument('--foxglove', action='store_true',
                         help='also start the Foxglove relay: the twin live in Foxglove at '
                              f'ws://{DEFAULT_ADDRESS}:{DEFAULT_PORT} (Open connection, '
