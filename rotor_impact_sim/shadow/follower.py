@@ -47,7 +47,7 @@ class Follower:
 
     def state(self, part: str, stamp_ns: int, position: float,
               velocity: Optional[float] = None) -> int:
-        """Take one state (PARTS; positions in m or rad, velocities per s); return samples fed.
+        """Take one state of a part (PARTS; positions in m or rad, velocities per s): fed count.
 
         A value that is not finite is a state not received (a sensor fault is not a motion).
         """
