@@ -22,8 +22,8 @@ import zlib
 from fuzz_examples import examples
 from hypothesis import given, HealthCheck, settings, strategies as st
 import pytest
-from rotor_impact_sim.bag import (BagReader, BagWriter, mcap_records as rec, QosProfile,
-                                  read_joint_states)
+from rotor_impact_sim.bag import (BagReader, BagWriter, chunk_compression, mcap_records as rec,
+                                  QosProfile, read_joint_states)
 from rotor_impact_sim.bag.repair import main as repair_main, repair
 from rotor_impact_sim.interface.codec import encode_joint_state
 from rotor_impact_sim.studies.cli import main as analyze_main
@@ -105,20 +105,20 @@ def test_an_lz4_chunk_without_its_frame_end_is_damaged_though_all_its_bytes_deco
     lz4_frame = pytest.importorskip('lz4.frame')
     payload = bytes(range(256)) * 40
     frame = lz4_frame.compress(payload)
-    assert rec.decompress('lz4', frame, len(payload)) == payload
+    assert chunk_compression.decompress('lz4', frame, len(payload)) == payload
     for damaged in (frame[:-4], frame[:-4] + bytes([0x80, 0, 0, 0]), frame[:-1]):
-        with pytest.raises(rec.McapFormatError, match='lz4 chunk'):
-            rec.decompress('lz4', damaged, len(payload))
+        with pytest.raises(chunk_compression.ChunkCompressionError, match='lz4 chunk'):
+            chunk_compression.decompress('lz4', damaged, len(payload))
 
 
 def test_a_zstd_chunk_cut_before_its_checksum_is_damaged_though_all_its_bytes_decompress():
     zstandard = pytest.importorskip('zstandard')
     payload = bytes(range(256)) * 40
     frame = zstandard.ZstdCompressor(write_checksum=True).compress(payload)
-    assert rec.decompress('zstd', frame, len(payload)) == payload
+    assert chunk_compression.decompress('zstd', frame, len(payload)) == payload
     for damaged in (frame[:-1], frame[:-4], frame[:-1] + bytes([frame[-1] ^ 0x80])):
-        with pytest.raises(rec.McapFormatError, match='zstd chunk'):
-            rec.decompress('zstd', damaged, len(payload))
+        with pytest.raises(chunk_compression.ChunkCompressionError, match='zstd chunk'):
+            chunk_compression.decompress('zstd', damaged, len(payload))
 
 
 def test_a_destroyed_chunk_is_skipped_to_the_next_valid_one(tmp_path):
@@ -333,8 +333,9 @@ def test_a_chunk_claiming_a_huge_size_allocates_nothing_like_it(tmp_path, capsys
     assert peak_allocation(read) < MEMORY_CAP
     assert peak_allocation(lambda: repair_main([str(path)])) < MEMORY_CAP
     assert 'Traceback' not in capsys.readouterr().err
-    with pytest.raises(rec.McapFormatError, match='claims 1099511627776 uncompressed bytes'):
-        rec.decompress('zstd', b'', 2 ** 40)
+    with pytest.raises(chunk_compression.ChunkCompressionError,
+                       match='claims 1099511627776 uncompressed bytes'):
+        chunk_compression.decompress('zstd', b'', 2 ** 40)
 
 
 def test_a_corrupted_rosbag2_metadata_record_is_a_clear_error(tmp_path, capsys):

@@ -68,7 +68,7 @@ def test_ctrl_c_while_a_tool_loads_its_modules_ends_it_without_a_traceback(tmp_p
     argv = [tool] + [a.replace('{tmp}', str(tmp_path / 'out')) for a in argv]
     process = subprocess.Popen(
         [sys.executable, '-c', f'import sys; sys.argv = {argv!r}; '
-         f'from rotor_impact_sim import entry_points; sys.exit(entry_points.{tool}())'],
+         f'from rotor_impact_sim.tools import entry_points; sys.exit(entry_points.{tool}())'],
         cwd=tmp_path, stderr=subprocess.PIPE, text=True,
         env=dict(os.environ, PYTHONPATH=str(root)))
     time.sleep(0.5)  # the interpreter is up; the tool's imports (numpy, rclpy ...) under way

@@ -7,7 +7,7 @@ that ties them, and a short closed-loop run of the scenario runner.
 import math
 from pathlib import Path
 
-from hypothesis import given, strategies as st
+from hypothesis import example, given, strategies as st
 import numpy as np
 import pytest
 from rotor_impact_sim.control import (ClearanceController, ClearanceSchedule, CommandShaper,
@@ -454,6 +454,7 @@ def test_scan_levels_go_from_the_top_down_to_the_lower_limit():
 
 
 @given(st.floats(1e-4, 1.0), st.floats(1e-5, 0.5), st.floats(1e-4, 1.0))
+@example(top=1e-4, spacing=0.5, lower=1.0000000000000002e-4)  # top a rounding under lower
 def test_scan_levels_are_evenly_spaced_within_the_range(top, spacing, lower):
     levels = scan_levels(top, spacing, lower)
     if top < lower:

@@ -9,9 +9,11 @@ opcode byte, a uint64 content length and the content.
 from dataclasses import dataclass, field
 import mmap
 import struct
-from typing import Callable, Iterable, Iterator, Mapping, Union
+from typing import Iterable, Iterator, Mapping, Union
 
 import zlib
+
+from rotor_impact_sim.bag.chunk_compression import ChunkCompressionError, decompress
 
 MAGIC = b'\x89MCAP0\r\n'
 
@@ -335,83 +337,15 @@ def parse_chunk_header(content: ByteData) -> ChunkHeader:
     return ChunkHeader(start, end, size, crc, compression, records_offset, records_size)
 
 
-# A chunk's claimed uncompressed size is what decompression may allocate, so it is bounded: a
-# chunk of a recorded bag holds at most a few MB (rosbag2 and this writer cut chunks at about
-# 1 MB; a single large message makes a chunk of its own).
-MAX_CHUNK_SIZE = 1 << 30  # bytes
-_DECOMPRESS_BLOCK = 1 << 20  # bytes of output per step, so memory grows with real output only
-
-
-def decompress(compression: str, data: bytes | bytearray | memoryview,
-               uncompressed_size: int) -> bytes:
-    """Decompress chunk records; McapFormatError if they do not give the size.
-
-    Output is produced in steps and stops once it exceeds uncompressed_size: what is allocated
-    follows what the data really holds, never the size a (possibly damaged) chunk claims.
-    """
-    if uncompressed_size > MAX_CHUNK_SIZE:
-        raise McapFormatError(f'chunk claims {uncompressed_size} uncompressed bytes, more than '
-                              f'the {MAX_CHUNK_SIZE} a chunk may hold')
-    if compression == '':
-        result = bytes(data)
-    elif compression == 'zstd':
-        import zstandard
-        try:
-            reader = zstandard.ZstdDecompressor().stream_reader(data)
-            result = _read_bounded(reader.read, uncompressed_size)
-            # The bounded read gives no sign of a frame cut before its checksum; a second pass,
-            # now known to be small, does (the other readers refuse such a chunk).
-            frame = zstandard.ZstdDecompressor().decompressobj()
-            frame.decompress(data)
-        except zstandard.ZstdError as error:
-            raise McapFormatError(f'zstd chunk does not decompress: {error}') from None
-        if not frame.eof:
-            raise McapFormatError('zstd chunk is an incomplete frame (cut before its end)')
-    elif compression == 'lz4':
-        import lz4.frame
-        decompressor = lz4.frame.LZ4FrameDecompressor()
-        pending = [bytes(data)]
-
-        def read(size: int) -> bytes:
-            if decompressor.eof:
-                return b''
-            block: bytes = decompressor.decompress(pending.pop() if pending else b'',
-                                                   max_length=size)
-            return block
-        try:
-            result = _read_bounded(read, uncompressed_size)
-        except RuntimeError as error:
-            raise McapFormatError(f'lz4 chunk does not decompress: {error}') from None
-        # A frame cut or damaged after its last block still gives every byte; every other
-        # reader refuses the whole chunk then, so a chunk kept here must be a complete frame.
-        if not decompressor.eof:
-            raise McapFormatError('lz4 chunk is an incomplete frame (its end mark is missing '
-                                  'or damaged)')
-    else:
-        raise McapFormatError(f'unsupported chunk compression {compression!r}')
-    if len(result) != uncompressed_size:
-        raise McapFormatError(f'chunk decompressed to {len(result)} bytes, '
-                              f'expected {uncompressed_size}')
-    return result
-
-
-def _read_bounded(read: Callable[[int], bytes], size: int) -> bytes:
-    """Collect read(n) output until it ends or exceeds size (then one byte more is enough)."""
-    output = bytearray()
-    while len(output) <= size:
-        block = read(min(_DECOMPRESS_BLOCK, size + 1 - len(output)))
-        if not block:
-            break
-        output += block
-    return bytes(output)
-
-
 def chunk_records(content: ByteData) -> tuple[ChunkHeader, bytes]:
     """Return (header, decompressed and CRC-checked records) of a chunk record's content."""
     header = parse_chunk_header(content)
     end = header.records_offset + header.records_size
-    records = decompress(header.compression, memoryview(content)[header.records_offset:end],
-                         header.uncompressed_size)
+    try:
+        records = decompress(header.compression, memoryview(content)[header.records_offset:end],
+                             header.uncompressed_size)
+    except ChunkCompressionError as error:
+        raise McapFormatError(str(error)) from None
     if header.uncompressed_crc and zlib.crc32(records) != header.uncompressed_crc:
         raise McapFormatError('chunk CRC mismatch')
     return header, records

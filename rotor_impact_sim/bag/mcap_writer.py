@@ -20,13 +20,13 @@ scope).
 
 import errno
 import os
-from typing import Callable, Mapping
+from typing import Mapping
 import zlib
 
 from rotor_impact_sim.bag import mcap_records as rec
+from rotor_impact_sim.bag.chunk_compression import compressor
 
 DEFAULT_CHUNK_SIZE = 768 * 1024  # bytes, the default of the MCAP C++ writer rosbag2 uses
-ZSTD_LEVEL = 1  # fastest standard level: a recorder must stay cheap (rosbag2's "zstd_fast")
 LIBRARY = 'rotor_impact_sim bag writer'
 
 # errno values that mean "no room": the writer cuts the file back and reports a full disk.
@@ -50,7 +50,7 @@ class McapFileWriter:
         compression = '' if compression in ('', 'none', None) else compression
         if compression not in rec.COMPRESSIONS:
             raise ValueError(f'unknown compression {compression!r}; use none, zstd or lz4')
-        self._compress = _compressor(compression)
+        self._compress = compressor(compression)
         self.path = os.fspath(path)
         self.compression = compression
         self.chunk_size = int(chunk_size)
@@ -279,14 +279,3 @@ class McapFileWriter:
             os.lseek(self._fd, self._offset, os.SEEK_SET)
         except OSError:
             pass  # the file keeps a partial tail, which readers and repair stop at
-
-
-def _compressor(compression: str) -> Callable[[bytes], bytes]:
-    if compression == 'zstd':
-        import zstandard
-        return zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
-    if compression == 'lz4':
-        import lz4.frame
-        compress: Callable[[bytes], bytes] = lz4.frame.compress
-        return compress
-    return bytes

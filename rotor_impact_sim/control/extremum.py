@@ -32,8 +32,8 @@ def scan_levels(top: float, spacing: float, lower: float) -> Tuple[float, ...]:
 
     None (an empty scan) when spacing is 0.
     """
-    if spacing <= 0.0:
-        return ()
+    if spacing <= 0.0 or top < lower:
+        return ()  # the rounding allowance below must not put a level under lower
     count = int(math.floor((top - lower) / spacing + 1e-9)) + 1
     return tuple(top - k * spacing for k in range(max(count, 0)))
 
