@@ -85,8 +85,10 @@ def test_an_enormous_grid_is_refused_by_option_and_count(tmp_path, capsys, args,
 
 def test_ctrl_c_says_what_was_kept_and_exits_130(tmp_path):
     out = tmp_path / 'o'
+    # Runs enough that the work cannot end between the first cache file and the signal, however
+    # long a busy machine keeps this test from sending it.
     command = [sys.executable, '-m', 'rotor_impact_sim.studies.cli', 'map', '--omega', '100',
-               '--clearances', '0.001:0.02:0.001', '--masses', '1:10:1', '--no-check',
+               '--clearances', '0.001:0.02:0.0005', '--masses', '1:10:0.25', '--no-check',
                '--no-progress', '--out', str(out)]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                                text=True)
