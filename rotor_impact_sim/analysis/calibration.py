@@ -42,8 +42,9 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 
 from .calibration_excitation import Excitation, excitation_from_baseplate
-from .calibration_fit import (check_fitted_names, DEFAULT_FITTED, least_squares_fit,
-                              LOG_BOUND, ModelResponse)
+from .calibration_fit import (central_jacobian, check_fitted_names, DEFAULT_FITTED,
+                              least_squares_fit, LOG_BOUND, ModelResponse)
+from .calibration_identifiability import identified_basis, unidentified_directions
 from .calibration_recording import (CalibrationError, check_sensor_noise, noise_level,
                                     read_recording, record_noise, Recording, SensorNoise,
                                     with_sensor_noise)
@@ -147,7 +148,7 @@ def calibrate(recording: Recording, base: ModelParameters,
                      'excitation is read between the gaps, never across one, and the noise '
                      'the verdict expects is that of the states held')
     initial = residuals(np.zeros(len(names)))
-    start = np.zeros(len(names))
+    start, at_start = np.zeros(len(names)), initial
     if 'casing_mass' in names and 'suspension_stiffness' not in names:
         guess = modal_start_from_stiffness(spectrum, recorded, model.base)
     else:
@@ -156,15 +157,21 @@ def calibrate(recording: Recording, base: ModelParameters,
         candidate = np.array([math.log(guess[n] / s) if n in guess else 0.0
                               for n, s in zip(names, model.start)])
         candidate = np.clip(candidate, -0.9 * LOG_BOUND, 0.9 * LOG_BOUND)
-        if np.mean(residuals(candidate) ** 2) < np.mean(initial ** 2):
-            start = candidate
+        at_candidate = residuals(candidate)
+        if np.mean(at_candidate ** 2) < np.mean(initial ** 2):
+            start, at_start = candidate, at_candidate
             notes.append('started from the peaks and the notch of the recorded spectrum')
     # The verdict's limit on the residuals is known before the fit: a fit that cannot come
     # down to it stops (least_squares_fit).
     variance = expected_variance(spectrum, recording, recorded, weights, noise)
     limit = LACK_OF_FIT_RATIO * expected_rms(np.concatenate((variance, variance)), len(names))
     evaluations = MAX_EVALUATIONS_PER_PARAMETER * len(names)
-    fit = least_squares_fit(residuals, start, evaluations, limit)
+    # Combinations the record does not fix are left where the start puts them.
+    first_jacobian = central_jacobian(residuals, start, at_start)
+    unidentified = unidentified_directions(residuals, start, at_start, first_jacobian, names,
+                                           model.start * np.exp(start), limit / LACK_OF_FIT_RATIO)
+    fit = least_squares_fit(residuals, start, evaluations, limit,
+                            identified_basis(unidentified, len(names)), first_jacobian)
     estimate = model.start * np.exp(fit.x)
     at_bound = np.abs(fit.x) >= LOG_BOUND * (1 - 1e-6)
     fitted, correlation = simultaneous_intervals(fit.jac, fit.fun, estimate, names, ~at_bound)
@@ -176,8 +183,11 @@ def calibrate(recording: Recording, base: ModelParameters,
     for name in np.array(names)[at_bound]:
         notes.append(f'{name} stopped at the search bound (a factor {math.exp(LOG_BOUND):g} '
                      'from its start): it has no interval; start closer (--params)')
+    unidentified = [direction.at(dict(zip(names, estimate))) for direction in unidentified]
+    notes += [direction.note() for direction in unidentified]
+    loose = {name for direction in unidentified for name in direction.names}
     for p in fitted:
-        if p.status == NOT_IDENTIFIABLE:
+        if p.status == NOT_IDENTIFIABLE and p.name not in loose:
             notes.append(f'{p.name} is not identifiable from this record: it has no interval')
     rms = float(np.sqrt(np.mean(fit.fun ** 2)))
 
@@ -230,11 +240,12 @@ def calibrate(recording: Recording, base: ModelParameters,
     if not reasons:  # the intervals hold if what they rest on is right: is it checked?
         half_widths = np.array([math.log(p.high / p.value) if p.has_interval else math.inf
                                 for p in fitted])
-        conditional = tuple(known_values(model, residual_of, names, fit.x, fit.fun, half_widths,
-                                         expected))
+        conditional = tuple(known_values(model, residual_of, names, fit.x, fit.fun, fit.jac,
+                                         half_widths, expected))
         notes += [known.note() for known in conditional]
     verdict = Verdict(explains, not reasons, noise, expected, ratio, whiteness,
-                      held_out_ratio, tuple(tests), tuple(reasons), conditional)
+                      held_out_ratio, tuple(tests), tuple(reasons), conditional,
+                      tuple(unidentified))
     if not verdict.intervals_valid:
         fitted = [FittedParameter(p.name, p.value, math.nan, math.nan, p.relative_error,
                                   p.status or NOT_VALID) for p in fitted]

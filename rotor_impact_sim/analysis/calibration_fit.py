@@ -4,7 +4,7 @@ SI units: s, m, kg, N/m, N s/m.
 """
 
 import math
-from typing import Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 from scipy import optimize
@@ -19,7 +19,8 @@ DEFAULT_FITTED = ('suspension_stiffness', 'suspension_damping', 'coupling_stiffn
                   'impact_mass')
 FIT_RTOL = 1e-9  # integration tolerances of the fit's runs: their error stays far below what
 FIT_ATOL = 1e-12  # a relative parameter step of DIFF_STEP changes in the features
-DIFF_STEP = 1e-4  # relative step of the finite-difference Jacobian (in log parameters)
+DIFF_STEP = 1e-5  # step of the central-difference Jacobian in log parameters (relative): see
+# central_jacobian
 LOG_BOUND = math.log(4.0)  # the fit keeps each parameter within a factor 4 of its start
 GIVE_UP_WINDOW = 5  # iterations over which a fit's fall in rms residual is measured ...
 GIVE_UP_FALL = 0.01  # ... and the relative fall below which a fit far above the noise stops
@@ -104,13 +105,54 @@ class ModelResponse:
         return self.spectrum_of(self.parameters(log_change))
 
 
+def central_jacobian(residuals: Callable, x: np.ndarray, at_x: Optional[np.ndarray] = None,
+                     step: float = DIFF_STEP, lower: Optional[np.ndarray] = None,
+                     upper: Optional[np.ndarray] = None) -> np.ndarray:
+    """Return the Jacobian of residuals at the log parameters x, by central differences.
+
+    Each column is (r(x + h e_k) - r(x - h e_k)) / 2h with h = step in log parameters, i.e.
+    the same relative step of every parameter wherever x is (least_squares' own diff_step is
+    relative to |x|, which is 0 at the start: it fell back to a step of 1.5e-8). Where x + h
+    or x - h would leave the bounds (lower, upper: the search bounds by default), the
+    one-sided second-order difference inwards, (-3 r(x) + 4 r(x + h) - r(x + 2h)) / 2h with h
+    of the inward sign, takes its place; it needs r(x) (at_x, or one run). The step: the
+    lower mode is damped 0.25 %, so the residuals are sharply curved in k_t and m_t. On the
+    60-s calibration run, against central differences with a step of 1e-6, a column of
+    forward differences errs by 1.3 % with a step of 1e-4 and by up to 8e-4 with 1.5e-8 (the
+    integration error, divided by the step); central ones by 2e-4 with a step of 1e-4 (their
+    truncation error, of the order of (step / damping)^2) and by less than 1e-5 with 1e-5,
+    where the two errors meet.
+    """
+    x = np.asarray(x, float)
+    lower = np.full(x.size, -LOG_BOUND) if lower is None else lower
+    upper = np.full(x.size, LOG_BOUND) if upper is None else upper
+    columns = []
+    for k, unit in enumerate(np.eye(x.size)):
+        if lower[k] <= x[k] - step and x[k] + step <= upper[k]:
+            columns.append((residuals(x + step * unit) - residuals(x - step * unit))
+                           / (2 * step))
+            continue
+        if at_x is None:
+            at_x = residuals(x)
+        inward = -step if x[k] + step > upper[k] else step
+        columns.append((-3 * at_x + 4 * residuals(x + inward * unit)
+                        - residuals(x + 2 * inward * unit)) / (2 * inward))
+    return np.column_stack(columns)
+
+
 class _CannotReach(Exception):
     """Raised inside a fit whose residuals fall too slowly to reach the level it may stop at."""
 
 
-def least_squares_fit(residuals, start, evaluations, give_up_above=math.inf):
+def least_squares_fit(residuals: Callable, start: np.ndarray, evaluations: int,
+                      give_up_above: float = math.inf, basis: Optional[np.ndarray] = None,
+                      first_jacobian: Optional[np.ndarray] = None) -> optimize.OptimizeResult:
     """Fit (least_squares on the log parameters, within the search bounds).
 
+    basis (n x k, orthonormal; default all n directions): the fit moves the log parameters
+    from start only along its columns, the directions the record fixes (calibration_
+    identifiability); the result's x and jac are those of all n, jac zero across the others.
+    first_jacobian: the Jacobian at start, if known (the runs are not repeated).
     A fit whose rms residual lies above give_up_above and fell, over the last
     GIVE_UP_WINDOW iterations' runs, by less than GIVE_UP_FALL of itself, and too slowly to
     come down to give_up_above before the evaluations are spent (each may come with a
@@ -118,17 +160,26 @@ def least_squares_fit(residuals, start, evaluations, give_up_above=math.inf):
     verdict that the model misses the record by more than that cannot change, and the runs
     of a model that does not explain the record only crawl.
     """
-    runs_per_iteration = len(start) + 1
+    start = np.asarray(start, float)
+    basis = np.eye(start.size) if basis is None else basis
+    if basis.shape[1] == start.size:  # the search bounds, on the coordinates of basis
+        lower, upper = basis.T @ (-LOG_BOUND - start), basis.T @ (LOG_BOUND - start)
+        lower, upper = np.minimum(lower, upper), np.maximum(lower, upper)
+    else:  # a box around start in the fixed directions' coordinates
+        lower, upper = np.full(basis.shape[1], -LOG_BOUND), np.full(basis.shape[1], LOG_BOUND)
+    runs_per_iteration = 2 * basis.shape[1] + 1  # a trial point and a central_jacobian
     window = GIVE_UP_WINDOW * runs_per_iteration
     budget = evaluations * runs_per_iteration
     best = {'sum': math.inf}
     history = []
+    last = {}  # the point least_squares tried last: it asks for the Jacobian there
 
-    def tracked(log_change):
-        values = residuals(log_change)
+    def tracked(coordinates):
+        values = residuals(start + basis @ coordinates)
+        last.update(z=np.array(coordinates, float), fun=values)
         total = float(values @ values)
         if total < best['sum']:
-            best.update(sum=total, x=np.array(log_change, float), fun=values)
+            best.update(sum=total, z=np.array(coordinates, float), fun=values)
         history.append(math.sqrt(best['sum'] / values.size))
         if len(history) > window and history[-1] > give_up_above:
             fall = history[-1 - window] - history[-1]
@@ -137,21 +188,27 @@ def least_squares_fit(residuals, start, evaluations, give_up_above=math.inf):
                 raise _CannotReach
         return values
 
+    def jacobian(coordinates):
+        if first_jacobian is not None and not np.any(coordinates):
+            return first_jacobian @ basis
+        at_x = last['fun'] if np.array_equal(last.get('z'), coordinates) else None
+        return central_jacobian(tracked, coordinates, at_x, lower=lower, upper=upper)
+
+    origin = np.clip(np.zeros(basis.shape[1]), lower, upper)
     try:
-        return optimize.least_squares(
-            tracked, start, jac='2-point', diff_step=DIFF_STEP,
-            bounds=(-LOG_BOUND, LOG_BOUND), x_scale=1.0, xtol=1e-10, ftol=1e-12, gtol=1e-12,
-            max_nfev=evaluations)
+        fit = optimize.least_squares(
+            tracked, origin, jac=jacobian, bounds=(lower, upper), x_scale=1.0, xtol=1e-10,
+            ftol=1e-12, gtol=1e-12, max_nfev=evaluations)
     except _CannotReach:
-        x, values = best['x'], best['fun']
-        # The forward differences of '2-point', stepping inwards at a bound.
-        steps = DIFF_STEP * np.maximum(1.0, np.abs(x)) * np.where(x >= 0, 1.0, -1.0)
-        steps = np.where(np.abs(x + steps) > LOG_BOUND, -steps, steps)
-        jacobian = np.column_stack([(residuals(x + step * unit) - values) / step
-                                    for step, unit in zip(steps, np.eye(x.size))])
-        return optimize.OptimizeResult(
-            x=x, fun=values, jac=jacobian, status=0, nfev=len(history),
+        z, values = best['z'], best['fun']
+        fit = optimize.OptimizeResult(
+            x=z, fun=values, status=0, nfev=len(history),
+            jac=central_jacobian(lambda c: residuals(start + basis @ c), z, values,
+                                 lower=lower, upper=upper),
             message=f'the rms residual {history[-1]:.3g} fell by only '
                     f'{history[-1 - window] - history[-1]:.2g} in the last {window} runs, too '
                     f'slowly to reach the limit of the verdict, {give_up_above:.3g}, before '
                     f'the {evaluations} evaluations are spent')
+    fit.x = start + basis @ fit.x
+    fit.jac = fit.jac @ basis.T
+    return fit

@@ -14,6 +14,7 @@ from ..core.parameters import PARAMETER_SPECS
 
 CONFIDENCE = 0.95
 SINGULAR = 1e-8  # singular values of J below this fraction of the largest count as zero
+BLIND_COMPONENT = 1e-6  # a parameter with this component along such a direction is not fixed
 NUMERICAL_FLOOR = 1e-5  # rms residual of the model's and the twin's integration errors, below
 # which a record cannot hold a sensor's noise
 WHITENESS_LAGS = 10  # bins of residual autocorrelation tested
@@ -132,7 +133,7 @@ def simultaneous_intervals(jacobian, residuals, estimate, names, free):
     blind = singular <= SINGULAR * singular[0]
     inverse = np.where(blind, 0.0, 1.0 / np.where(blind, 1.0, singular) ** 2)
     covariance = variance_unit * (vt.T * inverse) @ vt
-    sees_blind = np.any(np.abs(vt[blind]) > 1e-6, axis=0)
+    sees_blind = np.any(np.abs(vt[blind]) > BLIND_COMPONENT, axis=0)
     quantile = math.sqrt(n * float(stats.f.ppf(CONFIDENCE, n, dof)))
     for k, i in enumerate(columns):
         value = float(estimate[i])
@@ -146,7 +147,9 @@ def simultaneous_intervals(jacobian, residuals, estimate, names, free):
                                         NOT_IDENTIFIABLE)
     scale = np.sqrt(np.diag(covariance))
     with np.errstate(invalid='ignore', divide='ignore'):
-        correlation[np.ix_(columns, columns)] = covariance / np.outer(scale, scale)
+        correlation[np.ix_(columns, columns)] = np.where(
+            np.logical_or.outer(sees_blind, sees_blind), math.nan,
+            covariance / np.outer(scale, scale))  # a correlation along no valid covariance
     return fitted, correlation
 
 

@@ -10,8 +10,9 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy import stats
 
-from .calibration_fit import least_squares_fit, ModelResponse
+from .calibration_fit import DIFF_STEP, least_squares_fit, ModelResponse
 from .calibration_recording import SensorNoise
+from .calibration_statistics import SINGULAR
 from ..core.parameters import PARAMETER_SPECS, ParameterError
 
 LACK_OF_FIT_RATIO = 1.5  # rms residual / the noise's beyond which the model misses the record
@@ -23,7 +24,7 @@ STRUCTURE_STEP = 1e-2  # relative step of a candidate's column (of a reference w
 STRUCTURE_UNSEEN = 1e-9  # a step moving no residual by this fraction of their rms: unseen
 MEASURED = ('excitation_frequency', 'excitation_amplitude', 'excitation_rise_rate',
             'upper_clearance', 'lower_clearance')  # read off the record, never taken as known
-KNOWN_STEP = 1e-4  # step of the central differences of known_values, in log parameters
+KNOWN_STEP = DIFF_STEP  # of a known value's column: the fitted ones' (central_jacobian)
 KNOWN_DOUBT = math.log(2.0)  # a value taken as known is assumed within a factor 2 of the truth
 
 
@@ -66,6 +67,7 @@ class Verdict:
     structure: tuple
     reasons: tuple
     conditional: tuple = ()  # KnownValue: those the values rest on and the record cannot check
+    unidentified: tuple = ()  # Unidentified: combinations of fitted ones the record leaves
 
     def text(self) -> str:
         """Return the verdict as one line."""
@@ -78,6 +80,8 @@ class Verdict:
         return ('VERDICT: the model explains this recording: residuals at the noise level '
                 f'(x{self.residual_ratio:.2f}), white (p = {self.whiteness_p:.2g}), held-out '
                 f'bins x{self.held_out_ratio:.2f}; no parameter taken as known improves it'
+                + ''.join(f'; {" and ".join(u.names)} are NOT separately identified (see the '
+                          'notes)' for u in self.unidentified)
                 + conditional_clause(self.conditional))
 
 
@@ -135,11 +139,12 @@ class KnownValue:
 
 
 def known_values(fit_model: ModelResponse, residual_of: Callable, names: Sequence[str],
-                 log_estimate: np.ndarray, residuals: np.ndarray, half_widths: np.ndarray,
-                 noise_rms: float) -> list:
+                 log_estimate: np.ndarray, residuals: np.ndarray, jacobian: np.ndarray,
+                 half_widths: np.ndarray, noise_rms: float) -> list:
     """Return the KnownValue of each positive parameter taken as known that the values rest on.
 
-    Each one's column of the Jacobian (one run), regressed on the fitted ones' columns, gives
+    Each one's column of the Jacobian (two runs, central differences as the fit's own,
+    jacobian, of the fitted ones), regressed on the fitted ones' columns, gives
     how the fitted values move with it (the regression's coefficients, negated) and what is
     left that they cannot take up; from that the smallest error of it the residuals would
     show, against the residuals' variance or the noise's where it is larger. It is returned
@@ -152,12 +157,6 @@ def known_values(fit_model: ModelResponse, residual_of: Callable, names: Sequenc
     sum_squares = float(residuals @ residuals)
     m = residuals.size
     dof = m - len(names)
-    # Central differences: a known value and the fitted ones can cancel each other's columns
-    # to a part in 1e4 (the scale), below the forward differences' error at the sharp mode.
-    jacobian = np.column_stack([
-        (residual_of(fit_model.parameters(log_estimate + KNOWN_STEP * unit))
-         - residual_of(fit_model.parameters(log_estimate - KNOWN_STEP * unit)))
-        / (2 * KNOWN_STEP) for unit in np.eye(len(names))])
     variance = max(sum_squares / dof, noise_rms ** 2, 1e-300)
     critical = float(stats.f.isf(SIGNIFICANCE, 1, dof))
     known = []
@@ -209,13 +208,10 @@ def model_structure_tests(fit_model, residual_of, names, log_estimate, residuals
     sum_squares = float(residuals @ residuals)
     m = residuals.size
     dof = m - len(names)
-    # Central differences: a known value and the fitted ones can cancel each other's columns
-    # to a part in 1e4 (the scale), below the forward differences' error at the sharp mode.
-    jacobian = np.column_stack([
-        (residual_of(fit_model.parameters(log_estimate + KNOWN_STEP * unit))
-         - residual_of(fit_model.parameters(log_estimate - KNOWN_STEP * unit)))
-        / (2 * KNOWN_STEP) for unit in np.eye(len(names))]) - 1
-    basis, _ = np.linalg.qr(jacobian[:, free]) if np.any(free) else (np.zeros((m, 0)), None)
+    basis = np.zeros((m, 0))
+    if np.any(free):  # the columns' span; none across a combination left out of the fit
+        left, singular, _ = np.linalg.svd(jacobian[:, free], full_matrices=False)
+        basis = left[:, singular > SINGULAR * singular[0]]
     tests = []
     for name in STRUCTURE_CANDIDATES:
         if name in names:
