@@ -22,6 +22,8 @@ FIT_ATOL = 1e-12  # a relative parameter step of DIFF_STEP changes in the featur
 DIFF_STEP = 1e-5  # step of the central-difference Jacobian in log parameters (relative): see
 # central_jacobian
 LOG_BOUND = math.log(4.0)  # the fit keeps each parameter within a factor 4 of its start
+STOP_FALL = 1e-4  # a fit stops when an iteration lowers the sum of squares by less than this
+# share of one residual's variance: it is then within about 0.01 standard errors of its optimum
 GIVE_UP_WINDOW = 5  # iterations over which a fit's fall in rms residual is measured ...
 GIVE_UP_FALL = 0.01  # ... and the relative fall below which a fit far above the noise stops
 
@@ -107,7 +109,7 @@ class ModelResponse:
 
 def central_jacobian(residuals: Callable, x: np.ndarray, at_x: Optional[np.ndarray] = None,
                      step: float = DIFF_STEP, lower: Optional[np.ndarray] = None,
-                     upper: Optional[np.ndarray] = None) -> np.ndarray:
+                     upper: Optional[np.ndarray] = None, central: bool = True) -> np.ndarray:
     """Return the Jacobian of residuals at the log parameters x, by central differences.
 
     Each column is (r(x + h e_k) - r(x - h e_k)) / 2h with h = step in log parameters, i.e.
@@ -121,12 +123,18 @@ def central_jacobian(residuals: Callable, x: np.ndarray, at_x: Optional[np.ndarr
     forward differences errs by 1.3 % with a step of 1e-4 and by up to 8e-4 with 1.5e-8 (the
     integration error, divided by the step); central ones by 2e-4 with a step of 1e-4 (their
     truncation error, of the order of (step / damping)^2) and by less than 1e-5 with 1e-5,
-    where the two errors meet.
+    where the two errors meet. central False: forward differences (r(x + h e_k) - r(x)) / h,
+    inwards at a bound, half the runs and an error of the order of step / damping (0.1 %).
     """
     x = np.asarray(x, float)
     lower = np.full(x.size, -LOG_BOUND) if lower is None else lower
     upper = np.full(x.size, LOG_BOUND) if upper is None else upper
     columns = []
+    if not central:
+        at_x = residuals(x) if at_x is None else at_x
+        steps = np.where(x + step > upper, -step, step)
+        return np.column_stack([(residuals(x + h * unit) - at_x) / h
+                                for h, unit in zip(steps, np.eye(x.size))])
     for k, unit in enumerate(np.eye(x.size)):
         if lower[k] <= x[k] - step and x[k] + step <= upper[k]:
             columns.append((residuals(x + step * unit) - residuals(x - step * unit))
@@ -152,7 +160,14 @@ def least_squares_fit(residuals: Callable, start: np.ndarray, evaluations: int,
     basis (n x k, orthonormal; default all n directions): the fit moves the log parameters
     from start only along its columns, the directions the record fixes (calibration_
     identifiability); the result's x and jac are those of all n, jac zero across the others.
-    first_jacobian: the Jacobian at start, if known (the runs are not repeated).
+    first_jacobian: the Jacobian at start, if known (the runs are not repeated). Its
+    Jacobians are central differences (central_jacobian), forward ones where the rms residual
+    lies above give_up_above: far from an optimum that could explain the record, a step
+    needs only their direction; the one returned, at the end, is central.
+    It converges when an iteration lowers the sum of squares by less than STOP_FALL of one
+    residual's variance (ftol = STOP_FALL / the residuals' count: the sum is about that
+    count times the variance); iterations beyond it only polish digits far below the
+    intervals, at a Jacobian each.
     A fit whose rms residual lies above give_up_above and fell, over the last
     GIVE_UP_WINDOW iterations' runs, by less than GIVE_UP_FALL of itself, and too slowly to
     come down to give_up_above before the evaluations are spent (each may come with a
@@ -167,7 +182,7 @@ def least_squares_fit(residuals: Callable, start: np.ndarray, evaluations: int,
         lower, upper = np.minimum(lower, upper), np.maximum(lower, upper)
     else:  # a box around start in the fixed directions' coordinates
         lower, upper = np.full(basis.shape[1], -LOG_BOUND), np.full(basis.shape[1], LOG_BOUND)
-    runs_per_iteration = 2 * basis.shape[1] + 1  # a trial point and a central_jacobian
+    runs_per_iteration = basis.shape[1] + 1  # above give_up_above: a point and a forward J
     window = GIVE_UP_WINDOW * runs_per_iteration
     budget = evaluations * runs_per_iteration
     best = {'sum': math.inf}
@@ -175,6 +190,8 @@ def least_squares_fit(residuals: Callable, start: np.ndarray, evaluations: int,
     last = {}  # the point least_squares tried last: it asks for the Jacobian there
 
     def tracked(coordinates):
+        if np.array_equal(last.get('z'), coordinates):  # least_squares starts where we did
+            return last['fun']
         values = residuals(start + basis @ coordinates)
         last.update(z=np.array(coordinates, float), fun=values)
         total = float(values @ values)
@@ -192,13 +209,17 @@ def least_squares_fit(residuals: Callable, start: np.ndarray, evaluations: int,
         if first_jacobian is not None and not np.any(coordinates):
             return first_jacobian @ basis
         at_x = last['fun'] if np.array_equal(last.get('z'), coordinates) else None
-        return central_jacobian(tracked, coordinates, at_x, lower=lower, upper=upper)
+        # Far above the verdict's limit a step needs only a direction: forward differences.
+        far = at_x is not None and math.sqrt(float(np.mean(at_x ** 2))) > give_up_above
+        return central_jacobian(tracked, coordinates, at_x, lower=lower, upper=upper,
+                                central=not far)
 
     origin = np.clip(np.zeros(basis.shape[1]), lower, upper)
+    count = tracked(origin).size
     try:
         fit = optimize.least_squares(
             tracked, origin, jac=jacobian, bounds=(lower, upper), x_scale=1.0, xtol=1e-10,
-            ftol=1e-12, gtol=1e-12, max_nfev=evaluations)
+            ftol=STOP_FALL / count, gtol=1e-12, max_nfev=evaluations)
     except _CannotReach:
         z, values = best['z'], best['fun']
         fit = optimize.OptimizeResult(
@@ -209,6 +230,10 @@ def least_squares_fit(residuals: Callable, start: np.ndarray, evaluations: int,
                     f'{history[-1 - window] - history[-1]:.2g} in the last {window} runs, too '
                     f'slowly to reach the limit of the verdict, {give_up_above:.3g}, before '
                     f'the {evaluations} evaluations are spent')
+    else:
+        if math.sqrt(float(np.mean(fit.fun ** 2))) > give_up_above:  # its last was forward
+            fit.jac = central_jacobian(lambda c: residuals(start + basis @ c), fit.x, fit.fun,
+                                       lower=lower, upper=upper)
     fit.x = start + basis @ fit.x
     fit.jac = fit.jac @ basis.T
     return fit
