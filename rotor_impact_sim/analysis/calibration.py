@@ -24,7 +24,10 @@ The method (docs/calibration.md argues each choice):
    projections of the 95 % confidence region of all the fitted parameters together. A
    direction of the parameters the residuals do not see (a singular value of J next to
    nothing), an interval wider than a factor 2 either way, or the search bound make a
-   parameter "not identifiable" or "at the bound": it gets no interval.
+   parameter "not identifiable" or "at the bound": it gets no interval. So does a direction
+   along which the residuals leave the linearisation within its would-be interval (the
+   masses m and m_R fitted together: their sum is fixed, their split barely): it is found at
+   the start, left out of the fit, and a note says what the record fixes of it.
 5. The verdict: the rms residual against what the sensor noise alone leaves (stated, or
    estimated from the record), the residuals' whiteness over frequency (Ljung-Box), the
    residuals of bands held out of a refit, and the model structure tests (would freeing a

@@ -58,20 +58,24 @@ class Unidentified:
         shares = np.array(self.values) / sum(self.values)
         return len(units) == 1 and bool(np.allclose(self.exponents, shares, atol=1e-2))
 
-    def note(self) -> str:
-        """Return the note: not separately identified, and what is."""
+    def fixed(self) -> str:
+        """Return what the record fixes of these parameters, with its 95 % half width."""
         symbols = [PARAMETER_SPECS[name].symbol for name in self.names]
         half = 100 * math.expm1(stats.norm.ppf(0.5 + CONFIDENCE / 2) * self.relative_error)
         if self.is_sum:
-            fixed = (f'their sum {" + ".join(symbols)} = {sum(self.values):.6g} '
-                     f'{PARAMETER_SPECS[self.names[0]].unit} is identified, to +-{half:.2g} %')
-        else:
-            product = ' '.join(f'{s}^{a:.3g}' for s, a in zip(symbols, self.exponents))
-            fixed = f'the combination {product} = {self.value:.6g} is, to +-{half:.2g} %'
+            return (f'their sum {" + ".join(symbols)} = {sum(self.values):.6g} '
+                    f'{PARAMETER_SPECS[self.names[0]].unit} is identified, to +-{half:.2g} % '
+                    '(95 %)')
+        product = ' '.join(f'{s}^{a:.3g}' for s, a in zip(symbols, self.exponents))
+        return f'the combination {product} = {self.value:.6g} is, to +-{half:.2g} % (95 %)'
+
+    def note(self) -> str:
+        """Return the note: not separately identified, and what is."""
+        symbols = [PARAMETER_SPECS[name].symbol for name in self.names]
         moves = ' together with '.join(
             f'{symbol} by {d:+.3g} %' for symbol, d in zip(symbols, self.moves))
         return (f'{" and ".join(self.names)} are not separately identified from this record '
-                f'(correlation {self.correlation:+.6f}): {fixed} (95 %), how they split is '
+                f'(correlation {self.correlation:+.6f}): {self.fixed()}, how they split is '
                 f'not: changing {moves} (or any multiple) moves the residuals only along a '
                 f'curved valley (at the edge of its would-be interval, {self.curvature:.3g} '
                 'times off the linear change), so none of them has an interval, and the fit '

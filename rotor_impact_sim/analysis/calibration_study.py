@@ -387,9 +387,12 @@ def not_identifiable_rows(directory: Path, nominal_bag: Path, base: ModelParamet
     for names in (('casing_mass', 'rotor_mass'), ('coupling_stiffness', 'contact_stiffness')):
         result = calibration.calibrate(recording, base, names)
         symbols = ', '.join(calibration.PARAMETER_SPECS[n].symbol for n in names)
-        correlation = f'; correlation {result.correlation[0, 1]:+.6f}'
+        said = [f'correlation {result.correlation[0, 1]:+.6f}'] if math.isfinite(
+            result.correlation[0, 1]) else []
+        said += [f'{" and ".join(u.names)} not separately identified (correlation '
+                 f'{u.correlation:+.6f}): {u.fixed()}' for u in result.verdict.unidentified]
         rows.append(f'| the nominal calibration run | {symbols} | {_interval_text(result)}'
-                    f'{correlation if math.isfinite(result.correlation[0, 1]) else ""} |')
+                    + ''.join(f'; {text}' for text in said) + ' |')
     return rows
 
 
