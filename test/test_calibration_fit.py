@@ -10,6 +10,8 @@ import pytest
 from rotor_impact_sim.analysis import calibration, calibration_study
 from rotor_impact_sim.analysis.calibration_fit import (central_jacobian, DIFF_STEP,
                                                        least_squares_fit, LOG_BOUND)
+from rotor_impact_sim.analysis.calibration_identifiability import (identified_basis,
+                                                                   unidentified_directions)
 from rotor_impact_sim.core.excitation import ExcitationProfile
 from rotor_impact_sim.core.parameters import ModelParameters
 from rotor_impact_sim.core.simulation import TICK
@@ -131,3 +133,33 @@ def test_both_masses_are_reported_not_separately_identified_and_their_sum_is(
     lines = text.split('\n')
     assert note in ' '.join(line[2:] for line in lines[:lines.index('/**:')])
     assert math.isnan(result.correlation[0, 1])  # no covariance of the pair: the note's
+
+
+@pytest.mark.parametrize('curved', [True, False])
+def test_only_a_valley_that_bends_off_the_linearisation_is_left_out(curved):
+    # The record fixes 0.7 p_0 + 0.3 p_1 sharply and p_0 / p_1 loosely: in log parameters the
+    # valley of a sum is curved; that of a product (log-linear) is straight and keeps its
+    # interval.
+    def residuals(log_change):
+        fixed = (0.7 * np.exp(log_change[0]) + 0.3 * np.exp(log_change[1]) - 1 if curved
+                 else 0.7 * log_change[0] + 0.3 * log_change[1])
+        return np.concatenate((np.full(50, 1e3 * fixed),
+                               np.full(50, 1e-2 * (log_change[0] - log_change[1]))))
+
+    x = np.zeros(2)
+    at_x = residuals(x)
+    jacobian = central_jacobian(residuals, x, at_x)
+    names = ('casing_mass', 'rotor_mass')
+    found = unidentified_directions(residuals, x, at_x, jacobian, names, [70.0, 30.0], 1e-3)
+    if not curved:
+        assert found == []
+        return
+    (valley,) = found
+    assert valley.names == names and valley.curvature > 100
+    assert valley.is_sum and valley.exponents == pytest.approx([0.7, 0.3], abs=1e-6)
+    assert valley.correlation < -0.999
+    # The fit moves only across it, and keeps the start along it.
+    basis = identified_basis(found, 2)
+    fit = least_squares_fit(lambda c: residuals(c) + 1e-3, x, 40, basis=basis)
+    assert np.dot(fit.x, valley.direction) == pytest.approx(0.0, abs=1e-12)
+    assert np.all(fit.jac @ np.array(valley.direction) == pytest.approx(0.0, abs=1e-9))

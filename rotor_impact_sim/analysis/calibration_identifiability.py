@@ -20,7 +20,6 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy import stats
 
-from .calibration_fit import LOG_BOUND
 from .calibration_statistics import BLIND_COMPONENT, CONFIDENCE, SINGULAR
 from ..core.parameters import PARAMETER_SPECS, ParameterError
 
@@ -72,6 +71,11 @@ class Unidentified:
     def note(self) -> str:
         """Return the note: not separately identified, and what is."""
         symbols = [PARAMETER_SPECS[name].symbol for name in self.names]
+        if len(self.names) == 1:
+            return (f'{self.names[0]} is not identifiable from this record: within its '
+                    f'would-be interval the residuals bend off the linear change '
+                    f'{self.curvature:.3g} times over, so no interval holds; the fit kept its '
+                    'start value')
         moves = ' together with '.join(
             f'{symbol} by {d:+.3g} %' for symbol, d in zip(symbols, self.moves))
         return (f'{" and ".join(self.names)} are not separately identified from this record '
@@ -100,7 +104,8 @@ def unidentified_directions(residuals: Callable, x: np.ndarray, at_x: np.ndarray
     as simultaneous_intervals); the residuals at x +- w v_k give the quadratic part of the
     change over it. Where that is more than CURVATURE_LIMIT of the linear part, w s_k, the
     linearised interval does not describe the record along v_k. A direction J does not see
-    at all (s_k next to nothing) is left to simultaneous_intervals.
+    at all (s_k next to nothing), or that it would give no interval anyway (w > log 2), is
+    left to simultaneous_intervals.
     """
     m, n = jacobian.shape
     _, singular, vt = np.linalg.svd(jacobian, full_matrices=False)
@@ -109,7 +114,9 @@ def unidentified_directions(residuals: Callable, x: np.ndarray, at_x: np.ndarray
     for k in range(n):
         if singular[k] <= SINGULAR * singular[0]:
             continue
-        width = min(quantile * noise_rms / singular[k], LOG_BOUND)
+        width = quantile * noise_rms / singular[k]
+        if width > math.log(2.0):  # no interval either way (simultaneous_intervals)
+            continue
         try:
             up, down = residuals(x + width * vt[k]), residuals(x - width * vt[k])
         except ParameterError:
