@@ -334,6 +334,10 @@ def verdict_rows(directory: Path, base: ModelParameters, figures_directory=None)
         said = ('explains' if verdict.explains else '**does not explain**') + (
             f' (x{verdict.residual_ratio:.3g} the noise, whiteness p {verdict.whiteness_p:.2g}, '
             f'held out x{verdict.held_out_ratio:.3g})')
+        if verdict.conditional:
+            said += '; CONDITIONAL on ' + ', '.join(
+                f'{known.symbol} = {known.value:.6g} {known.unit}'
+                for known in verdict.conditional)
         better = [t for t in verdict.structure if t.significant]
         if better:
             best = min(better, key=lambda t: t.rms_free)
