@@ -23,6 +23,9 @@ from scipy import stats
 from .calibration_statistics import BLIND_COMPONENT, CONFIDENCE, SINGULAR
 from ..core.parameters import PARAMETER_SPECS, ParameterError
 
+LINEAR_WIDTH = 1e-3  # a direction fixed to this (in log) is straight over its interval: the
+# sharpest feature of the residuals, the lower mode (damped 0.25 %), bends them over a relative
+# change of about its damping, and over w of it by about w / (2 x 0.25 %) < CURVATURE_LIMIT
 CURVATURE_LIMIT = 0.5  # the quadratic part of the residuals' change at the edge of a
 # direction's interval, over its linear part, beyond which the interval does not hold
 
@@ -96,7 +99,7 @@ class Unidentified:
 def unidentified_directions(residuals: Callable, x: np.ndarray, at_x: np.ndarray,
                             jacobian: np.ndarray, names: Sequence[str], values: np.ndarray,
                             noise_rms: float) -> list:
-    """Return the Unidentified directions of the log parameters x (two runs per direction).
+    """Return the Unidentified directions of the log parameters x (two runs per one tested).
 
     jacobian: of residuals at x (at_x: there); values: the parameters there; noise_rms: of
     the residuals the noise alone leaves. Each direction v_k of the SVD of J, singular value
@@ -105,7 +108,8 @@ def unidentified_directions(residuals: Callable, x: np.ndarray, at_x: np.ndarray
     change over it. Where that is more than CURVATURE_LIMIT of the linear part, w s_k, the
     linearised interval does not describe the record along v_k. A direction J does not see
     at all (s_k next to nothing), or that it would give no interval anyway (w > log 2), is
-    left to simultaneous_intervals.
+    left to simultaneous_intervals; one fixed to within LINEAR_WIDTH is not stepped (no
+    runs): it is straight over so short an interval.
     """
     m, n = jacobian.shape
     _, singular, vt = np.linalg.svd(jacobian, full_matrices=False)
@@ -115,7 +119,7 @@ def unidentified_directions(residuals: Callable, x: np.ndarray, at_x: np.ndarray
         if singular[k] <= SINGULAR * singular[0]:
             continue
         width = quantile * noise_rms / singular[k]
-        if width > math.log(2.0):  # no interval either way (simultaneous_intervals)
+        if not LINEAR_WIDTH < width <= math.log(2.0):  # linear, or no interval either way
             continue
         try:
             up, down = residuals(x + width * vt[k]), residuals(x - width * vt[k])
