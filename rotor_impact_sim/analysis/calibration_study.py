@@ -334,6 +334,10 @@ def verdict_rows(directory: Path, base: ModelParameters, figures_directory=None)
         said = ('explains' if verdict.explains else '**does not explain**') + (
             f' (x{verdict.residual_ratio:.3g} the noise, whiteness p {verdict.whiteness_p:.2g}, '
             f'held out x{verdict.held_out_ratio:.3g})')
+        if verdict.conditional:
+            said += '; CONDITIONAL on ' + ', '.join(
+                f'{known.symbol} = {known.value:.6g} {known.unit}'
+                for known in verdict.conditional)
         better = [t for t in verdict.structure if t.significant]
         if better:
             best = min(better, key=lambda t: t.rms_free)
@@ -387,9 +391,12 @@ def not_identifiable_rows(directory: Path, nominal_bag: Path, base: ModelParamet
     for names in (('casing_mass', 'rotor_mass'), ('coupling_stiffness', 'contact_stiffness')):
         result = calibration.calibrate(recording, base, names)
         symbols = ', '.join(calibration.PARAMETER_SPECS[n].symbol for n in names)
-        correlation = f'; correlation {result.correlation[0, 1]:+.6f}'
+        said = [f'correlation {result.correlation[0, 1]:+.6f}'] if math.isfinite(
+            result.correlation[0, 1]) else []
+        said += [f'{" and ".join(u.names)} not separately identified (correlation '
+                 f'{u.correlation:+.6f}): {u.fixed()}' for u in result.verdict.unidentified]
         rows.append(f'| the nominal calibration run | {symbols} | {_interval_text(result)}'
-                    f'{correlation if math.isfinite(result.correlation[0, 1]) else ""} |')
+                    + ''.join(f'; {text}' for text in said) + ' |')
     return rows
 
 
