@@ -24,7 +24,10 @@ The method (docs/calibration.md argues each choice):
    projections of the 95 % confidence region of all the fitted parameters together. A
    direction of the parameters the residuals do not see (a singular value of J next to
    nothing), an interval wider than a factor 2 either way, or the search bound make a
-   parameter "not identifiable" or "at the bound": it gets no interval.
+   parameter "not identifiable" or "at the bound": it gets no interval. So does a direction
+   along which the residuals leave the linearisation within its would-be interval (the
+   masses m and m_R fitted together: their sum is fixed, their split barely): it is found at
+   the start, left out of the fit, and a note says what the record fixes of it.
 5. The verdict: the rms residual against what the sensor noise alone leaves (stated, or
    estimated from the record), the residuals' whiteness over frequency (Ljung-Box), the
    residuals of bands held out of a refit, and the model structure tests (would freeing a
@@ -40,35 +43,30 @@ import time
 from typing import Callable, Optional, Sequence
 
 import numpy as np
-from rotor_impact_sim.core.parameters import ModelParameters, PARAMETER_SPECS
-from rotor_impact_sim.core.simulation import IntegrationFailed, SimulationDiverged
-from rotor_impact_sim.studies.calibration_excitation import Excitation, excitation_from_baseplate
-from rotor_impact_sim.studies.calibration_fit import (check_fitted_names, DEFAULT_FITTED,
-                                                      least_squares_fit, LOG_BOUND, ModelResponse)
-from rotor_impact_sim.studies.calibration_recording import (CalibrationError, check_sensor_noise,
-                                                            noise_level, read_recording,
-                                                            record_noise, Recording, SensorNoise,
-                                                            with_sensor_noise)
-from rotor_impact_sim.studies.calibration_report import (interval_text, parameters_file_text,
-                                                         result_table, yaml_number)
-from rotor_impact_sim.studies.calibration_spectrum import (expected_variance, modal_start,
-                                                           modal_start_from_stiffness,
-                                                           noise_weights, response_spectrum,
-                                                           weighted_residuals)
-from rotor_impact_sim.studies.calibration_statistics import (AT_BOUND, expected_rms,
-                                                             FittedParameter, held_out_bins,
-                                                             HELD_OUT_EVERY, noise_ratio,
-                                                             NOT_IDENTIFIABLE, NOT_VALID,
-                                                             NUMERICAL_FLOOR,
-                                                             simultaneous_intervals,
-                                                             validation_step, whiteness_p_value)
-from rotor_impact_sim.studies.calibration_verdict import (known_values, KnownValue,
-                                                          LACK_OF_FIT_RATIO, model_structure_tests,
-                                                          SIGNIFICANCE, STRUCTURE_CANDIDATES,
-                                                          Verdict)
-from rotor_impact_sim.studies.recorded_runs import find_gaps
 
-# The calibration's public names, wherever they are defined (studies.cli, the study, tests).
+from .calibration_excitation import Excitation, excitation_from_baseplate
+from .calibration_fit import (central_jacobian, check_fitted_names, DEFAULT_FITTED,
+                              least_squares_fit, LOG_BOUND, ModelResponse)
+from .calibration_identifiability import identified_basis, unidentified_directions
+from .calibration_recording import (CalibrationError, check_sensor_noise, noise_level,
+                                    read_recording, record_noise, Recording, SensorNoise,
+                                    with_sensor_noise)
+from .calibration_report import (interval_text, parameters_file_text, result_table,
+                                 yaml_number)
+from .calibration_spectrum import (expected_variance, modal_start, modal_start_from_stiffness,
+                                   noise_weights, response_spectrum, weighted_residuals)
+from .calibration_statistics import (AT_BOUND, expected_rms, FittedParameter, held_out_bins,
+                                     HELD_OUT_EVERY, noise_ratio, NOT_IDENTIFIABLE, NOT_VALID,
+                                     NUMERICAL_FLOOR, simultaneous_intervals, validation_step,
+                                     whiteness_p_value)
+from .calibration_verdict import (known_values, KnownValue, LACK_OF_FIT_RATIO,
+                                  model_structure_tests, SIGNIFICANCE, STRUCTURE_CANDIDATES,
+                                  Verdict)
+from .recorded_runs import find_gaps
+from ..core.parameters import ModelParameters, PARAMETER_SPECS
+from ..core.simulation import IntegrationFailed, SimulationDiverged
+
+# The calibration's public names, wherever they are defined (analysis.cli, the study, tests).
 __all__ = ['AT_BOUND', 'calibrate', 'Calibration', 'CalibrationError', 'check_fitted_names',
            'check_sensor_noise', 'DEFAULT_FITTED', 'Excitation', 'excitation_from_baseplate',
            'FittedParameter', 'interval_text', 'KnownValue', 'LACK_OF_FIT_RATIO', 'noise_level',
@@ -153,7 +151,7 @@ def calibrate(recording: Recording, base: ModelParameters,
                      'excitation is read between the gaps, never across one, and the noise '
                      'the verdict expects is that of the states held')
     initial = residuals(np.zeros(len(names)))
-    start = np.zeros(len(names))
+    start, at_start = np.zeros(len(names)), initial
     if 'casing_mass' in names and 'suspension_stiffness' not in names:
         guess = modal_start_from_stiffness(spectrum, recorded, model.base)
     else:
@@ -162,15 +160,21 @@ def calibrate(recording: Recording, base: ModelParameters,
         candidate = np.array([math.log(guess[n] / s) if n in guess else 0.0
                               for n, s in zip(names, model.start)])
         candidate = np.clip(candidate, -0.9 * LOG_BOUND, 0.9 * LOG_BOUND)
-        if np.mean(residuals(candidate) ** 2) < np.mean(initial ** 2):
-            start = candidate
+        at_candidate = residuals(candidate)
+        if np.mean(at_candidate ** 2) < np.mean(initial ** 2):
+            start, at_start = candidate, at_candidate
             notes.append('started from the peaks and the notch of the recorded spectrum')
     # The verdict's limit on the residuals is known before the fit: a fit that cannot come
     # down to it stops (least_squares_fit).
     variance = expected_variance(spectrum, recording, recorded, weights, noise)
     limit = LACK_OF_FIT_RATIO * expected_rms(np.concatenate((variance, variance)), len(names))
     evaluations = MAX_EVALUATIONS_PER_PARAMETER * len(names)
-    fit = least_squares_fit(residuals, start, evaluations, limit)
+    # Combinations the record does not fix are left where the start puts them.
+    first_jacobian = central_jacobian(residuals, start, at_start)
+    unidentified = unidentified_directions(residuals, start, at_start, first_jacobian, names,
+                                           model.start * np.exp(start), limit / LACK_OF_FIT_RATIO)
+    fit = least_squares_fit(residuals, start, evaluations, limit,
+                            identified_basis(unidentified, len(names)), first_jacobian)
     estimate = model.start * np.exp(fit.x)
     at_bound = np.abs(fit.x) >= LOG_BOUND * (1 - 1e-6)
     fitted, correlation = simultaneous_intervals(fit.jac, fit.fun, estimate, names, ~at_bound)
@@ -182,8 +186,11 @@ def calibrate(recording: Recording, base: ModelParameters,
     for name in np.array(names)[at_bound]:
         notes.append(f'{name} stopped at the search bound (a factor {math.exp(LOG_BOUND):g} '
                      'from its start): it has no interval; start closer (--params)')
+    unidentified = [direction.at(dict(zip(names, estimate))) for direction in unidentified]
+    notes += [direction.note() for direction in unidentified]
+    loose = {name for direction in unidentified for name in direction.names}
     for p in fitted:
-        if p.status == NOT_IDENTIFIABLE:
+        if p.status == NOT_IDENTIFIABLE and p.name not in loose:
             notes.append(f'{p.name} is not identifiable from this record: it has no interval')
     rms = float(np.sqrt(np.mean(fit.fun ** 2)))
 
@@ -236,11 +243,12 @@ def calibrate(recording: Recording, base: ModelParameters,
     if not reasons:  # the intervals hold if what they rest on is right: is it checked?
         half_widths = np.array([math.log(p.high / p.value) if p.has_interval else math.inf
                                 for p in fitted])
-        conditional = tuple(known_values(model, residual_of, names, fit.x, fit.fun, half_widths,
-                                         expected))
+        conditional = tuple(known_values(model, residual_of, names, fit.x, fit.fun, fit.jac,
+                                         half_widths, expected))
         notes += [known.note() for known in conditional]
     verdict = Verdict(explains, not reasons, noise, expected, ratio, whiteness,
-                      held_out_ratio, tuple(tests), tuple(reasons), conditional)
+                      held_out_ratio, tuple(tests), tuple(reasons), conditional,
+                      tuple(unidentified))
     if not verdict.intervals_valid:
         fitted = [FittedParameter(p.name, p.value, math.nan, math.nan, p.relative_error,
                                   p.status or NOT_VALID) for p in fitted]
