@@ -24,6 +24,12 @@ CHECKED_PATHS = (
     'rotor_impact_sim/interface',
     'rotor_impact_sim/bench/bag.py',
     'rotor_impact_sim/bench/traffic.py',
+    # What the controller node runs, and the node's ROS-free helpers and parameter plumbing.
+    'rotor_impact_sim/control',
+    'rotor_impact_sim/nodes/controller_commands.py',
+    'rotor_impact_sim/nodes/controller_diagnostics.py',
+    'rotor_impact_sim/nodes/controller_parameters.py',
+    'rotor_impact_sim/nodes/events_spin.py',
 )
 
 
