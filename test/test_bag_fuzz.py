@@ -22,11 +22,11 @@ import zlib
 from fuzz_examples import examples
 from hypothesis import given, HealthCheck, settings, strategies as st
 import pytest
-from rotor_impact_sim.analysis.cli import main as analyze_main
-from rotor_impact_sim.bag import BagReader, BagWriter, QosProfile, read_joint_states
-from rotor_impact_sim.bag import mcap_records as rec
+from rotor_impact_sim.bag import (BagReader, BagWriter, chunk_compression, mcap_records as rec,
+                                  QosProfile, read_joint_states)
 from rotor_impact_sim.bag.repair import main as repair_main, repair
-from rotor_impact_sim.codec import encode_joint_state
+from rotor_impact_sim.interface.codec import encode_joint_state
+from rotor_impact_sim.studies.cli import main as analyze_main
 from test_bag_format import write_random_bag
 from test_bag_support import node_environment, read_with_mcap, read_with_rosbags
 import yaml
@@ -105,20 +105,20 @@ def test_an_lz4_chunk_without_its_frame_end_is_damaged_though_all_its_bytes_deco
     lz4_frame = pytest.importorskip('lz4.frame')
     payload = bytes(range(256)) * 40
     frame = lz4_frame.compress(payload)
-    assert rec.decompress('lz4', frame, len(payload)) == payload
+    assert chunk_compression.decompress('lz4', frame, len(payload)) == payload
     for damaged in (frame[:-4], frame[:-4] + bytes([0x80, 0, 0, 0]), frame[:-1]):
-        with pytest.raises(rec.McapFormatError, match='lz4 chunk'):
-            rec.decompress('lz4', damaged, len(payload))
+        with pytest.raises(chunk_compression.ChunkCompressionError, match='lz4 chunk'):
+            chunk_compression.decompress('lz4', damaged, len(payload))
 
 
 def test_a_zstd_chunk_cut_before_its_checksum_is_damaged_though_all_its_bytes_decompress():
     zstandard = pytest.importorskip('zstandard')
     payload = bytes(range(256)) * 40
     frame = zstandard.ZstdCompressor(write_checksum=True).compress(payload)
-    assert rec.decompress('zstd', frame, len(payload)) == payload
+    assert chunk_compression.decompress('zstd', frame, len(payload)) == payload
     for damaged in (frame[:-1], frame[:-4], frame[:-1] + bytes([frame[-1] ^ 0x80])):
-        with pytest.raises(rec.McapFormatError, match='zstd chunk'):
-            rec.decompress('zstd', damaged, len(payload))
+        with pytest.raises(chunk_compression.ChunkCompressionError, match='zstd chunk'):
+            chunk_compression.decompress('zstd', damaged, len(payload))
 
 
 def test_a_destroyed_chunk_is_skipped_to_the_next_valid_one(tmp_path):
@@ -184,7 +184,7 @@ def test_replay_plays_a_bag_with_a_flipped_chunk_start_time_at_once(tmp_path):
     path, data, complete, _ = unfinalised_bag(tmp_path / 'bag')
     path.write_bytes(flip_start_time(data, complete[0][0]))
     replay = subprocess.run(
-        [sys.executable, '-m', 'rotor_impact_sim.replay_node', str(tmp_path / 'bag'),
+        [sys.executable, '-m', 'rotor_impact_sim.nodes.replay', str(tmp_path / 'bag'),
          '--rate', '10'], capture_output=True, text=True, timeout=120, env=node_environment())
     assert replay.returncode == 0, replay.stderr
     assert f'chunk at byte {complete[0][0]}: its header says' in replay.stderr, replay.stderr
@@ -333,8 +333,9 @@ def test_a_chunk_claiming_a_huge_size_allocates_nothing_like_it(tmp_path, capsys
     assert peak_allocation(read) < MEMORY_CAP
     assert peak_allocation(lambda: repair_main([str(path)])) < MEMORY_CAP
     assert 'Traceback' not in capsys.readouterr().err
-    with pytest.raises(rec.McapFormatError, match='claims 1099511627776 uncompressed bytes'):
-        rec.decompress('zstd', b'', 2 ** 40)
+    with pytest.raises(chunk_compression.ChunkCompressionError,
+                       match='claims 1099511627776 uncompressed bytes'):
+        chunk_compression.decompress('zstd', b'', 2 ** 40)
 
 
 def test_a_corrupted_rosbag2_metadata_record_is_a_clear_error(tmp_path, capsys):
@@ -425,7 +426,7 @@ def test_a_fifo_is_refused_not_waited_on(tmp_path, capsys):
     assert 'a FIFO, not a regular file' in capsys.readouterr().err
     assert analyze_main(['bag', str(fifo), '--out', str(tmp_path / 'a'), '--no-progress']) == 2
     assert 'a FIFO, not a regular file' in capsys.readouterr().err
-    replay = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.replay_node', str(fifo)],
+    replay = subprocess.run([sys.executable, '-m', 'rotor_impact_sim.nodes.replay', str(fifo)],
                             capture_output=True, text=True, timeout=30, env=node_environment())
     assert replay.returncode == 2 and 'a FIFO, not a regular file' in replay.stderr
 

@@ -7,14 +7,14 @@ import math
 
 import numpy as np
 import pytest
-from rotor_impact_sim.analysis import calibration, calibration_study
-from rotor_impact_sim.analysis.calibration_fit import (central_jacobian, DIFF_STEP,
-                                                       least_squares_fit, LOG_BOUND)
-from rotor_impact_sim.analysis.calibration_identifiability import (identified_basis,
-                                                                   unidentified_directions)
 from rotor_impact_sim.core.excitation import ExcitationProfile
 from rotor_impact_sim.core.parameters import ModelParameters
 from rotor_impact_sim.core.simulation import TICK
+from rotor_impact_sim.studies import calibration, calibration_study
+from rotor_impact_sim.studies.calibration_fit import (central_jacobian, DIFF_STEP,
+                                                      least_squares_fit, LOG_BOUND)
+from rotor_impact_sim.studies.calibration_identifiability import (identified_basis,
+                                                                  unidentified_directions)
 
 SECONDS = 12.0
 RAMP = ExcitationProfile('ramp', 100.0, (0.0, SECONDS), (30.0, 160.0))

@@ -1,8 +1,8 @@
 """The error path every command-line tool shares: Ctrl-C, unexpected errors, debug output."""
 
 import pytest
-from rotor_impact_sim.command_line import (DEBUG_VARIABLE, entry_point, EXIT_INTERNAL,
-                                           EXIT_INTERRUPTED, EXIT_STOPPED)
+from rotor_impact_sim.core.command_line import (DEBUG_VARIABLE, entry_point, EXIT_INTERNAL,
+                                                EXIT_INTERRUPTED, EXIT_STOPPED)
 
 
 @entry_point('tool')
@@ -37,7 +37,7 @@ def test_ctrl_c_that_escapes_a_tool_is_exit_130_with_one_line(capsys):
 def test_ctrl_c_that_escapes_a_node_or_the_twin_is_the_normal_stop(monkeypatch):
     stopped = entry_point('node', EXIT_STOPPED)(interrupted.__wrapped__)
     assert stopped([]) == EXIT_STOPPED == 0
-    from rotor_impact_sim import twin
+    from rotor_impact_sim.tools import twin
 
     def interrupt(argv=None):
         raise KeyboardInterrupt  # as if during the twin's checks, before any child starts
@@ -68,7 +68,7 @@ def test_ctrl_c_while_a_tool_loads_its_modules_ends_it_without_a_traceback(tmp_p
     argv = [tool] + [a.replace('{tmp}', str(tmp_path / 'out')) for a in argv]
     process = subprocess.Popen(
         [sys.executable, '-c', f'import sys; sys.argv = {argv!r}; '
-         f'from rotor_impact_sim import entry_points; sys.exit(entry_points.{tool}())'],
+         f'from rotor_impact_sim.tools import entry_points; sys.exit(entry_points.{tool}())'],
         cwd=tmp_path, stderr=subprocess.PIPE, text=True,
         env=dict(os.environ, PYTHONPATH=str(root)))
     time.sleep(0.5)  # the interpreter is up; the tool's imports (numpy, rclpy ...) under way
