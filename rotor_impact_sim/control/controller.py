@@ -244,17 +244,15 @@ class ClearanceController:
     def _restart_time_base(self) -> None:
         """Measure afresh: simulated time went backwards (~/reset, or a new simulator)."""
         self.restarts += 1
-        self._new_measurements()
-        self._last_control = None
-        self._next_control = None
-        self.seeker.restart()
-        if self.adapter is not None:
-            self.adapter.restart()
-        if self.refiner is not None:
-            self.refiner.restart()
+        self._measure_afresh()
 
     def resume(self) -> None:
         """Continue after a silence of the states: the old measurements are stale."""
+        self._measure_afresh()
+        self.activity = RUNNING
+
+    def _measure_afresh(self) -> None:
+        """Forget every measurement and the control timing; the search and adaptation restart."""
         self._new_measurements()
         self._last_control = None
         self._next_control = None
@@ -263,7 +261,6 @@ class ClearanceController:
             self.adapter.restart()
         if self.refiner is not None:
             self.refiner.restart()
-        self.activity = RUNNING
 
     def omega_estimate(self) -> Optional[float]:
         """Return the excitation frequency estimate [rad/s] at the last sample, or None."""

@@ -26,8 +26,24 @@ NOT_IDENTIFIABLE = 'not identifiable'
 NOT_VALID = 'no valid interval'  # the model does not explain the record, or it is noise-free
 
 
+class NamedParameter:
+    """What a record of one model parameter says of its name: the paper's symbol, its unit."""
+
+    name: str
+
+    @property
+    def symbol(self) -> str:
+        """The paper's symbol."""
+        return PARAMETER_SPECS[self.name].symbol
+
+    @property
+    def unit(self) -> str:
+        """The SI unit."""
+        return PARAMETER_SPECS[self.name].unit
+
+
 @dataclass(frozen=True)
-class FittedParameter:
+class FittedParameter(NamedParameter):
     """One fitted parameter: value, simultaneous 95 % interval, sigma, and why none if none.
 
     status '' : [low, high] is the interval; AT_BOUND, NOT_IDENTIFIABLE or NOT_VALID: there is
@@ -40,16 +56,6 @@ class FittedParameter:
     high: float
     relative_error: float  # one standard error of log(value), i.e. relative (sigma)
     status: str = ''
-
-    @property
-    def symbol(self) -> str:
-        """The paper's symbol."""
-        return PARAMETER_SPECS[self.name].symbol
-
-    @property
-    def unit(self) -> str:
-        """The SI unit."""
-        return PARAMETER_SPECS[self.name].unit
 
     @property
     def identifiable(self) -> bool:

@@ -12,7 +12,7 @@ from scipy import stats
 
 from .calibration_fit import DIFF_STEP, least_squares_fit, ModelResponse
 from .calibration_recording import SensorNoise
-from .calibration_statistics import SINGULAR
+from .calibration_statistics import NamedParameter, SINGULAR
 from ..core.parameters import PARAMETER_SPECS, ParameterError
 
 LACK_OF_FIT_RATIO = 1.5  # rms residual / the noise's beyond which the model misses the record
@@ -95,7 +95,7 @@ def conditional_clause(conditional: Sequence) -> str:
 
 
 @dataclass(frozen=True)
-class KnownValue:
+class KnownValue(NamedParameter):
     """A parameter taken as known that the fitted values rest on, and what the record says of it.
 
     moves[i]: d log(machine's value i) / d log(this), the fitted ones' at the record's optimum:
@@ -110,16 +110,6 @@ class KnownValue:
     fitted: tuple  # the names of the fitted parameters, in the order of moves
     moves: tuple
     shown: float
-
-    @property
-    def symbol(self) -> str:
-        """The paper's symbol."""
-        return PARAMETER_SPECS[self.name].symbol
-
-    @property
-    def unit(self) -> str:
-        """The SI unit."""
-        return PARAMETER_SPECS[self.name].unit
 
     def note(self) -> str:
         """Return what the fitted values owe to this value, as a note."""
