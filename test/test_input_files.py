@@ -212,19 +212,27 @@ def nested(depth, width=1):
 
 
 @settings(max_examples=examples(200), deadline=None)
-@given(value=JSON_VALUES | st.builds(nested, st.integers(0, 3000), st.integers(1, 9)),
-       length=st.integers(3, 200))
+@given(value=JSON_VALUES, length=st.integers(3, 200))
 def test_an_excerpt_is_the_repr_while_short_and_never_longer_than_asked(value, length):
-    start = time.monotonic()
     text = excerpt(value, length)
-    assert time.monotonic() - start < 1.0
     assert len(text) <= length
-    if isinstance(value, list) and len(value) and isinstance(value[0], list):
-        return  # nested(): repr() itself could take for ever
     if len(repr(value)) <= length:
         assert text == repr(value)
     else:
         assert text.endswith('...') and repr(value).startswith(text[:-3])
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(depth=st.integers(0, 3000), width=st.integers(1, 9), length=st.integers(3, 200))
+def test_an_excerpt_of_an_alias_bomb_is_short_and_never_expands_it(depth, width, length):
+    # Built here rather than drawn: Hypothesis's own printer recurses on a value 3000 lists deep.
+    value = nested(depth, width)
+    start = time.monotonic()
+    text = excerpt(value, length)
+    # repr() of width**depth elements would never end; a walk bounded by `length` takes ms, so
+    # even a busy machine stays far inside this.
+    assert time.monotonic() - start < 10.0
+    assert len(text) <= length
 
 
 def test_an_excerpt_of_a_huge_integer_or_text_is_short():
