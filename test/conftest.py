@@ -10,6 +10,7 @@ import fcntl
 import os
 from pathlib import Path
 import random
+import signal
 import tempfile
 
 from hypothesis import is_hypothesis_test, settings
@@ -23,6 +24,12 @@ settings.register_profile('fuzz', max_examples=int(os.environ.get('FUZZ_EXAMPLES
 if os.environ.get('HYPOTHESIS_PROFILE'):
     settings.load_profile(os.environ['HYPOTHESIS_PROFILE'])
 FUZZING = os.environ.get('HYPOTHESIS_PROFILE') == 'fuzz'
+
+# A suite started in the background of a non-interactive shell inherits SIGINT ignored, and so
+# would every program a test starts (Python keeps an ignored SIGINT ignored): the tests of
+# Ctrl-C would see it ignored. A handler of our own is reset to the default in every child.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 ROS_DOMAIN_IDS = range(0, 102)  # the ids DDS maps to ports safely on every platform
 _LOCK_DIRECTORY = Path(tempfile.gettempdir()) / 'rotor_impact_sim_ros_domains'

@@ -110,7 +110,14 @@ def test_launch_file_is_a_standard_launch_description(tmp_path):
                 and getattr(node.func, 'id', '') == 'DeclareLaunchArgument'}
     assert {'params_file', 'controller_params_file', 'namespace', 'use_sim_time', 'record',
             'bag'} <= declared
-    assert source.count("'use_sim_time': use_sim_time") == 3  # every node runs on it
+    nodes = [call for call in ast.walk(tree) if isinstance(call, ast.Call)
+             and getattr(call.func, 'id', '') == 'Node']
+    assert {'simulator', 'controller', 'recorder', 'shadow'} <= {
+        keyword.value.value for call in nodes for keyword in call.keywords
+        if keyword.arg == 'executable'}
+    assert 'shadow' in declared
+    # every node runs on it but the Foxglove relay, which stamps with the receive time
+    assert source.count("'use_sim_time': use_sim_time") == len(nodes) - 1
 
 
 def test_launch_file_ends_the_twin_when_the_simulation_ends():
