@@ -14,7 +14,7 @@ from pathlib import Path
 import time
 
 from fuzz_examples import examples
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import example, given, HealthCheck, settings, strategies as st
 import pytest
 from rotor_impact_sim.bag import metadata as bag_metadata
 from rotor_impact_sim.bag.qos import profiles_from_yaml
@@ -213,6 +213,7 @@ def nested(depth, width=1):
 
 @settings(max_examples=examples(200), deadline=None)
 @given(value=JSON_VALUES, length=st.integers(3, 200))
+@example(value={'0': None, '': {'': None, "00000'": None}}, length=31)  # repr quotes it "..."
 def test_an_excerpt_is_the_repr_while_short_and_never_longer_than_asked(value, length):
     text = excerpt(value, length)
     assert len(text) <= length

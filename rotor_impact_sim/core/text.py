@@ -82,8 +82,29 @@ def _write(value: object, parts: list[str], room: int) -> int:
 def _scalar(value: object, room: int) -> str:
     """repr() of a value that holds no others, cut to about `room` characters."""
     if isinstance(value, (str, bytes, bytearray)) and len(value) > room:
-        return repr(value[:room])  # longer than room, so the excerpt will be cut after it
+        return _cut_repr(value, room)  # longer than room, so the excerpt will be cut after it
     if isinstance(value, int) and not isinstance(value, bool):
         if value.bit_length() > LONGEST_INTEGER_SHOWN:
             return f'<an integer of {value.bit_length()} bits>'
     return repr(value)
+
+
+def _cut_repr(value: str | bytes | bytearray, room: int) -> str:
+    """repr() of value[:room], in the quotes repr(value) has, so that it starts repr(value).
+
+    repr() picks double quotes for a text with a single quote and no double one, and the start
+    of a text can hold a different mix from the whole. (A bytearray is left as repr() cuts it.)
+    """
+    text = repr(value[:room])
+    if isinstance(value, str):
+        body, quote = 1, '"' if "'" in value and '"' not in value else "'"
+    elif isinstance(value, bytes):
+        body, quote = 2, '"' if b"'" in value and b'"' not in value else "'"
+    else:
+        return text
+    if text[-1] == quote:
+        return text
+    inner = text[body:-1]
+    if quote == "'":  # the cut has a single quote and no double one: repr(value) escapes it
+        inner = inner.replace("'", "\\'")
+    return text[:body - 1] + quote + inner + quote
