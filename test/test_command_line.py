@@ -73,6 +73,11 @@ def test_ctrl_c_while_a_tool_loads_its_modules_ends_it_without_a_traceback(tmp_p
         env=dict(os.environ, PYTHONPATH=str(root)))
     time.sleep(0.5)  # the interpreter is up; the tool's imports (numpy, rclpy ...) under way
     process.send_signal(signal.SIGINT)
-    _, err = process.communicate(timeout=60)
+    try:
+        _, err = process.communicate(timeout=60)
+    finally:  # a tool that missed the signal must not outlive the test
+        if process.poll() is None:
+            process.kill()
+            process.wait()
     assert process.returncode == code, err
     assert 'Traceback' not in err, err
